@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Set up everything CTMap needs on a fresh Debian machine: system libraries, a virtual environment,
+# pinned Python packages. Idempotent: a second run only checks and exits.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=.venv
+STAMP="$VENV/.ctmap-installed"
+
+need_apt=()
+[ -e /usr/lib/x86_64-linux-gnu/libLLVM-19.so ] || [ -e /usr/lib/aarch64-linux-gnu/libLLVM-19.so ] || ls /usr/lib/llvm-19/lib/libLLVM*.so >/dev/null 2>&1 || need_apt+=(libllvm19)
+if [ "${CTMAP_WITH_BROWSER:-0}" = 1 ]; then
+  command -v chromium >/dev/null 2>&1 || need_apt+=(chromium chromium-driver)
+fi
+if [ ${#need_apt[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "setup: installing Debian packages: ${need_apt[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
+  else
+    echo "setup: missing Debian packages: ${need_apt[*]}" >&2
+    echo "setup: run as root: apt-get update && apt-get install -y ${need_apt[*]}" >&2
+    exit 1
+  fi
+fi
+
+hash_now=$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$hash_now" ]; then
+  exit 0
+fi
+[ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+echo "setup: installing Python packages into $VENV (pinned by constraints.txt; torch CPU wheel)"
+"$VENV/bin/pip" install -q --upgrade pip
+"$VENV/bin/pip" install -q -c constraints.txt torch==2.13.0
+"$VENV/bin/pip" install -q -c constraints.txt -e ".[test]"
+echo "$hash_now" > "$STAMP"
+echo "setup: done"

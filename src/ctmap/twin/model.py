@@ -1,0 +1,378 @@
+"""The Twin: the radio digital twin of an area, as arrays plus a manifest.
+
+A twin directory holds ``twin.json`` (the manifest) and ``arrays/*.npy``. The local frame is metres,
+x east, y north, origin at the south-west corner of the radio-map window; arrays are ``[iy, ix]``
+with row 0 the southmost row. Cell ``(ix, iy)`` covers ``[ix*c, (ix+1)*c) x [iy*c, (iy+1)*c)``.
+
+Signal layers are derived, never stored twice: per-BS path gain (linear, dimensionless, 0 where no
+ray arrived) times each enabled BS's transmit power gives per-BS RSS; the best server's RSS is
+``rss_dbm``; cells with no ray from any enabled BS get ``rss_floor_dbm`` (recorded in the manifest).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT_VERSION = 1
+DEFAULT_RSS_FLOOR_DBM = -150.0  # value written for cells that no ray reached (never NaN)
+BOLTZMANN_DBM_PER_HZ = -174.0  # thermal noise density at 290 K
+
+
+@dataclass
+class BaseStation:
+    """One base station (transmitter). Positions are metres in the local frame, z above ground."""
+
+    name: str
+    position_m: tuple[float, float, float]
+    power_dbm: float = 40.0
+    orientation_deg: tuple[float, float, float] | None = None  # (yaw, pitch, roll) in degrees
+    look_at_m: tuple[float, float, float] | None = None
+    enabled: bool = True
+    mount: str = ""  # documentation: "rooftop of ...", "mast at ..."
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["position_m"] = [float(v) for v in self.position_m]
+        if self.orientation_deg is not None:
+            d["orientation_deg"] = [float(v) for v in self.orientation_deg]
+        if self.look_at_m is not None:
+            d["look_at_m"] = [float(v) for v in self.look_at_m]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BaseStation":
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in names}
+        kw["position_m"] = tuple(float(v) for v in kw["position_m"])
+        for key in ("orientation_deg", "look_at_m"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(float(v) for v in kw[key])
+        return cls(**kw)
+
+
+@dataclass
+class Landmark:
+    """A named place: a building or amenity, with its nearest walkable cell centre (metres)."""
+
+    name: str
+    kind: str
+    position_m: tuple[float, float]  # representative point of the feature
+    cell_m: tuple[float, float]  # centre of the nearest walkable cell
+    aliases: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "position_m": [float(v) for v in self.position_m],
+            "cell_m": [float(v) for v in self.cell_m],
+            "aliases": list(self.aliases),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Landmark":
+        return cls(
+            name=d["name"],
+            kind=d.get("kind", ""),
+            position_m=tuple(d["position_m"]),
+            cell_m=tuple(d["cell_m"]),
+            aliases=list(d.get("aliases", [])),
+        )
+
+
+def dbm_to_mw(dbm):
+    return np.power(10.0, np.asarray(dbm, dtype=np.float64) / 10.0)
+
+
+def mw_to_dbm(mw):
+    with np.errstate(divide="ignore"):
+        return 10.0 * np.log10(mw)
+
+
+class Twin:
+    """A radio digital twin: walkable mask, per-BS path gain, base stations, landmarks, manifest.
+
+    Build one with ``ctmap twin build`` (:func:`ctmap.twin.build.build_twin`) and load it with
+    :meth:`Twin.load`. Attributes:
+
+    - ``path_gain``: float32 ``[n_bs, ny, nx]`` linear path gain per BS (post-processed; 0 = no ray)
+    - ``walkable``: bool ``[ny, nx]``
+    - ``cell_size``: metres; ``frequency_hz``; ``base_stations``: list of :class:`BaseStation`
+    - ``landmarks``: list of :class:`Landmark`; ``manifest``: the parsed ``twin.json``
+    - derived: ``rss_dbm`` ``[ny, nx]`` (best server), ``rss_bs_dbm`` ``[n_bs, ny, nx]``,
+      ``serving_bs`` ``[ny, nx]`` (-1 none), ``sinr_db`` ``[ny, nx]``
+    """
+
+    def __init__(
+        self,
+        path_gain: np.ndarray,
+        walkable: np.ndarray,
+        base_stations: list[BaseStation],
+        *,
+        cell_size: float = 1.0,
+        frequency_hz: float = 3.9e9,
+        landmarks: list[Landmark] | None = None,
+        manifest: dict | None = None,
+        extra_arrays: dict[str, np.ndarray] | None = None,
+        path: str | Path | None = None,
+    ):
+        self.path_gain = np.asarray(path_gain, dtype=np.float32)
+        self.walkable = np.asarray(walkable, dtype=bool)
+        if self.path_gain.ndim != 3 or self.path_gain.shape[1:] != self.walkable.shape:
+            raise ValueError(
+                f"path_gain {self.path_gain.shape} must be [n_bs, ny, nx] matching walkable {self.walkable.shape}"
+            )
+        if len(base_stations) != self.path_gain.shape[0]:
+            raise ValueError("one base station per path-gain layer is required")
+        self.base_stations = list(base_stations)
+        self.cell_size = float(cell_size)
+        self.frequency_hz = float(frequency_hz)
+        self.landmarks = list(landmarks or [])
+        self.manifest = copy.deepcopy(manifest) if manifest else {}
+        self.manifest.setdefault("format_version", FORMAT_VERSION)
+        self.manifest.setdefault("version", 1)
+        self.manifest.setdefault("rss_floor_dbm", DEFAULT_RSS_FLOOR_DBM)
+        self.manifest.setdefault("noise", {"bandwidth_hz": 100e6, "noise_figure_db": 7.0})
+        self.extra_arrays = dict(extra_arrays or {})
+        self.path = Path(path) if path else None
+        self._cache: dict[str, Any] = {}
+
+    # ----------------------------------------------------------------- geometry
+    @property
+    def ny(self) -> int:
+        return self.walkable.shape[0]
+
+    @property
+    def nx(self) -> int:
+        return self.walkable.shape[1]
+
+    @property
+    def n_bs(self) -> int:
+        return len(self.base_stations)
+
+    @property
+    def version(self) -> int:
+        return int(self.manifest.get("version", 1))
+
+    @property
+    def crs(self) -> str | None:
+        return self.manifest.get("crs", {}).get("epsg")
+
+    @property
+    def rss_floor_dbm(self) -> float:
+        return float(self.manifest["rss_floor_dbm"])
+
+    def bs_index(self, name: str) -> int:
+        for i, bs in enumerate(self.base_stations):
+            if bs.name == name:
+                return i
+        raise KeyError(name)
+
+    # ----------------------------------------------------------------- signal layers
+    def invalidate(self) -> None:
+        """Forget derived layers (after path gain, power, enabled flags or mask changed)."""
+        self._cache.clear()
+
+    def _enabled_power_mw(self) -> np.ndarray:
+        return np.array(
+            [dbm_to_mw(bs.power_dbm) if bs.enabled else 0.0 for bs in self.base_stations], dtype=np.float64
+        )
+
+    @property
+    def rss_bs_mw(self) -> np.ndarray:
+        """Per-BS received power in mW, ``[n_bs, ny, nx]`` (0 for disabled BS or no ray)."""
+        if "rss_bs_mw" not in self._cache:
+            p = self._enabled_power_mw()[:, None, None]
+            self._cache["rss_bs_mw"] = self.path_gain.astype(np.float64) * p
+        return self._cache["rss_bs_mw"]
+
+    @property
+    def rss_bs_dbm(self) -> np.ndarray:
+        """Per-BS RSS in dBm, floor where that BS gives no signal."""
+        mw = self.rss_bs_mw
+        return np.where(mw > 0, mw_to_dbm(np.where(mw > 0, mw, 1.0)), self.rss_floor_dbm).astype(np.float32)
+
+    @property
+    def rss_dbm(self) -> np.ndarray:
+        """Best-server RSS in dBm ``[ny, nx]``; ``rss_floor_dbm`` where no enabled BS reaches."""
+        if "rss_dbm" not in self._cache:
+            best = self.rss_bs_mw.max(axis=0)
+            self._cache["rss_dbm"] = np.where(
+                best > 0, mw_to_dbm(np.where(best > 0, best, 1.0)), self.rss_floor_dbm
+            ).astype(np.float32)
+        return self._cache["rss_dbm"]
+
+    @property
+    def covered(self) -> np.ndarray:
+        """Cells that receive a signal from at least one enabled BS."""
+        return self.rss_bs_mw.max(axis=0) > 0
+
+    @property
+    def serving_bs(self) -> np.ndarray:
+        """Index of the best-serving BS per cell, -1 where none."""
+        if "serving_bs" not in self._cache:
+            mw = self.rss_bs_mw
+            idx = mw.argmax(axis=0).astype(np.int16)
+            idx[mw.max(axis=0) <= 0] = -1
+            self._cache["serving_bs"] = idx
+        return self._cache["serving_bs"]
+
+    @property
+    def noise_dbm(self) -> float:
+        n = self.manifest["noise"]
+        return BOLTZMANN_DBM_PER_HZ + 10 * np.log10(n["bandwidth_hz"]) + n["noise_figure_db"]
+
+    @property
+    def sinr_db(self) -> np.ndarray:
+        """SINR of the best server against all other enabled BS plus thermal noise, dB."""
+        if "sinr_db" not in self._cache:
+            mw = self.rss_bs_mw
+            best = mw.max(axis=0)
+            interf = mw.sum(axis=0) - best
+            noise = dbm_to_mw(self.noise_dbm)
+            with np.errstate(divide="ignore"):
+                s = 10 * np.log10(np.maximum(best, 1e-300) / (interf + noise))
+            self._cache["sinr_db"] = np.where(best > 0, s, -50.0).astype(np.float32)
+        return self._cache["sinr_db"]
+
+    @property
+    def walkable_fraction(self) -> float:
+        return float(self.walkable.mean())
+
+    @property
+    def coverage_fraction(self) -> float:
+        """Share of walkable cells with a ray-traced signal from an enabled BS."""
+        w = self.walkable
+        return float((self.covered & w).sum() / max(1, w.sum()))
+
+    # ----------------------------------------------------------------- routing
+    def grid(self):
+        """The routing :class:`ctmap.routing.Grid` over this twin (cached until invalidated)."""
+        if "grid" not in self._cache:
+            from ..routing import Grid
+
+            self._cache["grid"] = Grid.from_twin(self)
+        return self._cache["grid"]
+
+    def route(self, start, end, objective: str = "inverse-signal", **options):
+        """Plan a route (metres, local frame); see :meth:`ctmap.routing.Grid.route`."""
+        r = self.grid().route(start, end, objective=objective, **options)
+        r.twin_version = self.version
+        return r
+
+    # ----------------------------------------------------------------- facts
+    def info(self) -> dict:
+        """The facts printed by ``ctmap twin info --json`` and served at ``GET /api/twin``."""
+        m = self.manifest
+        return {
+            "name": m.get("name", ""),
+            "version": self.version,
+            "format_version": m.get("format_version", FORMAT_VERSION),
+            "grid": {"nx": self.nx, "ny": self.ny, "cell_size_m": self.cell_size},
+            "frequency_hz": self.frequency_hz,
+            "base_stations": [
+                {
+                    "name": bs.name,
+                    "position_m": [float(v) for v in bs.position_m],
+                    "power_dbm": float(bs.power_dbm),
+                    "enabled": bool(bs.enabled),
+                    "mount": bs.mount,
+                }
+                for bs in self.base_stations
+            ],
+            "walkable_fraction": self.walkable_fraction,
+            "coverage_fraction": self.coverage_fraction,
+            "rss_floor_dbm": self.rss_floor_dbm,
+            "crs": self.crs,
+            "origin_utm_m": m.get("crs", {}).get("origin_utm_m"),
+            "source": m.get("source", {}),
+            "raytracing": m.get("raytracing", {}),
+            "convergence": m.get("convergence", {}),
+            "timings_s": m.get("timings_s", {}),
+            "landmarks": len(self.landmarks),
+        }
+
+    def local_to_wgs84(self, xy_m) -> np.ndarray:
+        """Convert local-frame metres ``[..., 2]`` to ``[..., 2]`` (lon, lat) in WGS84."""
+        from ..errors import InvalidQuery
+
+        crs = self.manifest.get("crs") or {}
+        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
+        from pyproj import Transformer
+
+        tr = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True)
+        xy = np.asarray(xy_m, dtype=float)
+        ox, oy = crs["origin_utm_m"]
+        lon, lat = tr.transform(xy[..., 0] + ox, xy[..., 1] + oy)
+        return np.stack([lon, lat], axis=-1)
+
+    def wgs84_to_local(self, lonlat) -> np.ndarray:
+        """Convert (lon, lat) ``[..., 2]`` to local-frame metres."""
+        from ..errors import InvalidQuery
+
+        crs = self.manifest.get("crs") or {}
+        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
+        from pyproj import Transformer
+
+        tr = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True)
+        ll = np.asarray(lonlat, dtype=float)
+        x, y = tr.transform(ll[..., 0], ll[..., 1])
+        ox, oy = crs["origin_utm_m"]
+        return np.stack([x - ox, y - oy], axis=-1)
+
+    # ----------------------------------------------------------------- storage
+    @classmethod
+    def load(cls, path) -> "Twin":
+        from .store import load_twin
+
+        return load_twin(path)
+
+    def save(self, path) -> Path:
+        from .store import save_twin
+
+        return save_twin(self, path)
+
+    def copy(self) -> "Twin":
+        t = Twin(
+            self.path_gain.copy(),
+            self.walkable.copy(),
+            [copy.deepcopy(b) for b in self.base_stations],
+            cell_size=self.cell_size,
+            frequency_hz=self.frequency_hz,
+            landmarks=[copy.deepcopy(lm) for lm in self.landmarks],
+            manifest=self.manifest,
+            extra_arrays={k: v.copy() for k, v in self.extra_arrays.items()},
+            path=self.path,
+        )
+        return t
+
+    def __repr__(self) -> str:
+        return (
+            f"Twin({self.manifest.get('name', '')!r}, {self.nx}x{self.ny} cells at {self.cell_size} m, "
+            f"{self.n_bs} BS at {self.frequency_hz/1e9:.2f} GHz, version {self.version})"
+        )
+
+
+def manifest_json(manifest: dict) -> str:
+    return json.dumps(manifest, indent=2, sort_keys=False, default=_json_default)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")

@@ -1,0 +1,137 @@
+"""Twin directories: atomic save, validated load.
+
+Layout of a twin directory::
+
+    twin.json            manifest (format version, provenance, CRS, grid, BS, settings, timings, ...)
+    arrays/<name>.npy    path_gain [n_bs, ny, nx] float32, walkable [ny, nx] bool, extra layers
+    landmarks.json       named places
+    scene/               generated Mitsuba scene (XML + PLY meshes), when built from footprints
+    figures/             PNG figures written with every build
+
+Writes are atomic: everything is written into a sibling temporary directory, which then replaces
+the target with two renames, so a build killed half-way leaves any previous twin loadable.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InvalidTwin
+from .model import FORMAT_VERSION, BaseStation, Landmark, Twin, manifest_json
+
+MANIFEST = "twin.json"
+
+
+def write_twin_files(twin: Twin, directory: Path) -> None:
+    """Write the twin's manifest and arrays into an existing, empty ``directory``."""
+    arrays = directory / "arrays"
+    arrays.mkdir(parents=True, exist_ok=True)
+    np.save(arrays / "path_gain.npy", twin.path_gain.astype(np.float32))
+    np.save(arrays / "walkable.npy", twin.walkable.astype(bool))
+    for name, arr in twin.extra_arrays.items():
+        np.save(arrays / f"{name}.npy", arr)
+    (directory / "landmarks.json").write_text(json.dumps([lm.to_dict() for lm in twin.landmarks], indent=1))
+    m = dict(twin.manifest)
+    m["format_version"] = FORMAT_VERSION
+    m["grid"] = {"nx": twin.nx, "ny": twin.ny, "cell_size_m": twin.cell_size}
+    m["frequency_hz"] = twin.frequency_hz
+    m["base_stations"] = [bs.to_dict() for bs in twin.base_stations]
+    m["arrays"] = sorted(["path_gain", "walkable", *twin.extra_arrays])
+    m["walkable_fraction"] = twin.walkable_fraction
+    m["coverage_fraction"] = twin.coverage_fraction
+    (directory / MANIFEST).write_text(manifest_json(m))
+
+
+def atomic_directory(target: Path, fill) -> Path:
+    """Create ``target`` atomically: ``fill(tmpdir)`` writes the content, then it replaces target.
+
+    Whatever was at ``target`` stays intact until the new content is complete; if ``fill`` raises
+    (or the process dies) the temporary directory is removed (or left as ``.<name>.tmp-*``, ignored).
+    """
+    target = Path(target).resolve()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        fill(tmp)
+        old = None
+        if target.exists():
+            old = target.parent / f".{target.name}.old-{os.getpid()}"
+            if old.exists():
+                shutil.rmtree(old)
+            os.rename(target, old)
+        os.rename(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+def save_twin(twin: Twin, path, extra_files=None) -> Path:
+    """Save ``twin`` to directory ``path`` atomically. ``extra_files(tmpdir)`` may add files."""
+
+    def fill(tmp: Path):
+        # keep generated scene / figures of a previous save of the same twin when not rewritten
+        src = twin.path
+        if src is not None and Path(src).exists() and Path(src).resolve() != tmp:
+            for sub in ("scene", "figures", "versions"):
+                if (Path(src) / sub).exists():
+                    shutil.copytree(Path(src) / sub, tmp / sub, dirs_exist_ok=True)
+        write_twin_files(twin, tmp)
+        if extra_files is not None:
+            extra_files(tmp)
+
+    out = atomic_directory(Path(path), fill)
+    twin.path = out
+    return out
+
+
+def load_twin(path) -> Twin:
+    """Load a twin directory; raise :class:`InvalidTwin` with a clear message when unusable."""
+    path = Path(path)
+    if not path.exists():
+        raise InvalidTwin(f"twin directory '{path}' does not exist; build one with 'ctmap twin build --out {path}'")
+    mf = path / MANIFEST
+    if not mf.is_file():
+        raise InvalidTwin(f"'{path}' is not a twin directory (no {MANIFEST}); build one with 'ctmap twin build --out DIR'")
+    try:
+        m = json.loads(mf.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InvalidTwin(f"{mf} is corrupt ({e}); rebuild the twin with 'ctmap twin build'") from None
+    if not isinstance(m, dict) or "format_version" not in m:
+        raise InvalidTwin(f"{mf} is not a CTMap manifest (no format_version); rebuild the twin")
+    fv = m["format_version"]
+    if not isinstance(fv, int) or fv > FORMAT_VERSION:
+        raise InvalidTwin(
+            f"twin format version {fv} is newer than this CTMap understands ({FORMAT_VERSION}); upgrade ctmap"
+        )
+    try:
+        pg = np.load(path / "arrays" / "path_gain.npy", allow_pickle=False)
+        wk = np.load(path / "arrays" / "walkable.npy", allow_pickle=False)
+        extra = {}
+        for name in m.get("arrays", []):
+            if name not in ("path_gain", "walkable"):
+                extra[name] = np.load(path / "arrays" / f"{name}.npy", allow_pickle=False)
+        bss = [BaseStation.from_dict(d) for d in m["base_stations"]]
+        lms_path = path / "landmarks.json"
+        lms = [Landmark.from_dict(d) for d in json.loads(lms_path.read_text())] if lms_path.exists() else []
+        g = m["grid"]
+        if pg.shape != (len(bss), g["ny"], g["nx"]) or wk.shape != (g["ny"], g["nx"]):
+            raise InvalidTwin(
+                f"arrays in '{path}' do not match the manifest grid ({pg.shape} vs {g}); rebuild the twin"
+            )
+        return Twin(
+            pg, wk, bss, cell_size=g["cell_size_m"], frequency_hz=m["frequency_hz"], landmarks=lms,
+            manifest=m, extra_arrays=extra, path=path,
+        )
+    except InvalidTwin:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, EOFError) as e:
+        raise InvalidTwin(f"twin '{path}' is corrupt or incomplete ({type(e).__name__}: {e}); rebuild it") from None
