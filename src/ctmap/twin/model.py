@@ -376,3 +376,13 @@ def _json_default(o):
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _buildings_geojson(self) -> dict:
+    """GeoJSON FeatureCollection of building footprints in the local frame (metres)."""
+    if self.path is not None and (Path(self.path) / "buildings.geojson").exists():
+        return json.loads((Path(self.path) / "buildings.geojson").read_text())
+    return self.extra_geojson if hasattr(self, "extra_geojson") else {"type": "FeatureCollection", "features": []}
+
+
+Twin.buildings_geojson = _buildings_geojson
