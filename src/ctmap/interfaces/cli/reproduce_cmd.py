@@ -1,0 +1,28 @@
+"""``ctmap reproduce``: the paper's experiments in one command."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import guard
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("reproduce")
+    @guard
+    def reproduce_cmd(
+        out: Path = typer.Option(..., "--out", help="Output directory for report.md, results.json and the PNG figures."),
+        quick: bool = typer.Option(False, "--quick", help="Small ray counts, fewer pairs and a tiny model: about 5 minutes on 2 cores."),
+        seed: int = typer.Option(0, "--seed", help="Seed of every random choice (pairs, dataset split, model init)."),
+        twin: Optional[Path] = typer.Option(None, "--twin", help="Use this twin directory instead of building/caching OUT/twin."),
+        steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated subset of: pairs,gains,model,update,timing."),
+    ) -> None:
+        """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
+        from ...reproduce import reproduce
+
+        reproduce(out, quick=quick, seed=seed, twin_dir=twin,
+                  steps=[s.strip() for s in steps.split(",")] if steps else None)
+        typer.echo(f"Report written to {out / 'report.md'} (numbers in {out / 'results.json'})")

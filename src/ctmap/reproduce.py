@@ -1,0 +1,560 @@
+"""``ctmap reproduce``: the paper's experiments on the default twin, as one report.
+
+Steps (each writes its numbers into ``results.json`` and its text into ``report.md``):
+
+1. the twin (cached when present): study-area figure and RSS heat map (paper Figs. 2-3);
+2. three named source-destination pairs (red, orange, purple) chosen to cross shadowed areas, routed
+   by the strongest-signal objective and by shortest distance (paper Figs. 4-5, Table V);
+3. connectivity-aware vs shortest routes over many random pairs, as distributions;
+4. the dataset, the route model's training, Table I and the three ablations;
+5. a live-update scenario (one BS off, an obstacle dropped) with the three routes re-planned;
+6. timing: per-query latency per objective and the twin's build time.
+
+Every number in ``report.md`` is formatted from ``results.json`` through :class:`Report`, so the two
+cannot disagree; the test suite checks it.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CTMapError, InvalidQuery
+
+# The paper's numbers, quoted for comparison (ctmap-paper.tex, Tables I-V and text).
+PAPER = {
+    "table1": [
+        {"model": "Oracle Dijkstra (paper)", "coverage": 100.0, "optimality": 100.0, "success": 100.0, "edit_distance": 0.00},
+        {"model": "Fine-tuned GPT-4o-mini (paper)", "coverage": 76.4, "optimality": 100.0, "success": 100.0, "edit_distance": 0.61},
+        {"model": "Zero-shot GPT-4 (paper)", "coverage": 65.7, "optimality": 71.4, "success": 71.4, "edit_distance": 0.54},
+    ],
+    "table2_instruction": {"with": {"coverage": 103.9, "success": 100.0}, "without": {"coverage": 115.0, "success": 68.6}},
+    "table3_signal": {"signal": {"coverage": 129.2, "edit_distance": 0.55}, "shortest_only": {"coverage": 73.7, "edit_distance": 0.54}},
+    "table4_prompt": {"full": {"success": 94.0, "invalid": 6.0}, "no_system_prompt": {"success": 98.0, "invalid": 2.0}},
+    "table5": [
+        {"path": 1, "ctmap_mean": -43.2, "ctmap_std": 2.1, "baseline_mean": -52.8, "baseline_std": 3.4},
+        {"path": 2, "ctmap_mean": -41.6, "ctmap_std": 1.7, "baseline_mean": -49.9, "baseline_std": 2.8},
+        {"path": 3, "ctmap_mean": -45.0, "ctmap_std": 2.3, "baseline_mean": -46.2, "baseline_std": 2.4},
+    ],
+    "claims": {"cum_rss_ratio_max": 10.0, "mean_rss_gain_db_max": 9.0, "query_time_s": 0.3},
+}
+
+PAIR_NAMES = ("red", "orange", "purple")
+STRONG = "inverse-signal"
+
+
+@dataclass
+class ReproduceConfig:
+    """Sizes of one reproduction run. ``quick`` fits the whole run in about 5 minutes on 2 cores."""
+
+    out: Path
+    quick: bool = False
+    seed: int = 0
+    twin_dir: Path | None = None
+    random_pairs: int = 1000
+    dataset_pairs: int = 1000
+    model_preset: str = "default"
+    latency_queries: int = 100
+
+    @classmethod
+    def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
+        if quick:
+            return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
+                       dataset_pairs=300, model_preset="tiny", latency_queries=30)
+        return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
+
+
+# --------------------------------------------------------------------------- report plumbing
+def lookup(results: dict, path: str):
+    """Value at a dotted path of ``results`` (list items by index: ``rows.0.coverage``)."""
+    cur = results
+    for part in path.split("."):
+        cur = cur[int(part)] if isinstance(cur, list) else cur[part]
+    return cur
+
+
+class Report:
+    """Builds ``report.md`` whose every number is looked up in ``results`` (never typed in)."""
+
+    def __init__(self, results: dict):
+        self.results = results
+        self.lines: list[str] = []
+
+    def v(self, path: str, digits: int = 1) -> str:
+        """Format the number at ``path`` with ``digits`` decimals."""
+        value = lookup(self.results, path)
+        if value is None:
+            return "n/a"
+        if isinstance(value, (int, np.integer)) and digits == 0:
+            return str(int(value))
+        return f"{float(value):.{digits}f}"
+
+    def add(self, text: str = "") -> None:
+        self.lines.append(text)
+
+    def table(self, header: list[str], rows: list[list[str]]) -> None:
+        self.add("| " + " | ".join(header) + " |")
+        self.add("|" + "|".join("---" for _ in header) + "|")
+        for r in rows:
+            self.add("| " + " | ".join(r) + " |")
+        self.add()
+
+    def text(self) -> str:
+        return "\n".join(self.lines) + "\n"
+
+
+def _progress(msg: str) -> None:
+    print(f"[reproduce {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- step 1: twin
+def step_twin(cfg: ReproduceConfig, results: dict):
+    from .twin.model import Twin
+
+    twin_dir = cfg.twin_dir or (cfg.out / "twin")
+    t0 = time.perf_counter()
+    if (twin_dir / "twin.json").exists():
+        _progress(f"using cached twin at {twin_dir}")
+        twin = Twin.load(twin_dir)
+        cached = True
+    else:
+        from .twin.build import build_twin
+
+        _progress(f"building the default twin into {twin_dir}")
+        build_twin(out=twin_dir, quick=cfg.quick)
+        twin = Twin.load(twin_dir)
+        cached = False
+    info = twin.info()
+    conv = info.get("convergence", {})
+    results["twin"] = {
+        "dir": str(twin_dir),
+        "cached": cached,
+        "nx": info["grid"]["nx"],
+        "ny": info["grid"]["ny"],
+        "cell_size_m": info["grid"]["cell_size_m"],
+        "frequency_ghz": info["frequency_hz"] / 1e9,
+        "n_bs": len(info["base_stations"]),
+        "n_buildings": info.get("source", {}).get("n_buildings"),
+        "walkable_pct": 100 * info["walkable_fraction"],
+        "coverage_pct": 100 * info["coverage_fraction"],
+        "noise_db": conv.get("noise_db"),
+        "build_time_s": info.get("timings_s", {}).get("total", time.perf_counter() - t0),
+        "version": info["version"],
+        "base_stations": info["base_stations"],
+    }
+    figs = twin_dir / "figures"
+    for name in ("study_area.png", "heatmap.png"):
+        if (figs / name).exists():
+            shutil.copy(figs / name, cfg.out / name)
+    return twin
+
+
+# --------------------------------------------------------------------------- step 2: named pairs
+def random_walkable_pairs(grid, n: int, rng, min_dist_m: float = 0.0, max_dist_m: float = np.inf):
+    """``n`` distinct pairs of walkable cell centres (metres) in one connected component."""
+    from scipy import ndimage
+
+    lab, nlab = ndimage.label(grid.walkable, structure=np.ones((3, 3)))
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    main = lab == sizes.argmax()
+    iy, ix = np.nonzero(main)
+    c = grid.cell_size
+    pts = np.stack([(ix + 0.5) * c, (iy + 0.5) * c], axis=1)
+    out, seen, tries = [], set(), 0
+    while len(out) < n and tries < 200 * n:
+        tries += 1
+        a, b = rng.integers(0, len(pts), 2)
+        d = float(np.hypot(*(pts[a] - pts[b])))
+        if a == b or not (min_dist_m <= d <= max_dist_m) or (a, b) in seen:
+            continue
+        seen.add((a, b))
+        out.append((tuple(pts[a]), tuple(pts[b])))
+    return out
+
+
+def choose_named_pairs(grid, rng, n_candidates: int = 60):
+    """Three long pairs whose shortest route crosses the deepest shadows, spread over the map.
+
+    Candidates are random pairs 250-650 m apart; each is scored by how much mean RSS the
+    strongest-signal route gains over the shortest one; the best three with start points at least
+    100 m apart are kept (deterministic for a seed).
+    """
+    span = min(grid.nx, grid.ny) * grid.cell_size
+    cands = random_walkable_pairs(grid, n_candidates, rng, 0.4 * span, 1.1 * span)
+    scored = []
+    for s, d in cands:
+        try:
+            short = grid.route(s, d, objective="shortest")
+            strong = grid.route(s, d, objective=STRONG)
+        except CTMapError:
+            continue
+        scored.append((strong.stats["mean_rss_dbm"] - short.stats["mean_rss_dbm"], s, d))
+    scored.sort(key=lambda t: -t[0])
+    chosen: list = []
+    for _gain, s, d in scored:
+        if all(np.hypot(s[0] - cs[0], s[1] - cs[1]) > 100 for cs, _ in chosen):
+            chosen.append((s, d))
+        if len(chosen) == 3:
+            break
+    for _gain, s, d in scored:  # fewer than three spread-out pairs: fill with the next best
+        if len(chosen) == 3:
+            break
+        if (s, d) not in chosen:
+            chosen.append((s, d))
+    return chosen
+
+
+def step_pairs(cfg, twin, results, rng):
+    grid = twin.grid()
+    pairs = choose_named_pairs(grid, rng, n_candidates=30 if cfg.quick else 80)
+    out = []
+    routes = {}
+    for name, (s, d) in zip(PAIR_NAMES, pairs):
+        short = grid.route(s, d, objective="shortest")
+        strong = grid.route(s, d, objective=STRONG)
+        routes[name] = {"shortest": short, STRONG: strong}
+        out.append({
+            "name": name,
+            "start_m": [float(s[0]), float(s[1])],
+            "end_m": [float(d[0]), float(d[1])],
+            "strong": {k: strong.stats[k] for k in ("length_m", "mean_rss_dbm", "std_rss_dbm", "min_rss_dbm", "cum_power_mw", "outage_share")},
+            "shortest": {k: short.stats[k] for k in ("length_m", "mean_rss_dbm", "std_rss_dbm", "min_rss_dbm", "cum_power_mw", "outage_share")},
+            "gain_db": strong.stats["mean_rss_dbm"] - short.stats["mean_rss_dbm"],
+            "cum_ratio": strong.stats["cum_power_mw"] / max(short.stats["cum_power_mw"], 1e-300),
+        })
+    results["pairs"] = out
+    from .figures import plot_routes
+
+    plot_routes(twin, [(name, r) for name, rr in routes.items() for r in rr.values()],
+                cfg.out / "routes.png", profiles_path=cfg.out / "profiles.png")
+    return routes
+
+
+# --------------------------------------------------------------------------- step 3: many pairs
+def _dist(values) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {"median": float(np.median(a)), "p90": float(np.percentile(a, 90)), "max": float(a.max()),
+            "min": float(a.min()), "mean": float(a.mean())}
+
+
+def step_gains(cfg, twin, results, rng):
+    grid = twin.grid()
+    pairs = random_walkable_pairs(grid, cfg.random_pairs, rng, 50.0)
+    _progress(f"routing {len(pairs)} random pairs by shortest and {STRONG}")
+    t0 = time.perf_counter()
+    short = grid.route_many(pairs, objective="shortest")
+    strong = grid.route_many(pairs, objective=STRONG)
+    elapsed = time.perf_counter() - t0
+    ratio, gain, worst, out_s, out_c, cost = [], [], [], [], [], []
+    for a, b in zip(short, strong):
+        if a is None or b is None:
+            continue
+        ratio.append(b.stats["cum_power_mw"] / max(a.stats["cum_power_mw"], 1e-300))
+        gain.append(b.stats["mean_rss_dbm"] - a.stats["mean_rss_dbm"])
+        worst.append(b.stats["min_rss_dbm"] - a.stats["min_rss_dbm"])
+        out_s.append(100 * a.stats["outage_share"])
+        out_c.append(100 * b.stats["outage_share"])
+        cost.append(100 * (b.stats["length_m"] / max(a.stats["length_m"], 1e-9) - 1))
+    results["gains"] = {
+        "n_pairs": len(ratio),
+        "route_time_s": elapsed,
+        "cum_power_ratio": _dist(ratio),
+        "mean_rss_gain_db": _dist(gain),
+        "min_rss_gain_db": _dist(worst),
+        "outage_pct_shortest": _dist(out_s),
+        "outage_pct_strong": _dist(out_c),
+        "length_cost_pct": _dist(cost),
+        "share_pairs_gain_pct": 100 * float(np.mean(np.asarray(gain) > 0.05)),
+    }
+    from .figures import plot_gain_distributions
+
+    plot_gain_distributions(ratio, gain, cost, cfg.out / "gains.png")
+
+
+# --------------------------------------------------------------------------- step 4: dataset + model
+def step_model(cfg, twin, results):
+    from .semantic.dataset import build_dataset
+    from .semantic.evaluate import evaluate_builtin_and_models
+
+    data_dir = cfg.out / "dataset"
+    t0 = time.perf_counter()
+    build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=data_dir)
+    t_data = time.perf_counter() - t0
+    results["model"] = evaluate_builtin_and_models(
+        twin, data_dir, cfg.out / "models", preset=cfg.model_preset, seed=cfg.seed, progress=_progress,
+        figure_dir=cfg.out)
+    results["model"]["dataset_time_s"] = t_data
+    results["model"]["dataset_pairs"] = cfg.dataset_pairs
+
+
+# --------------------------------------------------------------------------- step 5: live update
+def step_update(cfg, twin, routes, results):
+    from .twin.model import Twin
+
+    live_dir = cfg.out / "twin-live"
+    if live_dir.exists():
+        shutil.rmtree(live_dir)
+    twin.save(live_dir) if twin.path is None else shutil.copytree(twin.path, live_dir)
+    live = Twin.load(live_dir)
+    red = routes["red"][STRONG]
+    serving = live.serving_bs[red.cells[:, 1], red.cells[:, 0]]
+    serving = serving[serving >= 0]
+    bs_idx = int(np.bincount(serving).argmax()) if len(serving) else 0
+    bs_name = live.base_stations[bs_idx].name
+    mid = red.path_m[len(red.path_m) // 2]
+    events = [
+        {"type": "disable_bs", "bs": bs_name},
+        {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [float(mid[0]), float(mid[1])], "size_m": [8.0, 8.0, 4.0], "yaw_deg": 0.0}, "material": "metal"},
+    ]
+    from .twin.updates import replan
+
+    before = {name: rr[STRONG] for name, rr in routes.items()}
+    log = []
+    for ev in events:
+        t0 = time.perf_counter()
+        res = live.apply(ev)
+        t_apply = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        rep = replan(live, list(before.values()))
+        t_replan = time.perf_counter() - t0
+        log.append({"event": ev, "apply_s": t_apply, "replan_s": t_replan, "version": live.version,
+                    "recomputed": res.get("recomputed") if isinstance(res, dict) else None})
+    after = {name: live.route(tuple(r.path_m[0]), tuple(r.path_m[-1]), objective=STRONG) for name, r in before.items()}
+    results["update"] = {
+        "bs_disabled": bs_name,
+        "obstacle_center_m": [float(mid[0]), float(mid[1])],
+        "events": log,
+        "routes": [
+            {"name": n, "before_length_m": before[n].stats["length_m"], "after_length_m": after[n].stats["length_m"],
+             "before_mean_rss_dbm": before[n].stats["mean_rss_dbm"], "after_mean_rss_dbm": after[n].stats["mean_rss_dbm"],
+             "changed": bool(len(before[n].cells) != len(after[n].cells) or np.any(before[n].cells != after[n].cells))}
+            for n in before
+        ],
+    }
+    from .figures import plot_before_after
+
+    plot_before_after(twin, live, before, after, cfg.out / "update.png")
+
+
+# --------------------------------------------------------------------------- step 6: timing
+def step_timing(cfg, twin, results, rng):
+    from .routing import OBJECTIVES
+
+    grid = twin.grid()
+    pairs = random_walkable_pairs(grid, cfg.latency_queries, rng, 50.0)
+    grid.route(*pairs[0], objective="shortest")  # warm-up (kernels compiled and cached)
+    lat = {}
+    for obj in OBJECTIVES:
+        ts = []
+        for s, d in pairs:
+            t0 = time.perf_counter()
+            try:
+                grid.route(s, d, objective=obj)
+            except CTMapError:
+                continue
+            ts.append(1000 * (time.perf_counter() - t0))
+        lat[obj] = {"p50_ms": float(np.percentile(ts, 50)), "p95_ms": float(np.percentile(ts, 95)), "n": len(ts)}
+    results["timing"] = {"latency": lat, "twin_build_s": results["twin"]["build_time_s"]}
+
+
+# --------------------------------------------------------------------------- report
+def write_report(cfg: ReproduceConfig, results: dict) -> str:
+    r = Report(results)
+    tw = results["twin"]
+    r.add("# CTMap reproduction report")
+    r.add()
+    r.add(f"Run: {'quick' if cfg.quick else 'full'} mode, seed {r.v('run.seed', 0)}, total time "
+          f"{r.v('run.total_s', 1)} s on {results['run']['machine']}.")
+    r.add()
+    r.add("```")
+    r.add(results["run"]["command"])
+    r.add("```")
+    r.add()
+    r.add("## 1. The digital twin (paper Figs. 2-3)")
+    r.add()
+    r.add(f"Area: {r.v('twin.nx', 0)} x {r.v('twin.ny', 0)} cells of {r.v('twin.cell_size_m', 1)} m, "
+          f"{r.v('twin.n_bs', 0)} base stations at {r.v('twin.frequency_ghz', 2)} GHz. Walkable: "
+          f"{r.v('twin.walkable_pct', 1)} % of cells; ray-traced signal on {r.v('twin.coverage_pct', 1)} % "
+          f"of walkable cells; noise against a denser run {r.v('twin.noise_db', 2)} dB; built in "
+          f"{r.v('twin.build_time_s', 1)} s.")
+    r.add()
+    r.add("![study area](study_area.png)")
+    r.add()
+    r.add("![RSS heat map](heatmap.png)")
+    r.add()
+    r.add("## 2. Three named routes (paper Figs. 4-5, Table V)")
+    r.add()
+    rows = []
+    for i, p in enumerate(results["pairs"]):
+        k = f"pairs.{i}"
+        rows.append([p["name"],
+                     f"({r.v(k + '.start_m.0', 0)}, {r.v(k + '.start_m.1', 0)}) to ({r.v(k + '.end_m.0', 0)}, {r.v(k + '.end_m.1', 0)})",
+                     f"{r.v(k + '.strong.mean_rss_dbm')} ± {r.v(k + '.strong.std_rss_dbm')}",
+                     f"{r.v(k + '.shortest.mean_rss_dbm')} ± {r.v(k + '.shortest.std_rss_dbm')}",
+                     r.v(k + ".gain_db"),
+                     r.v(k + ".cum_ratio", 2),
+                     f"{r.v(k + '.strong.length_m', 0)} / {r.v(k + '.shortest.length_m', 0)}"])
+    r.table(["pair", "from (m) to (m)", "CTMap RSS (dBm)", "shortest RSS (dBm)", "mean gain (dB)",
+             "cum. power ratio", "length strong / shortest (m)"], rows)
+    r.add("Paper, Table V (mean ± std, dBm):")
+    r.add()
+    r.table(["path", "CTMap", "baseline Dijkstra"],
+            [[r.v(f"paper.table5.{i}.path", 0), f"{r.v(f'paper.table5.{i}.ctmap_mean')} ± {r.v(f'paper.table5.{i}.ctmap_std')}",
+              f"{r.v(f'paper.table5.{i}.baseline_mean')} ± {r.v(f'paper.table5.{i}.baseline_std')}"] for i in range(3)])
+    r.add("![routes](routes.png)")
+    r.add()
+    r.add("![RSS along the routes](profiles.png)")
+    r.add()
+    g = "gains"
+    r.add(f"## 3. Connectivity-aware vs shortest over {r.v('gains.n_pairs', 0)} random pairs")
+    r.add()
+    r.table(["quantity", "median", "p90", "max", "paper"], [
+        ["cumulative power ratio (x)", r.v(f"{g}.cum_power_ratio.median", 2), r.v(f"{g}.cum_power_ratio.p90", 2),
+         r.v(f"{g}.cum_power_ratio.max", 2), f"up to {r.v('paper.claims.cum_rss_ratio_max', 0)}x"],
+        ["mean RSS gain (dB)", r.v(f"{g}.mean_rss_gain_db.median"), r.v(f"{g}.mean_rss_gain_db.p90"),
+         r.v(f"{g}.mean_rss_gain_db.max"), f"up to {r.v('paper.claims.mean_rss_gain_db_max', 0)} dB"],
+        ["worst-case RSS gain (dB)", r.v(f"{g}.min_rss_gain_db.median"), r.v(f"{g}.min_rss_gain_db.p90"),
+         r.v(f"{g}.min_rss_gain_db.max"), "-"],
+        ["outage share, shortest (%)", r.v(f"{g}.outage_pct_shortest.median"), r.v(f"{g}.outage_pct_shortest.p90"),
+         r.v(f"{g}.outage_pct_shortest.max"), "-"],
+        ["outage share, strongest-signal (%)", r.v(f"{g}.outage_pct_strong.median"), r.v(f"{g}.outage_pct_strong.p90"),
+         r.v(f"{g}.outage_pct_strong.max"), "-"],
+        ["extra length (%)", r.v(f"{g}.length_cost_pct.median"), r.v(f"{g}.length_cost_pct.p90"),
+         r.v(f"{g}.length_cost_pct.max"), "-"],
+    ])
+    r.add(f"The strongest-signal route improves the mean RSS on {r.v(f'{g}.share_pairs_gain_pct')} % of pairs.")
+    r.add()
+    r.add("![gain distributions](gains.png)")
+    r.add()
+    if "model" in results:
+        _report_model(r, results)
+    if "update" in results:
+        u = results["update"]
+        r.add("## 5. Live update: a base station off, an obstacle dropped")
+        r.add()
+        r.add(f"Switched off {u['bs_disabled']}, then dropped an 8 m x 8 m x 4 m metal box at "
+              f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
+        r.add()
+        r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
+                [[ev["event"]["type"], r.v(f"update.events.{i}.apply_s", 3), r.v(f"update.events.{i}.replan_s", 3),
+                  r.v(f"update.events.{i}.version", 0)] for i, ev in enumerate(u["events"])])
+        r.table(["route", "length before / after (m)", "mean RSS before / after (dBm)", "changed"],
+                [[x["name"], f"{r.v(f'update.routes.{i}.before_length_m', 0)} / {r.v(f'update.routes.{i}.after_length_m', 0)}",
+                  f"{r.v(f'update.routes.{i}.before_mean_rss_dbm')} / {r.v(f'update.routes.{i}.after_mean_rss_dbm')}",
+                  "yes" if x["changed"] else "no"] for i, x in enumerate(u["routes"])])
+        r.add("![before and after the update](update.png)")
+        r.add()
+    if "timing" in results:
+        r.add("## 6. Timing")
+        r.add()
+        r.table(["objective", "p50 (ms)", "p95 (ms)"],
+                [[obj, r.v(f"timing.latency.{obj}.p50_ms", 2), r.v(f"timing.latency.{obj}.p95_ms", 2)]
+                 for obj in results["timing"]["latency"]])
+        r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s. The paper reports below "
+              f"{r.v('paper.claims.query_time_s', 1)} s per query on the same area size.")
+        r.add()
+    return r.text()
+
+
+def _report_model(r: Report, results: dict) -> None:
+    m = results["model"]
+    r.add("## 4. Route language model: Table I and ablations")
+    r.add()
+    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs (80/20 split), built in {r.v('model.dataset_time_s', 1)} s.")
+    r.add()
+    rows = []
+    for i, row in enumerate(m["table1"]):
+        k = f"model.table1.{i}"
+        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
+                     r.v(k + ".edit_distance", 2), r.v(k + ".frechet_m", 1)])
+    for i, row in enumerate(PAPER["table1"]):
+        k = f"paper.table1.{i}"
+        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
+                     r.v(k + ".edit_distance", 2), "-"])
+    r.table(["model", "coverage (%)", "optimality (%)", "success (%)", "edit distance", "Fréchet (m)"], rows)
+    if m.get("ablations"):
+        rows = []
+        for i, row in enumerate(m["ablations"]):
+            k = f"model.ablations.{i}"
+            rows.append([row["study"], row["model"], r.v(k + ".coverage"), r.v(k + ".success"),
+                         r.v(k + ".edit_distance", 2)])
+        r.table(["ablation", "variant", "coverage (%)", "success (%)", "edit distance"], rows)
+        r.add(f"Paper: instruction tuning with/without {r.v('paper.table2_instruction.with.coverage')} / "
+              f"{r.v('paper.table2_instruction.without.coverage')} coverage, {r.v('paper.table2_instruction.with.success')} / "
+              f"{r.v('paper.table2_instruction.without.success')} % success; signal encoding vs shortest only "
+              f"{r.v('paper.table3_signal.signal.coverage')} / {r.v('paper.table3_signal.shortest_only.coverage')} coverage; "
+              f"system prompt full / none {r.v('paper.table4_prompt.full.success')} / "
+              f"{r.v('paper.table4_prompt.no_system_prompt.success')} % success.")
+        r.add()
+    for fig in m.get("figures", []):
+        r.add(f"![{fig}]({fig})")
+        r.add()
+
+
+# --------------------------------------------------------------------------- driver
+def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None) -> dict:
+    """Run the reproduction into directory ``out``; return the results dict.
+
+    ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
+    the twin is always loaded.
+    """
+    cfg = ReproduceConfig.make(out, quick, seed, twin_dir)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
+    unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}
+    if unknown:
+        raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
+    t_start = time.perf_counter()
+    results: dict = {"paper": PAPER}
+    cmd = "ctmap reproduce --out " + str(cfg.out) + (" --quick" if quick else "") + f" --seed {seed}"
+    results["run"] = {"command": cmd, "seed": seed, "quick": quick,
+                      "machine": f"{platform.machine()} with {__import__('os').cpu_count()} cores"}
+    rng = np.random.default_rng(seed)
+    twin = step_twin(cfg, results)
+    routes = None
+    if "pairs" in steps or "update" in steps:
+        _progress("step 2: three named pairs")
+        routes = step_pairs(cfg, twin, results, rng)
+    if "gains" in steps:
+        _progress("step 3: gains over random pairs")
+        step_gains(cfg, twin, results, np.random.default_rng(seed + 1))
+    if "model" in steps:
+        _progress("step 4: dataset, route model, Table I and ablations")
+        step_model(cfg, twin, results)
+    if "update" in steps:
+        _progress("step 5: live update")
+        step_update(cfg, twin, routes, results)
+    if "timing" in steps:
+        _progress("step 6: timing")
+        step_timing(cfg, twin, results, np.random.default_rng(seed + 2))
+    results["run"]["total_s"] = time.perf_counter() - t_start
+    _write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=_json_default))
+    _write_atomic(cfg.out / "report.md", write_report(cfg, results))
+    _progress(f"report: {cfg.out / 'report.md'}")
+    return results
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o))
