@@ -1,0 +1,612 @@
+"""The routing :class:`Grid`: walkable mask + signal layers, and exact route search over them.
+
+A ``Grid`` holds the arrays (``[iy, ix]``, row 0 southmost) and answers route queries with compiled
+kernels (:mod:`ctmap.routing.kernels`) that walk the implicit 8-connected grid; no graph is built per
+query and the search workspace is reused. Per-grid preprocessing (:meth:`Grid.prepare`) computes
+landmark distances (ALT lower bounds) for the signal costs, where a geometric A* bound is useless.
+
+Exactness: every objective returns an optimum of the cost defined in
+:mod:`ctmap.routing.objectives` (Dijkstra, or A* with a consistent lower bound; ``widest`` in two
+phases: the best bottleneck first, then the shortest route among cells at least that strong).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from ..errors import InsideBuilding, InvalidQuery, NoRoute, OutOfBounds
+from . import kernels as K
+from .geometry import SQRT2, cell_of_point, nearest_walkable
+from .objectives import (
+    OBJECTIVES,
+    balanced_factors,
+    check_objective,
+    check_options,
+    inverse_signal_costs,
+    path_cost,
+    weakness,
+)
+from .route import Route
+
+#: Lambdas swept by :meth:`Grid.pareto` (0 is the shortest route).
+PARETO_LAMBDAS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
+#: Largest lambda tried by the ``max_detour`` search.
+MAX_LAMBDA = 4096.0
+_EMPTY2D = np.zeros((0, 1), np.float64)
+_EMPTY1D = np.zeros(1, np.float64)
+_NO_TARGETS = np.zeros(0, np.int64)
+
+
+class _Workspace:
+    """Reusable search state for one grid (see :mod:`ctmap.routing.kernels`)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.dist = np.empty(n, np.float64)
+        self.pred = np.zeros(n, np.int8)
+        self.stamp = np.zeros(n, np.int32)
+        self.tmark = np.zeros(n, np.int32)
+        self.gen = 0
+        cap = int(min(n + 8, 1 << 16))
+        self.hk = np.empty(cap, np.float64)
+        self.hk2 = np.empty(cap, np.float64)
+        self.hi = np.empty(cap, np.int64)
+        self.counts = None  # coverage: four int32 arrays, allocated on first use
+
+    def next_gen(self) -> int:
+        """Start a new query: a fresh stamp value (arrays are cleared only on int32 wrap-around)."""
+        self.gen += 2
+        if self.gen >= 2**31 - 4:
+            self.stamp[:] = 0
+            self.tmark[:] = 0
+            self.gen = 2
+        return self.gen
+
+    def grow(self) -> None:
+        """Double the heap capacity (called when a kernel reports HEAP_FULL)."""
+        cap = 2 * self.hk.shape[0]
+        self.hk = np.empty(cap, np.float64)
+        self.hk2 = np.empty(cap, np.float64)
+        self.hi = np.empty(cap, np.int64)
+
+    def coverage_counts(self):
+        if self.counts is None:
+            self.counts = tuple(np.zeros(self.n, np.int32) for _ in range(4))
+        return self.counts
+
+
+class Grid:
+    """A routing grid: walkable mask, optional signal layers, cell size in metres.
+
+    Parameters: ``walkable`` bool ``[ny, nx]``; ``rss_dbm`` best-server signal in dBm ``[ny, nx]``
+    (needed by every objective except ``shortest``); ``cell_size`` metres; ``serving`` serving-BS index
+    per cell (-1 none), ``sinr_db``, and ``floor_dbm`` (the twin's "no coverage" value, the ``S_floor``
+    of ``balanced``). ``version`` is the twin version routes are stamped with.
+    """
+
+    def __init__(self, walkable, rss_dbm=None, cell_size: float = 1.0, *, serving=None, sinr_db=None,
+                 floor_dbm: float | None = None, version: int | None = None):
+        walk = np.asarray(walkable)
+        if walk.ndim != 2 or walk.shape[0] < 1 or walk.shape[1] < 1:
+            raise InvalidQuery(f"walkable must be a 2-D [ny, nx] array, got shape {walk.shape}")
+        self.walkable = walk.astype(bool)
+        self.ny, self.nx = self.walkable.shape
+        if not (isinstance(cell_size, (int, float, np.integer, np.floating)) and math.isfinite(cell_size)
+                and cell_size > 0):
+            raise InvalidQuery(f"cell_size must be a positive number of metres, got {cell_size!r}")
+        self.cell_size = float(cell_size)
+        self.rss_dbm = self._layer(rss_dbm, "rss_dbm", np.float32)
+        if self.rss_dbm is not None and not np.all(np.isfinite(self.rss_dbm)):
+            raise InvalidQuery("rss_dbm must be finite everywhere (give no-coverage cells a floor value)")
+        self.serving = self._layer(serving, "serving", np.int16)
+        self.sinr_db = self._layer(sinr_db, "sinr_db", np.float32)
+        self.floor_dbm = None if floor_dbm is None else float(floor_dbm)
+        self.version = version
+        self.W = self.nx + 2
+        self._walk = self._pad(self.walkable, np.uint8, 0)
+        self._lock = threading.RLock()
+        self._ws: _Workspace | None = None
+        self._cache: dict = {}
+        self._alt: dict = {}
+
+    # ------------------------------------------------------------------ construction
+    def _layer(self, arr, name, dtype):
+        if arr is None:
+            return None
+        a = np.asarray(arr)
+        if a.shape != self.walkable.shape:
+            raise InvalidQuery(f"{name} has shape {a.shape}, expected {self.walkable.shape} like walkable")
+        return a.astype(dtype, copy=False)
+
+    def _pad(self, arr: np.ndarray, dtype, fill) -> np.ndarray:
+        """Flat copy of ``arr`` with a one-cell border of ``fill`` (the kernels' layout)."""
+        out = np.full((self.ny + 2, self.nx + 2), fill, dtype=dtype)
+        out[1:-1, 1:-1] = arr
+        return out.ravel()
+
+    def _unpad(self, flat: np.ndarray) -> np.ndarray:
+        """``[ny, nx]`` view of a padded flat layer."""
+        return flat.reshape(self.ny + 2, self.nx + 2)[1:-1, 1:-1]
+
+    @classmethod
+    def from_twin(cls, twin) -> "Grid":
+        """Grid over a :class:`ctmap.twin.model.Twin`: its mask, best-server RSS, serving BS, SINR."""
+        return cls(twin.walkable, twin.rss_dbm, twin.cell_size, serving=twin.serving_bs, sinr_db=twin.sinr_db,
+                   floor_dbm=twin.rss_floor_dbm, version=twin.version)
+
+    @classmethod
+    def from_movingai(cls, path) -> "Grid":
+        """Grid over a Moving AI ``.map`` file (no signal); see :func:`ctmap.routing.movingai.read_map`."""
+        from .movingai import read_map
+
+        return cls(read_map(path), None, 1.0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.ny, self.nx
+
+    def __repr__(self) -> str:
+        sig = "with signal" if self.rss_dbm is not None else "no signal"
+        return f"Grid({self.nx}x{self.ny} cells at {self.cell_size} m, {sig}, {self.walkable.mean():.0%} walkable)"
+
+    # ------------------------------------------------------------------ cost layers
+    def require_signal(self, objective: str) -> np.ndarray:
+        """The signal layer, or InvalidQuery when ``objective`` needs one and the grid has none."""
+        if self.rss_dbm is None:
+            raise InvalidQuery(f"objective '{objective}' needs a signal layer; this grid has none (use shortest)")
+        return self.rss_dbm
+
+    def _cached(self, key, make):
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    def _A(self) -> np.ndarray:
+        """Padded inverse-signal entering costs."""
+        return self._cached("A", lambda: self._pad(
+            inverse_signal_costs(self.require_signal("inverse-signal"), self.walkable), np.float64, 1.0 / 1e-3))
+
+    def _g(self) -> np.ndarray:
+        """Padded signal weakness ``g`` of ``balanced``."""
+        return self._cached("g", lambda: self._pad(
+            weakness(self.require_signal("balanced"), self.walkable, self.floor_dbm), np.float64, 1.0))
+
+    def _S(self) -> np.ndarray:
+        """Padded signal in dBm (float64) for the paper / widest kernels."""
+        return self._cached("S", lambda: self._pad(self.require_signal("paper"), np.float64, -np.inf))
+
+    def _B(self, lam: float) -> np.ndarray:
+        key = ("B", float(lam))
+        if key not in self._cache:
+            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "B"]:
+                del self._cache[k]  # keep one lambda only
+            self._cache[key] = balanced_factors(self._g(), lam)
+        return self._cache[key]
+
+    def _below(self, threshold_dbm: float) -> np.ndarray:
+        key = ("below", float(threshold_dbm))
+        if key not in self._cache:
+            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "below"]:
+                del self._cache[k]
+            s = self.require_signal("coverage").astype(np.float64)
+            self._cache[key] = self._pad(s < threshold_dbm, np.uint8, 0)
+        return self._cache[key]
+
+    def layer_inverse(self) -> np.ndarray:
+        """``[ny, nx]`` inverse-signal entering cost ``1 / (S_hat + 1e-3)``."""
+        return self._unpad(self._A())
+
+    def layer_weakness(self) -> np.ndarray:
+        """``[ny, nx]`` weakness ``g`` in [0, 1] of the ``balanced`` objective."""
+        return self._unpad(self._g())
+
+    def _labels(self) -> np.ndarray:
+        """4-connected component labels of walkable cells (the move rule's connectivity: a diagonal
+        move is only allowed when both side cells are walkable, so it never joins components)."""
+        def make():
+            from scipy import ndimage
+
+            lab, _ = ndimage.label(self.walkable)
+            return lab.astype(np.int32)
+
+        return self._cached("labels", make)
+
+    # ------------------------------------------------------------------ kernel runners
+    def _flat(self, cell) -> int:
+        return (int(cell[1]) + 1) * self.W + int(cell[0]) + 1
+
+    def _cells(self, flat: np.ndarray) -> np.ndarray:
+        return np.stack([flat % self.W - 1, flat // self.W - 1], axis=1).astype(np.int64)
+
+    def _workspace(self) -> _Workspace:
+        if self._ws is None:
+            self._ws = _Workspace(self._walk.shape[0])
+        return self._ws
+
+    def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, walk=None,
+                heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, reverse: bool = False):
+        """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state."""
+        ws = self._workspace()
+        lm_from, lm_to, sym = alt if alt is not None else (_EMPTY2D, _EMPTY2D, False)
+        while True:
+            gen = ws.next_gen()
+            status, settled = K.dijkstra(
+                self._walk if walk is None else walk, self.W, mode,
+                _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
+                src, targets, reverse, 1 if heuristic else 0, cs, cd,
+                lm_from.shape[0] if heuristic else 0, lm_from, lm_to, sym,
+                ws.dist, ws.pred, ws.stamp, ws.tmark, gen, ws.hk, ws.hi)
+            if status == K.DONE:
+                return ws, int(settled)
+            ws.grow()
+
+    def _paper(self, src: int, targets: np.ndarray):
+        ws = self._workspace()
+        while True:
+            gen = ws.next_gen()
+            status, popped = K.paper_search(self._walk, self.W, self._S(), src, targets, ws.pred, ws.stamp,
+                                            ws.tmark, gen, ws.hk, ws.hk2, ws.hi)
+            if status == K.DONE:
+                return ws, int(popped)
+            ws.grow()
+
+    def _coverage(self, below: np.ndarray, src: int, targets: np.ndarray, use_h: bool):
+        ws = self._workspace()
+        na, nb, la, lb = ws.coverage_counts()
+        while True:
+            gen = ws.next_gen()
+            status, settled = K.coverage_search(self._walk, self.W, below, src, targets, use_h, na, nb, la, lb,
+                                                ws.pred, ws.stamp, ws.tmark, gen, ws.hk, ws.hk2, ws.hi)
+            if status == K.DONE:
+                return ws, int(settled)
+            ws.grow()
+
+    def _reached(self, ws: _Workspace, dst: int, closed: bool = True) -> bool:
+        return int(ws.stamp[dst]) == ws.gen + (1 if closed else 0)
+
+    # ------------------------------------------------------------------ per-objective searches
+    def _signal_bounds(self, objective: str, lam: float):
+        """``(mode, A, B, cs, cd, alt)`` of a scalar objective: costs and A* lower bounds."""
+        c = self.cell_size
+        if objective == "shortest" or (objective == "balanced" and lam == 0):
+            return 0, None, None, c, c * SQRT2, None
+        if objective == "inverse-signal":
+            A = self._A()
+            amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
+            return 1, A, None, amin, amin, self._alt.get("inverse-signal")
+        B = self._B(lam)
+        bmin = 1.0 + lam * float(self.layer_weakness()[self.walkable].min(initial=0.0))
+        return 2, None, B, c * bmin, c * SQRT2 * bmin, None
+
+    def _check_reachable(self, s, d) -> None:
+        if self.nx * self.ny <= 8_000_000:
+            lab = self._labels()
+            if lab[s[1], s[0]] != lab[d[1], d[0]]:
+                raise NoRoute(f"no walkable route joins {tuple(map(int, s))} and {tuple(map(int, d))}: "
+                              "they lie in separate walkable areas", start=list(map(int, s)), end=list(map(int, d)))
+
+    def _no_route(self, s, d):
+        return NoRoute(f"no walkable route joins {tuple(map(int, s))} and {tuple(map(int, d))}",
+                       start=list(map(int, s)), end=list(map(int, d)))
+
+    def _search(self, s, d, objective: str, threshold_dbm: float, lam: float) -> tuple[np.ndarray, dict]:
+        """Optimal cells ``s -> d`` for one objective (both cells walkable). Returns (cells, info)."""
+        src, dst = self._flat(s), self._flat(d)
+        tg = np.array([dst], np.int64)
+        if src == dst:
+            return np.array([s], np.int64), {"settled": 0}
+        self._check_reachable(s, d)
+        if objective == "paper":
+            ws, n = self._paper(src, tg)
+            if not self._reached(ws, dst, closed=False):
+                raise self._no_route(s, d)
+            return self._cells(K.backtrack(ws.pred, self.W, src, dst)), {"settled": n}
+        if objective == "widest":
+            return self._widest(s, d, src, dst)
+        if objective == "coverage":
+            ws, n = self._coverage(self._below(threshold_dbm), src, tg, True)
+        else:
+            mode, A, B, cs, cd, alt = self._signal_bounds(objective, lam)
+            ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt)
+        if not self._reached(ws, dst):
+            raise self._no_route(s, d)
+        return self._cells(K.backtrack(ws.pred, self.W, src, dst)), {"settled": n}
+
+    def _widest(self, s, d, src: int, dst: int):
+        """Two-phase exact ``widest``: best bottleneck b* (the paper's Prim search reaches ``d`` along a
+        maximum-bottleneck path), then the shortest route over cells with ``S >= b*``."""
+        ws, n1 = self._paper(src, np.array([dst], np.int64))
+        if not self._reached(ws, dst, closed=False):
+            raise self._no_route(s, d)
+        prim = self._cells(K.backtrack(ws.pred, self.W, src, dst))
+        bottleneck = float(self.rss_dbm[prim[:, 1], prim[:, 0]].astype(np.float64).min())
+        return self._shortest_above(s, d, bottleneck, {"settled": n1, "bottleneck_dbm": bottleneck})
+
+    def _shortest_above(self, s, d, bottleneck: float, info: dict):
+        src, dst = self._flat(s), self._flat(d)
+        walk = self._walk & (self._S() >= bottleneck).astype(np.uint8)
+        c = self.cell_size
+        ws, n2 = self._scalar(0, src, np.array([dst], np.int64), walk=walk, heuristic=True, cs=c, cd=c * SQRT2)
+        if not self._reached(ws, dst):  # cannot happen: the Prim path itself is feasible
+            raise self._no_route(s, d)
+        info = dict(info, settled=info["settled"] + n2)
+        return self._cells(K.backtrack(ws.pred, self.W, src, dst)), info
+
+    # ------------------------------------------------------------------ points
+    def _resolve(self, point, what: str, snap: bool, snap_radius: float):
+        """Cell of a query point (metres); raise OutOfBounds / InsideBuilding, or snap within the cap.
+
+        Returns ``((ix, iy), moved_m)`` where ``moved_m`` is the distance from the point to the centre
+        of the snapped cell (0 when the point's own cell is walkable).
+        """
+        try:
+            x, y = (float(v) for v in point)
+        except (TypeError, ValueError):
+            raise InvalidQuery(f"{what} must be an (x, y) pair of metres, got {point!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InvalidQuery(f"{what} ({x}, {y}) must be finite metres")
+        ix, iy = cell_of_point(x, y, self.cell_size)
+        inside = 0 <= ix < self.nx and 0 <= iy < self.ny
+        if inside and self.walkable[iy, ix]:
+            return (ix, iy), 0.0
+        cell, dist = nearest_walkable(self.walkable, x, y, self.cell_size)
+        if cell is None:
+            raise NoRoute("the map has no walkable cell")
+        if snap and dist <= snap_radius:
+            return cell, dist
+        cx, cy = (cell[0] + 0.5) * self.cell_size, (cell[1] + 0.5) * self.cell_size
+        where = (f"is outside the map (0..{self.nx * self.cell_size:g} x 0..{self.ny * self.cell_size:g} m)"
+                 if not inside else "is inside a building")
+        hint = (f", beyond the snap radius of {snap_radius:g} m" if snap
+                else "; pass --snap (snap=True) to use it")
+        err = OutOfBounds if not inside else InsideBuilding
+        raise err(f"{what} ({x:.1f}, {y:.1f}) {where}; nearest walkable cell is ({cell[0]}, {cell[1]}) "
+                  f"centred at ({cx:.1f}, {cy:.1f}) m, {dist:.1f} m away{hint}",
+                  point_m=[x, y], nearest_cell=list(cell), nearest_m=[cx, cy], distance_m=dist)
+
+    def _check_cell(self, cell, what: str):
+        ix, iy = int(cell[0]), int(cell[1])
+        if not (0 <= ix < self.nx and 0 <= iy < self.ny):
+            raise OutOfBounds(f"{what} cell ({ix}, {iy}) is outside the {self.nx} x {self.ny} grid")
+        if not self.walkable[iy, ix]:
+            c, dist = nearest_walkable(self.walkable, (ix + 0.5) * self.cell_size, (iy + 0.5) * self.cell_size,
+                                       self.cell_size)
+            raise InsideBuilding(f"{what} cell ({ix}, {iy}) is not walkable; nearest walkable cell is "
+                                 f"{tuple(c)}, {dist:.1f} m away", nearest_cell=list(c), distance_m=dist)
+        return ix, iy
+
+    # ------------------------------------------------------------------ public API
+    def route(self, start, end, objective: str = "inverse-signal", *, snap: bool = False,
+              snap_radius: float = 25.0, threshold_dbm: float = -100.0, lam: float = 1.0,
+              max_detour: float | None = None) -> Route:
+        """Optimal route from ``start`` to ``end`` ((x, y) metres, local frame) under ``objective``.
+
+        ``snap`` moves a point that is outside the map or inside a building to the nearest walkable
+        cell when that is within ``snap_radius`` metres (``Route.snap`` says how far each moved);
+        otherwise OutOfBounds / InsideBuilding names that cell. ``threshold_dbm`` is the outage
+        threshold of ``coverage`` (and of the statistics), ``lam`` the weight of ``balanced``.
+        ``max_detour = x`` keeps the route within ``(1 + x)`` times the shortest length: the
+        objective's own route when it fits, else the ``balanced`` route with the largest lambda that
+        fits (bisection; length grows monotonically with lambda). NoRoute when unreachable.
+        """
+        check_objective(objective)
+        check_options(lam, threshold_dbm, snap_radius, max_detour)
+        if objective != "shortest":
+            self.require_signal(objective)
+        s, ds = self._resolve(start, "start", snap, snap_radius)
+        d, dd = self._resolve(end, "end", snap, snap_radius)
+        r = self.route_cells(s, d, objective, threshold_dbm=threshold_dbm, lam=lam, max_detour=max_detour)
+        r.snap = {"start_m": ds, "end_m": dd}
+        return r
+
+    def route_cells(self, start_cell, end_cell, objective: str = "inverse-signal", *,
+                    threshold_dbm: float = -100.0, lam: float = 1.0, max_detour: float | None = None) -> Route:
+        """Like :meth:`route` but between two walkable cells ``(ix, iy)`` (no snapping)."""
+        check_objective(objective)
+        check_options(lam, threshold_dbm, 25.0, max_detour)
+        s = self._check_cell(start_cell, "start")
+        d = self._check_cell(end_cell, "end")
+        opts = {"threshold_dbm": float(threshold_dbm), "lam": float(lam)}
+        with self._lock:
+            if max_detour is not None and objective != "shortest":
+                return self._within_detour(s, d, objective, float(max_detour), opts)
+            cells, info = self._search(s, d, objective, threshold_dbm, lam)
+        return Route(self, objective, cells, path_cost(self, cells, objective, **opts), options=opts, info=info)
+
+    def shortest_cells(self, start_cell, end_cell) -> np.ndarray | None:
+        """Cells of the shortest route between two cells, or ``None`` when there is none."""
+        try:
+            s = self._check_cell(start_cell, "start")
+            d = self._check_cell(end_cell, "end")
+            with self._lock:
+                return self._search(s, d, "shortest", -100.0, 0.0)[0]
+        except (NoRoute, OutOfBounds, InsideBuilding):
+            return None
+
+    def _within_detour(self, s, d, objective: str, max_detour: float, opts: dict) -> Route:
+        c = self.cell_size
+        short, _ = self._search(s, d, "shortest", -100.0, 0.0)
+        bound = (1.0 + max_detour) * path_cost(self, short, "shortest") + 1e-9 * c
+        own, info = self._search(s, d, objective, opts["threshold_dbm"], opts["lam"])
+        if path_cost(self, own, "shortest") <= bound:
+            info["max_detour"] = max_detour
+            return Route(self, objective, own, path_cost(self, own, objective, **opts), options=opts, info=info)
+        best_lam, best = 0.0, short
+        lo, hi = 0.0, 1.0
+        while hi <= MAX_LAMBDA:  # find an infeasible upper end
+            cells, _ = self._search(s, d, "balanced", opts["threshold_dbm"], hi)
+            if path_cost(self, cells, "shortest") > bound:
+                break
+            best_lam, best, lo = hi, cells, hi
+            hi *= 4.0
+        if hi <= MAX_LAMBDA:
+            for _ in range(14):
+                mid = 0.5 * (lo + hi) if lo == 0.0 else math.sqrt(lo * hi)
+                cells, _ = self._search(s, d, "balanced", opts["threshold_dbm"], mid)
+                if path_cost(self, cells, "shortest") <= bound:
+                    best_lam, best, lo = mid, cells, mid
+                else:
+                    hi = mid
+        opts = dict(opts, lam=best_lam)
+        info = {"max_detour": max_detour, "requested_objective": objective, "lam": best_lam}
+        return Route(self, "balanced", best, path_cost(self, best, "balanced", **opts), options=opts, info=info)
+
+    def route_many(self, pairs, objective: str = "inverse-signal", *, snap: bool = False,
+                   snap_radius: float = 25.0, threshold_dbm: float = -100.0, lam: float = 1.0,
+                   max_detour: float | None = None) -> list[Route]:
+        """Routes for many ``(start, end)`` pairs (metres), in order.
+
+        Pairs that share a start cell share one search tree (a multi-target Dijkstra that stops when
+        all their end cells are settled; for ``paper`` one Prim tree; for ``widest`` one Prim tree
+        for the bottlenecks). A bad pair raises its error with the pair's index in the message.
+        """
+        check_objective(objective)
+        check_options(lam, threshold_dbm, snap_radius, max_detour)
+        resolved = []
+        for i, (a, b) in enumerate(pairs):
+            try:
+                s, ds = self._resolve(a, "start", snap, snap_radius)
+                d, dd = self._resolve(b, "end", snap, snap_radius)
+            except (OutOfBounds, InsideBuilding, InvalidQuery) as e:
+                raise type(e)(f"pair {i}: {e.message}", **e.details) from None
+            resolved.append((s, d, {"start_m": ds, "end_m": dd}))
+        by_src = defaultdict(list)
+        for i, (s, d, _) in enumerate(resolved):
+            by_src[s].append(i)
+        out: list[Route | None] = [None] * len(resolved)
+        opts = {"threshold_dbm": float(threshold_dbm), "lam": float(lam)}
+        for s, idx in by_src.items():
+            ends = sorted({resolved[i][1] for i in idx} - {s})
+            if len(ends) < 2 or max_detour is not None:
+                for i in idx:
+                    try:
+                        out[i] = self.route_cells(s, resolved[i][1], objective, max_detour=max_detour, **opts)
+                    except NoRoute as e:
+                        raise NoRoute(f"pair {i}: {e.message}", **e.details) from None
+                    out[i].snap = resolved[i][2]
+                continue
+            with self._lock:
+                trees = self._tree(s, ends, objective, threshold_dbm, lam)
+            for i in idx:
+                d = resolved[i][1]
+                if d not in trees:
+                    raise NoRoute(f"pair {i}: {self._no_route(s, d).message}")
+                cells, info = trees[d]
+                out[i] = Route(self, objective, cells, path_cost(self, cells, objective, **opts), options=opts,
+                               info=info, snap=resolved[i][2])
+        return out
+
+    def _tree(self, s, ends, objective: str, threshold_dbm: float, lam: float) -> dict:
+        """Optimal paths from ``s`` to each cell of ``ends`` from one shared search."""
+        src = self._flat(s)
+        flat = np.array([self._flat(d) for d in ends], np.int64)
+        out = {s: (np.array([s], np.int64), {"settled": 0})}
+        if objective in ("paper", "widest"):
+            ws, n = self._paper(src, flat)
+            for d, f in zip(ends, flat):
+                if self._reached(ws, int(f), closed=False):
+                    out[d] = (self._cells(K.backtrack(ws.pred, self.W, src, int(f))), {"settled": n, "shared": True})
+            if objective == "widest":
+                for d in list(out):
+                    if d == s:
+                        continue
+                    prim = out[d][0]
+                    b = float(self.rss_dbm[prim[:, 1], prim[:, 0]].astype(np.float64).min())
+                    out[d] = self._shortest_above(s, d, b, {"settled": n, "bottleneck_dbm": b, "shared": True})
+            return out
+        if objective == "coverage":
+            ws, n = self._coverage(self._below(threshold_dbm), src, flat, False)
+        else:
+            mode, A, B, _, _, _ = self._signal_bounds(objective, lam)
+            ws, n = self._scalar(mode, src, flat, A=A, B=B)
+        for d, f in zip(ends, flat):
+            if self._reached(ws, int(f)):
+                out[d] = (self._cells(K.backtrack(ws.pred, self.W, src, int(f))), {"settled": n, "shared": True})
+        return out
+
+    def compare(self, start, end, **opts) -> dict[str, Route]:
+        """Routes under every objective of :data:`OBJECTIVES` between the same two points."""
+        return {name: self.route(start, end, objective=name, **opts) for name in OBJECTIVES}
+
+    def pareto(self, start, end, *, lams=PARETO_LAMBDAS, snap: bool = False, snap_radius: float = 25.0,
+               threshold_dbm: float = -100.0) -> list[Route]:
+        """Distance-vs-signal Pareto front: ``balanced`` routes over a sweep of lambda.
+
+        Identical paths are kept once (the smallest lambda); routes dominated in (length, signal cost
+        ``sum L * g``) by another are dropped. Sorted by length; ``route.info["lam"]`` is the lambda.
+        """
+        check_options(1.0, threshold_dbm, snap_radius, None)
+        self.require_signal("balanced")
+        s, ds = self._resolve(start, "start", snap, snap_radius)
+        d, dd = self._resolve(end, "end", snap, snap_radius)
+        seen, routes = set(), []
+        for lam in sorted(float(v) for v in lams):
+            if lam < 0 or not math.isfinite(lam):
+                raise InvalidQuery(f"pareto lambdas must be finite and >= 0, got {lam}")
+            r = self.route_cells(s, d, "balanced", threshold_dbm=threshold_dbm, lam=lam)
+            key = r.cells.tobytes()
+            if key in seen:
+                continue
+            seen.add(key)
+            r.info["lam"] = lam
+            r.info["signal_cost"] = path_cost(self, r.cells, "balanced", lam=1.0) - path_cost(self, r.cells, "shortest")
+            r.snap = {"start_m": ds, "end_m": dd}
+            routes.append(r)
+        pts = [(path_cost(self, r.cells, "shortest"), r.info["signal_cost"]) for r in routes]
+        front = [r for r, (ln, sg) in zip(routes, pts)
+                 if not any((l2 <= ln and s2 <= sg) and (l2 < ln or s2 < sg) for l2, s2 in pts)]
+        return sorted(front, key=lambda r: path_cost(self, r.cells, "shortest"))
+
+    def path_cost(self, cells, objective: str, **opts) -> float:
+        """Cost of any path under ``objective`` (see :func:`ctmap.routing.objectives.path_cost`)."""
+        return path_cost(self, cells, objective, **opts)
+
+    # ------------------------------------------------------------------ preprocessing
+    def prepare(self, objectives=("inverse-signal",), n_landmarks: int = 8, seed: int = 0) -> dict:
+        """Precompute ALT landmark distances for ``objectives`` (only ``inverse-signal`` for now).
+
+        Landmarks are chosen farthest-first in the objective's own cost metric; each needs one full
+        Dijkstra (about 40 ms at 420k cells) and one float64 array. Because inverse-signal costs are
+        entering costs, ``d(v -> L) = d(L -> v) + A[L] - A[v]``, so one array per landmark gives both
+        directions of the bound. Returns ``{objective: seconds}``.
+        """
+        out = {}
+        for obj in objectives:
+            if obj != "inverse-signal":
+                raise InvalidQuery(f"prepare() supports inverse-signal only, got {obj!r}")
+            t0 = time.perf_counter()
+            with self._lock:
+                self._alt[obj] = (*self._landmarks_inverse(int(n_landmarks), seed), True)
+            out[obj] = time.perf_counter() - t0
+        return out
+
+    def _landmarks_inverse(self, k: int, seed: int):
+        A = self._A()
+        walk_idx = np.flatnonzero(self._walk)
+        if len(walk_idx) == 0 or k <= 0:
+            return _EMPTY2D, _EMPTY2D
+        lab = self._pad(self._labels(), np.int32, 0) if self.nx * self.ny <= 8_000_000 else None
+        rng = np.random.default_rng(seed)
+        start = int(rng.choice(walk_idx))
+        if lab is not None:  # start in the largest component
+            counts = np.bincount(lab[walk_idx])
+            counts[0] = 0
+            big = walk_idx[lab[walk_idx] == counts.argmax()]
+            start = int(rng.choice(big))
+        ws, _ = self._scalar(1, start, _NO_TARGETS, A=A)
+        reach = ws.stamp == ws.gen + 1
+        far = np.where(reach, ws.dist, -np.inf)
+        mins = np.full(self._walk.shape[0], np.inf)
+        lms = np.empty((k, self._walk.shape[0]), np.float64)
+        for i in range(k):
+            lm = int(np.argmax(np.where(reach, far if i == 0 else mins, -np.inf)))
+            ws, _ = self._scalar(1, lm, _NO_TARGETS, A=A)
+            d = np.where(ws.stamp == ws.gen + 1, ws.dist, np.inf)
+            lms[i] = d
+            mins = np.minimum(mins, d)
+        return lms, _EMPTY2D

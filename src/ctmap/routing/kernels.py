@@ -1,0 +1,412 @@
+"""Compiled search kernels over the implicit 8-connected grid (numba, ``cache=True``).
+
+No graph is ever built: a kernel walks the grid arrays directly. All arrays are *padded* and flat:
+the grid of ``nx x ny`` cells gets a one-cell border of blocked cells, so the padded width is
+``W = nx + 2`` and cell ``(ix, iy)`` has flat index ``p = (iy + 1) * W + (ix + 1)``; neighbours are
+``p + offset`` with no bounds checks. Moves follow :mod:`ctmap.routing.geometry` (code ``k`` in
+``0..7``, straight moves first); a diagonal move needs both side cells walkable (no corner cutting).
+
+Search state lives in a caller-owned workspace that is reused across queries: ``stamp`` marks the
+cells touched by the current query (``stamp == gen`` open, ``gen + 1`` closed, anything smaller
+untouched), so a new query costs nothing to reset. Predecessors are stored as the move code that
+entered a cell (int8). Heaps are lazy binary heaps in fixed arrays; when one would overflow the
+kernel returns ``HEAP_FULL`` and the caller grows it and runs the query again.
+
+Cost model of :func:`dijkstra` (scalar costs; ``L`` is the step length in metres):
+
+- ``mode 0``: cost of a move = ``L`` (shortest);
+- ``mode 1``: cost of a move into cell ``j`` = ``A[j]`` (inverse-signal; the step length is ignored);
+- ``mode 2``: cost of a move into cell ``j`` = ``L * B[j]`` (balanced).
+
+With ``reverse=True`` the kernel searches the reversed graph (the cost of the move ``u -> v`` uses
+cell ``u``), which gives distances *to* a cell, as landmark preprocessing needs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SQRT2 = math.sqrt(2.0)
+HEAP_FULL = -1
+DONE = 0
+
+_DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+_DY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+
+
+def move_offsets(width: int) -> np.ndarray:
+    """Flat offsets of the 8 moves on a padded grid of width ``width`` (same order as MOVES)."""
+    return (_DY * width + _DX).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- heaps
+@njit(cache=True, inline="always")
+def _push1(hk, hi, size, key, item):
+    """Push ``(key, item)`` on a binary min-heap held in ``hk``/``hi`` of ``size`` entries."""
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if hk[parent] <= key:
+            break
+        hk[i] = hk[parent]
+        hi[i] = hi[parent]
+        i = parent
+    hk[i] = key
+    hi[i] = item
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _pop1(hk, hi, size):
+    """Remove the minimum of the heap; returns ``(key, item, new_size)``."""
+    key = hk[0]
+    item = hi[0]
+    size -= 1
+    lk = hk[size]
+    li = hi[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and hk[c + 1] < hk[c]:
+            c += 1
+        if hk[c] >= lk:
+            break
+        hk[i] = hk[c]
+        hi[i] = hi[c]
+        i = c
+    hk[i] = lk
+    hi[i] = li
+    return key, item, size
+
+
+@njit(cache=True, inline="always")
+def _less2(a1, a2, b1, b2):
+    """Lexicographic ``(a1, a2) < (b1, b2)``."""
+    return a1 < b1 or (a1 == b1 and a2 < b2)
+
+
+@njit(cache=True, inline="always")
+def _push2(hk1, hk2, hi, size, k1, k2, item):
+    """Push on a binary min-heap ordered lexicographically by ``(k1, k2)``."""
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if not _less2(k1, k2, hk1[parent], hk2[parent]):
+            break
+        hk1[i] = hk1[parent]
+        hk2[i] = hk2[parent]
+        hi[i] = hi[parent]
+        i = parent
+    hk1[i] = k1
+    hk2[i] = k2
+    hi[i] = item
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _pop2(hk1, hk2, hi, size):
+    """Remove the lexicographic minimum; returns ``(item, new_size)``."""
+    item = hi[0]
+    size -= 1
+    l1 = hk1[size]
+    l2 = hk2[size]
+    li = hi[size]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _less2(hk1[c + 1], hk2[c + 1], hk1[c], hk2[c]):
+            c += 1
+        if not _less2(hk1[c], hk2[c], l1, l2):
+            break
+        hk1[i] = hk1[c]
+        hk2[i] = hk2[c]
+        hi[i] = hi[c]
+        i = c
+    hk1[i] = l1
+    hk2[i] = l2
+    hi[i] = li
+    return item, size
+
+
+# --------------------------------------------------------------------------- heuristics
+@njit(cache=True, inline="always")
+def _octile(v, W, tx, ty, cs, cd):
+    """Lower bound on the cost from ``v`` to target cell ``(tx, ty)`` (padded coordinates).
+
+    ``cs`` / ``cd`` are lower bounds on the cost of one straight / diagonal move. A path covering
+    ``a = max(|dx|, |dy|)`` and ``b = min(|dx|, |dy|)`` needs ``n_s + n_d >= a`` and
+    ``n_s + 2 n_d >= a + b`` moves; the least cost over those constraints is the minimum over the
+    vertices of that region.
+    """
+    dx = abs(v % W - tx)
+    dy = abs(v // W - ty)
+    a = max(dx, dy)
+    b = min(dx, dy)
+    h = cd * b + cs * (a - b)
+    h2 = cd * a
+    if h2 < h:
+        h = h2
+    h3 = cs * (a + b)
+    if h3 < h:
+        h = h3
+    return h
+
+
+@njit(cache=True, inline="always")
+def _heuristic(v, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At):
+    """Admissible, consistent lower bound on the cost ``v -> t``: octile bound and ALT landmarks.
+
+    ``lm_from[k, v]`` = d(L_k -> v), ``lm_to[k, v]`` = d(v -> L_k) (or, when ``sym``, derived from
+    ``lm_from`` for enter-cost graphs: d(v -> L) = d(L -> v) + A[L] - A[v], with ``A[L]`` folded into
+    ``lt_to``). Landmark terms are skipped where a distance is infinite (other component).
+    """
+    h = _octile(v, W, tx, ty, cs, cd)
+    for k in range(nlm):
+        dv = lm_from[k, v]
+        if dv < np.inf and lt_from[k] < np.inf:
+            h1 = lt_from[k] - dv  # d(L, t) - d(L, v) <= d(v, t)
+            if h1 > h:
+                h = h1
+            if sym:
+                h2 = dv - A[v] - (lt_to[k] - At)  # d(v, L) - d(t, L)
+            else:
+                h2 = lm_to[k, v] - lt_to[k]
+            if h2 > h:
+                h = h2
+    return h
+
+
+# --------------------------------------------------------------------------- scalar Dijkstra / A*
+@njit(cache=True)
+def dijkstra(walk, W, mode, A, B, cell, src, targets, reverse,
+             hmode, cs, cd, nlm, lm_from, lm_to, sym,
+             dist, pred, stamp, tmark, gen, hk, hi):
+    """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
+
+    Stops when every cell of ``targets`` is closed (all reachable cells when ``targets`` is empty).
+    Writes ``dist`` (cost from ``src``), ``pred`` (entering move code) and ``stamp`` for the touched
+    cells. Returns ``(status, settled)``: ``status`` is ``DONE`` or ``HEAP_FULL``; ``settled`` counts
+    closed cells. Exact for the cost ``mode`` (see module docstring); A* uses :func:`_heuristic`.
+    """
+    offs = np.empty(8, np.int64)
+    lens = np.empty(8, np.float64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+        lens[k] = cell * (SQRT2 if k >= 4 else 1.0)
+    closed = gen + 1
+    remaining = 0
+    for t in targets:
+        if tmark[t] != gen:
+            tmark[t] = gen
+            remaining += 1
+    tx = 0
+    ty = 0
+    lt_from = np.empty(nlm, np.float64)
+    lt_to = np.empty(nlm, np.float64)
+    At = 0.0
+    if hmode == 1:
+        t0 = targets[0]
+        tx = t0 % W
+        ty = t0 // W
+        for k in range(nlm):
+            lt_from[k] = lm_from[k, t0]
+            lt_to[k] = lm_to[k, t0] if not sym else lm_from[k, t0]
+        if sym:
+            At = A[t0]
+    cap = hk.shape[0]
+    size = 0
+    settled = 0
+    dist[src] = 0.0
+    stamp[src] = gen
+    h0 = 0.0
+    if hmode == 1:
+        h0 = _heuristic(src, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
+    size = _push1(hk, hi, size, h0, src)
+    while size > 0:
+        f, u, size = _pop1(hk, hi, size)
+        if stamp[u] == closed:
+            continue
+        stamp[u] = closed
+        settled += 1
+        if tmark[u] == gen:
+            remaining -= 1
+            if remaining == 0:
+                break
+        g = dist[u]
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == closed:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            c = v if not reverse else u
+            if mode == 0:
+                w = lens[k]
+            elif mode == 1:
+                w = A[c]
+            else:
+                w = lens[k] * B[c]
+            ng = g + w
+            if stamp[v] != gen or ng < dist[v]:
+                if size >= cap:
+                    return HEAP_FULL, settled
+                dist[v] = ng
+                pred[v] = k
+                stamp[v] = gen
+                hv = 0.0
+                if hmode == 1:
+                    hv = _heuristic(v, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
+                size = _push1(hk, hi, size, ng + hv, v)
+    return DONE, settled
+
+
+# --------------------------------------------------------------------------- Algorithm 1 of the paper
+@njit(cache=True)
+def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi):
+    """Algorithm 1 of the CTMap paper, verbatim, on the padded grid.
+
+    Best-first by signal: the heap holds ``(-S(v), v)`` and pops the largest ``S`` (ties: smaller flat
+    index, i.e. the row-major order ``(iy, ix)``); a cell's predecessor is fixed when it is first
+    discovered (the paper's test ``S(v) > V[v]`` can never hold again since ``V[v] = S(v)``); the
+    search stops when every target has been popped. The tree is Prim's maximum-spanning tree of the
+    vertex-weighted graph, so each tree path maximises the weakest ``S`` on the way.
+    Returns ``(status, popped)``; ``stamp == gen`` marks discovered cells.
+    """
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+    remaining = 0
+    for t in targets:
+        if tmark[t] != gen:
+            tmark[t] = gen
+            remaining += 1
+    cap = hk1.shape[0]
+    size = 0
+    popped = 0
+    stamp[src] = gen
+    size = _push2(hk1, hk2, hi, size, -S[src], float(src), src)
+    while size > 0:
+        u, size = _pop2(hk1, hk2, hi, size)
+        popped += 1
+        if tmark[u] == gen:
+            remaining -= 1
+            if remaining == 0:
+                break
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == gen:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            if size >= cap:
+                return HEAP_FULL, popped
+            stamp[v] = gen
+            pred[v] = k
+            size = _push2(hk1, hk2, hi, size, -S[v], float(v), v)
+    return DONE, popped
+
+
+# --------------------------------------------------------------------------- lexicographic coverage
+@njit(cache=True)
+def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, stamp, tmark, gen,
+                    hk1, hk2, hi):
+    """Lexicographic Dijkstra/A* for ``coverage``: minimise (metres below threshold, then length).
+
+    A move of length ``L`` into cell ``j`` costs ``(L * below[j], L)``. Costs are kept *exactly* as
+    integer counts per cell: ``na``/``nb`` = straight/diagonal moves into below-threshold cells,
+    ``la``/``lb`` = straight/diagonal moves overall, so the primary key ``na + nb * sqrt(2)`` is the
+    same float for equal counts however the path was reached (ties are real ties). Keys are in cell
+    units (times the cell size = metres). ``use_h`` adds ``(0, octile)``, a consistent lexicographic
+    bound, for one target. Returns ``(status, settled)``.
+    """
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+    closed = gen + 1
+    remaining = 0
+    for t in targets:
+        if tmark[t] != gen:
+            tmark[t] = gen
+            remaining += 1
+    t0 = targets[0] if targets.shape[0] > 0 else 0
+    tx = t0 % W
+    ty = t0 // W
+    cap = hk1.shape[0]
+    size = 0
+    settled = 0
+    na[src] = 0
+    nb[src] = 0
+    la[src] = 0
+    lb[src] = 0
+    stamp[src] = gen
+    h0 = _octile(src, W, tx, ty, 1.0, SQRT2) if use_h else 0.0
+    size = _push2(hk1, hk2, hi, size, 0.0, h0, src)
+    while size > 0:
+        u, size = _pop2(hk1, hk2, hi, size)
+        if stamp[u] == closed:
+            continue
+        stamp[u] = closed
+        settled += 1
+        if tmark[u] == gen:
+            remaining -= 1
+            if remaining == 0:
+                break
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == closed:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            diag = k >= 4
+            bel = below[v] != 0
+            nna = na[u] + (1 if (bel and not diag) else 0)
+            nnb = nb[u] + (1 if (bel and diag) else 0)
+            nla = la[u] + (0 if diag else 1)
+            nlb = lb[u] + (1 if diag else 0)
+            k1 = nna + nnb * SQRT2
+            k2 = nla + nlb * SQRT2
+            if stamp[v] == gen:
+                o1 = na[v] + nb[v] * SQRT2
+                o2 = la[v] + lb[v] * SQRT2
+                if not _less2(k1, k2, o1, o2):
+                    continue
+            if size >= cap:
+                return HEAP_FULL, settled
+            na[v] = nna
+            nb[v] = nnb
+            la[v] = nla
+            lb[v] = nlb
+            pred[v] = k
+            stamp[v] = gen
+            hv = _octile(v, W, tx, ty, 1.0, SQRT2) if use_h else 0.0
+            size = _push2(hk1, hk2, hi, size, k1, k2 + hv, v)
+    return DONE, settled
+
+
+# --------------------------------------------------------------------------- paths
+@njit(cache=True)
+def backtrack(pred, W, src, dst):
+    """Flat padded indices of the path ``src -> dst`` read from the entering-move codes ``pred``."""
+    n = 1
+    p = dst
+    while p != src:
+        k = pred[p]
+        p -= _DY[k] * W + _DX[k]
+        n += 1
+    out = np.empty(n, np.int64)
+    p = dst
+    i = n - 1
+    out[i] = p
+    while p != src:
+        k = pred[p]
+        p -= _DY[k] * W + _DX[k]
+        i -= 1
+        out[i] = p
+    return out
