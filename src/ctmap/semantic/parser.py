@@ -410,12 +410,8 @@ class _State:
             self.fail("asked for " + " and ".join(_OBJECTIVE_WORDS[o] for o in self.objectives) + " at once; say "
                       "'balanced', or the strongest signal with a detour limit such as 'no more than 20% longer'")
         obj = next(iter(objs), None)
-        if self.detour is not None:
-            if obj in (None, "inverse-signal", "balanced"):
-                return "balanced", assumed
-            if obj == "coverage":
-                return "coverage", assumed
-            self.fail(f"a detour limit together with {_OBJECTIVE_WORDS[obj]} is not understood")
+        if self.detour is not None and obj == "shortest":
+            self.fail("a detour limit together with the shortest route is contradictory")
         if obj is None:
             assumed.append(f"no objective named; used the default ({DEFAULT_OBJECTIVE}: strongest signal)")
             return DEFAULT_OBJECTIVE, assumed
