@@ -1,0 +1,155 @@
+"""``ctmap route`` and ``ctmap compare``: routes over a twin (or a Moving AI map) from the shell."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import typer
+
+from .common import echo_json, guard, parse_point
+
+OBJECTIVE_HELP = "shortest, paper, inverse-signal, widest, coverage or balanced"
+
+
+def load_grid(path: Path):
+    """``(grid, twin)`` for a twin directory, or ``(grid, None)`` for a Moving AI ``.map`` file."""
+    from ...routing import Grid
+    from ...twin.model import Twin
+
+    if path.is_file() and path.suffix == ".map":
+        return Grid.from_movingai(path), None
+    twin = Twin.load(path)
+    return twin.grid(), twin
+
+
+def write_atomic(path: Path, write) -> None:
+    """Write a file through a temporary sibling and a rename, so no half-written file is left."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _fmt(v, spec: str = ".1f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def stats_table(routes: dict) -> str:
+    """A readable table: one row per route, the main statistics as columns."""
+    cols = [("length_m", "length m", ".1f"), ("mean_rss_dbm", "mean dBm", ".1f"), ("min_rss_dbm", "min dBm", ".1f"),
+            ("p10_rss_dbm", "p10 dBm", ".1f"), ("cum_power_ratio", "power x", ".2f"),
+            ("outage_m", "outage m", ".1f"), ("handovers", "handovers", "d")]
+    head = f"{'objective':<15}{'cost':>12}" + "".join(f"{h:>11}" for _, h, _ in cols)
+    lines = [head, "-" * len(head)]
+    for name, r in routes.items():
+        st = r.stats
+        lines.append(f"{name:<15}{r.cost:>12.5g}" + "".join(f"{_fmt(st[k], f):>11}" for k, _, f in cols))
+    return "\n".join(lines)
+
+
+def route(
+    twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build') or a Moving AI .map file"),
+    start: str = typer.Option(..., "--from", help="start X,Y in metres (local frame)"),
+    end: str = typer.Option(..., "--to", help="destination X,Y in metres (local frame)"),
+    objective: str = typer.Option("inverse-signal", "--objective", help=OBJECTIVE_HELP),
+    snap: bool = typer.Option(False, "--snap", help="move a point outside the map or in a building to the nearest walkable cell"),
+    snap_radius: float = typer.Option(25.0, "--snap-radius", help="largest snap distance, metres"),
+    threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm (coverage objective, statistics)"),
+    lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
+    max_detour: float = typer.Option(None, "--max-detour", help="at most this fraction longer than shortest (0.2 = 20%)"),
+    as_json: bool = typer.Option(False, "--json", help="print the route as JSON"),
+    geojson: Path = typer.Option(None, "--geojson", help="also write the route as GeoJSON to this file"),
+) -> None:
+    """Plan one route and print it (a table, or JSON with --json)."""
+    grid, twin = load_grid(twin_dir)
+    r = grid.route(parse_point(start, "--from"), parse_point(end, "--to"), objective=objective, snap=snap,
+                   snap_radius=snap_radius, threshold_dbm=threshold, lam=lam, max_detour=max_detour)
+    if twin is not None:
+        r.twin_version = twin.version
+    if geojson is not None:
+        doc = r.to_geojson(twin)
+        write_atomic(geojson, lambda p: p.write_text(json.dumps(doc)))
+    if as_json:
+        echo_json(r.to_dict())
+        return
+    typer.echo(stats_table({r.objective: r}))
+    moved = [f"{w} moved {r.snap[k]:.1f} m" for w, k in (("start", "start_m"), ("end", "end_m")) if r.snap[k] > 0]
+    if moved:
+        typer.echo("snapped: " + ", ".join(moved))
+    if "lam" in r.info:
+        typer.echo(f"max detour {r.info['max_detour']:.0%}: balanced route with lambda = {r.info['lam']:.4g}")
+    if geojson is not None:
+        typer.echo(f"GeoJSON written to {geojson}")
+
+
+def plot_compare(grid, routes: dict, path: Path) -> None:
+    """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ...routing.geometry import step_lengths
+
+    c = grid.cell_size
+    ext = (0, grid.nx * c, 0, grid.ny * c)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(14, 6), gridspec_kw={"width_ratios": [1.2, 1]})
+    if grid.rss_dbm is not None:
+        im = ax.imshow(np.where(grid.walkable, grid.rss_dbm, np.nan), origin="lower", extent=ext, cmap="viridis")
+        fig.colorbar(im, ax=ax, label="RSS (dBm)", shrink=0.8)
+    ax.imshow(np.where(grid.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
+    for name, r in routes.items():
+        xy = r.path_m
+        ax.plot(xy[:, 0], xy[:, 1], lw=1.6, label=name)
+        if r.rss_dbm is not None:
+            dist = np.concatenate([[0.0], np.cumsum(step_lengths(r.cells, c))])
+            ax2.plot(dist, r.rss_dbm, lw=1.2, label=f"{name} ({dist[-1]:.0f} m)")
+    first = next(iter(routes.values())).path_m
+    ax.plot(*first[0], "ko", ms=6)
+    ax.plot(*routes[next(iter(routes))].path_m[-1], "k*", ms=10)
+    ax.set(xlabel="x (m, east)", ylabel="y (m, north)", title="Routes over the signal map")
+    ax.legend(loc="best", fontsize=8)
+    ax2.set(xlabel="distance along route (m)", ylabel="RSS (dBm)", title="Signal along each route")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    write_atomic(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+
+
+def compare(
+    twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build')"),
+    start: str = typer.Option(..., "--from", help="start X,Y in metres (local frame)"),
+    end: str = typer.Option(..., "--to", help="destination X,Y in metres (local frame)"),
+    snap: bool = typer.Option(False, "--snap", help="snap points outside the map or in buildings"),
+    snap_radius: float = typer.Option(25.0, "--snap-radius", help="largest snap distance, metres"),
+    threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm"),
+    lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
+    figure: Path = typer.Option(Path("compare.png"), "--figure", help="where to write the PNG figure"),
+    as_json: bool = typer.Option(False, "--json", help="print {objective: route JSON} instead of a table"),
+) -> None:
+    """Every objective side by side: a table and a figure of the routes and their signal profiles."""
+    grid, twin = load_grid(twin_dir)
+    routes = grid.compare(parse_point(start, "--from"), parse_point(end, "--to"), snap=snap,
+                          snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
+    plot_compare(grid, routes, figure)
+    if as_json:
+        echo_json({"routes": {k: r.to_dict() for k, r in routes.items()}, "figure": str(figure)})
+        return
+    typer.echo(stats_table(routes))
+    typer.echo(f"figure written to {figure}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("route")(guard(route))
+    app.command("compare")(guard(compare))
