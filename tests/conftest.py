@@ -20,3 +20,29 @@ def synthetic():
 @pytest.fixture(scope="session")
 def shared_dir():
     return SHARED
+
+
+# --------------------------------------------------------------------------- twin module fixtures
+SMALL_TWIN_KW = dict(size_m=(200.0, 150.0), n_bs=2, cell_size=1.0)
+
+
+@pytest.fixture(scope="session")
+def small_twin_dir(tmp_path_factory):
+    """Directory of a small REAL ray-traced twin: the densest 200 m x 150 m window of the bundled
+    central-Helsinki OSM extract at 1 m cells, 2 rooftop BS at 3.9 GHz, 1e6 rays per BS, depth 4
+    (built once per session, a few seconds)."""
+    from ctmap.twin.build import build_twin
+    from ctmap.twin.radio import RTSettings
+
+    out = tmp_path_factory.mktemp("small_twin") / "twin"
+    build_twin(out, settings=RTSettings(samples_per_tx=1_000_000, max_depth=4, convergence_bs=-1),
+               per_bs_figures=False, **SMALL_TWIN_KW)
+    return out
+
+
+@pytest.fixture(scope="session")
+def small_twin(small_twin_dir):
+    """The small ray-traced twin of :func:`small_twin_dir`, loaded (treat as read-only; copy() to edit)."""
+    from ctmap.twin.model import Twin
+
+    return Twin.load(small_twin_dir)

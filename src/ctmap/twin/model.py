@@ -299,6 +299,25 @@ class Twin:
             "landmarks": len(self.landmarks),
         }
 
+    def buildings_geojson(self) -> dict:
+        """GeoJSON FeatureCollection of building footprints in the local frame (metres).
+
+        Read from ``buildings.geojson`` of the twin directory (written by every build), else the
+        footprints held in memory by a fresh build, else an empty collection. Obstacles added by
+        live updates are appended as features with ``"kind": "obstacle"``.
+        """
+        gj = getattr(self, "_buildings_geojson", None)
+        if gj is None and self.path is not None and (Path(self.path) / "buildings.geojson").exists():
+            gj = json.loads((Path(self.path) / "buildings.geojson").read_text())
+            self._buildings_geojson = gj
+        gj = copy.deepcopy(gj) if gj else {"type": "FeatureCollection", "features": []}
+        for ob in self.manifest.get("obstacles", []):
+            ring = [list(map(float, p)) for p in ob["polygon_m"]]
+            gj["features"].append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring + ring[:1]]},
+                                   "properties": {"name": ob["name"], "kind": "obstacle", "height_m": ob["height_m"],
+                                                  "material": ob.get("material", "")}})
+        return gj
+
     def local_to_wgs84(self, xy_m) -> np.ndarray:
         """Convert local-frame metres ``[..., 2]`` to ``[..., 2]`` (lon, lat) in WGS84."""
         from ..errors import InvalidQuery
@@ -377,12 +396,3 @@ def _json_default(o):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
-
-def _buildings_geojson(self) -> dict:
-    """GeoJSON FeatureCollection of building footprints in the local frame (metres)."""
-    if self.path is not None and (Path(self.path) / "buildings.geojson").exists():
-        return json.loads((Path(self.path) / "buildings.geojson").read_text())
-    return self.extra_geojson if hasattr(self, "extra_geojson") else {"type": "FeatureCollection", "features": []}
-
-
-Twin.buildings_geojson = _buildings_geojson

@@ -1,0 +1,117 @@
+"""Figures written with every build (like the paper's Figs. 2-3), into ``DIR/figures/``.
+
+- ``study_area.png``: footprints (shaded by height), BS positions with their pointing direction,
+  the radio-map window;
+- ``rss_best.png``: best-server RSS heat map in dBm (colour bar in dBm), buildings in grey,
+  cells with no coverage in white;
+- ``rss_<BS>.png`` per BS on request.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0.75"):
+    from matplotlib.patches import Polygon as MplPolygon
+
+    feats = (buildings or {}).get("features", [])
+    if not feats and walkable is not None:
+        ny, nx = walkable.shape
+        ax.contourf((np.arange(nx) + 0.5) * cell, (np.arange(ny) + 0.5) * cell, (~walkable).astype(float),
+                    levels=[0.5, 1.5], colors=[face])
+        return
+    for f in feats:
+        g = f["geometry"]
+        polys = [g["coordinates"]] if g["type"] == "Polygon" else g.get("coordinates", [])
+        for rings in polys:
+            ax.add_patch(MplPolygon(np.asarray(rings[0])[:, :2], closed=True, facecolor=face, edgecolor="0.35", lw=0.4))
+
+
+def _draw_bs(ax, twin):
+    for bs in twin.base_stations:
+        x, y, z = bs.position_m
+        ax.plot(x, y, marker="^", ms=9, mfc="red" if bs.enabled else "white", mec="black", zorder=5)
+        if bs.look_at_m is not None:
+            dx, dy = bs.look_at_m[0] - x, bs.look_at_m[1] - y
+            n = max(1e-6, np.hypot(dx, dy))
+            ax.annotate("", xy=(x + 40 * dx / n, y + 40 * dy / n), xytext=(x, y),
+                        arrowprops=dict(arrowstyle="->", color="red", lw=1.2), zorder=5)
+        ax.text(x + 6, y + 6, f"{bs.name}\n{z:.0f} m", fontsize=7, zorder=6,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.7, lw=0))
+
+
+def _frame(ax, twin, title):
+    W, H = twin.nx * twin.cell_size, twin.ny * twin.cell_size
+    ax.set_xlim(0, W)
+    ax.set_ylim(0, H)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(title, fontsize=10)
+
+
+def study_area(twin, path, buildings: dict | None = None) -> Path:
+    """Footprints, BS positions and the window in the local frame."""
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(8, 7), dpi=110)
+    _draw_buildings(ax, buildings, twin.walkable, twin.cell_size)
+    W, H = twin.nx * twin.cell_size, twin.ny * twin.cell_size
+    ax.plot([0, W, W, 0, 0], [0, 0, H, H, 0], color="tab:blue", lw=1.5, label="radio-map window")
+    _draw_bs(ax, twin)
+    for lm in twin.landmarks[:40]:
+        ax.plot(*lm.position_m, "k.", ms=2)
+    _frame(ax, twin, f"Study area: {twin.manifest.get('name', '')} ({W:.0f} x {H:.0f} m, {twin.n_bs} BS)")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def rss_map(twin, path, layer: np.ndarray | None = None, title: str | None = None, buildings: dict | None = None) -> Path:
+    """Heat map of an RSS layer in dBm (default: best server), colour bar in dBm."""
+    plt = _mpl()
+    rss = twin.rss_dbm if layer is None else layer
+    show = np.ma.masked_where(~twin.walkable | (rss <= twin.rss_floor_dbm), rss)
+    valid = show.compressed()
+    vmin = float(np.percentile(valid, 1)) if valid.size else -140
+    vmax = float(np.percentile(valid, 99.5)) if valid.size else -40
+    fig, ax = plt.subplots(figsize=(8.6, 7), dpi=110)
+    c = twin.cell_size
+    im = ax.imshow(show, origin="lower", extent=(0, twin.nx * c, 0, twin.ny * c), cmap="viridis", vmin=vmin, vmax=vmax,
+                   interpolation="nearest")
+    _draw_buildings(ax, buildings, twin.walkable, c, face="0.55")
+    _draw_bs(ax, twin)
+    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cb.set_label("RSS (dBm)")
+    _frame(ax, twin, title or f"Best-server RSS (dBm), {twin.frequency_hz / 1e9:.2f} GHz, rx 1.5 m; white = no coverage")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_figures(twin, directory, *, per_bs: bool = False, buildings: dict | None = None) -> list[Path]:
+    """Write the build figures into ``directory``; return their paths."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    if buildings is None:
+        buildings = twin.buildings_geojson()
+    out = [study_area(twin, d / "study_area.png", buildings), rss_map(twin, d / "rss_best.png", buildings=buildings)]
+    if per_bs:
+        for i, bs in enumerate(twin.base_stations):
+            out.append(rss_map(twin, d / f"rss_{bs.name}.png", twin.rss_bs_dbm[i],
+                               f"RSS of {bs.name} (dBm), {bs.power_dbm:g} dBm transmit", buildings))
+    return out
