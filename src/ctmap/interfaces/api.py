@@ -1,0 +1,712 @@
+"""The CTMap REST API: a FastAPI app over one twin, and the web map at ``/``.
+
+:func:`create_app` loads the twin once, builds the routing grid (and warms the compiled kernels) at
+start-up, renders the heat map once per twin version, and then serves:
+
+- ``GET /api/health``; ``GET /api/twin`` (= ``ctmap twin info --json``); ``GET /api/twin/heatmap.png``
+  (best server, or ``?bs=NAME``); ``GET /api/twin/buildings`` (GeoJSON, local frame);
+  ``GET /api/twin/landmarks``; ``GET /api/twin/rss?x=&y=`` (RSS at a point); ``GET /api/twin/layers``
+  (the RSS grid, compactly, for the page's hover readout and profiles).
+- ``POST /api/route`` -> GeoJSON Feature; ``POST /api/compare`` -> FeatureCollection (every objective);
+  ``POST /api/ask`` -> the object of ``ctmap ask --json``; ``POST /api/twin/events`` -> live updates.
+
+Units: metres in the local frame (x east, y north, origin at the south-west corner of the map), dBm for
+power. Errors are JSON ``{"code": WORD, "message": sentence}`` with a 4xx status and the code words of
+the CLI (``InvalidQuery``, ``OutOfBounds``, ``InsideBuilding``, ``NoRoute``, ``NotUnderstood``,
+``TooBig``, ``InvalidEvent``); malformed requests never produce a 5xx.
+"""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import io
+import json
+import logging
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from fastapi import FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from .. import __version__
+from ..errors import CTMapError, InvalidQuery, TooBig
+from ..routing import OBJECTIVES
+from ..twin.model import Twin
+
+log = logging.getLogger("ctmap.api")
+
+WEB_DIR = Path(__file__).resolve().parent / "web"
+MAX_BODY_BYTES = 64 * 1024  # largest accepted request body
+COORD_LIMIT_M = 1.0e6  # |x|, |y| accepted by the schema; points off the map then get OutOfBounds
+MAX_REPLAN = 10  # routes re-planned with one event request
+COLORMAP = "viridis"
+COLORMAP_STOPS = 64
+BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
+NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
+TWIN_DIR_ENV = "CTMAP_TWIN_DIR"  # read by app_from_env (multi-worker serving)
+LIVE_UPDATES_ENV = "CTMAP_LIVE_UPDATES"
+
+OBJECTIVE_NAMES: tuple[str, ...] = tuple(OBJECTIVES)
+ObjectiveName = Literal[OBJECTIVE_NAMES]  # type: ignore[valid-type]
+
+# ----------------------------------------------------------------------------- request models
+Coord = Annotated[float, Field(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False)]
+Point = Annotated[list[Coord], Field(min_length=2, max_length=2, description="[x, y] in metres, local frame")]
+Point3 = Annotated[list[Coord], Field(min_length=3, max_length=3, description="[x, y, z] in metres, local frame")]
+BsName = Annotated[str, Field(min_length=1, max_length=64, description="base-station name")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RouteOptions(_Strict):
+    """Options shared by every route request (see :meth:`ctmap.routing.Grid.route`)."""
+
+    threshold_dbm: float = Field(-100.0, ge=-200.0, le=50.0, description="outage threshold T, dBm")
+    max_detour: float | None = Field(
+        None, ge=0.0, le=10.0, description="at most this share longer than the shortest route (0.2 = +20%)"
+    )
+    lam: float = Field(1.0, ge=0.0, le=1.0e4, description="lambda of the balanced objective")
+    snap: bool = Field(False, description="move a point inside a building to the nearest walkable cell")
+    snap_radius: float = Field(25.0, gt=0.0, le=500.0, description="largest snap distance, metres")
+    wgs84: bool = Field(False, description="also return the geometry in WGS84 (georeferenced twins only)")
+
+
+class RouteBody(RouteOptions):
+    start: Point
+    end: Point
+    objective: ObjectiveName = "inverse-signal"
+
+
+class CompareBody(RouteOptions):
+    start: Point
+    end: Point
+    objectives: list[ObjectiveName] | None = Field(
+        None, min_length=1, max_length=len(OBJECTIVE_NAMES), description="default: every objective"
+    )
+
+
+class AskBody(_Strict):
+    query: str = Field(min_length=1, max_length=500, description="a route request in words")
+
+
+class SetPower(_Strict):
+    type: Literal["set_power"]
+    bs: BsName
+    power_dbm: float = Field(ge=-30.0, le=80.0)
+
+
+class DisableBs(_Strict):
+    type: Literal["disable_bs"]
+    bs: BsName
+
+
+class EnableBs(_Strict):
+    type: Literal["enable_bs"]
+    bs: BsName
+
+
+class MoveBs(_Strict):
+    type: Literal["move_bs"]
+    bs: BsName
+    position_m: Point3
+    look_at_m: Point3 | None = None
+
+
+class Box(_Strict):
+    center_m: Point
+    size_m: list[Annotated[float, Field(gt=0.0, le=1000.0)]] = Field(
+        min_length=3, max_length=3, description="[width, depth, height] metres"
+    )
+    yaw_deg: float = Field(0.0, ge=-360.0, le=360.0)
+
+
+ObstacleName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+
+
+class AddObstacle(_Strict):
+    type: Literal["add_obstacle"]
+    name: ObstacleName
+    polygon_m: list[Point] | None = Field(None, min_length=3, max_length=200)
+    box: Box | None = None
+    height_m: float | None = Field(None, gt=0.0, le=500.0)
+    material: str = Field("metal", min_length=1, max_length=32)
+
+
+class RemoveObstacle(_Strict):
+    type: Literal["remove_obstacle"]
+    name: ObstacleName
+
+
+Event = Annotated[
+    Union[SetPower, DisableBs, EnableBs, MoveBs, AddObstacle, RemoveObstacle], Field(discriminator="type")
+]
+
+
+class RouteSpec(_Strict):
+    start: Point
+    end: Point
+    objective: ObjectiveName = "inverse-signal"
+
+
+class EventsBody(_Strict):
+    events: list[Event] = Field(min_length=1, max_length=16)
+    replan: list[RouteSpec] = Field(default_factory=list, max_length=MAX_REPLAN)
+
+
+# ----------------------------------------------------------------------------- JSON helpers
+def jsonable(obj: Any) -> Any:
+    """Plain JSON types for ``obj``: numpy scalars/arrays unpacked, non-finite floats -> None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "to_dict"):
+        return jsonable(obj.to_dict())
+    return str(obj)
+
+
+def json_response(obj: Any, status_code: int = 200) -> Response:
+    """A JSON response that never fails on numpy types or NaN (they become numbers / null)."""
+    body = json.dumps(jsonable(obj), separators=(",", ":"), allow_nan=False)
+    return Response(body, status_code=status_code, media_type="application/json")
+
+
+def error_response(code: str, message: str, status_code: int, details: dict | None = None) -> Response:
+    """The one error shape of the API: ``{"code", "message"}`` (plus ``details`` when known)."""
+    out = {"code": code, "message": message}
+    if details:
+        out["details"] = details
+    return json_response(out, status_code)
+
+
+# ----------------------------------------------------------------------------- heat map
+def color_scale(twin: Twin) -> dict:
+    """The heat map's colour range in dBm, fixed at start-up so that live updates stay comparable.
+
+    ``vmin`` is the 2nd and ``vmax`` the 99.8th percentile of the RSS over covered walkable cells,
+    rounded outwards to 5 dB; ``floor_dbm`` is the twin's value for "no signal".
+    """
+    rss = twin.rss_dbm[twin.walkable & twin.covered]
+    if rss.size == 0:
+        lo, hi = -120.0, -40.0
+    else:
+        lo = 5.0 * math.floor(float(np.percentile(rss, 2.0)) / 5.0)
+        hi = 5.0 * math.ceil(float(np.percentile(rss, 99.8)) / 5.0)
+        if hi <= lo:
+            hi = lo + 5.0
+    return {"vmin_dbm": lo, "vmax_dbm": hi, "floor_dbm": twin.rss_floor_dbm}
+
+
+def colormap_lut(n: int = 256) -> np.ndarray:
+    """``[n, 4]`` uint8 RGBA lookup table of the heat map's colour map (low signal first)."""
+    import matplotlib
+
+    return (matplotlib.colormaps[COLORMAP](np.linspace(0.0, 1.0, n)) * 255).round().astype(np.uint8)
+
+
+def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.ndarray, scale: dict) -> bytes:
+    """PNG of an RSS layer ``[ny, nx]`` in dBm: one pixel per cell, north up (row 0 is south).
+
+    Walkable covered cells take the colour map over ``[vmin_dbm, vmax_dbm]`` (clipped); buildings are
+    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`.
+    """
+    from PIL import Image
+
+    lut = colormap_lut(256)
+    t = (np.asarray(rss_dbm, dtype=np.float64) - scale["vmin_dbm"]) / (scale["vmax_dbm"] - scale["vmin_dbm"])
+    idx = np.clip(np.nan_to_num(t, nan=0.0) * 255.0, 0, 255).round().astype(np.uint8)
+    rgba = lut[idx]
+    rgba[walkable & ~covered] = NO_SIGNAL_RGBA
+    rgba[~walkable] = BUILDING_RGBA
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+def layers_payload(twin: Twin, scale: dict) -> dict:
+    """The signal grid for the page, compactly: base64 of little-endian arrays in ``[iy, ix]`` order.
+
+    ``rss_cdbm``: int16 best-server RSS in hundredths of a dBm; ``serving``: int8 index of the serving BS
+    (-1 none); ``walkable``: uint8 0/1. Row 0 is the southmost row.
+    """
+
+    def b64(a: np.ndarray) -> str:
+        return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+    cdbm = np.clip(np.round(twin.rss_dbm.astype(np.float64) * 100.0), -32768, 32767).astype("<i2")
+    return {
+        "version": twin.version,
+        "nx": twin.nx,
+        "ny": twin.ny,
+        "cell_size_m": twin.cell_size,
+        "scale": scale,
+        "colormap": ["#%02x%02x%02x" % tuple(int(v) for v in c[:3]) for c in colormap_lut(COLORMAP_STOPS)],
+        "building_rgba": list(BUILDING_RGBA),
+        "no_signal_rgba": list(NO_SIGNAL_RGBA),
+        "base_stations": [bs.name for bs in twin.base_stations],
+        "rss_cdbm": b64(cdbm),
+        "serving": b64(twin.serving_bs.astype("i1")),
+        "walkable": b64(twin.walkable.astype("u1")),
+    }
+
+
+# ----------------------------------------------------------------------------- routes as GeoJSON
+def route_feature(route, twin: Twin, *, wgs84: bool = False) -> dict:
+    """GeoJSON Feature of a :class:`ctmap.routing.Route`.
+
+    ``geometry``: LineString of cell centres in local metres. ``properties``: the JSON of
+    ``ctmap route --json`` without the path (``objective``, ``cost``, ``stats``, ``snap``,
+    ``twin_version``), plus ``rss_dbm`` (per point) and ``distance_m`` (cumulative, metres) for RSS
+    profiles, and, with ``wgs84``, ``wgs84`` = the same LineString as (lon, lat).
+    """
+    d = route.to_dict()
+    path = np.asarray(route.path_m, dtype=np.float64).reshape(-1, 2)
+    steps = np.hypot(*np.diff(path, axis=0).T) if len(path) > 1 else np.zeros(0)
+    props = {k: v for k, v in d.items() if k != "path"}
+    props["twin_version"] = d.get("twin_version", twin.version)
+    props["rss_dbm"] = np.round(np.asarray(route.rss_dbm, dtype=np.float64), 2)
+    props["distance_m"] = np.round(np.concatenate([[0.0], np.cumsum(steps)]), 3)
+    if wgs84:
+        props["wgs84"] = {"type": "LineString", "coordinates": twin.local_to_wgs84(path)}
+    return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": path}, "properties": props}
+
+
+def _route_options(body: RouteOptions) -> dict:
+    """Keyword options of :meth:`ctmap.routing.Grid.route` from a request body."""
+    return {
+        "threshold_dbm": body.threshold_dbm,
+        "max_detour": body.max_detour,
+        "lam": body.lam,
+        "snap": body.snap,
+        "snap_radius": body.snap_radius,
+    }
+
+
+# ----------------------------------------------------------------------------- server state
+class ServerState:
+    """The twin being served and what was derived from it once (grid, heat maps, colour scale).
+
+    Live updates replace :attr:`twin` by a new object (copy, apply, prepare, swap under a lock), so a
+    request that started on one version finishes on it; readers never take the lock.
+    """
+
+    def __init__(self, twin: Twin, *, live_updates: bool = True):
+        self.twin = twin
+        self.live_updates = live_updates
+        self.started = time.time()
+        self.scale = color_scale(twin)
+        self.update_lock = threading.Lock()
+        self._png: dict[tuple[int, str], bytes] = {}
+        self._layers: dict[int, bytes] = {}
+        prepare_twin(twin)
+        self.heatmap_png(twin, None)
+
+    def heatmap_png(self, twin: Twin, bs: str | None) -> bytes:
+        """PNG bytes of the best-server map (``bs=None``) or of one BS, cached per twin version."""
+        key = (twin.version, bs or "")
+        png = self._png.get(key)
+        if png is None:
+            if bs is None:
+                png = render_heatmap_png(twin.rss_dbm, twin.walkable, twin.covered, self.scale)
+            else:
+                i = bs_index(twin, bs)
+                png = render_heatmap_png(twin.rss_bs_dbm[i], twin.walkable, twin.rss_bs_mw[i] > 0, self.scale)
+            if len(self._png) > 64:
+                self._png.clear()
+            self._png[key] = png
+        return png
+
+    def layers_gzip(self, twin: Twin) -> bytes:
+        """Gzipped JSON of :func:`layers_payload`, cached per twin version."""
+        data = self._layers.get(twin.version)
+        if data is None:
+            raw = json.dumps(jsonable(layers_payload(twin, self.scale)), separators=(",", ":")).encode()
+            data = gzip.compress(raw, compresslevel=5)
+            self._layers = {twin.version: data}
+        return data
+
+
+def prepare_twin(twin: Twin) -> None:
+    """Per-twin preprocessing, done once before serving: signal layers, routing grid, compiled kernels.
+
+    Plans one route per objective between two walkable cells, so that the first real request pays no
+    JIT compilation.
+    """
+    _ = twin.rss_dbm, twin.serving_bs, twin.covered
+    grid = twin.grid()
+    cells = np.argwhere(twin.walkable)
+    if len(cells) < 2:
+        return
+    c = twin.cell_size
+    a, b = cells[0], cells[-1]
+    start, end = ((a[1] + 0.5) * c, (a[0] + 0.5) * c), ((b[1] + 0.5) * c, (b[0] + 0.5) * c)
+    for name in OBJECTIVE_NAMES:
+        try:
+            grid.route(start, end, objective=name)
+        except CTMapError:
+            pass  # e.g. the two cells are not connected: compilation happened anyway
+
+
+def bs_index(twin: Twin, name: str) -> int:
+    """Index of base station ``name``, or InvalidQuery naming the known ones."""
+    try:
+        return twin.bs_index(name)
+    except KeyError:
+        names = ", ".join(bs.name for bs in twin.base_stations)
+        raise InvalidQuery(f"unknown base station '{name}'; this twin has: {names}") from None
+
+
+def rss_at(twin: Twin, x: float, y: float) -> dict:
+    """RSS facts at point (x, y) metres: cell, walkable, best-server and per-BS RSS in dBm."""
+    from ..errors import OutOfBounds
+
+    c = twin.cell_size
+    ix, iy = int(math.floor(x / c)), int(math.floor(y / c))
+    if not (0 <= ix < twin.nx and 0 <= iy < twin.ny):
+        raise OutOfBounds(
+            f"point ({x:g}, {y:g}) is outside the map; x must be in [0, {twin.nx * c:g}) and y in [0, {twin.ny * c:g}) metres"
+        )
+    serving = int(twin.serving_bs[iy, ix])
+    return {
+        "x": x,
+        "y": y,
+        "cell": [ix, iy],
+        "walkable": bool(twin.walkable[iy, ix]),
+        "rss_dbm": float(twin.rss_dbm[iy, ix]),
+        "covered": bool(twin.covered[iy, ix]),
+        "serving_bs": twin.base_stations[serving].name if serving >= 0 else None,
+        "sinr_db": float(twin.sinr_db[iy, ix]),
+        "per_bs_dbm": {bs.name: float(twin.rss_bs_dbm[i, iy, ix]) for i, bs in enumerate(twin.base_stations)},
+        "twin_version": twin.version,
+    }
+
+
+# ----------------------------------------------------------------------------- live updates
+def _updates_module():
+    """The live-update engine (``ctmap.twin.updates``), or None while it does not exist."""
+    import importlib
+
+    try:
+        return importlib.import_module("ctmap.twin.updates")
+    except ModuleNotFoundError as e:
+        if e.name == "ctmap.twin.updates":
+            return None
+        raise
+
+
+def apply_events(twin: Twin, events: list[dict]) -> Twin:
+    """A new twin: ``twin`` copied, with ``events`` applied in order by the update engine."""
+    updates = _updates_module()
+    new = twin.copy()
+    for ev in events:
+        if hasattr(new, "apply"):
+            out = new.apply(ev)
+        else:
+            out = updates.apply_event(new, ev)
+        if isinstance(out, Twin):
+            new = out
+    new.invalidate()
+    return new
+
+
+def replan_routes(old: Twin, new: Twin, specs: list[RouteSpec]) -> list[dict]:
+    """Re-plan ``specs`` on ``new``: one entry per spec with the new route feature (or its error) and
+    what changed against ``old`` (route changed, length and mean-RSS deltas)."""
+    out = []
+    for spec in specs:
+        entry: dict[str, Any] = {"start": spec.start, "end": spec.end, "objective": spec.objective}
+        try:
+            before = old.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True)
+        except CTMapError:
+            before = None
+        try:
+            after = new.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True)
+        except CTMapError as e:
+            entry["error"] = {"code": e.code, "message": e.message}
+            out.append(entry)
+            continue
+        entry["route"] = route_feature(after, new)
+        if before is not None:
+            same = np.array_equal(np.asarray(before.cells), np.asarray(after.cells))
+            entry["changed"] = not same
+            entry["delta_length_m"] = after.stats["length_m"] - before.stats["length_m"]
+            entry["delta_mean_rss_db"] = after.stats["mean_rss_dbm"] - before.stats["mean_rss_dbm"]
+        out.append(entry)
+    return out
+
+
+# ----------------------------------------------------------------------------- body size limit
+class _BodyTooBig(Exception):
+    pass
+
+
+class BodyLimitMiddleware:
+    """ASGI middleware: refuse request bodies over ``max_bytes`` with 413 ``TooBig`` before parsing."""
+
+    def __init__(self, app, max_bytes: int = MAX_BODY_BYTES):
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = dict(scope.get("headers") or [])
+        cl = headers.get(b"content-length")
+        if cl is not None and (not cl.strip().isdigit() or int(cl) > self.max_bytes):
+            return await self._refuse(send)
+        seen = 0
+        started = False
+
+        async def limited_receive():
+            nonlocal seen
+            msg = await receive()
+            if msg.get("type") == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _BodyTooBig()
+            return msg
+
+        async def tracking_send(msg):
+            nonlocal started
+            if msg.get("type") == "http.response.start":
+                started = True
+            await send(msg)
+
+        try:
+            await self.app(scope, limited_receive, tracking_send)
+        except _BodyTooBig:
+            if not started:
+                await self._refuse(send)
+
+    async def _refuse(self, send):
+        body = json.dumps(
+            {"code": TooBig.code, "message": f"request body is larger than {self.max_bytes} bytes"}
+        ).encode()
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+# ----------------------------------------------------------------------------- the app
+_HTTP_CODES = {400: "InvalidQuery", 404: "NotFound", 405: "MethodNotAllowed", 413: "TooBig", 415: "InvalidQuery"}
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for err in exc.errors()[:4]:
+        loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
+        parts.append(f"{loc}: {err.get('msg', 'invalid')}")
+    more = len(exc.errors()) - len(parts)
+    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
+
+
+def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True) -> FastAPI:
+    """The FastAPI app serving ``twin_dir`` (or an already loaded ``twin``).
+
+    Loads the twin and prepares it (signal layers, routing grid, compiled kernels, heat map) here, once;
+    requests only read. ``live_updates=False`` makes ``POST /api/twin/events`` answer 409 (used when
+    several worker processes each hold their own copy of the twin).
+    """
+    if twin is None:
+        if twin_dir is None:
+            raise InvalidQuery("create_app needs a twin directory or a Twin")
+        twin = Twin.load(twin_dir)
+    state = ServerState(twin, live_updates=live_updates)
+    app = FastAPI(
+        title="CTMap",
+        version=__version__,
+        description="Connectivity-aware navigation over a radio digital twin. Coordinates are metres in the "
+        "twin's local frame (x east, y north, origin at the south-west corner); signal in dBm.",
+    )
+    app.state.ctmap = state
+    app.add_middleware(BodyLimitMiddleware, max_bytes=MAX_BODY_BYTES)
+
+    # ---- errors
+    @app.exception_handler(CTMapError)
+    async def _ctmap_error(request: Request, exc: CTMapError):
+        return error_response(exc.code, exc.message, exc.http_status, exc.details or None)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(request: Request, exc: RequestValidationError):
+        return error_response(InvalidQuery.code, _validation_message(exc), 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException):
+        code = _HTTP_CODES.get(exc.status_code, "HTTPError")
+        msg = exc.detail if isinstance(exc.detail, str) else json.dumps(jsonable(exc.detail))
+        if exc.status_code == 404:
+            msg = f"no such resource: {request.method} {request.url.path}; see /docs for the API"
+        return error_response(code, msg, exc.status_code)
+
+    @app.exception_handler(Exception)
+    async def _internal_error(request: Request, exc: Exception):  # a bug, never bad input
+        log.exception("internal error on %s %s", request.method, request.url.path)
+        return error_response("InternalError", f"internal error ({type(exc).__name__}); see the server log", 500)
+
+    err = {"model": None, "description": "error: {code, message}"}
+    errors = {400: err, 404: err, 413: err, 422: err}
+
+    # ---- read-only
+    @app.get("/api/health", summary="Liveness and the served twin's version")
+    def health():
+        t = state.twin
+        return json_response({
+            "status": "ok",
+            "ctmap_version": __version__,
+            "twin": t.manifest.get("name", ""),
+            "twin_version": t.version,
+            "uptime_s": round(time.time() - state.started, 3),
+            "live_updates": state.live_updates and _updates_module() is not None,
+            "pid": os.getpid(),
+        })
+
+    @app.get("/api/twin", summary="Facts about the twin (= ctmap twin info --json)")
+    def twin_info():
+        return json_response(state.twin.info())
+
+    @app.get(
+        "/api/twin/heatmap.png",
+        summary="RSS heat map, one pixel per cell, north up",
+        responses={200: {"content": {"image/png": {}}}, 422: err},
+        response_class=Response,
+    )
+    def heatmap(bs: Annotated[str | None, Query(max_length=64, description="one base station's map")] = None):
+        t = state.twin
+        png = state.heatmap_png(t, bs)
+        return Response(png, media_type="image/png", headers={
+            "Cache-Control": "no-cache",
+            "X-CTMap-Twin-Version": str(t.version),
+            "X-CTMap-Scale-Dbm": f"{state.scale['vmin_dbm']:g},{state.scale['vmax_dbm']:g}",
+        })
+
+    @app.get("/api/twin/buildings", summary="Building footprints (GeoJSON, local metres)")
+    def buildings():
+        return json_response(state.twin.buildings_geojson())
+
+    @app.get("/api/twin/landmarks", summary="Named places with their nearest walkable cell")
+    def landmarks():
+        return json_response({"landmarks": [lm.to_dict() for lm in state.twin.landmarks]})
+
+    @app.get("/api/twin/rss", summary="RSS at a point (dBm), best server and per BS", responses=errors)
+    def rss(
+        x: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres east")],
+        y: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres north")],
+    ):
+        return json_response(rss_at(state.twin, x, y))
+
+    @app.get("/api/twin/layers", summary="The RSS grid, compactly (base64 arrays), for map clients")
+    def layers(request: Request):
+        data = state.layers_gzip(state.twin)
+        if "gzip" in request.headers.get("accept-encoding", ""):
+            return Response(data, media_type="application/json", headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
+        return Response(gzip.decompress(data), media_type="application/json")
+
+    # ---- routes
+    @app.post("/api/route", summary="One route as a GeoJSON Feature", responses=errors)
+    def route(body: RouteBody):
+        t = state.twin
+        r = t.route(tuple(body.start), tuple(body.end), objective=body.objective, **_route_options(body))
+        return json_response(route_feature(r, t, wgs84=body.wgs84))
+
+    @app.post("/api/compare", summary="Every objective for one pair (FeatureCollection)", responses=errors)
+    def compare(body: CompareBody):
+        t = state.twin
+        names = body.objectives or list(OBJECTIVE_NAMES)
+        opts = _route_options(body)
+        if set(names) == set(OBJECTIVE_NAMES):
+            routes = t.grid().compare(tuple(body.start), tuple(body.end), **opts)
+        else:
+            routes = {n: t.route(tuple(body.start), tuple(body.end), objective=n, **opts) for n in names}
+        feats = []
+        for name in names:
+            r = routes[name]
+            r.twin_version = t.version
+            feats.append(route_feature(r, t, wgs84=body.wgs84))
+        return json_response({"type": "FeatureCollection", "twin_version": t.version, "features": feats})
+
+    @app.post("/api/ask", summary="A route request in words (= ctmap ask --json)", responses=errors)
+    def ask_route(body: AskBody):
+        from ..semantic import ask
+
+        return json_response(ask(state.twin, body.query))
+
+    # ---- live updates
+    @app.post(
+        "/api/twin/events",
+        summary="Apply live updates (BS power, on/off, position; obstacles) and re-plan routes",
+        responses={**errors, 409: err, 501: err},
+    )
+    def events(body: EventsBody):
+        if _updates_module() is None:
+            return error_response(
+                "NotImplemented",
+                "live twin updates are not available in this build (the update engine ctmap.twin.updates "
+                "is not installed); the twin is served read-only",
+                501,
+            )
+        if not state.live_updates:
+            return error_response(
+                "LiveUpdatesOff",
+                "live updates are off because several server processes each hold a copy of the twin; "
+                "restart with 'ctmap serve DIR --workers 1' to use them",
+                409,
+            )
+        evs = [e.model_dump(exclude_none=True) for e in body.events]
+        with state.update_lock:
+            old = state.twin
+            t0 = time.perf_counter()
+            new = apply_events(old, evs)
+            prepare_twin(new)
+            state.twin = new
+            update_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        replanned = replan_routes(old, new, body.replan)
+        return json_response({
+            "twin_version": new.version,
+            "previous_version": old.version,
+            "applied": evs,
+            "update_s": round(update_s, 4),
+            "replan_s": round(time.perf_counter() - t1, 4),
+            "routes": replanned,
+            "base_stations": new.info()["base_stations"],
+        })
+
+    # ---- the page
+    @app.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(WEB_DIR / "index.html", media_type="text/html")
+
+    app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
+    return app
+
+
+def app_from_env() -> FastAPI:
+    """App factory for ``uvicorn --factory`` (one per worker): the twin directory comes from
+    ``$CTMAP_TWIN_DIR``, live updates from ``$CTMAP_LIVE_UPDATES`` (``0`` off)."""
+    d = os.environ.get(TWIN_DIR_ENV)
+    if not d:
+        raise InvalidQuery(f"set {TWIN_DIR_ENV} to a twin directory")
+    return create_app(d, live_updates=os.environ.get(LIVE_UPDATES_ENV, "1") != "0")

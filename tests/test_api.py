@@ -1,0 +1,260 @@
+"""REST API tests: an HTTP client (httpx via Starlette's TestClient) against the real app over a twin
+directory saved from the synthetic twin. Results are checked against the Python API and the arrays."""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import io
+import json
+import re
+
+import numpy as np
+import pytest
+
+fastapi = pytest.importorskip("fastapi")
+from fastapi.testclient import TestClient  # noqa: E402
+
+from ctmap.interfaces import api as api_mod  # noqa: E402
+from ctmap.twin.model import Twin  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def twin_dir(synthetic, tmp_path_factory):
+    d = tmp_path_factory.mktemp("api") / "twin"
+    synthetic.copy().save(d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def twin(twin_dir):
+    return Twin.load(twin_dir)
+
+
+@pytest.fixture(scope="module")
+def client(twin_dir):
+    with TestClient(api_mod.create_app(twin_dir)) as c:
+        yield c
+
+
+def walkable_point(twin, k):
+    """Centre (metres) of the k-th walkable cell in row-major order (negative k counts from the end)."""
+    iy, ix = np.argwhere(twin.walkable)[k]
+    c = twin.cell_size
+    return [float((ix + 0.5) * c), float((iy + 0.5) * c)]
+
+
+def building_point(twin):
+    iy, ix = np.argwhere(~twin.walkable)[len(np.argwhere(~twin.walkable)) // 2]
+    return [float((ix + 0.5) * twin.cell_size), float((iy + 0.5) * twin.cell_size)]
+
+
+def assert_error(resp, status, code):
+    assert resp.status_code == status, resp.text
+    body = resp.json()
+    assert body["code"] == code, body
+    assert isinstance(body["message"], str) and len(body["message"]) > 10
+    return body
+
+
+# ----------------------------------------------------------------------------- read-only endpoints
+def test_health_and_twin_info(client, twin):
+    h = client.get("/api/health").json()
+    assert h["status"] == "ok" and h["twin_version"] == twin.version
+    info = client.get("/api/twin").json()
+    assert info == json.loads(json.dumps(api_mod.jsonable(twin.info())))
+    assert info["grid"] == {"nx": twin.nx, "ny": twin.ny, "cell_size_m": twin.cell_size}
+
+
+def test_heatmap_png_pixels(client, twin):
+    from PIL import Image
+
+    r = client.get("/api/twin/heatmap.png")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    img = np.asarray(Image.open(io.BytesIO(r.content)).convert("RGBA"))
+    assert img.shape == (twin.ny, twin.nx, 4)
+    north_up = img[::-1]  # image row 0 is the north edge; array row 0 is south
+    assert (north_up[~twin.walkable] == api_mod.BUILDING_RGBA).all()
+    lo, hi = (float(v) for v in r.headers["X-CTMap-Scale-Dbm"].split(","))
+    lut = api_mod.colormap_lut(256)
+    # the strongest walkable cell is at (or above) the top of the scale: the last colour of the map
+    rss = np.where(twin.walkable, twin.rss_dbm, -np.inf)
+    iy, ix = np.unravel_index(np.argmax(rss), rss.shape)
+    assert rss[iy, ix] >= hi - 5
+    expect = lut[int(round(np.clip((rss[iy, ix] - lo) / (hi - lo), 0, 1) * 255))]
+    assert (north_up[iy, ix] == expect).all()
+    # one base station's map differs from the best-server map, and an unknown name is a 422
+    r1 = client.get("/api/twin/heatmap.png", params={"bs": twin.base_stations[0].name})
+    assert r1.status_code == 200 and r1.content != r.content
+    body = assert_error(client.get("/api/twin/heatmap.png", params={"bs": "nope"}), 422, "InvalidQuery")
+    assert twin.base_stations[0].name in body["message"]
+
+
+def test_buildings_landmarks_layers(client, twin):
+    fc = client.get("/api/twin/buildings").json()
+    assert fc["type"] == "FeatureCollection" and isinstance(fc["features"], list)
+    lms = client.get("/api/twin/landmarks").json()["landmarks"]
+    assert [lm["name"] for lm in lms] == [lm.name for lm in twin.landmarks]
+    r = client.get("/api/twin/layers", headers={"Accept-Encoding": "gzip"})
+    L = r.json()
+    rss = np.frombuffer(base64.b64decode(L["rss_cdbm"]), "<i2").reshape(twin.ny, twin.nx) / 100.0
+    assert np.abs(rss - twin.rss_dbm).max() <= 0.005 + 1e-9
+    walk = np.frombuffer(base64.b64decode(L["walkable"]), "u1").reshape(twin.ny, twin.nx)
+    assert (walk.astype(bool) == twin.walkable).all()
+    serving = np.frombuffer(base64.b64decode(L["serving"]), "i1").reshape(twin.ny, twin.nx)
+    assert (serving == twin.serving_bs).all()
+    assert len(L["colormap"]) == api_mod.COLORMAP_STOPS and L["scale"]["vmin_dbm"] < L["scale"]["vmax_dbm"]
+
+
+def test_rss_at_point(client, twin):
+    x, y = walkable_point(twin, 500)
+    r = client.get("/api/twin/rss", params={"x": x, "y": y}).json()
+    ix, iy = int(x // twin.cell_size), int(y // twin.cell_size)
+    assert r["cell"] == [ix, iy]
+    assert r["rss_dbm"] == pytest.approx(float(twin.rss_dbm[iy, ix]))
+    assert max(r["per_bs_dbm"].values()) == pytest.approx(r["rss_dbm"], abs=1e-4)
+    assert_error(client.get("/api/twin/rss", params={"x": -5, "y": 3}), 400, "OutOfBounds")
+    assert_error(client.get("/api/twin/rss", params={"x": "abc", "y": 3}), 422, "InvalidQuery")
+
+
+# ----------------------------------------------------------------------------- routes
+def test_route_feature_matches_python_api(client, twin):
+    s, d = walkable_point(twin, 0), walkable_point(twin, -1)
+    r = client.post("/api/route", json={"start": s, "end": d, "objective": "inverse-signal"})
+    assert r.status_code == 200, r.text
+    f = r.json()
+    assert f["type"] == "Feature" and f["geometry"]["type"] == "LineString"
+    p = f["properties"]
+    assert {"objective", "cost", "stats", "snap", "twin_version", "rss_dbm", "distance_m"} <= set(p)
+    ref = twin.route(tuple(s), tuple(d), objective="inverse-signal")
+    assert np.allclose(f["geometry"]["coordinates"], ref.path_m)
+    assert p["cost"] == pytest.approx(ref.cost, rel=1e-12)
+    for k, v in ref.stats.items():
+        assert p["stats"][k] == pytest.approx(v, rel=1e-9, nan_ok=True), k
+    # the path is a valid 8-connected walk over walkable cells from s to d
+    cells = np.floor(np.asarray(f["geometry"]["coordinates"]) / twin.cell_size).astype(int)
+    assert (np.abs(np.diff(cells, axis=0)).max(axis=1) == 1).all()
+    assert twin.walkable[cells[:, 1], cells[:, 0]].all()
+    assert np.allclose(f["geometry"]["coordinates"][0], s) and np.allclose(f["geometry"]["coordinates"][-1], d)
+    # profile fields: RSS per point from the twin, cumulative distance ending at the route length
+    assert np.allclose(p["rss_dbm"], twin.rss_dbm[cells[:, 1], cells[:, 0]], atol=0.01)
+    assert p["distance_m"][-1] == pytest.approx(p["stats"]["length_m"], abs=1e-3)
+
+
+def test_compare_every_objective(client, twin):
+    s, d = walkable_point(twin, 40), walkable_point(twin, -40)
+    fc = client.post("/api/compare", json={"start": s, "end": d}).json()
+    by = {f["properties"]["objective"]: f["properties"] for f in fc["features"]}
+    assert set(by) == set(api_mod.OBJECTIVE_NAMES)
+    # exact searches: no route is shorter than `shortest`, none has a stronger weakest cell than `widest`
+    lengths = {k: v["stats"]["length_m"] for k, v in by.items()}
+    assert min(lengths.values()) == pytest.approx(lengths["shortest"])
+    mins = {k: v["stats"]["min_rss_dbm"] for k, v in by.items()}
+    assert max(mins.values()) == pytest.approx(mins["widest"])
+    sub = client.post("/api/compare", json={"start": s, "end": d, "objectives": ["shortest", "widest"]}).json()
+    assert [f["properties"]["objective"] for f in sub["features"]] == ["shortest", "widest"]
+
+
+def test_route_errors_are_4xx_json(client, twin):
+    s = walkable_point(twin, 0)
+    inside = building_point(twin)
+    body = assert_error(client.post("/api/route", json={"start": inside, "end": s}), 400, "InsideBuilding")
+    assert re.search(r"\d", body["message"])  # names the distance to the nearest walkable cell
+    snapped = client.post("/api/route", json={"start": inside, "end": s, "snap": True})
+    assert snapped.status_code == 200 and snapped.json()["properties"]["snap"]["start_m"] > 0
+    assert_error(client.post("/api/route", json={"start": [-10, 5], "end": s}), 400, "OutOfBounds")
+    assert_error(client.post("/api/route", json={"start": [1e5, 5], "end": s}), 400, "OutOfBounds")
+    assert_error(client.post("/api/route", json={"start": s, "end": s, "objective": "fastest"}), 422, "InvalidQuery")
+    assert_error(client.post("/api/route", json={"start": [1], "end": s}), 422, "InvalidQuery")
+    assert_error(client.post("/api/route", json={"start": s, "end": s, "colour": 1}), 422, "InvalidQuery")
+    assert_error(client.post("/api/route", json={"start": s, "end": s, "threshold_dbm": 900}), 422, "InvalidQuery")
+    assert_error(client.post("/api/route", content=b"{not json", headers={"content-type": "application/json"}),
+                 422, "InvalidQuery")
+    assert_error(client.post("/api/route", content=b'{"start": [NaN, 1], "end": [1, 1]}',
+                             headers={"content-type": "application/json"}), 422, "InvalidQuery")
+    big = json.dumps({"start": s, "end": s, "pad": "x" * (api_mod.MAX_BODY_BYTES + 10)})
+    assert_error(client.post("/api/route", content=big, headers={"content-type": "application/json"}), 413, "TooBig")
+    assert_error(client.get("/api/nothing-here"), 404, "NotFound")
+    assert_error(client.get("/api/route"), 405, "MethodNotAllowed")
+    assert_error(client.post("/api/route", json={"start": s, "end": s, "wgs84": True}), 422, "InvalidQuery")
+
+
+def test_no_route_between_separated_halves(synthetic):
+    t = synthetic.copy()
+    t.walkable[:, t.nx // 2] = False  # a wall from south to north: two components
+    t.invalidate()
+    with TestClient(api_mod.create_app(twin=t)) as c:
+        ok = np.argwhere(t.walkable)
+        left = ok[ok[:, 1] < t.nx // 2][0]
+        right = ok[ok[:, 1] > t.nx // 2][-1]
+        s = [(left[1] + 0.5) * t.cell_size, (left[0] + 0.5) * t.cell_size]
+        d = [(right[1] + 0.5) * t.cell_size, (right[0] + 0.5) * t.cell_size]
+        assert_error(c.post("/api/route", json={"start": s, "end": d, "objective": "shortest"}), 404, "NoRoute")
+
+
+# ----------------------------------------------------------------------------- ask
+def test_ask_understood_and_not(client, twin):
+    pytest.importorskip("ctmap.semantic")
+    from ctmap import semantic
+
+    if not hasattr(semantic, "ask"):
+        pytest.skip("ctmap.semantic.ask is not there yet")
+    a, b = twin.landmarks[0].name, twin.landmarks[2].name
+    r = client.post("/api/ask", json={"query": f"strongest signal route from {a} to {b}"})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert {"request", "route", "answer", "warnings"} <= set(out)
+    ref = semantic.ask(twin, f"strongest signal route from {a} to {b}")
+    assert np.allclose(out["route"]["path"], ref["route"]["path"])
+    assert_error(client.post("/api/ask", json={"query": "bake me a cake"}), 422, "NotUnderstood")
+    assert_error(client.post("/api/ask", json={"query": ""}), 422, "InvalidQuery")
+    assert_error(client.post("/api/ask", json={"query": "x" * 600}), 422, "InvalidQuery")
+
+
+# ----------------------------------------------------------------------------- live updates
+def test_events(synthetic):
+    t = synthetic.copy()
+    with TestClient(api_mod.create_app(twin=t)) as c:
+        bs = t.base_stations[0].name
+        ev = {"events": [{"type": "set_power", "bs": bs, "power_dbm": t.base_stations[0].power_dbm - 20}]}
+        assert_error(c.post("/api/twin/events", json={"events": [{"type": "explode", "bs": bs}]}), 422, "InvalidQuery")
+        assert_error(c.post("/api/twin/events", json={"events": []}), 422, "InvalidQuery")
+        if api_mod._updates_module() is None:
+            body = assert_error(c.post("/api/twin/events", json=ev), 501, "NotImplemented")
+            assert "read-only" in body["message"]
+            assert c.get("/api/health").json()["live_updates"] is False
+            return
+        s, d = walkable_point(t, 0), walkable_point(t, -1)
+        before = c.get("/api/twin/rss", params={"x": s[0], "y": s[1]}).json()
+        r = c.post("/api/twin/events", json={**ev, "replan": [{"start": s, "end": d, "objective": "inverse-signal"}]})
+        assert r.status_code == 200, r.text
+        out = r.json()
+        assert out["twin_version"] > out["previous_version"]
+        assert c.get("/api/twin").json()["version"] == out["twin_version"]
+        after = c.get("/api/twin/rss", params={"x": s[0], "y": s[1]}).json()
+        assert after["per_bs_dbm"][bs] == pytest.approx(before["per_bs_dbm"][bs] - 20, abs=1e-3)
+        assert out["routes"][0]["route"]["properties"]["twin_version"] == out["twin_version"]
+        assert_error(c.post("/api/twin/events", json={"events": [{"type": "disable_bs", "bs": "nope"}]}), 400,
+                     "InvalidEvent")
+
+
+# ----------------------------------------------------------------------------- page and schema
+def test_page_and_every_asset_served_locally(client):
+    r = client.get("/")
+    assert r.status_code == 200 and "text/html" in r.headers["content-type"]
+    html = r.text
+    assets = re.findall(r'(?:src|href)="([^"]+)"', html)
+    assert any(a.endswith("app.js") for a in assets) and any(a.endswith("style.css") for a in assets)
+    for a in assets:
+        assert a.startswith("/"), f"asset {a} is not served by the app"
+        ra = client.get(a)
+        assert ra.status_code == 200, a
+        assert not re.search(r"https?://", ra.text.replace("http://www.w3.org/2000/svg", "")), a
+
+
+def test_openapi_lists_the_endpoints(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    for p in ["/api/health", "/api/twin", "/api/twin/heatmap.png", "/api/twin/buildings", "/api/route",
+              "/api/compare", "/api/ask", "/api/twin/events"]:
+        assert p in paths, p
+    assert "post" in paths["/api/route"] and "get" in paths["/api/twin"]
