@@ -228,7 +228,7 @@ class Grid:
             self._ws = _Workspace(self._walk.shape[0])
         return self._ws
 
-    def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, walk=None,
+    def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, allow=None,
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, reverse: bool = False):
         """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state."""
         ws = self._workspace()
@@ -236,7 +236,7 @@ class Grid:
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
-                self._walk if walk is None else walk, self.W, mode,
+                self._walk, self._walk if allow is None else allow, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
                 lm_from.shape[0] if heuristic else 0, lm_from, lm_to, sym,
@@ -329,9 +329,9 @@ class Grid:
 
     def _shortest_above(self, s, d, bottleneck: float, info: dict):
         src, dst = self._flat(s), self._flat(d)
-        walk = self._walk & (self._S() >= bottleneck).astype(np.uint8)
+        allow = self._walk & (self._S() >= bottleneck).astype(np.uint8)
         c = self.cell_size
-        ws, n2 = self._scalar(0, src, np.array([dst], np.int64), walk=walk, heuristic=True, cs=c, cd=c * SQRT2)
+        ws, n2 = self._scalar(0, src, np.array([dst], np.int64), allow=allow, heuristic=True, cs=c, cd=c * SQRT2)
         if not self._reached(ws, dst):  # cannot happen: the Prim path itself is feasible
             raise self._no_route(s, d)
         info = dict(info, settled=info["settled"] + n2)

@@ -185,11 +185,14 @@ def _heuristic(v, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A
 
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
 @njit(cache=True)
-def dijkstra(walk, W, mode, A, B, cell, src, targets, reverse,
+def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
              hmode, cs, cd, nlm, lm_from, lm_to, sym,
              dist, pred, stamp, tmark, gen, hk, hi):
     """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
 
+    ``walk`` decides corner cutting; ``allow`` which cells may be entered (``walk`` itself, or
+    ``walk`` restricted to strong cells for the second phase of ``widest``: a diagonal step between
+    two strong cells past a weak but walkable side cell is allowed, the side cell is not visited).
     Stops when every cell of ``targets`` is closed (all reachable cells when ``targets`` is empty).
     Writes ``dist`` (cost from ``src``), ``pred`` (entering move code) and ``stamp`` for the touched
     cells. Returns ``(status, settled)``: ``status`` is ``DONE`` or ``HEAP_FULL``; ``settled`` counts
@@ -242,7 +245,7 @@ def dijkstra(walk, W, mode, A, B, cell, src, targets, reverse,
         g = dist[u]
         for k in range(8):
             v = u + offs[k]
-            if walk[v] == 0 or stamp[v] == closed:
+            if allow[v] == 0 or stamp[v] == closed:
                 continue
             if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
                 continue
