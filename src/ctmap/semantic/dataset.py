@@ -120,8 +120,8 @@ def simplify_route(cells, cell_size: float = 1.0, waypoint_spacing: float = DEFA
     2. greedily drop a kept waypoint when the Bresenham line from the previous kept waypoint to the
        next one reproduces the cells in between exactly, as long as that segment stays within
        ``waypoint_spacing`` metres (Euclidean, between cell centres);
-    3. split any run still longer than ``waypoint_spacing`` into equal steps (a run is a straight or
-       diagonal line, so every split of it is lossless).
+    3. split any run still longer than ``waypoint_spacing`` into chunks of as many steps as fit
+       (a run is a straight or diagonal line, so every split of it is lossless).
 
     ``waypoint_spacing <= cell_size`` keeps every cell. Returns an ``M x 2`` int64 array.
     """
@@ -155,11 +155,10 @@ def simplify_route(cells, cell_size: float = 1.0, waypoint_spacing: float = DEFA
     out = [cells[0]]
     for a, b in zip(kept[:-1], kept[1:]):
         seg_len = float(np.hypot(*(cells[b] - cells[a])))
-        if seg_len > max_len + 1e-9:
-            parts = int(np.ceil(seg_len / max_len))
-            steps = b - a
-            for p in range(1, parts):
-                out.append(cells[a + int(round(p * steps / parts))])
+        if seg_len > max_len + 1e-9:  # a pure run: equal chunks of as many steps as fit the spacing
+            unit = float(np.hypot(*(cells[a + 1] - cells[a])))
+            chunk = max(1, int(np.floor(max_len / unit + 1e-9)))
+            out.extend(cells[a + chunk:b:chunk])
         out.append(cells[b])
     wp = np.asarray(out, dtype=np.int64)
     return wp

@@ -87,7 +87,7 @@ def check_route_text(grid, text: str, start, end, *, max_segment_m: float | None
     """Parse and validate one model output. Returns ``(cells, None)`` or ``(None, reason)``.
 
     ``start`` / ``end`` are the expected end cells ``(ix, iy)``; ``max_segment_m`` the longest allowed
-    polyline segment (Euclidean, metres), None for no limit. Reasons: :data:`FAILURE_REASONS`.
+    polyline segment (Euclidean, metres; never below one diagonal step), None for no limit. Reasons: :data:`FAILURE_REASONS`.
     """
     from ..routing import rasterize_polyline, validate_cells
 
@@ -100,7 +100,8 @@ def check_route_text(grid, text: str, start, end, *, max_segment_m: float | None
         return None, "wrong_endpoints"
     if len(wp) > 1 and max_segment_m is not None:
         seg = np.hypot(*np.diff(wp, axis=0).T) * grid.cell_size
-        if np.any(seg > max_segment_m + 1e-6):
+        limit = max(float(max_segment_m), math.sqrt(2.0) * grid.cell_size)  # one diagonal step always allowed
+        if np.any(seg > limit + 1e-6):
             return None, "jump"
     cells = rasterize_polyline(wp)
     reason = validate_cells(grid, cells)
