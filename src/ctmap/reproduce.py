@@ -274,9 +274,7 @@ def step_gains(cfg, twin, results, rng):
         "length_cost_pct": _dist(cost),
         "share_pairs_gain_pct": 100 * float(np.mean(np.asarray(gain) > 0.05)),
     }
-    from .figures import plot_gain_distributions
-
-    plot_gain_distributions(ratio, gain, cost, cfg.out / "gains.png")
+    _plot_gain_distributions(ratio, gain, cost, cfg.out / "gains.png")
 
 
 # --------------------------------------------------------------------------- step 4: dataset + model
@@ -339,9 +337,7 @@ def step_update(cfg, twin, routes, results):
             for n in before
         ],
     }
-    from .figures import plot_before_after
-
-    plot_before_after(twin, live, before, after, cfg.out / "update.png")
+    _plot_before_after(twin, live, before, after, cfg.out / "update.png")
 
 
 # --------------------------------------------------------------------------- step 6: timing
@@ -363,6 +359,58 @@ def step_timing(cfg, twin, results, rng):
             ts.append(1000 * (time.perf_counter() - t0))
         lat[obj] = {"p50_ms": float(np.percentile(ts, 50)), "p95_ms": float(np.percentile(ts, 95)), "n": len(ts)}
     results["timing"] = {"latency": lat, "twin_build_s": results["twin"]["build_time_s"]}
+
+
+# --------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot_gain_distributions(ratio, gain_db, cost_pct, path: Path) -> None:
+    """Histograms of cumulative-power ratio, mean-RSS gain and extra length over random pairs."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, data, label in zip(axes, (ratio, gain_db, cost_pct),
+                               ("cumulative power ratio (strongest / shortest)", "mean RSS gain (dB)", "extra length (%)")):
+        ax.hist(data, bins=30, color="#3b6fb6", edgecolor="white")
+        ax.axvline(np.median(data), color="#d62728", lw=1.5, label=f"median {np.median(data):.2f}")
+        ax.set_xlabel(label)
+        ax.set_ylabel("pairs")
+        ax.legend(frameon=False)
+    if len(ratio) and max(ratio) / max(min(ratio), 1e-12) > 30:
+        axes[0].set_xscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_before_after(twin, live, before: dict, after: dict, path: Path) -> None:
+    """Heat map and strongest-signal routes before and after the live update, side by side."""
+    plt = _plt()
+    colours = {"red": "#d62728", "orange": "#ff7f0e", "purple": "#9467bd"}
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
+    ext = [0, twin.nx * twin.cell_size, 0, twin.ny * twin.cell_size]
+    for ax, t, routes, title in ((axes[0], twin, before, "before"), (axes[1], live, after, "after")):
+        rss = np.where(t.walkable, t.rss_dbm, np.nan)
+        im = ax.imshow(rss, origin="lower", extent=ext, cmap="viridis", vmin=-120, vmax=-40)
+        ax.imshow(np.where(t.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
+        for name, r in routes.items():
+            ax.plot(r.path_m[:, 0], r.path_m[:, 1], color=colours.get(name, "w"), lw=2, label=name)
+        for bs in t.base_stations:
+            ax.plot(bs.position_m[0], bs.position_m[1], marker="^", ms=9, mec="k",
+                    color="w" if bs.enabled else "#888888")
+        ax.set_title(f"{title} (twin version {t.version})")
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    axes[1].legend(loc="upper right", fontsize=8)
+    fig.colorbar(im, ax=axes, label="RSS (dBm)", shrink=0.85)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # --------------------------------------------------------------------------- report

@@ -1,0 +1,84 @@
+"""The quick reproduction: report structure, and every number in report.md comes from results.json."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from ctmap.reproduce import Report, lookup
+
+NUM = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?![\w])")
+# references to the paper's own numbering and units-in-names are not results
+LABEL = re.compile(r"(Figs?\.|Tables?|Table|Eq\.|step|Section|paper's|GPT-4o?|GPT-4o-mini|TR|\d+ x \d+ cells)\s*[\dIVX]+(?:[-–, and]+[\dIVX]+)*")
+
+
+def numbers_in(results):
+    """Every formatted rendering (0-3 decimals) of every number in results."""
+    out = set()
+
+    def walk(v):
+        if isinstance(v, dict):
+            for x in v.values():
+                walk(x)
+        elif isinstance(v, list):
+            for x in v:
+                walk(x)
+        elif isinstance(v, bool) or v is None:
+            return
+        elif isinstance(v, (int, float)):
+            for d in range(4):
+                out.add(f"{float(v):.{d}f}")
+            if float(v).is_integer():
+                out.add(str(int(v)))
+
+    walk(results)
+    return out
+
+
+def report_numbers(text):
+    body = re.sub(r"```.*?```", "", text, flags=re.S)  # commands
+    body = re.sub(r"!\[[^\]]*\]\([^)]*\)", "", body)  # figure links
+    body = re.sub(r"^#+ \d+\.", "", body, flags=re.M)  # section numbers
+    body = LABEL.sub("", body)
+    body = re.sub(r"GPT-4o-mini|GPT-4|3GPP|38\.901|Table [IVX]+", "", body)
+    return NUM.findall(body)
+
+
+def test_report_lookup_refuses_missing_numbers():
+    r = Report({"a": {"b": [1.234, 2]}})
+    assert r.v("a.b.0", 2) == "1.23"
+    assert lookup({"a": [5]}, "a.0") == 5
+    with pytest.raises(KeyError):
+        r.v("a.c")
+
+
+def test_checker_catches_a_typed_in_number():
+    results = {"x": 1.5}
+    assert set(report_numbers("value 1.5 dB")) <= numbers_in(results)
+    assert not set(report_numbers("value 1.7 dB")) <= numbers_in(results)
+
+
+@pytest.mark.raytrace
+def test_quick_reproduction(tmp_path, small_twin_dir):
+    from ctmap.reproduce import reproduce
+
+    out = tmp_path / "R"
+    results = reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir)
+    text = (out / "report.md").read_text()
+    saved = json.loads((out / "results.json").read_text())
+    for heading in ("## 1. The digital twin", "## 2. Three named routes", "## 3. Connectivity-aware vs shortest",
+                    "## 4. Route language model", "## 5. Live update", "## 6. Timing"):
+        assert heading in text
+    for fig in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        assert (out / fig).is_file(), f"figure {fig} referenced but not written"
+    allowed = numbers_in(saved)
+    stray = [n for n in report_numbers(text) if n not in allowed]
+    assert not stray, f"numbers in report.md not found in results.json: {stray[:20]}"
+    g = saved["gains"]
+    assert g["n_pairs"] > 0 and g["length_cost_pct"]["min"] >= -1e-6  # never shorter than the shortest route
+    assert results["run"]["seed"] == 0
+    # same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters)
+    again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains"])
+    assert again["pairs"] == saved["pairs"]
+    assert np.isclose(again["gains"]["cum_power_ratio"]["median"], g["cum_power_ratio"]["median"])
