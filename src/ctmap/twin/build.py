@@ -103,7 +103,8 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
 
     The window is split into a 2 x ceil(n/2) layout of sub-areas; in each, the anchor is the
     sub-area's centre. Within :data:`SEARCH_RADIUS_M` of the anchor the tallest *roof-edge* cell
-    (a building cell next to a walkable one, so the antenna overlooks a street) is chosen, ties to
+    (a building cell next to the street network, the largest connected walkable area, so the
+    antenna overlooks a street rather than a closed courtyard) is chosen, ties to
     the nearest; the antenna stands :data:`MAST_ABOVE_ROOF_M` above the roof. Without a roof
     nearby a :data:`FREE_MAST_HEIGHT_M` mast stands at the walkable cell nearest the anchor. Each
     BS points horizontally at the window centre with a down-tilt such that its boresight meets the
@@ -112,7 +113,12 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
     ny, nx = height_m.shape
     W, H = nx * cell, ny * cell
     walk = height_m <= 0
-    edge = (~walk) & ndimage.binary_dilation(walk, structure=np.ones((3, 3), bool))
+    lab, n_lab = ndimage.label(walk, structure=np.ones((3, 3), bool))
+    streets = walk
+    if n_lab > 1:  # the street network is the largest connected walkable area (courtyards are not)
+        sizes = np.bincount(lab.ravel())[1:]
+        streets = lab == (1 + int(np.argmax(sizes)))
+    edge = (~walk) & ndimage.binary_dilation(streets, structure=np.ones((3, 3), bool))
     X, Y = cell_centres(nx, ny, cell)
     cols = max(1, math.ceil(n / 2))
     rows = 1 if n == 1 else 2

@@ -39,7 +39,7 @@ RX_CAVEAT = ("Sionna's RadioMapSolver treats the receiver as isotropic: the dipo
 class RTSettings:
     """Ray-tracing settings (Sionna RT ``RadioMapSolver``)."""
 
-    samples_per_tx: int = 8_000_000  # rays per BS
+    samples_per_tx: int = 6_000_000  # rays per BS
     max_depth: int = 5  # interactions per path
     diffraction: bool = True
     edge_diffraction: bool = True

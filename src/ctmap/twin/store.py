@@ -93,9 +93,27 @@ def save_twin(twin: Twin, path, extra_files=None) -> Path:
     return out
 
 
+def recover(path: Path) -> bool:
+    """Finish a replacement interrupted between its two renames (target moved aside, new one not
+    yet in place): move the complete previous twin ``.<name>.old-*`` back. True when recovered."""
+    path = Path(path)
+    if path.exists() or not path.parent.is_dir():
+        return False
+    olds = sorted(path.parent.glob(f".{path.name}.old-*"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in olds:
+        if (old / MANIFEST).is_file():
+            try:
+                os.rename(old, path)
+                return True
+            except OSError:
+                return False
+    return False
+
+
 def load_twin(path) -> Twin:
     """Load a twin directory; raise :class:`InvalidTwin` with a clear message when unusable."""
     path = Path(path)
+    recover(path)
     if not path.exists():
         raise InvalidTwin(f"twin directory '{path}' does not exist; build one with 'ctmap twin build --out {path}'")
     mf = path / MANIFEST

@@ -54,7 +54,7 @@ def build(
     power_dbm: float = typer.Option(40.0, help="Transmit power of default-placed BS, dBm."),
     frequency: float = typer.Option(3.9e9, help="Carrier frequency in Hz (ITU materials must be defined there)."),
     cell_size: float = typer.Option(1.0, help="Radio-map cell size in metres."),
-    rays: float = typer.Option(8e6, help="Rays per base station (samples_per_tx)."),
+    rays: float = typer.Option(6e6, help="Rays per base station (samples_per_tx)."),
     max_depth: int = typer.Option(5, help="Maximum interactions (reflections/diffractions) per path."),
     no_diffraction: bool = typer.Option(False, help="Switch edge diffraction off (faster, more holes in shadows)."),
     convergence_factor: int = typer.Option(4, help="The convergence check traces one BS with this many times more rays; 0 skips it."),

@@ -1,0 +1,111 @@
+"""Twin directories: round trip, atomic writes (failed and killed saves), clear load errors, GeoTIFF."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from ctmap.errors import InvalidInput, InvalidTwin
+from ctmap.twin.model import Twin
+from ctmap.twin.store import save_twin
+from ctmap.twin.synthetic import synthetic_twin
+
+
+def _twin():
+    t = synthetic_twin(nx=60, ny=40, n_buildings=4, n_bs=2, seed=3)
+    t.manifest["crs"] = {"epsg": "EPSG:32635", "origin_utm_m": [385000.0, 6671000.0]}
+    return t
+
+
+def test_round_trip(tmp_path):
+    t = _twin()
+    t.extra_arrays["building_height_m"] = np.where(t.walkable, 0, 12.0).astype(np.float32)
+    save_twin(t, tmp_path / "tw")
+    u = Twin.load(tmp_path / "tw")
+    assert (u.path_gain == t.path_gain).all() and (u.walkable == t.walkable).all()
+    assert (u.extra_arrays["building_height_m"] == t.extra_arrays["building_height_m"]).all()
+    assert [b.to_dict() for b in u.base_stations] == [b.to_dict() for b in t.base_stations]
+    assert [lm.to_dict() for lm in u.landmarks] == [lm.to_dict() for lm in t.landmarks]
+    assert np.array_equal(u.rss_dbm, t.rss_dbm) and u.info()["grid"] == {"nx": 60, "ny": 40, "cell_size_m": 1.0}
+    assert np.allclose(u.wgs84_to_local(u.local_to_wgs84([[10.0, 20.0]])), [[10.0, 20.0]], atol=1e-6)
+
+
+def test_failed_save_keeps_previous_twin(tmp_path):
+    t = _twin()
+    save_twin(t, tmp_path / "tw")
+    t2 = t.copy()
+    t2.path_gain[:] = 0
+
+    def boom(tmp):
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        save_twin(t2, tmp_path / "tw", extra_files=boom)
+    u = Twin.load(tmp_path / "tw")
+    assert (u.path_gain == t.path_gain).all()
+    assert [p.name for p in tmp_path.iterdir()] == ["tw"]  # no temporary left behind
+
+
+def test_killed_save_leaves_previous_twin_loadable(tmp_path):
+    t = _twin()
+    save_twin(t, tmp_path / "tw")
+    code = f"""
+import time, numpy as np
+from ctmap.twin.model import Twin
+from ctmap.twin.store import save_twin
+t = Twin.load({str(tmp_path / 'tw')!r}); t.path_gain[:] = 0
+def slow(tmp):
+    open({str(tmp_path / 'started')!r}, 'w').close(); time.sleep(60)
+save_twin(t, {str(tmp_path / 'tw')!r}, extra_files=slow)
+"""
+    p = subprocess.Popen([sys.executable, "-c", code])
+    for _ in range(600):
+        if (tmp_path / "started").exists():
+            break
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    u = Twin.load(tmp_path / "tw")
+    assert (u.path_gain == t.path_gain).all()
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(InvalidTwin, match="does not exist"):
+        Twin.load(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InvalidTwin, match="not a twin directory"):
+        Twin.load(tmp_path / "empty")
+    save_twin(_twin(), tmp_path / "tw")
+    mf = tmp_path / "tw" / "twin.json"
+    m = json.loads(mf.read_text())
+    mf.write_text(json.dumps({**m, "format_version": 99}))
+    with pytest.raises(InvalidTwin, match="newer"):
+        Twin.load(tmp_path / "tw")
+    mf.write_text(json.dumps(m))
+    (tmp_path / "tw" / "arrays" / "path_gain.npy").write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(InvalidTwin, match="corrupt"):
+        Twin.load(tmp_path / "tw")
+    mf.write_text("{ truncated")
+    with pytest.raises(InvalidTwin, match="corrupt"):
+        Twin.load(tmp_path / "tw")
+
+
+def test_geotiff_export(tmp_path):
+    from ctmap.twin.export import read_geotiff, write_geotiff
+
+    t = _twin()
+    write_geotiff(t, tmp_path / "m.tif")
+    bands, tags = read_geotiff(tmp_path / "m.tif")
+    assert bands.shape == (3, t.ny, t.nx)
+    assert np.allclose(bands[0][::-1], t.rss_dbm) and (bands[2][::-1] == t.walkable).all()
+    assert tags[33922][3:5] == (385000.0, 6671000.0 + t.ny)  # north-west corner, UTM metres
+    assert tags[34735][-1] == 32635  # ProjectedCSType
+    t.manifest["crs"] = {}
+    with pytest.raises(InvalidInput, match="not georeferenced"):
+        write_geotiff(t, tmp_path / "x.tif")
+    assert not (tmp_path / "x.tif").exists()
