@@ -20,11 +20,11 @@ const METRICS = [
   ["length_m", "Length", "m", 1, "min", 1],
   ["mean_rss_dbm", "Mean RSS", "dBm", 1, "max", 1],
   ["min_rss_dbm", "Min RSS", "dBm", 1, "max", 1],
-  ["p10_rss_dbm", "10th pct RSS", "dBm", 1, "max", 1],
-  ["std_rss_dbm", "Std of RSS", "dB", 1, null, 1],
-  ["cum_power_ratio", "Cum. power / shortest", "×", 2, "max", 1],
-  ["outage_m", "Below threshold", "m", 1, "min", 1],
-  ["outage_share", "Outage share", "%", 1, "min", 100],
+  ["p10_rss_dbm", "P10 RSS", "dBm", 1, "max", 1],
+  ["std_rss_dbm", "RSS std", "dB", 1, null, 1],
+  ["cum_power_ratio", "Power / shortest", "×", 2, "max", 1],
+  ["outage_m", "Below T", "m", 1, "min", 1],
+  ["outage_share", "Below T", "%", 1, "min", 100],
   ["handovers", "Handovers", "", 0, "min", 1],
   ["mean_sinr_db", "Mean SINR", "dB", 1, "max", 1],
 ];
@@ -136,7 +136,9 @@ function draw() {
   }
   ctx.strokeStyle = "rgba(255,255,255,.25)"; ctx.lineWidth = 1;
   ctx.strokeRect(x0, y0, ww * S.view.k, wh * S.view.k);
+  ctx.save(); ctx.beginPath(); ctx.rect(x0, y0, ww * S.view.k, wh * S.view.k); ctx.clip();
   drawBuildings();
+  ctx.restore();
   drawObstacles();
   for (const r of S.routes) if (r.visible) drawRoute(r);
   drawProfileMarker();
@@ -205,11 +207,13 @@ function halo(text, x, y) {
 function drawLandmarks() {
   if (!S.landmarks.length) return;
   ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "middle";
-  const showNames = S.landmarks.length <= 40 || S.view.k > 2;
+  const placed = []; // label boxes already drawn: a label that would overlap one is left out
   for (const lm of S.landmarks) {
     const [sx, sy] = w2s(lm.position_m[0], lm.position_m[1]);
     ctx.beginPath(); ctx.arc(sx, sy, 2.5, 0, 2 * Math.PI); ctx.fillStyle = "#1e293b"; ctx.fill();
-    if (showNames) { ctx.fillStyle = "#1e293b"; ctx.fillText(lm.name, sx + 5, sy); }
+    const box = [sx + 5, sy - 7, sx + 5 + ctx.measureText(lm.name).width, sy + 7];
+    if (placed.some((b) => box[0] < b[2] && b[0] < box[2] && box[1] < b[3] && b[1] < box[3])) continue;
+    placed.push(box); ctx.fillStyle = "#1e293b"; ctx.fillText(lm.name, sx + 5, sy);
   }
 }
 
@@ -271,7 +275,6 @@ function drawColorbar() {
     c.fillRect(x, y0 + h, 1, 4); c.fillText(String(v), x, y0 + h + 5);
   }
   c.textAlign = "right"; c.fillText("RSS (dBm)", x1, y0 + h + 17);
-  c.textAlign = "left"; c.fillText(`≤${lo}`, x0, y0 + h + 17);
 }
 
 // ------------------------------------------------------------------ tooltip (hover RSS)
@@ -386,31 +389,35 @@ function fmt(v, dec) { return v == null || !Number.isFinite(v) ? "–" : v.toFix
 
 // ------------------------------------------------------------------ statistics table
 function renderStats() {
-  const table = $("stats-table"), empty = $("stats-empty");
-  if (!S.routes.length) { table.hidden = true; empty.hidden = false; $("stats-sub").textContent = ""; return; }
+  const table = $("stats-table"), empty = $("stats-empty"), chips = $("route-toggles");
+  chips.innerHTML = "";
+  if (!S.routes.length) { table.hidden = true; chips.hidden = true; empty.hidden = false; $("stats-sub").textContent = ""; return; }
   table.hidden = false; empty.hidden = true;
-  const cols = S.routes;
-  $("stats-sub").textContent = `twin v${cols[0].feature.properties.twin_version}`;
-  let html = "<thead><tr><th></th>" + cols.map((r) =>
-    `<th data-objective="${r.objective}"><i style="background:${OBJ[r.objective].chart}"></i>${OBJ[r.objective].label}</th>`).join("") + "</tr>";
-  if (cols.length > 1) {
-    html += `<tr class="toggle"><td>on map</td>` + cols.map((r, j) =>
-      `<td><input type="checkbox" data-col="${j}" ${r.visible ? "checked" : ""} aria-label="show ${r.objective}"></td>`).join("") + "</tr>";
+  $("stats-sub").textContent = `twin v${S.routes[0].feature.properties.twin_version}`;
+  chips.hidden = S.routes.length < 2;
+  if (S.routes.length > 1) {
+    S.routes.forEach((r) => {
+      const b = document.createElement("button");
+      b.className = "chip" + (r.visible ? " on" : ""); b.dataset.objective = r.objective;
+      b.innerHTML = `<i style="background:${OBJ[r.objective].chart}"></i>${OBJ[r.objective].label}`;
+      b.title = r.visible ? "hide this route" : "show this route";
+      b.addEventListener("click", () => { r.visible = !r.visible; renderStats(); drawProfile(); draw(); });
+      chips.appendChild(b);
+    });
   }
-  html += "</thead><tbody>";
+  const cols = S.routes.filter((r) => r.visible);
+  let html = "<thead><tr><th></th>" + cols.map((r) =>
+    `<th data-objective="${r.objective}"><i style="background:${OBJ[r.objective].chart}"></i>${OBJ[r.objective].label}</th>`).join("") + "</tr></thead><tbody>";
   for (const [key, label, unit, dec, better, scale] of METRICS) {
     const vals = cols.map((r) => { const v = r.feature.properties.stats[key]; return v == null ? null : v * scale; });
-    if (vals.every((v) => v == null)) continue;
+    if (!cols.length || vals.every((v) => v == null)) continue;
     const finite = vals.filter((v) => v != null && Number.isFinite(v));
     const best = better && cols.length > 1 && finite.length ? (better === "min" ? Math.min(...finite) : Math.max(...finite)) : null;
-    html += `<tr data-metric="${key}"><td>${label}${unit ? ` <small>(${unit})</small>` : ""}</td>` + vals.map((v) =>
+    html += `<tr data-metric="${key}"><td>${label}${unit ? ` <small>${unit}</small>` : ""}</td>` + vals.map((v) =>
       `<td class="${best != null && v === best ? "best" : ""}">${fmt(v, dec)}</td>`).join("") + "</tr>";
   }
   html += `<tr data-metric="cost"><td>Objective cost</td>` + cols.map((r) => `<td>${fmtCost(r.feature.properties.cost)}</td>`).join("") + "</tr>";
   table.innerHTML = html + "</tbody>";
-  table.querySelectorAll("input[data-col]").forEach((cb) => cb.addEventListener("change", () => {
-    S.routes[+cb.dataset.col].visible = cb.checked; drawProfile(); draw();
-  }));
 }
 function fmtCost(v) { return v == null ? "–" : Math.abs(v) >= 1e4 || (Math.abs(v) < 1e-2 && v !== 0) ? v.toExponential(2) : v.toFixed(2); }
 
