@@ -67,7 +67,7 @@ BsName = Annotated[str, Field(min_length=1, max_length=64, description="base-sta
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class RouteOptions(_Strict):
@@ -417,6 +417,13 @@ def _updates_module():
         raise
 
 
+def _semantic_ask():
+    """``ctmap.semantic.ask``, or None while the semantic layer does not provide it."""
+    from .. import semantic
+
+    return getattr(semantic, "ask", None)
+
+
 def apply_events(twin: Twin, events: list[dict]) -> Twin:
     """A new twin: ``twin`` copied, with ``events`` applied in order by the update engine."""
     updates = _updates_module()
@@ -559,7 +566,11 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         msg = exc.detail if isinstance(exc.detail, str) else json.dumps(jsonable(exc.detail))
         if exc.status_code == 404:
             msg = f"no such resource: {request.method} {request.url.path}; see /docs for the API"
-        return error_response(code, msg, exc.status_code)
+        elif exc.status_code == 405:
+            msg = f"{request.method} is not allowed on {request.url.path}; see /docs for the API"
+        resp = error_response(code, msg, exc.status_code)
+        resp.headers.update(getattr(exc, "headers", None) or {})  # e.g. Allow on a 405
+        return resp
 
     @app.exception_handler(Exception)
     async def _internal_error(request: Request, exc: Exception):  # a bug, never bad input
@@ -647,10 +658,16 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
             feats.append(route_feature(r, t, wgs84=body.wgs84))
         return json_response({"type": "FeatureCollection", "twin_version": t.version, "features": feats})
 
-    @app.post("/api/ask", summary="A route request in words (= ctmap ask --json)", responses=errors)
+    @app.post("/api/ask", summary="A route request in words (= ctmap ask --json)", responses={**errors, 501: err})
     def ask_route(body: AskBody):
-        from ..semantic import ask
-
+        ask = _semantic_ask()
+        if ask is None:
+            return error_response(
+                "NotImplemented",
+                "route questions in words are not available in this build (ctmap.semantic.ask is missing); "
+                "use POST /api/route with coordinates",
+                501,
+            )
         return json_response(ask(state.twin, body.query))
 
     # ---- live updates

@@ -1,0 +1,52 @@
+"""Fuzzing the REST API from its own OpenAPI schema (schemathesis, small size): whatever a client sends,
+the server answers without a 5xx, in the error shape {code, message}, with the status codes and
+content types the schema declares.
+
+The app is built at collection time (schemathesis' lazy ``from_fixture`` does not work with this
+pytest); it serves a synthetic twin, so building it takes well under a second.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis")
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+from ctmap.interfaces import api as api_mod  # noqa: E402
+from ctmap.twin.synthetic import synthetic_twin  # noqa: E402
+
+EXAMPLES = 20  # per operation and generation mode: small, so the suite stays fast
+
+schema = schemathesis.openapi.from_asgi("/openapi.json", api_mod.create_app(twin=synthetic_twin(nx=80, ny=60)))
+
+
+def _not_built_yet(path: str) -> bool:
+    """Endpoints whose engine is not in this build answer a deliberate 501 (with a clear message)."""
+    if path == "/api/twin/events":
+        return api_mod._updates_module() is None
+    if path == "/api/ask":
+        return api_mod._semantic_ask() is None
+    return False
+
+
+@schema.parametrize()
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+def test_no_server_errors(case):
+    resp = case.call()
+    if resp.status_code == 501 and _not_built_yet(case.path):
+        assert resp.json()["code"] == "NotImplemented"
+        return
+    assert resp.status_code < 500, f"{case.method} {case.path} -> {resp.status_code}: {resp.text[:300]}"
+    if resp.status_code >= 400:
+        body = resp.json()
+        assert set(body) >= {"code", "message"} and body["message"], body
+    case.validate_response(resp, excluded_checks=_excluded())
+
+
+def _excluded():
+    """Checks that do not apply: a request valid by the schema may still be refused by design (a point
+    off the map is OutOfBounds, one in a building InsideBuilding, two points apart NoRoute)."""
+    from schemathesis.specs.openapi import checks
+
+    return [checks.positive_data_acceptance]
