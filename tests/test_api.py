@@ -194,17 +194,16 @@ def test_no_route_between_separated_halves(synthetic):
 
 # ----------------------------------------------------------------------------- ask
 def test_ask_understood_and_not(client, twin):
-    pytest.importorskip("ctmap.semantic")
-    from ctmap import semantic
-
-    if not hasattr(semantic, "ask"):
-        pytest.skip("ctmap.semantic.ask is not there yet")
+    ask = api_mod._semantic_ask()
+    if ask is None:
+        assert_error(client.post("/api/ask", json={"query": "from A to B"}), 501, "NotImplemented")
+        return
     a, b = twin.landmarks[0].name, twin.landmarks[2].name
     r = client.post("/api/ask", json={"query": f"strongest signal route from {a} to {b}"})
     assert r.status_code == 200, r.text
     out = r.json()
     assert {"request", "route", "answer", "warnings"} <= set(out)
-    ref = semantic.ask(twin, f"strongest signal route from {a} to {b}")
+    ref = ask(twin, f"strongest signal route from {a} to {b}")
     assert np.allclose(out["route"]["path"], ref["route"]["path"])
     assert_error(client.post("/api/ask", json={"query": "bake me a cake"}), 422, "NotUnderstood")
     assert_error(client.post("/api/ask", json={"query": ""}), 422, "InvalidQuery")

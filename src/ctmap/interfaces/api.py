@@ -99,6 +99,7 @@ class CompareBody(RouteOptions):
 
 class AskBody(_Strict):
     query: str = Field(min_length=1, max_length=500, description="a route request in words")
+    snap: bool = Field(False, description="move a point inside a building to the nearest walkable cell")
 
 
 class SetPower(_Strict):
@@ -172,8 +173,12 @@ def jsonable(obj: Any) -> Any:
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
+    if isinstance(obj, np.ndarray):  # fast path: one tolist() per array
+        if obj.dtype.kind == "f" and not np.isfinite(obj).all():
+            obj = np.where(np.isfinite(obj), obj, None)
+        elif obj.dtype.kind not in "fiub":
+            return jsonable(obj.tolist())
+        return obj.tolist()
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
     if isinstance(obj, (int, np.integer)):
@@ -321,8 +326,25 @@ class ServerState:
         self.update_lock = threading.Lock()
         self._png: dict[tuple[int, str], bytes] = {}
         self._layers: dict[int, bytes] = {}
+        self._background: threading.Thread | None = None
         prepare_twin(twin)
         self.heatmap_png(twin, None)
+
+    def prepare_in_background(self, twin: Twin) -> threading.Thread:
+        """Build the landmark preprocessing for ``twin`` on a copy in a thread, then serve the copy if
+        ``twin`` is still the current one (so an update answers at once and queries speed up soon after)."""
+
+        def work():
+            ready = twin.copy()
+            prepare_twin(ready)
+            with self.update_lock:
+                if self.twin is twin:
+                    self.twin = ready
+
+        th = threading.Thread(target=work, name="ctmap-prepare", daemon=True)
+        th.start()
+        self._background = th
+        return th
 
     def heatmap_png(self, twin: Twin, bs: str | None) -> bytes:
         """PNG bytes of the best-server map (``bs=None``) or of one BS, cached per twin version."""
@@ -349,14 +371,19 @@ class ServerState:
         return data
 
 
-def prepare_twin(twin: Twin) -> None:
-    """Per-twin preprocessing, done once before serving: signal layers, routing grid, compiled kernels.
+PREPARED_OBJECTIVES = ("inverse-signal", "shortest")  # objectives with landmark (ALT) preprocessing
 
-    Plans one route per objective between two walkable cells, so that the first real request pays no
-    JIT compilation.
+
+def prepare_twin(twin: Twin, *, landmarks: bool = True) -> None:
+    """Per-twin preprocessing, done once before serving: signal layers, routing grid, landmark lower
+    bounds for :data:`PREPARED_OBJECTIVES` (``landmarks=True``; about 1 s at 420k cells, after which an
+    inverse-signal query takes milliseconds), and compiled kernels: one route per objective between
+    two walkable cells, so that the first real request pays no JIT compilation.
     """
     _ = twin.rss_dbm, twin.serving_bs, twin.covered
     grid = twin.grid()
+    if landmarks and hasattr(grid, "prepare"):
+        grid.prepare(PREPARED_OBJECTIVES)
     cells = np.argwhere(twin.walkable)
     if len(cells) < 2:
         return
@@ -418,10 +445,16 @@ def _updates_module():
 
 
 def _semantic_ask():
-    """``ctmap.semantic.ask``, or None while the semantic layer does not provide it."""
-    from .. import semantic
+    """The semantic layer's ``ask(twin, text, ...)``, or None while it does not exist."""
+    import importlib
 
-    return getattr(semantic, "ask", None)
+    try:
+        mod = importlib.import_module("ctmap.semantic.ask")
+    except ModuleNotFoundError as e:
+        if e.name == "ctmap.semantic.ask":
+            return None
+        raise
+    return getattr(mod, "ask", None)
 
 
 def apply_events(twin: Twin, events: list[dict]) -> Twin:
@@ -668,7 +701,7 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
                 "use POST /api/route with coordinates",
                 501,
             )
-        return json_response(ask(state.twin, body.query))
+        return json_response(ask(state.twin, body.query, snap=body.snap))
 
     # ---- live updates
     @app.post(
@@ -696,9 +729,10 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
             old = state.twin
             t0 = time.perf_counter()
             new = apply_events(old, evs)
-            prepare_twin(new)
+            prepare_twin(new, landmarks=False)
             state.twin = new
             update_s = time.perf_counter() - t0
+        state.prepare_in_background(new)
         t1 = time.perf_counter()
         replanned = replan_routes(old, new, body.replan)
         return json_response({

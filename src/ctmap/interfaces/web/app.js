@@ -518,7 +518,7 @@ $("chat-form").addEventListener("submit", async (e) => {
   chatMsg("user", esc(q)); $("chat-input").value = "";
   const wait = chatMsg("bot", "…");
   try {
-    const out = await api("/api/ask", { method: "POST", body: { query: q } });
+    const out = await api("/api/ask", { method: "POST", body: { query: q, snap: $("snap-input").checked } });
     let html = esc(out.answer || "");
     for (const w of out.warnings || []) html += `<span class="warn">⚠ ${esc(w)}</span>`;
     wait.innerHTML = html || "(no answer)";

@@ -1,0 +1,187 @@
+"""Load test of the REST API: many concurrent clients asking for routes, next to one client alone.
+
+Starts ``ctmap serve`` on 127.0.0.1 (a free port) over a twin, then in the same run:
+
+1. one client sends ``--single`` route requests one after another (its throughput is the peer);
+2. ``--clients`` concurrent clients send ``--requests`` route requests in total.
+
+Route pairs are random cell centres of the twin's largest walkable area (4-connected, so every pair
+has a route and a correct server answers all of them with 200). Prints the error count, throughput
+(requests/s), p50 and p99 latency of both phases and the throughput ratio.
+
+Goals (issue "REST API and the web map"): 0 errors, concurrent throughput >= 1.6x the single
+client's, p99 < 1 s.
+
+    .venv/bin/python benchmarks/load.py                 # synthetic 700 x 600 m twin (the paper's size)
+    .venv/bin/python benchmarks/load.py --twin DIR      # any twin directory, e.g. the default twin
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def route_pairs(twin, n: int, seed: int) -> list[tuple[list[float], list[float]]]:
+    """``n`` random (start, end) pairs of cell centres (metres) in the largest 4-connected walkable area."""
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(twin.walkable)
+    biggest = int(np.argmax(np.bincount(labels.ravel())[1:]) + 1)
+    cells = np.argwhere(labels == biggest)  # (iy, ix)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(cells), size=(n, 2))
+    c = twin.cell_size
+    pts = (cells[:, ::-1] + 0.5) * c
+    return [(pts[a].tolist(), pts[b].tolist()) for a, b in idx]
+
+
+def start_server(twin_dir: Path, port: int, workers: int) -> subprocess.Popen:
+    """``ctmap serve`` in its own process group, on 127.0.0.1 only."""
+    exe = Path(sys.executable).with_name("ctmap")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-c", "from ctmap.interfaces.cli import main; main()"]
+    cmd += ["serve", str(twin_dir), "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)]
+    return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def wait_ready(url: str, proc: subprocess.Popen, workers: int, timeout_s: float = 180.0) -> None:
+    """Wait until /api/health answers from every worker process (bounded)."""
+    t0 = time.time()
+    pids: set[int] = set()
+    while time.time() - t0 < timeout_s:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited early: {proc.stderr.read().decode()[-2000:]}")
+        try:
+            pids.add(httpx.get(url + "/api/health", timeout=5).json()["pid"])
+            if len(pids) >= workers:
+                return
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    if pids:
+        return  # some workers answered; the others may share one listening socket unevenly
+    raise RuntimeError("server did not become ready")
+
+
+def stop_server(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+async def run_phase(url: str, pairs, clients: int, objective: str) -> dict:
+    """Send every pair once with ``clients`` concurrent workers; latency per request in seconds."""
+    queue: asyncio.Queue = asyncio.Queue()
+    for p in pairs:
+        queue.put_nowait(p)
+    lat: list[float] = []
+    errors: dict[str, int] = {}
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60.0) as client:
+
+        async def worker():
+            while True:
+                try:
+                    s, d = queue.get_nowait()
+                except asyncio.QueueEmpty:
+                    return
+                t = time.perf_counter()
+                try:
+                    r = await client.post("/api/route", json={"start": s, "end": d, "objective": objective})
+                    ok = r.status_code == 200 and r.json()["type"] == "Feature"
+                    key = None if ok else f"HTTP {r.status_code} {r.text[:80]}"
+                except httpx.HTTPError as e:
+                    key = type(e).__name__
+                lat.append(time.perf_counter() - t)
+                if key:
+                    errors[key] = errors.get(key, 0) + 1
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*(worker() for _ in range(clients)))
+        wall = time.perf_counter() - t0
+    a = np.asarray(lat)
+    return {"clients": clients, "requests": len(pairs), "errors": sum(errors.values()), "error_kinds": errors,
+            "wall_s": wall, "throughput": len(pairs) / wall, "p50_ms": 1e3 * np.percentile(a, 50),
+            "p99_ms": 1e3 * np.percentile(a, 99)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--twin", type=Path, help="twin directory (default: a synthetic 700 x 600 m twin, 4 BS)")
+    ap.add_argument("--clients", type=int, default=50)
+    ap.add_argument("--requests", type=int, default=2000)
+    ap.add_argument("--single", type=int, default=300, help="requests of the single-client phase")
+    ap.add_argument("--workers", type=int, default=2, help="server processes (ctmap serve --workers)")
+    ap.add_argument("--objective", default="inverse-signal")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    from ctmap.twin.model import Twin
+
+    tmp = None
+    if args.twin is None:
+        from ctmap.twin.synthetic import synthetic_twin
+
+        tmp = Path(tempfile.mkdtemp(prefix="ctmap-load-"))
+        twin_dir = tmp / "twin"
+        twin = synthetic_twin(nx=700, ny=600, n_buildings=60, n_bs=4, seed=1)
+        twin.save(twin_dir)
+        label = "synthetic 700 x 600 cells, 4 BS (test stand-in)"
+    else:
+        twin_dir = args.twin
+        twin = Twin.load(twin_dir)
+        label = str(twin_dir)
+    pairs = route_pairs(twin, args.requests + args.single + 20, args.seed)
+    warm, single, many = pairs[:20], pairs[20:20 + args.single], pairs[20 + args.single:]
+
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    print(f"twin: {label}; {twin.nx} x {twin.ny} cells; objective {args.objective}; "
+          f"server: ctmap serve --workers {args.workers} on {url}; {os.cpu_count()} CPUs", flush=True)
+    proc = start_server(twin_dir, port, args.workers)
+    try:
+        t0 = time.time()
+        wait_ready(url, proc, args.workers)
+        print(f"server ready in {time.time() - t0:.1f} s", flush=True)
+        asyncio.run(run_phase(url, warm, min(args.workers * 2, len(warm)), args.objective))
+        one = asyncio.run(run_phase(url, single, 1, args.objective))
+        conc = asyncio.run(run_phase(url, many, args.clients, args.objective))
+    finally:
+        stop_server(proc)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    print(f"\n{'phase':<22}{'requests':>9}{'errors':>8}{'req/s':>9}{'p50 ms':>9}{'p99 ms':>9}")
+    for name, r in (("1 client", one), (f"{args.clients} clients", conc)):
+        print(f"{name:<22}{r['requests']:>9}{r['errors']:>8}{r['throughput']:>9.1f}{r['p50_ms']:>9.1f}{r['p99_ms']:>9.1f}")
+    ratio = conc["throughput"] / one["throughput"]
+    print(f"\nthroughput ratio ({args.clients} clients / 1 client): {ratio:.2f}x  (goal >= 1.6x)")
+    print(f"errors: {conc['errors'] + one['errors']}  (goal 0){'  ' + str(conc['error_kinds']) if conc['errors'] else ''}")
+    print(f"p99 with {args.clients} clients: {conc['p99_ms']:.0f} ms  (goal < 1000 ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
