@@ -43,10 +43,13 @@ def test_answer_is_grounded_in_the_numbers(twin):
     pct = 100 * (st["length_m"] - short["length_m"]) / short["length_m"]
     if abs(pct) >= 0.5 and not ans.count("also the shortest"):
         assert f"{pct:.0f}% longer than the shortest route ({short['length_m']:.0f} m)" in ans
-        assert f"mean {st['mean_rss_dbm']:.0f} dBm vs {short['mean_rss_dbm']:.0f} dBm" in ans
+        m = re.search(r"mean (-?\d+(?:\.\d)?) dBm vs (-?\d+(?:\.\d)?) dBm", ans)
+        assert float(m.group(1)) == pytest.approx(st["mean_rss_dbm"], abs=0.5)
+        assert float(m.group(2)) == pytest.approx(short["mean_rss_dbm"], abs=0.5)
     assert f"never below {st['min_rss_dbm']:.0f} dBm" in ans
-    allowed = set(_numbers(q)) | {round(v) for v in (st["length_m"], short["length_m"], pct, st["mean_rss_dbm"],
-                                                        short["mean_rss_dbm"], st["min_rss_dbm"], short["min_rss_dbm"])}
+    facts = (st["length_m"], short["length_m"], pct, st["mean_rss_dbm"], short["mean_rss_dbm"], st["min_rss_dbm"],
+             short["min_rss_dbm"])
+    allowed = set(_numbers(q)) | {round(v) for v in facts} | {round(v, 1) for v in facts}
     assert set(_numbers(ans)) <= allowed | {abs(v) for v in allowed}
 
 

@@ -59,7 +59,8 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
         if same:
             parts.append(f"mean {mean:.0f} dBm, never below {mn:.0f} dBm")
         else:
-            parts.append(f"mean {mean:.0f} dBm vs {ref['mean_rss_dbm']:.0f} dBm, never below {mn:.0f} dBm "
+            nd = 0 if abs(round(mean) - round(ref["mean_rss_dbm"])) >= 1 else 1  # show the difference
+            parts.append(f"mean {mean:.{nd}f} dBm vs {ref['mean_rss_dbm']:.{nd}f} dBm, never below {mn:.0f} dBm "
                          f"(the shortest route drops to {ref['min_rss_dbm']:.0f} dBm)")
     if request.threshold_dbm is not None or request.objective == "coverage":
         t = request.threshold_dbm if request.threshold_dbm is not None else -100.0

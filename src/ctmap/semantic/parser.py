@@ -279,7 +279,7 @@ class _State:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}' (intermediate stops, areas to avoid, round trips) is not supported; "
                           "ask for one route from a start to a destination")
-        tokens = re.findall(r"<p\d+>|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()]", t)
+        tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
