@@ -236,13 +236,17 @@ def test_tiny_grids_brute_force(seed):
 def test_alt_landmarks_keep_exactness_and_prune(synthetic):
     g = Grid.from_twin(synthetic)
     pairs = pairs_in_big_component(g, 12, 7)
-    before = [g.route_cells(s, d, "inverse-signal") for s, d in pairs]
-    g.prepare(("inverse-signal",), n_landmarks=6)
-    after = [g.route_cells(s, d, "inverse-signal") for s, d in pairs]
-    for a, b in zip(before, after):
-        assert b.cost == pytest.approx(a.cost, rel=REL)
-        assert validate_cells(g, b.cells) is None
-    assert sum(b.info["settled"] for b in after) < 0.5 * sum(a.info["settled"] for a in before)
+    objs = ("inverse-signal", "shortest")
+    before = {o: [g.route_cells(s, d, o) for s, d in pairs] for o in objs}
+    g.prepare(objs, n_landmarks=6)
+    for o in objs:
+        after = [g.route_cells(s, d, o) for s, d in pairs]
+        for a, b in zip(before[o], after):
+            assert b.cost == pytest.approx(a.cost, rel=REL)
+            assert validate_cells(g, b.cells) is None
+        assert sum(b.info["settled"] for b in after) <= sum(a.info["settled"] for a in before[o])
+    inv = [g.route_cells(s, d, "inverse-signal") for s, d in pairs]
+    assert sum(b.info["settled"] for b in inv) < 0.5 * sum(a.info["settled"] for a in before["inverse-signal"])
 
 
 def test_route_many_shares_trees_and_matches_single_queries(synthetic):

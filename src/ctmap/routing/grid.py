@@ -27,6 +27,7 @@ from .objectives import (
     balanced_factors,
     check_objective,
     check_options,
+    INVERSE_EPS,
     inverse_signal_costs,
     path_cost,
     weakness,
@@ -37,9 +38,10 @@ from .route import Route
 PARETO_LAMBDAS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
 #: Largest lambda tried by the ``max_detour`` search.
 MAX_LAMBDA = 4096.0
-_EMPTY2D = np.zeros((0, 1), np.float64)
+_EMPTY2D = np.zeros((1, 0), np.float64)
 _EMPTY1D = np.zeros(1, np.float64)
 _NO_TARGETS = np.zeros(0, np.int64)
+_DUMMY_I32 = np.zeros(1, np.int32)
 
 
 class _Workspace:
@@ -50,7 +52,7 @@ class _Workspace:
         self.dist = np.empty(n, np.float64)
         self.pred = np.zeros(n, np.int8)
         self.stamp = np.zeros(n, np.int32)
-        self.tmark = np.zeros(n, np.int32)
+        self._tmark = None  # multi-target marks, allocated on first batch query
         self.gen = 0
         cap = int(min(n + 8, 1 << 16))
         self.hk = np.empty(cap, np.float64)
@@ -63,9 +65,18 @@ class _Workspace:
         self.gen += 2
         if self.gen >= 2**31 - 4:
             self.stamp[:] = 0
-            self.tmark[:] = 0
+            if self._tmark is not None:
+                self._tmark[:] = 0
             self.gen = 2
         return self.gen
+
+    def tmark(self, targets: np.ndarray) -> np.ndarray:
+        """Target marks: a dummy for one target, a full int32 array (kept) for several."""
+        if targets.shape[0] == 1:
+            return _DUMMY_I32
+        if self._tmark is None:
+            self._tmark = np.zeros(self.n, np.int32)
+        return self._tmark
 
     def grow(self) -> None:
         """Double the heap capacity (called when a kernel reports HEAP_FULL)."""
@@ -167,9 +178,13 @@ class Grid:
         return self._cache[key]
 
     def _A(self) -> np.ndarray:
-        """Padded inverse-signal entering costs."""
-        return self._cached("A", lambda: self._pad(
-            inverse_signal_costs(self.require_signal("inverse-signal"), self.walkable), np.float64, 1.0 / 1e-3))
+        """Padded inverse-signal entering costs (computed in place, no full-size temporaries)."""
+        def make():
+            flat = np.full((self.ny + 2) * (self.nx + 2), 1.0 / INVERSE_EPS, np.float64)
+            inverse_signal_costs(self.require_signal("inverse-signal"), self.walkable, out=self._unpad(flat))
+            return flat
+
+        return self._cached("A", make)
 
     def _g(self) -> np.ndarray:
         """Padded signal weakness ``g`` of ``balanced``."""
@@ -232,15 +247,15 @@ class Grid:
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, reverse: bool = False):
         """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state."""
         ws = self._workspace()
-        lm_from, lm_to, sym = alt if alt is not None else (_EMPTY2D, _EMPTY2D, False)
+        lm_from, lm_to, sym = alt if alt is not None else (_EMPTY2D, _EMPTY2D, 0)
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
                 self._walk, self._walk if allow is None else allow, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
-                lm_from.shape[0] if heuristic else 0, lm_from, lm_to, sym,
-                ws.dist, ws.pred, ws.stamp, ws.tmark, gen, ws.hk, ws.hi)
+                lm_from.shape[1] if heuristic else 0, lm_from, lm_to, sym,
+                ws.dist, ws.pred, ws.stamp, ws.tmark(targets), gen, ws.hk, ws.hi)
             if status == K.DONE:
                 return ws, int(settled)
             ws.grow()
@@ -250,7 +265,7 @@ class Grid:
         while True:
             gen = ws.next_gen()
             status, popped = K.paper_search(self._walk, self.W, self._S(), src, targets, ws.pred, ws.stamp,
-                                            ws.tmark, gen, ws.hk, ws.hk2, ws.hi)
+                                            ws.tmark(targets), gen, ws.hk, ws.hk2, ws.hi)
             if status == K.DONE:
                 return ws, int(popped)
             ws.grow()
@@ -261,7 +276,7 @@ class Grid:
         while True:
             gen = ws.next_gen()
             status, settled = K.coverage_search(self._walk, self.W, below, src, targets, use_h, na, nb, la, lb,
-                                                ws.pred, ws.stamp, ws.tmark, gen, ws.hk, ws.hk2, ws.hi)
+                                                ws.pred, ws.stamp, ws.tmark(targets), gen, ws.hk, ws.hk2, ws.hi)
             if status == K.DONE:
                 return ws, int(settled)
             ws.grow()
@@ -274,7 +289,7 @@ class Grid:
         """``(mode, A, B, cs, cd, alt)`` of a scalar objective: costs and A* lower bounds."""
         c = self.cell_size
         if objective == "shortest" or (objective == "balanced" and lam == 0):
-            return 0, None, None, c, c * SQRT2, None
+            return 0, None, None, c, c * SQRT2, self._alt.get("shortest")
         if objective == "inverse-signal":
             A = self._A()
             amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
@@ -567,46 +582,58 @@ class Grid:
         return path_cost(self, cells, objective, **opts)
 
     # ------------------------------------------------------------------ preprocessing
-    def prepare(self, objectives=("inverse-signal",), n_landmarks: int = 8, seed: int = 0) -> dict:
-        """Precompute ALT landmark distances for ``objectives`` (only ``inverse-signal`` for now).
+    def prepare(self, objectives=("inverse-signal",), n_landmarks: int | None = None, seed: int = 0) -> dict:
+        """Precompute ALT landmark distances for ``objectives`` (``inverse-signal`` and/or ``shortest``).
 
         Landmarks are chosen farthest-first in the objective's own cost metric; each needs one full
-        Dijkstra (about 40 ms at 420k cells) and one float64 array. Because inverse-signal costs are
-        entering costs, ``d(v -> L) = d(L -> v) + A[L] - A[v]``, so one array per landmark gives both
-        directions of the bound. Returns ``{objective: seconds}``.
+        Dijkstra (tens of ms at 420k cells) and one float64 value per cell. Both costs are symmetric
+        enough that one array per landmark bounds both directions: ``shortest`` is symmetric and
+        inverse-signal is an entering cost, so ``d(v -> L) = d(L -> v) + A[L] - A[v]``. The default
+        ``n_landmarks`` is 8, or 2 above 4M cells (memory: 16 bytes per cell). Returns
+        ``{objective: seconds}``.
         """
+        if n_landmarks is None:
+            n_landmarks = 8 if self.nx * self.ny <= 4_000_000 else 2
         out = {}
         for obj in objectives:
-            if obj != "inverse-signal":
-                raise InvalidQuery(f"prepare() supports inverse-signal only, got {obj!r}")
+            if obj not in ("inverse-signal", "shortest"):
+                raise InvalidQuery(f"prepare() supports inverse-signal and shortest, got {obj!r}")
             t0 = time.perf_counter()
             with self._lock:
-                self._alt[obj] = (*self._landmarks_inverse(int(n_landmarks), seed), True)
+                self._alt.pop(obj, None)
+                mode, A = (1, self._A()) if obj == "inverse-signal" else (0, None)
+                lms = self._landmarks(mode, A, int(n_landmarks), seed)
+                self._alt[obj] = (lms, _EMPTY2D, 2 if mode == 1 else 1)
             out[obj] = time.perf_counter() - t0
         return out
 
-    def _landmarks_inverse(self, k: int, seed: int):
-        A = self._A()
+    def _landmarks(self, mode: int, A, k: int, seed: int) -> np.ndarray:
+        """``(n_padded, k)`` distances from ``k`` farthest-first landmarks (inf where unreachable)."""
+        n = self._walk.shape[0]
         walk_idx = np.flatnonzero(self._walk)
         if len(walk_idx) == 0 or k <= 0:
-            return _EMPTY2D, _EMPTY2D
-        lab = self._pad(self._labels(), np.int32, 0) if self.nx * self.ny <= 8_000_000 else None
+            return np.zeros((n, 0), np.float64)
         rng = np.random.default_rng(seed)
         start = int(rng.choice(walk_idx))
-        if lab is not None:  # start in the largest component
+        if self.nx * self.ny <= 8_000_000:  # start in the largest component
+            lab = self._pad(self._labels(), np.int32, 0)
             counts = np.bincount(lab[walk_idx])
             counts[0] = 0
-            big = walk_idx[lab[walk_idx] == counts.argmax()]
-            start = int(rng.choice(big))
-        ws, _ = self._scalar(1, start, _NO_TARGETS, A=A)
-        reach = ws.stamp == ws.gen + 1
-        far = np.where(reach, ws.dist, -np.inf)
-        mins = np.full(self._walk.shape[0], np.inf)
-        lms = np.empty((k, self._walk.shape[0]), np.float64)
+            start = int(rng.choice(walk_idx[lab[walk_idx] == counts.argmax()]))
+        ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A)
+        unreached = ws.stamp != ws.gen + 1
+        score = ws.dist.copy()
+        score[unreached] = -np.inf
+        lms = np.empty((n, k), np.float64)
         for i in range(k):
-            lm = int(np.argmax(np.where(reach, far if i == 0 else mins, -np.inf)))
-            ws, _ = self._scalar(1, lm, _NO_TARGETS, A=A)
-            d = np.where(ws.stamp == ws.gen + 1, ws.dist, np.inf)
-            lms[i] = d
-            mins = np.minimum(mins, d)
-        return lms, _EMPTY2D
+            lm = int(np.argmax(score))
+            ws, _ = self._scalar(mode, lm, _NO_TARGETS, A=A)
+            col = lms[:, i]
+            col[:] = ws.dist
+            col[ws.stamp != ws.gen + 1] = np.inf
+            if i == 0:
+                score[:] = col
+            else:
+                np.minimum(score, col, out=score)
+            score[unreached] = -np.inf
+        return lms

@@ -32,6 +32,11 @@ from numba import njit
 SQRT2 = math.sqrt(2.0)
 HEAP_FULL = -1
 DONE = 0
+#: A* weighs its lower bound by ``TIE`` so that among equal ``f = g + h`` the deepest cell pops first
+#: (far fewer expansions on open grids). The result can exceed the optimum by at most
+#: ``(TIE - 1) * h`` (a relative 1e-11), below the float rounding of the path sums themselves; for
+#: ``shortest`` it is exact, since two different grid path lengths ``c (a + b sqrt 2)`` differ by far more.
+TIE = 1.0 + 1e-11
 
 _DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
 _DY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
@@ -137,16 +142,16 @@ def _pop2(hk1, hk2, hi, size):
 
 # --------------------------------------------------------------------------- heuristics
 @njit(cache=True, inline="always")
-def _octile(v, W, tx, ty, cs, cd):
-    """Lower bound on the cost from ``v`` to target cell ``(tx, ty)`` (padded coordinates).
+def _octile(vx, vy, tx, ty, cs, cd):
+    """Lower bound on the cost from cell ``(vx, vy)`` to cell ``(tx, ty)`` (padded coordinates).
 
     ``cs`` / ``cd`` are lower bounds on the cost of one straight / diagonal move. A path covering
     ``a = max(|dx|, |dy|)`` and ``b = min(|dx|, |dy|)`` needs ``n_s + n_d >= a`` and
     ``n_s + 2 n_d >= a + b`` moves; the least cost over those constraints is the minimum over the
     vertices of that region.
     """
-    dx = abs(v % W - tx)
-    dy = abs(v // W - ty)
+    dx = abs(vx - tx)
+    dy = abs(vy - ty)
     a = max(dx, dy)
     b = min(dx, dy)
     h = cd * b + cs * (a - b)
@@ -160,27 +165,46 @@ def _octile(v, W, tx, ty, cs, cd):
 
 
 @njit(cache=True, inline="always")
-def _heuristic(v, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At):
+def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At):
     """Admissible, consistent lower bound on the cost ``v -> t``: octile bound and ALT landmarks.
 
-    ``lm_from[k, v]`` = d(L_k -> v), ``lm_to[k, v]`` = d(v -> L_k) (or, when ``sym``, derived from
-    ``lm_from`` for enter-cost graphs: d(v -> L) = d(L -> v) + A[L] - A[v], with ``A[L]`` folded into
-    ``lt_to``). Landmark terms are skipped where a distance is infinite (other component).
+    ``lm_from[v, k]`` = d(L_k -> v) (cell-major, so the ``k`` values of one cell share a cache line).
+    The distance *to* a landmark comes from ``lm_to[v, k]`` when ``sym == 0``; ``sym == 1`` means a
+    symmetric cost (d(v -> L) = d(L -> v)); ``sym == 2`` an entering-cost graph, where
+    d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels in the difference).
+    Landmark terms are skipped where a distance is infinite (another component).
     """
-    h = _octile(v, W, tx, ty, cs, cd)
+    h = _octile(vx, vy, tx, ty, cs, cd)
     for k in range(nlm):
-        dv = lm_from[k, v]
+        dv = lm_from[v, k]
         if dv < np.inf and lt_from[k] < np.inf:
             h1 = lt_from[k] - dv  # d(L, t) - d(L, v) <= d(v, t)
             if h1 > h:
                 h = h1
-            if sym:
+            if sym == 2:
                 h2 = dv - A[v] - (lt_to[k] - At)  # d(v, L) - d(t, L)
+            elif sym == 1:
+                h2 = dv - lt_to[k]
             else:
-                h2 = lm_to[k, v] - lt_to[k]
+                h2 = lm_to[v, k] - lt_to[k]
             if h2 > h:
                 h = h2
     return h
+
+
+# --------------------------------------------------------------------------- targets
+@njit(cache=True, inline="always")
+def _mark_targets(targets, tmark, gen):
+    """``(remaining, single)``: one target is compared directly (``single``, no ``tmark`` needed, which
+    may then be a 1-element dummy); several are marked in ``tmark`` with ``gen``."""
+    if targets.shape[0] == 1:
+        return 1, targets[0]
+    remaining = 0
+    for t in targets:
+        if tmark[t] != gen:
+            tmark[t] = gen
+            remaining += 1
+    return remaining, -1
 
 
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
@@ -204,11 +228,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
         offs[k] = _DY[k] * W + _DX[k]
         lens[k] = cell * (SQRT2 if k >= 4 else 1.0)
     closed = gen + 1
-    remaining = 0
-    for t in targets:
-        if tmark[t] != gen:
-            tmark[t] = gen
-            remaining += 1
+    remaining, single = _mark_targets(targets, tmark, gen)
     tx = 0
     ty = 0
     lt_from = np.empty(nlm, np.float64)
@@ -219,9 +239,9 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
         tx = t0 % W
         ty = t0 // W
         for k in range(nlm):
-            lt_from[k] = lm_from[k, t0]
-            lt_to[k] = lm_to[k, t0] if not sym else lm_from[k, t0]
-        if sym:
+            lt_from[k] = lm_from[t0, k]
+            lt_to[k] = lm_to[t0, k] if sym == 0 else lm_from[t0, k]
+        if sym == 2:
             At = A[t0]
     cap = hk.shape[0]
     size = 0
@@ -230,7 +250,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
     stamp[src] = gen
     h0 = 0.0
     if hmode == 1:
-        h0 = _heuristic(src, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
+        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
     size = _push1(hk, hi, size, h0, src)
     while size > 0:
         f, u, size = _pop1(hk, hi, size)
@@ -238,11 +258,13 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
             continue
         stamp[u] = closed
         settled += 1
-        if tmark[u] == gen:
+        if (u == single) if single >= 0 else (remaining > 0 and tmark[u] == gen):
             remaining -= 1
             if remaining == 0:
                 break
         g = dist[u]
+        ux = u % W
+        uy = u // W
         for k in range(8):
             v = u + offs[k]
             if allow[v] == 0 or stamp[v] == closed:
@@ -265,7 +287,8 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
                 stamp[v] = gen
                 hv = 0.0
                 if hmode == 1:
-                    hv = _heuristic(v, W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
+                    hv = TIE * _heuristic(v, ux + _DX[k], uy + _DY[k], tx, ty, cs, cd, nlm, lm_from, lm_to,
+                                          lt_from, lt_to, sym, A, At)
                 size = _push1(hk, hi, size, ng + hv, v)
     return DONE, settled
 
@@ -285,11 +308,7 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
     offs = np.empty(8, np.int64)
     for k in range(8):
         offs[k] = _DY[k] * W + _DX[k]
-    remaining = 0
-    for t in targets:
-        if tmark[t] != gen:
-            tmark[t] = gen
-            remaining += 1
+    remaining, single = _mark_targets(targets, tmark, gen)
     cap = hk1.shape[0]
     size = 0
     popped = 0
@@ -298,7 +317,7 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
     while size > 0:
         u, size = _pop2(hk1, hk2, hi, size)
         popped += 1
-        if tmark[u] == gen:
+        if (u == single) if single >= 0 else (remaining > 0 and tmark[u] == gen):
             remaining -= 1
             if remaining == 0:
                 break
@@ -333,11 +352,7 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
     for k in range(8):
         offs[k] = _DY[k] * W + _DX[k]
     closed = gen + 1
-    remaining = 0
-    for t in targets:
-        if tmark[t] != gen:
-            tmark[t] = gen
-            remaining += 1
+    remaining, single = _mark_targets(targets, tmark, gen)
     t0 = targets[0] if targets.shape[0] > 0 else 0
     tx = t0 % W
     ty = t0 // W
@@ -349,7 +364,7 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
     la[src] = 0
     lb[src] = 0
     stamp[src] = gen
-    h0 = _octile(src, W, tx, ty, 1.0, SQRT2) if use_h else 0.0
+    h0 = _octile(src % W, src // W, tx, ty, 1.0, SQRT2) if use_h else 0.0
     size = _push2(hk1, hk2, hi, size, 0.0, h0, src)
     while size > 0:
         u, size = _pop2(hk1, hk2, hi, size)
@@ -357,10 +372,12 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
             continue
         stamp[u] = closed
         settled += 1
-        if tmark[u] == gen:
+        if (u == single) if single >= 0 else (remaining > 0 and tmark[u] == gen):
             remaining -= 1
             if remaining == 0:
                 break
+        ux = u % W
+        uy = u // W
         for k in range(8):
             v = u + offs[k]
             if walk[v] == 0 or stamp[v] == closed:
@@ -388,7 +405,7 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
             lb[v] = nlb
             pred[v] = k
             stamp[v] = gen
-            hv = _octile(v, W, tx, ty, 1.0, SQRT2) if use_h else 0.0
+            hv = _octile(ux + _DX[k], uy + _DY[k], tx, ty, 1.0, SQRT2) if use_h else 0.0
             size = _push2(hk1, hk2, hi, size, k1, k2 + hv, v)
     return DONE, settled
 

@@ -67,14 +67,21 @@ def check_options(lam: float = 1.0, threshold_dbm: float = -100.0, snap_radius: 
             raise InvalidQuery(f"max_detour must be a number >= 0 (0.2 = 20% longer), got {max_detour!r}")
 
 
-def inverse_signal_costs(rss_dbm: np.ndarray, walkable: np.ndarray) -> np.ndarray:
+def inverse_signal_costs(rss_dbm: np.ndarray, walkable: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Per-cell entering cost of ``inverse-signal``: ``1 / (P / P_max + 1e-3)`` (dimensionless).
 
-    ``P_max`` is taken over walkable cells (over all cells when none is walkable).
+    ``P_max`` is taken over walkable cells (over all cells when none is walkable); ``S_hat = P / P_max
+    = 10**((S - S_max) / 10)``. Computed in place in ``out`` (float64, same shape) when given, so
+    a 25M-cell grid needs no temporaries.
     """
-    p = np.power(10.0, rss_dbm.astype(np.float64) / 10.0)
-    pmax = float(p[walkable].max()) if walkable.any() else float(p.max())
-    return 1.0 / (p / pmax + INVERSE_EPS)
+    smax = float(rss_dbm[walkable].max()) if walkable.any() else float(rss_dbm.max())
+    out = np.empty(rss_dbm.shape, np.float64) if out is None else out
+    np.subtract(rss_dbm, smax, out=out, dtype=np.float64)
+    out /= 10.0
+    np.power(10.0, out, out=out)
+    out += INVERSE_EPS
+    np.reciprocal(out, out=out)
+    return out
 
 
 def signal_span(rss_dbm: np.ndarray, walkable: np.ndarray, floor_dbm: float | None) -> tuple[float, float]:
