@@ -21,6 +21,7 @@ import json
 import math
 import time
 import tomllib
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -383,6 +384,7 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
     manifest = {
         "name": src.get("scenario") or src.get("name") or Path(str(src.get("file", "twin"))).stem,
         "version": 1,
+        "built_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "source": src,
         "crs": crs,
         "scene_offset_m": list(offset),

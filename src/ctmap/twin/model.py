@@ -267,6 +267,27 @@ class Twin:
         r.twin_version = self.version
         return r
 
+    # ----------------------------------------------------------------- live updates
+    def apply(self, event: dict, *, who: str | None = None, save=None) -> dict:
+        """Apply a live-update event (see :mod:`ctmap.twin.updates`); returns the result record.
+
+        ``save=True`` writes the new version into the twin directory atomically."""
+        from .updates import apply_event
+
+        return apply_event(self, event, who=who, save=save)
+
+    def rollback(self, version: int, *, save=None) -> dict:
+        """Restore an earlier version's maps exactly (recorded as a new version)."""
+        from .updates import rollback
+
+        return rollback(self, version, save=save)
+
+    def versions(self) -> list[dict]:
+        """The version log: the build and every applied event (who, what, when)."""
+        from .updates import list_versions
+
+        return list_versions(self)
+
     # ----------------------------------------------------------------- facts
     def info(self) -> dict:
         """The facts printed by ``ctmap twin info --json`` and served at ``GET /api/twin``."""

@@ -52,7 +52,7 @@ class RTSettings:
     smoothing_min_hits: int = 8  # ray-hit cells a window needs before a wider one is tried
     convergence_factor: int = 4  # the denser run has this many times more rays
     convergence_bs: int = 0  # index of the BS traced densely (-1: skip the check)
-    threads: int = 0  # Dr.Jit threads, 0 = leave Dr.Jit's default
+    threads: int = 1  # Dr.Jit CPU threads; 1 is bitwise deterministic (2 are not), 0 = Dr.Jit default
 
     def to_dict(self) -> dict:
         return asdict(self)

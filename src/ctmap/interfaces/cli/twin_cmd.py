@@ -61,7 +61,7 @@ def build(
     building_material: str = typer.Option("concrete", help="ITU-R P.2040 material of building walls."),
     ground_material: str = typer.Option("medium_dry_ground", help="ITU-R P.2040 material of the ground (defined 1-10 GHz)."),
     per_bs_figures: bool = typer.Option(False, help="Also write one RSS heat map per BS into DIR/figures/."),
-    threads: int = typer.Option(0, help="Dr.Jit CPU threads (0 = all cores; 1 = bitwise deterministic)."),
+    threads: int = typer.Option(1, help="Dr.Jit CPU threads: 1 (default) is bitwise deterministic, so live updates equal rebuilds exactly; 0 = all cores."),
     seed: int = typer.Option(42, help="Ray-tracing seed (BS i uses seed + i)."),
 ) -> None:
     """Build a twin: footprints -> meshes -> Sionna RT radio maps -> DIR (twin.json, arrays, scene, figures)."""
