@@ -125,7 +125,7 @@ def simplify_route(cells, cell_size: float = 1.0, waypoint_spacing: float = DEFA
 
     ``waypoint_spacing <= cell_size`` keeps every cell. Returns an ``M x 2`` int64 array.
     """
-    from ..routing import rasterize_polyline
+    from ..routing.geometry import bresenham  # the segment rule of rasterize_polyline
 
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     n = len(cells)
@@ -145,7 +145,8 @@ def simplify_route(cells, cell_size: float = 1.0, waypoint_spacing: float = DEFA
             b = keys[j + 1]
             if np.hypot(*(cells[b] - cells[a])) > max_len + 1e-9:
                 break
-            if not np.array_equal(rasterize_polyline(cells[[a, b]]), cells[a:b + 1]):
+            line = bresenham(cells[a, 0], cells[a, 1], cells[b, 0], cells[b, 1])
+            if len(line) != b - a + 1 or not (line == cells[a:b + 1]).all():
                 break
             j += 1
         kept.append(keys[j])
@@ -246,7 +247,8 @@ def sample_pairs(grid, pairs: int, seed: int = 0, *, min_distance_m: float | Non
 def route_record(rid: str, grid, cells, *, objective: str, variant: str = "full", seed: int = 0,
                  twin_version=None, waypoint_spacing: float = DEFAULT_WAYPOINT_SPACING_M) -> dict:
     """One chat fine-tuning record (see the module docstring) for the route ``cells`` on ``grid``."""
-    from ..routing import route_stats
+    from ..routing import path_length
+    from ..routing.stats import cum_power_mw
 
     if variant not in VARIANTS:
         from ..errors import InvalidQuery
@@ -258,13 +260,12 @@ def route_record(rid: str, grid, cells, *, objective: str, variant: str = "full"
     messages = [] if variant == "no_system" else [{"role": "system", "content": SYSTEM_PROMPT}]
     messages += [{"role": "user", "content": user_query(cells[0], cells[-1])},
                  {"role": "assistant", "content": format_route_text(wp, rss)}]
-    st = route_stats(grid, cells)
     s_all = grid.rss_dbm[cells[:, 1], cells[:, 0]].astype(np.float64) if grid.rss_dbm is not None else None
     meta = {
         "start": [int(cells[0][0]), int(cells[0][1])], "end": [int(cells[-1][0]), int(cells[-1][1])],
-        "objective": objective, "length_m": float(st["length_m"]),
+        "objective": objective, "length_m": path_length(cells, grid.cell_size),
         "total_rss_dbm": float(s_all.sum()) if s_all is not None else None,
-        "cum_power_mw": float(st["cum_power_mw"]) if st.get("cum_power_mw") is not None else None,
+        "cum_power_mw": float(cum_power_mw(grid, cells)) if s_all is not None else None,
         "n_cells": int(len(cells)), "n_waypoints": int(len(wp)), "waypoint_spacing_m": float(waypoint_spacing),
         "twin_version": twin_version, "seed": int(seed), "variant": variant,
     }
