@@ -186,3 +186,23 @@ def test_cli_finetune_and_predict(twin_dir, tmp_path):
         assert len(out.read_text().splitlines()) == 4
     r = runner.invoke(app, ["finetune", str(d), "--provider", "anthropic"])
     assert r.exit_code == 2
+
+
+def test_landmark_in_an_enclosed_courtyard_is_moved_to_the_street():
+    from ctmap.twin.model import BaseStation, Landmark, Twin
+
+    walk = np.ones((40, 60), bool)
+    walk[10:30, 20:40] = False  # a building ...
+    walk[15:25, 25:35] = True  # ... with a closed courtyard
+    pg = np.full((1, 40, 60), 1e-8, np.float32)
+    t = Twin(pg, walk, [BaseStation("BS1", (5.0, 5.0, 20.0))],
+             landmarks=[Landmark("Courtyard House", "building", (30.0, 20.0), (30.5, 20.5)),
+                        Landmark("Kiosk", "kiosk", (5.0, 20.0), (5.5, 20.5))])
+    res = ask(t, "from the kiosk to courtyard house")
+    assert any("enclosed area" in w and "Courtyard House" in w for w in res["warnings"])
+    end = res["request"]["end"]
+    assert t.walkable[int(end[1]), int(end[0])] and not (25 <= end[0] < 35 and 15 <= end[1] < 25)
+    assert res["route"]["path"][-1] == end
+    with pytest.raises(Exception) as e:  # typed coordinates inside the courtyard are not moved
+        ask(t, "from (5, 20) to (30, 20)")
+    assert e.value.code == "NoRoute"

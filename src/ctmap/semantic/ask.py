@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..errors import CTMapError, InvalidQuery
@@ -31,6 +33,46 @@ def read_request(twin, text: str, provider: str = "parser", *, llm=None, client=
             warnings.append(f"LLM provider not used ({e}); read the query with the offline parser")
     req = parse_query(text, twin)
     return req, warnings + list(req.assumed)
+
+
+def reachable_landmarks(twin, request: RouteRequest) -> tuple[RouteRequest, list[str]]:
+    """Move landmark endpoints out of enclosed walkable pockets (courtyards) when they cut the route off.
+
+    A landmark's ``cell_m`` is its nearest walkable cell, which for a building can lie in a closed
+    courtyard. When the two endpoints are in different 4-connected walkable areas (no route under
+    the move rule), each landmark endpoint outside the largest walkable area is moved to the nearest
+    cell of that area, with a warning giving the distance. Coordinates typed by the user are never moved.
+    """
+    from scipy import ndimage
+
+    c = twin.cell_size
+    lab, n = ndimage.label(twin.walkable)
+    if n <= 1 or not request.landmarks:
+        return request, []
+
+    def label(p):
+        ix, iy = int(p[0] // c), int(p[1] // c)
+        return int(lab[iy, ix]) if 0 <= ix < twin.nx and 0 <= iy < twin.ny else 0
+
+    if label(request.start) == label(request.end) or 0 in (label(request.start), label(request.end)):
+        return request, []
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    main = int(np.argmax(sizes))
+    _, (iy, ix) = ndimage.distance_transform_edt(lab != main, return_indices=True)
+    warnings, moved = [], {}
+    for role, name in request.landmarks.items():
+        p = request.start if role == "start" else request.end
+        if label(p) == main:
+            continue
+        jx, jy = int(ix[int(p[1] // c), int(p[0] // c)]), int(iy[int(p[1] // c), int(p[0] // c)])
+        q = ((jx + 0.5) * c, (jy + 0.5) * c)
+        moved[role] = q
+        warnings.append(f"{name}'s nearest walkable cell is in an enclosed area; used the nearest street cell "
+                        f"({q[0]:.1f}, {q[1]:.1f}), {float(np.hypot(q[0] - p[0], q[1] - p[1])):.0f} m away")
+    if not moved:
+        return request, []
+    return replace(request, start=moved.get("start", request.start), end=moved.get("end", request.end)), warnings
 
 
 def _routelm_route(twin, request: RouteRequest, model_dir, decoding: str, warnings: list[str]):
@@ -86,6 +128,8 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     if provider not in PROVIDERS:
         raise InvalidQuery(f"unknown provider '{provider}'; choose one of {', '.join(PROVIDERS)}")
     request, warnings = read_request(twin, text, provider, llm=llm, client=client)
+    request, notes = reachable_landmarks(twin, request)
+    warnings += notes
     opts = request.route_options()
     route = None
     if provider == "routelm":
