@@ -216,3 +216,14 @@ def test_integration_small_twin(small_twin, tmp_path):
         row = rows[name]
         assert (row["success"], row["coverage"], row["optimality"], row["edit_distance"]) == (100.0, 100.0, 100.0, 0.0)
     assert rows["shortest"]["success"] == 100.0 and rows["shortest"]["coverage"] < 100.0
+
+
+def test_oracle_is_replanned_on_another_twin_version(synthetic, test_records):
+    t = synthetic.copy()
+    t.manifest["version"] = synthetic.version + 1
+    res = evaluate(t, test_records[:5], _texts(test_records[:5]), builtin=["oracle"])
+    assert len(res["warnings"]) == 5 and "replanned" in res["warnings"][0]
+    rows = {r["model"]: r for r in res["rows"]}
+    assert rows["oracle"]["success"] == 100.0 and rows["oracle"]["edit_distance"] == 0.0
+    # the same signal map: the dataset's answers are still optimal
+    assert rows["model"]["coverage"] == pytest.approx(100.0)
