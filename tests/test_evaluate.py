@@ -227,3 +227,56 @@ def test_oracle_is_replanned_on_another_twin_version(synthetic, test_records):
     assert rows["oracle"]["success"] == 100.0 and rows["oracle"]["edit_distance"] == 0.0
     # the same signal map: the dataset's answers are still optimal
     assert rows["model"]["coverage"] == pytest.approx(100.0)
+
+
+def test_table_and_ablations_composition(synthetic, tmp_path, monkeypatch):
+    """evaluate_builtin_and_models with a stand-in route model: rows, studies and files are wired right."""
+    import sys
+    import types
+
+    import ctmap
+    from ctmap.semantic.evaluate import evaluate_builtin_and_models
+
+    data = tmp_path / "D"
+    build_dataset(synthetic, pairs=30, seed=2, out=data)
+    grid = synthetic.grid()
+    calls = []
+
+    def train(twin, d, out, preset="tiny", seed=0, progress=None):
+        calls.append(("train", d.name if d != data else "full", preset))
+        out.mkdir(parents=True, exist_ok=True)
+        return {"preset": preset}
+
+    def predict(records, model_dir, decoding, twin=None, progress=None, model=None, system=True):
+        calls.append(("predict", model_dir.name, decoding, bool(model), system))
+        out = []
+        for r in records:
+            if model is not None:
+                text = "no route"
+            elif model_dir.name == "shortest_targets":
+                text = format_route_text(grid.route_cells(tuple(r["meta"]["start"]), tuple(r["meta"]["end"]),
+                                                          "shortest").cells)
+            else:
+                text = assistant_text(r)
+            out.append({"id": r["id"], "text": text})
+        return out
+
+    fake = types.ModuleType("ctmap.routelm")
+    fake.train, fake.predict = train, predict
+    fake.load_model = lambda d: "model"
+    fake.untuned_copy = lambda rm, seed=0: "untuned"
+    monkeypatch.setitem(sys.modules, "ctmap.routelm", fake)
+    monkeypatch.setattr(ctmap, "routelm", fake, raising=False)
+    res = evaluate_builtin_and_models(synthetic, data, tmp_path / "M", preset="tiny", figure_dir=tmp_path)
+    t1 = {r["model"]: r for r in res["table1"]}
+    assert list(t1)[:4] == ["oracle", "shortest", "paper", "greedy"]
+    assert t1["route model (constrained)"]["coverage"] == 100.0
+    ab = {(r["study"], r["model"]): r for r in res["ablations"]}
+    assert ab[("instruction tuning", "without (untuned copy)")]["success"] == 0.0
+    sh = ab[("signal encoding", "shortest-path targets")]
+    assert sh["success"] == 100.0 and sh["coverage"] < ab[("signal encoding", "signal-aware targets")]["coverage"] == 100.0
+    assert ab[("system prompt", "no system prompt")]["success"] == 100.0
+    assert ("predict", "no_system", "free", False, False) in calls
+    assert {c[1] for c in calls if c[0] == "train"} == {"full", "shortest_targets", "no_system"}
+    assert (tmp_path / "M" / "full" / "predictions-constrained.jsonl").exists()
+    assert res["figures"] == ["table1.png"] and (tmp_path / "table1.png").exists()

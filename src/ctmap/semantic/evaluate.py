@@ -338,3 +338,122 @@ def markdown_table(result: dict) -> str:
         lines.append(f"| {row['model']} | {f(row['success'])} | {f(row['coverage'])} | {f(row['optimality'])} | "
                      f"{f(row['edit_distance'], 3)} | {f(row['frechet_m'], 1)} | {row['n']} | {ftxt} |")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- the reproduction's Table I and ablations
+def _write_jsonl(path, rows: list[dict]) -> None:
+    import json
+    import os
+    import tempfile
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def evaluate_builtin_and_models(twin, data_dir, models_dir, *, preset: str = "tiny", seed: int = 0, progress=None,
+                                figure_dir=None, decodings=("constrained", "free", "waypoints")) -> dict:
+    """Table I and the paper's three ablations on ``data_dir/test.jsonl``, for ``ctmap reproduce``.
+
+    Trains route models with :func:`ctmap.routelm.train` (imported here only, so the semantic layer
+    does not depend on the route model otherwise): ``full`` on ``data_dir``, and for the ablations
+    ``shortest_targets`` and ``no_system`` on datasets rebuilt from the same pairs and seed
+    (:func:`ctmap.semantic.dataset.build_dataset` with that variant, same split). Every prediction is
+    scored by :func:`evaluate` against the ``full`` test split:
+
+    - ``table1``: oracle, shortest, paper, greedy, and the full model with each decoding;
+    - ``ablations`` (``study`` / ``model`` rows): instruction tuning (trained vs an untuned copy of the
+      same architecture, free decoding), signal encoding (signal-aware vs shortest-path targets,
+      constrained decoding, so coverage compares valid routes), system prompt (with vs without, free
+      decoding: success is the point of that study).
+
+    Predictions are written to ``models_dir/<model>/predictions-<decoding>.jsonl``. Returns
+    ``{"table1", "ablations", "failures", "figures", "runs"}``.
+    """
+    import json
+    from pathlib import Path
+
+    from .. import routelm
+    from .dataset import build_dataset, read_jsonl
+
+    say = progress or (lambda s: None)
+    data_dir, models_dir = Path(data_dir), Path(models_dir)
+    records = read_jsonl(data_dir / "test.jsonl")
+    meta = json.loads((data_dir / "metadata.json").read_text())
+    stars = oracle_cells(twin, records)
+    failures: dict = {}
+
+    def scored(name: str, texts: dict, study: str | None = None) -> dict:
+        row, fails = score(twin, records, texts, stars, model=name)
+        failures[name if study is None else f"{study}: {name}"] = fails
+        return row if study is None else {"study": study, **row}
+
+    table1 = [scored(b, builtin_texts(twin, records, b, stars)) for b in BUILTINS]
+    runs = {}
+
+    def trained(variant: str):
+        d = data_dir if variant == "full" else models_dir / "datasets" / variant
+        if variant != "full":
+            say(f"dataset variant {variant} ({meta['pairs']} pairs, seed {meta['seed']})")
+            build_dataset(twin, pairs=meta["pairs"], seed=meta["seed"], out=d, objective=meta.get("requested_objective", "inverse-signal"),
+                          waypoint_spacing=meta.get("waypoint_spacing_m", 10.0), variant=variant)
+        say(f"training the {variant} route model (preset {preset})")
+        runs[variant] = routelm.train(twin, d, models_dir / variant, preset=preset, seed=seed, progress=say)
+        return models_dir / variant
+
+    def predicted(model_dir, decoding: str, tag: str, **kw) -> dict:
+        preds = routelm.predict(records, model_dir, decoding, twin, progress=say, **kw)
+        _write_jsonl(Path(model_dir) / f"predictions-{tag}.jsonl", preds)
+        return {p["id"]: p["text"] for p in preds}
+
+    full = trained("full")
+    texts = {dec: predicted(full, dec, dec) for dec in dict.fromkeys([*decodings, "free", "constrained"])}
+    for dec in decodings:
+        table1.append(scored(f"route model ({dec})", texts[dec]))
+    untuned = routelm.untuned_copy(routelm.load_model(full), seed=seed)
+    ablations = [
+        scored("with instruction tuning", texts["free"], "instruction tuning"),
+        scored("without (untuned copy)", predicted(full, "free", "free-untuned", model=untuned), "instruction tuning"),
+        scored("signal-aware targets", texts["constrained"], "signal encoding"),
+        scored("shortest-path targets", predicted(trained("shortest_targets"), "constrained", "constrained"),
+               "signal encoding"),
+        scored("full prompt", texts["free"], "system prompt"),
+        scored("no system prompt", predicted(trained("no_system"), "free", "free-nosystem", system=False),
+               "system prompt"),
+    ]
+    figures = []
+    if figure_dir is not None:
+        figures.append(_table_figure(table1, Path(figure_dir) / "table1.png"))
+    return {"table1": table1, "ablations": ablations, "failures": failures, "figures": figures, "runs": runs}
+
+
+def _table_figure(rows: list[dict], path) -> str:
+    """Bar chart of success, coverage and optimality per model; returns the file name."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [r["model"] for r in rows]
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(rows)), 3.6))
+    for k, (key, label) in enumerate((("success", "success"), ("coverage", "coverage"), ("optimality", "optimality"))):
+        ax.bar(x + (k - 1) * 0.27, [r[key] or 0 for r in rows], 0.27, label=label + " (%)")
+    ax.set_xticks(x, names, rotation=25, ha="right", fontsize=8)
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    ax.set_title("Route models on the test split (Table I)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path.name
