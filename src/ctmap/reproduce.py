@@ -47,6 +47,8 @@ PAPER = {
 }
 
 PAIR_NAMES = ("red", "orange", "purple")
+PAIR_COLOURS = {"red": "#d62728", "orange": "#ff7f0e", "purple": "#9467bd"}
+QUICK_RAYS_PER_BS = 2_000_000  # --quick: a third of the default ray count
 STRONG = "inverse-signal"
 
 
@@ -119,16 +121,17 @@ def step_twin(cfg: ReproduceConfig, results: dict):
     from .twin.model import Twin
 
     twin_dir = cfg.twin_dir or (cfg.out / "twin")
-    t0 = time.perf_counter()
     if (twin_dir / "twin.json").exists():
         _progress(f"using cached twin at {twin_dir}")
         twin = Twin.load(twin_dir)
         cached = True
     else:
         from .twin.build import build_twin
+        from .twin.radio import RTSettings
 
         _progress(f"building the default twin into {twin_dir}")
-        build_twin(out=twin_dir, quick=cfg.quick)
+        settings = RTSettings(samples_per_tx=QUICK_RAYS_PER_BS) if cfg.quick else RTSettings()
+        build_twin(out=twin_dir, settings=settings, progress=_progress)
         twin = Twin.load(twin_dir)
         cached = False
     info = twin.info()
@@ -141,11 +144,12 @@ def step_twin(cfg: ReproduceConfig, results: dict):
         "cell_size_m": info["grid"]["cell_size_m"],
         "frequency_ghz": info["frequency_hz"] / 1e9,
         "n_bs": len(info["base_stations"]),
-        "n_buildings": info.get("source", {}).get("n_buildings"),
+        "n_buildings": info.get("source", {}).get("buildings"),
         "walkable_pct": 100 * info["walkable_fraction"],
         "coverage_pct": 100 * info["coverage_fraction"],
-        "noise_db": conv.get("noise_db"),
-        "build_time_s": info.get("timings_s", {}).get("total", time.perf_counter() - t0),
+        "coverage_raw_pct": 100 * conv["coverage_raw"] if conv.get("coverage_raw") is not None else None,
+        "noise_db": conv.get("noise_mean_abs_db"),
+        "build_time_s": info.get("timings_s", {}).get("total_s"),
         "version": info["version"],
         "base_stations": info["base_stations"],
     }
@@ -231,10 +235,7 @@ def step_pairs(cfg, twin, results, rng):
             "cum_ratio": strong.stats["cum_power_mw"] / max(short.stats["cum_power_mw"], 1e-300),
         })
     results["pairs"] = out
-    from .figures import plot_routes
-
-    plot_routes(twin, [(name, r) for name, rr in routes.items() for r in rr.values()],
-                cfg.out / "routes.png", profiles_path=cfg.out / "profiles.png")
+    _plot_named_routes(twin, routes, cfg.out / "routes.png", cfg.out / "profiles.png")
     return routes
 
 
@@ -278,19 +279,92 @@ def step_gains(cfg, twin, results, rng):
 
 
 # --------------------------------------------------------------------------- step 4: dataset + model
-def step_model(cfg, twin, results):
-    from .semantic.dataset import build_dataset
-    from .semantic.evaluate import evaluate_builtin_and_models
+TABLE1_BUILTINS = ("oracle", "shortest", "paper", "greedy")
 
-    data_dir = cfg.out / "dataset"
+
+def _row(row: dict, name: str, study: str | None = None) -> dict:
+    out = {"model": name, **{k: row.get(k) for k in ("coverage", "optimality", "success", "edit_distance", "frechet_m", "n")}}
+    if study:
+        out["study"] = study
+    return out
+
+
+def step_model(cfg, twin, results):
+    """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations."""
+    from . import routelm
+    from .semantic.dataset import build_dataset, read_jsonl
+    from .semantic.evaluate import evaluate
+
     t0 = time.perf_counter()
-    build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=data_dir)
+    data = cfg.out / "dataset"
+    build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=data)
     t_data = time.perf_counter() - t0
-    results["model"] = evaluate_builtin_and_models(
-        twin, data_dir, cfg.out / "models", preset=cfg.model_preset, seed=cfg.seed, progress=_progress,
-        figure_dir=cfg.out)
-    results["model"]["dataset_time_s"] = t_data
-    results["model"]["dataset_pairs"] = cfg.dataset_pairs
+    test = read_jsonl(data / "test.jsonl")
+    variants = {"full": data}
+    for variant in ("no_system", "shortest_targets"):
+        variants[variant] = cfg.out / f"dataset-{variant}"
+        build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=variants[variant], variant=variant)
+    runs, models = {}, {}
+    for variant, ddir in variants.items():
+        models[variant] = cfg.out / "models" / variant
+        _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset)")
+        runs[variant] = routelm.train(twin, ddir, models[variant], preset=cfg.model_preset, seed=cfg.seed,
+                                      progress=_progress)
+    full = models["full"]
+    untuned = routelm.untuned_copy(routelm.load_model(full), seed=cfg.seed)
+    preds = {}
+    timings = {}
+    for label, kw in (
+        ("route model, free decoding", dict(model_dir=full, decoding="free")),
+        ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
+        ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
+        ("untuned model, free decoding", dict(model_dir=full, decoding="free", model=untuned)),
+        ("untuned model, constrained decoding", dict(model_dir=full, decoding="constrained", model=untuned)),
+        ("no instruction in training, free", dict(model_dir=models["no_system"], decoding="free", system=False)),
+        ("no instruction in training, constrained", dict(model_dir=models["no_system"], decoding="constrained", system=False)),
+        ("shortest-path targets, free", dict(model_dir=models["shortest_targets"], decoding="free")),
+        ("shortest-path targets, constrained", dict(model_dir=models["shortest_targets"], decoding="constrained")),
+        ("no system prompt at inference, free", dict(model_dir=full, decoding="free", system=False)),
+        ("no system prompt at inference, constrained", dict(model_dir=full, decoding="constrained", system=False)),
+    ):
+        _progress(f"predicting: {label}")
+        t1 = time.perf_counter()
+        preds[label] = routelm.predict(test, twin=twin, progress=_progress, **kw)
+        timings[label] = time.perf_counter() - t1
+    ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
+    by_name = {row["model"]: row for row in ev["rows"]}
+    names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
+             "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}
+    table1 = [_row(by_name[b], names[b]) for b in TABLE1_BUILTINS]
+    table1 += [_row(by_name[k], k) for k in list(preds)[:5]]
+    ablations = [
+        _row(by_name["route model, free decoding"], "with instruction, free", "instruction tuning"),
+        _row(by_name["no instruction in training, free"], "without instruction, free", "instruction tuning"),
+        _row(by_name["route model, constrained decoding"], "with instruction, constrained", "instruction tuning"),
+        _row(by_name["no instruction in training, constrained"], "without instruction, constrained", "instruction tuning"),
+        _row(by_name["route model, free decoding"], "signal-aware targets with RSS, free", "signal encoding"),
+        _row(by_name["shortest-path targets, free"], "shortest-path targets, free", "signal encoding"),
+        _row(by_name["route model, constrained decoding"], "signal-aware targets with RSS, constrained", "signal encoding"),
+        _row(by_name["shortest-path targets, constrained"], "shortest-path targets, constrained", "signal encoding"),
+        _row(by_name["route model, free decoding"], "system prompt at inference, free", "system prompt"),
+        _row(by_name["no system prompt at inference, free"], "no system prompt, free", "system prompt"),
+        _row(by_name["route model, constrained decoding"], "system prompt at inference, constrained", "system prompt"),
+        _row(by_name["no system prompt at inference, constrained"], "no system prompt, constrained", "system prompt"),
+    ]
+    _plot_loss(models, cfg.out / "training_loss.png")
+    results["model"] = {
+        "dataset_pairs": cfg.dataset_pairs,
+        "dataset_time_s": t_data,
+        "n_test": len(test),
+        "preset": cfg.model_preset,
+        "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
+                         "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
+        "predict_time_s": timings,
+        "table1": table1,
+        "ablations": ablations,
+        "failures": ev["failures"],
+        "figures": ["training_loss.png"],
+    }
 
 
 # --------------------------------------------------------------------------- step 5: live update
@@ -371,6 +445,55 @@ def _plt():
     return plt
 
 
+def _heatmap(ax, twin):
+    """Best-server RSS over walkable cells, buildings in grey, BS as triangles; returns the image."""
+    ext = [0, twin.nx * twin.cell_size, 0, twin.ny * twin.cell_size]
+    im = ax.imshow(np.where(twin.walkable, twin.rss_dbm, np.nan), origin="lower", extent=ext, cmap="viridis",
+                   vmin=-120, vmax=-40)
+    ax.imshow(np.where(twin.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
+    for bs in twin.base_stations:
+        ax.plot(bs.position_m[0], bs.position_m[1], marker="^", ms=9, mec="k", color="w" if bs.enabled else "#888888")
+    ax.set_xlabel("x (m, east)")
+    return im
+
+
+def _plot_named_routes(twin, routes: dict, path: Path, profiles_path: Path) -> None:
+    """The three named pairs over the heat map (solid: strongest signal, dashed: shortest), and
+    their RSS along distance (the paper's Figs. 4-5)."""
+    from .routing.geometry import step_lengths
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8.5, 7))
+    im = _heatmap(ax, twin)
+    for name, rr in routes.items():
+        for obj, style in ((STRONG, "-"), ("shortest", "--")):
+            xy = rr[obj].path_m
+            ax.plot(xy[:, 0], xy[:, 1], style, color=PAIR_COLOURS[name], lw=2.2 if style == "-" else 1.4,
+                    label=f"{name}: {'strongest signal' if obj == STRONG else 'shortest'}")
+        ax.plot(*rr[STRONG].path_m[0], "o", color=PAIR_COLOURS[name], mec="k")
+        ax.plot(*rr[STRONG].path_m[-1], "*", color=PAIR_COLOURS[name], mec="k", ms=12)
+    ax.set_ylabel("y (m, north)")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    fig.colorbar(im, ax=ax, label="RSS (dBm)", shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, len(routes), figsize=(5 * len(routes), 3.4), sharey=True, squeeze=False)
+    for ax, (name, rr) in zip(axes[0], routes.items()):
+        for obj, style in ((STRONG, "-"), ("shortest", "--")):
+            r = rr[obj]
+            dist = np.concatenate([[0.0], np.cumsum(step_lengths(r.cells, twin.cell_size))])
+            ax.plot(dist, r.rss_dbm, style, color=PAIR_COLOURS[name], lw=1.2,
+                    label=f"{'strongest' if obj == STRONG else 'shortest'} ({dist[-1]:.0f} m)")
+        ax.set(title=f"{name} pair", xlabel="distance along route (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, frameon=False)
+    axes[0][0].set_ylabel("RSS (dBm)")
+    fig.tight_layout()
+    fig.savefig(profiles_path, dpi=110)
+    plt.close(fig)
+
+
 def _plot_gain_distributions(ratio, gain_db, cost_pct, path: Path) -> None:
     """Histograms of cumulative-power ratio, mean-RSS gain and extra length over random pairs."""
     plt = _plt()
@@ -389,23 +512,32 @@ def _plot_gain_distributions(ratio, gain_db, cost_pct, path: Path) -> None:
     plt.close(fig)
 
 
+def _plot_loss(model_dirs: dict, path: Path) -> None:
+    """Training-loss curves of the route models (one line per dataset variant, from M/loss.csv)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for variant, mdir in model_dirs.items():
+        rows = [line.split(",") for line in (Path(mdir) / "loss.csv").read_text().splitlines()[1:] if line]
+        losses = [float(r[1]) for r in rows]
+        if losses:
+            ax.plot(np.arange(1, len(losses) + 1), losses, label=variant)
+    ax.set(xlabel="training step", ylabel="cross-entropy loss", yscale="log", title="Route model training")
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _plot_before_after(twin, live, before: dict, after: dict, path: Path) -> None:
     """Heat map and strongest-signal routes before and after the live update, side by side."""
     plt = _plt()
-    colours = {"red": "#d62728", "orange": "#ff7f0e", "purple": "#9467bd"}
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
-    ext = [0, twin.nx * twin.cell_size, 0, twin.ny * twin.cell_size]
     for ax, t, routes, title in ((axes[0], twin, before, "before"), (axes[1], live, after, "after")):
-        rss = np.where(t.walkable, t.rss_dbm, np.nan)
-        im = ax.imshow(rss, origin="lower", extent=ext, cmap="viridis", vmin=-120, vmax=-40)
-        ax.imshow(np.where(t.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
+        im = _heatmap(ax, t)
         for name, r in routes.items():
-            ax.plot(r.path_m[:, 0], r.path_m[:, 1], color=colours.get(name, "w"), lw=2, label=name)
-        for bs in t.base_stations:
-            ax.plot(bs.position_m[0], bs.position_m[1], marker="^", ms=9, mec="k",
-                    color="w" if bs.enabled else "#888888")
+            ax.plot(r.path_m[:, 0], r.path_m[:, 1], color=PAIR_COLOURS.get(name, "w"), lw=2, label=name)
         ax.set_title(f"{title} (twin version {t.version})")
-        ax.set_xlabel("x (m)")
     axes[0].set_ylabel("y (m)")
     axes[1].legend(loc="upper right", fontsize=8)
     fig.colorbar(im, ax=axes, label="RSS (dBm)", shrink=0.85)
@@ -429,9 +561,10 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r.add("## 1. The digital twin (paper Figs. 2-3)")
     r.add()
     r.add(f"Area: {r.v('twin.nx', 0)} x {r.v('twin.ny', 0)} cells of {r.v('twin.cell_size_m', 1)} m, "
-          f"{r.v('twin.n_bs', 0)} base stations at {r.v('twin.frequency_ghz', 2)} GHz. Walkable: "
-          f"{r.v('twin.walkable_pct', 1)} % of cells; ray-traced signal on {r.v('twin.coverage_pct', 1)} % "
-          f"of walkable cells; noise against a denser run {r.v('twin.noise_db', 2)} dB; built in "
+          f"{r.v('twin.n_buildings', 0)} buildings, {r.v('twin.n_bs', 0)} base stations at {r.v('twin.frequency_ghz', 2)} GHz. Walkable: "
+          f"{r.v('twin.walkable_pct', 1)} % of cells; a ray reached {r.v('twin.coverage_raw_pct', 1)} % of walkable "
+          f"cells ({r.v('twin.coverage_pct', 1)} % after the documented local averaging); mean noise against a "
+          f"denser run {r.v('twin.noise_db', 2)} dB; built in "
           f"{r.v('twin.build_time_s', 1)} s.")
     r.add()
     r.add("![study area](study_area.png)")
