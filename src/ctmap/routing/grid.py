@@ -38,7 +38,7 @@ from .route import Route
 PARETO_LAMBDAS = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
 #: Largest lambda tried by the ``max_detour`` search.
 MAX_LAMBDA = 4096.0
-_EMPTY2D = np.zeros((1, 0), np.float64)
+_EMPTY_LM = np.zeros((1, 0), np.uint32)
 _EMPTY1D = np.zeros(1, np.float64)
 _NO_TARGETS = np.zeros(0, np.int64)
 _DUMMY_I32 = np.zeros(1, np.int32)
@@ -247,14 +247,14 @@ class Grid:
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, reverse: bool = False):
         """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state."""
         ws = self._workspace()
-        lm_from, lm_to, sym = alt if alt is not None else (_EMPTY2D, _EMPTY2D, 0)
+        lm, delta, sym = alt if alt is not None else (_EMPTY_LM, _EMPTY1D, 0)
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
                 self._walk, self._walk if allow is None else allow, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
-                lm_from.shape[1] if heuristic else 0, lm_from, lm_to, sym,
+                lm.shape[1] if heuristic else 0, lm, delta, sym,
                 ws.dist, ws.pred, ws.stamp, ws.tmark(targets), gen, ws.hk, ws.hi)
             if status == K.DONE:
                 return ws, int(settled)
@@ -583,17 +583,18 @@ class Grid:
 
     # ------------------------------------------------------------------ preprocessing
     def prepare(self, objectives=("inverse-signal",), n_landmarks: int | None = None, seed: int = 0) -> dict:
-        """Precompute ALT landmark distances for ``objectives`` (``inverse-signal`` and/or ``shortest``).
+        """Precompute ALT landmark potentials for ``objectives`` (``inverse-signal`` and/or ``shortest``).
 
         Landmarks are chosen farthest-first in the objective's own cost metric; each needs one full
-        Dijkstra (tens of ms at 420k cells) and one float64 value per cell. Both costs are symmetric
-        enough that one array per landmark bounds both directions: ``shortest`` is symmetric and
-        inverse-signal is an entering cost, so ``d(v -> L) = d(L -> v) + A[L] - A[v]``. The default
-        ``n_landmarks`` is 8, or 2 above 4M cells (memory: 16 bytes per cell). Returns
-        ``{objective: seconds}``.
+        Dijkstra (tens of ms at 420k cells, seconds at 25M) and 4 bytes per cell: the distances are
+        stored as uint32 fixed point, scaled by ``1 - eps`` and rounded down, with the step ``delta``
+        at most ``eps`` times the least move cost, which keeps the bounds consistent, hence A* exact
+        (see :func:`kernels._heuristic`). One array per landmark bounds both directions: ``shortest``
+        is symmetric and inverse-signal is an entering cost, ``d(v -> L) = d(L -> v) + A[L] - A[v]``.
+        The default ``n_landmarks`` is 8, or 4 above 4M cells. Returns ``{objective: seconds}``.
         """
         if n_landmarks is None:
-            n_landmarks = 8 if self.nx * self.ny <= 4_000_000 else 2
+            n_landmarks = 8 if self.nx * self.ny <= 4_000_000 else 4
         out = {}
         for obj in objectives:
             if obj not in ("inverse-signal", "shortest"):
@@ -601,39 +602,46 @@ class Grid:
             t0 = time.perf_counter()
             with self._lock:
                 self._alt.pop(obj, None)
-                mode, A = (1, self._A()) if obj == "inverse-signal" else (0, None)
-                lms = self._landmarks(mode, A, int(n_landmarks), seed)
-                self._alt[obj] = (lms, _EMPTY2D, 2 if mode == 1 else 1)
+                if obj == "inverse-signal":
+                    A = self._A()
+                    wmin = self._signal_bounds("inverse-signal", 1.0)[3]
+                    self._alt[obj] = (*self._landmarks(1, A, wmin, int(n_landmarks), seed), 2)
+                else:
+                    self._alt[obj] = (*self._landmarks(0, None, self.cell_size, int(n_landmarks), seed), 1)
             out[obj] = time.perf_counter() - t0
         return out
 
-    def _landmarks(self, mode: int, A, k: int, seed: int) -> np.ndarray:
-        """``(n_padded, k)`` distances from ``k`` farthest-first landmarks (inf where unreachable)."""
+    def _random_walkable(self, rng, ok=None) -> int:
+        """A random walkable padded index (in ``ok`` cells when given), by rejection sampling."""
+        for _ in range(100000):
+            i = int(rng.integers(0, self._walk.shape[0]))
+            if self._walk[i] and (ok is None or ok[i]):
+                return i
+        return int(np.flatnonzero(self._walk if ok is None else ok)[0])
+
+    def _landmarks(self, mode: int, A, wmin: float, k: int, seed: int):
+        """``(lm, delta)``: ``(n_padded, k)`` uint32 potentials of ``k`` farthest-first landmarks."""
         n = self._walk.shape[0]
-        walk_idx = np.flatnonzero(self._walk)
-        if len(walk_idx) == 0 or k <= 0:
-            return np.zeros((n, 0), np.float64)
+        if not self._walk.any() or k <= 0:
+            return np.zeros((n, 0), np.uint32), np.zeros(0)
         rng = np.random.default_rng(seed)
-        start = int(rng.choice(walk_idx))
+        start = self._random_walkable(rng)
         if self.nx * self.ny <= 8_000_000:  # start in the largest component
             lab = self._pad(self._labels(), np.int32, 0)
-            counts = np.bincount(lab[walk_idx])
+            counts = np.bincount(lab)
             counts[0] = 0
-            start = int(rng.choice(walk_idx[lab[walk_idx] == counts.argmax()]))
+            start = self._random_walkable(rng, lab == counts.argmax())
         ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A)
-        unreached = ws.stamp != ws.gen + 1
-        score = ws.dist.copy()
-        score[unreached] = -np.inf
-        lms = np.empty((n, k), np.float64)
+        ok = (ws.stamp == ws.gen + 1).astype(np.uint8)  # the start's component
+        score = ws.dist.astype(np.float32)
+        score[ok == 0] = -np.inf
+        lm = np.empty((n, k), np.uint32)
+        delta = np.empty(k, np.float64)
         for i in range(k):
-            lm = int(np.argmax(score))
-            ws, _ = self._scalar(mode, lm, _NO_TARGETS, A=A)
-            col = lms[:, i]
-            col[:] = ws.dist
-            col[ws.stamp != ws.gen + 1] = np.inf
-            if i == 0:
-                score[:] = col
-            else:
-                np.minimum(score, col, out=score)
-            score[unreached] = -np.inf
-        return lms
+            ws, _ = self._scalar(mode, int(np.argmax(score)), _NO_TARGETS, A=A)
+            closed = ws.gen + 1
+            dmax = K.max_closed(ws.dist, ws.stamp, closed)
+            eps = max(1e-12, 2.0 * dmax / (K.LM_MAX * wmin))
+            delta[i] = eps * wmin
+            K.quantise_landmark(ws.dist, ws.stamp, closed, eps, delta[i], lm[:, i], score, ok, i == 0)
+        return lm, delta

@@ -37,6 +37,9 @@ DONE = 0
 #: ``(TIE - 1) * h`` (a relative 1e-11), below the float rounding of the path sums themselves; for
 #: ``shortest`` it is exact, since two different grid path lengths ``c (a + b sqrt 2)`` differ by far more.
 TIE = 1.0 + 1e-11
+#: Stored landmark potential meaning "unreached" (another component).
+LM_INF = np.uint32(0xFFFFFFFF)
+LM_MAX = 0xFFFFFFFE
 
 _DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
 _DY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
@@ -165,31 +168,60 @@ def _octile(vx, vy, tx, ty, cs, cd):
 
 
 @njit(cache=True, inline="always")
-def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At):
+def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At):
     """Admissible, consistent lower bound on the cost ``v -> t``: octile bound and ALT landmarks.
 
-    ``lm_from[v, k]`` = d(L_k -> v) (cell-major, so the ``k`` values of one cell share a cache line).
-    The distance *to* a landmark comes from ``lm_to[v, k]`` when ``sym == 0``; ``sym == 1`` means a
-    symmetric cost (d(v -> L) = d(L -> v)); ``sym == 2`` an entering-cost graph, where
-    d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels in the difference).
-    Landmark terms are skipped where a distance is infinite (another component).
+    ``lm[v, k]`` is the quantised potential of landmark ``k`` (see :func:`quantise_landmark`): the
+    distance ``d(L_k -> v)`` times ``(1 - eps_k)``, rounded *down* to a multiple of ``delta[k]``, as
+    uint32 (cell-major, so the ``k`` values of one cell share a cache line; ``LM_INF`` = unreached).
+    ``qt[k]`` is the target's value. Forward term: ``d(L, t) - d(L, v) <= d(v, t)``. Backward term,
+    the distance *to* the landmark: ``sym == 1`` for symmetric costs (d(v -> L) = d(L -> v)),
+    ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels).
+    Rounding down after scaling by ``1 - eps`` with ``delta <= eps * (least move cost)`` keeps every
+    term consistent: a move changes the stored potential by at most its own cost.
     """
     h = _octile(vx, vy, tx, ty, cs, cd)
     for k in range(nlm):
-        dv = lm_from[v, k]
-        if dv < np.inf and lt_from[k] < np.inf:
-            h1 = lt_from[k] - dv  # d(L, t) - d(L, v) <= d(v, t)
-            if h1 > h:
-                h = h1
+        qv = lm[v, k]
+        if qv != LM_INF and qt[k] != LM_INF:
+            diff = (np.float64(qt[k]) - np.float64(qv)) * delta[k]
+            if diff > h:
+                h = diff
+            h2 = -diff
             if sym == 2:
-                h2 = dv - A[v] - (lt_to[k] - At)  # d(v, L) - d(t, L)
-            elif sym == 1:
-                h2 = dv - lt_to[k]
-            else:
-                h2 = lm_to[v, k] - lt_to[k]
+                h2 = h2 - A[v] + At
             if h2 > h:
                 h = h2
     return h
+
+
+@njit(cache=True)
+def quantise_landmark(dist, stamp, closed, eps, delta, col, score, ok, first):
+    """Store one landmark's distances ``dist`` (valid where ``stamp == closed``) into ``col`` as
+    ``floor(dist * (1 - eps) / delta)`` (uint32, ``LM_INF`` where unreached), and fold them into the
+    farthest-first ``score`` (float32 min over landmarks; ``-inf`` where ``ok == 0``)."""
+    f = (1.0 - eps) / delta
+    for i in range(dist.shape[0]):
+        if stamp[i] == closed:
+            d = dist[i]
+            col[i] = np.uint32(math.floor(d * f))
+        else:
+            d = np.inf
+            col[i] = LM_INF
+        if ok[i] == 0:
+            score[i] = -np.inf
+        elif first or d < score[i]:
+            score[i] = d
+
+
+@njit(cache=True)
+def max_closed(dist, stamp, closed):
+    """Largest ``dist`` over cells with ``stamp == closed`` (0 when none)."""
+    m = 0.0
+    for i in range(dist.shape[0]):
+        if stamp[i] == closed and dist[i] > m:
+            m = dist[i]
+    return m
 
 
 # --------------------------------------------------------------------------- targets
@@ -210,7 +242,7 @@ def _mark_targets(targets, tmark, gen):
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
 @njit(cache=True)
 def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
-             hmode, cs, cd, nlm, lm_from, lm_to, sym,
+             hmode, cs, cd, nlm, lm, delta, sym,
              dist, pred, stamp, tmark, gen, hk, hi):
     """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
 
@@ -231,16 +263,14 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
     remaining, single = _mark_targets(targets, tmark, gen)
     tx = 0
     ty = 0
-    lt_from = np.empty(nlm, np.float64)
-    lt_to = np.empty(nlm, np.float64)
+    qt = np.empty(nlm, np.uint32)
     At = 0.0
     if hmode == 1:
         t0 = targets[0]
         tx = t0 % W
         ty = t0 // W
         for k in range(nlm):
-            lt_from[k] = lm_from[t0, k]
-            lt_to[k] = lm_to[t0, k] if sym == 0 else lm_from[t0, k]
+            qt[k] = lm[t0, k]
         if sym == 2:
             At = A[t0]
     cap = hk.shape[0]
@@ -250,7 +280,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
     stamp[src] = gen
     h0 = 0.0
     if hmode == 1:
-        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm_from, lm_to, lt_from, lt_to, sym, A, At)
+        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At)
     size = _push1(hk, hi, size, h0, src)
     while size > 0:
         f, u, size = _pop1(hk, hi, size)
@@ -287,8 +317,8 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
                 stamp[v] = gen
                 hv = 0.0
                 if hmode == 1:
-                    hv = TIE * _heuristic(v, ux + _DX[k], uy + _DY[k], tx, ty, cs, cd, nlm, lm_from, lm_to,
-                                          lt_from, lt_to, sym, A, At)
+                    hv = TIE * _heuristic(v, ux + _DX[k], uy + _DY[k], tx, ty, cs, cd, nlm, lm, delta, qt, sym,
+                                          A, At)
                 size = _push1(hk, hi, size, ng + hv, v)
     return DONE, settled
 
