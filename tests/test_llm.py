@@ -145,7 +145,9 @@ def test_finetune_uploads_creates_follows_and_records(dataset):
         rec = finetune_openai(dataset, config=cfg(srv), poll_s=0.01, on_event=events.append)
         assert rec["status"] == "succeeded" and rec["fine_tuned_model"].startswith("ft:gpt-4o-mini-2024-07-18:")
         up = next(iter(srv.files.values()))
-        assert up["purpose"] == "fine-tune" and up["content"] == (dataset / "train.jsonl").read_bytes()
+        lines = [json.loads(x) for x in up["content"].decode().splitlines()]
+        assert up["purpose"] == "fine-tune" and [set(x) for x in lines] == [{"messages"}] * 16
+        assert [x["messages"] for x in lines] == [r["messages"] for r in read_jsonl(dataset / "train.jsonl")]
         create = next(b for m, p, b in srv.log if p.endswith("/fine_tuning/jobs") and m == "POST")
         assert create["model"] == "gpt-4o-mini-2024-07-18" and create["training_file"] == up["id"]
         assert create["method"]["supervised"]["hyperparameters"] == {"n_epochs": 3, "batch_size": 10}

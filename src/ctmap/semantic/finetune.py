@@ -1,6 +1,7 @@
 """OpenAI fine-tuning of a chat model on the CTMap dataset, and predictions from the tuned model.
 
-``finetune_openai(D)`` uploads ``D/train.jsonl`` (purpose ``fine-tune``), creates a supervised job
+``finetune_openai(D)`` uploads ``D/train.jsonl`` (purpose ``fine-tune``; only each record's
+``messages``, the service's format), creates a supervised job
 (the paper: ``gpt-4o-mini-2024-07-18``, 3 epochs, batch size 10), follows it until it ends, and
 records the job and the resulting model id in ``D/finetune.json`` (written atomically).
 ``predict_openai(records, model)`` asks the tuned model each test query and returns ``{"id",
@@ -56,15 +57,19 @@ def finetune_openai(dataset_dir, *, model: str = PAPER_MODEL, config: LLMConfig 
     train = d / "train.jsonl"
     if not train.is_file():
         raise InvalidInput(f"'{train}' does not exist; build the dataset with 'ctmap dataset TWIN --out {d}'")
-    if not read_jsonl(train):
+    records = read_jsonl(train)
+    if not records:
         raise InvalidInput(f"'{train}' has no records")
+    if any(not isinstance(r.get("messages"), list) for r in records):
+        raise InvalidInput(f"'{train}' has records without 'messages'; is it a CTMap dataset?")
+    # the service's format is {"messages": [...]} per line: leave out our id and meta
+    payload = "".join(json.dumps({"messages": r["messages"]}) + "\n" for r in records).encode()
     cfg = config or load_config(model=model)
     if not cfg.model:
         cfg.model = model
     client = client or make_client(cfg)
-    with open(train, "rb") as f:
-        up = _openai_call("uploading the training file", client.files.create, file=(train.name, f.read()),
-                          purpose="fine-tune")
+    up = _openai_call("uploading the training file", client.files.create, file=(train.name, payload),
+                      purpose="fine-tune")
     hyper = {"n_epochs": int(n_epochs), "batch_size": int(batch_size)}
     job = _openai_call("creating the fine-tuning job", client.fine_tuning.jobs.create, model=model,
                        training_file=up.id, seed=seed,
