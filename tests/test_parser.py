@@ -230,3 +230,25 @@ def test_refusal_says_what_was_understood(twin):
         parse_query("strongest signal from (40, 60) to the library", twin)
     msg = e.value.message
     assert "library" in msg and "start (40, 60)" in msg and "strongest signal" in msg
+
+
+def test_arbitrary_text_never_crashes(twin):
+    """Any string: a request or a CTMapError, never another exception."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    words = st.sampled_from(["from", "to", "(40, 60)", "(62,41)", "between", "and", "the", "station", "kiasma",
+                             "-90", "dBm", "20%", "longer", "shortest", "strongest", "signal", "lat", "60.17", "°N",
+                             ",", "x=", "y=", "via", "not", "1.5", "times", "within", "balanced", "()", "[", "]"])
+    texts = st.one_of(st.text(max_size=80), st.lists(words, max_size=14).map(" ".join))
+
+    @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(texts)
+    def run(text):
+        try:
+            r = parse_query(text, twin)
+        except CTMapError:
+            return
+        assert isinstance(r, RouteRequest) and r.start != r.end
+
+    run()
