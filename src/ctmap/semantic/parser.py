@@ -87,7 +87,7 @@ _OBJECTIVE_PATTERNS = [
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"shortest|quickest|fastest|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
+    ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
     ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception))?"
                  r"|best of both"),
 ]
@@ -119,7 +119,7 @@ trip journey with while using use along all whole entire time times throughout a
 having and also keeping keep staying stay signal coverage mmwave data connection connectivity reception network 5g
 wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
 now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
-preferred quality so just what's where's but run let lets let's am i'd id i'm im some any kindly pick choose
+preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some any kindly pick choose
 footpath sidewalk foot
 """.split())
 
