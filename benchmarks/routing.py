@@ -127,21 +127,19 @@ def load_default(twin_dir: str | None) -> tuple[Grid, str]:
 
 # ----------------------------------------------------------------------------- helpers
 def random_pairs(grid: Grid, k: int, seed: int, far: float = 0.0):
-    """``k`` random cell pairs in the largest walkable component (at least ``far`` x diagonal apart)."""
-    from scipy import ndimage
-
-    lab, _ = ndimage.label(grid.walkable)
-    counts = np.bincount(lab.ravel())
-    counts[0] = 0
-    big = counts.argmax()
+    """``k`` random connected walkable cell pairs (at least ``far`` x diagonal apart). Connectivity
+    is checked by a shortest query (no label array, so the 25M-cell memory peak stays routing's)."""
     rng = np.random.default_rng(seed)
     diag = math.hypot(grid.nx, grid.ny)
     out = []
     while len(out) < k:
         xs, ys = rng.integers(0, grid.nx, 2), rng.integers(0, grid.ny, 2)
-        if lab[ys[0], xs[0]] == big and lab[ys[1], xs[1]] == big and \
-                math.hypot(xs[1] - xs[0], ys[1] - ys[0]) >= far * diag:
-            out.append(((int(xs[0]), int(ys[0])), (int(xs[1]), int(ys[1]))))
+        if not (grid.walkable[ys[0], xs[0]] and grid.walkable[ys[1], xs[1]]) or \
+                math.hypot(xs[1] - xs[0], ys[1] - ys[0]) < far * diag:
+            continue
+        pair = ((int(xs[0]), int(ys[0])), (int(xs[1]), int(ys[1])))
+        if grid.shortest_cells(*pair) is not None:
+            out.append(pair)
     return out
 
 
@@ -179,14 +177,16 @@ def pct(ts, q) -> float:
 
 
 def time_queries(grid: Grid, pairs, objective: str):
-    ts, costs, settled = [], [], []
+    """Wall and CPU seconds per ``route_cells`` call (CPU time shows how much a busy machine adds)."""
+    ts, cpu, costs, settled = [], [], [], []
     for s, d in pairs:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = grid.route_cells(s, d, objective)
         ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         costs.append(r.cost)
         settled.append(r.info.get("settled", 0))
-    return ts, costs, settled
+    return ts, cpu, costs, settled
 
 
 def time_scipy(grid: Grid, pairs, objective: str):
@@ -221,8 +221,9 @@ def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, m
            "floor_share": float((grid.rss_dbm[grid.walkable] <= -150).mean()), "prepare_s": prep, "rows": []}
     grid.route_cells(*pairs[0], "inverse-signal")  # first call: loads the compiled kernels from cache
     for obj in objectives:
-        ts, costs, settled = time_queries(grid, pairs, obj)
-        row = {"objective": obj, "p50_ms": pct(ts, 50), "p95_ms": pct(ts, 95), "settled": float(np.mean(settled))}
+        ts, cpu, costs, settled = time_queries(grid, pairs, obj)
+        row = {"objective": obj, "p50_ms": pct(ts, 50), "p95_ms": pct(ts, 95), "cpu_p50_ms": pct(cpu, 50),
+               "settled": float(np.mean(settled))}
         if scipy and obj in ("inverse-signal", "shortest"):
             build, sts, scost = time_scipy(grid, pairs[:n_scipy], obj)
             rel = max(abs(a - b) / max(abs(b), 1e-300) for a, b in zip(costs[:n_scipy], scost))
@@ -241,6 +242,9 @@ def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, m
     res["traced_peak_mb"] = peak / 2**20
     res["peak_rss_mb"] = rss_mb()
     res["prepare_wall_s"] = prep_s
+    import os
+
+    res["load"], res["cores"] = os.getloadavg()[0], os.cpu_count()
     return res
 
 
@@ -280,16 +284,18 @@ def print_table(res: dict) -> None:
     print(f"\n## {res['grid']}: {res['cells']:,} cells, {res['walkable']:.0%} walkable, "
           f"{res['floor_share']:.1%} of walkable cells at the no-ray floor")
     print(f"preprocessing (ALT landmarks): " + ", ".join(f"{k} {v:.2f} s" for k, v in res["prepare_s"].items()))
-    print(f"{'objective':<16}{'p50 ms':>9}{'p95 ms':>9}{'settled':>11}{'scipy p50':>11}{'scipy p95':>11}"
+    print(f"{'objective':<16}{'p50 ms':>9}{'p95 ms':>9}{'cpu p50':>9}{'settled':>11}{'scipy p50':>11}{'scipy p95':>11}"
           f"{'ratio':>8}{'build s':>9}{'max rel diff':>14}")
     for r in res["rows"]:
         sp_cols = (f"{r['scipy_p50_ms']:>11.1f}{r['scipy_p95_ms']:>11.1f}{r['ratio']:>7.1f}x{r['scipy_build_s']:>9.2f}"
                    if "scipy_p50_ms" in r else f"{'-':>11}{'-':>11}{'-':>8}{'-':>9}")
         diff = f"{r['max_rel_diff']:>14.1e}" if "max_rel_diff" in r else f"{'-':>14}"
-        print(f"{r['objective']:<16}{r['p50_ms']:>9.2f}{r['p95_ms']:>9.2f}{r['settled']:>11.0f}{sp_cols}{diff}")
+        print(f"{r['objective']:<16}{r['p50_ms']:>9.2f}{r['p95_ms']:>9.2f}{r['cpu_p50_ms']:>9.2f}"
+              f"{r['settled']:>11.0f}{sp_cols}{diff}")
     for k in ("many_inverse-signal_s", "many_shortest_s"):
         if k in res:
             print(f"1,000 random pairs, {k[5:-2]}: {res[k]:.2f} s (route_many)")
+    print(f"machine load average while running: {res['load']:.1f} on {res['cores']} cores")
     print(f"peak memory: traced numpy {res['traced_peak_mb']:.0f} MB, process RSS {res['peak_rss_mb']:.0f} MB"
           + (f" (before routing {res['rss_before_routing_mb']:.0f} MB)" if "rss_before_routing_mb" in res else "")
           + (f", with scipy {res['peak_rss_with_scipy_mb']:.0f} MB" if "peak_rss_with_scipy_mb" in res else ""))

@@ -56,7 +56,7 @@ class _Workspace:
         self.gen = 0
         cap = int(min(n + 8, 1 << 16))
         self.hk = np.empty(cap, np.float64)
-        self.hk2 = np.empty(cap, np.float64)
+        self._hk2 = None  # second key of lexicographic heaps, allocated on first use
         self.hi = np.empty(cap, np.int64)
         self.counts = None  # coverage: four int32 arrays, allocated on first use
 
@@ -82,8 +82,15 @@ class _Workspace:
         """Double the heap capacity (called when a kernel reports HEAP_FULL)."""
         cap = 2 * self.hk.shape[0]
         self.hk = np.empty(cap, np.float64)
-        self.hk2 = np.empty(cap, np.float64)
         self.hi = np.empty(cap, np.int64)
+        if self._hk2 is not None:
+            self._hk2 = np.empty(cap, np.float64)
+
+    @property
+    def hk2(self) -> np.ndarray:
+        if self._hk2 is None or self._hk2.shape[0] != self.hk.shape[0]:
+            self._hk2 = np.empty(self.hk.shape[0], np.float64)
+        return self._hk2
 
     def coverage_counts(self):
         if self.counts is None:
