@@ -92,6 +92,8 @@ CASES = [
     ("run Algorithm 1 from (1, 1) to (9, 9)", (1, 1), (9, 9), "paper", None, None),
     ("route from (40, 60) to (62, 41)", (40, 60), (62, 41), "inverse-signal", None, None),
     ("(40, 60) to (62, 41)", (40, 60), (62, 41), "inverse-signal", None, None),
+    ("start: (1, 2), end: (3, 4), shortest", (1, 2), (3, 4), "shortest", None, None),
+    ("origin (5, 6) destination (7, 8)", (5, 6), (7, 8), "inverse-signal", None, None),
     # landmarks
     ("strongest signal from the station to Kiasma", "Central Railway Station", "Kiasma", "inverse-signal", None, None),
     ("from central railway station to ateneum art museum, shortest", "Central Railway Station", "Ateneum Art Museum", "shortest", None, None),

@@ -104,7 +104,7 @@ _START_KW = ["starting from", "starting at", "start from", "start at", "start in
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 _END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
-           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to"]
+           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
 _SUPPORTED_NOT = ["via", "through", "past", "avoid", "avoiding", "passing", "stopping", "stop at", "and back",
                   "round trip", "return trip", "and return"]
 _HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
@@ -119,8 +119,8 @@ trip journey with while using use along all whole entire time times throughout a
 having and also keeping keep staying stay signal coverage mmwave data connection connectivity reception network 5g
 wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
 now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
-preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some any kindly pick choose
-footpath sidewalk foot
+preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some
+any kindly pick choose footpath sidewalk foot
 """.split())
 
 
@@ -429,6 +429,9 @@ def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     while i < len(tokens):
         tok = tokens[i]
         if tok in _HARD_STOP:
+            if tok == ":" and segs[-1][0] is not None and not segs[-1][1]:  # "start: (1, 2)"
+                i += 1
+                continue
             segs.append([None, []])
             i += 1
             continue
