@@ -149,7 +149,7 @@ def test_cli_dataset_and_evaluate(twin_dir, tmp_path):
     preds.write_text("".join(json.dumps({"id": x["id"], "text": x["messages"][-1]["content"]}) + "\n" for x in recs))
     md = tmp_path / "table.md"
     r = runner.invoke(app, ["evaluate", str(twin_dir), str(d / "test.jsonl"), "--predictions", f"echo={preds}",
-                            "--builtin", "--json", "--markdown", str(md)])
+                            "--builtin", "--json", "--markdown", str(md), "--details", str(tmp_path / "q.jsonl")])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     rows = {x["model"]: x for x in doc["rows"]}
@@ -158,6 +158,8 @@ def test_cli_dataset_and_evaluate(twin_dir, tmp_path):
     assert (rows["echo"]["success"], rows["echo"]["coverage"], rows["echo"]["optimality"],
             rows["echo"]["edit_distance"]) == (100.0, 100.0, 100.0, 0.0)
     assert "| echo | 100.0 | 100.0 | 100.0 | 0.000 |" in md.read_text()
+    per_query = [json.loads(x) for x in (tmp_path / "q.jsonl").read_text().splitlines()]
+    assert len(per_query) == 5 * len(recs) and all(q["valid"] for q in per_query if q["model"] == "echo")
     r = runner.invoke(app, ["evaluate", str(twin_dir), str(d / "test.jsonl")])  # built-in rows by default
     assert r.exit_code == 0 and "| oracle |" in r.stdout
     (tmp_path / "bad.jsonl").write_text("{not json\n")

@@ -123,7 +123,7 @@ def make_client(config: LLMConfig):
 def instructions(twin) -> str:
     """The system message: the task, the map frame, and the twin's landmarks."""
     lines = [
-        "You turn a user's route request on a campus map into one call of the plan_route tool.",
+        "You turn a pedestrian's route request on a city map into one call of the plan_route tool.",
         f"The map is {twin.nx * twin.cell_size:.0f} m east by {twin.ny * twin.cell_size:.0f} m north; local "
         "coordinates are metres from the south-west corner (x east, y north).",
         "Use only what the user wrote: copy coordinates exactly, use landmark names from the list below, and never "

@@ -111,6 +111,8 @@ def evaluate_cmd(
                                  "(the default when no predictions are given)"),
     as_json: bool = typer.Option(False, "--json", help="print {rows, failures} as JSON"),
     markdown: Path = typer.Option(None, "--markdown", help="also write the table as Markdown to this file"),
+    details: Path = typer.Option(None, "--details", help="also write one JSON line per model and query "
+                                 "(valid, reason, J, J*, ratio, edit distance, Fréchet) to this file"),
 ) -> None:
     """Score route models on a test split (the paper's Table I): success, coverage, optimality, edit, Fréchet."""
     from ...semantic.dataset import read_jsonl
@@ -120,10 +122,13 @@ def evaluate_cmd(
     twin = Twin.load(twin_dir)
     records = read_jsonl(test)
     preds = _load_predictions(predictions or [])
-    res = evaluate(twin, records, preds or None, builtin=BUILTINS if (builtin or not preds) else ())
+    res = evaluate(twin, records, preds or None, builtin=BUILTINS if (builtin or not preds) else (),
+                   details=details is not None)
     table = markdown_table(res)
     if markdown is not None:
         _write_atomic(markdown, table)
+    if details is not None:
+        _write_atomic(details, "".join(json.dumps(q) + "\n" for q in res["queries"]))
     if as_json:
         echo_json({"rows": res["rows"], "failures": res["failures"], "warnings": res["warnings"]})
         return
