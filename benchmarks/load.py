@@ -54,30 +54,43 @@ def route_pairs(twin, n: int, seed: int) -> list[tuple[list[float], list[float]]
     return [(pts[a].tolist(), pts[b].tolist()) for a, b in idx]
 
 
-def start_server(twin_dir: Path, port: int, workers: int) -> subprocess.Popen:
-    """``ctmap serve`` in its own process group, on 127.0.0.1 only."""
+def start_server(twin_dir: Path, port: int, workers: int, log) -> subprocess.Popen:
+    """``ctmap serve`` in its own process group, on 127.0.0.1 only; its stderr goes to ``log``."""
     exe = Path(sys.executable).with_name("ctmap")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-c", "from ctmap.interfaces.cli import main; main()"]
     cmd += ["serve", str(twin_dir), "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)]
-    return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=log)
 
 
-def wait_ready(url: str, proc: subprocess.Popen, workers: int, timeout_s: float = 180.0) -> None:
-    """Wait until /api/health answers from every worker process (bounded)."""
+def wait_ready(url: str, proc: subprocess.Popen, workers: int, timeout_s: float = 180.0) -> set[int]:
+    """Wait until /api/health answers from every worker process (bounded); returns their pids."""
     t0 = time.time()
     pids: set[int] = set()
     while time.time() - t0 < timeout_s:
         if proc.poll() is not None:
-            raise RuntimeError(f"server exited early: {proc.stderr.read().decode()[-2000:]}")
+            raise RuntimeError("server exited early (its log follows)")
         try:
             pids.add(httpx.get(url + "/api/health", timeout=5).json()["pid"])
             if len(pids) >= workers:
-                return
+                return pids
         except httpx.HTTPError:
             time.sleep(0.2)
     if pids:
-        return  # some workers answered; the others may share one listening socket unevenly
+        return pids  # some workers answered
     raise RuntimeError("server did not become ready")
+
+
+def cpu_seconds(pids) -> float:
+    """User + system CPU seconds used so far by processes ``pids`` (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, ValueError, IndexError):
+            pass
+    return total
 
 
 def stop_server(proc: subprocess.Popen) -> None:
@@ -91,13 +104,14 @@ def stop_server(proc: subprocess.Popen) -> None:
             pass
 
 
-async def run_phase(url: str, pairs, clients: int, objective: str) -> dict:
+async def run_phase(url: str, pairs, clients: int, objective: str, server_pids=()) -> dict:
     """Send every pair once with ``clients`` concurrent workers; latency per request in seconds."""
     queue: asyncio.Queue = asyncio.Queue()
     for p in pairs:
         queue.put_nowait(p)
     lat: list[float] = []
     errors: dict[str, int] = {}
+    per_worker: dict[str, int] = {}
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
     async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60.0) as client:
 
@@ -112,19 +126,23 @@ async def run_phase(url: str, pairs, clients: int, objective: str) -> dict:
                     r = await client.post("/api/route", json={"start": s, "end": d, "objective": objective})
                     ok = r.status_code == 200 and r.json()["type"] == "Feature"
                     key = None if ok else f"HTTP {r.status_code} {r.text[:80]}"
+                    w = r.headers.get("x-ctmap-worker", "?")
+                    per_worker[w] = per_worker.get(w, 0) + 1
                 except httpx.HTTPError as e:
                     key = type(e).__name__
                 lat.append(time.perf_counter() - t)
                 if key:
                     errors[key] = errors.get(key, 0) + 1
 
-        t0 = time.perf_counter()
+        t0, c0, s0 = time.perf_counter(), time.process_time(), cpu_seconds(server_pids)
         await asyncio.gather(*(worker() for _ in range(clients)))
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        server_cpu = cpu_seconds(server_pids) - s0
     a = np.asarray(lat)
     return {"clients": clients, "requests": len(pairs), "errors": sum(errors.values()), "error_kinds": errors,
             "wall_s": wall, "throughput": len(pairs) / wall, "p50_ms": 1e3 * np.percentile(a, 50),
-            "p99_ms": 1e3 * np.percentile(a, 99)}
+            "p99_ms": 1e3 * np.percentile(a, 99), "per_worker": sorted(per_worker.values(), reverse=True),
+            "client_cpu_ms": 1e3 * cpu / max(1, len(pairs)), "server_cpu_ms": 1e3 * server_cpu / max(1, len(pairs))}
 
 
 def main(argv=None) -> int:
@@ -160,26 +178,38 @@ def main(argv=None) -> int:
     url = f"http://127.0.0.1:{port}"
     print(f"twin: {label}; {twin.nx} x {twin.ny} cells; objective {args.objective}; "
           f"server: ctmap serve --workers {args.workers} on {url}; {os.cpu_count()} CPUs", flush=True)
-    proc = start_server(twin_dir, port, args.workers)
+    log = tempfile.TemporaryFile()
+    proc = start_server(twin_dir, port, args.workers, log)
     try:
         t0 = time.time()
-        wait_ready(url, proc, args.workers)
+        pids = wait_ready(url, proc, args.workers)
         print(f"server ready in {time.time() - t0:.1f} s", flush=True)
         asyncio.run(run_phase(url, warm, min(args.workers * 2, len(warm)), args.objective))
-        one = asyncio.run(run_phase(url, single, 1, args.objective))
-        conc = asyncio.run(run_phase(url, many, args.clients, args.objective))
+        one = asyncio.run(run_phase(url, single, 1, args.objective, pids))
+        conc = asyncio.run(run_phase(url, many, args.clients, args.objective, pids))
+    except BaseException:
+        stop_server(proc)
+        log.seek(0)
+        sys.stderr.write(log.read().decode(errors="replace")[-3000:])
+        raise
     finally:
         stop_server(proc)
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
 
-    print(f"\n{'phase':<22}{'requests':>9}{'errors':>8}{'req/s':>9}{'p50 ms':>9}{'p99 ms':>9}")
+    print(f"\n{'phase':<14}{'requests':>9}{'errors':>8}{'req/s':>9}{'p50 ms':>9}{'p99 ms':>9}{'CPU ms/req: server':>20}{'client':>8}")
     for name, r in (("1 client", one), (f"{args.clients} clients", conc)):
-        print(f"{name:<22}{r['requests']:>9}{r['errors']:>8}{r['throughput']:>9.1f}{r['p50_ms']:>9.1f}{r['p99_ms']:>9.1f}")
+        print(f"{name:<14}{r['requests']:>9}{r['errors']:>8}{r['throughput']:>9.1f}{r['p50_ms']:>9.1f}"
+              f"{r['p99_ms']:>9.1f}{r['server_cpu_ms']:>20.2f}{r['client_cpu_ms']:>8.2f}")
+    print(f"requests answered per server process ({args.clients} clients): {conc['per_worker']}")
     ratio = conc["throughput"] / one["throughput"]
     print(f"\nthroughput ratio ({args.clients} clients / 1 client): {ratio:.2f}x  (goal >= 1.6x)")
     print(f"errors: {conc['errors'] + one['errors']}  (goal 0){'  ' + str(conc['error_kinds']) if conc['errors'] else ''}")
     print(f"p99 with {args.clients} clients: {conc['p99_ms']:.0f} ms  (goal < 1000 ms)")
+    log.seek(0)
+    server_log = log.read().decode(errors="replace").strip()
+    if server_log:
+        print("\nserver log (tail):\n" + server_log[-2000:])
     return 0
 
 

@@ -232,7 +232,11 @@ def test_events(synthetic):
         assert c.get("/api/twin").json()["version"] == out["twin_version"]
         after = c.get("/api/twin/rss", params={"x": s[0], "y": s[1]}).json()
         assert after["per_bs_dbm"][bs] == pytest.approx(before["per_bs_dbm"][bs] - 20, abs=1e-3)
-        assert out["routes"][0]["route"]["properties"]["twin_version"] == out["twin_version"]
+        row = out["routes"][0]
+        assert row["route"]["twin_version"] == out["twin_version"] and "changed" in row
+        again = c.post("/api/route", json={"start": s, "end": d, "objective": "inverse-signal"}).json()
+        assert np.allclose(again["geometry"]["coordinates"], row["route"]["path"])  # served = re-planned
+        assert again["properties"]["twin_version"] == out["twin_version"]
         assert_error(c.post("/api/twin/events", json={"events": [{"type": "disable_bs", "bs": "nope"}]}), 400,
                      "InvalidEvent")
 

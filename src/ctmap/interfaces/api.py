@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import os
+import socket
 import threading
 import time
 from pathlib import Path
@@ -53,10 +54,9 @@ COLORMAP = "viridis"
 COLORMAP_STOPS = 64
 BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
 NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
-TWIN_DIR_ENV = "CTMAP_TWIN_DIR"  # read by app_from_env (multi-worker serving)
-LIVE_UPDATES_ENV = "CTMAP_LIVE_UPDATES"
 
 OBJECTIVE_NAMES: tuple[str, ...] = tuple(OBJECTIVES)
+_WORKER_HEADER = {"X-CTMap-Worker": str(os.getpid())}  # which server process answered (load balance checks)
 ObjectiveName = Literal[OBJECTIVE_NAMES]  # type: ignore[valid-type]
 
 # ----------------------------------------------------------------------------- request models
@@ -196,7 +196,7 @@ def jsonable(obj: Any) -> Any:
 def json_response(obj: Any, status_code: int = 200) -> Response:
     """A JSON response that never fails on numpy types or NaN (they become numbers / null)."""
     body = json.dumps(jsonable(obj), separators=(",", ":"), allow_nan=False)
-    return Response(body, status_code=status_code, media_type="application/json")
+    return Response(body, status_code=status_code, media_type="application/json", headers=_WORKER_HEADER)
 
 
 def error_response(code: str, message: str, status_code: int, details: dict | None = None) -> Response:
@@ -318,8 +318,10 @@ class ServerState:
     request that started on one version finishes on it; readers never take the lock.
     """
 
-    def __init__(self, twin: Twin, *, live_updates: bool = True):
-        self.twin = twin
+    def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False):
+        self.twin = twin  # what requests read: replaced, never edited
+        self.save_updates = save_updates
+        self.master = twin.copy() if live_updates else None  # what the update engine edits in place
         self.live_updates = live_updates
         self.started = time.time()
         self.scale = color_scale(twin)
@@ -329,6 +331,13 @@ class ServerState:
         self._background: threading.Thread | None = None
         prepare_twin(twin)
         self.heatmap_png(twin, None)
+
+    def publish(self, master: Twin) -> Twin:
+        """Serve a snapshot copy of ``master`` from now on (grid built, kernels warm); returns it."""
+        snap = master.copy()
+        prepare_twin(snap, landmarks=False)
+        self.twin = snap
+        return snap
 
     def prepare_in_background(self, twin: Twin) -> threading.Thread:
         """Build the landmark preprocessing for ``twin`` on a copy in a thread, then serve the copy if
@@ -457,45 +466,54 @@ def _semantic_ask():
     return getattr(mod, "ask", None)
 
 
-def apply_events(twin: Twin, events: list[dict]) -> Twin:
-    """A new twin: ``twin`` copied, with ``events`` applied in order by the update engine."""
+def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpec]) -> dict:
+    """Apply live-update ``events`` to the served twin and re-plan the ``replan`` routes.
+
+    The update engine (:mod:`ctmap.twin.updates`) edits :attr:`ServerState.master` in place (it keeps
+    the ray-tracing scene and the version log there); requests are served from a snapshot copy that
+    is swapped in once the update is complete, so a request never sees half an update. Events apply
+    in order; if one fails, those before it are rolled back (the maps return exactly to the previous
+    version) and the error is raised. Re-planning uses the engine's :func:`replan` with the routes as
+    they were on the previous version, so the report says what changed.
+    """
     updates = _updates_module()
-    new = twin.copy()
-    for ev in events:
-        if hasattr(new, "apply"):
-            out = new.apply(ev)
-        else:
-            out = updates.apply_event(new, ev)
-        if isinstance(out, Twin):
-            new = out
-    new.invalidate()
-    return new
-
-
-def replan_routes(old: Twin, new: Twin, specs: list[RouteSpec]) -> list[dict]:
-    """Re-plan ``specs`` on ``new``: one entry per spec with the new route feature (or its error) and
-    what changed against ``old`` (route changed, length and mean-RSS deltas)."""
-    out = []
-    for spec in specs:
-        entry: dict[str, Any] = {"start": spec.start, "end": spec.end, "objective": spec.objective}
+    with state.update_lock:
+        old = state.twin
+        t0 = time.perf_counter()
+        active = []
+        for spec in replan:
+            entry = {"start": list(spec.start), "end": list(spec.end), "objective": spec.objective, "snap": True}
+            try:
+                entry["cells"] = old.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True).cells
+            except CTMapError:
+                pass  # no route before the update: re-planned without a comparison
+            active.append(entry)
+        master, records = state.master, []
+        first = master.version
         try:
-            before = old.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True)
+            for ev in events:
+                records.append(master.apply(ev, who="api", save=True if state.save_updates else None))
         except CTMapError:
-            before = None
-        try:
-            after = new.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True)
-        except CTMapError as e:
-            entry["error"] = {"code": e.code, "message": e.message}
-            out.append(entry)
-            continue
-        entry["route"] = route_feature(after, new)
-        if before is not None:
-            same = np.array_equal(np.asarray(before.cells), np.asarray(after.cells))
-            entry["changed"] = not same
-            entry["delta_length_m"] = after.stats["length_m"] - before.stats["length_m"]
-            entry["delta_mean_rss_db"] = after.stats["mean_rss_dbm"] - before.stats["mean_rss_dbm"]
-        out.append(entry)
-    return out
+            if records:  # restore the maps of `first` (a new version), and serve that
+                updates.rollback(master, first, who="api (failed batch)", save=True if state.save_updates else None)
+                state.publish(master)
+            raise
+        new = state.publish(master)
+        update_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        report = updates.replan(master, active) if active else {"routes": [], "changed": 0}
+        replan_s = time.perf_counter() - t1
+    state.prepare_in_background(new)
+    return {
+        "twin_version": new.version,
+        "previous_version": old.version,
+        "applied": records,
+        "update_s": round(update_s, 4),
+        "replan_s": round(replan_s, 4),
+        "routes": report["routes"],
+        "changed": report["changed"],
+        "base_stations": new.info()["base_stations"],
+    }
 
 
 # ----------------------------------------------------------------------------- body size limit
@@ -563,18 +581,20 @@ def _validation_message(exc: RequestValidationError) -> str:
     return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
 
 
-def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True) -> FastAPI:
+def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True,
+               save_updates: bool = False) -> FastAPI:
     """The FastAPI app serving ``twin_dir`` (or an already loaded ``twin``).
 
     Loads the twin and prepares it (signal layers, routing grid, compiled kernels, heat map) here, once;
     requests only read. ``live_updates=False`` makes ``POST /api/twin/events`` answer 409 (used when
-    several worker processes each hold their own copy of the twin).
+    several worker processes each hold their own copy of the twin); ``save_updates=True`` writes every
+    new version into the twin directory (atomically, with its event log) instead of keeping it in memory.
     """
     if twin is None:
         if twin_dir is None:
             raise InvalidQuery("create_app needs a twin directory or a Twin")
         twin = Twin.load(twin_dir)
-    state = ServerState(twin, live_updates=live_updates)
+    state = ServerState(twin, live_updates=live_updates, save_updates=save_updates)
     app = FastAPI(
         title="CTMap",
         version=__version__,
@@ -670,13 +690,13 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
 
     # ---- routes
     @app.post("/api/route", summary="One route as a GeoJSON Feature", responses=errors)
-    def route(body: RouteBody):
+    async def route(body: RouteBody):  # inline: CPU-bound and GIL-bound, so a thread would only add overhead
         t = state.twin
         r = t.route(tuple(body.start), tuple(body.end), objective=body.objective, **_route_options(body))
         return json_response(route_feature(r, t, wgs84=body.wgs84))
 
     @app.post("/api/compare", summary="Every objective for one pair (FeatureCollection)", responses=errors)
-    def compare(body: CompareBody):
+    async def compare(body: CompareBody):
         t = state.twin
         names = body.objectives or list(OBJECTIVE_NAMES)
         opts = _route_options(body)
@@ -725,25 +745,7 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
                 409,
             )
         evs = [e.model_dump(exclude_none=True) for e in body.events]
-        with state.update_lock:
-            old = state.twin
-            t0 = time.perf_counter()
-            new = apply_events(old, evs)
-            prepare_twin(new, landmarks=False)
-            state.twin = new
-            update_s = time.perf_counter() - t0
-        state.prepare_in_background(new)
-        t1 = time.perf_counter()
-        replanned = replan_routes(old, new, body.replan)
-        return json_response({
-            "twin_version": new.version,
-            "previous_version": old.version,
-            "applied": evs,
-            "update_s": round(update_s, 4),
-            "replan_s": round(time.perf_counter() - t1, 4),
-            "routes": replanned,
-            "base_stations": new.info()["base_stations"],
-        })
+        return json_response(apply_update(state, evs, body.replan))
 
     # ---- the page
     @app.get("/", include_in_schema=False)
@@ -754,10 +756,89 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     return app
 
 
-def app_from_env() -> FastAPI:
-    """App factory for ``uvicorn --factory`` (one per worker): the twin directory comes from
-    ``$CTMAP_TWIN_DIR``, live updates from ``$CTMAP_LIVE_UPDATES`` (``0`` off)."""
-    d = os.environ.get(TWIN_DIR_ENV)
-    if not d:
-        raise InvalidQuery(f"set {TWIN_DIR_ENV} to a twin directory")
-    return create_app(d, live_updates=os.environ.get(LIVE_UPDATES_ENV, "1") != "0")
+# ----------------------------------------------------------------------------- serving
+KEEP_ALIVE_S = 30  # idle keep-alive connections are closed after this many seconds
+
+
+def _listen_socket(host: str, port: int, *, reuse_port: bool) -> socket.socket:
+    """A listening TCP socket on ``host:port``; with ``reuse_port`` several processes can each bind one
+    (``SO_REUSEPORT``) and the kernel spreads new connections evenly over them."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    if reuse_port:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as e:
+        sock.close()
+        from ..errors import InvalidInput
+
+        raise InvalidInput(f"cannot listen on {host}:{port} ({e.strerror}); choose another --port or --host") from None
+    sock.listen(2048)
+    return sock
+
+
+def _uvicorn_config(app, log_level: str):
+    import uvicorn
+
+    return uvicorn.Config(app, log_level=log_level, access_log=False, timeout_keep_alive=KEEP_ALIVE_S)
+
+
+def _worker(twin_dir: str, host: str, port: int, log_level: str) -> None:
+    """One server process of :func:`serve` with several workers: its own twin, its own socket."""
+    import uvicorn
+
+    sock = _listen_socket(host, port, reuse_port=True)
+    app = create_app(twin_dir, live_updates=False)
+    uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
+
+
+def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
+          log_level: str = "warning", save_updates: bool = False) -> None:
+    """Serve the API and the page until interrupted.
+
+    One worker: one process, live updates on. Several: ``workers`` processes, each loading the twin and
+    binding its own ``SO_REUSEPORT`` socket, so the kernel balances connections (keep-alive clients
+    included) across them; live updates are off because each process holds its own copy of the twin.
+    """
+    import multiprocessing
+    import signal
+
+    import uvicorn
+
+    if workers <= 1:
+        sock = _listen_socket(host, port, reuse_port=False)
+        app = create_app(twin_dir, save_updates=save_updates)
+        uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
+        return
+    if port == 0:
+        raise InvalidQuery("several workers need a fixed --port (not 0)")
+    Twin.load(twin_dir)  # a clear error here rather than one per worker
+    _listen_socket(host, port, reuse_port=True).close()  # the port is free for us
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_worker, args=(str(twin_dir), host, port, log_level), name=f"ctmap-worker-{i}")
+             for i in range(workers)]
+    for p in procs:
+        p.start()
+
+    def stop(signum, frame):
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        while all(p.is_alive() for p in procs):
+            procs[0].join(timeout=0.5)
+    finally:
+        stop(None, None)
+        for p in procs:
+            p.join(timeout=30)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    codes = [p.exitcode for p in procs]
+    if any(c not in (0, -signal.SIGTERM, None) for c in codes):
+        from ..errors import InvalidInput
+
+        raise InvalidInput(f"a server worker stopped unexpectedly (exit codes {codes}); see the messages above")
