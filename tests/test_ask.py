@@ -208,3 +208,16 @@ def test_landmark_in_an_enclosed_courtyard_is_moved_to_the_street():
     with pytest.raises(Exception) as e:  # typed coordinates inside the courtyard are not moved
         ask(t, "from (5, 20) to (30, 20)")
     assert e.value.code == "NoRoute"
+
+
+def test_ask_on_the_small_ray_traced_twin(small_twin):
+    """Real Helsinki landmark names on the ray-traced twin: understood, routed, answered."""
+    from ctmap.semantic.parser import match_landmark
+
+    names = [lm.name for lm in small_twin.landmarks if match_landmark(lm.name, small_twin.landmarks) is lm]
+    assert len(names) >= 2
+    a, b = names[0], names[-1]
+    res = ask(small_twin, f"strongest signal from {a} to {b}")
+    assert res["request"]["landmarks"] == {"start": a, "end": b}
+    assert res["route"]["twin_version"] == small_twin.version
+    assert res["answer"].startswith(f"From {a} to {b}: ")
