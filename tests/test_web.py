@@ -140,9 +140,22 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     if t.covered[iy, ix]:
         assert f"{t.rss_dbm[iy, ix]:.1f} dBm" in text
 
+    # live update: switch the first BS off; the twin version goes up and the shown routes are re-planned
+    v0 = page.evaluate("() => window.ctmap.info.version")
+    page.locator("#bs-table .switch span").first.click()
+    page.wait_for_selector("#event-log div", timeout=60_000)
+    assert page.evaluate("() => window.ctmap.info.version") == v0 + 1
+    assert page.evaluate("() => window.ctmap.info.base_stations[0].enabled") is False
+    log = page.locator("#event-log div").first.inner_text()
+    assert "off" in log and "re-plan" in log
+    assert page.evaluate("() => window.ctmap.routes[0].feature.properties.twin_version") == v0 + 1
+    page.locator("#bs-table .switch span").first.click()  # and on again
+    page.wait_for_function(f"() => window.ctmap.info.version === {v0 + 2}", timeout=60_000)
+
     # hover the middle of the profile chart so the screenshot shows the linked marker
     pbox = page.locator("#profile").bounding_box()
     page.mouse.move(pbox["x"] + pbox["width"] * 0.55, pbox["y"] + pbox["height"] / 2)
+    page.evaluate("() => { document.querySelector('.side').scrollTop = 0; }")
     OUTPUT.mkdir(parents=True, exist_ok=True)
     shot = OUTPUT / "web.png"
     page.screenshot(path=str(shot))

@@ -35,7 +35,7 @@ const S = {
   view: { k: 1, ox: 0, oy: 0 }, fitted: false,
   start: null, end: null, mode: "single",
   routes: [],            // [{objective, feature, visible}]
-  placing: false, obstacles: [], nObstacles: 0,
+  placing: false,
   profileHover: null, hoverWorld: null, busy: false, liveOk: true,
 };
 window.ctmap = S; // for tests and the curious
@@ -161,7 +161,7 @@ function drawBuildings() {
   const fc = S.buildings; if (!fc || !fc.features) return;
   ctx.strokeStyle = "rgba(55,60,78,.85)"; ctx.lineWidth = 1;
   ctx.beginPath();
-  for (const f of fc.features) for (const poly of pathOf(f.geometry)) for (const ring of poly) {
+  for (const f of fc.features) if (!(f.properties && f.properties.kind === "obstacle")) for (const poly of pathOf(f.geometry)) for (const ring of poly) {
     ring.forEach((p, j) => { const [sx, sy] = w2s(p[0], p[1]); j ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); });
     ctx.closePath();
   }
@@ -227,12 +227,20 @@ function drawObstacleShape(box, preview) {
   const [sx, sy] = w2s(cx - w / 2, cy + d / 2);
   ctx.save();
   ctx.setLineDash(preview ? [4, 3] : []);
-  ctx.fillStyle = preview ? "rgba(249,115,22,.25)" : "rgba(249,115,22,.45)";
+  ctx.fillStyle = "rgba(249,115,22,.25)";
   ctx.strokeStyle = "#f97316"; ctx.lineWidth = 2;
   ctx.fillRect(sx, sy, w * S.view.k, d * S.view.k); ctx.strokeRect(sx, sy, w * S.view.k, d * S.view.k);
   ctx.restore();
 }
-function drawObstacles() { for (const ob of S.obstacles) drawObstacleShape(ob.box, false); }
+function drawObstacles() {
+  ctx.save(); ctx.fillStyle = "rgba(249,115,22,.45)"; ctx.strokeStyle = "#f97316"; ctx.lineWidth = 2;
+  for (const f of obstacleFeatures()) for (const poly of pathOf(f.geometry)) {
+    ctx.beginPath();
+    for (const ring of poly) ring.forEach((p, j) => { const [sx, sy] = w2s(p[0], p[1]); j ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); });
+    ctx.closePath(); ctx.fill(); ctx.stroke();
+  }
+  ctx.restore();
+}
 
 function drawScaleBar() {
   const W = mapWrap.clientWidth, H = mapWrap.clientHeight;
@@ -561,49 +569,57 @@ function liveUnavailable(message) {
 
 async function sendEvents(events, what) {
   if (!S.liveOk) return;
-  const before = Object.fromEntries(S.routes.map((r) => [r.objective, r.feature.properties.stats]));
+  const shown = S.start && S.end ? S.routes.filter((r) => r.visible).slice(0, 10) : [];
+  const replan = shown.map((r) => ({ start: S.start, end: S.end, objective: r.objective }));
+  setBusyLive(true);
   try {
-    const out = await api("/api/twin/events", { method: "POST", body: { events } });
-    await loadTwin();
-    const line = document.createElement("div");
+    const out = await api("/api/twin/events", { method: "POST", body: { events, replan } });
+    const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
+    S.buildings = buildings; renderObstacles();
     let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;
-    if (S.start && S.end && S.routes.length) {
-      const t0 = performance.now();
-      await planRoute();
-      html += `, re-plan ${(performance.now() - t0).toFixed(0)} ms`;
-      for (const r of S.routes.filter((x) => x.visible)) {
-        const a = before[r.objective], b = r.feature.properties.stats; if (!a) continue;
-        const dl = b.length_m - a.length_m, ds = b.mean_rss_dbm - a.mean_rss_dbm;
-        html += `<br>&nbsp;${OBJ[r.objective].label}: ${Math.abs(dl) < 0.05 && Math.abs(ds) < 0.05 ? "unchanged" : `${dl >= 0 ? "+" : ""}${dl.toFixed(0)} m, ${ds >= 0 ? "+" : ""}${ds.toFixed(1)} dB mean`}`;
+    if (replan.length) {
+      html += `, re-plan ${(out.replan_s * 1000).toFixed(0)} ms`;
+      for (const row of out.routes) {
+        const label = (OBJ[row.objective] || {}).label || row.objective;
+        if (row.error) { html += `<br>&nbsp;${label}: ${esc(row.error.code)}`; continue; }
+        const dl = row.delta ? row.delta.length_m : 0, ds = row.delta ? row.delta.mean_rss_db : 0;
+        html += `<br>&nbsp;${label}: ${row.changed ? "re-routed" : "same path"}` +
+          (row.delta ? `, ${dl >= 0 ? "+" : ""}${dl.toFixed(0)} m, ${ds >= 0 ? "+" : ""}${(ds || 0).toFixed(1)} dB mean` : "") +
+          (row.blocked_cells ? `, ${row.blocked_cells} cells were blocked` : "");
       }
+      await planRoute(); // redraw the shown routes (with their profiles) on the new version
     }
-    line.innerHTML = html; $("event-log").prepend(line);
+    const line = document.createElement("div"); line.innerHTML = html; $("event-log").prepend(line);
     $("live-sub").textContent = `twin v${out.twin_version}`;
     return out;
   } catch (e) {
     if (e.status === 501 || e.status === 409) liveUnavailable(e.message);
     else toast(errText(e));
     renderBsTable(); // restore the controls to the twin's state
-  }
+  } finally { setBusyLive(false); }
+}
+
+function setBusyLive(on) { $("live-card").classList.toggle("busy", on); }
+
+/** Obstacles added by live updates: the buildings layer's features of kind "obstacle". */
+function obstacleFeatures() {
+  return ((S.buildings && S.buildings.features) || []).filter((f) => f.properties && f.properties.kind === "obstacle");
 }
 
 async function dropObstacle(w) {
   setPlacing(false);
-  const box = obstacleBox(w), name = `obstacle-${++S.nObstacles}`;
-  const out = await sendEvents([{ type: "add_obstacle", name, box, material: "metal" }], `${name} dropped at ${box.center_m.join(", ")} m`);
-  if (out) { S.obstacles.push({ name, box }); renderObstacles(); draw(); }
+  const box = obstacleBox(w), name = `obstacle-${Date.now().toString(36)}`;
+  await sendEvents([{ type: "add_obstacle", name, box, material: "metal" }], `${name} dropped at ${box.center_m.join(", ")} m`);
 }
 function renderObstacles() {
   const ul = $("obstacle-list"); ul.innerHTML = "";
-  for (const ob of S.obstacles) {
-    const li = document.createElement("li");
-    li.innerHTML = `<span>${esc(ob.name)} · ${ob.box.size_m.join("×")} m at ${ob.box.center_m.join(", ")}</span><button class="ghost">remove</button>`;
-    li.querySelector("button").addEventListener("click", async () => {
-      const out = await sendEvents([{ type: "remove_obstacle", name: ob.name }], `${ob.name} removed`);
-      if (out) { S.obstacles = S.obstacles.filter((o) => o !== ob); renderObstacles(); draw(); }
-    });
+  for (const f of obstacleFeatures()) {
+    const name = f.properties.name, li = document.createElement("li");
+    li.innerHTML = `<span>${esc(name)} · ${esc(f.properties.material || "")} · ${f.properties.height_m} m high</span><button class="ghost">remove</button>`;
+    li.querySelector("button").addEventListener("click", () => sendEvents([{ type: "remove_obstacle", name }], `${name} removed`));
     ul.appendChild(li);
   }
+  draw();
 }
 function setPlacing(on) {
   S.placing = on; $("obstacle-btn").classList.toggle("active", on); mapWrap.classList.toggle("placing", on);
@@ -653,6 +669,7 @@ async function init() {
     if (S.landmarks.length >= 2) $("chat-example").textContent = `“strongest signal from ${S.landmarks[0].name} to ${S.landmarks[1].name}”`;
     await loadTwin();
     if (!health.live_updates) liveUnavailable("Live updates are not available on this server (read-only twin).");
+    renderObstacles();
     new ResizeObserver(() => { resizeCanvas(); drawProfile(); }).observe(mapWrap);
     resizeCanvas(); drawProfile();
     document.body.dataset.state = "ready";
