@@ -161,3 +161,26 @@ t.apply({{"type": "set_power", "bs": "BS1", "power_dbm": 10}}, save=True)
     p.wait()
     t = Twin.load(twin_dir)
     assert t.version == 1 and t.base_stations[0].power_dbm == 40.0
+
+
+def test_replan_keeps_only_provably_optimal_routes(small_twin):
+    """Routes kept without a search after a weakening update cost exactly what a fresh search finds."""
+    t = small_twin.copy()
+    s, e = _end_points(t)
+    objectives = ["shortest", "inverse-signal", "widest", "coverage", "balanced", "paper"]
+    routes = [t.route(s, e, objective=o) for o in objectives]
+    # weaken the BS that does NOT hold the strongest cell, so S_max stays and skipping is possible
+    strongest = int(t.serving_bs[np.unravel_index(np.argmax(np.where(t.walkable, t.rss_dbm, -999)), t.rss_dbm.shape)])
+    weak = t.base_stations[1 - strongest].name
+    t.apply({"type": "set_power", "bs": weak, "power_dbm": 20.0})
+    rep = replan(t, routes)
+    rows = {r["objective"]: r for r in rep["routes"]}
+    assert "kept" in rows["shortest"] and "kept" not in rows["paper"]
+    for o, row in rows.items():
+        fresh = t.route(s, e, objective=o)
+        assert row["route"]["cost"] == pytest.approx(fresh.cost, rel=1e-9), o
+        assert row["route"]["twin_version"] == t.version
+    fresh_routes = [t.route(s, e, objective=o) for o in objectives]
+    t.apply({"type": "set_power", "bs": weak, "power_dbm": 45.0})  # a stronger signal: only shortest is kept
+    rep = replan(t, fresh_routes)
+    assert all("kept" not in r or r["objective"] == "shortest" for r in rep["routes"])

@@ -313,6 +313,8 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
         scenemod.check_material_frequency(mat, frequency_hz)
     if out is not None:
         outp = Path(out)
+        if outp.exists() and not outp.is_dir():
+            raise InvalidInput(f"'{out}' is a file; give a directory for the twin")
         if outp.exists() and not (outp / "twin.json").exists() and any(outp.iterdir()):
             raise InvalidInput(f"'{out}' exists and is not a twin directory; choose an empty or new directory")
     work = Path(tempfile.mkdtemp(prefix="ctmap-build-"))

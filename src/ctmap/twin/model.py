@@ -187,11 +187,24 @@ class Twin:
 
     @property
     def rss_bs_mw(self) -> np.ndarray:
-        """Per-BS received power in mW, ``[n_bs, ny, nx]`` (0 for disabled BS or no ray)."""
+        """Per-BS received power in mW, float32 ``[n_bs, ny, nx]`` (0 for disabled BS or no ray)."""
         if "rss_bs_mw" not in self._cache:
-            p = self._enabled_power_mw()[:, None, None]
-            self._cache["rss_bs_mw"] = self.path_gain.astype(np.float64) * p
+            p = self._enabled_power_mw().astype(np.float32)[:, None, None]
+            self._cache["rss_bs_mw"] = self.path_gain * p
         return self._cache["rss_bs_mw"]
+
+    def _best(self) -> tuple[np.ndarray, np.ndarray]:
+        """Best-server power (mW, float32 ``[ny, nx]``) and its BS index (-1 where none), one pass."""
+        if "best_mw" not in self._cache:
+            mw = self.rss_bs_mw
+            best = np.zeros(mw.shape[1:], np.float32)
+            idx = np.full(mw.shape[1:], -1, np.int16)
+            for k in range(mw.shape[0]):  # a loop over the few BS beats argmax over axis 0
+                better = mw[k] > best
+                idx[better] = k
+                np.maximum(best, mw[k], out=best)
+            self._cache["best_mw"], self._cache["serving_bs"] = best, idx
+        return self._cache["best_mw"], self._cache["serving_bs"]
 
     @property
     def rss_bs_dbm(self) -> np.ndarray:
@@ -203,7 +216,7 @@ class Twin:
     def rss_dbm(self) -> np.ndarray:
         """Best-server RSS in dBm ``[ny, nx]``; ``rss_floor_dbm`` where no enabled BS reaches."""
         if "rss_dbm" not in self._cache:
-            best = self.rss_bs_mw.max(axis=0)
+            best, _ = self._best()
             self._cache["rss_dbm"] = np.where(
                 best > 0, mw_to_dbm(np.where(best > 0, best, 1.0)), self.rss_floor_dbm
             ).astype(np.float32)
@@ -212,17 +225,12 @@ class Twin:
     @property
     def covered(self) -> np.ndarray:
         """Cells that receive a signal from at least one enabled BS."""
-        return self.rss_bs_mw.max(axis=0) > 0
+        return self._best()[0] > 0
 
     @property
     def serving_bs(self) -> np.ndarray:
-        """Index of the best-serving BS per cell, -1 where none."""
-        if "serving_bs" not in self._cache:
-            mw = self.rss_bs_mw
-            idx = mw.argmax(axis=0).astype(np.int16)
-            idx[mw.max(axis=0) <= 0] = -1
-            self._cache["serving_bs"] = idx
-        return self._cache["serving_bs"]
+        """Index of the best-serving BS per cell (int16), -1 where none."""
+        return self._best()[1]
 
     @property
     def noise_dbm(self) -> float:
@@ -234,11 +242,11 @@ class Twin:
         """SINR of the best server against all other enabled BS plus thermal noise, dB."""
         if "sinr_db" not in self._cache:
             mw = self.rss_bs_mw
-            best = mw.max(axis=0)
+            best, _ = self._best()
             interf = mw.sum(axis=0) - best
-            noise = dbm_to_mw(self.noise_dbm)
+            noise = np.float32(dbm_to_mw(self.noise_dbm))
             with np.errstate(divide="ignore"):
-                s = 10 * np.log10(np.maximum(best, 1e-300) / (interf + noise))
+                s = 10 * np.log10(np.maximum(best, np.float32(1e-38)) / (np.maximum(interf, 0) + noise))
             self._cache["sinr_db"] = np.where(best > 0, s, -50.0).astype(np.float32)
         return self._cache["sinr_db"]
 
@@ -318,6 +326,8 @@ class Twin:
             "convergence": m.get("convergence", {}),
             "timings_s": m.get("timings_s", {}),
             "landmarks": len(self.landmarks),
+            "obstacles": [o["name"] for o in m.get("obstacles", [])],
+            "events": len(m.get("events", [])),
         }
 
     def buildings_geojson(self) -> dict:
@@ -393,6 +403,8 @@ class Twin:
             extra_arrays={k: v.copy() for k, v in self.extra_arrays.items()},
             path=self.path,
         )
+        if getattr(self, "_buildings_geojson", None) is not None:
+            t._buildings_geojson = self._buildings_geojson  # read-only; buildings_geojson() returns copies
         return t
 
     def __repr__(self) -> str:

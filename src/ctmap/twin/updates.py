@@ -309,11 +309,25 @@ def _who(ev: dict, who: str | None) -> str:
         return "unknown"
 
 
+def _successor(twin: Twin, copy_arrays: bool) -> Twin:
+    """The next version's Twin object: base stations and manifest copied; arrays copied only when the
+    event rewrites them (``copy_arrays``), else shared with the current version (they stay unchanged)."""
+    if copy_arrays:
+        return twin.copy()
+    import copy as _copy
+
+    new = Twin(twin.path_gain, twin.walkable, [_copy.deepcopy(b) for b in twin.base_stations],
+               cell_size=twin.cell_size, frequency_hz=twin.frequency_hz, landmarks=twin.landmarks,
+               manifest=twin.manifest, extra_arrays=dict(twin.extra_arrays), path=twin.path)
+    if getattr(twin, "_buildings_geojson", None) is not None:
+        new._buildings_geojson = twin._buildings_geojson
+    return new
+
+
 def _compute(twin: Twin, ev: dict) -> tuple[Twin, dict, dict, dict]:
     """New state for a validated event: (new twin, reverse-delta arrays, recomputed record, timings)."""
-    new = twin.copy()
-    new._buildings_geojson = getattr(twin, "_buildings_geojson", None)
     kind = ev["type"]
+    new = _successor(twin, copy_arrays=kind not in ("set_power", "disable_bs", "enable_bs"))
     before: dict[str, np.ndarray] = {}
     timings: dict = {}
     if kind in ("set_power", "disable_bs", "enable_bs"):
@@ -409,10 +423,13 @@ def _commit(twin: Twin, new: Twin, record: dict, before: dict, save) -> dict:
     else:
         twin._pending_versions = getattr(twin, "_pending_versions", []) + [(record, before)]
         new._pending_versions = twin._pending_versions
-    # adopt: the caller's twin object becomes the new version (cached scene kept)
+    # adopt: the caller's twin object becomes the new version (cached scene kept); the maps of the
+    # version before are remembered so that replan() can prove which routes stay optimal
+    previous = {"version": twin.version, "rss_dbm": twin.rss_dbm, "walkable": twin.walkable}
     scene, tmpd = getattr(twin, "_rt_scene", None), getattr(twin, "_rt_tmp", None)
     twin.__dict__.update(new.__dict__)
     twin._rt_scene, twin._rt_tmp = scene, tmpd
+    twin._previous = previous
     twin.invalidate()
     return record
 
@@ -530,7 +547,6 @@ def rollback(twin: Twin, version: int, *, who: str | None = None, save=None) -> 
     if "ray_hit" in twin.extra_arrays and not np.array_equal(old.extra_arrays["ray_hit"], twin.extra_arrays["ray_hit"]):
         changed["ray_hit"] = np.packbits(twin.extra_arrays["ray_hit"])
     new = twin.copy()
-    new._buildings_geojson = getattr(twin, "_buildings_geojson", None)
     new.path_gain, new.walkable = old.path_gain, old.walkable
     new.extra_arrays = old.extra_arrays
     new.base_stations = old.base_stations
@@ -554,7 +570,7 @@ def _route_request(r) -> dict:
     if hasattr(r, "cells") and hasattr(r, "objective"):
         return {"start": tuple(r.path_m[0]), "end": tuple(r.path_m[-1]), "objective": r.objective,
                 "options": {k: v for k, v in r.options.items() if k in ("threshold_dbm", "lam", "max_detour")},
-                "old_cells": np.asarray(r.cells), "id": getattr(r, "id", None)}
+                "old_cells": np.asarray(r.cells), "id": getattr(r, "id", None), "version": r.twin_version}
     if isinstance(r, dict) and "start" in r and "end" in r:
         opts = {k: r[k] for k in ("threshold_dbm", "lam", "max_detour", "snap") if k in r}
         opts.update(r.get("options", {}))
@@ -562,8 +578,55 @@ def _route_request(r) -> dict:
         if hasattr(old, "cells"):
             old = old.cells
         return {"start": tuple(r["start"]), "end": tuple(r["end"]), "objective": r.get("objective", "inverse-signal"),
-                "options": opts, "old_cells": None if old is None else np.asarray(old), "id": r.get("id")}
+                "options": opts, "old_cells": None if old is None else np.asarray(old), "id": r.get("id"),
+                "version": r.get("twin_version", getattr(r.get("route"), "twin_version", None))}
     raise InvalidEvent("an active route must be a Route or {start: [x, y], end: [x, y], objective, ...}")
+
+
+#: Objectives whose optimum provably survives an update that only *weakens* cells off the route
+#: (every cost minimiser with per-cell costs that cannot fall); ``paper`` is a tree-growing rule, not a
+#: cost minimiser, so it is always re-planned.
+SKIPPABLE = ("shortest", "inverse-signal", "widest", "coverage", "balanced")
+
+
+class _Change:
+    """What changed between the previous version and the current one (computed once per replan)."""
+
+    def __init__(self, twin: Twin):
+        prev = getattr(twin, "_previous", None)
+        self.prev_version = prev["version"] if prev else None
+        if prev is None:
+            return
+        w0, w1 = prev["walkable"], twin.walkable
+        s0, s1 = prev["rss_dbm"], twin.rss_dbm
+        self.opened = bool((w1 & ~w0).any())  # cells that became walkable: new paths exist
+        self.signal_changed = w1 & (s1 != s0)
+        self.only_weaker = bool((s1[self.signal_changed] <= s0[self.signal_changed]).all())
+        self.smax_same = bool(w1.any() and s1[w1].max() == s0[w0].max()) if w0.any() else False
+        self.walkable = w1
+
+
+def _unaffected(ch: _Change, q: dict) -> str | None:
+    """Why the old route is provably still optimal on the new version, or None (then re-plan).
+
+    The old route was optimal on the previous version; if no cell became walkable, every old cell
+    is still walkable, and (signal objectives) signals only fell, none on the route, and the
+    normalising strongest signal ``S_max`` is unchanged, then every other route's cost can only
+    have risen while the old route's cost is the same, so it is still an optimum (also for
+    ``widest``'s and ``coverage``'s tie-breaks by length).
+    """
+    old = q["old_cells"]
+    if ch.prev_version is None or old is None or not len(old) or q.get("version") != ch.prev_version:
+        return None
+    if q["objective"] not in SKIPPABLE or q["options"].get("max_detour") is not None or ch.opened:
+        return None
+    if not ch.walkable[old[:, 1], old[:, 0]].all():
+        return None
+    if q["objective"] == "shortest":
+        return "mask only shrank off the route; lengths do not depend on the signal"
+    if not ch.only_weaker or not ch.smax_same or ch.signal_changed[old[:, 1], old[:, 0]].any():
+        return None
+    return "signals only fell, none on the route, S_max unchanged: the old route is still optimal"
 
 
 def replan(twin: Twin, routes: list) -> dict:
@@ -572,16 +635,25 @@ def replan(twin: Twin, routes: list) -> dict:
     Per route: ``changed`` (cell sequence differs), ``blocked_cells`` (cells of the old route that are
     no longer walkable), length and signal deltas (new minus old, where the old route is scored on the
     *current* maps), the new route's dict, or an ``error`` (e.g. NoRoute) when none exists now.
+    A route planned on the version just before the last update is kept without a search when the
+    update provably cannot have changed its optimum (:func:`_unaffected`; ``kept`` gives the reason).
     """
     from ..routing import route_stats
 
     t0 = time.perf_counter()
     twin.invalidate()  # the grid is rebuilt from the current maps and mask
     grid = twin.grid()
+    ch = _Change(twin)
     t_grid = time.perf_counter() - t0
     rows = []
     for k, r in enumerate(routes):
         q = _route_request(r)
+        why = _unaffected(ch, q)
+        if why is not None:
+            rows.append({"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
+                         "end": list(q["end"]), "changed": False, "blocked_cells": 0, "kept": why,
+                         "route": _kept_route(grid, q, twin.version).to_dict()})
+            continue
         row: dict = {"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
                      "end": list(q["end"])}
         old = q["old_cells"]
@@ -608,6 +680,17 @@ def replan(twin: Twin, routes: list) -> dict:
         rows.append(row)
     return {"twin_version": twin.version, "routes": rows, "changed": sum(bool(r.get("changed")) for r in rows),
             "timings_s": {"grid_s": t_grid, "total_s": time.perf_counter() - t0}}
+
+
+def _kept_route(grid, q: dict, version: int):
+    """The old route re-stamped on the current grid (same cells, cost and statistics recomputed)."""
+    from ..routing import Route
+
+    cells = np.asarray(q["old_cells"])
+    opts = {k: v for k, v in q["options"].items() if k in ("threshold_dbm", "lam")}
+    r = Route(grid, q["objective"], cells, grid.path_cost(cells, q["objective"], **opts), options=opts)
+    r.twin_version = version
+    return r
 
 
 def _d(a, b):

@@ -1,0 +1,141 @@
+"""Live-update latency on the default twin, next to a full rebuild measured in the same run.
+
+For each event kind (set_power, disable_bs, enable_bs, move_bs, add_obstacle, remove_obstacle) the
+benchmark applies the event to the twin in memory (the Sionna scene already loaded; its one-off
+load time is printed apart) and re-plans 10 active routes of mixed objectives
+(``ctmap.twin.updates.replan``: the routing grid is rebuilt from the new maps, then each route is
+searched again unless the update provably cannot change its optimum, ``kept``), then writes the new
+version to disk (atomic directory replace, printed apart as ``save``). The peer is a full rebuild
+of the same twin: same area, BS and ray settings, without the convergence check (a rebuild of the
+maps), timed in the same process.
+
+Goals (issue "Live twin updates"): power / on-off + re-plan <= 100 ms; a moved BS <= 1/n_bs of a
+full rebuild plus 20 %.
+
+    .venv/bin/python benchmarks/updates.py                 # builds the default twin first
+    .venv/bin/python benchmarks/updates.py --twin DIR      # an existing twin (copied; never changed)
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from ctmap.twin.build import build_twin  # noqa: E402
+from ctmap.twin.model import Twin  # noqa: E402
+from ctmap.twin.radio import RTSettings  # noqa: E402
+from ctmap.twin.updates import apply_event, replan, rt_scene  # noqa: E402
+
+
+#: Objectives of the 10 active routes, cycled (as on screen: the strongest-signal route next to others).
+OBJECTIVE_MIX = ("inverse-signal", "shortest", "widest", "coverage", "balanced")
+
+
+def route_pairs(twin: Twin, n: int, seed: int = 0):
+    """``n`` random (start, end) cell-centre pairs of the largest walkable area, >= 150 m apart."""
+    lab, _ = ndimage.label(twin.walkable, np.ones((3, 3)))
+    big = lab == np.argmax(np.bincount(lab.ravel())[1:]) + 1
+    iy, ix = np.nonzero(big)
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        a, b = rng.integers(len(ix), size=2)
+        if np.hypot(ix[a] - ix[b], iy[a] - iy[b]) * twin.cell_size >= 150:
+            c = twin.cell_size
+            out.append({"start": ((ix[a] + 0.5) * c, (iy[a] + 0.5) * c), "end": ((ix[b] + 0.5) * c, (iy[b] + 0.5) * c)})
+    return out
+
+
+def obstacle_on(twin: Twin, routes) -> list[float]:
+    """A cell corner on the first route's middle with a 15 m open square around it (a parked truck)."""
+    free = ndimage.binary_erosion(twin.walkable, np.ones((15, 15)))
+    for r in routes:
+        cells = r.cells[len(r.cells) // 4: 3 * len(r.cells) // 4]
+        ok = [c for c in cells if free[c[1], c[0]]]
+        if ok:
+            return [float(v) for v in ok[len(ok) // 2]]
+    raise SystemExit("no open spot on the routes for the obstacle")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--twin", type=Path, help="twin directory (default: build the default twin first)")
+    ap.add_argument("--routes", type=int, default=10, help="active routes re-planned after each event")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="ctmap-bench-updates-"))
+    try:
+        if args.twin is None:
+            print("building the default twin ...", flush=True)
+            build_twin(work / "twin")
+        else:
+            shutil.copytree(args.twin, work / "twin")
+        twin = Twin.load(work / "twin")
+        n_bs = twin.n_bs
+        print(repr(twin))
+
+        t = time.perf_counter()
+        settings = RTSettings.from_dict({**twin.manifest["raytracing"], "convergence_bs": -1})
+        build_twin(None, size_m=tuple(twin.manifest["crs"]["window_size_m"]), bs=list(twin.base_stations),
+                   settings=settings, figures=False)
+        full = time.perf_counter() - t
+        print(f"full rebuild (same area, BS, {settings.samples_per_tx:.0e} rays/BS, no convergence check): {full:.2f} s")
+
+        t = time.perf_counter()
+        rt_scene(twin)
+        print(f"scene load (once per process, cached): {time.perf_counter() - t:.2f} s")
+        pairs = route_pairs(twin, args.routes)
+        for k, p in enumerate(pairs):  # the routes on screen: a mix of objectives
+            p["objective"] = OBJECTIVE_MIX[k % len(OBJECTIVE_MIX)]
+        routes = [twin.route(p["start"], p["end"], objective=p["objective"]) for p in pairs]
+        cx, cy = obstacle_on(twin, routes)
+        b0 = twin.base_stations[0]
+        x, y, z = b0.position_m
+        moved = [min(twin.nx * twin.cell_size - 1, x + 12.0), y, z]
+        events = [
+            {"type": "set_power", "bs": b0.name, "power_dbm": b0.power_dbm - 6},
+            {"type": "disable_bs", "bs": b0.name},
+            {"type": "enable_bs", "bs": b0.name},
+            {"type": "move_bs", "bs": b0.name, "position_m": moved},
+            {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [cx, cy], "size_m": [8, 8, 4]},
+             "material": "metal"},
+            {"type": "remove_obstacle", "name": "truck1"},
+        ]
+        rows = []
+        for ev in events:
+            t = time.perf_counter()
+            res = apply_event(twin, ev)
+            t_upd = time.perf_counter() - t
+            t = time.perf_counter()
+            rep = replan(twin, routes)
+            t_replan = time.perf_counter() - t
+            t = time.perf_counter()
+            twin.save(work / "twin")
+            t_save = time.perf_counter() - t
+            kept = sum("kept" in r for r in rep["routes"])
+            rows.append((ev["type"], t_upd, t_replan, t_save, rep["changed"], kept, res["recomputed"]["what"]))
+            routes = [twin.route(p["start"], p["end"], objective=p["objective"]) for p in pairs]  # now active
+        print(f"\n{'event':16s} {'update ms':>10s} {'re-plan ms':>11s} {'total ms':>9s} {'save ms':>8s} "
+              f"{'changed':>8s} {'kept':>5s}  {'vs rebuild':>10s}  recomputed")
+        for kind, u, r, s, ch, kept, what in rows:
+            print(f"{kind:16s} {u * 1e3:10.1f} {r * 1e3:11.1f} {(u + r) * 1e3:9.1f} {s * 1e3:8.1f} "
+                  f"{ch:5d}/{args.routes:<2d} {kept:5d}  {(u + r) / full:10.3f}  {what}")
+        fast = max(u + r for k, u, r, *_ in rows if k in ("set_power", "disable_bs", "enable_bs"))
+        move = next(u + r for k, u, r, *_ in rows if k == "move_bs")
+        lim = full / n_bs * 1.2
+        print(f"\ngoal power/on-off + re-plan <= 100 ms: worst {fast * 1e3:.1f} ms -> {'met' if fast <= 0.1 else 'NOT met'}")
+        print(f"goal moved BS <= full/n_bs + 20% = {lim:.2f} s: {move:.2f} s -> {'met' if move <= lim else 'NOT met'}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
