@@ -211,7 +211,7 @@ def rss_mb() -> float:
 
 # ----------------------------------------------------------------------------- one grid
 def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, many: int, far: float,
-               scipy: bool, prepare=("inverse-signal", "shortest")) -> dict:
+               scipy: bool, prepare=("inverse-signal", "shortest", "balanced")) -> dict:
     tracemalloc.start()
     t0 = time.perf_counter()
     prep = grid.prepare(prepare)

@@ -245,6 +245,15 @@ def test_alt_landmarks_keep_exactness_and_prune(synthetic):
             assert b.cost == pytest.approx(a.cost, rel=REL)
             assert validate_cells(g, b.cells) is None
         assert sum(b.info["settled"] for b in after) <= sum(a.info["settled"] for a in before[o])
+    # balanced: landmarks at lambda = 1 (forward and reverse potentials) serve every lambda, scaled
+    lams = (0.3, 1.0, 5.0)
+    bal_before = {lam: [g.route_cells(s, d, "balanced", lam=lam) for s, d in pairs] for lam in lams}
+    g.prepare(("balanced",), n_landmarks=6, lam=1.0)
+    for lam in lams:
+        for a, (s, d) in zip(bal_before[lam], pairs):
+            b = g.route_cells(s, d, "balanced", lam=lam)
+            assert b.cost == pytest.approx(a.cost, rel=REL)
+            assert b.info["settled"] <= a.info["settled"]
     inv = [g.route_cells(s, d, "inverse-signal") for s, d in pairs]
     assert sum(b.info["settled"] for b in inv) < 0.5 * sum(a.info["settled"] for a in before["inverse-signal"])
 

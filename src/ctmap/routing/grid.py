@@ -42,6 +42,7 @@ _EMPTY_LM = np.zeros((1, 0), np.uint32)
 _EMPTY1D = np.zeros(1, np.float64)
 _NO_TARGETS = np.zeros(0, np.int64)
 _DUMMY_I32 = np.zeros(1, np.int32)
+_NO_ALT = (_EMPTY_LM, _EMPTY1D, 0, _EMPTY_LM, _EMPTY1D, 0.0)
 
 
 class _Workspace:
@@ -251,17 +252,21 @@ class Grid:
         return self._ws
 
     def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, allow=None,
-                heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, reverse: bool = False):
-        """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state."""
+                heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, scale: float = 1.0,
+                reverse: bool = False):
+        """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state.
+
+        ``alt`` is a prepared landmark set ``(lm, delta, sym, lm_to, delta_to, lam0)`` whose terms are
+        multiplied by ``scale``."""
         ws = self._workspace()
-        lm, delta, sym = alt if alt is not None else (_EMPTY_LM, _EMPTY1D, 0)
+        lm, delta, sym, lm_to, delta_to, _ = alt if alt is not None else _NO_ALT
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
                 self._walk, self._walk if allow is None else allow, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
-                lm.shape[1] if heuristic else 0, lm, delta, sym,
+                lm.shape[1] if heuristic else 0, lm, delta, sym, lm_to, delta_to, scale,
                 ws.dist, ws.pred, ws.stamp, ws.tmark(targets), gen, ws.hk, ws.hi)
             if status == K.DONE:
                 return ws, int(settled)
@@ -293,17 +298,22 @@ class Grid:
 
     # ------------------------------------------------------------------ per-objective searches
     def _signal_bounds(self, objective: str, lam: float):
-        """``(mode, A, B, cs, cd, alt)`` of a scalar objective: costs and A* lower bounds."""
+        """``(mode, A, B, cs, cd, alt, scale)`` of a scalar objective: costs and A* lower bounds.
+
+        ``balanced`` landmarks prepared at ``lam0`` bound the cost at ``lam`` after scaling by
+        ``min(1, (1 + lam) / (1 + lam0))``: ``L (1 + lam g) >= that * L (1 + lam0 g)`` for g in [0, 1]."""
         c = self.cell_size
         if objective == "shortest" or (objective == "balanced" and lam == 0):
-            return 0, None, None, c, c * SQRT2, self._alt.get("shortest")
+            return 0, None, None, c, c * SQRT2, self._alt.get("shortest"), 1.0
         if objective == "inverse-signal":
             A = self._A()
             amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
-            return 1, A, None, amin, amin, self._alt.get("inverse-signal")
+            return 1, A, None, amin, amin, self._alt.get("inverse-signal"), 1.0
         B = self._B(lam)
-        bmin = 1.0 + lam * float(self.layer_weakness()[self.walkable].min(initial=0.0))
-        return 2, None, B, c * bmin, c * SQRT2 * bmin, None
+        bmin = 1.0 + lam * self._cached("gmin", lambda: float(self.layer_weakness()[self.walkable].min(initial=0.0)))
+        alt = self._alt.get("balanced")
+        scale = 1.0 if alt is None else min(1.0, (1.0 + lam) / (1.0 + alt[5]))
+        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, scale
 
     def _check_reachable(self, s, d) -> None:
         if self.nx * self.ny <= 8_000_000:
@@ -333,8 +343,8 @@ class Grid:
         if objective == "coverage":
             ws, n = self._coverage(self._below(threshold_dbm), src, tg, True)
         else:
-            mode, A, B, cs, cd, alt = self._signal_bounds(objective, lam)
-            ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt)
+            mode, A, B, cs, cd, alt, scale = self._signal_bounds(objective, lam)
+            ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt, scale=scale)
         if not self._reached(ws, dst):
             raise self._no_route(s, d)
         return self._cells(K.backtrack(ws.pred, self.W, src, dst)), {"settled": n}
@@ -544,7 +554,7 @@ class Grid:
         if objective == "coverage":
             ws, n = self._coverage(self._below(threshold_dbm), src, flat, False)
         else:
-            mode, A, B, _, _, _ = self._signal_bounds(objective, lam)
+            mode, A, B = self._signal_bounds(objective, lam)[:3]
             ws, n = self._scalar(mode, src, flat, A=A, B=B)
         for d, f in zip(ends, flat):
             if self._reached(ws, int(f)):
@@ -589,32 +599,44 @@ class Grid:
         return path_cost(self, cells, objective, **opts)
 
     # ------------------------------------------------------------------ preprocessing
-    def prepare(self, objectives=("inverse-signal",), n_landmarks: int | None = None, seed: int = 0) -> dict:
-        """Precompute ALT landmark potentials for ``objectives`` (``inverse-signal`` and/or ``shortest``).
+    def prepare(self, objectives=("inverse-signal", "shortest", "balanced"), n_landmarks: int | None = None,
+                seed: int = 0,
+                lam: float = 1.0) -> dict:
+        """Precompute ALT landmark potentials for ``objectives`` (``inverse-signal``, ``shortest``,
+        ``balanced``; the last at weight ``lam``, and it then also serves other lambdas, scaled).
 
         Landmarks are chosen farthest-first in the objective's own cost metric; each needs one full
         Dijkstra (tens of ms at 420k cells, seconds at 25M) and 4 bytes per cell: the distances are
         stored as uint32 fixed point, scaled by ``1 - eps`` and rounded down, with the step ``delta``
         at most ``eps`` times the least move cost, which keeps the bounds consistent, hence A* exact
         (see :func:`kernels._heuristic`). One array per landmark bounds both directions: ``shortest``
-        is symmetric and inverse-signal is an entering cost, ``d(v -> L) = d(L -> v) + A[L] - A[v]``.
+        is symmetric and inverse-signal is an entering cost, ``d(v -> L) = d(L -> v) + A[L] - A[v]``;
+        ``balanced`` is neither and keeps a second array from a reverse search (8 bytes per cell).
         The default ``n_landmarks`` is 8, or 4 above 4M cells. Returns ``{objective: seconds}``.
         """
         if n_landmarks is None:
             n_landmarks = 8 if self.nx * self.ny <= 4_000_000 else 4
         out = {}
         for obj in objectives:
-            if obj not in ("inverse-signal", "shortest"):
-                raise InvalidQuery(f"prepare() supports inverse-signal and shortest, got {obj!r}")
+            if obj not in ("inverse-signal", "shortest", "balanced"):
+                raise InvalidQuery(f"prepare() supports inverse-signal, shortest and balanced, got {obj!r}")
+            check_options(lam=lam)
             t0 = time.perf_counter()
             with self._lock:
                 self._alt.pop(obj, None)
+                k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
                     wmin = self._signal_bounds("inverse-signal", 1.0)[3]
-                    self._alt[obj] = (*self._landmarks(1, A, wmin, int(n_landmarks), seed), 2)
+                    self._alt[obj] = (*self._landmarks(1, A, None, wmin, k, seed), 2, _EMPTY_LM, _EMPTY1D, 0.0)
+                elif obj == "shortest":
+                    self._alt[obj] = (*self._landmarks(0, None, None, self.cell_size, k, seed), 1, _EMPTY_LM,
+                                      _EMPTY1D, 0.0)
                 else:
-                    self._alt[obj] = (*self._landmarks(0, None, self.cell_size, int(n_landmarks), seed), 1)
+                    B = self._B(lam)
+                    wmin = self._signal_bounds("balanced", lam)[3]
+                    lm, delta, lm_to, delta_to = self._landmarks(2, None, B, wmin, k, seed, with_reverse=True)
+                    self._alt[obj] = (lm, delta, 0, lm_to, delta_to, float(lam))
             out[obj] = time.perf_counter() - t0
         return out
 
@@ -626,11 +648,13 @@ class Grid:
                 return i
         return int(np.flatnonzero(self._walk if ok is None else ok)[0])
 
-    def _landmarks(self, mode: int, A, wmin: float, k: int, seed: int):
-        """``(lm, delta)``: ``(n_padded, k)`` uint32 potentials of ``k`` farthest-first landmarks."""
+    def _landmarks(self, mode: int, A, B, wmin: float, k: int, seed: int, with_reverse: bool = False):
+        """``(lm, delta)``: ``(n_padded, k)`` uint32 potentials of ``k`` farthest-first landmarks, and
+        with ``with_reverse`` also ``(lm_to, delta_to)`` of distances *to* them (reverse searches)."""
         n = self._walk.shape[0]
         if not self._walk.any() or k <= 0:
-            return np.zeros((n, 0), np.uint32), np.zeros(0)
+            empty = (np.zeros((n, 0), np.uint32), np.zeros(0))
+            return empty * 2 if with_reverse else empty
         rng = np.random.default_rng(seed)
         start = self._random_walkable(rng)
         if self.nx * self.ny <= 8_000_000:  # start in the largest component
@@ -638,17 +662,27 @@ class Grid:
             counts = np.bincount(lab)
             counts[0] = 0
             start = self._random_walkable(rng, lab == counts.argmax())
-        ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A)
+        ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A, B=B)
         ok = (ws.stamp == ws.gen + 1).astype(np.uint8)  # the start's component
         score = ws.dist.astype(np.float32)
         score[ok == 0] = -np.inf
-        lm = np.empty((n, k), np.uint32)
-        delta = np.empty(k, np.float64)
+        lm, delta = np.empty((n, k), np.uint32), np.empty(k, np.float64)
+        lm_to, delta_to = (np.empty((n, k), np.uint32), np.empty(k, np.float64)) if with_reverse else (None, None)
+        spare = np.empty(n, np.float32)
         for i in range(k):
-            ws, _ = self._scalar(mode, int(np.argmax(score)), _NO_TARGETS, A=A)
-            closed = ws.gen + 1
-            dmax = K.max_closed(ws.dist, ws.stamp, closed)
-            eps = max(1e-12, 2.0 * dmax / (K.LM_MAX * wmin))
-            delta[i] = eps * wmin
-            K.quantise_landmark(ws.dist, ws.stamp, closed, eps, delta[i], lm[:, i], score, ok, i == 0)
-        return lm, delta
+            src = int(np.argmax(score))
+            ws, _ = self._scalar(mode, src, _NO_TARGETS, A=A, B=B)
+            delta[i] = self._quantise(ws, wmin, lm[:, i], score, ok, i == 0)
+            if with_reverse:
+                ws, _ = self._scalar(mode, src, _NO_TARGETS, A=A, B=B, reverse=True)
+                delta_to[i] = self._quantise(ws, wmin, lm_to[:, i], spare, ok, True)
+        return (lm, delta, lm_to, delta_to) if with_reverse else (lm, delta)
+
+    @staticmethod
+    def _quantise(ws, wmin: float, col: np.ndarray, score: np.ndarray, ok: np.ndarray, first: bool) -> float:
+        """Store the finished search in ``ws`` as one landmark column; returns its step ``delta``."""
+        closed = ws.gen + 1
+        dmax = K.max_closed(ws.dist, ws.stamp, closed)
+        eps = max(1e-12, 2.0 * dmax / (K.LM_MAX * wmin))
+        K.quantise_landmark(ws.dist, ws.stamp, closed, eps, eps * wmin, col, score, ok, first)
+        return eps * wmin

@@ -168,7 +168,7 @@ def _octile(vx, vy, tx, ty, cs, cd):
 
 
 @njit(cache=True, inline="always")
-def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At):
+def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to, delta_to, qt_to, scale):
     """Admissible, consistent lower bound on the cost ``v -> t``: octile bound and ALT landmarks.
 
     ``lm[v, k]`` is the quantised potential of landmark ``k`` (see :func:`quantise_landmark`): the
@@ -176,20 +176,29 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At):
     uint32 (cell-major, so the ``k`` values of one cell share a cache line; ``LM_INF`` = unreached).
     ``qt[k]`` is the target's value. Forward term: ``d(L, t) - d(L, v) <= d(v, t)``. Backward term,
     the distance *to* the landmark: ``sym == 1`` for symmetric costs (d(v -> L) = d(L -> v)),
-    ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels).
+    ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels),
+    ``sym == 0``: from ``lm_to`` (distances to the landmark, from a reverse search).
     Rounding down after scaling by ``1 - eps`` with ``delta <= eps * (least move cost)`` keeps every
-    term consistent: a move changes the stored potential by at most its own cost.
+    term consistent: a move changes the stored potential by at most its own cost. Landmark terms are
+    multiplied by ``scale`` <= 1 (a bound for a cheaper cost, e.g. ``balanced`` at a smaller lambda).
     """
     h = _octile(vx, vy, tx, ty, cs, cd)
     for k in range(nlm):
         qv = lm[v, k]
         if qv != LM_INF and qt[k] != LM_INF:
-            diff = (np.float64(qt[k]) - np.float64(qv)) * delta[k]
+            diff = (np.float64(qt[k]) - np.float64(qv)) * delta[k] * scale
             if diff > h:
                 h = diff
-            h2 = -diff
-            if sym == 2:
-                h2 = h2 - A[v] + At
+            if sym == 0:
+                rv = lm_to[v, k]
+                if rv != LM_INF and qt_to[k] != LM_INF:
+                    h2 = (np.float64(rv) - np.float64(qt_to[k])) * delta_to[k] * scale
+                else:
+                    h2 = 0.0
+            else:
+                h2 = -diff
+                if sym == 2:
+                    h2 = h2 - A[v] + At
             if h2 > h:
                 h = h2
     return h
@@ -242,7 +251,7 @@ def _mark_targets(targets, tmark, gen):
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
 @njit(cache=True)
 def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
-             hmode, cs, cd, nlm, lm, delta, sym,
+             hmode, cs, cd, nlm, lm, delta, sym, lm_to, delta_to, scale,
              dist, pred, stamp, tmark, gen, hk, hi):
     """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
 
@@ -264,6 +273,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
     tx = 0
     ty = 0
     qt = np.empty(nlm, np.uint32)
+    qt_to = np.empty(nlm, np.uint32)
     At = 0.0
     if hmode == 1:
         t0 = targets[0]
@@ -271,6 +281,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
         ty = t0 // W
         for k in range(nlm):
             qt[k] = lm[t0, k]
+            qt_to[k] = lm_to[t0, k] if sym == 0 else LM_INF
         if sym == 2:
             At = A[t0]
     cap = hk.shape[0]
@@ -280,7 +291,8 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
     stamp[src] = gen
     h0 = 0.0
     if hmode == 1:
-        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At)
+        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to, delta_to,
+                        qt_to, scale)
     size = _push1(hk, hi, size, h0, src)
     while size > 0:
         f, u, size = _pop1(hk, hi, size)
@@ -318,7 +330,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
                 hv = 0.0
                 if hmode == 1:
                     hv = TIE * _heuristic(v, ux + _DX[k], uy + _DY[k], tx, ty, cs, cd, nlm, lm, delta, qt, sym,
-                                          A, At)
+                                          A, At, lm_to, delta_to, qt_to, scale)
                 size = _push1(hk, hi, size, ng + hv, v)
     return DONE, settled
 

@@ -91,8 +91,9 @@ def route(
         typer.echo(f"GeoJSON written to {geojson}")
 
 
-def plot_compare(grid, routes: dict, path: Path) -> None:
-    """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5)."""
+def plot_compare(grid, routes: dict, path: Path, threshold_dbm: float | None = None) -> None:
+    """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5);
+    the outage threshold is drawn on the profiles when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -119,6 +120,9 @@ def plot_compare(grid, routes: dict, path: Path) -> None:
     ax.plot(*routes[next(iter(routes))].path_m[-1], "k*", ms=10)
     ax.set(xlabel="x (m, east)", ylabel="y (m, north)", title="Routes over the signal map")
     ax.legend(loc="best", fontsize=8)
+    lows = [r.rss_dbm.min() for r in routes.values() if r.rss_dbm is not None]
+    if threshold_dbm is not None and lows and threshold_dbm >= min(lows) - 10:  # only when near the data
+        ax2.axhline(threshold_dbm, color="k", ls="--", lw=0.8, label=f"threshold {threshold_dbm:g} dBm")
     ax2.set(xlabel="distance along route (m)", ylabel="RSS (dBm)", title="Signal along each route")
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
@@ -142,7 +146,7 @@ def compare(
     grid, twin = load_grid(twin_dir)
     routes = grid.compare(parse_point(start, "--from"), parse_point(end, "--to"), snap=snap,
                           snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
-    plot_compare(grid, routes, figure)
+    plot_compare(grid, routes, figure, threshold)
     if as_json:
         echo_json({"routes": {k: r.to_dict() for k, r in routes.items()}, "figure": str(figure)})
         return
