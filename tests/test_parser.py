@@ -76,6 +76,8 @@ CASES = [
     ("shortest route from (1, 80) to (110, 5) with minimum signal -88 dBm", (1, 80), (110, 5), "coverage", -88.0, None),
     ("from (40, 60) to (62, 41) avoiding dead zones", (40, 60), (62, 41), "coverage", None, None),
     ("route from (8, 8) to (112, 80) with the fewest outages", (8, 8), (112, 80), "coverage", None, None),
+    ("from (8, 8) to (60, 30) avoiding weak signal", (8, 8), (60, 30), "coverage", None, None),
+    ("from (9, 9) to (61, 31) avoiding radio shadows, at least -95 dBm", (9, 9), (61, 31), "coverage", -95.0, None),
     ("strongest signal from (40, 60) to (62, 41) but no more than 20% longer", (40, 60), (62, 41), "inverse-signal", None, 0.2),
     ("from (1, 1) to (100, 80), at most 15 percent longer than the shortest route", (1, 1), (100, 80), "inverse-signal", None, 0.15),
     ("best signal within 30% of the shortest path from (5, 60) to (110, 20)", (5, 60), (110, 20), "inverse-signal", None, 0.3),
