@@ -1,0 +1,105 @@
+"""`ctmap serve` as a user runs it: a real uvicorn server on 127.0.0.1, one worker and two workers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+CTMAP = [str(Path(sys.executable).with_name("ctmap"))]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def twin_dir(synthetic, tmp_path_factory):
+    d = tmp_path_factory.mktemp("serve") / "twin"
+    synthetic.copy().save(d)
+    return d
+
+
+def start(args, port):
+    proc = subprocess.Popen(CTMAP + ["serve", *map(str, args), "--port", str(port)], start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(600):  # bounded wait for start-up (imports, twin, preprocessing)
+        if proc.poll() is not None:
+            raise AssertionError(proc.stderr.read().decode())
+        try:
+            if httpx.get(url + "/api/health", timeout=2).status_code == 200:
+                return proc, url
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    stop(proc)
+    raise AssertionError("server did not start")
+
+
+def stop(proc):
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def pair(twin):
+    cells = np.argwhere(twin.walkable)
+    s, d = cells[0], cells[-1]
+    c = twin.cell_size
+    return [(s[1] + 0.5) * c, (s[0] + 0.5) * c], [(d[1] + 0.5) * c, (d[0] + 0.5) * c]
+
+
+def test_serve_one_worker(twin_dir, synthetic):
+    proc, url = start([twin_dir], free_port())
+    try:
+        s, d = pair(synthetic)
+        r = httpx.post(url + "/api/route", json={"start": s, "end": d, "objective": "shortest"})
+        assert r.status_code == 200 and r.json()["properties"]["objective"] == "shortest"
+        assert httpx.get(url + "/").status_code == 200
+        assert "paths" in httpx.get(url + "/openapi.json").json()
+        assert httpx.get(url + "/api/health").json()["live_updates"] is True
+    finally:
+        stop(proc)
+    assert proc.returncode in (0, -signal.SIGTERM)  # a clean shutdown (uvicorn re-raises the signal)
+    assert b"Traceback" not in proc.stderr.read()
+
+
+def test_serve_two_workers_share_the_port(twin_dir):
+    proc, url = start([twin_dir, "--workers", "2"], free_port())
+    try:
+        pids = set()
+        for _ in range(200):  # new connections are spread over both processes by the kernel
+            pids.add(httpx.get(url + "/api/health").json()["pid"])
+            if len(pids) == 2:
+                break
+        assert len(pids) == 2
+        r = httpx.post(url + "/api/twin/events", json={"events": [{"type": "disable_bs", "bs": "BS1"}]})
+        assert r.status_code == 409 and r.json()["code"] == "LiveUpdatesOff"
+    finally:
+        stop(proc)
+
+
+def test_serve_bad_input_is_one_line(tmp_path):
+    r = subprocess.run(CTMAP + ["serve", str(tmp_path / "nothing")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].startswith("InvalidTwin:")
+    assert "Traceback" not in r.stderr
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        r = subprocess.run(CTMAP + ["serve", str(tmp_path / "nothing"), "--port", str(port)], capture_output=True, text=True)
+        assert r.returncode == 2 and "Traceback" not in r.stderr
