@@ -192,10 +192,15 @@ def test_widest_and_paper_against_references(seed):
             if Sf[si] >= b and Sf[di] >= b and lab[si] == lab[di]:
                 best_b = b
                 break
-        w = g.route_cells(s, d, "widest")
-        assert w.cost == pytest.approx(-best_b, rel=REL)
         keep = (Sf[us] >= best_b) & (Sf[vs] >= best_b)
-        assert w.stats["length_m"] == pytest.approx(sp_dist(n, us, vs, L, si, keep)[di], rel=REL)
+        for prepared in (False, True):  # b* from the Prim search, then from the bottleneck tree
+            if prepared:
+                g.prepare(("widest",))
+            w = g.route_cells(s, d, "widest")
+            assert w.cost == pytest.approx(-best_b, rel=REL)
+            assert w.stats["length_m"] == pytest.approx(sp_dist(n, us, vs, L, si, keep)[di], rel=REL)
+            assert validate_cells(g, w.cells) is None
+        g._cache.pop("bottleneck_tree")
         pa = g.route_cells(s, d, "paper")
         ref = paper_reference(g.walkable, S, s, d)
         assert [tuple(c) for c in pa.cells] == ref
@@ -223,6 +228,9 @@ def test_tiny_grids_brute_force(seed):
     from ctmap.routing import path_length
 
     best_len = min(path_length(p) for p, m in zip(paths, mins) if m == b)
+    w = g.route_cells(s, d, "widest")
+    assert w.cost == pytest.approx(-b) and w.stats["length_m"] == pytest.approx(best_len, rel=REL)
+    g.prepare(("widest",))
     w = g.route_cells(s, d, "widest")
     assert w.cost == pytest.approx(-b) and w.stats["length_m"] == pytest.approx(best_len, rel=REL)
     assert g.route_cells(s, d, "paper").cost == pytest.approx(-b)
@@ -258,8 +266,11 @@ def test_alt_landmarks_keep_exactness_and_prune(synthetic):
     assert sum(b.info["settled"] for b in inv) < 0.5 * sum(a.info["settled"] for a in before["inverse-signal"])
 
 
-def test_route_many_shares_trees_and_matches_single_queries(synthetic):
+@pytest.mark.parametrize("prepared", [False, True])
+def test_route_many_shares_trees_and_matches_single_queries(synthetic, prepared):
     g = Grid.from_twin(synthetic)
+    if prepared:
+        g.prepare(n_landmarks=4)
     pairs = pairs_in_big_component(g, 9, 11)
     src = pairs[0][0]
     cells_pairs = [(src, d) for _, d in pairs] + pairs[1:4]
@@ -275,7 +286,8 @@ def test_route_many_shares_trees_and_matches_single_queries(synthetic):
                 assert r.stats["length_m"] == pytest.approx(one.stats["length_m"], rel=REL)
             assert validate_cells(g, r.cells) is None
             assert tuple(r.cells[0]) == a and tuple(r.cells[-1]) == b
-        assert any(r.info.get("shared") for r in many)
+        if not (prepared and obj == "widest"):
+            assert any(r.info.get("shared") for r in many)
 
 
 # ----------------------------------------------------------------------------- detour, pareto

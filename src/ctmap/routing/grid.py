@@ -251,7 +251,7 @@ class Grid:
             self._ws = _Workspace(self._walk.shape[0])
         return self._ws
 
-    def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, allow=None,
+    def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, smin: float = -np.inf,
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, scale: float = 1.0,
                 reverse: bool = False):
         """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state.
@@ -263,7 +263,7 @@ class Grid:
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
-                self._walk, self._walk if allow is None else allow, self.W, mode,
+                self._walk, _EMPTY1D if smin == -np.inf else self._S(), smin, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
                 lm.shape[1] if heuristic else 0, lm, delta, sym, lm_to, delta_to, scale,
@@ -350,8 +350,15 @@ class Grid:
         return self._cells(K.backtrack(ws.pred, self.W, src, dst)), {"settled": n}
 
     def _widest(self, s, d, src: int, dst: int):
-        """Two-phase exact ``widest``: best bottleneck b* (the paper's Prim search reaches ``d`` along a
-        maximum-bottleneck path), then the shortest route over cells with ``S >= b*``."""
+        """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
+        ``S >= b*``. b* comes from the bottleneck tree when prepared (:func:`kernels.bottleneck`),
+        else from the paper's Prim search, which reaches ``d`` along a maximum-bottleneck path."""
+        tree = self._cache.get("bottleneck_tree")
+        if tree is not None:
+            b = float(K.bottleneck(*tree, self._S(), src, dst))
+            if b == -np.inf:
+                raise self._no_route(s, d)
+            return self._shortest_above(s, d, b, {"settled": 0, "bottleneck_dbm": b})
         ws, n1 = self._paper(src, np.array([dst], np.int64))
         if not self._reached(ws, dst, closed=False):
             raise self._no_route(s, d)
@@ -361,9 +368,9 @@ class Grid:
 
     def _shortest_above(self, s, d, bottleneck: float, info: dict):
         src, dst = self._flat(s), self._flat(d)
-        allow = self._walk & (self._S() >= bottleneck).astype(np.uint8)
         c = self.cell_size
-        ws, n2 = self._scalar(0, src, np.array([dst], np.int64), allow=allow, heuristic=True, cs=c, cd=c * SQRT2)
+        ws, n2 = self._scalar(0, src, np.array([dst], np.int64), smin=bottleneck, heuristic=True, cs=c, cd=c * SQRT2,
+                              alt=self._alt.get("shortest"))
         if not self._reached(ws, dst):  # cannot happen: the Prim path itself is feasible
             raise self._no_route(s, d)
         info = dict(info, settled=info["settled"] + n2)
@@ -538,6 +545,13 @@ class Grid:
         src = self._flat(s)
         flat = np.array([self._flat(d) for d in ends], np.int64)
         out = {s: (np.array([s], np.int64), {"settled": 0})}
+        if objective == "widest" and "bottleneck_tree" in self._cache:
+            for d, f in zip(ends, flat):
+                try:
+                    out[d] = self._widest(s, d, src, int(f))
+                except NoRoute:
+                    pass
+            return out
         if objective in ("paper", "widest"):
             ws, n = self._paper(src, flat)
             for d, f in zip(ends, flat):
@@ -599,7 +613,7 @@ class Grid:
         return path_cost(self, cells, objective, **opts)
 
     # ------------------------------------------------------------------ preprocessing
-    def prepare(self, objectives=("inverse-signal", "shortest", "balanced"), n_landmarks: int | None = None,
+    def prepare(self, objectives=("inverse-signal", "shortest", "balanced", "widest"), n_landmarks: int | None = None,
                 seed: int = 0,
                 lam: float = 1.0) -> dict:
         """Precompute ALT landmark potentials for ``objectives`` (``inverse-signal``, ``shortest``,
@@ -612,16 +626,23 @@ class Grid:
         (see :func:`kernels._heuristic`). One array per landmark bounds both directions: ``shortest``
         is symmetric and inverse-signal is an entering cost, ``d(v -> L) = d(L -> v) + A[L] - A[v]``;
         ``balanced`` is neither and keeps a second array from a reverse search (8 bytes per cell).
+        ``widest`` builds the bottleneck tree instead (:func:`kernels.bottleneck_tree`), which gives
+        each query's best bottleneck without the Prim search.
         The default ``n_landmarks`` is 8, or 4 above 4M cells. Returns ``{objective: seconds}``.
         """
         if n_landmarks is None:
             n_landmarks = 8 if self.nx * self.ny <= 4_000_000 else 4
         out = {}
         for obj in objectives:
-            if obj not in ("inverse-signal", "shortest", "balanced"):
-                raise InvalidQuery(f"prepare() supports inverse-signal, shortest and balanced, got {obj!r}")
+            if obj not in ("inverse-signal", "shortest", "balanced", "widest"):
+                raise InvalidQuery(f"prepare() supports inverse-signal, shortest, balanced, widest; got {obj!r}")
             check_options(lam=lam)
             t0 = time.perf_counter()
+            if obj == "widest":
+                with self._lock:
+                    self._cache["bottleneck_tree"] = self._bottleneck_tree()
+                out[obj] = time.perf_counter() - t0
+                continue
             with self._lock:
                 self._alt.pop(obj, None)
                 k = int(n_landmarks)
@@ -639,6 +660,12 @@ class Grid:
                     self._alt[obj] = (lm, delta, 0, lm_to, delta_to, float(lam))
             out[obj] = time.perf_counter() - t0
         return out
+
+    def _bottleneck_tree(self):
+        S = self._S()
+        cells = np.flatnonzero(self._walk)
+        order = cells[np.argsort(-S[cells], kind="stable")]
+        return K.bottleneck_tree(self._walk, self.W, S, order)
 
     def _random_walkable(self, rng, ok=None) -> int:
         """A random walkable padded index (in ``ok`` cells when given), by rejection sampling."""

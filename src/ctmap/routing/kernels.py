@@ -250,14 +250,14 @@ def _mark_targets(targets, tmark, gen):
 
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
 @njit(cache=True)
-def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
+def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
              hmode, cs, cd, nlm, lm, delta, sym, lm_to, delta_to, scale,
              dist, pred, stamp, tmark, gen, hk, hi):
     """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
 
-    ``walk`` decides corner cutting; ``allow`` which cells may be entered (``walk`` itself, or
-    ``walk`` restricted to strong cells for the second phase of ``widest``: a diagonal step between
-    two strong cells past a weak but walkable side cell is allowed, the side cell is not visited).
+    When ``smin > -inf`` only cells with ``S >= smin`` may be entered (the second phase of ``widest``;
+    corner cutting is still judged on ``walk``: a diagonal step between two strong cells past a weak
+    but walkable side cell is allowed, the side cell is not visited).
     Stops when every cell of ``targets`` is closed (all reachable cells when ``targets`` is empty).
     Writes ``dist`` (cost from ``src``), ``pred`` (entering move code) and ``stamp`` for the touched
     cells. Returns ``(status, settled)``: ``status`` is ``DONE`` or ``HEAP_FULL``; ``settled`` counts
@@ -269,6 +269,7 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
         offs[k] = _DY[k] * W + _DX[k]
         lens[k] = cell * (SQRT2 if k >= 4 else 1.0)
     closed = gen + 1
+    use_smin = smin > -np.inf
     remaining, single = _mark_targets(targets, tmark, gen)
     tx = 0
     ty = 0
@@ -309,7 +310,9 @@ def dijkstra(walk, allow, W, mode, A, B, cell, src, targets, reverse,
         uy = u // W
         for k in range(8):
             v = u + offs[k]
-            if allow[v] == 0 or stamp[v] == closed:
+            if walk[v] == 0 or stamp[v] == closed:
+                continue
+            if use_smin and S[v] < smin:
                 continue
             if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
                 continue
@@ -450,6 +453,94 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
             hv = _octile(ux + _DX[k], uy + _DY[k], tx, ty, 1.0, SQRT2) if use_h else 0.0
             size = _push2(hk1, hk2, hi, size, k1, k2 + hv, v)
     return DONE, settled
+
+
+# --------------------------------------------------------------------------- widest bottlenecks
+@njit(cache=True)
+def _find(uf, x):
+    """Union-find root with path halving."""
+    while uf[x] != x:
+        uf[x] = uf[uf[x]]
+        x = uf[x]
+    return x
+
+
+@njit(cache=True)
+def bottleneck_tree(walk, W, S, order):
+    """Kruskal reconstruction tree of the vertex-weighted grid, for exact ``widest`` bottlenecks.
+
+    Cells are switched on in ``order`` (decreasing ``S``); moves follow the movement rule on ``walk``.
+    A cell with no lit neighbour starts a component (a new tree node); one next to a single component
+    hangs under that component's node; one joining several creates a node above them all with weight
+    ``S`` of that cell. Node ids grow with creation time and a parent is younger than its children,
+    so the lowest common ancestor of two cells is found by climbing the older side (see
+    :func:`bottleneck`). Returns ``(leaf_parent[cell], node_parent[node], node_weight[node])``; roots
+    have parent -1. Build cost O(N alpha(N)) after the sort; memory 8 bytes per cell plus the nodes.
+    """
+    n = walk.shape[0]
+    uf = np.arange(n).astype(np.int32)
+    comp = np.full(n, -1, np.int32)  # component root -> its current tree node
+    leaf = np.full(n, -1, np.int32)
+    m = order.shape[0]
+    npar = np.full(m, -1, np.int32)
+    nw = np.empty(m, np.float64)
+    lit = np.zeros(n, np.uint8)
+    roots = np.empty(8, np.int64)
+    nn = 0
+    for v in order:
+        lit[v] = 1
+        nr = 0
+        for k in range(8):
+            u = v + _DY[k] * W + _DX[k]
+            if lit[u] == 0:
+                continue
+            if k >= 4 and (walk[v + _DX[k]] == 0 or walk[v + _DY[k] * W] == 0):
+                continue
+            r = _find(uf, u)
+            dup = False
+            for j in range(nr):
+                if roots[j] == r:
+                    dup = True
+            if not dup:
+                roots[nr] = r
+                nr += 1
+        if nr == 0:
+            nw[nn] = S[v]
+            leaf[v] = nn
+            comp[v] = nn
+            nn += 1
+        elif nr == 1:
+            leaf[v] = comp[roots[0]]
+            uf[v] = roots[0]
+        else:
+            x = nn
+            nn += 1
+            nw[x] = S[v]
+            for j in range(nr):
+                npar[comp[roots[j]]] = x
+                uf[roots[j]] = v
+            uf[v] = v
+            leaf[v] = x
+            comp[v] = x
+    return leaf, npar[:nn].copy(), nw[:nn].copy()
+
+
+@njit(cache=True)
+def bottleneck(leaf, npar, nw, S, s, t):
+    """Best bottleneck ``max over paths of min S`` between cells ``s`` and ``t`` (-inf if apart):
+    ``min(S[s], S[t], weight of the lowest common ancestor)``."""
+    a = leaf[s]
+    b = leaf[t]
+    while a != b:
+        if a < b:
+            a = npar[a]
+            if a < 0:
+                return -np.inf
+        else:
+            b = npar[b]
+            if b < 0:
+                return -np.inf
+    return min(S[s], S[t], nw[a])
 
 
 # --------------------------------------------------------------------------- paths
