@@ -352,6 +352,9 @@ def step_model(cfg, twin, results):
         _row(by_name["no system prompt at inference, constrained"], "no system prompt, constrained", "system prompt"),
     ]
     _plot_loss(models, cfg.out / "training_loss.png")
+    from .semantic.evaluate import table_figure
+
+    table_figure(table1, cfg.out / "table1.png")
     results["model"] = {
         "dataset_pairs": cfg.dataset_pairs,
         "dataset_time_s": t_data,
@@ -363,7 +366,7 @@ def step_model(cfg, twin, results):
         "table1": table1,
         "ablations": ablations,
         "failures": ev["failures"],
-        "figures": ["training_loss.png"],
+        "figures": ["table1.png", "training_loss.png"],
     }
 
 
