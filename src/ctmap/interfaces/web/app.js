@@ -144,8 +144,8 @@ function draw() {
   drawProfileMarker();
   if (S.start) drawPin(S.start, "#22c55e", "A");
   if (S.end) drawPin(S.end, "#ef4444", "B");
-  drawBaseStations();
   if ($("show-landmarks").checked) drawLandmarks();
+  drawBaseStations();
   if (S.placing && S.hoverWorld) drawObstacleShape(obstacleBox(S.hoverWorld), true);
   drawScaleBar();
 }
@@ -208,9 +208,11 @@ function drawLandmarks() {
   if (!S.landmarks.length) return;
   ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "middle";
   const placed = []; // label boxes already drawn: a label that would overlap one is left out
+  const names = S.landmarks.length <= 40 || S.view.k >= 1.8; // many places: names once zoomed in
   for (const lm of S.landmarks) {
     const [sx, sy] = w2s(lm.position_m[0], lm.position_m[1]);
     ctx.beginPath(); ctx.arc(sx, sy, 2.5, 0, 2 * Math.PI); ctx.fillStyle = "#1e293b"; ctx.fill();
+    if (!names) continue;
     const box = [sx + 5, sy - 7, sx + 5 + ctx.measureText(lm.name).width, sy + 7];
     if (placed.some((b) => box[0] < b[2] && b[0] < box[2] && box[1] < b[3] && b[1] < box[3])) continue;
     placed.push(box); ctx.fillStyle = "#1e293b"; ctx.fillText(lm.name, sx + 5, sy);
