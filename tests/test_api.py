@@ -128,6 +128,8 @@ def test_route_feature_matches_python_api(client, twin):
     assert {"objective", "cost", "stats", "snap", "twin_version", "rss_dbm", "distance_m"} <= set(p)
     ref = twin.route(tuple(s), tuple(d), objective="inverse-signal")
     assert np.allclose(f["geometry"]["coordinates"], ref.path_m)
+    rd = json.loads(json.dumps(api_mod.jsonable(ref.to_dict())))  # = ctmap route --json
+    assert {k: p[k] for k in rd if k != "path"} == {k: v for k, v in rd.items() if k != "path"}
     assert p["cost"] == pytest.approx(ref.cost, rel=1e-12)
     for k, v in ref.stats.items():
         assert p["stats"][k] == pytest.approx(v, rel=1e-9, nan_ok=True), k

@@ -287,11 +287,16 @@ def route_feature(route, twin: Twin, *, wgs84: bool = False) -> dict:
     ``twin_version``), plus ``rss_dbm`` (per point) and ``distance_m`` (cumulative, metres) for RSS
     profiles, and, with ``wgs84``, ``wgs84`` = the same LineString as (lon, lat).
     """
-    d = route.to_dict()
     path = np.asarray(route.path_m, dtype=np.float64).reshape(-1, 2)
     steps = np.hypot(*np.diff(path, axis=0).T) if len(path) > 1 else np.zeros(0)
-    props = {k: v for k, v in d.items() if k != "path"}
-    props["twin_version"] = d.get("twin_version", twin.version)
+    # the fields of Route.to_dict() but the path (its list of lists costs 0.6 ms per request to build)
+    props = {
+        "objective": route.objective,
+        "cost": route.cost,
+        "stats": dict(route.stats),
+        "snap": {"start_m": float(route.snap["start_m"]), "end_m": float(route.snap["end_m"])},
+        "twin_version": route.twin_version if route.twin_version is not None else twin.version,
+    }
     props["rss_dbm"] = np.round(np.asarray(route.rss_dbm, dtype=np.float64), 2)
     props["distance_m"] = np.round(np.concatenate([[0.0], np.cumsum(steps)]), 3)
     if wgs84:
