@@ -144,7 +144,8 @@ def random_pairs(grid: Grid, k: int, seed: int, far: float = 0.0):
 
 
 def explicit_graph(grid: Grid, objective: str):
-    """The same costs as an explicit scipy CSR matrix (edges from the movement rule, vectorised)."""
+    """The same costs as an explicit scipy CSR matrix (edges from the movement rule, vectorised);
+    ``balanced`` at lambda = 1, the default."""
     import scipy.sparse as sp
 
     walk = grid.walkable
@@ -152,6 +153,7 @@ def explicit_graph(grid: Grid, objective: str):
     idx = np.arange(nx * ny).reshape(ny, nx)
     rows, cols, ws = [], [], []
     A = grid.layer_inverse() if objective == "inverse-signal" else None
+    B = 1.0 + grid.layer_weakness() if objective == "balanced" else None  # lambda = 1
     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
         ys0, ys1 = max(0, -dy), ny - max(0, dy)
         xs0, xs1 = max(0, -dx), nx - max(0, dx)
@@ -164,10 +166,13 @@ def explicit_graph(grid: Grid, objective: str):
         v = idx[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx][ok]
         rows.append(u)
         cols.append(v)
+        step = grid.cell_size * (math.sqrt(2) if dx and dy else 1.0)
         if A is not None:
             ws.append(A[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx][ok])
+        elif B is not None:
+            ws.append(step * B[ys0 + dy:ys1 + dy, xs0 + dx:xs1 + dx][ok])
         else:
-            ws.append(np.full(len(u), grid.cell_size * (math.sqrt(2) if dx and dy else 1.0)))
+            ws.append(np.full(len(u), step))
     r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(ws)
     return sp.csr_matrix((w, (r, c)), shape=(nx * ny, nx * ny))
 
@@ -211,7 +216,7 @@ def rss_mb() -> float:
 
 # ----------------------------------------------------------------------------- one grid
 def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, many: int, far: float,
-               scipy: bool, prepare=("inverse-signal", "shortest", "balanced")) -> dict:
+               scipy: bool, prepare=("inverse-signal", "shortest", "balanced", "widest")) -> dict:
     tracemalloc.start()
     t0 = time.perf_counter()
     prep = grid.prepare(prepare)
@@ -224,7 +229,7 @@ def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, m
         ts, cpu, costs, settled = time_queries(grid, pairs, obj)
         row = {"objective": obj, "p50_ms": pct(ts, 50), "p95_ms": pct(ts, 95), "cpu_p50_ms": pct(cpu, 50),
                "settled": float(np.mean(settled))}
-        if scipy and obj in ("inverse-signal", "shortest"):
+        if scipy and obj in ("inverse-signal", "shortest", "balanced"):
             build, sts, scost = time_scipy(grid, pairs[:n_scipy], obj)
             rel = max(abs(a - b) / max(abs(b), 1e-300) for a, b in zip(costs[:n_scipy], scost))
             row.update(scipy_p50_ms=pct(sts, 50), scipy_p95_ms=pct(sts, 95), scipy_build_s=build,
@@ -283,7 +288,7 @@ def movingai() -> tuple[int, int, float]:
 def print_table(res: dict) -> None:
     print(f"\n## {res['grid']}: {res['cells']:,} cells, {res['walkable']:.0%} walkable, "
           f"{res['floor_share']:.1%} of walkable cells at the no-ray floor")
-    print(f"preprocessing (ALT landmarks): " + ", ".join(f"{k} {v:.2f} s" for k, v in res["prepare_s"].items()))
+    print(f"preprocessing (ALT landmarks; bottleneck tree for widest): " + ", ".join(f"{k} {v:.2f} s" for k, v in res["prepare_s"].items()))
     print(f"{'objective':<16}{'p50 ms':>9}{'p95 ms':>9}{'cpu p50':>9}{'settled':>11}{'scipy p50':>11}{'scipy p95':>11}"
           f"{'ratio':>8}{'build s':>9}{'max rel diff':>14}")
     for r in res["rows"]:
