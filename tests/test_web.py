@@ -162,3 +162,35 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     assert shot.stat().st_size > 20_000
     assert not errors, errors
     page.close()
+
+
+def test_chat_draws_the_answer(server, browser, small_twin):
+    from ctmap.interfaces.api import _semantic_ask
+
+    if _semantic_ask() is None:
+        pytest.skip("no semantic layer in this build")
+    from scipy import ndimage
+
+    t = small_twin
+    labels, _ = ndimage.label(t.walkable)
+    big = np.argmax(np.bincount(labels.ravel())[1:]) + 1
+    names = [lm.name for lm in t.landmarks
+             if labels[int(lm.cell_m[1] // t.cell_size), int(lm.cell_m[0] // t.cell_size)] == big]
+    page = browser.new_page(viewport={"width": 1480, "height": 1150})
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    page.fill("#chat-input", f"strongest signal from {names[0]} to {names[-1]}")
+    page.click("#chat-send")
+    page.wait_for_function("() => window.ctmap.routes.length === 1", timeout=60_000)
+    answer = page.locator("#chat-log .msg.bot").last.inner_text()
+    assert len(answer) > 20 and "…" != answer.strip()
+    page.wait_for_selector("#stats-table tr[data-metric=length_m]")
+    r = page.evaluate("() => window.ctmap.routes[0].feature")
+    assert len(r["geometry"]["coordinates"]) > 5
+    assert all(v is not None for v in r["properties"]["rss_dbm"])  # profile sampled from the grid
+    # nonsense is answered in the chat as an error, and nothing crashes
+    page.fill("#chat-input", "bake me a cake")
+    page.click("#chat-send")
+    page.wait_for_selector("#chat-log .msg.err", timeout=60_000)
+    assert "NotUnderstood" in page.locator("#chat-log .msg.err").last.inner_text()
+    page.close()
