@@ -37,16 +37,17 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="ctmap-bench-twin-"))
     out = args.keep or work / "twin"
     try:
-        t = time.perf_counter()
+        t, c0 = time.perf_counter(), time.process_time()
         twin = build_twin(out, settings=RTSettings(samples_per_tx=int(args.rays), threads=args.threads),
                           progress=lambda m: print("  " + m, flush=True))
-        wall = time.perf_counter() - t
+        wall, cpu = time.perf_counter() - t, time.process_time() - c0
         tm = twin.manifest["timings_s"]
         print(f"\n{'phase':24s} {'seconds':>8s}")
         for k in ("osm_s", "scene_s", "trace_s", "convergence_s", "figures_s", "total_s"):
             if k in tm:
                 print(f"{k[:-2]:24s} {tm[k]:8.2f}")
         print(f"{'wall (incl. save)':24s} {wall:8.2f}   budget 90 s -> {'met' if wall <= 90 else 'NOT met'}")
+        print(f"{'CPU time of the build':24s} {cpu:8.2f}   (with 1 Dr.Jit thread: the wall time on an idle machine)")
         if "convergence_s" in tm:
             print(f"ratio main tracing ({twin.n_bs} BS) / peer (4x denser run of one BS): "
                   f"{tm['trace_s'] / tm['convergence_s']:.2f}")

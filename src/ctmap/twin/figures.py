@@ -96,7 +96,8 @@ def rss_map(twin, path, layer: np.ndarray | None = None, title: str | None = Non
     _draw_bs(ax, twin)
     cb = fig.colorbar(im, ax=ax, shrink=0.85)
     cb.set_label("RSS (dBm)")
-    _frame(ax, twin, title or f"Best-server RSS (dBm), {twin.frequency_hz / 1e9:.2f} GHz, rx 1.5 m; white = no coverage")
+    _frame(ax, twin, title or f"Best-server RSS (dBm), {twin.frequency_hz / 1e9:.2f} GHz, rx 1.5 m, twin v{twin.version}; "
+           "white = no coverage")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -12,13 +12,15 @@ so a live update can re-trace one BS and get exactly the layer a full rebuild wo
 Post-processing (:func:`post_process`): the Monte-Carlo estimate of a 1 m cell is noisy and is 0
 where no ray crossed it. The twin stores a **local-area mean** of the traced linear path gain over
 the walkable cells of a square window around each walkable cell (:func:`local_mean`; cells inside
-buildings take no part, so shadows stay sharp at walls). The window is adaptive: the smallest
-half-width r in ``smoothing_radii`` (2, 4, 8 cells: 5 m, 9 m, 17 m squares) whose window holds at
-least ``smoothing_min_hits`` ray-hit cells, else the largest. A 5 m window is about 65 wavelengths
-at 3.9 GHz, the usual small-scale-fading averaging scale; the wider windows act only in deep
-shadow, where few rays arrive and the diffracted field varies slowly. Cells with no traced ray
-in their largest window stay 0 ("no coverage"): no value is invented beyond the averaging window.
-The raw ray-hit share is reported next to the post-processed one.
+buildings take no part, so shadows stay sharp at walls). The window is adaptive, as in the
+k-nearest-photon density estimate of photon mapping: the smallest half-width r in
+``smoothing_radii`` (2, 4, 8, 16 cells: 5, 9, 17, 33 m squares) whose window holds at least
+``smoothing_min_hits`` (32) ray-hit cells, else the largest. A 5 m window is about 65 wavelengths at
+3.9 GHz, the usual small-scale-fading averaging scale, and is what lit streets get; the wider
+windows act only in shadow, where few rays arrive and the diffracted field varies slowly (the
+manifest records the share of walkable cells per window size). Cells with no traced ray in their
+largest window stay 0 ("no coverage"): no value is invented beyond the averaging window. The raw
+ray-hit share is reported next to the post-processed one.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ RX_CAVEAT = ("Sionna's RadioMapSolver treats the receiver as isotropic: the dipo
 class RTSettings:
     """Ray-tracing settings (Sionna RT ``RadioMapSolver``)."""
 
-    samples_per_tx: int = 6_000_000  # rays per BS
+    samples_per_tx: int = 5_000_000  # rays per BS
     max_depth: int = 5  # interactions per path
     diffraction: bool = True
     edge_diffraction: bool = True
@@ -48,8 +50,8 @@ class RTSettings:
     diffuse_reflection: bool = False
     seed: int = 42  # BS i uses seed + i
     rx_height_m: float = 1.5
-    smoothing_radii: tuple[int, ...] = (2, 4, 8)  # adaptive local-mean half-widths, cells; () disables
-    smoothing_min_hits: int = 8  # ray-hit cells a window needs before a wider one is tried
+    smoothing_radii: tuple[int, ...] = (2, 4, 8, 16)  # adaptive local-mean half-widths, cells; () disables
+    smoothing_min_hits: int = 32  # ray-hit cells a window must hold, else the next wider one is used
     convergence_factor: int = 4  # the denser run has this many times more rays
     convergence_bs: int = 0  # index of the BS traced densely (-1: skip the check)
     threads: int = 1  # Dr.Jit CPU threads; 1 is bitwise deterministic (2 are not), 0 = Dr.Jit default
@@ -149,15 +151,21 @@ def local_mean(raw: np.ndarray, walkable: np.ndarray, radius: int) -> np.ndarray
     return np.where(out > 1e-30, out, 0.0)  # filter round-off: exact zeros where no ray is in the window
 
 
-def post_process(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8), min_hits: int = 8) -> np.ndarray:
+def post_process(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16), min_hits: int = 32,
+                 *, return_radius: bool = False):
     """Adaptive local-area mean (module doc): per walkable cell the smallest window in ``radii``
     holding ``min_hits`` ray-hit walkable cells, else the largest. ``raw``: ``[ny, nx]`` or
-    ``[n, ny, nx]`` linear path gain; returns the same shape (0 off the walkable cells)."""
+    ``[n, ny, nx]`` linear path gain; returns the same shape (0 off the walkable cells), and with
+    ``return_radius`` also the half-width used per cell (int8, -1 off the walkable cells)."""
     raw = np.asarray(raw, dtype=np.float64)
     if raw.ndim == 3:
-        return np.stack([post_process(r, walkable, radii, min_hits) for r in raw])
+        res = [post_process(r, walkable, radii, min_hits, return_radius=True) for r in raw]
+        out = np.stack([a for a, _ in res])
+        return (out, np.stack([b for _, b in res])) if return_radius else out
+    used = np.where(walkable, 0, -1).astype(np.int8)
     if not radii:
-        return np.where(walkable, raw, 0.0)
+        out = np.where(walkable, raw, 0.0)
+        return (out, used) if return_radius else out
     hit = ((raw > 0) & walkable).astype(np.float64)
     out = np.zeros_like(raw)
     todo = walkable.copy()
@@ -169,8 +177,9 @@ def post_process(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8), min_hit
             n = ndimage.uniform_filter(hit, 2 * r + 1, mode="constant") * (2 * r + 1) ** 2
             sel = todo & (n >= min_hits - 0.5)
         out[sel] = m[sel]
+        used[sel] = r
         todo &= ~sel
-    return out
+    return (out, used) if return_radius else out
 
 
 def noise_stats(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
@@ -203,8 +212,13 @@ def convergence_report(raw: np.ndarray, walkable: np.ndarray, settings: RTSettin
       that BS serves (best server by RSS, the cells where its layer sets the twin's signal S);
       ``noise_raw``: before post-processing. Goal: ``noise.mean_abs_db`` <= 3 dB.
     """
-    post = post_process(raw, walkable, settings.smoothing_radii, settings.smoothing_min_hits)
+    post, used = post_process(raw, walkable, settings.smoothing_radii, settings.smoothing_min_hits,
+                              return_radius=True)
+    nw = max(1, int(walkable.sum()))
+    windows = {f"{2 * r + 1}x{2 * r + 1}": float(((used == r) & walkable).sum() / (nw * len(raw)))
+               for r in settings.smoothing_radii}
     rep = {"coverage_raw": coverage_share(raw, walkable), "coverage": coverage_share(post, walkable),
+           "window_share": windows,
            "coverage_goal": 0.95, "noise_goal_mean_abs_db": 3.0,
            "post_processing": f"adaptive local mean of linear path gain over walkable cells, windows "
                               f"{[2 * r + 1 for r in settings.smoothing_radii]} cells, the smallest with >= "

@@ -476,6 +476,16 @@ def apply_events(twin: Twin, events: list, *, who: str | None = None, save=None)
     return [apply_event(twin, ev, who=who, save=save) for ev in events]
 
 
+def refresh_figures(twin: Twin) -> None:
+    """Redraw the figures of a saved twin for its current version (atomic directory replace)."""
+    from .figures import write_figures
+    from .store import save_twin
+
+    if twin.path is None:
+        return
+    save_twin(twin, twin.path, extra_files=lambda tmp: write_figures(twin, Path(tmp) / "figures"))
+
+
 # --------------------------------------------------------------------------- versions and rollback
 def _records(twin: Twin) -> dict[int, tuple[dict, dict]]:
     """Version records with their reverse-delta arrays: {version: (record, arrays)}."""

@@ -54,7 +54,7 @@ def build(
     power_dbm: float = typer.Option(40.0, help="Transmit power of default-placed BS, dBm."),
     frequency: float = typer.Option(3.9e9, help="Carrier frequency in Hz (ITU materials must be defined there)."),
     cell_size: float = typer.Option(1.0, help="Radio-map cell size in metres."),
-    rays: float = typer.Option(6e6, help="Rays per base station (samples_per_tx)."),
+    rays: float = typer.Option(5e6, help="Rays per base station (samples_per_tx)."),
     max_depth: int = typer.Option(5, help="Maximum interactions (reflections/diffractions) per path."),
     no_diffraction: bool = typer.Option(False, help="Switch edge diffraction off (faster, more holes in shadows)."),
     convergence_factor: int = typer.Option(4, help="The convergence check traces one BS with this many times more rays; 0 skips it."),
@@ -139,13 +139,16 @@ def update(
     directory: Path = typer.Argument(..., help="Twin directory (updated in place, atomically)."),
     event: str = typer.Option(..., "--event", help='Event JSON (object or list) or a file holding it, e.g. {"type": "set_power", "bs": "BS1", "power_dbm": 30}.'),
     as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
+    figures: bool = typer.Option(True, help="Redraw DIR/figures/ for the new version afterwards."),
 ) -> None:
     """Apply live-update events (set_power, disable_bs, enable_bs, move_bs, add_obstacle, remove_obstacle)."""
     from ...twin.model import Twin
-    from ...twin.updates import apply_events
+    from ...twin.updates import apply_events, refresh_figures
 
     twin = Twin.load(directory)
     results = apply_events(twin, _read_events(event), save=True)
+    if figures:
+        refresh_figures(twin)
     if as_json:
         echo_json(results)
         return
@@ -163,8 +166,11 @@ def rollback(
     from ...twin.model import Twin
     from ...twin.updates import rollback as do_rollback
 
+    from ...twin.updates import refresh_figures
+
     twin = Twin.load(directory)
     r = do_rollback(twin, version, save=True)
+    refresh_figures(twin)
     typer.echo(f"restored version {version} as version {r['version']}")
 
 
