@@ -143,6 +143,13 @@ def test_route_feature_matches_python_api(client, twin):
     assert p["distance_m"][-1] == pytest.approx(p["stats"]["length_m"], abs=1e-3)
 
 
+def test_route_within_one_cell_is_a_valid_linestring(client, twin):
+    s = walkable_point(twin, 10)
+    f = client.post("/api/route", json={"start": s, "end": [s[0] + 0.2, s[1] - 0.2]}).json()
+    assert len(f["geometry"]["coordinates"]) == 2 and f["properties"]["stats"]["length_m"] == 0
+    assert len(f["properties"]["rss_dbm"]) == len(f["properties"]["distance_m"]) == 2
+
+
 def test_compare_every_objective(client, twin):
     s, d = walkable_point(twin, 40), walkable_point(twin, -40)
     fc = client.post("/api/compare", json={"start": s, "end": d}).json()

@@ -297,8 +297,12 @@ def route_feature(route, twin: Twin, *, wgs84: bool = False) -> dict:
         "snap": {"start_m": float(route.snap["start_m"]), "end_m": float(route.snap["end_m"])},
         "twin_version": route.twin_version if route.twin_version is not None else twin.version,
     }
-    props["rss_dbm"] = np.round(np.asarray(route.rss_dbm, dtype=np.float64), 2)
-    props["distance_m"] = np.round(np.concatenate([[0.0], np.cumsum(steps)]), 3)
+    rss = np.round(np.asarray(route.rss_dbm, dtype=np.float64), 2)
+    dist = np.round(np.concatenate([[0.0], np.cumsum(steps)]), 3)
+    if len(path) == 1:  # start and end in one cell: a LineString needs two positions
+        path, rss, dist = np.repeat(path, 2, axis=0), np.repeat(rss, 2), np.repeat(dist, 2)
+    props["rss_dbm"] = rss
+    props["distance_m"] = dist
     if wgs84:
         props["wgs84"] = {"type": "LineString", "coordinates": twin.local_to_wgs84(path)}
     return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": path}, "properties": props}
