@@ -323,8 +323,9 @@ def _route_options(body: RouteOptions) -> dict:
 class ServerState:
     """The twin being served and what was derived from it once (grid, heat maps, colour scale).
 
-    Live updates replace :attr:`twin` by a new object (copy, apply, prepare, swap under a lock), so a
-    request that started on one version finishes on it; readers never take the lock.
+    Requests read :attr:`twin`, which is never edited: a live update edits :attr:`master` (through the
+    update engine, under :attr:`update_lock`) and then publishes a prepared snapshot copy of it, so a
+    request that started on one version finishes on it and readers never take a lock.
     """
 
     def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False):
@@ -344,7 +345,7 @@ class ServerState:
     def publish(self, master: Twin) -> Twin:
         """Serve a snapshot copy of ``master`` from now on (grid built, kernels warm); returns it."""
         snap = master.copy()
-        prepare_twin(snap, landmarks=False)
+        prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
         self.twin = snap
         return snap
 
@@ -354,7 +355,7 @@ class ServerState:
 
         def work():
             ready = twin.copy()
-            prepare_twin(ready)
+            prepare_twin(ready, warm=False)
             with self.update_lock:
                 if self.twin is twin:
                     self.twin = ready
@@ -392,18 +393,18 @@ class ServerState:
 PREPARED_OBJECTIVES = ("inverse-signal", "shortest")  # objectives with landmark (ALT) preprocessing
 
 
-def prepare_twin(twin: Twin, *, landmarks: bool = True) -> None:
+def prepare_twin(twin: Twin, *, landmarks: bool = True, warm: bool = True) -> None:
     """Per-twin preprocessing, done once before serving: signal layers, routing grid, landmark lower
     bounds for :data:`PREPARED_OBJECTIVES` (``landmarks=True``; about 1 s at 420k cells, after which an
-    inverse-signal query takes milliseconds), and compiled kernels: one route per objective between
-    two walkable cells, so that the first real request pays no JIT compilation.
+    inverse-signal query takes milliseconds), and compiled kernels (``warm=True``): one route per
+    objective between two walkable cells, so that the first real request pays no JIT compilation.
     """
     _ = twin.rss_dbm, twin.serving_bs, twin.covered
     grid = twin.grid()
     if landmarks and hasattr(grid, "prepare"):
         grid.prepare(PREPARED_OBJECTIVES)
     cells = np.argwhere(twin.walkable)
-    if len(cells) < 2:
+    if not warm or len(cells) < 2:
         return
     c = twin.cell_size
     a, b = cells[0], cells[-1]
