@@ -5,7 +5,7 @@ Usage::
     .venv/bin/python benchmarks/routing.py [--twin DIR] [--pairs 200] [--big 5000] [--scipy-big]
                                            [--movingai] [--skip-big]
 
-Two grids: the default twin (``--twin DIR``, else a synthetic 700 x 600 m city at 1 m with statistics
+Two grids: the default twin (``--twin DIR`` or ``$CTMAP_TWIN``, else a synthetic 700 x 600 m city at 1 m with statistics
 like the ray-traced campus twin: street blocks, ~35% built, 4 rooftop BS, shadowed "no ray" cells at
 the -150 dBm floor) and a synthetic 5,000 x 5,000 city (25M cells). For each: per-query p50/p95 of
 ``Grid.route_cells`` for ``inverse-signal`` and ``shortest`` (and the other objectives at the twin
@@ -117,6 +117,10 @@ def synthetic_city(nx: int, ny: int, seed: int = 0) -> Grid:
 
 
 def load_default(twin_dir: str | None) -> tuple[Grid, str]:
+    """The default-size grid: ``--twin DIR``, else ``$CTMAP_TWIN``, else the synthetic 700x600 city."""
+    import os
+
+    twin_dir = twin_dir or os.environ.get("CTMAP_TWIN")
     if twin_dir:
         from ctmap.twin.model import Twin
 
@@ -308,7 +312,8 @@ def print_table(res: dict) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--twin", help="twin directory for the default-size grid (else a synthetic 700x600 city)")
+    ap.add_argument("--twin", help="twin directory for the default-size grid (else $CTMAP_TWIN, else a "
+                    "synthetic 700x600 city)")
     ap.add_argument("--pairs", type=int, default=200, help="random queries per objective")
     ap.add_argument("--scipy-pairs", type=int, default=12, help="queries timed with scipy")
     ap.add_argument("--big", type=int, default=5000, help="side of the big synthetic grid")
