@@ -164,7 +164,7 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     page.close()
 
 
-def test_chat_draws_the_answer(server, browser, small_twin):
+def test_chat_and_typed_places(server, browser, small_twin):
     from ctmap.interfaces.api import _semantic_ask
 
     if _semantic_ask() is None:
@@ -188,6 +188,18 @@ def test_chat_draws_the_answer(server, browser, small_twin):
     r = page.evaluate("() => window.ctmap.routes[0].feature")
     assert len(r["geometry"]["coordinates"]) > 5
     assert all(v is not None for v in r["properties"]["rss_dbm"])  # profile sampled from the grid
+    # typing place names (or "x, y") into start and end plans the same kind of route
+    page.fill("#start-input", names[0])
+    page.fill("#end-input", names[-1])
+    page.select_option("#objective-select", "shortest")
+    page.wait_for_function("() => window.ctmap.routes.length === 1 && window.ctmap.routes[0].objective === 'shortest'",
+                           timeout=60_000)
+    lm = {l.name: l for l in t.landmarks}
+    assert page.evaluate("() => window.ctmap.start") == pytest.approx(list(lm[names[0]].cell_m))
+    page.fill("#end-input", "nowhere-street 99")
+    page.press("#end-input", "Enter")
+    page.wait_for_selector("#toast:not([hidden])")
+    assert "known place" in page.locator("#toast").inner_text()
     # nonsense is answered in the chat as an error, and nothing crashes
     page.fill("#chat-input", "bake me a cake")
     page.click("#chat-send")

@@ -338,7 +338,7 @@ function onMapClick(w) {
     hint("Now click the end.");
   } else {
     S.end = w;
-    planRoute();
+    syncInputs(); planRoute();
   }
   syncInputs(); draw();
 }
@@ -356,9 +356,14 @@ function syncInputs() {
   $("start-input").value = S.start ? `${round1(S.start[0])}, ${round1(S.start[1])}` : "";
   $("end-input").value = S.end ? `${round1(S.end[0])}, ${round1(S.end[1])}` : "";
 }
+/** "x, y" in metres, or the name (or alias) of a landmark: its nearest walkable cell. */
 function parsePoint(text) {
   const m = text.replace(/[()\[\]]/g, "").split(/[\s,;]+/).filter(Boolean).map(Number);
-  return m.length === 2 && m.every(Number.isFinite) ? m : null;
+  if (m.length === 2 && m.every(Number.isFinite)) return m;
+  const key = text.trim().toLowerCase();
+  if (!key) return null;
+  const lm = S.landmarks.find((l) => l.name.toLowerCase() === key || (l.aliases || []).some((a) => a.toLowerCase() === key));
+  return lm ? [lm.cell_m[0], lm.cell_m[1]] : null;
 }
 
 // ------------------------------------------------------------------ planning
@@ -368,8 +373,11 @@ function routeOptions() {
 }
 
 async function planRoute() {
-  const s = parsePoint($("start-input").value), d = parsePoint($("end-input").value);
-  if (s) S.start = s; if (d) S.end = d;
+  for (const [id, key] of [["start-input", "start"], ["end-input", "end"]]) {
+    const text = $(id).value, p = parsePoint(text);
+    if (p) S[key] = p;
+    else if (text.trim()) { toast(`'${text}' is neither "x, y" in metres nor a known place`); return; }
+  }
   if (!S.start || !S.end) { toast("set a start and an end first (click the map or type x, y)"); return; }
   const body = { start: S.start, end: S.end, ...routeOptions() };
   const prevVisible = Object.fromEntries(S.routes.map((r) => [r.objective, r.visible]));
@@ -668,6 +676,7 @@ async function init() {
   try {
     const [health, buildings, lms] = await Promise.all([api("/api/health"), api("/api/twin/buildings"), api("/api/twin/landmarks")]);
     S.buildings = buildings; S.landmarks = lms.landmarks || [];
+    $("place-names").innerHTML = S.landmarks.map((l) => `<option value="${esc(l.name)}">`).join("");
     if (S.landmarks.length >= 2) $("chat-example").textContent = `“strongest signal from ${S.landmarks[0].name} to ${S.landmarks[1].name}”`;
     await loadTwin();
     if (!health.live_updates) liveUnavailable("Live updates are not available on this server (read-only twin).");
