@@ -183,6 +183,15 @@ def test_route_errors_are_4xx_json(client, twin):
                              headers={"content-type": "application/json"}), 422, "InvalidQuery")
     big = json.dumps({"start": s, "end": s, "pad": "x" * (api_mod.MAX_BODY_BYTES + 10)})
     assert_error(client.post("/api/route", content=big, headers={"content-type": "application/json"}), 413, "TooBig")
+    def chunks():  # no Content-Length: the limit still holds
+        for _ in range(api_mod.MAX_BODY_BYTES // 1000 + 2):
+            yield b" " * 1000
+
+    assert_error(client.post("/api/route", content=chunks(), headers={"content-type": "application/json"}),
+                 413, "TooBig")
+    small = json.dumps({"start": s, "end": s}).encode()
+    ok = client.post("/api/route", content=iter([small[:10], small[10:]]), headers={"content-type": "application/json"})
+    assert ok.status_code == 200, ok.text
     assert_error(client.get("/api/nothing-here"), 404, "NotFound")
     assert_error(client.get("/api/route"), 405, "MethodNotAllowed")
     assert_error(client.post("/api/route", json={"start": s, "end": s, "wgs84": True}), 422, "InvalidQuery")

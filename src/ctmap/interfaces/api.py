@@ -527,12 +527,12 @@ def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpe
 
 
 # ----------------------------------------------------------------------------- body size limit
-class _BodyTooBig(Exception):
-    pass
-
-
 class BodyLimitMiddleware:
-    """ASGI middleware: refuse request bodies over ``max_bytes`` with 413 ``TooBig`` before parsing."""
+    """ASGI middleware: refuse request bodies over ``max_bytes`` with 413 ``TooBig`` before parsing.
+
+    A declared ``Content-Length`` is checked at once; a body without one (chunked) is read up to the
+    limit and then handed on as one piece.
+    """
 
     def __init__(self, app, max_bytes: int = MAX_BODY_BYTES):
         self.app = app
@@ -543,31 +543,32 @@ class BodyLimitMiddleware:
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
         cl = headers.get(b"content-length")
-        if cl is not None and (not cl.strip().isdigit() or int(cl) > self.max_bytes):
-            return await self._refuse(send)
-        seen = 0
-        started = False
-
-        async def limited_receive():
-            nonlocal seen
+        if cl is not None:
+            if not cl.strip().isdigit() or int(cl) > self.max_bytes:
+                return await self._refuse(send)
+            return await self.app(scope, receive, send)
+        if b"chunked" not in headers.get(b"transfer-encoding", b"").lower():
+            return await self.app(scope, receive, send)
+        chunks, size, more = [], 0, True
+        while more:
             msg = await receive()
-            if msg.get("type") == "http.request":
-                seen += len(msg.get("body", b""))
-                if seen > self.max_bytes:
-                    raise _BodyTooBig()
-            return msg
+            if msg["type"] != "http.request":
+                return  # the client went away
+            chunks.append(msg.get("body", b""))
+            size += len(chunks[-1])
+            if size > self.max_bytes:
+                return await self._refuse(send)
+            more = msg.get("more_body", False)
+        body, replayed = b"".join(chunks), False
 
-        async def tracking_send(msg):
-            nonlocal started
-            if msg.get("type") == "http.response.start":
-                started = True
-            await send(msg)
+        async def replay():
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
 
-        try:
-            await self.app(scope, limited_receive, tracking_send)
-        except _BodyTooBig:
-            if not started:
-                await self._refuse(send)
+        return await self.app(scope, replay, send)
 
     async def _refuse(self, send):
         body = json.dumps(
