@@ -131,8 +131,11 @@ def pairs_in_big_component(grid, k, seed):
 # ----------------------------------------------------------------------------- exactness vs scipy
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("cell", [1.0, 2.5])
-def test_costs_equal_scipy_dijkstra(seed, cell):
+@pytest.mark.parametrize("prepared", [False, True])
+def test_costs_equal_scipy_dijkstra(seed, cell, prepared):
     g = random_grid(seed, cell=cell)
+    if prepared:  # landmark bounds (quantised potentials), several components on these grids
+        g.prepare(n_landmarks=5, seed=seed)
     ny, nx = g.walkable.shape
     n = nx * ny
     us, vs, L = explicit_edges(g.walkable)
