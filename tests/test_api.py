@@ -104,6 +104,19 @@ def test_buildings_landmarks_layers(client, twin):
     serving = np.frombuffer(base64.b64decode(L["serving"]), "i1").reshape(twin.ny, twin.nx)
     assert (serving == twin.serving_bs).all()
     assert len(L["colormap"]) == api_mod.COLORMAP_STOPS and L["scale"]["vmin_dbm"] < L["scale"]["vmax_dbm"]
+    assert L["stride"] == 1 and L["width_m"] == twin.nx * twin.cell_size
+
+
+def test_layers_of_a_big_grid_are_sampled(synthetic, monkeypatch):
+    monkeypatch.setattr(api_mod, "MAX_LAYER_CELLS", 1000)
+    t = synthetic
+    L = api_mod.layers_payload(t, api_mod.color_scale(t))
+    k = L["stride"]
+    assert k == int(np.ceil(np.sqrt(t.nx * t.ny / 1000))) and L["nx"] * L["ny"] <= 1000 * 1.5
+    rss = np.frombuffer(base64.b64decode(L["rss_cdbm"]), "<i2").reshape(L["ny"], L["nx"]) / 100.0
+    iy, ix = 3, 5  # sample (3, 5) is the centre cell of block (3, 5)
+    assert rss[iy, ix] == pytest.approx(t.rss_dbm[iy * k + k // 2, ix * k + k // 2], abs=0.006)
+    assert L["cell_size_m"] == k * t.cell_size and L["height_m"] == t.ny * t.cell_size
 
 
 def test_rss_at_point(client, twin):

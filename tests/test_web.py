@@ -206,3 +206,18 @@ def test_chat_and_typed_places(server, browser, small_twin):
     page.wait_for_selector("#chat-log .msg.err", timeout=60_000)
     assert "NotUnderstood" in page.locator("#chat-log .msg.err").last.inner_text()
     page.close()
+
+
+def test_one_base_station_layer(server, browser, small_twin):
+    t = small_twin
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    name = t.base_stations[1].name
+    page.select_option("#layer-select", name)
+    page.wait_for_function(f"() => window.ctmap.img && window.ctmap.img.src.includes('bs={name}')")
+    iy, ix = np.argwhere(t.walkable & (t.rss_bs_mw[1] > 0))[1000]
+    page.mouse.move(*screen_of(page, (ix + 0.5) * t.cell_size, (iy + 0.5) * t.cell_size))
+    page.wait_for_selector("#tip-bs b", timeout=30_000)
+    assert f"{t.rss_bs_dbm[1, iy, ix]:.1f} dBm" in page.locator("#tip-bs").inner_text()
+    page.close()

@@ -251,30 +251,41 @@ def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.nd
     return buf.getvalue()
 
 
+MAX_LAYER_CELLS = 2_000_000  # larger grids are sampled for the page (every k-th cell each way)
+
+
 def layers_payload(twin: Twin, scale: dict) -> dict:
     """The signal grid for the page, compactly: base64 of little-endian arrays in ``[iy, ix]`` order.
 
     ``rss_cdbm``: int16 best-server RSS in hundredths of a dBm; ``serving``: int8 index of the serving BS
-    (-1 none); ``walkable``: uint8 0/1. Row 0 is the southmost row.
+    (-1 none); ``walkable``: uint8 0/1. Row 0 is the southmost row. Grids over :data:`MAX_LAYER_CELLS`
+    are sampled at the centre of every ``stride`` x ``stride`` block (``cell_size_m`` is then the block
+    size); ``width_m`` and ``height_m`` are always the map's true extent.
     """
 
     def b64(a: np.ndarray) -> str:
         return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
 
-    cdbm = np.clip(np.round(twin.rss_dbm.astype(np.float64) * 100.0), -32768, 32767).astype("<i2")
+    k = max(1, math.ceil(math.sqrt(twin.nx * twin.ny / MAX_LAYER_CELLS)))
+    pick = (slice(k // 2, None, k), slice(k // 2, None, k))
+    rss = twin.rss_dbm[pick]
+    cdbm = np.clip(np.round(rss.astype(np.float64) * 100.0), -32768, 32767).astype("<i2")
     return {
         "version": twin.version,
-        "nx": twin.nx,
-        "ny": twin.ny,
-        "cell_size_m": twin.cell_size,
+        "nx": int(rss.shape[1]),
+        "ny": int(rss.shape[0]),
+        "stride": k,
+        "cell_size_m": twin.cell_size * k,
+        "width_m": twin.nx * twin.cell_size,
+        "height_m": twin.ny * twin.cell_size,
         "scale": scale,
         "colormap": ["#%02x%02x%02x" % tuple(int(v) for v in c[:3]) for c in colormap_lut(COLORMAP_STOPS)],
         "building_rgba": list(BUILDING_RGBA),
         "no_signal_rgba": list(NO_SIGNAL_RGBA),
         "base_stations": [bs.name for bs in twin.base_stations],
         "rss_cdbm": b64(cdbm),
-        "serving": b64(twin.serving_bs.astype("i1")),
-        "walkable": b64(twin.walkable.astype("u1")),
+        "serving": b64(twin.serving_bs[pick].astype("i1")),
+        "walkable": b64(twin.walkable[pick].astype("u1")),
     }
 
 

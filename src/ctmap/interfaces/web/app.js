@@ -93,7 +93,7 @@ async function loadTwin() {
 }
 
 // ------------------------------------------------------------------ view transform
-function worldSize() { const L = S.layers; return [L.nx * L.cell_size_m, L.ny * L.cell_size_m]; }
+function worldSize() { const L = S.layers; return [L.width_m, L.height_m]; }
 function w2s(x, y) { return [S.view.ox + x * S.view.k, S.view.oy - y * S.view.k]; }
 function s2w(px, py) { return [(px - S.view.ox) / S.view.k, (S.view.oy - py) / S.view.k]; }
 
@@ -294,11 +294,28 @@ function showTooltip(px, py, w) {
   const L = S.layers, rss = L.rss[c.i] / 100, walk = L.walk[c.i] === 1, srv = L.serving[c.i];
   const floor = L.scale.floor_dbm;
   const sig = rss <= floor + 1e-6 ? "no signal" : `<b>${rss.toFixed(1)} dBm</b>${srv >= 0 ? " · " + L.base_stations[srv] : ""}`;
-  tip.innerHTML = `${w[0].toFixed(1)}, ${w[1].toFixed(1)} m<br>${sig}${walk ? "" : "<br><i>building / obstacle</i>"}`;
+  tip.innerHTML = `${w[0].toFixed(1)}, ${w[1].toFixed(1)} m<br>${sig}${walk ? "" : "<br><i>building / obstacle</i>"}` +
+    (S.layer ? `<br><span id="tip-bs">${esc(S.layer)}: …</span>` : "");
   tip.hidden = false;
+  if (S.layer) fetchLayerRss(w);
   const W = mapWrap.clientWidth;
   tip.style.left = (px + 14 + tip.offsetWidth > W ? px - tip.offsetWidth - 10 : px + 14) + "px";
   tip.style.top = Math.max(4, py - 10) + "px";
+}
+
+/** With one BS's layer shown, its RSS at the cursor comes from /api/twin/rss (debounced). */
+let layerTimer = null, layerSeq = 0;
+function fetchLayerRss(w) {
+  clearTimeout(layerTimer);
+  const seq = ++layerSeq, bs = S.layer;
+  layerTimer = setTimeout(async () => {
+    try {
+      const r = await api(`/api/twin/rss?x=${w[0].toFixed(2)}&y=${w[1].toFixed(2)}`);
+      const el = $("tip-bs"); if (seq !== layerSeq || !el) return;
+      const v = r.per_bs_dbm[bs];
+      el.innerHTML = `${esc(bs)}: ${v <= S.layers.scale.floor_dbm + 1e-6 ? "no signal" : `<b>${v.toFixed(1)} dBm</b>`}`;
+    } catch (e) { /* off the map: the tooltip says so already */ }
+  }, 60);
 }
 
 // ------------------------------------------------------------------ interactions on the map
