@@ -104,40 +104,95 @@ def stop_server(proc: subprocess.Popen) -> None:
             pass
 
 
-async def run_phase(url: str, pairs, clients: int, objective: str, server_pids=()) -> dict:
-    """Send every pair once with ``clients`` concurrent workers; latency per request in seconds."""
+class RawConnection:
+    """One keep-alive HTTP/1.1 connection (asyncio streams): a lean load generator, so that on a small
+    machine the client takes little of the CPU the server needs. Reads Content-Length bodies."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.reader = self.writer = None
+
+    async def post(self, path: str, body: bytes) -> tuple[int, str, bytes]:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        self.writer.write(b"POST %s HTTP/1.1\r\nHost: %s\r\nContent-Type: application/json\r\n"
+                          b"Content-Length: %d\r\n\r\n%s" % (path.encode(), self.host.encode(), len(body), body))
+        status_line = await self.reader.readline()
+        if not status_line:
+            await self.close()
+            raise ConnectionError("connection closed by the server")
+        status, length, worker = int(status_line.split()[1]), 0, "?"
+        while (line := await self.reader.readline()) not in (b"\r\n", b""):
+            key, _, val = line.partition(b":")
+            key = key.strip().lower()
+            if key == b"content-length":
+                length = int(val)
+            elif key == b"x-ctmap-worker":
+                worker = val.strip().decode()
+        return status, worker, await self.reader.readexactly(length)
+
+    async def close(self):
+        if self.writer is not None:
+            self.writer.close()
+            self.reader = self.writer = None
+
+
+class HttpxConnection:
+    """The same interface over an httpx.AsyncClient (``--client httpx``), for comparison."""
+
+    def __init__(self, url: str):
+        self.client = httpx.AsyncClient(base_url=url, timeout=60.0)
+
+    async def post(self, path: str, body: bytes) -> tuple[int, str, bytes]:
+        r = await self.client.post(path, content=body, headers={"content-type": "application/json"})
+        return r.status_code, r.headers.get("x-ctmap-worker", "?"), r.content
+
+    async def close(self):
+        await self.client.aclose()
+
+
+async def run_phase(url: str, pairs, clients: int, objective: str, server_pids=(), kind: str = "raw") -> dict:
+    """Send every pair once from ``clients`` concurrent clients, each with its own keep-alive
+    connection; latency per request in seconds, a request counts as an error unless it is a 200
+    GeoJSON Feature."""
+    import json
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url)
     queue: asyncio.Queue = asyncio.Queue()
-    for p in pairs:
-        queue.put_nowait(p)
+    for s, d in pairs:
+        queue.put_nowait(json.dumps({"start": s, "end": d, "objective": objective}).encode())
     lat: list[float] = []
     errors: dict[str, int] = {}
     per_worker: dict[str, int] = {}
-    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60.0) as client:
 
-        async def worker():
+    async def client():
+        conn = RawConnection(u.hostname, u.port) if kind == "raw" else HttpxConnection(url)
+        try:
             while True:
                 try:
-                    s, d = queue.get_nowait()
+                    body = queue.get_nowait()
                 except asyncio.QueueEmpty:
                     return
                 t = time.perf_counter()
                 try:
-                    r = await client.post("/api/route", json={"start": s, "end": d, "objective": objective})
-                    ok = r.status_code == 200 and r.json()["type"] == "Feature"
-                    key = None if ok else f"HTTP {r.status_code} {r.text[:80]}"
-                    w = r.headers.get("x-ctmap-worker", "?")
-                    per_worker[w] = per_worker.get(w, 0) + 1
-                except httpx.HTTPError as e:
+                    status, worker, data = await conn.post("/api/route", body)
+                    ok = status == 200 and data.startswith(b'{"type":"Feature"')
+                    key = None if ok else f"HTTP {status} {data[:80]!r}"
+                    per_worker[worker] = per_worker.get(worker, 0) + 1
+                except (OSError, asyncio.IncompleteReadError, httpx.HTTPError) as e:
                     key = type(e).__name__
+                    await conn.close()
                 lat.append(time.perf_counter() - t)
                 if key:
                     errors[key] = errors.get(key, 0) + 1
+        finally:
+            await conn.close()
 
-        t0, c0, s0 = time.perf_counter(), time.process_time(), cpu_seconds(server_pids)
-        await asyncio.gather(*(worker() for _ in range(clients)))
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        server_cpu = cpu_seconds(server_pids) - s0
+    t0, c0, s0 = time.perf_counter(), time.process_time(), cpu_seconds(server_pids)
+    await asyncio.gather(*(client() for _ in range(clients)))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    server_cpu = cpu_seconds(server_pids) - s0
     a = np.asarray(lat)
     return {"clients": clients, "requests": len(pairs), "errors": sum(errors.values()), "error_kinds": errors,
             "wall_s": wall, "throughput": len(pairs) / wall, "p50_ms": 1e3 * np.percentile(a, 50),
@@ -154,6 +209,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="server processes (ctmap serve --workers)")
     ap.add_argument("--objective", default="inverse-signal")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--client", choices=("raw", "httpx"), default="raw",
+                    help="load generator: lean asyncio HTTP/1.1 (default) or httpx.AsyncClient")
     args = ap.parse_args(argv)
 
     from ctmap.twin.model import Twin
@@ -177,16 +234,17 @@ def main(argv=None) -> int:
     port = free_port()
     url = f"http://127.0.0.1:{port}"
     print(f"twin: {label}; {twin.nx} x {twin.ny} cells; objective {args.objective}; "
-          f"server: ctmap serve --workers {args.workers} on {url}; {os.cpu_count()} CPUs", flush=True)
+          f"server: ctmap serve --workers {args.workers} on {url}; client: {args.client}; {os.cpu_count()} CPUs; "
+          f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
     log = tempfile.TemporaryFile()
     proc = start_server(twin_dir, port, args.workers, log)
     try:
         t0 = time.time()
         pids = wait_ready(url, proc, args.workers)
         print(f"server ready in {time.time() - t0:.1f} s", flush=True)
-        asyncio.run(run_phase(url, warm, min(args.workers * 2, len(warm)), args.objective))
-        one = asyncio.run(run_phase(url, single, 1, args.objective, pids))
-        conc = asyncio.run(run_phase(url, many, args.clients, args.objective, pids))
+        asyncio.run(run_phase(url, warm, min(args.workers * 2, len(warm)), args.objective, kind=args.client))
+        one = asyncio.run(run_phase(url, single, 1, args.objective, pids, args.client))
+        conc = asyncio.run(run_phase(url, many, args.clients, args.objective, pids, args.client))
     except BaseException:
         stop_server(proc)
         log.seek(0)
