@@ -292,3 +292,4 @@ def test_openapi_lists_the_endpoints(client):
               "/api/compare", "/api/ask", "/api/twin/events"]:
         assert p in paths, p
     assert "post" in paths["/api/route"] and "get" in paths["/api/twin"]
+    assert client.get("/docs").status_code == 404  # its page would load scripts from a CDN

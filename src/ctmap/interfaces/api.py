@@ -622,6 +622,8 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         version=__version__,
         description="Connectivity-aware navigation over a radio digital twin. Coordinates are metres in the "
         "twin's local frame (x east, y north, origin at the south-west corner); signal in dBm.",
+        docs_url=None,  # FastAPI's Swagger and ReDoc pages load their scripts from a CDN: not here
+        redoc_url=None,
     )
     app.state.ctmap = state
     app.add_middleware(BodyLimitMiddleware, max_bytes=MAX_BODY_BYTES)
@@ -640,9 +642,9 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         code = _HTTP_CODES.get(exc.status_code, "HTTPError")
         msg = exc.detail if isinstance(exc.detail, str) else json.dumps(jsonable(exc.detail))
         if exc.status_code == 404:
-            msg = f"no such resource: {request.method} {request.url.path}; see /docs for the API"
+            msg = f"no such resource: {request.method} {request.url.path}; the API is described at /openapi.json"
         elif exc.status_code == 405:
-            msg = f"{request.method} is not allowed on {request.url.path}; see /docs for the API"
+            msg = f"{request.method} is not allowed on {request.url.path}; the API is described at /openapi.json"
         resp = error_response(code, msg, exc.status_code)
         resp.headers.update(getattr(exc, "headers", None) or {})  # e.g. Allow on a 405
         return resp

@@ -26,7 +26,7 @@ def serve(
         "by default updates live in memory and DIR is left as it was",
     ),
 ) -> None:
-    """Serve the REST API (OpenAPI schema at /openapi.json, docs at /docs) and the web map at
+    """Serve the REST API (described by its OpenAPI schema at /openapi.json) and the web map at
     http://HOST:PORT/. The twin is loaded, and the routing grid prepared, once per process at start-up."""
     from ..api import serve as run
 
