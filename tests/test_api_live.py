@@ -92,3 +92,17 @@ def test_obstacle_on_the_route_moves_it(small_twin_dir, small_twin):
         r2 = c.post("/api/route", json={"start": s, "end": d, "objective": "shortest"}).json()
         assert r2["properties"]["stats"]["length_m"] == pytest.approx(r0["properties"]["stats"]["length_m"])
     assert sorted(p.name for p in small_twin_dir.rglob("*")) == files_before  # in memory only
+
+
+def test_save_updates_writes_new_versions(synthetic, tmp_path):
+    from ctmap.twin.model import Twin
+
+    d = tmp_path / "twin"
+    synthetic.copy().save(d)
+    bs = synthetic.base_stations[2].name
+    with TestClient(api_mod.create_app(d, save_updates=True)) as c:
+        out = c.post("/api/twin/events", json={"events": [{"type": "set_power", "bs": bs, "power_dbm": 33}]}).json()
+    saved = Twin.load(d)
+    assert saved.version == out["twin_version"] == 2
+    assert saved.base_stations[2].power_dbm == 33
+    assert [v["version"] for v in saved.versions()] == [1, 2]
