@@ -1,0 +1,497 @@
+"""Decoding routes from a trained route model: free, constrained and waypoint modes.
+
+Three ways to turn the model's token distribution into a route, each reported as its own row:
+
+``free``
+    Plain greedy generation (argmax over the whole vocabulary until ``[EOS]``), the analogue of what
+    the paper measured. Nothing checks the output; the harness does.
+
+``constrained``
+    Generation restricted, token by token, to continuations that keep the route valid, so the
+    result is valid by construction. The answer is a sequence of waypoints ``X Y (R)``; a waypoint
+    ``w`` may follow the current cell ``p`` only when the straight segment ``p -> w`` (the
+    dataset's Bresenham rasterisation) stays in bounds, on walkable cells, cuts no building corner
+    and touches no cell already on the route, and when the destination is still reachable from
+    ``w`` once the segment's cells are used up (4-connected components of the free cells: a
+    4-connected path is always a legal continuation, so the check never lets a route into a dead
+    end). ``[EOS]`` is allowed only at the destination; the first waypoint is the start; ``R``
+    tokens are set to the twin's RSS at the waypoint (rounded to the token's whole dBm), so the
+    stated signal is the true one. A column ``X`` is allowed when some row ``Y`` completes a valid
+    waypoint, and the search for it is lazy: columns are tried in the model's order and rows in the
+    model's order, so only the few best candidates are ever checked. Segments are limited to the
+    longest one in the training answers (``max_segment``, Chebyshev cells): a learned bound, not a
+    planner's. The choice among valid candidates is the model's alone: beam search over waypoints
+    scored by the sum of the model's log-probabilities of the ``X`` and ``Y`` tokens (``beam=1`` is
+    greedy). No planner cost, distance or signal value enters the score; the reachability check is
+    connectivity only. If the token budget (the model's context) runs out before the destination,
+    the route is returned unfinished and the harness counts it invalid: that is the one way this
+    mode can fail.
+
+``waypoints``
+    The model proposes waypoints (free generation); the exact planner of :mod:`ctmap.routing`
+    joins consecutive proposals under the record's objective, unusable proposals (outside the
+    map, in a building, unreachable) are skipped, and loops formed where joins overlap are cut.
+    This is where the planner does the work: the LLM-A* idea, reported separately.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import InvalidInput, InvalidQuery, NoRoute
+from ..routing.geometry import bresenham, rasterize_polyline
+from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, user_query
+from .tokenizer import RouteTokenizer
+
+DECODINGS = ("free", "constrained", "waypoints")
+_FOUR = ndimage.generate_binary_structure(2, 1)
+
+
+# ---------------------------------------------------------------------- loading
+@dataclass
+class RouteModel:
+    """A trained route model loaded from its directory ``M``."""
+
+    model: object
+    tok: RouteTokenizer | None
+    run: dict
+    path: Path
+    hf_tok: object = None
+
+    @property
+    def n_positions(self) -> int:
+        return int(getattr(self.model.config, "n_positions", 0) or self.run.get("n_positions", 2048))
+
+
+def load_model(model_dir) -> RouteModel:
+    """Load ``M/`` written by :func:`ctmap.routelm.train.train` (cached per resolved path)."""
+    return _load_cached(str(Path(model_dir).resolve()))
+
+
+@lru_cache(maxsize=4)
+def _load_cached(path: str) -> RouteModel:
+    p = Path(path)
+    if not (p / "run.json").is_file() or not (p / "model").is_dir():
+        raise InvalidInput(f"{p} is not a trained route model (no run.json / model/; train one with `ctmap train`)")
+    run = json.loads((p / "run.json").read_text())
+    from .model import set_threads
+
+    set_threads(1)  # one-token steps gain nothing from threads, and lose much on a shared CPU
+    if run.get("base_model"):
+        from peft import PeftModel
+        from transformers import AutoModelForCausalLM, AutoTokenizer
+
+        base = AutoModelForCausalLM.from_pretrained(run["base_model"], local_files_only=True)
+        model = PeftModel.from_pretrained(base, str(p / "model"))
+        hf_tok = AutoTokenizer.from_pretrained(str(p / "hf_tokenizer"), local_files_only=True)
+        model.eval()
+        return RouteModel(model, None, run, p, hf_tok)
+    from transformers import GPT2LMHeadModel
+
+    model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
+    model.eval()
+    return RouteModel(model, RouteTokenizer.load(p / "tokenizer.json"), run, p)
+
+
+def untuned_copy(rm: RouteModel, seed: int = 0) -> RouteModel:
+    """The same architecture and tokenizer with fresh (untrained) weights: the zero-shot analogue."""
+    from .model import Preset, build_model
+
+    if rm.tok is None:
+        raise InvalidQuery("the untuned copy is defined for task-tokenizer models only")
+    model = build_model(rm.tok, Preset(**rm.run["preset"]), n_positions=rm.n_positions, seed=seed)
+    model.eval()
+    return RouteModel(model, rm.tok, {**rm.run, "untuned": True}, rm.path)
+
+
+# ---------------------------------------------------------------------- model stepping
+class _Stepper:
+    """Incremental forward passes with a key/value cache; log-probabilities as numpy arrays."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def start(self, ids: list[int]):
+        """Run the prompt; returns ``(cache, logprobs of the next token)``."""
+        import torch
+        from transformers import DynamicCache
+
+        cache = DynamicCache()
+        with torch.no_grad():
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True)
+        return cache, _logsoftmax(out.logits[0, -1])
+
+    def feed(self, cache, ids: list[int]):
+        """Append ``ids`` to ``cache`` (in place); returns the log-probabilities after the last one."""
+        import torch
+
+        with torch.no_grad():
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True)
+        return _logsoftmax(out.logits[0, -1])
+
+
+def _logsoftmax(logits) -> np.ndarray:
+    import torch
+
+    return torch.log_softmax(logits.float(), dim=-1).numpy()
+
+
+# ---------------------------------------------------------------------- constraints
+@dataclass
+class RouteState:
+    """A partial route during constrained decoding."""
+
+    pos: tuple[int, int]
+    waypoints: list[tuple[int, int]]
+    visited: np.ndarray  # bool [ny, nx]: cells on the route so far
+    labels: np.ndarray  # int [ny, nx]: 4-connected components of walkable & ~visited (0 = not free)
+
+
+class RouteConstraints:
+    """Validity rules of constrained decoding on one twin, for one destination.
+
+    walkable : bool ``[ny, nx]``; end : destination cell ``(ix, iy)``; max_segment : longest segment
+    (Chebyshev cells) a waypoint may be from the previous one.
+    """
+
+    def __init__(self, walkable: np.ndarray, end: tuple[int, int], max_segment: int):
+        self.walk = np.asarray(walkable, bool)
+        self.ny, self.nx = self.walk.shape
+        self.end = (int(end[0]), int(end[1]))
+        self.max_segment = int(max_segment)
+        if not self.inside(self.end) or not self.walk[self.end[1], self.end[0]]:
+            raise InvalidQuery(f"destination {self.end} is not a walkable cell of the map")
+
+    def inside(self, c) -> bool:
+        return 0 <= c[0] < self.nx and 0 <= c[1] < self.ny
+
+    def _labels(self, visited: np.ndarray) -> np.ndarray:
+        return ndimage.label(self.walk & ~visited, structure=_FOUR)[0]
+
+    def start(self, start: tuple[int, int]) -> RouteState:
+        """The state at the start cell; NoRoute when the destination cannot be reached from it."""
+        s = (int(start[0]), int(start[1]))
+        if not self.inside(s) or not self.walk[s[1], s[0]]:
+            raise InvalidQuery(f"start {s} is not a walkable cell of the map")
+        if s == self.end:
+            raise InvalidQuery("start and destination are the same cell")
+        visited = np.zeros_like(self.walk)
+        visited[s[1], s[0]] = True
+        labels = self._labels(visited)
+        # the start itself is visited: the destination must touch a component the start borders
+        st = RouteState(s, [s], visited, labels)
+        if not self._touches_end_component(st):
+            raise NoRoute(f"no walkable route joins {s} and {self.end}")
+        return st
+
+    def _touches_end_component(self, st: RouteState) -> bool:
+        lab = st.labels[self.end[1], self.end[0]]
+        x, y = st.pos
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            c = (x + dx, y + dy)
+            if self.inside(c) and st.labels[c[1], c[0]] == lab:
+                return True
+        return False
+
+    def x_window(self, st: RouteState) -> tuple[int, int]:
+        """Columns a next waypoint may take (inclusive range)."""
+        return max(0, st.pos[0] - self.max_segment), min(self.nx - 1, st.pos[0] + self.max_segment)
+
+    def y_window(self, st: RouteState) -> tuple[int, int]:
+        return max(0, st.pos[1] - self.max_segment), min(self.ny - 1, st.pos[1] + self.max_segment)
+
+    def segment(self, st: RouteState, w: tuple[int, int]) -> np.ndarray | None:
+        """Cells of ``p -> w`` (``p`` excluded) when the segment is legal and ``w`` can still reach the end.
+
+        Legal: in bounds, walkable, no corner cut, no visited cell; reachable: ``w`` is the end or
+        lies in the end's component of the free cells (the exact check after using the segment's
+        cells up is :meth:`advance`).
+        """
+        if w == st.pos or not self.inside(w):
+            return None
+        if w != self.end and st.labels[w[1], w[0]] != st.labels[self.end[1], self.end[0]]:
+            return None
+        line = bresenham(st.pos[0], st.pos[1], w[0], w[1])
+        cells = line[1:]
+        xs, ys = cells[:, 0], cells[:, 1]
+        if not np.all(self.walk[ys, xs]) or np.any(st.visited[ys, xs]):
+            return None
+        d = np.diff(line, axis=0)
+        diag = (d[:, 0] != 0) & (d[:, 1] != 0)
+        if np.any(diag):
+            a, dd = line[:-1][diag], d[diag]
+            if not np.all(self.walk[a[:, 1], a[:, 0] + dd[:, 0]] & self.walk[a[:, 1] + dd[:, 1], a[:, 0]]):
+                return None
+        return cells
+
+    def advance(self, st: RouteState, w: tuple[int, int], cells: np.ndarray) -> RouteState | None:
+        """The state after moving along ``cells`` to ``w``; None if the end became unreachable."""
+        visited = st.visited.copy()
+        visited[cells[:, 1], cells[:, 0]] = True
+        if w == self.end:
+            return RouteState(w, st.waypoints + [w], visited, st.labels)
+        labels = self._labels(visited)
+        nxt = RouteState(w, st.waypoints + [w], visited, labels)
+        return nxt if self._touches_end_component(nxt) else None
+
+
+# ---------------------------------------------------------------------- decoders
+@dataclass(order=True)
+class _Hyp:
+    score: float
+    ids: list[int] = field(compare=False)
+    state: RouteState = field(compare=False)
+    cache: object = field(compare=False)
+    lp: np.ndarray = field(compare=False)  # log-probs of the next token (an X)
+    done: bool = field(default=False, compare=False)
+
+
+def decode_free(rm: RouteModel, prompt: list[int], max_new: int | None = None) -> list[int]:
+    """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full."""
+    st = _Stepper(rm.model)
+    budget = min(max_new or rm.n_positions, rm.n_positions - len(prompt))
+    cache, lp = st.start(prompt)
+    out: list[int] = []
+    for _ in range(max(0, budget)):
+        t = int(np.argmax(lp))
+        out.append(t)
+        if t == rm.tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
+            break
+        lp = st.feed(cache, [t])
+    return out
+
+
+def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
+                       start, end, beam: int = 4) -> tuple[list[int], bool]:
+    """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``."""
+    tok = rm.tok
+    cons = RouteConstraints(walkable, end, rm.run.get("max_segment", 64))
+    st = _Stepper(rm.model)
+    with_rss = bool(rm.run.get("answer_rss", True))
+    s0 = cons.start(start)
+    head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id, tok.x_id(s0.pos[0]), tok.y_id(s0.pos[1])]
+    if with_rss:
+        head.append(tok.r_id(rss_dbm[s0.pos[1], s0.pos[0]]))
+    cache, lp = st.start(prompt + head)
+    alive = [_Hyp(0.0, head, s0, cache, lp)]
+    finished: list[_Hyp] = []
+    per_wp = 3 if with_rss else 2
+    last = alive[0]
+    while alive:
+        last = max(alive, key=lambda h: h.score)
+        cands = []  # (score, parent, x, y, state)
+        for h in alive:
+            if len(prompt) + len(h.ids) + per_wp + 1 > rm.n_positions:
+                continue  # out of context: this hypothesis cannot finish
+            cands += _expand(rm, st, cons, h, beam)
+        cands.sort(key=lambda c: -c[0])
+        nxt = []
+        for k, (score, h, x, y, ns) in enumerate(cands[:beam]):
+            cache = h.cache if k == len(cands[:beam]) - 1 or all(c[1] is not h for c in cands[k + 1:beam]) \
+                else copy.deepcopy(h.cache)
+            ids = [tok.x_id(x), tok.y_id(y)] + ([tok.r_id(rss_dbm[y, x])] if with_rss else [])
+            if (x, y) == cons.end:
+                finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
+                continue
+            lp = st.feed(cache, ids)
+            nxt.append(_Hyp(score, h.ids + ids, ns, cache, lp))
+        alive = nxt
+        if finished:
+            best = max(f.score for f in finished)
+            alive = [h for h in alive if h.score > best]  # scores only fall: these can no longer win
+        if len(finished) >= beam:
+            break
+    if finished:
+        return max(finished, key=lambda f: f.score).ids, True
+    return last.ids + [tok.eos_id], False
+
+
+def _expand(rm: RouteModel, st: _Stepper, cons: RouteConstraints, h: _Hyp, k: int):
+    """The ``k`` best valid next waypoints of hypothesis ``h`` by model score, found lazily.
+
+    Columns are visited in decreasing log-probability; a column's rows in decreasing conditional
+    log-probability. Since log-probabilities are <= 0, once a column's own log-probability is below
+    the ``k``-th best complete candidate no later column can enter the top ``k``: the result is the
+    exact top ``k`` of the masked distribution.
+    """
+    tok = rm.tok
+    x_lo, x_hi = cons.x_window(h.state)
+    y_lo, y_hi = cons.y_window(h.state)
+    lpx = h.lp[tok.x0 + x_lo: tok.x0 + x_hi + 1]
+    out: list = []
+    for xi in np.argsort(-lpx, kind="stable"):
+        x = int(x_lo + xi)
+        sx = h.score + float(lpx[xi])
+        if len(out) >= k and sx <= out[-1][0]:
+            break
+        lpy = st.feed(h.cache, [tok.x_id(x)])[tok.y0 + y_lo: tok.y0 + y_hi + 1]
+        h.cache.crop(-1)  # drop the trial column again
+        found = 0
+        for yi in np.argsort(-lpy, kind="stable"):
+            y = int(y_lo + yi)
+            score = sx + float(lpy[yi])
+            if len(out) >= k and score <= out[-1][0]:
+                break
+            cells = cons.segment(h.state, (x, y))
+            if cells is None:
+                continue
+            ns = cons.advance(h.state, (x, y), cells)
+            if ns is None:
+                continue
+            out.append((score, h, x, y, ns))
+            out.sort(key=lambda c: -c[0])
+            del out[k:]
+            found += 1
+            if found >= k:
+                break
+    return out
+
+
+def join_waypoints(grid, start, end, proposals, objective: str) -> np.ndarray:
+    """Join ``start``, the usable model proposals and ``end`` with the exact planner; cut loops.
+
+    A proposal is skipped when it is outside the map, not walkable, equal to the previous point, or
+    unreachable from it. Returns the route's cells (``N x 2``).
+    """
+    c = float(grid.cell_size)
+    walk = grid.walkable
+    pts = [tuple(map(int, start))]
+    for q in proposals:
+        q = (int(q[0]), int(q[1]))
+        if 0 <= q[0] < walk.shape[1] and 0 <= q[1] < walk.shape[0] and walk[q[1], q[0]] and q != pts[-1] \
+                and q != tuple(end):
+            pts.append(q)
+    pts.append(tuple(map(int, end)))
+    cells = [pts[0]]
+    i = 0
+    while i < len(pts) - 1:
+        a = cells[-1]
+        j = i + 1
+        while True:
+            b = pts[j]
+            try:
+                r = grid.route(((a[0] + .5) * c, (a[1] + .5) * c), ((b[0] + .5) * c, (b[1] + .5) * c),
+                               objective=objective)
+                break
+            except NoRoute:
+                if j == len(pts) - 1:
+                    raise
+                j += 1  # unreachable proposal: skip it
+        cells += [tuple(map(int, v)) for v in np.asarray(r.cells)[1:]]
+        i = j
+    return remove_loops(cells)
+
+
+def remove_loops(cells) -> np.ndarray:
+    """Cut every cycle out of a cell path: on reaching a cell seen before, return to its first visit."""
+    out: list[tuple[int, int]] = []
+    where: dict[tuple[int, int], int] = {}
+    for c in map(tuple, np.asarray(cells).tolist()):
+        if c in where:
+            k = where[c]
+            for d in out[k + 1:]:
+                del where[d]
+            del out[k + 1:]
+            continue
+        where[c] = len(out)
+        out.append(c)
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
+# ---------------------------------------------------------------------- public entry points
+def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
+    """Greedy text generation of a LoRA-tuned pretrained model."""
+    import torch
+
+    from .train import chat_prompt_text
+
+    enc = rm.hf_tok(chat_prompt_text(rm.hf_tok, messages, system=system), return_tensors="pt",
+                    add_special_tokens=False)
+    with torch.no_grad():
+        out = rm.model.generate(**enc, max_new_tokens=int(rm.run.get("max_tokens", 512)), do_sample=False,
+                                pad_token_id=rm.hf_tok.pad_token_id)
+    return rm.hf_tok.decode(out[0, enc["input_ids"].shape[1]:], skip_special_tokens=True)
+
+
+def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", twin=None, *, system: bool = True,
+                   beam: int = 4) -> str:
+    """The model's route text for one record's query (the ``text`` of a prediction line)."""
+    if decoding not in DECODINGS:
+        raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")
+    meta = record.get("meta", {})
+    start, end = meta.get("start"), meta.get("end")
+    msgs = record["messages"]
+    if rm.tok is None:  # pretrained + LoRA: text in, text out
+        if decoding == "constrained":
+            raise InvalidQuery("constrained decoding needs the task tokenizer (a model trained without "
+                               "--base-model); use --decoding free or waypoints")
+        text = _hf_generate(rm, msgs, system)
+    else:
+        prompt = rm.tok.encode_prompt(msgs, system=system)
+        if decoding == "constrained":
+            _need_twin(twin, rm)
+            ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam)
+            return rm.tok.decode_route(ids)
+        text = rm.tok.decode_route(decode_free(rm, prompt))
+    if decoding == "free":
+        return text
+    _need_twin(twin, rm)
+    cells = join_waypoints(twin.grid(), start, end, parse_route_text(text), meta.get("objective", "inverse-signal"))
+    return format_route_text(cells, twin.rss_dbm[cells[:, 1], cells[:, 0]]) if rm.run.get("answer_rss", True) \
+        else format_route_text(cells)
+
+
+def _need_twin(twin, rm: RouteModel) -> None:
+    if twin is None:
+        raise InvalidQuery("constrained and waypoint decoding need the twin (pass --twin DIR)")
+    if rm.tok is not None and (twin.nx, twin.ny) != (rm.tok.nx, rm.tok.ny):
+        raise InvalidQuery(f"the twin is {twin.nx} x {twin.ny} cells but the model was trained on "
+                           f"{rm.tok.nx} x {rm.tok.ny}: use the twin the model was trained on")
+
+
+def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=None, *, system: bool = True,
+            beam: int = 4, progress=None, model: RouteModel | None = None) -> list[dict]:
+    """Predictions ``[{"id", "text"}]`` for dataset records (feed them to the evaluation harness).
+
+    ``twin`` (Twin or directory; default: the one recorded at training) is needed by the
+    constrained and waypoint modes; ``system=False`` drops the system prompt at inference; ``beam``
+    is the constrained beam width; ``model`` overrides ``model_dir`` (e.g. an untuned copy).
+    """
+    import time
+
+    rm = model or load_model(model_dir)
+    if isinstance(twin, (str, Path)) or (twin is None and decoding != "free" and rm.run.get("twin_dir")):
+        from ..twin.model import Twin
+
+        twin = Twin.load(twin or rm.run["twin_dir"])
+    out = []
+    t0 = last = time.time()
+    for n, rec in enumerate(records, 1):
+        out.append({"id": rec.get("id"), "text": predict_record(rm, rec, decoding, twin, system=system, beam=beam)})
+        if progress and (time.time() - last > 10 or n == len(records)):
+            progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s")
+            last = time.time()
+    return out
+
+
+def generate_route(model_dir, twin, start_cell, end_cell, decoding: str = "constrained", *, beam: int = 4) -> list:
+    """The model's route from ``start_cell`` to ``end_cell`` (cells ``(ix, iy)``), as a list of cells.
+
+    The product path of ``ctmap ask --provider routelm``: the query is written as the dataset's
+    system and user messages, decoded, parsed and rasterised. The caller validates it (a free
+    decode may be invalid) and falls back to the planner when needed.
+    """
+    rec = {"id": "ask", "messages": [{"role": "system", "content": SYSTEM_PROMPT},
+                                     {"role": "user", "content": user_query(start_cell, end_cell)}],
+           "meta": {"start": [int(start_cell[0]), int(start_cell[1])], "end": [int(end_cell[0]), int(end_cell[1])],
+                    "objective": "inverse-signal"}}
+    text = predict_record(load_model(model_dir), rec, decoding, twin, beam=beam)
+    return [tuple(map(int, c)) for c in rasterize_polyline(parse_route_text(text))]
+

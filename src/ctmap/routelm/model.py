@@ -1,0 +1,139 @@
+"""The route language model: a small GPT-2 style causal transformer built from a config.
+
+No weights are downloaded: :func:`build_model` creates a ``transformers.GPT2LMHeadModel`` from a
+``GPT2Config`` sized by a preset, with the vocabulary of the task tokenizer
+(:mod:`ctmap.routelm.tokenizer`). Coordinate tokens start from a *Fourier embedding* of their value
+(sines and cosines of ``ix`` over periods from 4 cells to twice the grid width, columns in one half
+of the embedding, rows in the other; RSS tokens over the dBm range), plus small noise. The input and
+output embeddings are tied, so the output layer scores neighbouring columns and rows alike from the
+first step; nothing else about the map is given to the model: it learns the streets and the signal
+from the training routes.
+
+Presets (``PRESETS``) fix the architecture and the training schedule. ``tiny`` is for tests (about
+half a minute on two cores); ``default`` is the model of the benchmark (see ``benchmarks/routelm.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import InvalidQuery
+from .tokenizer import RouteTokenizer
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Architecture and training schedule of a route model.
+
+    n_layer, n_head, n_embd : transformer depth, heads and width.
+    epochs : passes over the training records; batch_size : records per step; lr : peak AdamW
+    learning rate (linear warm-up over ``warmup`` of the steps, cosine decay to 10%).
+    max_minutes : wall-clock cap of training (the run records whether it stopped on it).
+    """
+
+    n_layer: int
+    n_head: int
+    n_embd: int
+    epochs: int
+    batch_size: int
+    lr: float
+    warmup: float = 0.05
+    weight_decay: float = 0.01
+    dropout: float = 0.0
+    max_minutes: float = 15.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=20, batch_size=16, lr=3e-3, max_minutes=1.0),
+    "default": Preset(n_layer=4, n_head=4, n_embd=128, epochs=30, batch_size=16, lr=2e-3, max_minutes=13.0),
+}
+
+
+def get_preset(name: str | Preset) -> Preset:
+    """Look a preset up by name (``tiny`` or ``default``), or pass a :class:`Preset` through."""
+    if isinstance(name, Preset):
+        return name
+    if name not in PRESETS:
+        raise InvalidQuery(f"unknown preset '{name}'; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def fourier_features(values: np.ndarray, n_features: int, span: float) -> np.ndarray:
+    """Sine/cosine features of ``values`` (``len(values) x n_features``), periods 4 .. 2*span."""
+    n_freq = max(1, n_features // 2)
+    periods = np.geomspace(4.0, max(8.0, 2.0 * span), n_freq)
+    ang = 2 * np.pi * np.asarray(values, float)[:, None] / periods[None, :]
+    feats = np.concatenate([np.sin(ang), np.cos(ang)], axis=1)
+    out = np.zeros((len(values), n_features))
+    out[:, :feats.shape[1]] = feats[:, :n_features]
+    return out
+
+
+def coordinate_embedding_init(tok: RouteTokenizer, n_embd: int, scale: float = 0.05, seed: int = 0) -> np.ndarray:
+    """Initial embedding matrix (``vocab x n_embd``): Fourier rows for coordinate/RSS tokens, noise elsewhere."""
+    rng = np.random.default_rng(seed)
+    emb = rng.normal(0.0, 0.02, (tok.vocab_size, n_embd))
+    half = n_embd // 2
+    xs = fourier_features(np.arange(tok.nx), half, tok.nx)
+    ys = fourier_features(np.arange(tok.ny), n_embd - half, tok.ny)
+    rs = fourier_features(np.arange(tok.rss_min, tok.rss_max + 1), n_embd, tok.rss_max - tok.rss_min)
+    emb[tok.x0:tok.y0, :half] += scale * xs
+    emb[tok.y0:tok.r0, half:] += scale * ys
+    emb[tok.r0:tok.w0] += scale * rs
+    return emb.astype(np.float32)
+
+
+def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, seed: int = 0):
+    """A fresh (untrained) ``GPT2LMHeadModel`` for the tokenizer, sized by ``preset``.
+
+    ``n_positions`` is the longest sequence the model can read (tokens). The same call with the same
+    seed gives the same weights: it is also the "untuned model" of the evaluation.
+    """
+    import torch
+    from transformers import GPT2Config, GPT2LMHeadModel
+
+    p = get_preset(preset)
+    if p.n_embd % p.n_head:
+        raise InvalidQuery(f"n_embd {p.n_embd} is not a multiple of n_head {p.n_head}")
+    cfg = GPT2Config(vocab_size=tok.vocab_size, n_positions=int(n_positions), n_embd=p.n_embd,
+                     n_layer=p.n_layer, n_head=p.n_head, resid_pdrop=p.dropout, embd_pdrop=p.dropout,
+                     attn_pdrop=p.dropout, bos_token_id=tok.bos_id, eos_token_id=tok.eos_id,
+                     pad_token_id=tok.pad_id, tie_word_embeddings=True)
+    torch.manual_seed(seed)
+    model = GPT2LMHeadModel(cfg)
+    with torch.no_grad():
+        model.transformer.wte.weight.copy_(torch.from_numpy(coordinate_embedding_init(tok, p.n_embd, seed=seed)))
+    model.tie_weights()
+    return model
+
+
+def n_parameters(model) -> int:
+    """Number of distinct trainable parameters (tied embeddings counted once)."""
+    seen, total = set(), 0
+    for prm in model.parameters():
+        if id(prm) not in seen and prm.requires_grad:
+            seen.add(id(prm))
+            total += prm.numel()
+    return total
+
+
+def set_threads(n: int = 2) -> None:
+    """Limit PyTorch to ``n`` CPU threads (the machine is shared; never more than 2)."""
+    import torch
+
+    torch.set_num_threads(max(1, min(2, int(n))))
+
+
+def cosine_lr(step: int, total: int, warmup: float) -> float:
+    """Learning-rate multiplier: linear warm-up over ``warmup`` of the steps, cosine to 0.1."""
+    w = max(1, int(warmup * total))
+    if step < w:
+        return (step + 1) / w
+    t = (step - w) / max(1, total - w)
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))

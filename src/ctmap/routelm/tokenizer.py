@@ -1,0 +1,260 @@
+"""A task tokenizer for route records: words as tokens, coordinates as tokens, no download.
+
+The route language model reads and writes the chat records of :mod:`ctmap.semantic.dataset`. A
+general-purpose sub-word tokenizer would cut ``(412, 87, -78.1)`` into a dozen pieces with no notion
+of space; this tokenizer instead gives every cell coordinate its own token, so one waypoint is two or
+three tokens and the model's output layer *is* a distribution over map columns and rows:
+
+* ``X<ix>`` for ``ix`` in ``0 .. nx-1`` and ``Y<iy>`` for ``iy`` in ``0 .. ny-1`` (cell indices, i.e.
+  metres at 1 m cells);
+* ``R<s>`` for the received power rounded to a whole dBm, ``s`` in ``rss_min .. rss_max``
+  (clipped at the ends);
+* one token per lower-cased word or punctuation mark of the system and user messages, the word list
+  being built from the training records (unknown words become ``[UNK]``);
+* special tokens: ``[PAD] [BOS] [EOS] [UNK]``, ``[SYS] [USR] [AST]`` opening each chat role, and
+  ``[HDR_RSS] [HDR_XY]`` standing for the two route headers of the dataset's route text.
+
+A record becomes ``[BOS] [SYS] words.. [USR] words/coords.. [AST] [HDR_*] X Y (R) X Y (R) .. [EOS]``;
+the system part is absent when the record has no system message. :meth:`RouteTokenizer.decode_route`
+turns the assistant tokens back into the dataset's route text with
+:func:`ctmap.semantic.dataset.format_route_text`, so model output goes through the same parser and
+harness as every other prediction.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InvalidInput, InvalidQuery
+from ..semantic.dataset import ROUTE_HEADER_RSS, ROUTE_HEADER_XY, format_route_text
+
+SPECIAL = ["[PAD]", "[BOS]", "[EOS]", "[UNK]", "[SYS]", "[USR]", "[AST]", "[HDR_RSS]", "[HDR_XY]"]
+RSS_MIN_DBM, RSS_MAX_DBM = -150, 0
+
+# a coordinate group in a message: "(40, 60)" or "(40, 60, -78.1)"
+_NUM = r"[-+]?\d+(?:\.\d+)?"
+_COORD = re.compile(rf"[\(\[]\s*({_NUM})\s*,\s*({_NUM})(?:\s*,\s*({_NUM}))?\s*[\)\]]")
+_WORD = re.compile(r"[a-z0-9][a-z0-9\-'.]*[a-z0-9]|[a-z0-9]|[^\sa-z0-9]")
+
+
+@dataclass
+class Waypoint:
+    """One waypoint of a route: cell indices and, when the text carries it, the RSS in dBm."""
+
+    ix: int
+    iy: int
+    rss_dbm: float | None = None
+
+
+class RouteTokenizer:
+    """Maps route records to token ids and back (see the module docstring for the layout).
+
+    Parameters
+    ----------
+    nx, ny : grid size in cells; coordinate tokens cover ``0 .. nx-1`` and ``0 .. ny-1``.
+    words : the word vocabulary (built by :meth:`build`).
+    rss_min, rss_max : range of the RSS tokens in whole dBm.
+    """
+
+    def __init__(self, nx: int, ny: int, words: list[str], rss_min: int = RSS_MIN_DBM, rss_max: int = RSS_MAX_DBM):
+        if nx < 1 or ny < 1:
+            raise InvalidQuery(f"grid size must be positive, got nx={nx}, ny={ny}")
+        self.nx, self.ny = int(nx), int(ny)
+        self.rss_min, self.rss_max = int(rss_min), int(rss_max)
+        self.words = list(words)
+        self.itos: list[str] = (list(SPECIAL) + [f"X{i}" for i in range(self.nx)] + [f"Y{i}" for i in range(self.ny)]
+                                + [f"R{s}" for s in range(self.rss_min, self.rss_max + 1)] + self.words)
+        self.stoi = {t: i for i, t in enumerate(self.itos)}
+        if len(self.stoi) != len(self.itos):
+            raise InvalidQuery("duplicate tokens in the vocabulary")
+        self.x0 = len(SPECIAL)
+        self.y0 = self.x0 + self.nx
+        self.r0 = self.y0 + self.ny
+        self.w0 = self.r0 + (self.rss_max - self.rss_min + 1)
+        for t in SPECIAL:
+            setattr(self, t.strip("[]").lower() + "_id", self.stoi[t])
+
+    # ------------------------------------------------------------------ vocabulary
+    @property
+    def vocab_size(self) -> int:
+        return len(self.itos)
+
+    @classmethod
+    def build(cls, records: list[dict], nx: int, ny: int) -> "RouteTokenizer":
+        """Build the word vocabulary from the system and user messages of ``records``."""
+        counts: Counter = Counter()
+        for rec in records:
+            for msg in rec.get("messages", []):
+                if msg.get("role") in ("system", "user"):
+                    counts.update(t for kind, t in _split(msg.get("content", "")) if kind == "w")
+        return cls(nx, ny, sorted(counts))
+
+    def x_id(self, ix: int) -> int:
+        """Token id of column ``ix`` (raises InvalidQuery outside the grid)."""
+        if not 0 <= ix < self.nx:
+            raise InvalidQuery(f"x = {ix} is outside the grid (0..{self.nx - 1})")
+        return self.x0 + int(ix)
+
+    def y_id(self, iy: int) -> int:
+        """Token id of row ``iy`` (raises InvalidQuery outside the grid)."""
+        if not 0 <= iy < self.ny:
+            raise InvalidQuery(f"y = {iy} is outside the grid (0..{self.ny - 1})")
+        return self.y0 + int(iy)
+
+    def r_id(self, rss_dbm: float) -> int:
+        """Token id of an RSS value (dBm, rounded to a whole dBm and clipped to the token range)."""
+        s = int(np.clip(round(float(rss_dbm)), self.rss_min, self.rss_max))
+        return self.r0 + s - self.rss_min
+
+    def kind(self, tid: int) -> str:
+        """``"x"``, ``"y"``, ``"r"``, ``"w"`` (word) or ``"s"`` (special) for a token id."""
+        if tid < self.x0:
+            return "s"
+        if tid < self.y0:
+            return "x"
+        if tid < self.r0:
+            return "y"
+        if tid < self.w0:
+            return "r"
+        return "w"
+
+    def value(self, tid: int) -> int:
+        """The number a coordinate or RSS token stands for."""
+        k = self.kind(tid)
+        if k == "x":
+            return tid - self.x0
+        if k == "y":
+            return tid - self.y0
+        if k == "r":
+            return tid - self.r0 + self.rss_min
+        raise ValueError(f"token {self.itos[tid]} carries no number")
+
+    # ------------------------------------------------------------------ encoding
+    def encode_text(self, text: str) -> list[int]:
+        """Tokens of a system or user message: words, and ``X Y (R)`` for each coordinate group."""
+        ids: list[int] = []
+        for kind, val in _split(text):
+            if kind == "w":
+                ids.append(self.stoi.get(val, self.unk_id))
+            else:
+                ids.extend(self._coord_ids(val))
+        return ids
+
+    def _coord_ids(self, val) -> list[int]:
+        x, y, r = val
+        if not (0 <= x < self.nx and 0 <= y < self.ny):
+            return [self.unk_id]
+        ids = [self.x_id(x), self.y_id(y)]
+        if r is not None:
+            ids.append(self.r_id(r))
+        return ids
+
+    def encode_prompt(self, messages: list[dict], system: bool = True) -> list[int]:
+        """Tokens of the prompt (system and user messages) up to and including ``[AST]``.
+
+        ``system=False`` drops the system message (the system-prompt ablation at inference).
+        """
+        ids = [self.bos_id]
+        for msg in messages:
+            role = msg.get("role")
+            if role == "system" and system:
+                ids += [self.sys_id] + self.encode_text(msg.get("content", ""))
+            elif role == "user":
+                ids += [self.usr_id] + self.encode_text(msg.get("content", ""))
+        return ids + [self.ast_id]
+
+    def encode_answer(self, text: str) -> list[int]:
+        """Tokens of an assistant route text: ``[HDR_*] X Y (R) ... [EOS]``."""
+        t = text.strip()
+        ids = [self.hdr_xy_id if t.startswith(ROUTE_HEADER_XY) else self.hdr_rss_id]
+        for kind, val in _split(t):
+            if kind == "c":
+                ids.extend(self._coord_ids(val))
+        return ids + [self.eos_id]
+
+    def encode_record(self, record: dict, system: bool = True) -> tuple[list[int], int]:
+        """Tokens of a whole training record and the index where the answer starts.
+
+        Returns ``(ids, n_prompt)``: the loss is taken on ``ids[n_prompt:]`` only.
+        """
+        msgs = record.get("messages")
+        if not isinstance(msgs, list):
+            raise InvalidInput(f"record {record.get('id')!r} has no 'messages' list")
+        answer = next((m.get("content", "") for m in msgs if m.get("role") == "assistant"), None)
+        if answer is None:
+            raise InvalidInput(f"record {record.get('id')!r} has no assistant message to train on")
+        prompt = self.encode_prompt(msgs, system=system)
+        return prompt + self.encode_answer(answer), len(prompt)
+
+    # ------------------------------------------------------------------ decoding
+    def waypoints(self, ids: list[int]) -> list[Waypoint]:
+        """Read waypoints from generated answer tokens: each ``X`` followed by ``Y`` (and ``R``).
+
+        Malformed groups (an ``X`` without its ``Y``, a stray ``Y`` or ``R``) are dropped, exactly
+        as the harness's lenient parser would drop unreadable text; ``[EOS]`` ends the answer.
+        """
+        out: list[Waypoint] = []
+        i = 0
+        while i < len(ids):
+            t = ids[i]
+            if t == self.eos_id:
+                break
+            if self.kind(t) == "x" and i + 1 < len(ids) and self.kind(ids[i + 1]) == "y":
+                wp = Waypoint(self.value(t), self.value(ids[i + 1]))
+                i += 2
+                if i < len(ids) and self.kind(ids[i]) == "r":
+                    wp.rss_dbm = float(self.value(ids[i]))
+                    i += 1
+                out.append(wp)
+                continue
+            i += 1
+        return out
+
+    def decode_route(self, ids: list[int], with_rss: bool | None = None) -> str:
+        """The route text of generated answer tokens (dataset format), ``"Route (x, y): "`` when empty.
+
+        ``with_rss`` defaults to the header the model produced (``[HDR_RSS]`` or ``[HDR_XY]``); waypoints
+        without an RSS token then get none and the RSS-free form is written.
+        """
+        wps = self.waypoints(ids)
+        if with_rss is None:
+            with_rss = bool(ids) and ids[0] == self.hdr_rss_id
+        pts = np.array([[w.ix, w.iy] for w in wps], dtype=np.int64).reshape(-1, 2)
+        if with_rss and wps and all(w.rss_dbm is not None for w in wps):
+            return format_route_text(pts, [w.rss_dbm for w in wps])
+        return format_route_text(pts)
+
+    # ------------------------------------------------------------------ storage
+    def to_dict(self) -> dict:
+        return {"kind": "ctmap-route-tokenizer", "version": 1, "nx": self.nx, "ny": self.ny,
+                "rss_min": self.rss_min, "rss_max": self.rss_max, "words": self.words}
+
+    def save(self, path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path) -> "RouteTokenizer":
+        try:
+            d = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as e:
+            raise InvalidInput(f"cannot read the route tokenizer {path}: {e}") from e
+        if d.get("kind") != "ctmap-route-tokenizer":
+            raise InvalidInput(f"{path} is not a CTMap route tokenizer")
+        return cls(d["nx"], d["ny"], d["words"], d["rss_min"], d["rss_max"])
+
+
+def _split(text: str):
+    """Split a message into ``("c", (x, y, rss|None))`` coordinate groups and ``("w", word)`` tokens."""
+    pos = 0
+    for m in _COORD.finditer(text):
+        yield from (("w", w) for w in _WORD.findall(text[pos:m.start()].lower()))
+        x, y, r = m.group(1), m.group(2), m.group(3)
+        yield "c", (int(np.floor(float(x))), int(np.floor(float(y))), None if r is None else float(r))
+        pos = m.end()
+    yield from (("w", w) for w in _WORD.findall(text[pos:].lower()))

@@ -1,0 +1,374 @@
+"""Training of the route language model on a dataset directory (``D/train.jsonl``).
+
+:func:`train` fits a causal LM to the assistant answers of the chat records (the loss is the
+next-token cross-entropy on the answer tokens only; the prompt is context). Two kinds of model:
+
+* the default: the task tokenizer and a small GPT-2 trained from scratch (:mod:`.model`);
+* ``base_model=PATH``: a pretrained checkpoint on disk (any ``transformers`` causal LM with its
+  tokenizer) fine-tuned with LoRA adapters through ``peft``; nothing is downloaded, and a path
+  without weights is a clear ``InvalidInput`` error.
+
+The output directory ``M/`` holds ``model/`` (``save_pretrained``), ``tokenizer.json`` (task
+tokenizer) or ``hf_tokenizer/``, ``run.json`` (preset, seed, data hash, twin size, timings, final
+losses), ``loss.csv`` and ``loss.png`` (the loss curve). While training, ``checkpoint.pt`` is written
+atomically about once a minute and at each epoch end; running the same command again resumes from
+it (a checkpoint of another configuration is refused, never mixed in). The final files appear only
+when training ends, each written to a temporary name first and renamed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import InvalidInput
+from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
+from .tokenizer import RouteTokenizer
+
+CHECKPOINT_EVERY_S = 60.0
+
+
+# ---------------------------------------------------------------------- data
+def read_records(path) -> list[dict]:
+    """Read a JSON-lines dataset file into records; InvalidInput names the file and the bad line."""
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInput(f"dataset file {p} does not exist (make one with `ctmap dataset DIR --out D`)")
+    out = []
+    with p.open() as fh:
+        for n, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except ValueError as e:
+                raise InvalidInput(f"{p}:{n} is not JSON: {e}") from e
+            if not isinstance(rec, dict) or not isinstance(rec.get("messages"), list):
+                raise InvalidInput(f"{p}:{n} is not a chat record (no 'messages' list)")
+            out.append(rec)
+    if not out:
+        raise InvalidInput(f"{p} holds no records")
+    return out
+
+
+def file_hash(path) -> str:
+    """SHA-256 of a file's bytes (hex), recorded so that a model names the data it saw."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _twin_size(twin) -> tuple[int, int, str | None]:
+    """(nx, ny, twin_dir) of a Twin object or a twin directory."""
+    if isinstance(twin, (str, Path)):
+        from ..twin.model import Twin
+
+        t = Twin.load(twin)
+        return t.nx, t.ny, str(Path(twin).resolve())
+    return int(twin.nx), int(twin.ny), None
+
+
+def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> list[list[int]]:
+    """Shuffled batches of record indices, each drawn from a length-sorted pool to limit padding."""
+    idx = rng.permutation(len(lengths))
+    pool = batch_size * 16
+    out = []
+    for i in range(0, len(idx), pool):
+        chunk = sorted(idx[i:i + pool], key=lambda j: lengths[j])
+        out += [chunk[k:k + batch_size] for k in range(0, len(chunk), batch_size)]
+    rng.shuffle(out)
+    return out
+
+
+def _collate(seqs: list[tuple[list[int], int]], pad_id: int):
+    """Pad ``(ids, n_prompt)`` pairs into input ids, attention mask and labels (-100 off the answer)."""
+    import torch
+
+    n = max(len(s) for s, _ in seqs)
+    ids = torch.full((len(seqs), n), pad_id, dtype=torch.long)
+    att = torch.zeros((len(seqs), n), dtype=torch.long)
+    lab = torch.full((len(seqs), n), -100, dtype=torch.long)
+    for i, (s, k) in enumerate(seqs):
+        ids[i, :len(s)] = torch.tensor(s)
+        att[i, :len(s)] = 1
+        lab[i, k:len(s)] = torch.tensor(s[k:])
+    return ids, att, lab
+
+
+def _mean_loss(model, seqs, pad_id: int, batch_size: int) -> float:
+    """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
+    import torch
+
+    tot, n = 0.0, 0
+    model.eval()
+    with torch.no_grad():
+        for i in range(0, len(seqs), batch_size):
+            ids, att, lab = _collate(seqs[i:i + batch_size], pad_id)
+            k = int((lab[:, 1:] != -100).sum())
+            tot += float(model(input_ids=ids, attention_mask=att, labels=lab).loss) * k
+            n += k
+    model.train()
+    return tot / max(1, n)
+
+
+# ---------------------------------------------------------------------- encoders
+def _task_encoder(records: list[dict], nx: int, ny: int):
+    tok = RouteTokenizer.build(records, nx, ny)
+    return tok, [tok.encode_record(r) for r in records], tok.pad_id
+
+
+def _load_base(base_model):
+    """Load a local pretrained causal LM and its tokenizer; InvalidInput when no weights are on disk."""
+    p = Path(base_model)
+    weights = list(p.glob("*.safetensors")) + list(p.glob("*.bin")) + list(p.glob("*.safetensors.index.json"))
+    if not p.is_dir() or not (p / "config.json").is_file() or not weights:
+        raise InvalidInput(f"--base-model {base_model}: no pretrained checkpoint there (need config.json and "
+                           "*.safetensors / *.bin weights on disk; nothing is downloaded)")
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    try:
+        tok = AutoTokenizer.from_pretrained(str(p), local_files_only=True)
+        model = AutoModelForCausalLM.from_pretrained(str(p), local_files_only=True)
+    except (OSError, ValueError) as e:
+        raise InvalidInput(f"--base-model {base_model}: cannot load it: {e}") from e
+    if tok.pad_token_id is None:
+        tok.pad_token = tok.eos_token
+    return model, tok
+
+
+def chat_prompt_text(hf_tok, messages: list[dict], system: bool = True) -> str:
+    """Prompt text for a pretrained model: its chat template when it has one, else plain role lines."""
+    msgs = [m for m in messages if m.get("role") == "user" or (system and m.get("role") == "system")]
+    if getattr(hf_tok, "chat_template", None):
+        return hf_tok.apply_chat_template(msgs, tokenize=False, add_generation_prompt=True)
+    return "".join(f"{m['role'].capitalize()}: {m['content']}\n" for m in msgs) + "Assistant: "
+
+
+def _hf_encoder(hf_tok, records: list[dict]):
+    seqs = []
+    for r in records:
+        prompt = hf_tok(chat_prompt_text(hf_tok, r["messages"]), add_special_tokens=False)["input_ids"]
+        ans = next(m["content"] for m in r["messages"] if m.get("role") == "assistant")
+        ids = prompt + hf_tok(ans, add_special_tokens=False)["input_ids"] + [hf_tok.eos_token_id]
+        seqs.append((ids, len(prompt)))
+    return seqs
+
+
+def _max_segment(records: list[dict]) -> int:
+    """Longest step between consecutive answer waypoints in the training data (Chebyshev cells)."""
+    from ..semantic.dataset import parse_route_text
+
+    best = 1
+    for r in records:
+        ans = next((m.get("content", "") for m in r["messages"] if m.get("role") == "assistant"), "")
+        w = parse_route_text(ans)
+        if len(w) > 1:
+            best = max(best, int(np.abs(np.diff(w, axis=0)).max()))
+    return best
+
+
+def _lora(model):
+    from peft import LoraConfig, get_peft_model
+
+    try:
+        return get_peft_model(model, LoraConfig(r=8, lora_alpha=16, lora_dropout=0.05, task_type="CAUSAL_LM"))
+    except ValueError:  # architecture unknown to peft: adapt every linear layer
+        return get_peft_model(model, LoraConfig(r=8, lora_alpha=16, lora_dropout=0.05, task_type="CAUSAL_LM",
+                                                target_modules="all-linear"))
+
+
+# ---------------------------------------------------------------------- training
+def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=None, seed: int = 0,
+          threads: int = 2, progress: Callable[[str], None] | None = None) -> dict:
+    """Train a route model on ``dataset_dir/train.jsonl`` and write it to ``out_dir``.
+
+    Parameters
+    ----------
+    twin : the Twin (or its directory) the dataset was made on; fixes the coordinate vocabulary.
+    dataset_dir : directory with ``train.jsonl`` (records of :mod:`ctmap.semantic.dataset`).
+    out_dir : the model directory ``M`` (created; resumed when it holds a checkpoint of this run).
+    preset : ``"tiny"`` or ``"default"`` (:data:`ctmap.routelm.model.PRESETS`).
+    base_model : path of a local pretrained checkpoint to fine-tune with LoRA instead.
+    seed : seed of initialisation, batching and the validation split.
+    threads : PyTorch CPU threads (at most 2).
+    progress : callable receiving progress lines (default: stderr).
+
+    Returns the run record (also ``out_dir/run.json``): ``preset``, ``data_sha256``, ``n_train``,
+    ``n_val``, ``n_params``, ``train_seconds``, ``first_loss``, ``final_loss``, ``val_loss`` (per
+    epoch), ``stopped_on_time``, ...
+    """
+    import torch
+
+    say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
+    set_threads(threads)
+    p = get_preset(preset)
+    ds = Path(dataset_dir)
+    train_file = ds / "train.jsonl" if ds.is_dir() else ds
+    records = read_records(train_file)
+    nx, ny, twin_dir = _twin_size(twin)
+    out = Path(out_dir)
+    config = {"preset_name": preset if isinstance(preset, str) else "custom", "preset": p.to_dict(),
+              "seed": int(seed), "data_sha256": file_hash(train_file), "nx": nx, "ny": ny,
+              "base_model": str(Path(base_model).resolve()) if base_model else None}
+    config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+    run_file = out / "run.json"
+    if run_file.is_file():
+        done = json.loads(run_file.read_text())
+        if done.get("config_hash") == config_hash:
+            say(f"{out}: already trained with this configuration (run.json); nothing to do")
+            return done
+        raise InvalidInput(f"{out} holds a model trained with another configuration; choose a new --out")
+    out.mkdir(parents=True, exist_ok=True)
+
+    # encode
+    if base_model:
+        model, hf_tok = _load_base(base_model)
+        model = _lora(model)
+        seqs = _hf_encoder(hf_tok, records)
+        pad_id, tok = hf_tok.pad_token_id, None
+    else:
+        tok, seqs, pad_id = _task_encoder(records, nx, ny)
+        model = None
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(seqs))
+    n_val = len(seqs) // 20 if len(seqs) >= 40 else 0
+    val = [seqs[i] for i in order[:n_val]]
+    tr = [seqs[i] for i in order[n_val:]]
+    max_len = max(len(s) for s, _ in seqs)
+    answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
+    max_segment = _max_segment(records) if tok is not None else None
+    if model is None:
+        model = build_model(tok, p, n_positions=int(max_len * 2 + 64), seed=seed)
+    model.train()
+    params = [q for q in model.parameters() if q.requires_grad]
+    opt = torch.optim.AdamW(params, lr=p.lr, weight_decay=p.weight_decay, betas=(0.9, 0.98))
+    steps_per_epoch = -(-len(tr) // p.batch_size)
+    total = steps_per_epoch * p.epochs
+    state = {"epoch": 0, "step": 0, "losses": [], "val_loss": [], "elapsed": 0.0}
+    ckpt = out / "checkpoint.pt"
+    if ckpt.is_file():
+        saved = torch.load(ckpt, weights_only=False)
+        if saved.get("config_hash") != config_hash:
+            raise InvalidInput(f"{ckpt} is a checkpoint of another configuration; choose a new --out")
+        model.load_state_dict(saved["model"])
+        opt.load_state_dict(saved["optimizer"])
+        state = saved["state"]
+        say(f"resuming from {ckpt}: epoch {state['epoch']}, step {state['step']}/{total}")
+    say(f"training {n_parameters(model):,} parameters on {len(tr)} records ({n_val} held out), "
+        f"{p.epochs} epochs x {steps_per_epoch} steps, max {max_len} tokens")
+
+    def save_ckpt():
+        tmp = ckpt.with_suffix(".tmp")
+        torch.save({"config_hash": config_hash, "model": model.state_dict(), "optimizer": opt.state_dict(),
+                    "state": state}, tmp)
+        os.replace(tmp, ckpt)
+
+    t0 = time.time() - state["elapsed"]
+    last_say = last_ckpt = time.time()
+    stopped_on_time = False
+    lengths = [len(s) for s, _ in tr]
+    while state["epoch"] < p.epochs and not stopped_on_time:
+        brng = np.random.default_rng(seed * 1000 + state["epoch"])
+        batches = _batches(lengths, p.batch_size, brng)
+        done_in_epoch = state["step"] - state["epoch"] * steps_per_epoch
+        for b in batches[done_in_epoch:]:
+            for g in opt.param_groups:
+                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)
+            ids, att, lab = _collate([tr[i] for i in b], pad_id)
+            loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            state["losses"].append(float(loss))
+            state["step"] += 1
+            now = time.time()
+            state["elapsed"] = now - t0
+            if now - last_say > 10 or state["step"] == 1:
+                eta = state["elapsed"] / state["step"] * (total - state["step"])
+                say(f"epoch {state['epoch'] + 1}/{p.epochs} step {state['step']}/{total} "
+                    f"loss {np.mean(state['losses'][-20:]):.3f} elapsed {state['elapsed']:.0f}s eta {eta:.0f}s")
+                last_say = now
+            if now - last_ckpt > CHECKPOINT_EVERY_S:
+                save_ckpt()
+                last_ckpt = now
+            if state["elapsed"] > p.max_minutes * 60:
+                stopped_on_time = True
+                say(f"stopping on the preset's time cap ({p.max_minutes} min)")
+                break
+        else:
+            state["epoch"] += 1
+            if val:
+                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size))
+            save_ckpt()
+            last_ckpt = time.time()
+    train_seconds = time.time() - t0
+
+    # final files: each to a temporary name, then renamed
+    mdir, tmpdir = out / "model", out / "model.tmp"
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    model.save_pretrained(tmpdir)
+    if mdir.exists():
+        shutil.rmtree(mdir)
+    os.replace(tmpdir, mdir)
+    if tok is not None:
+        tok.save(out / "tokenizer.json.tmp")
+        os.replace(out / "tokenizer.json.tmp", out / "tokenizer.json")
+    else:
+        hf_tok.save_pretrained(out / "hf_tokenizer")
+    losses = state["losses"]
+    k = max(1, min(20, len(losses) // 10))
+    run = {"kind": "ctmap-routelm", "config_hash": config_hash, **config,
+           "twin_dir": twin_dir, "n_train": len(tr), "n_val": n_val, "n_params": n_parameters(model),
+           "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 2)),
+           "answer_rss": bool(answer_rss), "max_segment": max_segment, "steps": state["step"], "epochs_done": state["epoch"],
+           "train_seconds": round(train_seconds, 1), "stopped_on_time": stopped_on_time,
+           "first_loss": float(np.mean(losses[:k])), "final_loss": float(np.mean(losses[-k:])),
+           "val_loss": state["val_loss"], "threads": threads}
+    _write_loss_files(out, losses, state["val_loss"], steps_per_epoch)
+    (out / "run.json.tmp").write_text(json.dumps(run, indent=1))
+    os.replace(out / "run.json.tmp", run_file)
+    ckpt.unlink(missing_ok=True)
+    say(f"trained in {train_seconds:.0f}s: loss {run['first_loss']:.3f} -> {run['final_loss']:.3f}; wrote {out}")
+    return run
+
+
+def _write_loss_files(out: Path, losses: list[float], val_loss: list[float], steps_per_epoch: int) -> None:
+    """``loss.csv`` (step, loss) and ``loss.png`` (training loss per step, validation loss per epoch)."""
+    with open(out / "loss.csv.tmp", "w") as fh:
+        fh.write("step,train_loss\n")
+        fh.writelines(f"{i + 1},{v:.5f}\n" for i, v in enumerate(losses))
+    os.replace(out / "loss.csv.tmp", out / "loss.csv")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
+    steps = np.arange(1, len(losses) + 1)
+    ax.plot(steps, losses, lw=0.6, alpha=0.5, label="train (per step)")
+    if len(losses) >= 10:
+        w = max(2, len(losses) // 50)
+        ax.plot(steps[w - 1:], np.convolve(losses, np.ones(w) / w, mode="valid"), lw=1.5, label=f"train ({w}-step mean)")
+    if val_loss:
+        ax.plot(np.arange(1, len(val_loss) + 1) * steps_per_epoch, val_loss, "o-", ms=3, label="held-out (per epoch)")
+    ax.set_xlabel("optimizer step")
+    ax.set_ylabel("cross-entropy (nats / answer token)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "loss.tmp.png")
+    plt.close(fig)
+    os.replace(out / "loss.tmp.png", out / "loss.png")
+
