@@ -609,9 +609,9 @@ async function sendEvents(events, what) {
       for (const row of out.routes) {
         const label = (OBJ[row.objective] || {}).label || row.objective;
         if (row.error) { html += `<br>&nbsp;${label}: ${esc(row.error.code)}`; continue; }
-        const dl = row.delta ? row.delta.length_m : 0, ds = row.delta ? row.delta.mean_rss_db : 0;
+        const dl = row.delta ? row.delta.length_m : 0, ds = row.delta ? row.delta.mean_rss_db || 0 : 0;
         html += `<br>&nbsp;${label}: ${row.changed ? "re-routed" : "same path"}` +
-          (row.delta ? `, ${dl >= 0 ? "+" : ""}${dl.toFixed(0)} m, ${ds >= 0 ? "+" : ""}${(ds || 0).toFixed(1)} dB mean` : "") +
+          (row.delta ? `, ${signed(dl, 0)} m, ${signed(ds, 1)} dB mean` : "") +
           (row.blocked_cells ? `, ${row.blocked_cells} cells were blocked` : "");
       }
       await planRoute(); // redraw the shown routes (with their profiles) on the new version
@@ -626,6 +626,9 @@ async function sendEvents(events, what) {
   } finally { setBusyLive(false); }
 }
 
+/** A number with its sign, "+0" rather than "-0" once rounded. */
+function signed(v, dec) { const r = Number(v.toFixed(dec)) || 0; return (r >= 0 ? "+" : "") + r.toFixed(dec); }
+
 function setBusyLive(on) { $("live-card").classList.toggle("busy", on); }
 
 /** Obstacles added by live updates: the buildings layer's features of kind "obstacle". */
@@ -635,7 +638,9 @@ function obstacleFeatures() {
 
 async function dropObstacle(w) {
   setPlacing(false);
-  const box = obstacleBox(w), name = `obstacle-${Date.now().toString(36)}`;
+  const taken = new Set(obstacleFeatures().map((f) => f.properties.name));
+  let k = 1; while (taken.has(`obstacle-${k}`)) k++;
+  const box = obstacleBox(w), name = `obstacle-${k}`;
   await sendEvents([{ type: "add_obstacle", name, box, material: "metal" }], `${name} dropped at ${box.center_m.join(", ")} m`);
 }
 function renderObstacles() {
