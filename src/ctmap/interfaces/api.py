@@ -166,6 +166,87 @@ class EventsBody(_Strict):
     replan: list[RouteSpec] = Field(default_factory=list, max_length=MAX_REPLAN)
 
 
+# ----------------------------------------------------------------------------- response models
+# They document the answers in /openapi.json (and the fuzz test checks answers against them); the
+# handlers build plain JSON themselves, for speed.
+Num = float | None  # null where a value does not exist (e.g. no signal layer)
+
+
+class ErrorBody(BaseModel):
+    code: str = Field(description="a stable word: InvalidQuery, OutOfBounds, InsideBuilding, NoRoute, ...")
+    message: str = Field(description="what is wrong and what to do about it")
+    details: dict[str, Any] | None = None
+
+
+class LineString(BaseModel):
+    type: Literal["LineString"]
+    coordinates: list[Annotated[list[float], Field(min_length=2, max_length=2)]] = Field(min_length=2)
+
+
+class RouteProperties(BaseModel):
+    objective: ObjectiveName
+    cost: Num
+    stats: dict[str, Num] = Field(description="the statistics of ctmap route --json (metres, dBm, mW)")
+    snap: dict[str, float] = Field(description="how far start and end were moved, metres")
+    twin_version: int
+    rss_dbm: list[Num] = Field(description="RSS at each point of the geometry, dBm")
+    distance_m: list[float] = Field(description="distance along the route at each point, metres")
+    wgs84: LineString | None = Field(None, description="the geometry as (lon, lat), when asked for")
+
+
+class RouteFeature(BaseModel):
+    type: Literal["Feature"]
+    geometry: LineString
+    properties: RouteProperties
+
+
+class RouteCollection(BaseModel):
+    type: Literal["FeatureCollection"]
+    twin_version: int
+    features: list[RouteFeature]
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    ctmap_version: str
+    twin: str
+    twin_version: int
+    uptime_s: float
+    live_updates: bool
+    pid: int
+
+
+class PointRss(BaseModel):
+    x: float
+    y: float
+    cell: list[int]
+    walkable: bool
+    rss_dbm: float
+    covered: bool
+    serving_bs: str | None
+    sinr_db: float
+    per_bs_dbm: dict[str, float]
+    twin_version: int
+
+
+class AskAnswer(BaseModel):
+    request: dict[str, Any]
+    route: dict[str, Any] | None
+    answer: str
+    warnings: list[str]
+
+
+class UpdateAnswer(BaseModel):
+    twin_version: int
+    previous_version: int
+    applied: list[dict[str, Any]] = Field(description="the update engine's record of each event")
+    update_s: float
+    replan_s: float
+    routes: list[dict[str, Any]] = Field(description="re-planned routes: changed, deltas, the new route")
+    changed: int
+    base_stations: list[dict[str, Any]]
+
+
 # ----------------------------------------------------------------------------- JSON helpers
 def jsonable(obj: Any) -> Any:
     """Plain JSON types for ``obj``: numpy scalars/arrays unpacked, non-finite floats -> None."""
@@ -654,11 +735,14 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         log.exception("internal error on %s %s", request.method, request.url.path)
         return error_response("InternalError", f"internal error ({type(exc).__name__}); see the server log", 500)
 
-    err = {"model": None, "description": "error: {code, message}"}
+    err = {"model": ErrorBody, "description": "error: {code, message}"}
     errors = {400: err, 404: err, 413: err, 422: err}
 
+    def ok(model):
+        return {200: {"model": model}, **errors}
+
     # ---- read-only
-    @app.get("/api/health", summary="Liveness and the served twin's version")
+    @app.get("/api/health", summary="Liveness and the served twin's version", responses={200: {"model": Health}})
     def health():
         t = state.twin
         return json_response({
@@ -698,7 +782,7 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     def landmarks():
         return json_response({"landmarks": [lm.to_dict() for lm in state.twin.landmarks]})
 
-    @app.get("/api/twin/rss", summary="RSS at a point (dBm), best server and per BS", responses=errors)
+    @app.get("/api/twin/rss", summary="RSS at a point (dBm), best server and per BS", responses=ok(PointRss))
     def rss(
         x: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres east")],
         y: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres north")],
@@ -713,13 +797,13 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         return Response(gzip.decompress(data), media_type="application/json")
 
     # ---- routes
-    @app.post("/api/route", summary="One route as a GeoJSON Feature", responses=errors)
+    @app.post("/api/route", summary="One route as a GeoJSON Feature", responses=ok(RouteFeature))
     async def route(body: RouteBody):  # inline: CPU-bound and GIL-bound, so a thread would only add overhead
         t = state.twin
         r = t.route(tuple(body.start), tuple(body.end), objective=body.objective, **_route_options(body))
         return json_response(route_feature(r, t, wgs84=body.wgs84))
 
-    @app.post("/api/compare", summary="Every objective for one pair (FeatureCollection)", responses=errors)
+    @app.post("/api/compare", summary="Every objective for one pair (FeatureCollection)", responses=ok(RouteCollection))
     async def compare(body: CompareBody):
         t = state.twin
         names = body.objectives or list(OBJECTIVE_NAMES)
@@ -735,7 +819,7 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
             feats.append(route_feature(r, t, wgs84=body.wgs84))
         return json_response({"type": "FeatureCollection", "twin_version": t.version, "features": feats})
 
-    @app.post("/api/ask", summary="A route request in words (= ctmap ask --json)", responses={**errors, 501: err})
+    @app.post("/api/ask", summary="A route request in words (= ctmap ask --json)", responses={**ok(AskAnswer), 501: err})
     def ask_route(body: AskBody):
         ask = _semantic_ask()
         if ask is None:
@@ -751,7 +835,7 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     @app.post(
         "/api/twin/events",
         summary="Apply live updates (BS power, on/off, position; obstacles) and re-plan routes",
-        responses={**errors, 409: err, 501: err},
+        responses={**ok(UpdateAnswer), 409: err, 501: err},
     )
     def events(body: EventsBody):
         if _updates_module() is None:
