@@ -23,20 +23,44 @@ def _mpl():
     return plt
 
 
-def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0.75"):
-    from matplotlib.patches import Polygon as MplPolygon
+def _ring_path(rings):
+    """A matplotlib Path of a polygon with holes (exterior + interior rings)."""
+    from matplotlib.path import Path as MplPath
+
+    verts, codes = [], []
+    for ring in rings:
+        r = np.asarray(ring, dtype=float)[:, :2]
+        verts.extend(r.tolist())
+        codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(r) - 2) + [MplPath.CLOSEPOLY])
+    return MplPath(verts, codes)
+
+
+def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0.75", by_height=False):
+    """Footprints (holes kept) in grey, or coloured by height; falls back to the mask's outline.
+    Returns the ScalarMappable of the height colours (or None)."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import PathPatch
 
     feats = (buildings or {}).get("features", [])
     if not feats and walkable is not None:
         ny, nx = walkable.shape
         ax.contourf((np.arange(nx) + 0.5) * cell, (np.arange(ny) + 0.5) * cell, (~walkable).astype(float),
                     levels=[0.5, 1.5], colors=[face])
-        return
-    for f in feats:
+        return None
+    heights = [float(f.get("properties", {}).get("height_m") or 0.0) for f in feats]
+    sm = None
+    if by_height and heights:
+        import matplotlib
+
+        sm = ScalarMappable(Normalize(0, max(heights) or 1.0), matplotlib.colormaps["Greys"])
+    for f, h in zip(feats, heights):
         g = f["geometry"]
         polys = [g["coordinates"]] if g["type"] == "Polygon" else g.get("coordinates", [])
         for rings in polys:
-            ax.add_patch(MplPolygon(np.asarray(rings[0])[:, :2], closed=True, facecolor=face, edgecolor="0.35", lw=0.4))
+            fc = sm.to_rgba(0.25 * sm.norm.vmax + 0.75 * h) if sm is not None else face
+            ax.add_patch(PathPatch(_ring_path(rings), facecolor=fc, edgecolor="0.3", lw=0.4))
+    return sm
 
 
 def _draw_bs(ax, twin):
@@ -65,14 +89,19 @@ def _frame(ax, twin, title):
 def study_area(twin, path, buildings: dict | None = None) -> Path:
     """Footprints, BS positions and the window in the local frame."""
     plt = _mpl()
-    fig, ax = plt.subplots(figsize=(8, 7), dpi=110)
-    _draw_buildings(ax, buildings, twin.walkable, twin.cell_size)
+    fig, ax = plt.subplots(figsize=(8.6, 7), dpi=110)
+    sm = _draw_buildings(ax, buildings, twin.walkable, twin.cell_size, by_height=True)
     W, H = twin.nx * twin.cell_size, twin.ny * twin.cell_size
     ax.plot([0, W, W, 0, 0], [0, 0, H, H, 0], color="tab:blue", lw=1.5, label="radio-map window")
     _draw_bs(ax, twin)
     for lm in twin.landmarks[:40]:
         ax.plot(*lm.position_m, "k.", ms=2)
     _frame(ax, twin, f"Study area: {twin.manifest.get('name', '')} ({W:.0f} x {H:.0f} m, {twin.n_bs} BS)")
+    m = 0.06 * max(W, H)
+    ax.set_xlim(-m, W + m)
+    ax.set_ylim(-m, H + m)
+    if sm is not None:
+        fig.colorbar(sm, ax=ax, shrink=0.85).set_label("building height (m)")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
