@@ -76,6 +76,8 @@ def test_obstacle_moves_the_route_and_rollback_restores(twin_dir):
                  "material": "metal"}, save=True)
     assert r["recomputed"]["mask"] and r["recomputed"]["mask_cells_changed"] == 36
     assert not t.walkable[int(cy), int(cx)]
+    feats = Twin.load(twin_dir).buildings_geojson()["features"]  # footprints survive the update
+    assert len(feats) == len(original.buildings_geojson()["features"]) + 1 and feats[-1]["properties"]["kind"] == "obstacle"
     rep = replan(t, [route])
     row = rep["routes"][0]
     assert row["changed"] and row["blocked_cells"] > 0 and rep["twin_version"] == 2

@@ -37,6 +37,12 @@ def write_twin_files(twin: Twin, directory: Path) -> None:
     for name, arr in twin.extra_arrays.items():
         np.save(arrays / f"{name}.npy", arr)
     (directory / "landmarks.json").write_text(json.dumps([lm.to_dict() for lm in twin.landmarks], indent=1))
+    gj = getattr(twin, "_buildings_geojson", None)  # footprints (obstacles live in the manifest)
+    src = Path(twin.path) / "buildings.geojson" if twin.path is not None else None
+    if gj is not None:
+        (directory / "buildings.geojson").write_text(json.dumps(gj))
+    elif src is not None and src.is_file() and src.resolve() != (directory / "buildings.geojson").resolve():
+        shutil.copy2(src, directory / "buildings.geojson")
     m = dict(twin.manifest)
     m["format_version"] = FORMAT_VERSION
     m["grid"] = {"nx": twin.nx, "ny": twin.ny, "cell_size_m": twin.cell_size}
@@ -74,6 +80,15 @@ def atomic_directory(target: Path, fill) -> Path:
     return target
 
 
+def _link_or_copy(src, dst):
+    """Hard-link ``src`` to ``dst`` (same file system), else copy it."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+    return dst
+
+
 def save_twin(twin: Twin, path, extra_files=None) -> Path:
     """Save ``twin`` to directory ``path`` atomically. ``extra_files(tmpdir)`` may add files."""
 
@@ -83,7 +98,10 @@ def save_twin(twin: Twin, path, extra_files=None) -> Path:
         if src is not None and Path(src).exists() and Path(src).resolve() != tmp:
             for sub in ("scene", "figures", "versions"):
                 if (Path(src) / sub).exists():
-                    shutil.copytree(Path(src) / sub, tmp / sub, dirs_exist_ok=True)
+                    # scene meshes and version records are never rewritten in place: hard links make
+                    # an update O(1) in the history's size; figures are redrawn, so they are copied
+                    fn = shutil.copy2 if sub == "figures" else _link_or_copy
+                    shutil.copytree(Path(src) / sub, tmp / sub, dirs_exist_ok=True, copy_function=fn)
         write_twin_files(twin, tmp)
         if extra_files is not None:
             extra_files(tmp)
