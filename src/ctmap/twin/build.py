@@ -406,6 +406,16 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
     twin = Twin(pg, walkable, bss, cell_size=cell_size, frequency_hz=frequency_hz, landmarks=landmarks,
                 manifest=manifest, extra_arrays=extra)
     twin._buildings_geojson = buildings_to_geojson(buildings)
+    t = time.perf_counter()
+    from .validate import los_fspl_check
+
+    twin.manifest["physics_check"] = {
+        **los_fspl_check(twin),
+        "definition": "median of twin path gain minus (free-space path gain + TR 38.901 BS gain toward the cell), "
+                      "dB, over line-of-sight walkable cells 20-150 m from each BS; > 0 is multipath power "
+                      "(the radio map sums path powers), goal |median| <= 3 dB"}
+    timings["physics_check_s"] = time.perf_counter() - t
+    _progress(progress, f"LOS check: median {twin.manifest['physics_check']['median_diff_db']:+.2f} dB vs FSPL + antenna gain")
     timings["total_s"] = time.perf_counter() - t_all
     twin.manifest["timings_s"] = timings
     if out is not None:

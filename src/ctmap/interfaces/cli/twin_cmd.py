@@ -80,7 +80,7 @@ def build(
         ground_material=ground_material, per_bs_figures=per_bs_figures, progress=lambda m: typer.echo(m, err=True),
     )
     c = twin.manifest["convergence"]
-    typer.echo(f"{twin!r}: coverage {c['coverage_raw']:.1%} (rays), build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
+    typer.echo(f"{twin!r}: coverage {c["coverage_raw"]:.1%} of walkable cells hit by a ray, build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
 
 
 @twin_app.command("info")
@@ -106,6 +106,10 @@ def info(
     if "noise" in conv:
         typer.echo(f"  convergence: rays reach {conv['coverage_raw']:.1%} of walkable cells; noise "
                    f"{conv['noise'].get('mean_abs_db', float('nan')):.2f} dB mean |diff| vs a denser run")
+    pc = t.manifest.get("physics_check") or {}
+    if pc.get("median_diff_db") is not None:
+        per = ", ".join(f"{k} {v['median_diff_db']:+.1f}" for k, v in pc["per_bs"].items() if v.get("median_diff_db") is not None)
+        typer.echo(f"  LOS check (path gain - FSPL - BS gain, 20-150 m): median {pc['median_diff_db']:+.2f} dB ({per})")
 
 
 @twin_app.command("export")
