@@ -80,7 +80,7 @@ def build(
         ground_material=ground_material, per_bs_figures=per_bs_figures, progress=lambda m: typer.echo(m, err=True),
     )
     c = twin.manifest["convergence"]
-    typer.echo(f"{twin!r}: coverage {c["coverage_raw"]:.1%} of walkable cells hit by a ray, build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
+    typer.echo(f"{twin!r}: coverage {c['coverage_raw']:.1%} of walkable cells hit by a ray, build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
 
 
 @twin_app.command("info")
