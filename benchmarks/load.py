@@ -3,7 +3,10 @@
 Starts ``ctmap serve`` on 127.0.0.1 (a free port) over a twin, then in the same run:
 
 1. one client sends ``--single`` route requests one after another (its throughput is the peer);
-2. ``--clients`` concurrent clients send ``--requests`` route requests in total.
+2. ``--clients`` concurrent clients, each on its own keep-alive connection, send ``--requests`` route
+   requests in total;
+
+the two phases alternate over ``--rounds`` rounds, so that load from other processes falls on both.
 
 Route pairs are random cell centres of the twin's largest walkable area (4-connected, so every pair
 has a route and a correct server answers all of them with 200). Prints the error count, throughput
@@ -193,11 +196,27 @@ async def run_phase(url: str, pairs, clients: int, objective: str, server_pids=(
     await asyncio.gather(*(client() for _ in range(clients)))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     server_cpu = cpu_seconds(server_pids) - s0
-    a = np.asarray(lat)
-    return {"clients": clients, "requests": len(pairs), "errors": sum(errors.values()), "error_kinds": errors,
-            "wall_s": wall, "throughput": len(pairs) / wall, "p50_ms": 1e3 * np.percentile(a, 50),
-            "p99_ms": 1e3 * np.percentile(a, 99), "per_worker": sorted(per_worker.values(), reverse=True),
-            "client_cpu_ms": 1e3 * cpu / max(1, len(pairs)), "server_cpu_ms": 1e3 * server_cpu / max(1, len(pairs))}
+    return {"lat": lat, "errors": errors, "per_worker": per_worker, "wall_s": wall, "client_cpu_s": cpu,
+            "server_cpu_s": server_cpu}
+
+
+def summarize(runs: list[dict]) -> dict:
+    """One phase's figures over its rounds: throughput = requests / wall time, latency percentiles
+    over every request, CPU per request of the server processes and of this client."""
+    lat = np.concatenate([r["lat"] for r in runs])
+    n, wall = len(lat), sum(r["wall_s"] for r in runs)
+    errors: dict[str, int] = {}
+    per_worker: dict[str, int] = {}
+    for r in runs:
+        for k, v in r["errors"].items():
+            errors[k] = errors.get(k, 0) + v
+        for k, v in r["per_worker"].items():
+            per_worker[k] = per_worker.get(k, 0) + v
+    return {"requests": n, "errors": sum(errors.values()), "error_kinds": errors, "throughput": n / wall,
+            "p50_ms": 1e3 * np.percentile(lat, 50), "p99_ms": 1e3 * np.percentile(lat, 99),
+            "per_worker": sorted(per_worker.values(), reverse=True),
+            "server_cpu_ms": 1e3 * sum(r["server_cpu_s"] for r in runs) / n,
+            "client_cpu_ms": 1e3 * sum(r["client_cpu_s"] for r in runs) / n}
 
 
 def main(argv=None) -> int:
@@ -209,6 +228,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="server processes (ctmap serve --workers)")
     ap.add_argument("--objective", default="inverse-signal")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="the two phases alternate this many times (each with its share of the requests), so "
+                    "that other load on the machine falls on both alike")
     ap.add_argument("--client", choices=("raw", "httpx"), default="raw",
                     help="load generator: lean asyncio HTTP/1.1 (default) or httpx.AsyncClient")
     args = ap.parse_args(argv)
@@ -243,8 +265,12 @@ def main(argv=None) -> int:
         pids = wait_ready(url, proc, args.workers)
         print(f"server ready in {time.time() - t0:.1f} s", flush=True)
         asyncio.run(run_phase(url, warm, min(args.workers * 2, len(warm)), args.objective, kind=args.client))
-        one = asyncio.run(run_phase(url, single, 1, args.objective, pids, args.client))
-        conc = asyncio.run(run_phase(url, many, args.clients, args.objective, pids, args.client))
+        ones, concs = [], []
+        for k in range(args.rounds):
+            ones.append(asyncio.run(run_phase(url, single[k::args.rounds], 1, args.objective, pids, args.client)))
+            concs.append(asyncio.run(run_phase(url, many[k::args.rounds], args.clients, args.objective, pids,
+                                               args.client)))
+        one, conc = summarize(ones), summarize(concs)
     except BaseException:
         stop_server(proc)
         log.seek(0)
@@ -264,6 +290,7 @@ def main(argv=None) -> int:
     print(f"\nthroughput ratio ({args.clients} clients / 1 client): {ratio:.2f}x  (goal >= 1.6x)")
     print(f"errors: {conc['errors'] + one['errors']}  (goal 0){'  ' + str(conc['error_kinds']) if conc['errors'] else ''}")
     print(f"p99 with {args.clients} clients: {conc['p99_ms']:.0f} ms  (goal < 1000 ms)")
+    print(f"load average after: {os.getloadavg()[0]:.2f} (other processes on this machine share its CPUs)")
     log.seek(0)
     server_log = log.read().decode(errors="replace").strip()
     if server_log:
