@@ -31,7 +31,8 @@ def _not_built_yet(path: str) -> bool:
 
 
 @schema.parametrize()
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+          suppress_health_check=list(HealthCheck))
 def test_no_server_errors(case):
     resp = case.call()
     if resp.status_code == 501 and _not_built_yet(case.path):
