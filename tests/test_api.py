@@ -4,7 +4,6 @@ directory saved from the synthetic twin. Results are checked against the Python 
 from __future__ import annotations
 
 import base64
-import gzip
 import io
 import json
 import re

@@ -34,7 +34,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from fastapi import FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -56,7 +56,6 @@ BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
 NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
 
 OBJECTIVE_NAMES: tuple[str, ...] = tuple(OBJECTIVES)
-_WORKER_HEADER = {"X-CTMap-Worker": str(os.getpid())}  # which server process answered (load balance checks)
 ObjectiveName = Literal[OBJECTIVE_NAMES]  # type: ignore[valid-type]
 
 # ----------------------------------------------------------------------------- request models
@@ -277,7 +276,9 @@ def jsonable(obj: Any) -> Any:
 def json_response(obj: Any, status_code: int = 200) -> Response:
     """A JSON response that never fails on numpy types or NaN (they become numbers / null)."""
     body = json.dumps(jsonable(obj), separators=(",", ":"), allow_nan=False)
-    return Response(body, status_code=status_code, media_type="application/json", headers=_WORKER_HEADER)
+    # X-CTMap-Worker: which server process answered (to check load balancing over --workers)
+    return Response(body, status_code=status_code, media_type="application/json",
+                    headers={"X-CTMap-Worker": str(os.getpid())})
 
 
 def error_response(code: str, message: str, status_code: int, details: dict | None = None) -> Response:
