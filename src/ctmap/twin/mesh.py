@@ -9,7 +9,6 @@ every edge belongs to exactly two faces with opposite directions (checked by :fu
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
