@@ -596,7 +596,7 @@ def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpe
         try:
             for ev in events:
                 records.append(master.apply(ev, who="api", save=True if state.save_updates else None))
-        except CTMapError:
+        except Exception:  # a bad event (4xx) or a failure of the engine: serve what is consistent
             if records:  # restore the maps of `first` (a new version), and serve that
                 updates.rollback(master, first, who="api (failed batch)", save=True if state.save_updates else None)
                 state.publish(master)
