@@ -81,10 +81,11 @@ def test_serve_two_workers_share_the_port(twin_dir):
     proc, url = start([twin_dir, "--workers", "2"], free_port())
     try:
         pids = set()
-        for _ in range(200):  # new connections are spread over both processes by the kernel
-            pids.add(httpx.get(url + "/api/health").json()["pid"])
+        for _ in range(1200):  # new connections are spread over both processes by the kernel, once
+            pids.add(httpx.get(url + "/api/health").json()["pid"])  # the second one has started too
             if len(pids) == 2:
                 break
+            time.sleep(0.05)
         assert len(pids) == 2
         r = httpx.post(url + "/api/twin/events", json={"events": [{"type": "disable_bs", "bs": "BS1"}]})
         assert r.status_code == 409 and r.json()["code"] == "LiveUpdatesOff"
