@@ -896,10 +896,16 @@ def _uvicorn_config(app, log_level: str):
 
 def _worker(twin_dir: str, host: str, port: int, log_level: str) -> None:
     """One server process of :func:`serve` with several workers: its own twin, its own socket."""
+    import sys
+
     import uvicorn
 
-    sock = _listen_socket(host, port, reuse_port=True)
-    app = create_app(twin_dir, live_updates=False)
+    try:
+        sock = _listen_socket(host, port, reuse_port=True)
+        app = create_app(twin_dir, live_updates=False)
+    except CTMapError as e:  # one line, as everywhere in the CLI
+        sys.stderr.write(f"{e}\n")
+        sys.exit(2)
     uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
 
 
