@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -71,6 +72,9 @@ def test_serve_one_worker(twin_dir, synthetic):
         assert httpx.get(url + "/").status_code == 200
         assert "paths" in httpx.get(url + "/openapi.json").json()
         assert httpx.get(url + "/api/health").json()["live_updates"] is True
+        cli = subprocess.run(CTMAP + ["twin", "info", str(twin_dir), "--json"], capture_output=True, text=True)
+        assert cli.returncode == 0, cli.stderr
+        assert httpx.get(url + "/api/twin").json() == json.loads(cli.stdout)  # the same facts as the CLI
     finally:
         stop(proc)
     assert proc.returncode in (0, -signal.SIGTERM)  # a clean shutdown (uvicorn re-raises the signal)
