@@ -221,3 +221,17 @@ def test_one_base_station_layer(server, browser, small_twin):
     page.wait_for_selector("#tip-bs b", timeout=30_000)
     assert f"{t.rss_bs_dbm[1, iy, ix]:.1f} dBm" in page.locator("#tip-bs").inner_text()
     page.close()
+
+
+def test_page_follows_updates_from_other_clients(server, browser, small_twin):
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    v0 = page.evaluate("() => window.ctmap.info.version")
+    bs = small_twin.base_stations[0]
+    r = httpx.post(server + "/api/twin/events", json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm - 10}]})
+    assert r.status_code == 200, r.text
+    page.wait_for_function(f"() => window.ctmap.info.version === {v0 + 1}", timeout=30_000)
+    assert page.evaluate("() => window.ctmap.info.base_stations[0].power_dbm") == bs.power_dbm - 10
+    httpx.post(server + "/api/twin/events", json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm}]})
+    page.close()

@@ -690,6 +690,22 @@ function renderFacts() {
   sel.value = cur;
 }
 
+/** Another client may update the twin: when the served version changes, reload and re-plan. */
+async function followVersion() {
+  if (S.following || $("live-card").classList.contains("busy") || document.hidden) return;
+  S.following = true;
+  try {
+    const h = await api("/api/health");
+    if (S.info && h.twin_version !== S.info.version) {
+      const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
+      S.buildings = buildings; renderObstacles();
+      if (S.start && S.end && S.routes.length) await planRoute();
+      $("live-sub").textContent = `twin v${S.info.version}`;
+    }
+  } catch (e) { /* the server may be restarting; try again at the next tick */ }
+  finally { S.following = false; }
+}
+
 // ------------------------------------------------------------------ start
 async function init() {
   const objSel = $("objective-select");
@@ -706,6 +722,7 @@ async function init() {
     new ResizeObserver(() => { resizeCanvas(); drawProfile(); }).observe(mapWrap);
     resizeCanvas(); drawProfile();
     document.body.dataset.state = "ready";
+    setInterval(followVersion, 4000);
   } catch (e) {
     toast("could not load the twin: " + errText(e));
     document.body.dataset.state = "error";
