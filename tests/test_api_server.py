@@ -108,3 +108,22 @@ def test_serve_bad_input_is_one_line(tmp_path):
         port = busy.getsockname()[1]
         r = subprocess.run(CTMAP + ["serve", str(tmp_path / "nothing"), "--port", str(port)], capture_output=True, text=True)
         assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_serve_port_zero_announces_the_port(twin_dir):
+    import re
+
+    proc = subprocess.Popen(CTMAP + ["serve", str(twin_dir), "--port", "0"], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()  # announced once the socket is bound and the twin prepared
+        m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        assert m and int(m.group(1)) > 0, line
+        for _ in range(600):
+            try:
+                assert httpx.get(f"http://127.0.0.1:{m.group(1)}/api/health", timeout=2).status_code == 200
+                break
+            except httpx.HTTPError:
+                time.sleep(0.05)
+    finally:
+        stop(proc)

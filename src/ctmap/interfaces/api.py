@@ -888,6 +888,10 @@ def _listen_socket(host: str, port: int, *, reuse_port: bool) -> socket.socket:
     return sock
 
 
+def _url(host: str, port: int) -> str:
+    return f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
+
+
 def _uvicorn_config(app, log_level: str):
     import uvicorn
 
@@ -910,12 +914,13 @@ def _worker(twin_dir: str, host: str, port: int, log_level: str) -> None:
 
 
 def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
-          log_level: str = "warning", save_updates: bool = False) -> None:
+          log_level: str = "warning", save_updates: bool = False, announce=None) -> None:
     """Serve the API and the page until interrupted.
 
     One worker: one process, live updates on. Several: ``workers`` processes, each loading the twin and
     binding its own ``SO_REUSEPORT`` socket, so the kernel balances connections (keep-alive clients
     included) across them; live updates are off because each process holds its own copy of the twin.
+    ``announce(url)`` is called once the address is bound (``port=0`` picks a free port).
     """
     import multiprocessing
     import signal
@@ -925,6 +930,8 @@ def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, worke
     if workers <= 1:
         sock = _listen_socket(host, port, reuse_port=False)
         app = create_app(twin_dir, save_updates=save_updates)
+        if announce:
+            announce(_url(host, sock.getsockname()[1]))
         uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
         return
     if port == 0:
@@ -936,6 +943,8 @@ def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, worke
              for i in range(workers)]
     for p in procs:
         p.start()
+    if announce:
+        announce(_url(host, port))
 
     def stop(signum, frame):
         for p in procs:

@@ -12,7 +12,7 @@ from .common import guard
 def serve(
     twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build')"),
     host: str = typer.Option("127.0.0.1", "--host", help="interface to listen on (127.0.0.1 = this machine only)"),
-    port: int = typer.Option(8000, "--port", min=1, max=65535, help="TCP port"),
+    port: int = typer.Option(8000, "--port", min=0, max=65535, help="TCP port (0: any free port, one worker only)"),
     workers: int = typer.Option(
         1, "--workers", min=1, max=64,
         help="server processes, each holding its own copy of the twin (the kernel spreads connections "
@@ -31,8 +31,12 @@ def serve(
     from ..api import serve as run
 
     extra = f" with {workers} workers (live updates off)" if workers > 1 else ""
-    typer.echo(f"ctmap: serving {twin_dir} on http://{host}:{port}/{extra}; Ctrl-C stops", err=True)
-    run(twin_dir, host=host, port=port, workers=workers, log_level=log_level, save_updates=save_updates)
+
+    def announce(url: str) -> None:
+        typer.echo(f"ctmap: serving {twin_dir} on {url}{extra}; Ctrl-C stops", err=True)
+
+    run(twin_dir, host=host, port=port, workers=workers, log_level=log_level, save_updates=save_updates,
+        announce=announce)
 
 
 def register(app: typer.Typer) -> None:
