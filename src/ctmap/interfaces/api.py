@@ -19,6 +19,7 @@ the CLI (``InvalidQuery``, ``OutOfBounds``, ``InsideBuilding``, ``NoRoute``, ``N
 from __future__ import annotations
 
 import base64
+import functools
 import gzip
 import io
 import json
@@ -307,11 +308,14 @@ def color_scale(twin: Twin) -> dict:
     return {"vmin_dbm": lo, "vmax_dbm": hi, "floor_dbm": twin.rss_floor_dbm}
 
 
+@functools.lru_cache(maxsize=4)
 def colormap_lut(n: int = 256) -> np.ndarray:
-    """``[n, 4]`` uint8 RGBA lookup table of the heat map's colour map (low signal first)."""
+    """``[n, 4]`` uint8 RGBA lookup table of the heat map's colour map (low signal first; read-only)."""
     import matplotlib
 
-    return (matplotlib.colormaps[COLORMAP](np.linspace(0.0, 1.0, n)) * 255).round().astype(np.uint8)
+    lut = (matplotlib.colormaps[COLORMAP](np.linspace(0.0, 1.0, n)) * 255).round().astype(np.uint8)
+    lut.setflags(write=False)
+    return lut
 
 
 def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.ndarray, scale: dict) -> bytes:
@@ -329,7 +333,7 @@ def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.nd
     rgba[walkable & ~covered] = NO_SIGNAL_RGBA
     rgba[~walkable] = BUILDING_RGBA
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG", optimize=False)
+    Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
 
 
@@ -433,12 +437,20 @@ class ServerState:
         self._layers: dict[int, bytes] = {}
         self._background: threading.Thread | None = None
         prepare_twin(twin)
-        self.heatmap_png(twin, None)
+        self.render(twin)
+
+    def render(self, twin: Twin, *, per_bs: bool = True) -> None:
+        """Render what the page loads for ``twin``: the best-server heat map, the layers payload and
+        (``per_bs``) each BS's heat map, so that no request pays for it."""
+        for bs in [None, *(b.name for b in twin.base_stations if per_bs)]:
+            self.heatmap_png(twin, bs)
+        self.layers_gzip(twin)
 
     def publish(self, master: Twin) -> Twin:
         """Serve a snapshot copy of ``master`` from now on (grid built, kernels warm); returns it."""
         snap = master.copy()
         prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
+        self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
         self.twin = snap
         return snap
 
