@@ -106,3 +106,22 @@ def test_save_updates_writes_new_versions(synthetic, tmp_path):
     assert saved.version == out["twin_version"] == 2
     assert saved.base_stations[2].power_dbm == 33
     assert [v["version"] for v in saved.versions()] == [1, 2]
+
+
+def test_rollback_restores_and_is_logged(synthetic):
+    t = synthetic.copy()
+    with TestClient(api_mod.create_app(twin=t)) as c:
+        p = centre(np.argwhere(t.walkable)[700][::-1], t.cell_size)
+        before = c.get("/api/twin/rss", params={"x": p[0], "y": p[1]}).json()
+        bs = t.base_stations[0].name
+        c.post("/api/twin/events", json={"events": [{"type": "disable_bs", "bs": bs}]})
+        assert c.get("/api/twin/rss", params={"x": p[0], "y": p[1]}).json()["per_bs_dbm"] != before["per_bs_dbm"]
+        out = c.post("/api/twin/rollback", json={"version": 1}).json()
+        assert out["twin_version"] == 3
+        assert c.get("/api/twin/rss", params={"x": p[0], "y": p[1]}).json()["per_bs_dbm"] == before["per_bs_dbm"]
+        log = c.get("/api/twin/versions").json()["versions"]
+        assert [v["version"] for v in log] == [1, 2, 3]
+        assert log[1]["event"]["type"] == "disable_bs" and log[2]["event"]["type"] == "rollback"
+        for v in (99, 3):  # no such version; the current one
+            r = c.post("/api/twin/rollback", json={"version": v})
+            assert r.status_code == 400 and r.json()["code"] == "InvalidEvent", r.text

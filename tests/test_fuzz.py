@@ -23,7 +23,7 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", api_mod.create_app(twin
 
 def _not_built_yet(path: str) -> bool:
     """Endpoints whose engine is not in this build answer a deliberate 501 (with a clear message)."""
-    if path == "/api/twin/events":
+    if path in ("/api/twin/events", "/api/twin/rollback"):
         return api_mod._updates_module() is None
     if path == "/api/ask":
         return api_mod._semantic_ask() is None

@@ -166,6 +166,11 @@ class EventsBody(_Strict):
     replan: list[RouteSpec] = Field(default_factory=list, max_length=MAX_REPLAN)
 
 
+class RollbackBody(_Strict):
+    version: int = Field(ge=1, le=1_000_000, description="the version whose maps to restore")
+    replan: list[RouteSpec] = Field(default_factory=list, max_length=MAX_REPLAN)
+
+
 # ----------------------------------------------------------------------------- response models
 # They document the answers in /openapi.json (and the fuzz test checks answers against them); the
 # handlers build plain JSON themselves, for speed.
@@ -581,17 +586,19 @@ def _semantic_ask():
     return getattr(mod, "ask", None)
 
 
-def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpec]) -> dict:
-    """Apply live-update ``events`` to the served twin and re-plan the ``replan`` routes.
+def apply_update(state: "ServerState", change, replan: list[RouteSpec]) -> dict:
+    """Apply ``change`` (a function that edits the twin it is given through the update engine and
+    returns the engine's records) to the served twin, and re-plan the ``replan`` routes.
 
     The update engine (:mod:`ctmap.twin.updates`) edits :attr:`ServerState.master` in place (it keeps
     the ray-tracing scene and the version log there); requests are served from a snapshot copy that
-    is swapped in once the update is complete, so a request never sees half an update. Events apply
-    in order; if one fails, those before it are rolled back (the maps return exactly to the previous
-    version) and the error is raised. Re-planning uses the engine's :func:`replan` with the routes as
-    they were on the previous version, so the report says what changed.
+    is swapped in once the update is complete, so a request never sees half an update. If ``change``
+    fails part-way, the maps are rolled back to the previous version (exactly; the restore is itself a
+    logged version) and the error is raised. Re-planning uses the engine's :func:`replan` with the
+    routes as they were on the previous version, so the report says what changed.
     """
     updates = _updates_module()
+    save = True if state.save_updates else None
     with state.update_lock:
         old = state.twin
         t0 = time.perf_counter()
@@ -603,14 +610,13 @@ def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpe
             except CTMapError:
                 pass  # no route before the update: re-planned without a comparison
             active.append(entry)
-        master, records = state.master, []
+        master = state.master
         first = master.version
         try:
-            for ev in events:
-                records.append(master.apply(ev, who="api", save=True if state.save_updates else None))
+            records = change(master, save)
         except Exception:  # a bad event (4xx) or a failure of the engine: serve what is consistent
-            if records:  # restore the maps of `first` (a new version), and serve that
-                updates.rollback(master, first, who="api (failed batch)", save=True if state.save_updates else None)
+            if master.version != first:  # restore the maps of `first` (a new version), and serve that
+                updates.rollback(master, first, who="api (failed update)", save=save)
                 state.publish(master)
             raise
         new = state.publish(master)
@@ -629,6 +635,25 @@ def apply_update(state: "ServerState", events: list[dict], replan: list[RouteSpe
         "changed": report["changed"],
         "base_stations": new.info()["base_stations"],
     }
+
+
+def _updates_refused(state: "ServerState") -> Response | None:
+    """The answer to an update request when updates cannot be made here (else None)."""
+    if _updates_module() is None:
+        return error_response(
+            "NotImplemented",
+            "live twin updates are not available in this build (the update engine ctmap.twin.updates "
+            "is not installed); the twin is served read-only",
+            501,
+        )
+    if not state.live_updates:
+        return error_response(
+            "LiveUpdatesOff",
+            "live updates are off because several server processes each hold a copy of the twin; "
+            "restart with 'ctmap serve DIR --workers 1' to use them",
+            409,
+        )
+    return None
 
 
 # ----------------------------------------------------------------------------- body size limit
@@ -851,22 +876,36 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
         responses={**ok(UpdateAnswer), 409: err, 501: err},
     )
     def events(body: EventsBody):
-        if _updates_module() is None:
-            return error_response(
-                "NotImplemented",
-                "live twin updates are not available in this build (the update engine ctmap.twin.updates "
-                "is not installed); the twin is served read-only",
-                501,
-            )
-        if not state.live_updates:
-            return error_response(
-                "LiveUpdatesOff",
-                "live updates are off because several server processes each hold a copy of the twin; "
-                "restart with 'ctmap serve DIR --workers 1' to use them",
-                409,
-            )
+        refused = _updates_refused(state)
+        if refused is not None:
+            return refused
         evs = [e.model_dump(exclude_none=True) for e in body.events]
-        return json_response(apply_update(state, evs, body.replan))
+        return json_response(apply_update(
+            state, lambda twin, save: [twin.apply(ev, who="api", save=save) for ev in evs], body.replan))
+
+    @app.post(
+        "/api/twin/rollback",
+        summary="Restore an earlier version's maps exactly (recorded as a new version) and re-plan routes",
+        responses={**ok(UpdateAnswer), 409: err, 501: err},
+    )
+    def rollback(body: RollbackBody):
+        refused = _updates_refused(state)
+        if refused is not None:
+            return refused
+        if body.version == state.twin.version:
+            from ..errors import InvalidEvent
+
+            raise InvalidEvent(f"the twin is already at version {body.version}; nothing to roll back")
+        return json_response(apply_update(
+            state, lambda twin, save: [twin.rollback(body.version, save=save)], body.replan))
+
+    @app.get("/api/twin/versions", summary="The version log: the build and every applied update")
+    def versions():
+        if _updates_module() is None:
+            return json_response({"versions": [{"version": state.twin.version, "who": "build", "event": None}]})
+        with state.update_lock:
+            twin = state.master if state.master is not None else state.twin
+            return json_response({"versions": twin.versions()})
 
     # ---- the page
     @app.get("/", include_in_schema=False)

@@ -586,6 +586,7 @@ function renderBsTable() {
     t.appendChild(tr);
   }
   $("obstacle-btn").disabled = !S.liveOk;
+  $("undo-btn").disabled = !S.liveOk || S.info.version <= 1;
 }
 
 function liveUnavailable(message) {
@@ -594,13 +595,16 @@ function liveUnavailable(message) {
   renderBsTable();
 }
 
-async function sendEvents(events, what) {
+function sendEvents(events, what) { return sendUpdate("/api/twin/events", { events }, what); }
+
+/** POST a live update (events or a rollback) with the routes on screen to re-plan; log what changed. */
+async function sendUpdate(path, payload, what) {
   if (!S.liveOk) return;
   const shown = S.start && S.end ? S.routes.filter((r) => r.visible).slice(0, 10) : [];
   const replan = shown.map((r) => ({ start: S.start, end: S.end, objective: r.objective }));
   setBusyLive(true);
   try {
-    const out = await api("/api/twin/events", { method: "POST", body: { events, replan } });
+    const out = await api(path, { method: "POST", body: { ...payload, replan } });
     const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
     S.buildings = buildings; renderObstacles();
     let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;
@@ -679,6 +683,10 @@ $("layer-select").addEventListener("change", () => { S.layer = $("layer-select")
 $("show-landmarks").addEventListener("change", draw);
 $("fit-btn").addEventListener("click", fit);
 $("obstacle-btn").addEventListener("click", () => setPlacing(!S.placing));
+$("undo-btn").addEventListener("click", () => {
+  const v = S.info.version - 1;
+  sendUpdate("/api/twin/rollback", { version: v }, `undo: maps of v${v} restored`);
+});
 window.addEventListener("keydown", (e) => { if (e.key === "Escape" && S.placing) setPlacing(false); });
 
 function renderFacts() {
