@@ -150,7 +150,8 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     assert "off" in log and "re-plan" in log
     assert page.evaluate("() => window.ctmap.routes[0].feature.properties.twin_version") == v0 + 1
     page.click("#undo-btn")  # undo: the maps of v0 come back, as a new version
-    page.wait_for_function(f"() => window.ctmap.info.version === {v0 + 2}", timeout=60_000)
+    page.wait_for_function("() => document.querySelectorAll('#event-log div').length === 2", timeout=60_000)
+    assert page.evaluate("() => window.ctmap.info.version") == v0 + 2
     assert page.evaluate("() => window.ctmap.info.base_stations[0].enabled") is True
     assert "undo" in page.locator("#event-log div").first.inner_text()
 
