@@ -121,6 +121,10 @@ def test_bad_events_change_nothing(twin_dir):
             t.apply(ev, save=True)
     assert t.version == 1 and np.array_equal(t.path_gain, before)
     runner = CliRunner()
+    batch = json.dumps([{"type": "set_power", "bs": "BS1", "power_dbm": 30}, {"type": "disable_bs", "bs": "BS7"}])
+    r = runner.invoke(app, ["twin", "update", str(twin_dir), "--event", batch])
+    assert r.exit_code == 2 and "event #2" in r.output  # a batch is all or nothing
+    assert Twin.load(twin_dir).base_stations[0].power_dbm == 40.0
     r = runner.invoke(app, ["twin", "update", str(twin_dir), "--event", '{"type": "set_power", "bs": "BS1"'])
     assert r.exit_code == 2 and r.output.startswith("InvalidEvent:") and "Traceback" not in r.output
     assert Twin.load(twin_dir).version == 1 and not (twin_dir / "versions").exists()

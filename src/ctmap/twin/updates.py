@@ -469,11 +469,45 @@ def apply_event(twin: Twin, event: dict, *, who: str | None = None, save=None) -
             "coverage_fraction": twin.coverage_fraction, "walkable_fraction": twin.walkable_fraction}
 
 
+def prevalidate(twin: Twin, events: list) -> list[dict]:
+    """Validate a batch in order against the state each event will meet (names of BS and obstacles
+    evolve along the batch), without computing anything; raise :class:`InvalidEvent` on the first bad one."""
+    shadow = _successor(twin, copy_arrays=False)
+    out = []
+    for k, ev in enumerate(events):
+        try:
+            e = validate_event(shadow, ev)
+        except InvalidEvent as err:
+            raise InvalidEvent(f"event #{k + 1}: {err.message}" if len(events) > 1 else err.message) from None
+        obs = shadow.manifest.setdefault("obstacles", [])
+        if e["type"] == "add_obstacle":
+            obs.append({"name": e["name"], "polygon_m": e["polygon_m"]})
+        elif e["type"] == "remove_obstacle":
+            shadow.manifest["obstacles"] = [o for o in obs if o["name"] != e["name"]]
+        out.append(e)
+    return out
+
+
 def apply_events(twin: Twin, events: list, *, who: str | None = None, save=None) -> list[dict]:
-    """Apply events in order (all are validated against the evolving twin; the first bad one stops)."""
+    """Apply a batch of events in order, all or nothing.
+
+    The whole batch is validated first (:func:`prevalidate`), so a bad event anywhere changes nothing.
+    Should a later step fail anyway (e.g. the ray tracer), the events already applied are undone by a
+    rollback to the version before the batch (logged as such) and the error is raised.
+    """
     if not isinstance(events, list) or not events:
         raise InvalidEvent("expected an event object or a non-empty list of events")
-    return [apply_event(twin, ev, who=who, save=save) for ev in events]
+    prevalidate(twin, events)
+    start = twin.version
+    out = []
+    try:
+        for ev in events:
+            out.append(apply_event(twin, ev, who=who, save=save))
+    except BaseException:
+        if twin.version > start:
+            rollback(twin, start, who="(failed batch)", save=save)
+        raise
+    return out
 
 
 def refresh_figures(twin: Twin) -> None:
