@@ -150,22 +150,30 @@ class RouteState:
 
     pos: tuple[int, int]
     waypoints: list[tuple[int, int]]
-    visited: np.ndarray  # bool [ny, nx]: cells on the route so far
-    labels: np.ndarray  # int [ny, nx]: 4-connected components of walkable & ~visited (0 = not free)
+    cells: np.ndarray  # N x 2: every cell of the route so far
+    visited: np.ndarray | None  # bool [ny, nx]: cells on the route so far (None: not materialised)
+    labels: np.ndarray | None  # int [ny, nx]: 4-connected components of walkable & ~visited (0 = not free)
+
+    def light(self) -> "RouteState":
+        """The same state without its grids (kept on a backtracking stack; see ``materialise``)."""
+        return RouteState(self.pos, self.waypoints, self.cells, None, None)
 
 
 class RouteConstraints:
     """Validity rules of constrained decoding on one twin, for one destination.
 
     walkable : bool ``[ny, nx]``; end : destination cell ``(ix, iy)``; max_segment : longest segment
-    (Chebyshev cells) a waypoint may be from the previous one.
+    (Euclidean, cells) a waypoint may be from the previous one; max_waypoints : length budget of the
+    route in waypoints (a waypoint is refused when even straight segments of ``max_segment`` could
+    no longer reach the end within the budget; a geometric bound, no search).
     """
 
-    def __init__(self, walkable: np.ndarray, end: tuple[int, int], max_segment: int):
+    def __init__(self, walkable: np.ndarray, end: tuple[int, int], max_segment: float, max_waypoints: int = 10**9):
         self.walk = np.asarray(walkable, bool)
         self.ny, self.nx = self.walk.shape
         self.end = (int(end[0]), int(end[1]))
-        self.max_segment = int(max_segment)
+        self.max_segment = float(max_segment)
+        self.max_waypoints = int(max_waypoints)
         if not self.inside(self.end) or not self.walk[self.end[1], self.end[0]]:
             raise InvalidQuery(f"destination {self.end} is not a walkable cell of the map")
 
@@ -186,9 +194,17 @@ class RouteConstraints:
         visited[s[1], s[0]] = True
         labels = self._labels(visited)
         # the start itself is visited: the destination must touch a component the start borders
-        st = RouteState(s, [s], visited, labels)
+        st = RouteState(s, [s], np.array([s], dtype=np.int64), visited, labels)
         if not self._touches_end_component(st):
             raise NoRoute(f"no walkable route joins {s} and {self.end}")
+        return st
+
+    def materialise(self, st: RouteState) -> RouteState:
+        """Rebuild the visited and component grids of a light state (in place; returns it)."""
+        if st.visited is None:
+            st.visited = np.zeros_like(self.walk)
+            st.visited[st.cells[:, 1], st.cells[:, 0]] = True
+            st.labels = self._labels(st.visited)
         return st
 
     def _touches_end_component(self, st: RouteState) -> bool:
@@ -202,10 +218,16 @@ class RouteConstraints:
 
     def x_window(self, st: RouteState) -> tuple[int, int]:
         """Columns a next waypoint may take (inclusive range)."""
-        return max(0, st.pos[0] - self.max_segment), min(self.nx - 1, st.pos[0] + self.max_segment)
+        r = int(np.floor(self.max_segment + 1e-9))
+        return max(0, st.pos[0] - r), min(self.nx - 1, st.pos[0] + r)
 
     def y_window(self, st: RouteState) -> tuple[int, int]:
-        return max(0, st.pos[1] - self.max_segment), min(self.ny - 1, st.pos[1] + self.max_segment)
+        r = int(np.floor(self.max_segment + 1e-9))
+        return max(0, st.pos[1] - r), min(self.ny - 1, st.pos[1] + r)
+
+    def hops_to_end(self, w) -> int:
+        """Fewest segments of at most ``max_segment`` that could join ``w`` to the end (straight-line bound)."""
+        return int(np.ceil(np.hypot(w[0] - self.end[0], w[1] - self.end[1]) / self.max_segment - 1e-9))
 
     def segment(self, st: RouteState, w: tuple[int, int]) -> np.ndarray | None:
         """Cells of ``p -> w`` (``p`` excluded) when the segment is legal and ``w`` can still reach the end.
@@ -216,6 +238,10 @@ class RouteConstraints:
         """
         if w == st.pos or not self.inside(w):
             return None
+        if np.hypot(w[0] - st.pos[0], w[1] - st.pos[1]) > self.max_segment + 1e-6:
+            return None
+        if len(st.waypoints) + self.hops_to_end(w) >= self.max_waypoints:
+            return None  # could not finish within the length budget
         if w != self.end and st.labels[w[1], w[0]] != st.labels[self.end[1], self.end[0]]:
             return None
         line = bresenham(st.pos[0], st.pos[1], w[0], w[1])
@@ -235,10 +261,11 @@ class RouteConstraints:
         """The state after moving along ``cells`` to ``w``; None if the end became unreachable."""
         visited = st.visited.copy()
         visited[cells[:, 1], cells[:, 0]] = True
+        route = np.concatenate([st.cells, cells])
         if w == self.end:
-            return RouteState(w, st.waypoints + [w], visited, st.labels)
+            return RouteState(w, st.waypoints + [w], route, visited, st.labels)
         labels = self._labels(visited)
-        nxt = RouteState(w, st.waypoints + [w], visited, labels)
+        nxt = RouteState(w, st.waypoints + [w], route, visited, labels)
         return nxt if self._touches_end_component(nxt) else None
 
 
@@ -253,42 +280,64 @@ class _Hyp:
     done: bool = field(default=False, compare=False)
 
 
-def decode_free(rm: RouteModel, prompt: list[int], max_new: int | None = None) -> list[int]:
-    """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full."""
+def decode_free(rm: RouteModel, prompt: list[int], end, max_new: int | None = None) -> list[int]:
+    """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
+
+    The only tokens not chosen by the model are the derived ``DX DY`` offsets to ``end`` (the
+    query's destination), appended after every ``X Y`` pair the model writes, as in training.
+    """
+    tok = rm.tok
     st = _Stepper(rm.model)
-    budget = min(max_new or rm.n_positions, rm.n_positions - len(prompt))
+    budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     cache, lp = st.start(prompt)
     out: list[int] = []
-    for _ in range(max(0, budget)):
+    while len(out) < budget:
         t = int(np.argmax(lp))
-        out.append(t)
-        if t == rm.tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
+        feed = [t]
+        if tok.kind(t) == "y" and out and tok.kind(out[-1]) == "x":
+            feed += tok.togo_ids(tok.value(out[-1]), tok.value(t), end)
+        out += feed
+        if t == tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
             break
-        lp = st.feed(cache, [t])
+        lp = st.feed(cache, feed)
     return out
+
+
+def _answer_budget(rm: RouteModel) -> int:
+    """Most answer tokens a decoder writes: 1.5 x the longest training record (tokens)."""
+    return int(1.5 * rm.run.get("max_tokens", rm.n_positions)) if rm.tok is not None else rm.n_positions
 
 
 def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
                        start, end, beam: int = 4) -> tuple[list[int], bool]:
     """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``."""
     tok = rm.tok
-    cons = RouteConstraints(walkable, end, rm.run.get("max_segment", 64))
+    seg = float(rm.run.get("max_segment", 10.0))
+    lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
+    per_wp = 5 if rm.run.get("answer_rss", True) else 4
+    budget_wp = min(int(np.ceil(rm.run.get("detour", 4.0) * 1.5 * lb)) + 10,
+                    (min(rm.n_positions, len(prompt) + _answer_budget(rm)) - len(prompt) - 2) // per_wp)
+    cons = RouteConstraints(walkable, end, seg, max_waypoints=budget_wp)
     st = _Stepper(rm.model)
     with_rss = bool(rm.run.get("answer_rss", True))
     s0 = cons.start(start)
-    head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id, tok.x_id(s0.pos[0]), tok.y_id(s0.pos[1])]
+    head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id, tok.x_id(s0.pos[0]), tok.y_id(s0.pos[1]),
+            *tok.togo_ids(s0.pos[0], s0.pos[1], cons.end)]
     if with_rss:
         head.append(tok.r_id(rss_dbm[s0.pos[1], s0.pos[0]]))
     cache, lp = st.start(prompt + head)
+    limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
+    if beam == 1:
+        return _greedy_backtracking(rm, st, cons, _Hyp(0.0, head, s0, cache, lp), rss_dbm, with_rss, len(prompt),
+                                    limit, per_wp)
     alive = [_Hyp(0.0, head, s0, cache, lp)]
     finished: list[_Hyp] = []
-    per_wp = 3 if with_rss else 2
     last = alive[0]
     while alive:
         last = max(alive, key=lambda h: h.score)
         cands = []  # (score, parent, x, y, state)
         for h in alive:
-            if len(prompt) + len(h.ids) + per_wp + 1 > rm.n_positions:
+            if len(prompt) + len(h.ids) + per_wp + 1 > limit:
                 continue  # out of context: this hypothesis cannot finish
             cands += _expand(rm, st, cons, h, beam)
         cands.sort(key=lambda c: -c[0])
@@ -296,7 +345,7 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
         for k, (score, h, x, y, ns) in enumerate(cands[:beam]):
             cache = h.cache if k == len(cands[:beam]) - 1 or all(c[1] is not h for c in cands[k + 1:beam]) \
                 else copy.deepcopy(h.cache)
-            ids = [tok.x_id(x), tok.y_id(y)] + ([tok.r_id(rss_dbm[y, x])] if with_rss else [])
+            ids = _waypoint_ids(tok, x, y, cons.end, rss_dbm, with_rss)
             if (x, y) == cons.end:
                 finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
                 continue
@@ -311,6 +360,55 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     if finished:
         return max(finished, key=lambda f: f.score).ids, True
     return last.ids + [tok.eos_id], False
+
+
+def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, end, rss_dbm, with_rss: bool) -> list[int]:
+    """Tokens of one waypoint as the decoder writes it: ``X Y DX DY (R)`` (R = the twin's RSS)."""
+    return [tok.x_id(x), tok.y_id(y), *tok.togo_ids(x, y, end)] + ([tok.r_id(rss_dbm[y, x])] if with_rss else [])
+
+
+def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, root: _Hyp, rss_dbm,
+                         with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 3,
+                         max_expansions: int | None = None):
+    """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
+
+    At each waypoint the model's best valid continuation is taken; the next ``branch - 1`` valid
+    ones are kept on a stack. When a partial route has no valid continuation (its length budget is
+    spent, or every legal segment leads away from the end) the search returns to the most recent
+    waypoint with an untried alternative. The choice is always the model's (highest log-probability
+    first); the stack only undoes choices the constraints proved hopeless. Returns
+    ``(answer ids, reached the end)``; the search gives up after ``max_expansions`` expansions
+    (default: 4 x the waypoint budget).
+    """
+    tok = rm.tok
+    max_expansions = max_expansions or 4 * cons.max_waypoints
+    frames: list[list] = [[root, None]]
+    best = root
+    n_exp = 0
+    while frames and n_exp < max_expansions:
+        fr = frames[-1]
+        h = fr[0]
+        if fr[1] is None:
+            cons.materialise(h.state)
+            fits = n_prompt + len(h.ids) + per_wp + 1 <= limit
+            fr[1] = _expand(rm, st, cons, h, branch) if fits else []
+            for c in fr[1]:
+                c[4].visited = c[4].labels = None  # light states on the stack
+            h.state = h.state.light()
+            n_exp += 1
+            if len(h.state.waypoints) > len(best.state.waypoints):
+                best = h
+        if not fr[1]:
+            frames.pop()  # dead end: back up to the last waypoint with an alternative
+            continue
+        score, _, x, y, ns = fr[1].pop(0)
+        ids = _waypoint_ids(tok, x, y, cons.end, rss_dbm, with_rss)
+        if (x, y) == cons.end:
+            return h.ids + ids + [tok.eos_id], True
+        cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
+        lp = st.feed(cache, ids)
+        frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None])
+    return best.ids + [tok.eos_id], False
 
 
 def _expand(rm: RouteModel, st: _Stepper, cons: RouteConstraints, h: _Hyp, k: int):
@@ -439,7 +537,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
             _need_twin(twin, rm)
             ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam)
             return rm.tok.decode_route(ids)
-        text = rm.tok.decode_route(decode_free(rm, prompt))
+        text = rm.tok.decode_route(decode_free(rm, prompt, rm.tok.destination(msgs)))
     if decoding == "free":
         return text
     _need_twin(twin, rm)

@@ -50,8 +50,9 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=20, batch_size=16, lr=3e-3, max_minutes=1.0),
-    "default": Preset(n_layer=4, n_head=4, n_embd=128, epochs=30, batch_size=16, lr=2e-3, max_minutes=13.0),
+    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=40, batch_size=16, lr=3e-3, max_minutes=0.75),
+    "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=30, batch_size=8, lr=3e-3, dropout=0.1,
+                      max_minutes=12.0),
 }
 
 
@@ -85,7 +86,9 @@ def coordinate_embedding_init(tok: RouteTokenizer, n_embd: int, scale: float = 0
     rs = fourier_features(np.arange(tok.rss_min, tok.rss_max + 1), n_embd, tok.rss_max - tok.rss_min)
     emb[tok.x0:tok.y0, :half] += scale * xs
     emb[tok.y0:tok.r0, half:] += scale * ys
-    emb[tok.r0:tok.w0] += scale * rs
+    emb[tok.r0:tok.dx0] += scale * rs
+    emb[tok.dx0:tok.dy0, :half] += scale * fourier_features(np.arange(-tok.nx + 1, tok.nx), half, tok.nx)
+    emb[tok.dy0:tok.w0, half:] += scale * fourier_features(np.arange(-tok.ny + 1, tok.ny), n_embd - half, tok.ny)
     return emb.astype(np.float32)
 
 

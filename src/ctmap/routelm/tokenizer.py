@@ -7,6 +7,12 @@ three tokens and the model's output layer *is* a distribution over map columns a
 
 * ``X<ix>`` for ``ix`` in ``0 .. nx-1`` and ``Y<iy>`` for ``iy`` in ``0 .. ny-1`` (cell indices, i.e.
   metres at 1 m cells);
+* ``DX<dx>``, ``DY<dy>``: the offset from a waypoint to the destination (``dx = xd - ix``), written
+  after every waypoint of an answer. They are *derived*, not predicted: a pure function of the
+  query's destination and the waypoint just written, inserted by the encoder in training (and
+  excluded from the loss) and by every decoder at generation. They tell the model where the goal
+  lies relative to where it is, which a small transformer would otherwise have to work out by
+  subtracting two coordinates;
 * ``R<s>`` for the received power rounded to a whole dBm, ``s`` in ``rss_min .. rss_max``
   (clipped at the ends);
 * one token per lower-cased word or punctuation mark of the system and user messages, the word list
@@ -14,7 +20,7 @@ three tokens and the model's output layer *is* a distribution over map columns a
 * special tokens: ``[PAD] [BOS] [EOS] [UNK]``, ``[SYS] [USR] [AST]`` opening each chat role, and
   ``[HDR_RSS] [HDR_XY]`` standing for the two route headers of the dataset's route text.
 
-A record becomes ``[BOS] [SYS] words.. [USR] words/coords.. [AST] [HDR_*] X Y (R) X Y (R) .. [EOS]``;
+A record becomes ``[BOS] [SYS] words.. [USR] words/coords.. [AST] [HDR_*] X Y DX DY (R) .. [EOS]``;
 the system part is absent when the record has no system message. :meth:`RouteTokenizer.decode_route`
 turns the assistant tokens back into the dataset's route text with
 :func:`ctmap.semantic.dataset.format_route_text`, so model output goes through the same parser and
@@ -69,14 +75,18 @@ class RouteTokenizer:
         self.rss_min, self.rss_max = int(rss_min), int(rss_max)
         self.words = list(words)
         self.itos: list[str] = (list(SPECIAL) + [f"X{i}" for i in range(self.nx)] + [f"Y{i}" for i in range(self.ny)]
-                                + [f"R{s}" for s in range(self.rss_min, self.rss_max + 1)] + self.words)
+                                + [f"R{s}" for s in range(self.rss_min, self.rss_max + 1)]
+                                + [f"DX{i}" for i in range(-self.nx + 1, self.nx)]
+                                + [f"DY{i}" for i in range(-self.ny + 1, self.ny)] + self.words)
         self.stoi = {t: i for i, t in enumerate(self.itos)}
         if len(self.stoi) != len(self.itos):
             raise InvalidQuery("duplicate tokens in the vocabulary")
         self.x0 = len(SPECIAL)
         self.y0 = self.x0 + self.nx
         self.r0 = self.y0 + self.ny
-        self.w0 = self.r0 + (self.rss_max - self.rss_min + 1)
+        self.dx0 = self.r0 + (self.rss_max - self.rss_min + 1)
+        self.dy0 = self.dx0 + 2 * self.nx - 1
+        self.w0 = self.dy0 + 2 * self.ny - 1
         for t in SPECIAL:
             setattr(self, t.strip("[]").lower() + "_id", self.stoi[t])
 
@@ -112,16 +122,26 @@ class RouteTokenizer:
         s = int(np.clip(round(float(rss_dbm)), self.rss_min, self.rss_max))
         return self.r0 + s - self.rss_min
 
+    def togo_ids(self, ix: int, iy: int, end) -> list[int]:
+        """The derived ``DX DY`` tokens: offset from waypoint ``(ix, iy)`` to the destination ``end``."""
+        dx = int(np.clip(int(end[0]) - int(ix), -self.nx + 1, self.nx - 1))
+        dy = int(np.clip(int(end[1]) - int(iy), -self.ny + 1, self.ny - 1))
+        return [self.dx0 + dx + self.nx - 1, self.dy0 + dy + self.ny - 1]
+
     def kind(self, tid: int) -> str:
-        """``"x"``, ``"y"``, ``"r"``, ``"w"`` (word) or ``"s"`` (special) for a token id."""
+        """``"x"``, ``"y"``, ``"r"``, ``"dx"``, ``"dy"``, ``"w"`` (word) or ``"s"`` (special) of a token id."""
         if tid < self.x0:
             return "s"
         if tid < self.y0:
             return "x"
         if tid < self.r0:
             return "y"
-        if tid < self.w0:
+        if tid < self.dx0:
             return "r"
+        if tid < self.dy0:
+            return "dx"
+        if tid < self.w0:
+            return "dy"
         return "w"
 
     def value(self, tid: int) -> int:
@@ -133,6 +153,10 @@ class RouteTokenizer:
             return tid - self.y0
         if k == "r":
             return tid - self.r0 + self.rss_min
+        if k == "dx":
+            return tid - self.dx0 - self.nx + 1
+        if k == "dy":
+            return tid - self.dy0 - self.ny + 1
         raise ValueError(f"token {self.itos[tid]} carries no number")
 
     # ------------------------------------------------------------------ encoding
@@ -169,14 +193,25 @@ class RouteTokenizer:
                 ids += [self.usr_id] + self.encode_text(msg.get("content", ""))
         return ids + [self.ast_id]
 
-    def encode_answer(self, text: str) -> list[int]:
-        """Tokens of an assistant route text: ``[HDR_*] X Y (R) ... [EOS]``."""
+    def encode_answer(self, text: str, end) -> list[int]:
+        """Tokens of an assistant route text: ``[HDR_*] X Y DX DY (R) ... [EOS]`` (``end``: destination cell)."""
         t = text.strip()
         ids = [self.hdr_xy_id if t.startswith(ROUTE_HEADER_XY) else self.hdr_rss_id]
         for kind, val in _split(t):
             if kind == "c":
-                ids.extend(self._coord_ids(val))
+                c = self._coord_ids(val)
+                if len(c) > 1:
+                    c[2:2] = self.togo_ids(val[0], val[1], end)
+                ids.extend(c)
         return ids + [self.eos_id]
+
+    def destination(self, messages: list[dict]):
+        """The destination cell of a query: the last coordinate pair of the user message."""
+        user = next((m.get("content", "") for m in messages if m.get("role") == "user"), "")
+        pairs = [v for kind, v in _split(user) if kind == "c"]
+        if not pairs:
+            raise InvalidInput("the user message holds no destination coordinates")
+        return pairs[-1][0], pairs[-1][1]
 
     def encode_record(self, record: dict, system: bool = True) -> tuple[list[int], int]:
         """Tokens of a whole training record and the index where the answer starts.
@@ -190,16 +225,18 @@ class RouteTokenizer:
         if answer is None:
             raise InvalidInput(f"record {record.get('id')!r} has no assistant message to train on")
         prompt = self.encode_prompt(msgs, system=system)
-        return prompt + self.encode_answer(answer), len(prompt)
+        return prompt + self.encode_answer(answer, self.destination(msgs)), len(prompt)
 
     # ------------------------------------------------------------------ decoding
     def waypoints(self, ids: list[int]) -> list[Waypoint]:
         """Read waypoints from generated answer tokens: each ``X`` followed by ``Y`` (and ``R``).
 
+        The derived ``DX DY`` tokens are skipped.
         Malformed groups (an ``X`` without its ``Y``, a stray ``Y`` or ``R``) are dropped, exactly
         as the harness's lenient parser would drop unreadable text; ``[EOS]`` ends the answer.
         """
         out: list[Waypoint] = []
+        ids = [t for t in ids if self.kind(t) not in ("dx", "dy")]
         i = 0
         while i < len(ids):
             t = ids[i]

@@ -90,8 +90,12 @@ def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> l
     return out
 
 
-def _collate(seqs: list[tuple[list[int], int]], pad_id: int):
-    """Pad ``(ids, n_prompt)`` pairs into input ids, attention mask and labels (-100 off the answer)."""
+def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: tuple[int, int] | None = None):
+    """Pad ``(ids, n_prompt)`` pairs into input ids, attention mask and labels.
+
+    Labels are -100 (no loss) on the prompt, the padding, and token ids in ``no_loss = [lo, hi)``
+    (the derived ``DX DY`` tokens of the task tokenizer, which no decoder asks the model for).
+    """
     import torch
 
     n = max(len(s) for s, _ in seqs)
@@ -102,10 +106,12 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int):
         ids[i, :len(s)] = torch.tensor(s)
         att[i, :len(s)] = 1
         lab[i, k:len(s)] = torch.tensor(s[k:])
+    if no_loss is not None:
+        lab[(lab >= no_loss[0]) & (lab < no_loss[1])] = -100
     return ids, att, lab
 
 
-def _mean_loss(model, seqs, pad_id: int, batch_size: int) -> float:
+def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float:
     """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
     import torch
 
@@ -113,7 +119,7 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int) -> float:
     model.eval()
     with torch.no_grad():
         for i in range(0, len(seqs), batch_size):
-            ids, att, lab = _collate(seqs[i:i + batch_size], pad_id)
+            ids, att, lab = _collate(seqs[i:i + batch_size], pad_id, no_loss)
             k = int((lab[:, 1:] != -100).sum())
             tot += float(model(input_ids=ids, attention_mask=att, labels=lab).loss) * k
             n += k
@@ -164,17 +170,24 @@ def _hf_encoder(hf_tok, records: list[dict]):
     return seqs
 
 
-def _max_segment(records: list[dict]) -> int:
-    """Longest step between consecutive answer waypoints in the training data (Chebyshev cells)."""
+def _segment_stats(records: list[dict]) -> tuple[float, float]:
+    """``(max_segment, detour)`` of the training answers.
+
+    ``max_segment``: the longest Euclidean step between consecutive waypoints (cells); ``detour``:
+    the largest ratio of a route's segment count to its lower bound ``ceil(|end - start| /
+    max_segment)``. The constrained decoder uses both as learned bounds.
+    """
     from ..semantic.dataset import parse_route_text
 
-    best = 1
+    wps = []
     for r in records:
         ans = next((m.get("content", "") for m in r["messages"] if m.get("role") == "assistant"), "")
-        w = parse_route_text(ans)
-        if len(w) > 1:
-            best = max(best, int(np.abs(np.diff(w, axis=0)).max()))
-    return best
+        wps.append(parse_route_text(ans))
+    seg = max([float(np.hypot(*np.diff(w, axis=0).T).max()) for w in wps if len(w) > 1] or [1.0])
+    seg = max(seg, float(np.sqrt(2.0)))
+    ratio = max([(len(w) - 1) / max(1.0, np.ceil(np.hypot(*(w[-1] - w[0])) / seg)) for w in wps if len(w) > 1]
+                or [1.0])
+    return seg, float(ratio)
 
 
 def _lora(model):
@@ -189,7 +202,7 @@ def _lora(model):
 
 # ---------------------------------------------------------------------- training
 def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=None, seed: int = 0,
-          threads: int = 2, progress: Callable[[str], None] | None = None) -> dict:
+          threads: int = 1, progress: Callable[[str], None] | None = None) -> dict:
     """Train a route model on ``dataset_dir/train.jsonl`` and write it to ``out_dir``.
 
     Parameters
@@ -200,7 +213,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     preset : ``"tiny"`` or ``"default"`` (:data:`ctmap.routelm.model.PRESETS`).
     base_model : path of a local pretrained checkpoint to fine-tune with LoRA instead.
     seed : seed of initialisation, batching and the validation split.
-    threads : PyTorch CPU threads (at most 2).
+    threads : PyTorch CPU threads (at most 2; 1 by default: on this shared 2-core machine a second
+        thread made the tiny preset's training 10x slower, threads waiting on each other).
     progress : callable receiving progress lines (default: stderr).
 
     Returns the run record (also ``out_dir/run.json``): ``preset``, ``data_sha256``, ``n_train``,
@@ -246,9 +260,10 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     tr = [seqs[i] for i in order[n_val:]]
     max_len = max(len(s) for s, _ in seqs)
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
-    max_segment = _max_segment(records) if tok is not None else None
+    max_segment, detour = _segment_stats(records) if tok is not None else (None, None)
+    no_loss = (tok.dx0, tok.w0) if tok is not None else None
     if model is None:
-        model = build_model(tok, p, n_positions=int(max_len * 2 + 64), seed=seed)
+        model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed)
     model.train()
     params = [q for q in model.parameters() if q.requires_grad]
     opt = torch.optim.AdamW(params, lr=p.lr, weight_decay=p.weight_decay, betas=(0.9, 0.98))
@@ -284,13 +299,13 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)
-            ids, att, lab = _collate([tr[i] for i in b], pad_id)
+            ids, att, lab = _collate([tr[i] for i in b], pad_id, no_loss)
             loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
-            state["losses"].append(float(loss))
+            state["losses"].append(float(loss.detach()))
             state["step"] += 1
             now = time.time()
             state["elapsed"] = now - t0
@@ -309,7 +324,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         else:
             state["epoch"] += 1
             if val:
-                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size))
+                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss))
             save_ckpt()
             last_ckpt = time.time()
     train_seconds = time.time() - t0
@@ -330,8 +345,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     k = max(1, min(20, len(losses) // 10))
     run = {"kind": "ctmap-routelm", "config_hash": config_hash, **config,
            "twin_dir": twin_dir, "n_train": len(tr), "n_val": n_val, "n_params": n_parameters(model),
-           "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 2)),
-           "answer_rss": bool(answer_rss), "max_segment": max_segment, "steps": state["step"], "epochs_done": state["epoch"],
+           "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 3)),
+           "answer_rss": bool(answer_rss), "max_segment": max_segment, "detour": detour, "steps": state["step"], "epochs_done": state["epoch"],
            "train_seconds": round(train_seconds, 1), "stopped_on_time": stopped_on_time,
            "first_loss": float(np.mean(losses[:k])), "final_loss": float(np.mean(losses[-k:])),
            "val_loss": state["val_loss"], "threads": threads}

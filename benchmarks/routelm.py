@@ -1,0 +1,167 @@
+"""Table I and the three ablations of the paper for the route language model, on the default twin.
+
+Builds the 1,000-pair dataset (80/20 split, 200 test queries) and its ablation variants, trains the
+route models (``default`` preset) and scores every row with the one evaluation harness
+(:func:`ctmap.semantic.evaluate.evaluate`). Rows:
+
+* ``oracle``, ``shortest`` — built-in rows of the harness;
+* ``routelm free`` / ``constrained`` / ``waypoints`` — the trained model, three decoders;
+* ``untuned free`` / ``untuned constrained`` — same architecture and tokenizer, random weights
+  (the zero-shot analogue: no training on routes);
+* Table II: ``no instruction (trained without system prompt)`` vs the main model;
+* Table III: ``shortest-path targets`` (trained on shortest routes, scored on the signal objective);
+* Table IV: ``no system prompt at inference`` (main model, system message dropped from the queries).
+
+Usage::
+
+    .venv/bin/python benchmarks/routelm.py --twin DIR --out out/routelm [--max-minutes 12] [--beam 4]
+
+``--twin`` defaults to ``$CTMAP_TWIN``, else the default twin is built into ``OUT/twin``. Writes
+``OUT/table.md``, ``OUT/results.json`` and the models under ``OUT/models/``. Not part of the tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+PAPER = [("paper: fine-tuned GPT-4o-mini", 76.4, 100.0, 100.0, 0.61),
+         ("paper: zero-shot GPT-4", 65.7, 71.4, 71.4, 0.54)]
+
+
+def say(msg: str) -> None:
+    print(f"[routelm {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def load_twin(args):
+    from ctmap.twin.model import Twin
+
+    tdir = args.twin or os.environ.get("CTMAP_TWIN")
+    if tdir:
+        return Twin.load(tdir), tdir
+    tdir = Path(args.out) / "twin"
+    if not (tdir / "twin.json").exists():
+        from ctmap.twin.build import build_twin
+
+        say(f"building the default twin into {tdir}")
+        build_twin(out=tdir, progress=say)
+    return Twin.load(tdir), str(tdir)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
+    ap.add_argument("--out", default="out/routelm")
+    ap.add_argument("--pairs", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--max-minutes", type=float, default=None, help="override the preset's training time cap")
+    ap.add_argument("--ablation-minutes", type=float, default=None,
+                    help="training cap of the two ablation models (default: same as the main model)")
+    ap.add_argument("--beam", type=int, default=1, help="constrained beam width (1 = greedy)")
+    ap.add_argument("--limit", type=int, default=None, help="score only the first N test queries")
+    ap.add_argument("--untuned-limit", type=int, default=20, help="queries for the untuned constrained row")
+    args = ap.parse_args()
+
+    from ctmap.routelm import load_model, predict, train, untuned_copy
+    from ctmap.routelm.model import get_preset
+    from ctmap.semantic.dataset import build_dataset, read_jsonl
+    from ctmap.semantic.evaluate import evaluate
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    twin, tdir = load_twin(args)
+    results: dict = {"twin": tdir, "nx": twin.nx, "ny": twin.ny, "pairs": args.pairs, "seed": args.seed,
+                     "beam": args.beam, "timings_s": {}, "training": {}}
+    data = {}
+    for variant in ("full", "no_system", "shortest_targets"):
+        d = out / f"data_{variant}"
+        if not (d / "test.jsonl").exists():
+            t0 = time.time()
+            build_dataset(twin, pairs=args.pairs, seed=args.seed, out=d, variant=variant)
+            results["timings_s"][f"dataset_{variant}"] = round(time.time() - t0, 1)
+        data[variant] = d
+    test = read_jsonl(data["full"] / "test.jsonl")[: args.limit]
+    ids = {r["id"] for r in test}
+    say(f"{len(test)} test queries")
+
+    base = get_preset(args.preset)
+    main_p = replace(base, max_minutes=args.max_minutes) if args.max_minutes else base
+    abl_p = replace(main_p, max_minutes=args.ablation_minutes) if args.ablation_minutes else main_p
+    models = {}
+    for key, variant, preset in (("main", "full", main_p), ("no_instruction", "no_system", abl_p),
+                                 ("shortest_targets", "shortest_targets", abl_p)):
+        m = out / "models" / key
+        say(f"training {key} on {data[variant]}")
+        run = train(tdir, data[variant], m, preset=preset, seed=args.seed, progress=say)
+        results["training"][key] = {k: run[k] for k in ("train_seconds", "first_loss", "final_loss", "val_loss",
+                                                        "n_params", "steps", "epochs_done", "stopped_on_time")}
+        models[key] = m
+
+    def rows_for(variant_records):
+        return [r for r in variant_records if r["id"] in ids]
+
+    preds: dict[str, list] = {}
+
+    def run_row(name, records, model_dir, decoding, **kw):
+        t0 = time.time()
+        preds[name] = predict(records, model_dir, decoding, twin=twin, beam=args.beam, progress=say, **kw)
+        results["timings_s"][f"predict {name}"] = round(time.time() - t0, 1)
+        say(f"{name}: {time.time() - t0:.0f}s")
+
+    run_row("routelm free", test, models["main"], "free")
+    run_row("routelm constrained", test, models["main"], "constrained")
+    run_row("routelm waypoints", test, models["main"], "waypoints")
+    untuned = untuned_copy(load_model(models["main"]), seed=args.seed)
+    run_row("untuned free", test, None, "free", model=untuned)
+    run_row("II: trained without instruction (constrained)",
+            rows_for(read_jsonl(data["no_system"] / "test.jsonl")), models["no_instruction"], "constrained")
+    run_row("II: trained without instruction (free)",
+            rows_for(read_jsonl(data["no_system"] / "test.jsonl")), models["no_instruction"], "free")
+    run_row("III: shortest-path targets (constrained)",
+            rows_for(read_jsonl(data["shortest_targets"] / "test.jsonl")), models["shortest_targets"], "constrained")
+    run_row("IV: no system prompt at inference (constrained)", test, models["main"], "constrained", system=False)
+    run_row("IV: no system prompt at inference (free)", test, models["main"], "free", system=False)
+
+    t0 = time.time()
+    res = evaluate(twin, test, preds, builtin=("oracle", "shortest"))
+    results["timings_s"]["evaluate"] = round(time.time() - t0, 1)
+    # the untuned model wanders until the token budget: constrained rows of it on a small subset only
+    sub = test[: args.untuned_limit]
+    preds_u = {"untuned constrained": predict(sub, None, "constrained", twin=twin, beam=1, model=untuned)}
+    preds_u["routelm constrained"] = [p for p in preds["routelm constrained"] if p["id"] in {r["id"] for r in sub}]
+    res_u = evaluate(twin, sub, preds_u)
+    for r in res_u["rows"]:
+        r["model"] += f" (first {len(sub)} queries)"
+    res["rows"] += res_u["rows"]
+    results["rows"], results["failures"] = res["rows"], {**res["failures"], **res_u["failures"]}
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    lines = ["| model | coverage (%) | optimality (%) | success (%) | edit dist. | Fréchet (m) | n |",
+             "|---|---|---|---|---|---|---|"]
+
+    def f(v, nd=1):
+        return "—" if v is None else f"{v:.{nd}f}"
+
+    for r in res["rows"]:
+        lines.append(f"| {r['model']} | {f(r['coverage'])} | {f(r['optimality'])} | {f(r['success'])} | "
+                     f"{f(r['edit_distance'], 2)} | {f(r['frechet_m'])} | {r['n']} |")
+    for name, cov, opt, suc, ed in PAPER:
+        lines.append(f"| {name} | {cov} | {opt} | {suc} | {ed} | — | — |")
+    lines.append("")
+    lines.append("Training: " + "; ".join(f"{k} {v['train_seconds']:.0f} s (loss {v['first_loss']:.2f} -> "
+                                          f"{v['final_loss']:.2f})" for k, v in results["training"].items()))
+    lines.append("Failures: " + json.dumps({k: {a: b for a, b in v.items() if b} for k, v in res["failures"].items()}))
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""``ctmap train`` and ``ctmap predict``: the route language model from the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import typer
+
+from ...errors import InvalidQuery
+from .common import guard
+
+
+def train_cmd(
+    twin_dir: Path = typer.Argument(..., help="twin directory the dataset was made on"),
+    dataset: Path = typer.Argument(..., help="dataset directory D (with train.jsonl)"),
+    out: Path = typer.Option(..., "--out", help="model directory M to write (resumed if it holds a checkpoint)"),
+    preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min) or default (the benchmark model)"),
+    base_model: Path = typer.Option(None, "--base-model", help="local pretrained checkpoint to fine-tune with "
+                                    "LoRA instead of training a small model from scratch (nothing is downloaded)"),
+    seed: int = typer.Option(0, "--seed"),
+    as_json: bool = typer.Option(False, "--json", help="print the run record (run.json) as JSON"),
+) -> None:
+    """Train a route model on D/train.jsonl; writes M/ (model, tokenizer, run.json, loss.png)."""
+    from ...routelm import train
+
+    run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed)
+    if as_json:
+        typer.echo(json.dumps(run, indent=1))
+    else:
+        typer.echo(f"trained {run['n_params']:,} parameters in {run['train_seconds']:.0f} s: loss "
+                   f"{run['first_loss']:.3f} -> {run['final_loss']:.3f}; model in {out}")
+
+
+def predict_cmd(
+    records_file: Path = typer.Argument(..., help="dataset records to answer, e.g. D/test.jsonl"),
+    model: str = typer.Option(..., "--model", help="route model directory M (or the model id with --provider openai)"),
+    out: Path = typer.Option(..., "--out", help="predictions JSONL ({id, text} lines) to write"),
+    decoding: str = typer.Option("constrained", "--decoding", help="free, constrained or waypoints"),
+    twin_dir: Path = typer.Option(None, "--twin", help="twin directory (default: the one the model was trained on)"),
+    no_system_prompt: bool = typer.Option(False, "--no-system-prompt", help="drop the system message at inference"),
+    beam: int = typer.Option(4, "--beam", help="beam width of constrained decoding (1 = greedy)"),
+    provider: str = typer.Option("routelm", "--provider", help="routelm (local model) or openai (a tuned model id)"),
+) -> None:
+    """Write the model's route texts for each record; score them with `ctmap evaluate`."""
+    from ...semantic.dataset import read_jsonl
+
+    records = read_jsonl(records_file)
+    if beam < 1:
+        raise InvalidQuery("--beam must be at least 1")
+    if provider == "openai":
+        from ...semantic.finetune import predict_openai
+
+        preds = predict_openai(records, model)
+    elif provider == "routelm":
+        from ...routelm import predict
+
+        preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
+                        progress=lambda s: typer.echo(s, err=True))
+    else:
+        raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
+    _write_jsonl_atomic(out, preds)
+    typer.echo(f"wrote {len(preds)} predictions to {out}")
+
+
+def _write_jsonl_atomic(path: Path, rows: list[dict]) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in rows)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(guard(train_cmd))
+    app.command("predict")(guard(predict_cmd))

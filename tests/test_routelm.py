@@ -1,0 +1,186 @@
+"""The route language model: tokenizer, training (tiny preset), the three decoders, CLI errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ctmap.errors import InvalidInput, InvalidQuery
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory, synthetic):
+    from ctmap.semantic.dataset import build_dataset
+
+    d = tmp_path_factory.mktemp("routelm") / "D"
+    build_dataset(synthetic, pairs=120, seed=0, out=d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory, synthetic, data):
+    from ctmap.routelm import train
+
+    m = tmp_path_factory.mktemp("routelm_m") / "M"
+    run = train(synthetic, data, m, preset="tiny", progress=lambda s: None)
+    return m, run
+
+
+@pytest.fixture(scope="module")
+def test_records(data):
+    from ctmap.semantic.dataset import read_jsonl
+
+    return read_jsonl(data / "test.jsonl")[:5]
+
+
+def test_tokenizer_round_trip(synthetic, data):
+    from ctmap.routelm import RouteTokenizer
+    from ctmap.semantic.dataset import parse_route_text, read_jsonl
+
+    recs = read_jsonl(data / "train.jsonl")
+    tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
+    rec = recs[0]
+    ids, k = tok.encode_record(rec)
+    assert ids[0] == tok.bos_id and ids[k - 1] == tok.ast_id and ids[-1] == tok.eos_id
+    answer = rec["messages"][-1]["content"]
+    back = tok.decode_route(ids[k:])
+    assert np.array_equal(parse_route_text(back), parse_route_text(answer))
+    # RSS values survive to the whole dBm; the derived offsets point at the destination
+    want = [round(float(v.split(",")[2].strip(" )"))) for v in answer.split("(")[2:]]
+    got = [float(v.split(",")[2].strip(" )")) for v in back.split("(")[2:]]
+    assert got == want
+    end = rec["meta"]["end"]
+    first = [t for t in ids[k:] if tok.kind(t) in ("dx", "dy")][:2]
+    start = rec["meta"]["start"]
+    assert [tok.value(t) for t in first] == [end[0] - start[0], end[1] - start[1]]
+    # prompt without the system message is shorter and has no [SYS]
+    assert tok.sys_id not in tok.encode_prompt(rec["messages"], system=False)
+    assert tok.unk_id in tok.encode_text("a zebra word")
+
+
+def test_tokenizer_rejects_out_of_grid():
+    from ctmap.routelm import RouteTokenizer
+
+    tok = RouteTokenizer(10, 8, ["find"])
+    with pytest.raises(InvalidQuery):
+        tok.x_id(10)
+    assert tok.encode_text("(12, 3)") == [tok.unk_id]
+
+
+def test_training_lowers_loss_and_records_run(model, data):
+    from ctmap.routelm.train import file_hash
+
+    m, run = model
+    assert run["final_loss"] < 0.7 * run["first_loss"]
+    assert run["data_sha256"] == file_hash(data / "train.jsonl")
+    for name in ("run.json", "loss.png", "loss.csv", "tokenizer.json", "model"):
+        assert (m / name).exists(), name
+    assert not (m / "checkpoint.pt").exists()
+    assert json.loads((m / "run.json").read_text())["config_hash"] == run["config_hash"]
+
+
+def test_training_again_is_a_no_op_and_other_config_is_refused(model, synthetic, data):
+    from ctmap.routelm import train
+
+    m, run = model
+    again = train(synthetic, data, m, preset="tiny", progress=lambda s: None)
+    assert again["config_hash"] == run["config_hash"] and again["train_seconds"] == run["train_seconds"]
+    with pytest.raises(InvalidInput):
+        train(synthetic, data, m, preset="tiny", seed=1, progress=lambda s: None)
+
+
+def test_constrained_routes_are_valid_by_construction(model, synthetic, test_records):
+    """Every constrained output is a legal cell path from the start; those that end at the end score valid."""
+    from ctmap.routelm import predict
+    from ctmap.routing import rasterize_polyline, validate_cells
+    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.evaluate import evaluate
+
+    m, _ = model
+    preds = predict(test_records, m, "constrained", twin=synthetic, beam=1)
+    for rec, p in zip(test_records, preds):
+        wp = parse_route_text(p["text"])
+        assert tuple(wp[0]) == tuple(rec["meta"]["start"])
+        cells = rasterize_polyline(wp)
+        assert validate_cells(synthetic.grid(), cells) is None
+        seg = np.hypot(*np.diff(wp, axis=0).T)
+        assert seg.max(initial=0) <= rec["meta"]["waypoint_spacing_m"] + 1e-9
+    res = evaluate(synthetic, test_records, preds)
+    fails = {k: v for k, v in res["failures"]["model"].items() if v}
+    assert set(fails) <= {"wrong_endpoints"}  # the only way to fail: the search gave up before the end
+
+
+def test_waypoint_mode_is_always_valid(model, synthetic, test_records):
+    from ctmap.routelm import predict
+    from ctmap.semantic.evaluate import evaluate
+
+    m, _ = model
+    preds = predict(test_records, m, "waypoints", twin=synthetic)
+    row = evaluate(synthetic, test_records, preds)["rows"][0]
+    assert row["success"] == 100.0
+
+
+def test_free_mode_text_is_parseable_route_text(model, synthetic, test_records):
+    from ctmap.routelm import predict
+
+    m, _ = model
+    preds = predict(test_records[:2], m, "free")
+    assert all(p["text"].startswith("Route (x, y") for p in preds)
+
+
+def test_remove_loops_cuts_cycles():
+    from ctmap.routelm.decode import remove_loops
+
+    path = [(0, 0), (1, 0), (2, 0), (2, 1), (1, 0), (1, 1), (2, 2)]
+    assert remove_loops(path).tolist() == [[0, 0], [1, 0], [1, 1], [2, 2]]
+
+
+def test_generate_route_returns_cells(model, synthetic, test_records):
+    from ctmap.routelm import generate_route
+
+    m, _ = model
+    rec = test_records[0]
+    cells = generate_route(m, synthetic, tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]),
+                           decoding="waypoints")
+    assert cells[0] == tuple(rec["meta"]["start"]) and cells[-1] == tuple(rec["meta"]["end"])
+
+
+def test_cli_errors_are_one_line(tmp_path, data):
+    from typer.testing import CliRunner
+
+    from ctmap.interfaces.cli import app
+
+    r = CliRunner().invoke(app, ["train", str(tmp_path / "nowhere"), str(data), "--out", str(tmp_path / "M")])
+    assert r.exit_code == 2 and "InvalidTwin" in r.output
+    r = CliRunner().invoke(app, ["predict", str(data / "test.jsonl"), "--model", str(tmp_path / "none"),
+                                 "--out", str(tmp_path / "P.jsonl")])
+    assert r.exit_code == 2 and "InvalidInput" in r.output
+    assert not (tmp_path / "P.jsonl").exists()
+
+
+def test_base_model_without_weights_is_a_clear_error(tmp_path, synthetic, data):
+    from ctmap.routelm import train
+
+    (tmp_path / "base").mkdir()
+    with pytest.raises(InvalidInput, match="no pretrained checkpoint"):
+        train(synthetic, data, tmp_path / "M", base_model=tmp_path / "base", progress=lambda s: None)
+
+
+def test_cli_predict_writes_predictions(model, data, tmp_path, synthetic):
+    from typer.testing import CliRunner
+
+    from ctmap.interfaces.cli import app
+
+    twin_dir = tmp_path / "twin"
+    synthetic.save(twin_dir)
+    m, _ = model
+    small = tmp_path / "q.jsonl"
+    small.write_text("".join(line for line in (data / "test.jsonl").read_text().splitlines(True)[:2]))
+    out = tmp_path / "P.jsonl"
+    r = CliRunner().invoke(app, ["predict", str(small), "--model", str(m), "--out", str(out), "--decoding",
+                                 "waypoints", "--twin", str(twin_dir)])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert len(lines) == 2 and all(set(x) == {"id", "text"} for x in lines)
