@@ -281,10 +281,12 @@ def main(argv=None) -> int:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
 
-    print(f"\n{'phase':<14}{'requests':>9}{'errors':>8}{'req/s':>9}{'p50 ms':>9}{'p99 ms':>9}{'CPU ms/req: server':>20}{'client':>8}")
+    print(f"\n{'phase':<14}{'requests':>9}{'errors':>8}{'req/s':>9}{'p50 ms':>9}{'p99 ms':>9}"
+          f"{'CPU ms/req: server':>20}{'client':>8}{'server cores busy':>19}")
     for name, r in (("1 client", one), (f"{args.clients} clients", conc)):
         print(f"{name:<14}{r['requests']:>9}{r['errors']:>8}{r['throughput']:>9.1f}{r['p50_ms']:>9.1f}"
-              f"{r['p99_ms']:>9.1f}{r['server_cpu_ms']:>20.2f}{r['client_cpu_ms']:>8.2f}")
+              f"{r['p99_ms']:>9.1f}{r['server_cpu_ms']:>20.2f}{r['client_cpu_ms']:>8.2f}"
+              f"{r['throughput'] * r['server_cpu_ms'] / 1e3:>19.2f}")
     print(f"requests answered per server process ({args.clients} clients): {conc['per_worker']}")
     ratio = conc["throughput"] / one["throughput"]
     print(f"\nthroughput ratio ({args.clients} clients / 1 client): {ratio:.2f}x  (goal >= 1.6x)")
