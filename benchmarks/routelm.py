@@ -124,12 +124,9 @@ def main() -> None:
     run_row("untuned free", test, None, "free", model=untuned)
     run_row("II: trained without instruction (constrained)",
             rows_for(read_jsonl(data["no_system"] / "test.jsonl")), models["no_instruction"], "constrained")
-    run_row("II: trained without instruction (free)",
-            rows_for(read_jsonl(data["no_system"] / "test.jsonl")), models["no_instruction"], "free")
     run_row("III: shortest-path targets (constrained)",
             rows_for(read_jsonl(data["shortest_targets"] / "test.jsonl")), models["shortest_targets"], "constrained")
     run_row("IV: no system prompt at inference (constrained)", test, models["main"], "constrained", system=False)
-    run_row("IV: no system prompt at inference (free)", test, models["main"], "free", system=False)
 
     t0 = time.time()
     res = evaluate(twin, test, preds, builtin=("oracle", "shortest"))

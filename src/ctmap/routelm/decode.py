@@ -378,10 +378,10 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
     waypoint with an untried alternative. The choice is always the model's (highest log-probability
     first); the stack only undoes choices the constraints proved hopeless. Returns
     ``(answer ids, reached the end)``; the search gives up after ``max_expansions`` expansions
-    (default: 4 x the waypoint budget).
+    (default: 2 x the waypoint budget).
     """
     tok = rm.tok
-    max_expansions = max_expansions or 4 * cons.max_waypoints
+    max_expansions = max_expansions or 2 * cons.max_waypoints
     frames: list[list] = [[root, None]]
     best = root
     n_exp = 0
