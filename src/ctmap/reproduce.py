@@ -64,12 +64,15 @@ class ReproduceConfig:
     dataset_pairs: int = 1000
     model_preset: str = "default"
     latency_queries: int = 100
+    model_queries: int | None = None  # test queries the route model is scored on (None: the whole split)
+    ablation_constrained: bool = True  # also score the ablation variants with constrained decoding
 
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
-                       dataset_pairs=300, model_preset="tiny", latency_queries=30)
+                       dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=20,
+                       ablation_constrained=False)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 
@@ -299,7 +302,7 @@ def step_model(cfg, twin, results):
     data = cfg.out / "dataset"
     build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=data)
     t_data = time.perf_counter() - t0
-    test = read_jsonl(data / "test.jsonl")
+    test = read_jsonl(data / "test.jsonl")[: cfg.model_queries]
     variants = {"full": data}
     for variant in ("no_system", "shortest_targets"):
         variants[variant] = cfg.out / f"dataset-{variant}"
@@ -312,22 +315,29 @@ def step_model(cfg, twin, results):
                                       progress=_progress)
     full = models["full"]
     untuned = routelm.untuned_copy(routelm.load_model(full), seed=cfg.seed)
-    preds = {}
-    timings = {}
-    for label, kw in (
+    # (row label, predict options); Table I rows first, then the ablation variants
+    decodings = ("free", "constrained") if cfg.ablation_constrained else ("free",)
+    runs_to_score = [
         ("route model, free decoding", dict(model_dir=full, decoding="free")),
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
         ("untuned model, free decoding", dict(model_dir=full, decoding="free", model=untuned)),
         ("untuned model, constrained decoding", dict(model_dir=full, decoding="constrained", model=untuned)),
-        ("no instruction in training, free", dict(model_dir=models["no_system"], decoding="free", system=False)),
-        ("no instruction in training, constrained", dict(model_dir=models["no_system"], decoding="constrained", system=False)),
-        ("shortest-path targets, free", dict(model_dir=models["shortest_targets"], decoding="free")),
-        ("shortest-path targets, constrained", dict(model_dir=models["shortest_targets"], decoding="constrained")),
-        ("no system prompt at inference, free", dict(model_dir=full, decoding="free", system=False)),
-        ("no system prompt at inference, constrained", dict(model_dir=full, decoding="constrained", system=False)),
-    ):
-        _progress(f"predicting: {label}")
+    ]
+    studies = []  # (study, reference label, variant label, variant options)
+    for dec in decodings:
+        ref = f"route model, {dec} decoding"
+        studies += [
+            ("instruction tuning", ref, f"no instruction in training, {dec}",
+             dict(model_dir=models["no_system"], decoding=dec, system=False)),
+            ("signal encoding", ref, f"shortest-path targets, {dec}",
+             dict(model_dir=models["shortest_targets"], decoding=dec)),
+            ("system prompt", ref, f"no system prompt at inference, {dec}", dict(model_dir=full, decoding=dec, system=False)),
+        ]
+    runs_to_score += [(label, kw) for _, _, label, kw in studies]
+    preds, timings = {}, {}
+    for label, kw in runs_to_score:
+        _progress(f"predicting: {label} ({len(test)} queries)")
         t1 = time.perf_counter()
         preds[label] = routelm.predict(test, twin=twin, progress=_progress, **kw)
         timings[label] = time.perf_counter() - t1
@@ -336,21 +346,11 @@ def step_model(cfg, twin, results):
     names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
              "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}
     table1 = [_row(by_name[b], names[b]) for b in TABLE1_BUILTINS]
-    table1 += [_row(by_name[k], k) for k in list(preds)[:5]]
-    ablations = [
-        _row(by_name["route model, free decoding"], "with instruction, free", "instruction tuning"),
-        _row(by_name["no instruction in training, free"], "without instruction, free", "instruction tuning"),
-        _row(by_name["route model, constrained decoding"], "with instruction, constrained", "instruction tuning"),
-        _row(by_name["no instruction in training, constrained"], "without instruction, constrained", "instruction tuning"),
-        _row(by_name["route model, free decoding"], "signal-aware targets with RSS, free", "signal encoding"),
-        _row(by_name["shortest-path targets, free"], "shortest-path targets, free", "signal encoding"),
-        _row(by_name["route model, constrained decoding"], "signal-aware targets with RSS, constrained", "signal encoding"),
-        _row(by_name["shortest-path targets, constrained"], "shortest-path targets, constrained", "signal encoding"),
-        _row(by_name["route model, free decoding"], "system prompt at inference, free", "system prompt"),
-        _row(by_name["no system prompt at inference, free"], "no system prompt, free", "system prompt"),
-        _row(by_name["route model, constrained decoding"], "system prompt at inference, constrained", "system prompt"),
-        _row(by_name["no system prompt at inference, constrained"], "no system prompt, constrained", "system prompt"),
-    ]
+    table1 += [_row(by_name[label], label) for label, _ in runs_to_score[:5]]
+    ablations = []
+    for study, ref, label, _ in sorted(studies, key=lambda t: t[0]):
+        ablations.append(_row(by_name[ref], f"full model ({ref.split(', ')[1]})", study))
+        ablations.append(_row(by_name[label], label, study))
     _plot_loss(models, cfg.out / "training_loss.png")
     from .semantic.evaluate import table_figure
 
@@ -359,6 +359,7 @@ def step_model(cfg, twin, results):
         "dataset_pairs": cfg.dataset_pairs,
         "dataset_time_s": t_data,
         "n_test": len(test),
+        "n_test_split": len(read_jsonl(data / "test.jsonl")),
         "preset": cfg.model_preset,
         "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
                          "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
@@ -574,6 +575,20 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r.add()
     r.add("![RSS heat map](heatmap.png)")
     r.add()
+    if "pairs" in results:
+        _report_pairs(r, results)
+    if "gains" in results:
+        _report_gains(r, results)
+    if "model" in results:
+        _report_model(r, results)
+    if "update" in results:
+        _report_update(r, results)
+    if "timing" in results:
+        _report_timing(r, results)
+    return r.text()
+
+
+def _report_pairs(r: Report, results: dict) -> None:
     r.add("## 2. Three named routes (paper Figs. 4-5, Table V)")
     r.add()
     rows = []
@@ -597,6 +612,9 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r.add()
     r.add("![RSS along the routes](profiles.png)")
     r.add()
+
+
+def _report_gains(r: Report, results: dict) -> None:
     g = "gains"
     r.add(f"## 3. Connectivity-aware vs shortest over {r.v('gains.n_pairs', 0)} random pairs")
     r.add()
@@ -618,41 +636,45 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r.add()
     r.add("![gain distributions](gains.png)")
     r.add()
-    if "model" in results:
-        _report_model(r, results)
-    if "update" in results:
-        u = results["update"]
-        r.add("## 5. Live update: a base station off, an obstacle dropped")
-        r.add()
-        r.add(f"Switched off {u['bs_disabled']}, then dropped an 8 m x 8 m x 4 m metal box at "
-              f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
-        r.add()
-        r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
-                [[ev["event"]["type"], r.v(f"update.events.{i}.apply_s", 3), r.v(f"update.events.{i}.replan_s", 3),
-                  r.v(f"update.events.{i}.version", 0)] for i, ev in enumerate(u["events"])])
-        r.table(["route", "length before / after (m)", "mean RSS before / after (dBm)", "changed"],
-                [[x["name"], f"{r.v(f'update.routes.{i}.before_length_m', 0)} / {r.v(f'update.routes.{i}.after_length_m', 0)}",
-                  f"{r.v(f'update.routes.{i}.before_mean_rss_dbm')} / {r.v(f'update.routes.{i}.after_mean_rss_dbm')}",
-                  "yes" if x["changed"] else "no"] for i, x in enumerate(u["routes"])])
-        r.add("![before and after the update](update.png)")
-        r.add()
-    if "timing" in results:
-        r.add("## 6. Timing")
-        r.add()
-        r.table(["objective", "p50 (ms)", "p95 (ms)"],
-                [[obj, r.v(f"timing.latency.{obj}.p50_ms", 2), r.v(f"timing.latency.{obj}.p95_ms", 2)]
-                 for obj in results["timing"]["latency"]])
-        r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s. The paper reports below "
-              f"{r.v('paper.claims.query_time_s', 1)} s per query on the same area size.")
-        r.add()
-    return r.text()
+
+
+def _report_update(r: Report, results: dict) -> None:
+    u = results["update"]
+    r.add("## 5. Live update: a base station off, an obstacle dropped")
+    r.add()
+    r.add(f"Switched off {u['bs_disabled']}, then dropped an 8 m x 8 m x 4 m metal box at "
+          f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
+    r.add()
+    r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
+            [[ev["event"]["type"], r.v(f"update.events.{i}.apply_s", 3), r.v(f"update.events.{i}.replan_s", 3),
+              r.v(f"update.events.{i}.version", 0)] for i, ev in enumerate(u["events"])])
+    r.table(["route", "length before / after (m)", "mean RSS before / after (dBm)", "changed"],
+            [[x["name"], f"{r.v(f'update.routes.{i}.before_length_m', 0)} / {r.v(f'update.routes.{i}.after_length_m', 0)}",
+              f"{r.v(f'update.routes.{i}.before_mean_rss_dbm')} / {r.v(f'update.routes.{i}.after_mean_rss_dbm')}",
+              "yes" if x["changed"] else "no"] for i, x in enumerate(u["routes"])])
+    r.add("![before and after the update](update.png)")
+    r.add()
+
+
+def _report_timing(r: Report, results: dict) -> None:
+    r.add("## 6. Timing")
+    r.add()
+    r.table(["objective", "p50 (ms)", "p95 (ms)"],
+            [[obj, r.v(f"timing.latency.{obj}.p50_ms", 2), r.v(f"timing.latency.{obj}.p95_ms", 2)]
+             for obj in results["timing"]["latency"]])
+    r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s. The paper reports below "
+          f"{r.v('paper.claims.query_time_s', 1)} s per query on the same area size.")
+    r.add()
 
 
 def _report_model(r: Report, results: dict) -> None:
     m = results["model"]
     r.add("## 4. Route language model: Table I and ablations")
     r.add()
-    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs (80/20 split), built in {r.v('model.dataset_time_s', 1)} s.")
+    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs (80/20 split), built in {r.v('model.dataset_time_s', 1)} s; "
+          f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
+          f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
+          f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
     r.add()
     rows = []
     for i, row in enumerate(m["table1"]):

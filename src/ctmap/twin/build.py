@@ -80,6 +80,17 @@ def walkable_from_heights(height_m: np.ndarray) -> np.ndarray:
     return height_m <= 0
 
 
+def largest_component(walkable: np.ndarray) -> np.ndarray:
+    """The largest set of walkable cells joined by legal moves (4-connected: with no corner cutting a
+    diagonal step needs both side cells, so 8-connected moves join exactly the 4-connected cells)."""
+    lab, n = ndimage.label(walkable)
+    if n <= 1:
+        return walkable.copy()
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    return lab == sizes.argmax()
+
+
 def nearest_walkable_index(walkable: np.ndarray):
     """For every cell, the (iy, ix) index arrays of the nearest walkable cell (Euclidean)."""
     if not walkable.any():
@@ -214,13 +225,15 @@ def _kinds(tags: dict, kind: str) -> list[str]:
 def make_landmarks(buildings, pois, window, walkable: np.ndarray, cell: float, pois_xy=None) -> list[Landmark]:
     """Named buildings and points of interest inside the window, each with its nearest walkable cell.
 
+    The walkable cell is taken in the largest connected street network (:func:`largest_component`),
+    so a landmark next to an enclosed courtyard still gets a reachable cell.
     Aliases: English / Finnish / Swedish names (``name:en`` ...) and, when exactly one landmark has a
     kind, a generic phrase for it ("the station" for a railway station, "the museum", ...). Named
     buildings come first, so "the station" names the station building when there is one.
     """
     ny, nx = walkable.shape
     W, H = nx * cell, ny * cell
-    iy_w, ix_w = nearest_walkable_index(walkable)
+    iy_w, ix_w = nearest_walkable_index(largest_component(walkable) if walkable.any() else walkable)
     items = []  # (name, kind, point, tags)
     for b in buildings:
         if b.name:
