@@ -594,13 +594,13 @@ def rollback(twin: Twin, version: int, *, who: str | None = None, save=None) -> 
     new.path_gain, new.walkable = old.path_gain, old.walkable
     new.extra_arrays = old.extra_arrays
     new.base_stations = old.base_stations
-    new.manifest["obstacles"] = old.manifest["obstacles"]
+    new.manifest["obstacles"] = list(old.manifest.get("obstacles", []))
     new.invalidate()
     ev = {"type": "rollback", "to_version": int(version)}
     rec = {"traced_bs": [], "rescaled": [], "mask": "walkable" in changed, "what": f"restored version {version}"}
     timings = {"restore_s": time.perf_counter() - t0}
     record = _version_record(twin, ev, _who(ev, who), rec, timings, sorted(changed))
-    scene_changed = old.manifest["obstacles"] != twin.manifest.get("obstacles", [])
+    scene_changed = old.manifest.get("obstacles", []) != twin.manifest.get("obstacles", [])
     _commit(twin, new, record, changed, save)
     if scene_changed:
         drop_scene(twin)
