@@ -151,7 +151,7 @@ def step_twin(cfg: ReproduceConfig, results: dict):
         "walkable_pct": 100 * info["walkable_fraction"],
         "coverage_pct": 100 * info["coverage_fraction"],
         "coverage_raw_pct": 100 * conv["coverage_raw"] if conv.get("coverage_raw") is not None else None,
-        "noise_db": conv.get("noise_mean_abs_db"),
+        "noise_db": (conv.get("noise") or {}).get("mean_abs_db"),
         "build_time_s": info.get("timings_s", {}).get("total_s"),
         "version": info["version"],
         "base_stations": info["base_stations"],
@@ -662,7 +662,8 @@ def _report_timing(r: Report, results: dict) -> None:
     r.table(["objective", "p50 (ms)", "p95 (ms)"],
             [[obj, r.v(f"timing.latency.{obj}.p50_ms", 2), r.v(f"timing.latency.{obj}.p95_ms", 2)]
              for obj in results["timing"]["latency"]])
-    r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s. The paper reports below "
+    r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s; routing preprocessing (landmark bounds, "
+          f"bottleneck tree) {r.v('twin.routing_prepare_s', 1)} s. The paper reports below "
           f"{r.v('paper.claims.query_time_s', 1)} s per query on the same area size.")
     r.add()
 
@@ -725,6 +726,9 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
                       "machine": f"{platform.machine()} with {__import__('os').cpu_count()} cores"}
     rng = np.random.default_rng(seed)
     twin = step_twin(cfg, results)
+    t0 = time.perf_counter()
+    twin.grid().prepare()  # landmark bounds and bottleneck tree, once per twin (as the server does)
+    results["twin"]["routing_prepare_s"] = time.perf_counter() - t0
     routes = None
     if "pairs" in steps or "update" in steps:
         _progress("step 2: three named pairs")
