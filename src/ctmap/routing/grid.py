@@ -132,6 +132,7 @@ class Grid:
         self._ws: _Workspace | None = None
         self._cache: dict = {}
         self._alt: dict = {}
+        self._alt_scale: dict = {}  # objective -> factor <= 1 on inherited landmark terms
 
     # ------------------------------------------------------------------ construction
     def _layer(self, arr, name, dtype):
@@ -308,7 +309,7 @@ class Grid:
         if objective == "inverse-signal":
             A = self._A()
             amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
-            return 1, A, None, amin, amin, self._alt.get("inverse-signal"), 1.0
+            return 1, A, None, amin, amin, self._alt.get("inverse-signal"), self._alt_scale.get("inverse-signal", 1.0)
         B = self._B(lam)
         bmin = 1.0 + lam * self._cached("gmin", lambda: float(self.layer_weakness()[self.walkable].min(initial=0.0)))
         alt = self._alt.get("balanced")
@@ -645,6 +646,7 @@ class Grid:
                 continue
             with self._lock:
                 self._alt.pop(obj, None)
+                self._alt_scale.pop(obj, None)
                 k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
@@ -659,6 +661,36 @@ class Grid:
                     lm, delta, lm_to, delta_to = self._landmarks(2, None, B, wmin, k, seed, with_reverse=True)
                     self._alt[obj] = (lm, delta, 0, lm_to, delta_to, float(lam))
             out[obj] = time.perf_counter() - t0
+        return out
+
+    def inherit_bounds(self, old: "Grid") -> dict:
+        """Reuse ``old``'s prepared landmark bounds after a live update, where that stays exact.
+
+        Valid only when no cell became walkable (a new cell could shorten distances). ``shortest``
+        tables carry over unchanged (fewer cells never shorten a path). ``inverse-signal`` tables were
+        computed under the old entering costs ``A_old``; with ``alpha = min(A_new / A_old)`` over
+        walkable cells every new path costs at least ``alpha`` times its old cost, so ``alpha`` times
+        the old forward landmark bound (``d(L, t) - d(L, v)``, valid on any directed graph) is still
+        admissible and consistent. The backward term needs the old costs and is dropped (``sym 3``).
+        Returns ``{objective: scale}`` of what was inherited (empty when nothing could be).
+        """
+        if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
+            return {}
+        if np.any((self._walk == 1) & (old._walk == 0)):
+            return {}
+        out = {}
+        with self._lock:
+            if "shortest" in old._alt and "shortest" not in self._alt:
+                self._alt["shortest"] = old._alt["shortest"]
+                out["shortest"] = 1.0
+            inv = old._alt.get("inverse-signal")
+            if inv is not None and "inverse-signal" not in self._alt and self.rss_dbm is not None:
+                w = self._walk == 1
+                ratio = float(np.min(self._A()[w] / old._A()[w], initial=1.0))
+                alpha = min(1.0, ratio) * (1.0 - 1e-12) * old._alt_scale.get("inverse-signal", 1.0)
+                self._alt["inverse-signal"] = (inv[0], inv[1], 3, _EMPTY_LM, _EMPTY1D, 0.0)
+                self._alt_scale["inverse-signal"] = alpha
+                out["inverse-signal"] = alpha
         return out
 
     def _bottleneck_tree(self):

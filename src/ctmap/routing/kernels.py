@@ -177,7 +177,8 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to,
     ``qt[k]`` is the target's value. Forward term: ``d(L, t) - d(L, v) <= d(v, t)``. Backward term,
     the distance *to* the landmark: ``sym == 1`` for symmetric costs (d(v -> L) = d(L -> v)),
     ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels),
-    ``sym == 0``: from ``lm_to`` (distances to the landmark, from a reverse search).
+    ``sym == 0``: from ``lm_to`` (distances to the landmark, from a reverse search); ``sym == 3``:
+    forward term only (tables inherited from an earlier cost field, see ``Grid.inherit_bounds``).
     Rounding down after scaling by ``1 - eps`` with ``delta <= eps * (least move cost)`` keeps every
     term consistent: a move changes the stored potential by at most its own cost. Landmark terms are
     multiplied by ``scale`` <= 1 (a bound for a cheaper cost, e.g. ``balanced`` at a smaller lambda).
@@ -189,6 +190,8 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to,
             diff = (np.float64(qt[k]) - np.float64(qv)) * delta[k] * scale
             if diff > h:
                 h = diff
+            if sym == 3:
+                continue
             if sym == 0:
                 rv = lm_to[v, k]
                 if rv != LM_INF and qt_to[k] != LM_INF:

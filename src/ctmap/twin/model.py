@@ -177,7 +177,12 @@ class Twin:
 
     # ----------------------------------------------------------------- signal layers
     def invalidate(self) -> None:
-        """Forget derived layers (after path gain, power, enabled flags or mask changed)."""
+        """Forget derived layers (after path gain, power, enabled flags or mask changed).
+
+        The routing grid of the forgotten state is remembered once, so that the next :meth:`grid`
+        can inherit its prepared bounds where they stay exact (:meth:`Grid.inherit_bounds`)."""
+        if "grid" in self._cache:
+            self._prev_grid = self._cache["grid"]
         self._cache.clear()
 
     def _enabled_power_mw(self) -> np.ndarray:
@@ -266,7 +271,11 @@ class Twin:
         if "grid" not in self._cache:
             from ..routing import Grid
 
-            self._cache["grid"] = Grid.from_twin(self)
+            grid = Grid.from_twin(self)
+            prev = self.__dict__.pop("_prev_grid", None)
+            if prev is not None:
+                grid.inherit_bounds(prev)
+            self._cache["grid"] = grid
         return self._cache["grid"]
 
     def route(self, start, end, objective: str = "inverse-signal", **options):

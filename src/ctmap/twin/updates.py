@@ -427,8 +427,11 @@ def _commit(twin: Twin, new: Twin, record: dict, before: dict, save) -> dict:
     # version before are remembered so that replan() can prove which routes stay optimal
     previous = {"version": twin.version, "rss_dbm": twin.rss_dbm, "walkable": twin.walkable}
     scene, tmpd = getattr(twin, "_rt_scene", None), getattr(twin, "_rt_tmp", None)
+    old_grid = twin._cache.get("grid", twin.__dict__.get("_prev_grid"))
     twin.__dict__.update(new.__dict__)
     twin._rt_scene, twin._rt_tmp = scene, tmpd
+    if old_grid is not None:
+        twin._prev_grid = old_grid  # its prepared bounds may be inherited by the next grid
     twin._previous = previous
     twin.invalidate()
     return record
