@@ -97,6 +97,9 @@ def main() -> None:
         t = time.perf_counter()
         rt_scene(twin)
         print(f"scene load (once per process, cached): {time.perf_counter() - t:.2f} s")
+        t = time.perf_counter()
+        twin.grid().prepare()  # as the server does at start-up; updates inherit these bounds where exact
+        print(f"routing preprocessing (once per twin): {time.perf_counter() - t:.2f} s")
         pairs = route_pairs(twin, args.routes)
         for k, p in enumerate(pairs):  # the routes on screen: a mix of objectives
             p["objective"] = OBJECTIVE_MIX[k % len(OBJECTIVE_MIX)]
