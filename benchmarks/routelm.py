@@ -111,10 +111,21 @@ def main() -> None:
 
     preds: dict[str, list] = {}
 
+    pdir = out / "predictions"
+    pdir.mkdir(exist_ok=True)
+
     def run_row(name, records, model_dir, decoding, **kw):
+        """Predict one row, or reuse its file from an earlier run of the same queries (resumable)."""
+        f = pdir / (name.replace(" ", "_").replace(":", "").replace("(", "").replace(")", "") + ".jsonl")
+        if f.exists():
+            saved = [json.loads(x) for x in f.read_text().splitlines()]
+            if [p["id"] for p in saved] == [r["id"] for r in records]:
+                preds[name] = saved
+                return
         t0 = time.time()
         preds[name] = predict(records, model_dir, decoding, twin=twin, beam=args.beam, progress=say, **kw)
         results["timings_s"][f"predict {name}"] = round(time.time() - t0, 1)
+        f.write_text("".join(json.dumps(p) + "\n" for p in preds[name]))
         say(f"{name}: {time.time() - t0:.0f}s")
 
     run_row("routelm free", test, models["main"], "free")
