@@ -66,13 +66,17 @@ class ReproduceConfig:
     latency_queries: int = 100
     model_queries: int | None = None  # test queries the route model is scored on (None: the whole split)
     ablation_constrained: bool = True  # also score the ablation variants with constrained decoding
+    beam: int = 4  # constrained-decoding beam width (1 = greedy with back-up)
+    decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
+    untuned_constrained: bool = True  # score the untuned model with constrained decoding too
 
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
-                       dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=20,
-                       ablation_constrained=False)
+                       dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=3,
+                       ablation_constrained=False, beam=1, untuned_constrained=False,
+                       decode_time_limit_s=10.0)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 
@@ -322,8 +326,11 @@ def step_model(cfg, twin, results):
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
         ("untuned model, free decoding", dict(model_dir=full, decoding="free", model=untuned)),
-        ("untuned model, constrained decoding", dict(model_dir=full, decoding="constrained", model=untuned)),
     ]
+    if cfg.untuned_constrained:
+        runs_to_score.append(("untuned model, constrained decoding",
+                              dict(model_dir=full, decoding="constrained", model=untuned)))
+    n_table1 = len(runs_to_score)
     studies = []  # (study, reference label, variant label, variant options)
     for dec in decodings:
         ref = f"route model, {dec} decoding"
@@ -339,14 +346,15 @@ def step_model(cfg, twin, results):
     for label, kw in runs_to_score:
         _progress(f"predicting: {label} ({len(test)} queries)")
         t1 = time.perf_counter()
-        preds[label] = routelm.predict(test, twin=twin, progress=_progress, **kw)
+        preds[label] = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam,
+                                       time_limit_s=cfg.decode_time_limit_s, **kw)
         timings[label] = time.perf_counter() - t1
     ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
     by_name = {row["model"]: row for row in ev["rows"]}
     names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
              "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}
     table1 = [_row(by_name[b], names[b]) for b in TABLE1_BUILTINS]
-    table1 += [_row(by_name[label], label) for label, _ in runs_to_score[:5]]
+    table1 += [_row(by_name[label], label) for label, _ in runs_to_score[:n_table1]]
     ablations = []
     for study, ref, label, _ in sorted(studies, key=lambda t: t[0]):
         ablations.append(_row(by_name[ref], f"full model ({ref.split(', ')[1]})", study))
@@ -364,6 +372,8 @@ def step_model(cfg, twin, results):
         "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
                          "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
         "predict_time_s": timings,
+        "beam": cfg.beam,
+        "decode_time_limit_s": cfg.decode_time_limit_s,
         "table1": table1,
         "ablations": ablations,
         "failures": ev["failures"],
@@ -676,6 +686,10 @@ def _report_model(r: Report, results: dict) -> None:
           f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
           f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
           f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
+    if m.get("decode_time_limit_s"):
+        r.add()
+        r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
+              f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
     r.add()
     rows = []
     for i, row in enumerate(m["table1"]):

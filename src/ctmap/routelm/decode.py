@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import json
+import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -309,8 +310,11 @@ def _answer_budget(rm: RouteModel) -> int:
 
 
 def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
-                       start, end, beam: int = 4) -> tuple[list[int], bool]:
-    """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``."""
+                       start, end, beam: int = 4, deadline: float | None = None) -> tuple[list[int], bool]:
+    """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``.
+
+    ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
+    returned unfinished (the harness counts it as a failure, ``wrong_endpoints``)."""
     tok = rm.tok
     seg = float(rm.run.get("max_segment", 10.0))
     lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
@@ -329,11 +333,11 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
     if beam == 1:
         return _greedy_backtracking(rm, st, cons, _Hyp(0.0, head, s0, cache, lp), rss_dbm, with_rss, len(prompt),
-                                    limit, per_wp)
+                                    limit, per_wp, deadline=deadline)
     alive = [_Hyp(0.0, head, s0, cache, lp)]
     finished: list[_Hyp] = []
     last = alive[0]
-    while alive:
+    while alive and (deadline is None or time.perf_counter() < deadline):
         last = max(alive, key=lambda h: h.score)
         cands = []  # (score, parent, x, y, state)
         for h in alive:
@@ -369,7 +373,7 @@ def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, end, rss_dbm, with_rss: b
 
 def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, root: _Hyp, rss_dbm,
                          with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 3,
-                         max_expansions: int | None = None):
+                         max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
     At each waypoint the model's best valid continuation is taken; the next ``branch - 1`` valid
@@ -385,7 +389,7 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
     frames: list[list] = [[root, None]]
     best = root
     n_exp = 0
-    while frames and n_exp < max_expansions:
+    while frames and n_exp < max_expansions and (deadline is None or time.perf_counter() < deadline):
         fr = frames[-1]
         h = fr[0]
         if fr[1] is None:
@@ -519,8 +523,10 @@ def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
 
 
 def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", twin=None, *, system: bool = True,
-                   beam: int = 4) -> str:
-    """The model's route text for one record's query (the ``text`` of a prediction line)."""
+                   beam: int = 4, time_limit_s: float | None = None) -> str:
+    """The model's route text for one record's query (the ``text`` of a prediction line).
+
+    ``time_limit_s`` caps constrained decoding per query (an unfinished route is returned)."""
     if decoding not in DECODINGS:
         raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")
     meta = record.get("meta", {})
@@ -535,7 +541,9 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
         prompt = rm.tok.encode_prompt(msgs, system=system)
         if decoding == "constrained":
             _need_twin(twin, rm)
-            ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam)
+            deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
+            ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam,
+                                        deadline=deadline)
             return rm.tok.decode_route(ids)
         text = rm.tok.decode_route(decode_free(rm, prompt, rm.tok.destination(msgs)))
     if decoding == "free":
@@ -555,15 +563,14 @@ def _need_twin(twin, rm: RouteModel) -> None:
 
 
 def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=None, *, system: bool = True,
-            beam: int = 4, progress=None, model: RouteModel | None = None) -> list[dict]:
+            beam: int = 4, progress=None, model: RouteModel | None = None,
+            time_limit_s: float | None = None) -> list[dict]:
     """Predictions ``[{"id", "text"}]`` for dataset records (feed them to the evaluation harness).
 
     ``twin`` (Twin or directory; default: the one recorded at training) is needed by the
     constrained and waypoint modes; ``system=False`` drops the system prompt at inference; ``beam``
     is the constrained beam width; ``model`` overrides ``model_dir`` (e.g. an untuned copy).
     """
-    import time
-
     rm = model or load_model(model_dir)
     if isinstance(twin, (str, Path)) or (twin is None and decoding != "free" and rm.run.get("twin_dir")):
         from ..twin.model import Twin
@@ -572,7 +579,8 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     out = []
     t0 = last = time.time()
     for n, rec in enumerate(records, 1):
-        out.append({"id": rec.get("id"), "text": predict_record(rm, rec, decoding, twin, system=system, beam=beam)})
+        out.append({"id": rec.get("id"), "text": predict_record(rm, rec, decoding, twin, system=system, beam=beam,
+                                                                time_limit_s=time_limit_s)})
         if progress and (time.time() - last > 10 or n == len(records)):
             progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s")
             last = time.time()
