@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
-
 from ctmap.routing import Grid
 from ctmap.routing.objectives import inverse_signal_costs
+
+from test_routing import explicit_edges, sp_dist
 
 
 def random_grid(seed, n=40):
@@ -17,25 +16,11 @@ def random_grid(seed, n=40):
 
 
 def scipy_inverse_signal(walk, rss, s, d):
-    """Exact reference: explicit 8-connected graph with entering costs, no corner cutting."""
+    """Exact reference: scipy Dijkstra on the explicit graph with entering costs (test_routing's edges)."""
     ny, nx = walk.shape
-    A = inverse_signal_costs(rss, walk)
-    rows, cols, vals = [], [], []
-    for y in range(ny):
-        for x in range(nx):
-            if not walk[y, x]:
-                continue
-            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
-                X, Y = x + dx, y + dy
-                if not (0 <= X < nx and 0 <= Y < ny) or not walk[Y, X]:
-                    continue
-                if dx and dy and not (walk[y, X] and walk[Y, x]):
-                    continue
-                rows.append(y * nx + x)
-                cols.append(Y * nx + X)
-                vals.append(A[Y, X])
-    m = csr_matrix((vals, (rows, cols)), shape=(nx * ny, nx * ny))
-    return dijkstra(m, indices=s[1] * nx + s[0])[d[1] * nx + d[0]]
+    A = inverse_signal_costs(rss, walk).ravel()
+    us, vs, _ = explicit_edges(walk)
+    return sp_dist(nx * ny, us, vs, A[vs], s[1] * nx + s[0])[d[1] * nx + d[0]]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CTMapError, InvalidQuery
+from .jsonutil import json_default
 
 # The paper's numbers, quoted for comparison (ctmap-paper.tex, Tables I-V and text).
 PAPER = {
@@ -760,7 +761,7 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
         _progress("step 6: timing")
         step_timing(cfg, twin, results, np.random.default_rng(seed + 2))
     results["run"]["total_s"] = time.perf_counter() - t_start
-    _write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=_json_default))
+    _write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
     _write_atomic(cfg.out / "report.md", write_report(cfg, results))
     _progress(f"report: {cfg.out / 'report.md'}")
     return results
@@ -770,15 +771,3 @@ def _write_atomic(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
     tmp.replace(path)
-
-
-def _json_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o))

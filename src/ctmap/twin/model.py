@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from ..jsonutil import json_default
+
 FORMAT_VERSION = 1
 DEFAULT_RSS_FLOOR_DBM = -150.0  # value written for cells that no ray reached (never NaN)
 BOLTZMANN_DBM_PER_HZ = -174.0  # thermal noise density at 290 K
@@ -424,17 +426,6 @@ class Twin:
 
 
 def manifest_json(manifest: dict) -> str:
-    return json.dumps(manifest, indent=2, sort_keys=False, default=_json_default)
+    return json.dumps(manifest, indent=2, sort_keys=False, default=json_default)
 
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 

@@ -9,6 +9,7 @@ import sys
 import typer
 
 from ...errors import CTMapError, InvalidQuery
+from ...jsonutil import json_default
 
 
 def guard(fn):
@@ -40,16 +41,4 @@ def parse_point(text: str, what: str = "point") -> tuple[float, float]:
 
 
 def echo_json(obj) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, default=_default) + "\n")
-
-
-def _default(o):
-    import numpy as np
-
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
+    sys.stdout.write(json.dumps(obj, indent=2, default=json_default) + "\n")
