@@ -162,9 +162,8 @@ def step_twin(cfg: ReproduceConfig, results: dict):
         "base_stations": info["base_stations"],
     }
     figs = twin_dir / "figures"
-    for name in ("study_area.png", "heatmap.png"):
-        if (figs / name).exists():
-            shutil.copy(figs / name, cfg.out / name)
+    for src, dst in (("study_area.png", "study_area.png"), ("rss_best.png", "heatmap.png")):
+        shutil.copy(figs / src, cfg.out / dst)  # written with every build (ctmap.twin.figures)
     return twin
 
 
