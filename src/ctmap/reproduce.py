@@ -296,6 +296,14 @@ def _row(row: dict, name: str, study: str | None = None) -> dict:
     return out
 
 
+def _split_pct(data_dir: Path) -> list[float]:
+    """Train / test shares of a dataset directory, percent of records."""
+    from .semantic.dataset import read_jsonl
+
+    n_train, n_test = (len(read_jsonl(data_dir / f"{k}.jsonl")) for k in ("train", "test"))
+    return [100 * n_train / (n_train + n_test), 100 * n_test / (n_train + n_test)]
+
+
 def step_model(cfg, twin, results):
     """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations."""
     from . import routelm
@@ -368,6 +376,7 @@ def step_model(cfg, twin, results):
         "dataset_time_s": t_data,
         "n_test": len(test),
         "n_test_split": len(read_jsonl(data / "test.jsonl")),
+        "split_pct": _split_pct(data),
         "preset": cfg.model_preset,
         "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
                          "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
@@ -396,9 +405,10 @@ def step_update(cfg, twin, routes, results):
     bs_idx = int(np.bincount(serving).argmax()) if len(serving) else 0
     bs_name = live.base_stations[bs_idx].name
     mid = red.path_m[len(red.path_m) // 2]
+    size = [8.0, 8.0, 4.0]  # a parked truck's footprint and height, metres
     events = [
         {"type": "disable_bs", "bs": bs_name},
-        {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [float(mid[0]), float(mid[1])], "size_m": [8.0, 8.0, 4.0], "yaw_deg": 0.0}, "material": "metal"},
+        {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [float(mid[0]), float(mid[1])], "size_m": size, "yaw_deg": 0.0}, "material": "metal"},
     ]
     from .twin.updates import replan
 
@@ -417,6 +427,7 @@ def step_update(cfg, twin, routes, results):
     results["update"] = {
         "bs_disabled": bs_name,
         "obstacle_center_m": [float(mid[0]), float(mid[1])],
+        "obstacle_size_m": size,
         "events": log,
         "routes": [
             {"name": n, "before_length_m": before[n].stats["length_m"], "after_length_m": after[n].stats["length_m"],
@@ -652,7 +663,8 @@ def _report_update(r: Report, results: dict) -> None:
     u = results["update"]
     r.add("## 5. Live update: a base station off, an obstacle dropped")
     r.add()
-    r.add(f"Switched off {u['bs_disabled']}, then dropped an 8 m x 8 m x 4 m metal box at "
+    r.add(f"Switched off {u['bs_disabled']}, then dropped a {r.v('update.obstacle_size_m.0', 0)} m x "
+          f"{r.v('update.obstacle_size_m.1', 0)} m x {r.v('update.obstacle_size_m.2', 0)} m metal box at "
           f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
     r.add()
     r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
@@ -682,7 +694,8 @@ def _report_model(r: Report, results: dict) -> None:
     m = results["model"]
     r.add("## 4. Route language model: Table I and ablations")
     r.add()
-    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs (80/20 split), built in {r.v('model.dataset_time_s', 1)} s; "
+    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs ({r.v('model.split_pct.0', 0)}/{r.v('model.split_pct.1', 0)} "
+          f"split by pair), built in {r.v('model.dataset_time_s', 1)} s; "
           f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
           f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
           f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
