@@ -49,7 +49,7 @@ PAPER = {
 
 PAIR_NAMES = ("red", "orange", "purple")
 PAIR_COLOURS = {"red": "#d62728", "orange": "#ff7f0e", "purple": "#9467bd"}
-QUICK_RAYS_PER_BS = 2_000_000  # --quick: a third of the default ray count
+QUICK_RAYS_PER_BS = 2_000_000  # --quick: two fifths of the default 5e6 rays per BS
 STRONG = "inverse-signal"
 
 
