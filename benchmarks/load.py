@@ -45,11 +45,9 @@ def free_port() -> int:
 
 def route_pairs(twin, n: int, seed: int) -> list[tuple[list[float], list[float]]]:
     """``n`` random (start, end) pairs of cell centres (metres) in the largest 4-connected walkable area."""
-    from scipy import ndimage
+    from ctmap.raster import largest_component
 
-    labels, _ = ndimage.label(twin.walkable)
-    biggest = int(np.argmax(np.bincount(labels.ravel())[1:]) + 1)
-    cells = np.argwhere(labels == biggest)  # (iy, ix)
+    cells = np.argwhere(largest_component(twin.walkable))  # (iy, ix)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(cells), size=(n, 2))
     c = twin.cell_size

@@ -31,6 +31,7 @@ from scipy import ndimage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from ctmap.raster import largest_component  # noqa: E402
 from ctmap.twin.build import build_twin  # noqa: E402
 from ctmap.twin.model import Twin  # noqa: E402
 from ctmap.twin.radio import RTSettings  # noqa: E402
@@ -43,9 +44,7 @@ OBJECTIVE_MIX = ("inverse-signal", "shortest", "widest", "coverage", "balanced")
 
 def route_pairs(twin: Twin, n: int, seed: int = 0):
     """``n`` random (start, end) cell-centre pairs of the largest walkable area, >= 150 m apart."""
-    lab, _ = ndimage.label(twin.walkable, np.ones((3, 3)))
-    big = lab == np.argmax(np.bincount(lab.ravel())[1:]) + 1
-    iy, ix = np.nonzero(big)
+    iy, ix = np.nonzero(largest_component(twin.walkable))
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:

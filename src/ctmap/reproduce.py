@@ -169,14 +169,8 @@ def step_twin(cfg: ReproduceConfig, results: dict):
 
 # --------------------------------------------------------------------------- step 2: named pairs
 def random_walkable_pairs(grid, n: int, rng, min_dist_m: float = 0.0, max_dist_m: float = np.inf):
-    """``n`` distinct pairs of walkable cell centres (metres) in one connected component."""
-    from scipy import ndimage
-
-    lab, nlab = ndimage.label(grid.walkable, structure=np.ones((3, 3)))
-    sizes = np.bincount(lab.ravel())
-    sizes[0] = 0
-    main = lab == sizes.argmax()
-    iy, ix = np.nonzero(main)
+    """``n`` distinct pairs of walkable cell centres (metres) in the main connected component."""
+    iy, ix = np.nonzero(grid.main_component)
     c = grid.cell_size
     pts = np.stack([(ix + 0.5) * c, (iy + 0.5) * c], axis=1)
     out, seen, tries = [], set(), 0

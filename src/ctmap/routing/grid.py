@@ -229,6 +229,13 @@ class Grid:
         """``[ny, nx]`` weakness ``g`` in [0, 1] of the ``balanced`` objective."""
         return self._unpad(self._g())
 
+    @property
+    def main_component(self) -> np.ndarray:
+        """Bool ``[ny, nx]``: the largest set of mutually reachable walkable cells (cached)."""
+        from ..raster import largest_component
+
+        return self._cached("main_component", lambda: largest_component(self.walkable))
+
     def _labels(self) -> np.ndarray:
         """4-connected component labels of walkable cells (the move rule's connectivity: a diagonal
         move is only allowed when both side cells are walkable, so it never joins components)."""

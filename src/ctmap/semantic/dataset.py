@@ -168,16 +168,11 @@ def simplify_route(cells, cell_size: float = 1.0, waypoint_spacing: float = DEFA
 # ====================================================================== pair sampling
 def _component_cells(grid, rng) -> np.ndarray:
     """Walkable cells ``(ix, iy)`` of the largest 4-connected walkable component (all mutually reachable)."""
-    from scipy import ndimage
-
-    lab, n = ndimage.label(grid.walkable)
-    if n == 0:
+    if not grid.walkable.any():
         from ..errors import InvalidQuery
 
         raise InvalidQuery("the twin has no walkable cell; a dataset needs walkable routes")
-    sizes = np.bincount(lab.ravel())
-    sizes[0] = 0
-    iy, ix = np.nonzero(lab == int(np.argmax(sizes)))
+    iy, ix = np.nonzero(grid.main_component)
     return np.stack([ix, iy], axis=1).astype(np.int64)
 
 

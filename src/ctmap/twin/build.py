@@ -29,6 +29,7 @@ import shapely
 from scipy import ndimage
 
 from ..errors import InvalidInput
+from ..raster import largest_component
 from . import osm as osmmod
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
 from .radio import RTSettings, antenna_record, configure_arrays, convergence_report, post_process, trace_all, trace_bs
@@ -80,17 +81,6 @@ def walkable_from_heights(height_m: np.ndarray) -> np.ndarray:
     return height_m <= 0
 
 
-def largest_component(walkable: np.ndarray) -> np.ndarray:
-    """The largest set of walkable cells joined by legal moves (4-connected: with no corner cutting a
-    diagonal step needs both side cells, so 8-connected moves join exactly the 4-connected cells)."""
-    lab, n = ndimage.label(walkable)
-    if n <= 1:
-        return walkable.copy()
-    sizes = np.bincount(lab.ravel())
-    sizes[0] = 0
-    return lab == sizes.argmax()
-
-
 def nearest_walkable_index(walkable: np.ndarray):
     """For every cell, the (iy, ix) index arrays of the nearest walkable cell (Euclidean)."""
     if not walkable.any():
@@ -125,11 +115,7 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
     ny, nx = height_m.shape
     W, H = nx * cell, ny * cell
     walk = height_m <= 0
-    lab, n_lab = ndimage.label(walk, structure=np.ones((3, 3), bool))
-    streets = walk
-    if n_lab > 1:  # the street network is the largest connected walkable area (courtyards are not)
-        sizes = np.bincount(lab.ravel())[1:]
-        streets = lab == (1 + int(np.argmax(sizes)))
+    streets = largest_component(walk)  # the street network (courtyards are not)
     edge = (~walk) & ndimage.binary_dilation(streets, structure=np.ones((3, 3), bool))
     X, Y = cell_centres(nx, ny, cell)
     cols = max(1, math.ceil(n / 2))

@@ -1,0 +1,22 @@
+"""Small raster helpers shared by every stage (no stage-specific knowledge here)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+
+def largest_component(walkable: np.ndarray) -> np.ndarray:
+    """Boolean mask of the largest set of walkable cells joined by legal moves.
+
+    Moves are 8-connected without corner cutting: a diagonal step needs both side cells walkable,
+    so the cells it joins are already 4-connected. The move graph's components are therefore the
+    4-connected components (``ndimage.label``'s default), never the 8-connected ones.
+    """
+    walkable = np.asarray(walkable, bool)
+    lab, n = ndimage.label(walkable)
+    if n <= 1:
+        return walkable.copy()
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    return lab == int(np.argmax(sizes))
