@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CTMapError, InvalidQuery
+from .fileio import write_atomic
 from .jsonutil import json_default
 
 # The paper's numbers, quoted for comparison (ctmap-paper.tex, Tables I-V and text).
@@ -417,20 +418,24 @@ def step_update(cfg, twin, routes, results):
         t_replan = time.perf_counter() - t0
         log.append({"event": ev, "apply_s": t_apply, "replan_s": t_replan, "version": live.version,
                     "recomputed": res.get("recomputed") if isinstance(res, dict) else None})
-    after = {name: live.route(tuple(r.path_m[0]), tuple(r.path_m[-1]), objective=STRONG) for name, r in before.items()}
+    # the last re-plan's report holds the routes on the final version (no second search here)
+    after = {n: row.get("route") for n, row in zip(before, rep["routes"])}
     results["update"] = {
         "bs_disabled": bs_name,
         "obstacle_center_m": [float(mid[0]), float(mid[1])],
         "obstacle_size_m": size,
         "events": log,
         "routes": [
-            {"name": n, "before_length_m": before[n].stats["length_m"], "after_length_m": after[n].stats["length_m"],
-             "before_mean_rss_dbm": before[n].stats["mean_rss_dbm"], "after_mean_rss_dbm": after[n].stats["mean_rss_dbm"],
-             "changed": bool(len(before[n].cells) != len(after[n].cells) or np.any(before[n].cells != after[n].cells))}
-            for n in before
+            {"name": n, "before_length_m": before[n].stats["length_m"],
+             "after_length_m": after[n]["stats"]["length_m"] if after[n] else None,
+             "before_mean_rss_dbm": before[n].stats["mean_rss_dbm"],
+             "after_mean_rss_dbm": after[n]["stats"]["mean_rss_dbm"] if after[n] else None,
+             "changed": bool(row.get("changed")), "error": (row.get("error") or {}).get("code")}
+            for n, row in zip(before, rep["routes"])
         ],
     }
-    _plot_before_after(twin, live, before, after, cfg.out / "update.png")
+    _plot_before_after(twin, live, {n: r.path_m for n, r in before.items()},
+                       {n: np.asarray(a["path"]) for n, a in after.items() if a}, cfg.out / "update.png")
 
 
 # --------------------------------------------------------------------------- step 6: timing
@@ -549,13 +554,14 @@ def _plot_loss(model_dirs: dict, path: Path) -> None:
 
 
 def _plot_before_after(twin, live, before: dict, after: dict, path: Path) -> None:
-    """Heat map and strongest-signal routes before and after the live update, side by side."""
+    """Heat map and strongest-signal routes (name -> N x 2 path in metres) before and after the
+    live update, side by side."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
     for ax, t, routes, title in ((axes[0], twin, before, "before"), (axes[1], live, after, "after")):
         im = _heatmap(ax, t)
-        for name, r in routes.items():
-            ax.plot(r.path_m[:, 0], r.path_m[:, 1], color=PAIR_COLOURS.get(name, "w"), lw=2, label=name)
+        for name, xy in routes.items():
+            ax.plot(xy[:, 0], xy[:, 1], color=PAIR_COLOURS.get(name, "w"), lw=2, label=name)
         ax.set_title(f"{title} (twin version {t.version})")
     axes[0].set_ylabel("y (m)")
     axes[1].legend(loc="upper right", fontsize=8)
@@ -567,7 +573,6 @@ def _plot_before_after(twin, live, before: dict, after: dict, path: Path) -> Non
 # --------------------------------------------------------------------------- report
 def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r = Report(results)
-    tw = results["twin"]
     r.add("# CTMap reproduction report")
     r.add()
     r.add(f"Run: {'quick' if cfg.quick else 'full'} mode, seed {r.v('run.seed', 0)}, total time "
@@ -657,8 +662,8 @@ def _report_update(r: Report, results: dict) -> None:
     u = results["update"]
     r.add("## 5. Live update: a base station off, an obstacle dropped")
     r.add()
-    r.add(f"Switched off {u['bs_disabled']}, then dropped a {r.v('update.obstacle_size_m.0', 0)} m x "
-          f"{r.v('update.obstacle_size_m.1', 0)} m x {r.v('update.obstacle_size_m.2', 0)} m metal box at "
+    r.add(f"Switched off {u['bs_disabled']}, then dropped a metal box of {r.v('update.obstacle_size_m.0', 0)} m x "
+          f"{r.v('update.obstacle_size_m.1', 0)} m x {r.v('update.obstacle_size_m.2', 0)} m at "
           f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
     r.add()
     r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
@@ -767,13 +772,7 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
         _progress("step 6: timing")
         step_timing(cfg, twin, results, np.random.default_rng(seed + 2))
     results["run"]["total_s"] = time.perf_counter() - t_start
-    _write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
-    _write_atomic(cfg.out / "report.md", write_report(cfg, results))
+    write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
+    write_atomic(cfg.out / "report.md", write_report(cfg, results))
     _progress(f"report: {cfg.out / 'report.md'}")
     return results
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)

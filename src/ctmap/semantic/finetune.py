@@ -11,29 +11,16 @@ records the job and the resulting model id in ``D/finetune.json`` (written atomi
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
 from ..errors import InvalidInput, ProviderError
+from ..fileio import write_atomic
 from .dataset import read_jsonl
 from .llm import LLMConfig, load_config, make_client
 
 PAPER_MODEL = "gpt-4o-mini-2024-07-18"
 TERMINAL = ("succeeded", "failed", "cancelled")
-
-
-def _atomic_write_json(path: Path, obj) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _openai_call(what: str, fn, *a, **kw):
@@ -97,7 +84,7 @@ def finetune_openai(dataset_dir, *, model: str = PAPER_MODEL, config: LLMConfig 
         "hyperparameters": hyper, "seed": seed, "trained_tokens": job.trained_tokens,
         "error": job.error.message if job.error else None, "events": events, "recorded_at": int(time.time()),
     }
-    _atomic_write_json(d / "finetune.json", record)
+    write_atomic(d / "finetune.json", json.dumps(record, indent=1))
     if job.status not in TERMINAL:
         raise ProviderError(f"job {job.id} still {job.status} after {max_wait_s} s; its state is in {d / 'finetune.json'}")
     if job.status != "succeeded":

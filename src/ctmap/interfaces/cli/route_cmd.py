@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import typer
 
+from ...fileio import write_atomic
 from .common import echo_json, guard, parse_point
 
 OBJECTIVE_HELP = "shortest, paper, inverse-signal, widest, coverage or balanced"
@@ -23,20 +22,6 @@ def load_grid(path: Path):
         return Grid.from_movingai(path), None
     twin = Twin.load(path)
     return twin.grid(), twin
-
-
-def write_atomic(path: Path, write) -> None:
-    """Write a file through a temporary sibling and a rename, so no half-written file is left."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _fmt(v, spec: str = ".1f") -> str:

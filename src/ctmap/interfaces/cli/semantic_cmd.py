@@ -7,23 +7,8 @@ from pathlib import Path
 
 import typer
 
+from ...fileio import write_atomic
 from .common import echo_json, guard
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def ask_cmd(
@@ -126,9 +111,9 @@ def evaluate_cmd(
                    details=details is not None)
     table = markdown_table(res)
     if markdown is not None:
-        _write_atomic(markdown, table)
+        write_atomic(markdown, table)
     if details is not None:
-        _write_atomic(details, "".join(json.dumps(q) + "\n" for q in res["queries"]))
+        write_atomic(details, "".join(json.dumps(q) + "\n" for q in res["queries"]))
     if as_json:
         echo_json({"rows": res["rows"], "failures": res["failures"], "warnings": res["warnings"]})
         return
@@ -175,7 +160,7 @@ def predict_openai_cmd(
 
     records = read_jsonl(test)
     preds = predict_openai(records, model, config=load_config(llm_config, base_url=base_url, model=model))
-    _write_atomic(out, "".join(json.dumps(p) + "\n" for p in preds))
+    write_atomic(out, "".join(json.dumps(p) + "\n" for p in preds))
     failed = sum(1 for p in preds if p.get("error"))
     typer.echo(f"{len(preds)} predictions -> {out}" + (f" ({failed} requests failed)" if failed else ""))
 
