@@ -9,13 +9,12 @@ projected model, pixel-is-area, ProjectedCSType = the twin's UTM EPSG code), plu
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InvalidInput
+from ..fileio import write_atomic
 
 
 def geotiff_tags(twin) -> list[tuple]:
@@ -46,16 +45,9 @@ def write_geotiff(twin, path) -> Path:
         raise InvalidInput(f"folder '{path.parent}' does not exist")
     tags = geotiff_tags(twin)
     data = np.stack([twin.rss_dbm, twin.serving_bs.astype(np.float32), twin.walkable.astype(np.float32)])[:, ::-1, :]
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        tifffile.imwrite(tmp, np.ascontiguousarray(data, dtype=np.float32), planarconfig="separate",
-                         photometric="minisblack", extratags=tags, metadata=None,
-                         description="ctmap twin: band 1 RSS dBm, band 2 serving BS, band 3 walkable")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda tmp: tifffile.imwrite(
+        tmp, np.ascontiguousarray(data, dtype=np.float32), planarconfig="separate", photometric="minisblack",
+        extratags=tags, metadata=None, description="ctmap twin: band 1 RSS dBm, band 2 serving BS, band 3 walkable"))
     return path
 
 

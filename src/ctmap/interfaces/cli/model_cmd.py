@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import typer
 
 from ...errors import InvalidQuery
+from ...fileio import write_atomic
 from .common import guard
 
 
@@ -61,21 +60,8 @@ def predict_cmd(
                         progress=lambda s: typer.echo(s, err=True))
     else:
         raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
-    _write_jsonl_atomic(out, preds)
+    write_atomic(out, "".join(json.dumps(r) + "\n" for r in preds))
     typer.echo(f"wrote {len(preds)} predictions to {out}")
-
-
-def _write_jsonl_atomic(path: Path, rows: list[dict]) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.writelines(json.dumps(r) + "\n" for r in rows)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def register(app: typer.Typer) -> None:
