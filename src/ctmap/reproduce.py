@@ -470,13 +470,10 @@ def _plt():
 
 
 def _heatmap(ax, twin):
-    """Best-server RSS over walkable cells, buildings in grey, BS as triangles; returns the image."""
-    ext = [0, twin.nx * twin.cell_size, 0, twin.ny * twin.cell_size]
-    im = ax.imshow(np.where(twin.walkable, twin.rss_dbm, np.nan), origin="lower", extent=ext, cmap="viridis",
-                   vmin=-120, vmax=-40)
-    ax.imshow(np.where(twin.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
-    for bs in twin.base_stations:
-        ax.plot(bs.position_m[0], bs.position_m[1], marker="^", ms=9, mec="k", color="w" if bs.enabled else "#888888")
+    """The twin's best-server RSS on a fixed -120..-40 dBm scale, with buildings and BS."""
+    from .routing.plot import draw_signal_map
+
+    im = draw_signal_map(ax, twin.walkable, twin.rss_dbm, twin.cell_size, twin.base_stations, vmin=-120, vmax=-40)
     ax.set_xlabel("x (m, east)")
     return im
 

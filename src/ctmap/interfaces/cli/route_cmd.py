@@ -76,46 +76,6 @@ def route(
         typer.echo(f"GeoJSON written to {geojson}")
 
 
-def plot_compare(grid, routes: dict, path: Path, threshold_dbm: float | None = None) -> None:
-    """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5);
-    the outage threshold is drawn on the profiles when given."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from ...routing.geometry import step_lengths
-
-    c = grid.cell_size
-    ext = (0, grid.nx * c, 0, grid.ny * c)
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(14, 6), gridspec_kw={"width_ratios": [1.2, 1]})
-    if grid.rss_dbm is not None:
-        im = ax.imshow(np.where(grid.walkable, grid.rss_dbm, np.nan), origin="lower", extent=ext, cmap="viridis")
-        fig.colorbar(im, ax=ax, label="RSS (dBm)", shrink=0.8)
-    ax.imshow(np.where(grid.walkable, np.nan, 1.0), origin="lower", extent=ext, cmap="Greys", vmin=0, vmax=1.5)
-    for name, r in routes.items():
-        xy = r.path_m
-        ax.plot(xy[:, 0], xy[:, 1], lw=1.6, label=name)
-        if r.rss_dbm is not None:
-            dist = np.concatenate([[0.0], np.cumsum(step_lengths(r.cells, c))])
-            ax2.plot(dist, r.rss_dbm, lw=1.2, label=f"{name} ({dist[-1]:.0f} m)")
-    first = next(iter(routes.values())).path_m
-    ax.plot(*first[0], "ko", ms=6)
-    ax.plot(*routes[next(iter(routes))].path_m[-1], "k*", ms=10)
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)", title="Routes over the signal map")
-    ax.legend(loc="best", fontsize=8)
-    lows = [r.rss_dbm.min() for r in routes.values() if r.rss_dbm is not None]
-    if threshold_dbm is not None and lows and threshold_dbm >= min(lows) - 10:  # only when near the data
-        ax2.axhline(threshold_dbm, color="k", ls="--", lw=0.8, label=f"threshold {threshold_dbm:g} dBm")
-    ax2.set(xlabel="distance along route (m)", ylabel="RSS (dBm)", title="Signal along each route")
-    ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=8)
-    fig.tight_layout()
-    write_atomic(path, lambda p: fig.savefig(p, dpi=110, format="png"))
-    plt.close(fig)
-
-
 def compare(
     twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build')"),
     start: str = typer.Option(..., "--from", help="start X,Y in metres (local frame)"),
@@ -131,6 +91,8 @@ def compare(
     grid, twin = load_grid(twin_dir)
     routes = grid.compare(parse_point(start, "--from"), parse_point(end, "--to"), snap=snap,
                           snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
+    from ...routing.plot import plot_compare
+
     plot_compare(grid, routes, figure, threshold)
     if as_json:
         echo_json({"routes": {k: r.to_dict() for k, r in routes.items()}, "figure": str(figure)})
