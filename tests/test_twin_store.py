@@ -109,3 +109,24 @@ def test_geotiff_export(tmp_path):
     with pytest.raises(InvalidInput, match="not georeferenced"):
         write_geotiff(t, tmp_path / "x.tif")
     assert not (tmp_path / "x.tif").exists()
+
+
+def test_write_atomic_keeps_old_file_on_failure_and_normal_permissions(tmp_path):
+    import os
+
+    from ctmap.fileio import write_atomic
+
+    target = tmp_path / "out.json"
+    write_atomic(target, '{"a": 1}')
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (target.stat().st_mode & 0o777) == (0o666 & ~umask)
+
+    def broken(p):
+        p.write_text("half")
+        raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError):
+        write_atomic(target, broken)
+    assert target.read_text() == '{"a": 1}'
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]  # no temporary left behind
