@@ -32,6 +32,8 @@ class Preset:
     epochs : passes over the training records; batch_size : records per step; lr : peak AdamW
     learning rate (linear warm-up over ``warmup`` of the steps, cosine decay to 10%).
     max_minutes : wall-clock cap of training (the run records whether it stopped on it).
+    augment : sub-routes added per training route (with its reversal; :mod:`ctmap.routelm.targets`),
+        0 for none; compact_tol : allowed relative cost increase of the compact targets.
     """
 
     n_layer: int
@@ -44,6 +46,8 @@ class Preset:
     weight_decay: float = 0.01
     dropout: float = 0.0
     max_minutes: float = 15.0
+    augment: int = 0
+    compact_tol: float = 0.005
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -51,8 +55,8 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=40, batch_size=16, lr=3e-3, max_minutes=0.75),
-    "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=30, batch_size=8, lr=3e-3, dropout=0.1,
-                      max_minutes=12.0),
+    "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.1,
+                      max_minutes=12.0, augment=4),
 }
 
 
@@ -133,10 +137,14 @@ def set_threads(n: int = 2) -> None:
     torch.set_num_threads(max(1, min(2, int(n))))
 
 
-def cosine_lr(step: int, total: int, warmup: float) -> float:
-    """Learning-rate multiplier: linear warm-up over ``warmup`` of the steps, cosine to 0.1."""
+def cosine_lr(step: int, total: int, warmup: float, time_frac: float = 0.0) -> float:
+    """Learning-rate multiplier: linear warm-up over ``warmup`` of the steps, cosine to 0.1.
+
+    The schedule's progress is the larger of ``step / total`` and ``time_frac`` (the share of the
+    preset's time cap used), so a run that stops on its time cap has still annealed.
+    """
     w = max(1, int(warmup * total))
     if step < w:
         return (step + 1) / w
-    t = (step - w) / max(1, total - w)
+    t = max((step - w) / max(1, total - w), float(time_frac))
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))

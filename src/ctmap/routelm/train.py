@@ -30,7 +30,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InvalidInput
+from ..routing.geometry import validate_cells
+from ..semantic.dataset import parse_route_text
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
+from .targets import COMPACT_OBJECTIVES, Compactor, route_cells_of_text, training_routes
 from .tokenizer import RouteTokenizer
 
 CHECKPOINT_EVERY_S = 60.0
@@ -68,14 +71,13 @@ def file_hash(path) -> str:
     return h.hexdigest()
 
 
-def _twin_size(twin) -> tuple[int, int, str | None]:
-    """(nx, ny, twin_dir) of a Twin object or a twin directory."""
+def _load_grid(twin):
+    """(routing grid, twin_dir) of a Twin object or a twin directory."""
     if isinstance(twin, (str, Path)):
         from ..twin.model import Twin
 
-        t = Twin.load(twin)
-        return t.nx, t.ny, str(Path(twin).resolve())
-    return int(twin.nx), int(twin.ny), None
+        return Twin.load(twin).grid(), str(Path(twin).resolve())
+    return twin.grid(), None
 
 
 def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> list[list[int]]:
@@ -128,9 +130,61 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float
 
 
 # ---------------------------------------------------------------------- encoders
-def _task_encoder(records: list[dict], nx: int, ny: int):
-    tok = RouteTokenizer.build(records, nx, ny)
-    return tok, [tok.encode_record(r) for r in records], tok.pad_id
+def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, augment: bool) -> list[list[dict]]:
+    """The chat messages the task model trains on, per record: compact targets, and sub-routes.
+
+    Each record's route (its answer's waypoints, rasterised) is compacted under the record's own
+    objective (:class:`~ctmap.routelm.targets.Compactor`, segments within the record's waypoint
+    spacing so the harness's jump check passes); with ``augment``, ``preset.augment`` stretches of
+    the route and its reversal are added (:func:`~ctmap.routelm.targets.training_routes`), each as
+    a query of its own in the record's format (same system message, RSS column or not).
+    """
+    from ..semantic.dataset import ROUTE_HEADER_RSS, assistant_text, format_route_text, user_query
+
+    compactors: dict = {}
+    out = []
+    for rec in records:
+        meta = rec.get("meta", {})
+        objective = meta.get("objective", "inverse-signal")
+        spacing = float(meta.get("waypoint_spacing_m", 10.0) or 10.0) / grid.cell_size
+        key = (objective, spacing)
+        if key not in compactors:
+            compactors[key] = Compactor(grid, objective, preset.compact_tol, spacing, float(meta.get("lam", 1.0) or 1.0))
+        compact = compactors[key]
+        try:
+            text = assistant_text(rec)
+        except StopIteration:
+            raise InvalidInput(f"record {rec.get('id')!r} has no assistant message to train on") from None
+        cells = route_cells_of_text(text)
+        if len(cells) < 2 or validate_cells(grid, cells) is not None:
+            raise InvalidInput(f"record {rec.get('id')!r}: its route is not a valid route of this twin "
+                               "(was the dataset made on another twin?)")
+        with_rss = text.strip().startswith(ROUTE_HEADER_RSS) and grid.rss_dbm is not None
+        system = [m for m in rec["messages"] if m.get("role") == "system"]
+        n_sub = preset.augment if augment and objective in COMPACT_OBJECTIVES else 0
+        parts = training_routes(cells, n_sub, rng, reverse=augment and objective in COMPACT_OBJECTIVES)
+        msgs = []
+        for part in parts:
+            wp = compact(part)
+            rss = grid.rss_dbm[wp[:, 1], wp[:, 0]] if with_rss else None
+            msgs.append(system + [{"role": "user", "content": user_query(part[0], part[-1])},
+                                  {"role": "assistant", "content": format_route_text(wp, rss)}])
+        out.append(msgs)
+    return out
+
+
+def _segment_stats(waypoints: list[np.ndarray]) -> tuple[float, float]:
+    """``(max_segment, detour)`` of the training targets.
+
+    ``max_segment``: the longest Euclidean step between consecutive waypoints (cells); ``detour``:
+    the largest ratio of a route's segment count to its lower bound ``ceil(|end - start| /
+    max_segment)``. The constrained decoder uses both as learned bounds.
+    """
+    wps = [w for w in waypoints if len(w) > 1]
+    seg = max([float(np.hypot(*np.diff(w, axis=0).T).max()) for w in wps] or [1.0])
+    seg = max(seg, float(np.sqrt(2.0)))
+    ratio = max([(len(w) - 1) / max(1.0, np.ceil(np.hypot(*(w[-1] - w[0])) / seg)) for w in wps] or [1.0])
+    return seg, float(ratio)
 
 
 def _load_base(base_model):
@@ -168,26 +222,6 @@ def _hf_encoder(hf_tok, records: list[dict]):
         ids = prompt + hf_tok(ans, add_special_tokens=False)["input_ids"] + [hf_tok.eos_token_id]
         seqs.append((ids, len(prompt)))
     return seqs
-
-
-def _segment_stats(records: list[dict]) -> tuple[float, float]:
-    """``(max_segment, detour)`` of the training answers.
-
-    ``max_segment``: the longest Euclidean step between consecutive waypoints (cells); ``detour``:
-    the largest ratio of a route's segment count to its lower bound ``ceil(|end - start| /
-    max_segment)``. The constrained decoder uses both as learned bounds.
-    """
-    from ..semantic.dataset import parse_route_text
-
-    wps = []
-    for r in records:
-        ans = next((m.get("content", "") for m in r["messages"] if m.get("role") == "assistant"), "")
-        wps.append(parse_route_text(ans))
-    seg = max([float(np.hypot(*np.diff(w, axis=0).T).max()) for w in wps if len(w) > 1] or [1.0])
-    seg = max(seg, float(np.sqrt(2.0)))
-    ratio = max([(len(w) - 1) / max(1.0, np.ceil(np.hypot(*(w[-1] - w[0])) / seg)) for w in wps if len(w) > 1]
-                or [1.0])
-    return seg, float(ratio)
 
 
 def _lora(model):
@@ -229,7 +263,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     ds = Path(dataset_dir)
     train_file = ds / "train.jsonl" if ds.is_dir() else ds
     records = read_records(train_file)
-    nx, ny, twin_dir = _twin_size(twin)
+    grid, twin_dir = _load_grid(twin)
+    ny, nx = grid.shape
     out = Path(out_dir)
     config = {"preset_name": preset if isinstance(preset, str) else "custom", "preset": p.to_dict(),
               "seed": int(seed), "data_sha256": file_hash(train_file), "nx": nx, "ny": ny,
@@ -244,23 +279,30 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         raise InvalidInput(f"{out} holds a model trained with another configuration; choose a new --out")
     out.mkdir(parents=True, exist_ok=True)
 
-    # encode
+    # encode: the validation records are held out before any augmentation
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(records))
+    n_val = len(records) // 20 if len(records) >= 40 else 0
+    val_recs, tr_recs = [records[i] for i in order[:n_val]], [records[i] for i in order[n_val:]]
+    max_segment = detour = None
     if base_model:
         model, hf_tok = _load_base(base_model)
         model = _lora(model)
-        seqs = _hf_encoder(hf_tok, records)
+        val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
         pad_id, tok = hf_tok.pad_token_id, None
     else:
-        tok, seqs, pad_id = _task_encoder(records, nx, ny)
-        model = None
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(seqs))
-    n_val = len(seqs) // 20 if len(seqs) >= 40 else 0
-    val = [seqs[i] for i in order[:n_val]]
-    tr = [seqs[i] for i in order[n_val:]]
+        tok = RouteTokenizer.build(records, nx, ny)
+        say(f"compacting {len(records)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
+                                                          if p.augment else ""))
+        ex_val = [m for ms in _task_examples(val_recs, grid, p, rng, augment=False) for m in ms]
+        ex_tr = [m for ms in _task_examples(tr_recs, grid, p, rng, augment=True) for m in ms]
+        enc = [tok.encode_record({"messages": m}) for m in ex_val + ex_tr]
+        val, tr = enc[:len(ex_val)], enc[len(ex_val):]
+        pad_id, model = tok.pad_id, None
+        max_segment, detour = _segment_stats([parse_route_text(m[-1]["content"]) for m in ex_val + ex_tr])
+    seqs = val + tr
     max_len = max(len(s) for s, _ in seqs)
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
-    max_segment, detour = _segment_stats(records) if tok is not None else (None, None)
     no_loss = (tok.dx0, tok.w0) if tok is not None else None
     if model is None:
         model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed)
@@ -279,7 +321,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         opt.load_state_dict(saved["optimizer"])
         state = saved["state"]
         say(f"resuming from {ckpt}: epoch {state['epoch']}, step {state['step']}/{total}")
-    say(f"training {n_parameters(model):,} parameters on {len(tr)} records ({n_val} held out), "
+    say(f"training {n_parameters(model):,} parameters on {len(tr)} examples from {len(tr_recs)} records "
+        f"({n_val} records held out), "
         f"{p.epochs} epochs x {steps_per_epoch} steps, max {max_len} tokens")
 
     def save_ckpt():
@@ -298,7 +341,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         done_in_epoch = state["step"] - state["epoch"] * steps_per_epoch
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
-                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)
+                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, state["elapsed"] / (p.max_minutes * 60))
             ids, att, lab = _collate([tr[i] for i in b], pad_id, no_loss)
             loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
             opt.zero_grad(set_to_none=True)
@@ -344,7 +387,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     losses = state["losses"]
     k = max(1, min(20, len(losses) // 10))
     run = {"kind": "ctmap-routelm", "config_hash": config_hash, **config,
-           "twin_dir": twin_dir, "n_train": len(tr), "n_val": n_val, "n_params": n_parameters(model),
+           "twin_dir": twin_dir, "n_train": len(tr_recs), "n_examples": len(tr), "n_val": n_val, "n_params": n_parameters(model),
            "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 3)),
            "answer_rss": bool(answer_rss), "max_segment": max_segment, "detour": detour, "steps": state["step"], "epochs_done": state["epoch"],
            "train_seconds": round(train_seconds, 1), "stopped_on_time": stopped_on_time,
