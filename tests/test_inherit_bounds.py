@@ -36,7 +36,7 @@ def test_inherited_bounds_are_exact_after_signal_and_mask_changes(seed):
     walk2 = walk & (rng.random(walk.shape) > 0.03)
     new = Grid(walk2, rss2)
     got = new.inherit_bounds(old)
-    assert set(got) == {"inverse-signal", "shortest"} and 0 < got["inverse-signal"] < 1
+    assert set(got) == {"inverse-signal", "shortest"} and 0 < got["inverse-signal"] <= 1
     cells = np.argwhere(walk2)
     checked = 0
     for _ in range(25):

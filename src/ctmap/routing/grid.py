@@ -16,6 +16,7 @@ import math
 import threading
 import time
 from collections import defaultdict
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,7 +43,38 @@ _EMPTY_LM = np.zeros((1, 0), np.uint32)
 _EMPTY1D = np.zeros(1, np.float64)
 _NO_TARGETS = np.zeros(0, np.int64)
 _DUMMY_I32 = np.zeros(1, np.int32)
-_NO_ALT = (_EMPTY_LM, _EMPTY1D, 0, _EMPTY_LM, _EMPTY1D, 0.0)
+#: Most shortest routes a grid remembers (see :meth:`Grid._search`); the cache is cleared when full.
+SHORTEST_CACHE_SIZE = 4096
+
+
+class _Landmarks(NamedTuple):
+    """One prepared ALT landmark set (see :meth:`Grid.prepare` and :func:`kernels._heuristic`).
+
+    ``lm``/``delta``: quantised distances from the landmarks; ``sym``: how the backward term is
+    formed; ``lm_to``/``delta_to``: distances to the landmarks (``sym == 0``); ``lam0``: the weight of
+    ``balanced`` they were computed at. ``walk`` (padded mask) and ``base`` (padded per-cell cost field:
+    entering costs ``A`` for inverse-signal, factors ``1 + lam0 g`` for balanced, None for shortest)
+    record the graph the tables were computed on, so that a later grid can prove how far they still
+    bound its own costs (:meth:`Grid.inherit_bounds`).
+    """
+
+    lm: np.ndarray
+    delta: np.ndarray
+    sym: int
+    lm_to: np.ndarray
+    delta_to: np.ndarray
+    lam0: float
+    walk: np.ndarray | None
+    base: np.ndarray | None
+
+
+_NO_ALT = _Landmarks(_EMPTY_LM, _EMPTY1D, 0, _EMPTY_LM, _EMPTY1D, 0.0, None, None)
+
+
+def _shrink(ratio: float) -> float:
+    """A landmark scale from a cost ratio: 1 when costs did not fall, else the ratio less a relative
+    1e-12 (so that rounding in the ratio itself can never make the scaled bound exceed a true cost)."""
+    return 1.0 if ratio >= 1.0 else ratio * (1.0 - 1e-12)
 
 
 class _Workspace:
@@ -131,8 +163,10 @@ class Grid:
         self._lock = threading.RLock()
         self._ws: _Workspace | None = None
         self._cache: dict = {}
-        self._alt: dict = {}
-        self._alt_scale: dict = {}  # objective -> factor <= 1 on inherited landmark terms
+        self._alt: dict[str, _Landmarks] = {}
+        self._alt_scale: dict = {}  # inverse-signal -> factor <= 1 on inherited landmark terms
+        self._inherited: set[str] = set()  # objectives whose landmarks come from an earlier grid
+        self._short_routes: dict = {}  # (s, d) -> (cells, info) of the shortest search (see _search)
 
     # ------------------------------------------------------------------ construction
     def _layer(self, arr, name, dtype):
@@ -264,17 +298,18 @@ class Grid:
                 reverse: bool = False):
         """Run :func:`kernels.dijkstra`; returns ``(workspace, settled)`` with the search state.
 
-        ``alt`` is a prepared landmark set ``(lm, delta, sym, lm_to, delta_to, lam0)`` whose terms are
-        multiplied by ``scale``."""
+        ``alt`` is a prepared :class:`_Landmarks` set whose terms are multiplied by ``scale``."""
         ws = self._workspace()
-        lm, delta, sym, lm_to, delta_to, _ = alt if alt is not None else _NO_ALT
+        alt = _NO_ALT if alt is None else alt
+        lm, delta, sym, lm_to, delta_to = alt.lm, alt.delta, alt.sym, alt.lm_to, alt.delta_to
+        Ah = alt.base if sym == 2 else _EMPTY1D
         while True:
             gen = ws.next_gen()
             status, settled = K.dijkstra(
                 self._walk, _EMPTY1D if smin == -np.inf else self._S(), smin, self.W, mode,
                 _EMPTY1D if A is None else A, _EMPTY1D if B is None else B, self.cell_size,
                 src, targets, reverse, 1 if heuristic else 0, cs, cd,
-                lm.shape[1] if heuristic else 0, lm, delta, sym, lm_to, delta_to, scale,
+                lm.shape[1] if heuristic else 0, lm, delta, sym, Ah, lm_to, delta_to, scale,
                 ws.dist, ws.pred, ws.stamp, ws.tmark(targets), gen, ws.hk, ws.hi)
             if status == K.DONE:
                 return ws, int(settled)
@@ -308,8 +343,7 @@ class Grid:
     def _signal_bounds(self, objective: str, lam: float):
         """``(mode, A, B, cs, cd, alt, scale)`` of a scalar objective: costs and A* lower bounds.
 
-        ``balanced`` landmarks prepared at ``lam0`` bound the cost at ``lam`` after scaling by
-        ``min(1, (1 + lam) / (1 + lam0))``: ``L (1 + lam g) >= that * L (1 + lam0 g)`` for g in [0, 1]."""
+        Landmark terms are scaled so that they bound this grid's costs (:meth:`_balanced_scale`)."""
         c = self.cell_size
         if objective == "shortest" or (objective == "balanced" and lam == 0):
             return 0, None, None, c, c * SQRT2, self._alt.get("shortest"), 1.0
@@ -320,8 +354,29 @@ class Grid:
         B = self._B(lam)
         bmin = 1.0 + lam * self._cached("gmin", lambda: float(self.layer_weakness()[self.walkable].min(initial=0.0)))
         alt = self._alt.get("balanced")
-        scale = 1.0 if alt is None else min(1.0, (1.0 + lam) / (1.0 + alt[5]))
-        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, scale
+        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, self._balanced_scale(lam)
+
+    def _balanced_scale(self, lam: float) -> float:
+        """Factor on the ``balanced`` landmark terms at weight ``lam``.
+
+        The tables bound path costs under per-metre factors ``base = 1 + lam0 g0``. Every move of this
+        grid costs ``L B[j]`` with ``B = 1 + lam g``; with ``beta = min_j B[j] / base[j]`` over walkable
+        cells each move, hence each path, costs at least ``beta`` times its cost under ``base``, so
+        ``beta`` times the old bounds (both ALT terms) is admissible and consistent here. Tables of this
+        grid (``g0 = g``) need no pass over the cells: ``beta >= min(1, (1 + lam) / (1 + lam0))``
+        since ``g`` lies in [0, 1]. Tables inherited from an earlier grid (another signal map) take the
+        exact per-cell minimum, cached per ``lam``."""
+        alt = self._alt.get("balanced")
+        if alt is None:
+            return 1.0
+        if "balanced" not in self._inherited:
+            return min(1.0, (1.0 + lam) / (1.0 + alt.lam0))
+        key = ("balanced_scale", float(lam))
+        if key not in self._cache:
+            w = self._walk == 1
+            ratio = float(np.min(self._B(lam)[w] / alt.base[w], initial=1.0))
+            self._cache[key] = _shrink(ratio)
+        return self._cache[key]
 
     def _check_reachable(self, s, d) -> None:
         if self.nx * self.ny <= 8_000_000:
@@ -341,6 +396,8 @@ class Grid:
         if src == dst:
             return np.array([s], np.int64), {"settled": 0}
         self._check_reachable(s, d)
+        if objective == "shortest":
+            return self._shortest(s, d, src, tg)
         if objective == "paper":
             ws, n = self._paper(src, tg)
             if not self._reached(ws, dst, closed=False):
@@ -356,6 +413,23 @@ class Grid:
         if not self._reached(ws, dst):
             raise self._no_route(s, d)
         return self._cells(K.backtrack(ws.pred, self.W, src, dst)), {"settled": n}
+
+    def _shortest(self, s, d, src: int, tg: np.ndarray) -> tuple[np.ndarray, dict]:
+        """The shortest route ``s -> d``, remembered per end-cell pair: the statistics of every route
+        compare it with this one, and re-planning asks for the same pairs again. The search is
+        deterministic, so a remembered answer is the one a new search would give (the cache is reset
+        when the ``shortest`` tables change, :meth:`prepare`)."""
+        hit = self._short_routes.get((s, d))
+        if hit is None:
+            mode, A, B, cs, cd, alt, scale = self._signal_bounds("shortest", 0.0)
+            ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt, scale=scale)
+            if not self._reached(ws, int(tg[0])):
+                raise self._no_route(s, d)
+            hit = (self._cells(K.backtrack(ws.pred, self.W, src, int(tg[0]))), {"settled": n})
+            if len(self._short_routes) >= SHORTEST_CACHE_SIZE:
+                self._short_routes.clear()
+            self._short_routes[(s, d)] = hit
+        return hit[0].copy(), dict(hit[1])
 
     def _widest(self, s, d, src: int, dst: int):
         """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
@@ -654,50 +728,99 @@ class Grid:
             with self._lock:
                 self._alt.pop(obj, None)
                 self._alt_scale.pop(obj, None)
+                self._inherited.discard(obj)
                 k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
                     wmin = self._signal_bounds("inverse-signal", 1.0)[3]
-                    self._alt[obj] = (*self._landmarks(1, A, None, wmin, k, seed), 2, _EMPTY_LM, _EMPTY1D, 0.0)
+                    self._alt[obj] = _Landmarks(*self._landmarks(1, A, None, wmin, k, seed), 2, _EMPTY_LM, _EMPTY1D,
+                                                0.0, self._walk, A)
                 elif obj == "shortest":
-                    self._alt[obj] = (*self._landmarks(0, None, None, self.cell_size, k, seed), 1, _EMPTY_LM,
-                                      _EMPTY1D, 0.0)
+                    self._short_routes = {}  # new tables may break ties between equal routes differently
+                    self._alt[obj] = _Landmarks(*self._landmarks(0, None, None, self.cell_size, k, seed), 1,
+                                                _EMPTY_LM, _EMPTY1D, 0.0, self._walk, None)
                 else:
                     B = self._B(lam)
                     wmin = self._signal_bounds("balanced", lam)[3]
                     lm, delta, lm_to, delta_to = self._landmarks(2, None, B, wmin, k, seed, with_reverse=True)
-                    self._alt[obj] = (lm, delta, 0, lm_to, delta_to, float(lam))
+                    self._alt[obj] = _Landmarks(lm, delta, 0, lm_to, delta_to, float(lam), self._walk, B)
             out[obj] = time.perf_counter() - t0
         return out
+
+    def inherit(self, old: "Grid") -> dict:
+        """Take over what a live update left valid from ``old``, the grid of the previous version.
+
+        Search scratch space (:meth:`_inherit_workspace`), layers that depend on the walkable mask
+        alone when it is unchanged (:meth:`_inherit_mask_layers`) and prepared landmark bounds where
+        they provably stay admissible (:meth:`inherit_bounds`). Returns ``inherit_bounds``' answer.
+        """
+        if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
+            return {}
+        self._inherit_workspace(old)
+        out = self.inherit_bounds(old)
+        self._inherit_mask_layers(old)
+        return out
+
+    def _inherit_workspace(self, old: "Grid") -> None:
+        """Adopt ``old``'s search workspace (same shape): its arrays are already in memory, so the new
+        grid's first searches pay no allocation or page faults. The workspace is only scratch (its
+        generation stamps keep counting, so no cell looks touched by the new queries); ``old`` gives
+        it up under its lock and allocates a fresh one should it be searched again."""
+        with old._lock:
+            ws, old._ws = old._ws, None
+        if ws is not None and self._ws is None and ws.n == self._walk.shape[0]:
+            self._ws = ws
+
+    def _inherit_mask_layers(self, old: "Grid") -> None:
+        """When the walkable mask is identical (a power or on/off event), reuse what depends on it
+        alone: component labels, the main component, and the remembered shortest routes. A shortest
+        search is a deterministic function of the mask and the ``shortest`` landmark tables, so when
+        those tables are the same object too, each remembered route is exactly what the search
+        would return here (ties included)."""
+        if not np.array_equal(self._walk, old._walk):
+            return
+        with self._lock, old._lock:
+            for key in ("labels", "main_component"):
+                if key in old._cache and key not in self._cache:
+                    self._cache[key] = old._cache[key]
+            if self._alt.get("shortest") is old._alt.get("shortest") and not self._short_routes:
+                self._short_routes = dict(old._short_routes)
 
     def inherit_bounds(self, old: "Grid") -> dict:
         """Reuse ``old``'s prepared landmark bounds after a live update, where that stays exact.
 
-        Valid only when no cell became walkable (a new cell could shorten distances). ``shortest``
-        tables carry over unchanged (fewer cells never shorten a path). ``inverse-signal`` tables were
-        computed under the old entering costs ``A_old``; with ``alpha = min(A_new / A_old)`` over
-        walkable cells every new path costs at least ``alpha`` times its old cost, so ``alpha`` times
-        the old forward landmark bound (``d(L, t) - d(L, v)``, valid on any directed graph) is still
-        admissible and consistent. The backward term needs the old costs and is dropped (``sym 3``).
+        Each table records the mask and cost field it was computed on (:class:`_Landmarks`), possibly
+        several versions back. Valid only when no cell of this grid is walkable that was not walkable
+        there (a new cell could shorten distances); fewer cells and moves never make a path cheaper,
+        and every move of this grid is a move of that graph. ``shortest`` tables carry over unchanged.
+        ``inverse-signal`` tables were computed under entering costs ``A0``; with ``alpha = min(A / A0)``
+        over walkable cells every path here costs at least ``alpha`` times its cost under ``A0``, so
+        ``alpha`` times both old ALT terms (the backward one formed with ``A0``, ``sym 2``) is still
+        admissible and consistent (a consistent bound for ``A0`` scaled by ``alpha`` gains at most
+        ``alpha A0[j] <= A[j]`` per move). ``balanced`` likewise with a per-lambda factor
+        (:meth:`_balanced_scale`). Scales are always relative to the table's own field, never chained,
+        so a change that is undone (a BS off, then on) gets its bounds back at full strength.
         Returns ``{objective: scale}`` of what was inherited (empty when nothing could be).
         """
         if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
             return {}
-        if np.any((self._walk == 1) & (old._walk == 0)):
-            return {}
         out = {}
         with self._lock:
-            if "shortest" in old._alt and "shortest" not in self._alt:
-                self._alt["shortest"] = old._alt["shortest"]
-                out["shortest"] = 1.0
-            inv = old._alt.get("inverse-signal")
-            if inv is not None and "inverse-signal" not in self._alt and self.rss_dbm is not None:
-                w = self._walk == 1
-                ratio = float(np.min(self._A()[w] / old._A()[w], initial=1.0))
-                alpha = min(1.0, ratio) * (1.0 - 1e-12) * old._alt_scale.get("inverse-signal", 1.0)
-                self._alt["inverse-signal"] = (inv[0], inv[1], 3, _EMPTY_LM, _EMPTY1D, 0.0)
-                self._alt_scale["inverse-signal"] = alpha
-                out["inverse-signal"] = alpha
+            for obj, alt in old._alt.items():
+                if obj in self._alt or np.any(self._walk > alt.walk):
+                    continue
+                if obj != "shortest" and self.rss_dbm is None:
+                    continue
+                self._alt[obj] = alt
+                self._inherited.add(obj)
+                if obj == "shortest":
+                    out[obj] = 1.0
+                elif obj == "inverse-signal":
+                    w = self._walk == 1
+                    self._alt_scale[obj] = _shrink(float(np.min(self._A()[w] / alt.base[w], initial=1.0)))
+                    out[obj] = self._alt_scale[obj]
+                else:
+                    out[obj] = self._balanced_scale(alt.lam0)
         return out
 
     def _bottleneck_tree(self):

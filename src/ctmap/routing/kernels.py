@@ -168,7 +168,7 @@ def _octile(vx, vy, tx, ty, cs, cd):
 
 
 @njit(cache=True, inline="always")
-def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to, delta_to, qt_to, scale):
+def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, Ah, At, lm_to, delta_to, qt_to, scale):
     """Admissible, consistent lower bound on the cost ``v -> t``: octile bound and ALT landmarks.
 
     ``lm[v, k]`` is the quantised potential of landmark ``k`` (see :func:`quantise_landmark`): the
@@ -176,12 +176,16 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to,
     uint32 (cell-major, so the ``k`` values of one cell share a cache line; ``LM_INF`` = unreached).
     ``qt[k]`` is the target's value. Forward term: ``d(L, t) - d(L, v) <= d(v, t)``. Backward term,
     the distance *to* the landmark: ``sym == 1`` for symmetric costs (d(v -> L) = d(L -> v)),
-    ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels),
+    ``sym == 2`` for entering costs, where d(v -> L) = d(L -> v) + A[L] - A[v] (``A[L]`` cancels;
+    ``Ah`` is the entering-cost field the tables were computed under, which after a live update is
+    not the field searched, see ``Grid.inherit_bounds``; ``At = Ah[t]``),
     ``sym == 0``: from ``lm_to`` (distances to the landmark, from a reverse search); ``sym == 3``:
-    forward term only (tables inherited from an earlier cost field, see ``Grid.inherit_bounds``).
+    forward term only.
     Rounding down after scaling by ``1 - eps`` with ``delta <= eps * (least move cost)`` keeps every
     term consistent: a move changes the stored potential by at most its own cost. Landmark terms are
-    multiplied by ``scale`` <= 1 (a bound for a cheaper cost, e.g. ``balanced`` at a smaller lambda).
+    multiplied by ``scale`` <= 1 (a bound for a cheaper cost, e.g. ``balanced`` at a smaller lambda, or
+    costs changed by a live update); the whole term is scaled, so the backward term is
+    ``scale * ((q_v - q_t) delta - Ah[v] + At)``.
     """
     h = _octile(vx, vy, tx, ty, cs, cd)
     for k in range(nlm):
@@ -201,7 +205,7 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to,
             else:
                 h2 = -diff
                 if sym == 2:
-                    h2 = h2 - A[v] + At
+                    h2 = h2 + (At - Ah[v]) * scale
             if h2 > h:
                 h = h2
     return h
@@ -254,7 +258,7 @@ def _mark_targets(targets, tmark, gen):
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
 @njit(cache=True)
 def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
-             hmode, cs, cd, nlm, lm, delta, sym, lm_to, delta_to, scale,
+             hmode, cs, cd, nlm, lm, delta, sym, Ah, lm_to, delta_to, scale,
              dist, pred, stamp, tmark, gen, hk, hi):
     """Dijkstra (``hmode = 0``) or A* (``hmode = 1``, one target) from ``src`` on the padded grid.
 
@@ -287,7 +291,7 @@ def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
             qt[k] = lm[t0, k]
             qt_to[k] = lm_to[t0, k] if sym == 0 else LM_INF
         if sym == 2:
-            At = A[t0]
+            At = Ah[t0]
     cap = hk.shape[0]
     size = 0
     settled = 0
@@ -295,7 +299,7 @@ def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
     stamp[src] = gen
     h0 = 0.0
     if hmode == 1:
-        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm, delta, qt, sym, A, At, lm_to, delta_to,
+        h0 = _heuristic(src, src % W, src // W, tx, ty, cs, cd, nlm, lm, delta, qt, sym, Ah, At, lm_to, delta_to,
                         qt_to, scale)
     size = _push1(hk, hi, size, h0, src)
     while size > 0:
@@ -336,7 +340,7 @@ def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
                 hv = 0.0
                 if hmode == 1:
                     hv = TIE * _heuristic(v, ux + _DX[k], uy + _DY[k], tx, ty, cs, cd, nlm, lm, delta, qt, sym,
-                                          A, At, lm_to, delta_to, qt_to, scale)
+                                          Ah, At, lm_to, delta_to, qt_to, scale)
                 size = _push1(hk, hi, size, ng + hv, v)
     return DONE, settled
 

@@ -182,7 +182,7 @@ class Twin:
         """Forget derived layers (after path gain, power, enabled flags or mask changed).
 
         The routing grid of the forgotten state is remembered once, so that the next :meth:`grid`
-        can inherit its prepared bounds where they stay exact (:meth:`Grid.inherit_bounds`)."""
+        can inherit its prepared bounds and scratch space where they stay exact (:meth:`Grid.inherit`)."""
         if "grid" in self._cache:
             self._prev_grid = self._cache["grid"]
         self._cache.clear()
@@ -276,7 +276,7 @@ class Twin:
             grid = Grid.from_twin(self)
             prev = self.__dict__.pop("_prev_grid", None)
             if prev is not None:
-                grid.inherit_bounds(prev)
+                grid.inherit(prev)
             self._cache["grid"] = grid
         return self._cache["grid"]
 

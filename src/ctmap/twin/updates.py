@@ -433,7 +433,7 @@ def _commit(twin: Twin, new: Twin, record: dict, before: dict, save) -> dict:
     if old_grid is not None:
         twin._prev_grid = old_grid  # its prepared bounds may be inherited by the next grid
     twin._previous = previous
-    twin.invalidate()
+    twin._cache.pop("grid", None)  # the derived layers in the cache are the new version's own: kept
     return record
 
 
@@ -684,11 +684,12 @@ def replan(twin: Twin, routes: list) -> dict:
     *current* maps), the new route's dict, or an ``error`` (e.g. NoRoute) when none exists now.
     A route planned on the version just before the last update is kept without a search when the
     update provably cannot have changed its optimum (:func:`_unaffected`; ``kept`` gives the reason).
+    The routing grid is the twin's grid of the current version (built now, after an update, from the
+    new maps; a twin changed by hand must be ``invalidate()``-d first, as always).
     """
     from ..routing import route_stats
 
     t0 = time.perf_counter()
-    twin.invalidate()  # the grid is rebuilt from the current maps and mask
     grid = twin.grid()
     ch = _Change(twin)
     t_grid = time.perf_counter() - t0
