@@ -15,6 +15,9 @@ full rebuild plus 20 %.
 
     .venv/bin/python benchmarks/updates.py                 # builds the default twin first
     .venv/bin/python benchmarks/updates.py --twin DIR      # an existing twin (copied; never changed)
+    .venv/bin/python benchmarks/updates.py --twin DIR --power-only --rounds 7
+                                   # only the power / on-off events (no ray tracing, no rebuild peer),
+                                   # repeated; the table then gives medians over the rounds
 """
 
 from __future__ import annotations
@@ -70,6 +73,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--twin", type=Path, help="twin directory (default: build the default twin first)")
     ap.add_argument("--routes", type=int, default=10, help="active routes re-planned after each event")
+    ap.add_argument("--power-only", action="store_true",
+                    help="only set_power / disable_bs / enable_bs (no ray tracing, no rebuild peer)")
+    ap.add_argument("--rounds", type=int, default=1, help="repeat the event sequence; medians are printed")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ctmap-bench-updates-"))
     try:
@@ -90,7 +96,7 @@ def main() -> None:
                        settings=settings, figures=False)
             return time.perf_counter() - t
 
-        full_a = rebuild()
+        full_a = rebuild() if not args.power_only else float("nan")
         print(f"full rebuild (same area, BS, {settings.samples_per_tx:.0e} rays/BS, no convergence check): {full_a:.2f} s")
 
         t = time.perf_counter()
@@ -111,14 +117,17 @@ def main() -> None:
             {"type": "set_power", "bs": b0.name, "power_dbm": b0.power_dbm - 6},
             {"type": "disable_bs", "bs": b0.name},
             {"type": "enable_bs", "bs": b0.name},
+            {"type": "set_power", "bs": b0.name, "power_dbm": b0.power_dbm},  # back: the next round is alike
             {"type": "move_bs", "bs": b0.name, "position_m": moved},
             {"type": "move_bs", "bs": b0.name, "position_m": [x, y, z]},  # and back: a second sample
             {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [cx, cy], "size_m": [8, 8, 4]},
              "material": "metal"},
             {"type": "remove_obstacle", "name": "truck1"},
         ]
+        if args.power_only:
+            events = [e for e in events if e["type"] in ("set_power", "disable_bs", "enable_bs")]
         rows = []
-        for ev in events:
+        for ev in events * max(1, args.rounds):
             t = time.perf_counter()
             res = apply_event(twin, ev)
             t_upd = time.perf_counter() - t
@@ -132,22 +141,38 @@ def main() -> None:
             rows.append((ev["type"], t_upd, t_replan, t_save, rep["changed"], kept,
                          f"{res['recomputed']['what']}; grid {rep['timings_s']['grid_s'] * 1e3:.0f} ms"))
             routes = [twin.route(p["start"], p["end"], objective=p["objective"]) for p in pairs]  # now active
-        full_b = rebuild()
+        full_b = rebuild() if not args.power_only else float("nan")
         full = (full_a + full_b) / 2
         print(f"full rebuild again after the events: {full_b:.2f} s; peer = mean {full:.2f} s")
         print(f"\n{'event':16s} {'update ms':>10s} {'re-plan ms':>11s} {'total ms':>9s} {'save ms':>8s} "
               f"{'changed':>8s} {'kept':>5s}  {'vs rebuild':>10s}  recomputed")
+        if args.rounds > 1:
+            rows = _medians(rows)
         for kind, u, r, s, ch, kept, what in rows:
             print(f"{kind:16s} {u * 1e3:10.1f} {r * 1e3:11.1f} {(u + r) * 1e3:9.1f} {s * 1e3:8.1f} "
                   f"{ch:5d}/{args.routes:<2d} {kept:5d}  {(u + r) / full:10.3f}  {what}")
         fast = max(u + r for k, u, r, *_ in rows if k in ("set_power", "disable_bs", "enable_bs"))
-        move = min(u + r for k, u, r, *_ in rows if k == "move_bs")
-        lim = full / n_bs * 1.2
         print(f"\ngoal power/on-off + re-plan <= 100 ms: worst {fast * 1e3:.1f} ms -> {'met' if fast <= 0.1 else 'NOT met'}")
-        print(f"goal moved BS <= full/n_bs + 20% = {lim:.2f} s: best of two moves {move:.2f} s -> "
-              f"{'met' if move <= lim else 'NOT met'}")
+        if not args.power_only:
+            move = min(u + r for k, u, r, *_ in rows if k == "move_bs")
+            lim = full / n_bs * 1.2
+            print(f"goal moved BS <= full/n_bs + 20% = {lim:.2f} s: best of two moves {move:.2f} s -> "
+                  f"{'met' if move <= lim else 'NOT met'}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _medians(rows):
+    """One row per event kind: the median update, re-plan (each on its own) and save times over the
+    rounds, with the last round's counts and note; the total is the update + re-plan median sum."""
+    out = {}
+    for row in rows:
+        out.setdefault(row[0], []).append(row)
+    med = []
+    for kind, rs in out.items():
+        u, r, s = (float(np.median([x[i] for x in rs])) for i in (1, 2, 3))
+        med.append((kind, u, r, s, *rs[-1][4:6], f"median of {len(rs)}; " + rs[-1][6]))
+    return med
 
 
 if __name__ == "__main__":

@@ -59,3 +59,95 @@ def test_no_inheritance_when_a_cell_became_walkable():
     walk2 = walk.copy()
     walk2[np.argwhere(~walk)[0][0], np.argwhere(~walk)[0][1]] = True  # an obstacle removed
     assert Grid(walk2, rss).inherit_bounds(old) == {}
+
+
+def scipy_balanced(walk, rss, s, d, lam=1.0, floor_dbm=None):
+    """Exact reference for ``balanced``: scipy Dijkstra with move cost L * (1 + lam g(entered cell))."""
+    from ctmap.routing.objectives import weakness
+
+    ny, nx = walk.shape
+    g = weakness(rss, walk, floor_dbm).ravel()
+    us, vs, ls = explicit_edges(walk)
+    return sp_dist(nx * ny, us, vs, ls * (1.0 + lam * g[vs]), s[1] * nx + s[0])[d[1] * nx + d[0]]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_inherited_balanced_and_undone_changes_are_exact(seed):
+    """Balanced tables are inherited with a per-cell scale; scales are relative to the tables' own
+    costs, so a change that is undone gets full-strength bounds back; results equal scipy's."""
+    walk, rss = random_grid(seed)
+    base = Grid(walk, rss)
+    base.prepare(("inverse-signal", "shortest", "balanced"), n_landmarks=4)
+    rss2 = rss.copy()
+    rss2[:, :20] += 12  # a BS switched on: stronger cells, so some costs fall (scale < 1)
+    mid = Grid(walk, rss2)
+    got = mid.inherit(base)
+    assert set(got) == {"inverse-signal", "shortest", "balanced"} and 0 < got["balanced"] < 1
+    back = Grid(walk, rss.copy())  # and off again: the tables' own field, full strength
+    assert back.inherit(mid) == {"inverse-signal": 1.0, "shortest": 1.0, "balanced": 1.0}
+    rng = np.random.default_rng(7 + seed)
+    cells = np.argwhere(walk)
+    checked = 0
+    for grid, r in ((mid, rss2), (back, rss)):
+        for _ in range(12):
+            (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+            ref_b = scipy_balanced(walk, r, (sx, sy), (dx, dy))
+            if not np.isfinite(ref_b):
+                continue
+            for lam in (1.0, 0.3, 4.0):
+                got_b = grid.route_cells((sx, sy), (dx, dy), "balanced", lam=lam).cost
+                assert got_b == pytest.approx(scipy_balanced(walk, r, (sx, sy), (dx, dy), lam), rel=1e-9)
+            got_i = grid.route_cells((sx, sy), (dx, dy), "inverse-signal").cost
+            assert got_i == pytest.approx(scipy_inverse_signal(walk, r, (sx, sy), (dx, dy)), rel=1e-9)
+            checked += 1
+    assert checked >= 10
+
+
+def test_inherit_keeps_mask_layers_and_remembered_shortest_routes():
+    """Same mask: the new grid reuses the old one's workspace, labels and shortest routes, and they
+    answer exactly what a fresh grid answers."""
+    walk, rss = random_grid(3)
+    old = Grid(walk, rss)
+    old.prepare(("shortest",), n_landmarks=2)
+    cells = np.argwhere(walk)
+    rng = np.random.default_rng(0)
+    pairs = [tuple(map(tuple, cells[rng.integers(len(cells), size=2)][:, ::-1])) for _ in range(10)]
+    first = [old.shortest_cells(a, b) for a, b in pairs]
+    new = Grid(walk, rss - 5)
+    new.inherit(old)
+    assert old._ws is None and new._ws is not None and new._short_routes
+    fresh = Grid(walk, rss - 5)
+    fresh.prepare(("shortest",), n_landmarks=2)
+    for (a, b), c in zip(pairs, first):
+        got = new.shortest_cells(a, b)
+        want = fresh.shortest_cells(a, b)
+        assert (got is None) == (want is None) == (c is None)
+        if got is not None:
+            assert np.array_equal(got, c)
+            assert new.path_cost(got, "shortest") == pytest.approx(new.path_cost(want, "shortest"), rel=1e-12)
+    assert old.route_cells(pairs[0][0], pairs[0][0], "shortest").cost == 0.0  # old grid still works
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_widest_search_equals_the_bottleneck_tree(seed):
+    """The pruned, early-stopping Prim search of ``widest`` finds the bottleneck tree's answer
+    (ties in the signal included)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(8, 36))
+    walk = rng.random((n, n)) > 0.3
+    rss = (-60 - 40 * rng.random((n, n))).astype(np.float32)
+    if seed % 2:
+        rss = np.round(rss / 5) * 5
+    plain, tree = Grid(walk, rss), Grid(walk, rss)
+    tree.prepare(("widest",))
+    cells = np.argwhere(walk)
+    for _ in range(30):
+        (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+        try:
+            want = tree.route_cells((sx, sy), (dx, dy), "widest")
+        except Exception as e:  # NoRoute: both must say so
+            with pytest.raises(type(e)):
+                plain.route_cells((sx, sy), (dx, dy), "widest")
+            continue
+        got = plain.route_cells((sx, sy), (dx, dy), "widest")
+        assert got.cost == want.cost and np.array_equal(got.cells, want.cells)

@@ -107,6 +107,11 @@ class _Workspace:
         """Target marks: a dummy for one target, a full int32 array (kept) for several."""
         if targets.shape[0] == 1:
             return _DUMMY_I32
+        return self.stamp2()
+
+    def stamp2(self) -> np.ndarray:
+        """A second full int32 stamp array (multi-target marks, the second tree of a bidirectional
+        search), allocated on first use; stamped with the same generations as ``stamp``."""
         if self._tmark is None:
             self._tmark = np.zeros(self.n, np.int32)
         return self._tmark
@@ -434,19 +439,36 @@ class Grid:
     def _widest(self, s, d, src: int, dst: int):
         """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
         ``S >= b*``. b* comes from the bottleneck tree when prepared (:func:`kernels.bottleneck`),
-        else from the paper's Prim search, which reaches ``d`` along a maximum-bottleneck path."""
+        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_search`).
+        That search starts from the bounds ``lo <= b* <= hi`` given by the (remembered) shortest
+        route, a feasible path (``lo``: its weakest cell), and by the end cells (``hi = min(S[s],
+        S[d])``, on every path): it never enters cells weaker than ``lo``, and is not needed at all
+        when ``lo == hi``."""
         tree = self._cache.get("bottleneck_tree")
+        n1 = 0
         if tree is not None:
             b = float(K.bottleneck(*tree, self._S(), src, dst))
-            if b == -np.inf:
-                raise self._no_route(s, d)
-            return self._shortest_above(s, d, b, {"settled": 0, "bottleneck_dbm": b})
-        ws, n1 = self._paper(src, np.array([dst], np.int64))
-        if not self._reached(ws, dst, closed=False):
+        else:
+            short, _ = self._shortest(s, d, src, np.array([dst], np.int64))
+            lo = float(self.rss_dbm[short[:, 1], short[:, 0]].min())
+            hi = float(min(self.rss_dbm[s[1], s[0]], self.rss_dbm[d[1], d[0]]))
+            b = lo
+            if lo < hi:
+                b, n1 = self._bottleneck_search(src, dst, lo)
+        if b == -np.inf:
             raise self._no_route(s, d)
-        prim = self._cells(K.backtrack(ws.pred, self.W, src, dst))
-        bottleneck = float(self.rss_dbm[prim[:, 1], prim[:, 0]].astype(np.float64).min())
-        return self._shortest_above(s, d, bottleneck, {"settled": n1, "bottleneck_dbm": bottleneck})
+        return self._shortest_above(s, d, b, {"settled": n1, "bottleneck_dbm": b})
+
+    def _bottleneck_search(self, src: int, dst: int, smin: float = -np.inf) -> tuple[float, int]:
+        """``(b*, popped)`` of :func:`kernels.bottleneck_search` on this grid's workspace."""
+        ws = self._workspace()
+        while True:
+            gen = ws.next_gen()
+            status, b, popped = K.bottleneck_search(self._walk, self.W, self._S(), smin, src, dst, ws.stamp, gen,
+                                                    ws.hk, ws.hi)
+            if status == K.DONE:
+                return float(b), int(popped)
+            ws.grow()
 
     def _shortest_above(self, s, d, bottleneck: float, info: dict):
         src, dst = self._flat(s), self._flat(d)

@@ -387,6 +387,56 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
     return DONE, popped
 
 
+# --------------------------------------------------------------------------- widest: best bottleneck
+@njit(cache=True)
+def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
+    """Best bottleneck ``b* = max over paths of min S`` between ``src`` and ``dst`` (-inf if apart) by
+    Prim's best-first search from ``src`` on a max-heap of ``S`` alone, stopped as soon as ``dst`` is
+    *discovered*: then ``b* = min(m, S[dst])`` with ``m`` the least key popped so far.
+
+    - ``b* >= min(m, S[dst])``: the tree path to the cell that discovered ``dst`` is made of popped
+      cells, all ``S >= m``;
+    - ``b* <= m``: until ``dst`` is discovered, an optimal path ``P*`` leaves the popped cells at a
+      discovered, unpopped cell (``S >= b*``), so the heap holds a key ``>= b*`` and every pop takes
+      the largest key; and ``b* <= S[dst]``.
+
+    ``smin``: a known lower bound on ``b*`` (the weakest cell of any path found before, else -inf):
+    cells weaker than it are never entered, as they could only be popped after ``dst`` is
+    discovered. Ties in ``S`` may pop in any order (unlike the paper's Algorithm 1, no path is read
+    from the tree). ``stamp``: ``gen`` discovered, ``gen + 1`` popped. Returns ``(status, b, popped)``;
+    ``status`` is ``HEAP_FULL`` when the heap ``hk``/``hi`` was too small.
+    """
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+    closed = gen + 1
+    cap = hk.shape[0]
+    size = 0
+    popped = 0
+    stamp[src] = gen
+    size = _push1(hk, hi, size, -S[src], src)
+    m = np.inf
+    while size > 0:
+        key, u, size = _pop1(hk, hi, size)
+        stamp[u] = closed
+        popped += 1
+        if S[u] < m:
+            m = S[u]
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == gen or stamp[v] == closed or S[v] < smin:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            if v == dst:
+                return DONE, min(m, S[dst]), popped
+            if size >= cap:
+                return HEAP_FULL, m, popped
+            stamp[v] = gen
+            size = _push1(hk, hi, size, -S[v], v)
+    return DONE, -np.inf, popped
+
+
 # --------------------------------------------------------------------------- lexicographic coverage
 @njit(cache=True)
 def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, stamp, tmark, gen,

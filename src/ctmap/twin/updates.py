@@ -651,16 +651,27 @@ class _Change:
         self.only_weaker = bool((s1[self.signal_changed] <= s0[self.signal_changed]).all())
         self.smax_same = bool(w1.any() and s1[w1].max() == s0[w0].max()) if w0.any() else False
         self.walkable = w1
+        self.s0, self.s1 = s0, s1
+
+    def none_rose_to(self, threshold_dbm: float) -> bool:
+        """No walkable cell went from below ``threshold_dbm`` to at or above it."""
+        return not bool((self.walkable & (self.s0 < threshold_dbm) & (self.s1 >= threshold_dbm)).any())
 
 
 def _unaffected(ch: _Change, q: dict) -> str | None:
     """Why the old route is provably still optimal on the new version, or None (then re-plan).
 
-    The old route was optimal on the previous version; if no cell became walkable, every old cell
-    is still walkable, and (signal objectives) signals only fell, none on the route, and the
-    normalising strongest signal ``S_max`` is unchanged, then every other route's cost can only
-    have risen while the old route's cost is the same, so it is still an optimum (also for
-    ``widest``'s and ``coverage``'s tie-breaks by length).
+    The old route was optimal on the previous version. If no cell became walkable and every old
+    cell is still walkable, it stays optimal whenever no route's cost fell and its own cost is the
+    same: every other route can only have become worse (also for the tie-breaks by length of
+    ``widest`` and ``coverage``). Per objective that holds when
+
+    - ``inverse-signal``, ``balanced``: signals only fell, none on the route, and the normalising
+      strongest signal ``S_max`` is unchanged (their costs depend on ``S - S_max``);
+    - ``widest`` (which uses ``S`` in dBm, no normalisation): signals only fell and the route's own
+      weakest cell is as strong as before (no path's bottleneck rose, the route's did not fall);
+    - ``coverage`` (which sees only which cells lie below the threshold ``T``): no cell rose from
+      below ``T`` to ``T`` or above, and no cell of the route changed sides of ``T``.
     """
     old = q["old_cells"]
     if ch.prev_version is None or old is None or not len(old) or q.get("version") != ch.prev_version:
@@ -671,7 +682,17 @@ def _unaffected(ch: _Change, q: dict) -> str | None:
         return None
     if q["objective"] == "shortest":
         return "mask only shrank off the route; lengths do not depend on the signal"
-    if not ch.only_weaker or not ch.smax_same or ch.signal_changed[old[:, 1], old[:, 0]].any():
+    ox, oy = old[:, 0], old[:, 1]
+    if q["objective"] == "widest":
+        if ch.only_weaker and ch.s1[oy, ox].min() == ch.s0[oy, ox].min():
+            return "signals only fell and the route's weakest cell did not: the old route is still optimal"
+        return None
+    if q["objective"] == "coverage":
+        t = float(q["options"].get("threshold_dbm", -100.0))
+        if ch.none_rose_to(t) and np.array_equal(ch.s1[oy, ox] < t, ch.s0[oy, ox] < t):
+            return "no cell rose above the threshold and none of the route crossed it: the old route is still optimal"
+        return None
+    if not ch.only_weaker or not ch.smax_same or ch.signal_changed[oy, ox].any():
         return None
     return "signals only fell, none on the route, S_max unchanged: the old route is still optimal"
 
