@@ -8,24 +8,23 @@ Three ways to turn the model's token distribution into a route, each reported as
 
 ``constrained``
     Generation restricted, token by token, to continuations that keep the route valid, so the
-    result is valid by construction. The answer is a sequence of waypoints ``X Y (R)``; a waypoint
-    ``w`` may follow the current cell ``p`` only when the straight segment ``p -> w`` (the
-    dataset's Bresenham rasterisation) stays in bounds, on walkable cells, cuts no building corner
-    and touches no cell already on the route, and when the destination is still reachable from
-    ``w`` once the segment's cells are used up (4-connected components of the free cells: a
-    4-connected path is always a legal continuation, so the check never lets a route into a dead
-    end). ``[EOS]`` is allowed only at the destination; the first waypoint is the start; ``R``
-    tokens are set to the twin's RSS at the waypoint (rounded to the token's whole dBm), so the
-    stated signal is the true one. A column ``X`` is allowed when some row ``Y`` completes a valid
-    waypoint, and the search for it is lazy: columns are tried in the model's order and rows in the
-    model's order, so only the few best candidates are ever checked. Segments are limited to the
-    longest one in the training answers (``max_segment``, Chebyshev cells): a learned bound, not a
-    planner's. The choice among valid candidates is the model's alone: beam search over waypoints
-    scored by the sum of the model's log-probabilities of the ``X`` and ``Y`` tokens (``beam=1`` is
-    greedy). No planner cost, distance or signal value enters the score; the reachability check is
-    connectivity only. If the token budget (the model's context) runs out before the destination,
-    the route is returned unfinished and the harness counts it invalid: that is the one way this
-    mode can fail.
+    result is valid by construction. The model writes one move token per waypoint (the step from
+    the current waypoint ``p`` to the next ``w``); a move is allowed only when the straight segment
+    ``p -> w`` (the dataset's Bresenham rasterisation) stays in bounds, on walkable cells, cuts no
+    building corner and touches no cell already on the route, and when the destination is still
+    reachable from ``w`` once the segment's cells are used up (4-connected components of the free
+    cells: a 4-connected path is always a legal continuation, so the check never lets a route into a
+    dead end). ``[EOS]`` follows the move that reaches the destination; the first waypoint is the
+    start; the derived ``X Y DX DY`` are written by the decoder and ``R`` tokens are set to the
+    twin's RSS at the waypoint (rounded to the token's whole dBm), so the stated signal is the true
+    one. Moves are checked in the model's order, so only the few best candidates are ever checked.
+    Segments are limited to the longest one in the training answers (``max_segment``, Euclidean
+    cells): a learned bound, not a planner's. The choice among valid moves is the model's alone:
+    beam search over waypoints scored by the sum of the model's log-probabilities of its moves
+    (``beam=1`` is greedy, backing up at proven dead ends). No planner cost, distance or signal
+    value enters the score; the reachability check is connectivity only. If the token budget (the
+    model's context) runs out before the destination, the route is returned unfinished and the
+    harness counts it invalid: that is the one way this mode can fail.
 
 ``waypoints``
     The model proposes waypoints (free generation); the exact planner of :mod:`ctmap.routing`
@@ -217,15 +216,6 @@ class RouteConstraints:
                 return True
         return False
 
-    def x_window(self, st: RouteState) -> tuple[int, int]:
-        """Columns a next waypoint may take (inclusive range)."""
-        r = int(np.floor(self.max_segment + 1e-9))
-        return max(0, st.pos[0] - r), min(self.nx - 1, st.pos[0] + r)
-
-    def y_window(self, st: RouteState) -> tuple[int, int]:
-        r = int(np.floor(self.max_segment + 1e-9))
-        return max(0, st.pos[1] - r), min(self.ny - 1, st.pos[1] + r)
-
     def hops_to_end(self, w) -> int:
         """Fewest segments of at most ``max_segment`` that could join ``w`` to the end (straight-line bound)."""
         return int(np.ceil(np.hypot(w[0] - self.end[0], w[1] - self.end[1]) / self.max_segment - 1e-9))
@@ -281,26 +271,37 @@ class _Hyp:
     done: bool = field(default=False, compare=False)
 
 
-def decode_free(rm: RouteModel, prompt: list[int], end, max_new: int | None = None) -> list[int]:
+def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None) -> list[int]:
     """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
 
-    The only tokens not chosen by the model are the derived ``DX DY`` offsets to ``end`` (the
-    query's destination), appended after every ``X Y`` pair the model writes, as in training.
+    The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
+    training: the start's ``X Y DX DY`` after the header, and after every move the ``X Y`` it leads
+    to and the ``DX DY`` offset to ``end`` (the query's destination). A move that leaves the grid
+    ends the answer there (the harness then judges the unfinished route).
     """
     tok = rm.tok
     st = _Stepper(rm.model)
     budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     cache, lp = st.start(prompt)
-    out: list[int] = []
+    t = int(np.argmax(lp))
+    out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
+    pos = (int(start[0]), int(start[1]))
+    feed = out + tok.waypoint_ids(pos[0], pos[1], end)
+    out = feed[:]
     while len(out) < budget:
+        lp = st.feed(cache, feed)
         t = int(np.argmax(lp))
         feed = [t]
-        if tok.kind(t) == "y" and out and tok.kind(out[-1]) == "x":
-            feed += tok.togo_ids(tok.value(out[-1]), tok.value(t), end)
+        if tok.kind(t) == "m":
+            dx, dy = tok.move(t)
+            nxt = (pos[0] + dx, pos[1] + dy)
+            if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny):
+                break
+            pos = nxt
+            feed = tok.waypoint_ids(pos[0], pos[1], end, prev=(pos[0] - dx, pos[1] - dy))
         out += feed
         if t == tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
             break
-        lp = st.feed(cache, feed)
     return out
 
 
@@ -316,19 +317,17 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
     returned unfinished (the harness counts it as a failure, ``wrong_endpoints``)."""
     tok = rm.tok
-    seg = float(rm.run.get("max_segment", 10.0))
+    seg = float(rm.run.get("max_segment", tok.max_step))
     lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
-    per_wp = 5 if rm.run.get("answer_rss", True) else 4
+    with_rss = bool(rm.run.get("answer_rss", True))
+    per_wp = 6 if with_rss else 5
     budget_wp = min(int(np.ceil(rm.run.get("detour", 4.0) * 1.5 * lb)) + 10,
                     (min(rm.n_positions, len(prompt) + _answer_budget(rm)) - len(prompt) - 2) // per_wp)
     cons = RouteConstraints(walkable, end, seg, max_waypoints=budget_wp)
     st = _Stepper(rm.model)
-    with_rss = bool(rm.run.get("answer_rss", True))
     s0 = cons.start(start)
-    head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id, tok.x_id(s0.pos[0]), tok.y_id(s0.pos[1]),
-            *tok.togo_ids(s0.pos[0], s0.pos[1], cons.end)]
-    if with_rss:
-        head.append(tok.r_id(rss_dbm[s0.pos[1], s0.pos[0]]))
+    head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id,
+            *tok.waypoint_ids(s0.pos[0], s0.pos[1], cons.end, rss_dbm[s0.pos[1], s0.pos[0]] if with_rss else None)]
     cache, lp = st.start(prompt + head)
     limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
     if beam == 1:
@@ -343,16 +342,15 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
         for h in alive:
             if len(prompt) + len(h.ids) + per_wp + 1 > limit:
                 continue  # out of context: this hypothesis cannot finish
-            cands += _expand(rm, st, cons, h, beam)
+            cands += _expand(rm, cons, h, beam)
         cands.sort(key=lambda c: -c[0])
         nxt = []
         for k, (score, h, x, y, ns) in enumerate(cands[:beam]):
-            cache = h.cache if k == len(cands[:beam]) - 1 or all(c[1] is not h for c in cands[k + 1:beam]) \
-                else copy.deepcopy(h.cache)
-            ids = _waypoint_ids(tok, x, y, cons.end, rss_dbm, with_rss)
+            ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
             if (x, y) == cons.end:
                 finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
                 continue
+            cache = h.cache if all(c[1] is not h for c in cands[k + 1:beam]) else copy.deepcopy(h.cache)
             lp = st.feed(cache, ids)
             nxt.append(_Hyp(score, h.ids + ids, ns, cache, lp))
         alive = nxt
@@ -366,9 +364,9 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     return last.ids + [tok.eos_id], False
 
 
-def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, end, rss_dbm, with_rss: bool) -> list[int]:
-    """Tokens of one waypoint as the decoder writes it: ``X Y DX DY (R)`` (R = the twin's RSS)."""
-    return [tok.x_id(x), tok.y_id(y), *tok.togo_ids(x, y, end)] + ([tok.r_id(rss_dbm[y, x])] if with_rss else [])
+def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_rss: bool) -> list[int]:
+    """Tokens of one waypoint as the decoder writes it: ``M X Y DX DY (R)`` (R = the twin's RSS)."""
+    return tok.waypoint_ids(x, y, end, rss_dbm[y, x] if with_rss else None, prev=prev)
 
 
 def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, root: _Hyp, rss_dbm,
@@ -376,13 +374,13 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
                          max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
-    At each waypoint the model's best valid continuation is taken; the next ``branch - 1`` valid
-    ones are kept on a stack. When a partial route has no valid continuation (its length budget is
-    spent, or every legal segment leads away from the end) the search returns to the most recent
-    waypoint with an untried alternative. The choice is always the model's (highest log-probability
-    first); the stack only undoes choices the constraints proved hopeless. Returns
-    ``(answer ids, reached the end)``; the search gives up after ``max_expansions`` expansions
-    (default: 2 x the waypoint budget).
+    At each waypoint the model's best valid move is taken; the next ``branch - 1`` valid ones are
+    kept on a stack. When a partial route has no valid continuation (its length budget is spent, or
+    every legal segment leads away from the end) the search returns to the most recent waypoint
+    with an untried alternative. The choice is always the model's (highest log-probability first);
+    the stack only undoes choices the constraints proved hopeless. Returns ``(answer ids, reached
+    the end)``; the search gives up after ``max_expansions`` expansions (default: 2 x the waypoint
+    budget).
     """
     tok = rm.tok
     max_expansions = max_expansions or 2 * cons.max_waypoints
@@ -395,7 +393,7 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
         if fr[1] is None:
             cons.materialise(h.state)
             fits = n_prompt + len(h.ids) + per_wp + 1 <= limit
-            fr[1] = _expand(rm, st, cons, h, branch) if fits else []
+            fr[1] = _expand(rm, cons, h, branch) if fits else []
             for c in fr[1]:
                 c[4].visited = c[4].labels = None  # light states on the stack
             h.state = h.state.light()
@@ -406,7 +404,7 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
             frames.pop()  # dead end: back up to the last waypoint with an alternative
             continue
         score, _, x, y, ns = fr[1].pop(0)
-        ids = _waypoint_ids(tok, x, y, cons.end, rss_dbm, with_rss)
+        ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
         if (x, y) == cons.end:
             return h.ids + ids + [tok.eos_id], True
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
@@ -415,44 +413,30 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
     return best.ids + [tok.eos_id], False
 
 
-def _expand(rm: RouteModel, st: _Stepper, cons: RouteConstraints, h: _Hyp, k: int):
-    """The ``k`` best valid next waypoints of hypothesis ``h`` by model score, found lazily.
+def _expand(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int):
+    """The ``k`` best valid next waypoints of hypothesis ``h`` by the model's move log-probability.
 
-    Columns are visited in decreasing log-probability; a column's rows in decreasing conditional
-    log-probability. Since log-probabilities are <= 0, once a column's own log-probability is below
-    the ``k``-th best complete candidate no later column can enter the top ``k``: the result is the
-    exact top ``k`` of the masked distribution.
+    Moves are tried in decreasing log-probability and the first ``k`` valid ones are kept: the
+    exact top ``k`` of the model's distribution restricted to valid moves.
     """
     tok = rm.tok
-    x_lo, x_hi = cons.x_window(h.state)
-    y_lo, y_hi = cons.y_window(h.state)
-    lpx = h.lp[tok.x0 + x_lo: tok.x0 + x_hi + 1]
+    lpm = h.lp[tok.m0:tok.w0]
+    x0, y0 = h.state.pos
     out: list = []
-    for xi in np.argsort(-lpx, kind="stable"):
-        x = int(x_lo + xi)
-        sx = h.score + float(lpx[xi])
-        if len(out) >= k and sx <= out[-1][0]:
+    for mi in np.argsort(-lpm, kind="stable"):
+        dx, dy = tok.moves[mi]
+        if dx == 0 and dy == 0:
+            continue
+        w = (x0 + int(dx), y0 + int(dy))
+        cells = cons.segment(h.state, w)
+        if cells is None:
+            continue
+        ns = cons.advance(h.state, w, cells)
+        if ns is None:
+            continue
+        out.append((h.score + float(lpm[mi]), h, w[0], w[1], ns))
+        if len(out) >= k:
             break
-        lpy = st.feed(h.cache, [tok.x_id(x)])[tok.y0 + y_lo: tok.y0 + y_hi + 1]
-        h.cache.crop(-1)  # drop the trial column again
-        found = 0
-        for yi in np.argsort(-lpy, kind="stable"):
-            y = int(y_lo + yi)
-            score = sx + float(lpy[yi])
-            if len(out) >= k and score <= out[-1][0]:
-                break
-            cells = cons.segment(h.state, (x, y))
-            if cells is None:
-                continue
-            ns = cons.advance(h.state, (x, y), cells)
-            if ns is None:
-                continue
-            out.append((score, h, x, y, ns))
-            out.sort(key=lambda c: -c[0])
-            del out[k:]
-            found += 1
-            if found >= k:
-                break
     return out
 
 
@@ -545,7 +529,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
             ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam,
                                         deadline=deadline)
             return rm.tok.decode_route(ids)
-        text = rm.tok.decode_route(decode_free(rm, prompt, rm.tok.destination(msgs)))
+        text = rm.tok.decode_route(decode_free(rm, prompt, start or rm.tok.origin(msgs), rm.tok.destination(msgs)))
     if decoding == "free":
         return text
     _need_twin(twin, rm)

@@ -92,7 +92,10 @@ def coordinate_embedding_init(tok: RouteTokenizer, n_embd: int, scale: float = 0
     emb[tok.y0:tok.r0, half:] += scale * ys
     emb[tok.r0:tok.dx0] += scale * rs
     emb[tok.dx0:tok.dy0, :half] += scale * fourier_features(np.arange(-tok.nx + 1, tok.nx), half, tok.nx)
-    emb[tok.dy0:tok.w0, half:] += scale * fourier_features(np.arange(-tok.ny + 1, tok.ny), n_embd - half, tok.ny)
+    emb[tok.dy0:tok.m0, half:] += scale * fourier_features(np.arange(-tok.ny + 1, tok.ny), n_embd - half, tok.ny)
+    span = 2 * tok.max_step
+    emb[tok.m0:tok.w0, :half] += scale * fourier_features(tok.moves[:, 0], half, span)
+    emb[tok.m0:tok.w0, half:] += scale * fourier_features(tok.moves[:, 1], n_embd - half, span)
     return emb.astype(np.float32)
 
 

@@ -92,11 +92,12 @@ def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> l
     return out
 
 
-def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: tuple[int, int] | None = None):
+def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None = None):
     """Pad ``(ids, n_prompt)`` pairs into input ids, attention mask and labels.
 
-    Labels are -100 (no loss) on the prompt, the padding, and token ids in ``no_loss = [lo, hi)``
-    (the derived ``DX DY`` tokens of the task tokenizer, which no decoder asks the model for).
+    Labels are -100 (no loss) on the prompt, the padding, and token ids in the ``no_loss`` ranges
+    ``[lo, hi)`` (the derived ``X Y DX DY`` tokens of the task tokenizer, which no decoder asks the
+    model for).
     """
     import torch
 
@@ -108,8 +109,8 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: tuple[int,
         ids[i, :len(s)] = torch.tensor(s)
         att[i, :len(s)] = 1
         lab[i, k:len(s)] = torch.tensor(s[k:])
-    if no_loss is not None:
-        lab[(lab >= no_loss[0]) & (lab < no_loss[1])] = -100
+    for lo, hi in no_loss or ():
+        lab[(lab >= lo) & (lab < hi)] = -100
     return ids, att, lab
 
 
@@ -171,6 +172,12 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
                                   {"role": "assistant", "content": format_route_text(wp, rss)}])
         out.append(msgs)
     return out
+
+
+def _max_step(records: list[dict], cell_size: float) -> int:
+    """The tokenizer's longest move (cells): the records' waypoint spacing, at least one cell."""
+    spacing = max(float(r.get("meta", {}).get("waypoint_spacing_m", 10.0) or 10.0) for r in records)
+    return max(1, int(np.floor(spacing / cell_size + 1e-9)))
 
 
 def _segment_stats(waypoints: list[np.ndarray]) -> tuple[float, float]:
@@ -291,7 +298,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
         pad_id, tok = hf_tok.pad_token_id, None
     else:
-        tok = RouteTokenizer.build(records, nx, ny)
+        tok = RouteTokenizer.build(records, nx, ny, max_step=_max_step(records, grid.cell_size))
         say(f"compacting {len(records)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
                                                           if p.augment else ""))
         ex_val = [m for ms in _task_examples(val_recs, grid, p, rng, augment=False) for m in ms]
@@ -303,7 +310,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     seqs = val + tr
     max_len = max(len(s) for s, _ in seqs)
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
-    no_loss = (tok.dx0, tok.w0) if tok is not None else None
+    no_loss = tok.derived_ranges if tok is not None else None
     if model is None:
         model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed)
     model.train()
