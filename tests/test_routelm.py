@@ -60,6 +60,28 @@ def test_tokenizer_round_trip(synthetic, data):
     assert tok.unk_id in tok.encode_text("a zebra word")
 
 
+def test_answer_is_moves_with_derived_positions(synthetic, data):
+    """One move token per step; the X Y after it are where the move leads; only moves, R, EOS are learned."""
+    from ctmap.routelm import RouteTokenizer
+    from ctmap.routelm.train import _collate
+    from ctmap.semantic.dataset import parse_route_text, read_jsonl
+
+    recs = read_jsonl(data / "train.jsonl")
+    tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny, max_step=10)
+    rec = recs[1]
+    ids, k = tok.encode_record(rec)
+    wp = parse_route_text(rec["messages"][-1]["content"])
+    moves = [tok.move(t) for t in ids[k:] if tok.kind(t) == "m"]
+    assert moves == [tuple(int(v) for v in d) for d in np.diff(wp, axis=0)]
+    xs = [tok.value(t) for t in ids[k:] if tok.kind(t) == "x"]
+    assert xs == list(wp[:, 0])
+    _, _, lab = _collate([(ids, k)], tok.pad_id, tok.derived_ranges)
+    learned = {tok.kind(int(t)) for t in lab[0] if t >= 0}
+    assert learned == {"m", "r", "s"}  # moves, RSS, [EOS]
+    with pytest.raises(InvalidInput, match="longer than"):
+        RouteTokenizer.build(recs, synthetic.nx, synthetic.ny, max_step=1).encode_record(rec)
+
+
 def test_tokenizer_rejects_out_of_grid():
     from ctmap.routelm import RouteTokenizer
 
