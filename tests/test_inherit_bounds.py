@@ -82,9 +82,10 @@ def test_inherited_balanced_and_undone_changes_are_exact(seed):
     rss2[:, :20] += 12  # a BS switched on: stronger cells, so some costs fall (scale < 1)
     mid = Grid(walk, rss2)
     got = mid.inherit(base)
-    assert set(got) == {"inverse-signal", "shortest", "balanced"} and 0 < got["balanced"] < 1
+    assert set(got) == {"inverse-signal", "shortest", "balanced"} and 0 < mid.bound_scale("balanced") < 1
     back = Grid(walk, rss.copy())  # and off again: the tables' own field, full strength
-    assert back.inherit(mid) == {"inverse-signal": 1.0, "shortest": 1.0, "balanced": 1.0}
+    assert set(back.inherit(mid)) == set(got)
+    assert {o: back.bound_scale(o) for o in got} == {"inverse-signal": 1.0, "shortest": 1.0, "balanced": 1.0}
     rng = np.random.default_rng(7 + seed)
     cells = np.argwhere(walk)
     checked = 0
@@ -151,3 +152,50 @@ def test_widest_search_equals_the_bottleneck_tree(seed):
             continue
         got = plain.route_cells((sx, sy), (dx, dy), "widest")
         assert got.cost == want.cost and np.array_equal(got.cells, want.cells)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lazy_scales_equal_the_eager_ones(seed):
+    """``inherit`` defers each table's scale to the first route that needs it; the scales, the cost
+    layers and the routes equal those of ``inherit_bounds`` (eager) and the old formula
+    ``min(new cost / table cost)`` over walkable cells."""
+    from ctmap.routing.objectives import balanced_factors, weakness
+
+    walk, rss = random_grid(seed)
+    base = Grid(walk, rss)
+    base.prepare(("inverse-signal", "shortest", "balanced"), n_landmarks=3)
+    rss2 = rss.copy()
+    rss2[:, :15] += 9
+    rss2[30:, :] -= 7
+    walk2 = walk.copy()
+    walk2[5:8, 5:30] = False
+    lazy, eager = Grid(walk2, rss2), Grid(walk2, rss2)
+    assert set(lazy.inherit(base)) == {"inverse-signal", "shortest", "balanced"}
+    assert "A" not in lazy._cache and "g" not in lazy._cache  # nothing of size n computed yet
+    scales = eager.inherit_bounds(base)
+    w = walk2
+    A2 = inverse_signal_costs(rss2, w)
+    A0 = inverse_signal_costs(rss, walk)
+    alpha = float(np.min(A2[w] / A0[w], initial=1.0))
+    assert scales["inverse-signal"] == (1.0 if alpha >= 1 else alpha * (1 - 1e-12))
+    g2, g0 = weakness(rss2, w, None), weakness(rss, walk, None)
+    for lam in (1.0, 0.5, 3.0):
+        beta = float(np.min((1 + lam * g2[w]) / (1 + 1.0 * g0[w]), initial=1.0))
+        want = 1.0 if beta >= 1 else beta * (1 - 1e-12)
+        assert lazy.bound_scale("balanced", lam) == eager.bound_scale("balanced", lam) == want
+        assert np.array_equal(lazy._unpad(lazy._B(lam)), balanced_factors(g2, lam))
+    assert lazy.bound_scale("inverse-signal") == scales["inverse-signal"]
+    assert np.array_equal(lazy.layer_inverse(), A2) and np.array_equal(lazy.layer_weakness(), g2)
+    cells = np.argwhere(walk2)
+    rng = np.random.default_rng(seed)
+    for _ in range(8):
+        (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+        for obj in ("inverse-signal", "balanced", "shortest"):
+            try:
+                a = lazy.route_cells((sx, sy), (dx, dy), obj)
+            except Exception as e:
+                with pytest.raises(type(e)):
+                    eager.route_cells((sx, sy), (dx, dy), obj)
+                continue
+            b = eager.route_cells((sx, sy), (dx, dy), obj)
+            assert np.array_equal(a.cells, b.cells) and a.cost == b.cost

@@ -168,9 +168,7 @@ class Grid:
         self._lock = threading.RLock()
         self._ws: _Workspace | None = None
         self._cache: dict = {}
-        self._alt: dict[str, _Landmarks] = {}
-        self._alt_scale: dict = {}  # inverse-signal -> factor <= 1 on inherited landmark terms
-        self._inherited: set[str] = set()  # objectives whose landmarks come from an earlier grid
+        self._alt: dict[str, _Landmarks] = {}  # a table whose ``walk`` is not ours came from an earlier grid
         self._short_routes: dict = {}  # (s, d) -> (cells, info) of the shortest search (see _search)
 
     # ------------------------------------------------------------------ construction
@@ -236,8 +234,12 @@ class Grid:
 
     def _g(self) -> np.ndarray:
         """Padded signal weakness ``g`` of ``balanced``."""
-        return self._cached("g", lambda: self._pad(
-            weakness(self.require_signal("balanced"), self.walkable, self.floor_dbm), np.float64, 1.0))
+        def make():
+            flat = np.full((self.ny + 2) * (self.nx + 2), 1.0, np.float64)
+            weakness(self.require_signal("balanced"), self.walkable, self.floor_dbm, out=self._unpad(flat))
+            return flat
+
+        return self._cached("g", make)
 
     def _S(self) -> np.ndarray:
         """Padded signal in dBm (float64) for the paper / widest kernels."""
@@ -248,7 +250,7 @@ class Grid:
         if key not in self._cache:
             for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "B"]:
                 del self._cache[k]  # keep one lambda only
-            self._cache[key] = balanced_factors(self._g(), lam)
+            self._cache[key] = balanced_factors(self._g(), lam, out=np.empty_like(self._g()))
         return self._cache[key]
 
     def _below(self, threshold_dbm: float) -> np.ndarray:
@@ -354,14 +356,40 @@ class Grid:
             return 0, None, None, c, c * SQRT2, self._alt.get("shortest"), 1.0
         if objective == "inverse-signal":
             A = self._A()
-            amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
-            return 1, A, None, amin, amin, self._alt.get("inverse-signal"), self._alt_scale.get("inverse-signal", 1.0)
+            amin = self._cached("Amin", lambda: float(K.masked_min(A, self._walk, 1.0 / 1e-3)))
+            alt = self._alt.get("inverse-signal")
+            return 1, A, None, amin, amin, alt, self._inverse_scale(alt)
         B = self._B(lam)
-        bmin = 1.0 + lam * self._cached("gmin", lambda: float(self.layer_weakness()[self.walkable].min(initial=0.0)))
+        bmin = 1.0 + lam * self._cached("gmin", lambda: float(K.masked_min(self._g(), self._walk, 0.0)))
         alt = self._alt.get("balanced")
-        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, self._balanced_scale(lam)
+        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, self._balanced_scale(lam, alt)
 
-    def _balanced_scale(self, lam: float) -> float:
+    def _own(self, alt: _Landmarks) -> bool:
+        """Whether landmark tables were computed on this grid (else inherited from an earlier one)."""
+        return alt.walk is self._walk
+
+    def _scale_cached(self, key, alt: _Landmarks, make) -> float:
+        """A landmark scale cached per ``key`` *and* table (a table replaced by :meth:`prepare` gets its
+        own), computed on first use: a live update pays for it only when such a route is searched."""
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is alt:
+            return hit[1]
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is None or hit[0] is not alt:
+                hit = (alt, make())
+                self._cache[key] = hit
+        return hit[1]
+
+    def _inverse_scale(self, alt: _Landmarks | None) -> float:
+        """Factor on the ``inverse-signal`` landmark terms (see :meth:`inherit_bounds`): 1 for tables
+        of this grid, else ``alpha = min(A / A0)`` over walkable cells, shrunk by a relative 1e-12."""
+        if alt is None or self._own(alt):
+            return 1.0
+        return self._scale_cached("inverse_scale", alt,
+                                  lambda: _shrink(float(K.min_ratio(self._A(), alt.base, self._walk))))
+
+    def _balanced_scale(self, lam: float, alt: _Landmarks | None = None) -> float:
         """Factor on the ``balanced`` landmark terms at weight ``lam``.
 
         The tables bound path costs under per-metre factors ``base = 1 + lam0 g0``. Every move of this
@@ -371,17 +399,13 @@ class Grid:
         grid (``g0 = g``) need no pass over the cells: ``beta >= min(1, (1 + lam) / (1 + lam0))``
         since ``g`` lies in [0, 1]. Tables inherited from an earlier grid (another signal map) take the
         exact per-cell minimum, cached per ``lam``."""
-        alt = self._alt.get("balanced")
+        alt = self._alt.get("balanced") if alt is None else alt
         if alt is None:
             return 1.0
-        if "balanced" not in self._inherited:
+        if self._own(alt):
             return min(1.0, (1.0 + lam) / (1.0 + alt.lam0))
-        key = ("balanced_scale", float(lam))
-        if key not in self._cache:
-            w = self._walk == 1
-            ratio = float(np.min(self._B(lam)[w] / alt.base[w], initial=1.0))
-            self._cache[key] = _shrink(ratio)
-        return self._cache[key]
+        return self._scale_cached(("balanced_scale", float(lam)), alt,
+                                  lambda: _shrink(float(K.min_ratio(self._B(lam), alt.base, self._walk))))
 
     def _check_reachable(self, s, d) -> None:
         if self.nx * self.ny <= 8_000_000:
@@ -749,8 +773,6 @@ class Grid:
                 continue
             with self._lock:
                 self._alt.pop(obj, None)
-                self._alt_scale.pop(obj, None)
-                self._inherited.discard(obj)
                 k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
@@ -769,17 +791,19 @@ class Grid:
             out[obj] = time.perf_counter() - t0
         return out
 
-    def inherit(self, old: "Grid") -> dict:
+    def inherit(self, old: "Grid") -> tuple[str, ...]:
         """Take over what a live update left valid from ``old``, the grid of the previous version.
 
         Search scratch space (:meth:`_inherit_workspace`), layers that depend on the walkable mask
-        alone when it is unchanged (:meth:`_inherit_mask_layers`) and prepared landmark bounds where
-        they provably stay admissible (:meth:`inherit_bounds`). Returns ``inherit_bounds``' answer.
+        alone when it is unchanged (:meth:`_inherit_mask_layers`) and prepared landmark tables where
+        they provably stay admissible (:meth:`_inherit_tables`). Nothing of size ``n`` is computed
+        here: each table's scale (and the cost layer it needs) is computed on first use, by the first
+        route of that objective (:meth:`bound_scale`). Returns the objectives whose tables were taken.
         """
         if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
-            return {}
+            return ()
         self._inherit_workspace(old)
-        out = self.inherit_bounds(old)
+        out = self._inherit_tables(old)
         self._inherit_mask_layers(old)
         return out
 
@@ -822,28 +846,38 @@ class Grid:
         ``alpha A0[j] <= A[j]`` per move). ``balanced`` likewise with a per-lambda factor
         (:meth:`_balanced_scale`). Scales are always relative to the table's own field, never chained,
         so a change that is undone (a BS off, then on) gets its bounds back at full strength.
-        Returns ``{objective: scale}`` of what was inherited (empty when nothing could be).
+        Returns ``{objective: scale}`` of what was inherited (empty when nothing could be); the scales are
+        computed here, whereas :meth:`inherit` leaves them to the first route that needs them.
         """
         if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
             return {}
-        out = {}
+        return {obj: self.bound_scale(obj) for obj in self._inherit_tables(old)}
+
+    def _inherit_tables(self, old: "Grid") -> tuple[str, ...]:
+        """Adopt ``old``'s landmark tables where no cell became walkable since they were computed
+        (see :meth:`inherit_bounds`); returns the objectives taken. No scale is computed here."""
+        out = []
         with self._lock:
             for obj, alt in old._alt.items():
-                if obj in self._alt or np.any(self._walk > alt.walk):
+                if obj in self._alt or (obj != "shortest" and self.rss_dbm is None):
                     continue
-                if obj != "shortest" and self.rss_dbm is None:
+                if alt.walk is not self._walk and K.any_greater(self._walk, alt.walk):
                     continue
                 self._alt[obj] = alt
-                self._inherited.add(obj)
-                if obj == "shortest":
-                    out[obj] = 1.0
-                elif obj == "inverse-signal":
-                    w = self._walk == 1
-                    self._alt_scale[obj] = _shrink(float(np.min(self._A()[w] / alt.base[w], initial=1.0)))
-                    out[obj] = self._alt_scale[obj]
-                else:
-                    out[obj] = self._balanced_scale(alt.lam0)
-        return out
+                out.append(obj)
+        return tuple(out)
+
+    def bound_scale(self, objective: str, lam: float | None = None) -> float:
+        """The factor (<= 1) on ``objective``'s landmark terms on this grid (for ``balanced`` at weight
+        ``lam``, by default the weight its tables were computed at): 1 for ``shortest`` and for tables
+        computed here (``balanced`` at that weight); for inherited tables the exact per-cell ratio of
+        :meth:`inherit_bounds`, computed once per table (and lambda) on first use."""
+        alt = self._alt.get(objective)
+        if objective == "inverse-signal":
+            return self._inverse_scale(alt)
+        if objective == "balanced":
+            return self._balanced_scale(float(alt.lam0 if lam is None and alt is not None else lam or 0.0), alt)
+        return 1.0
 
     def _bottleneck_tree(self):
         S = self._S()

@@ -600,6 +600,39 @@ def bottleneck(leaf, npar, nw, S, s, t):
     return min(S[s], S[t], nw[a])
 
 
+# --------------------------------------------------------------------------- landmark scales
+@njit(cache=True, nogil=True)
+def min_ratio(a, b, walk):
+    """``min(a[i] / b[i])`` over cells with ``walk[i] != 0``, and 1 when that is larger (or none is
+    walkable): ``np.min(a[w] / b[w], initial=1.0)`` in one pass, without the gathered temporaries."""
+    m = 1.0
+    for i in range(walk.shape[0]):
+        if walk[i] != 0:
+            r = a[i] / b[i]
+            if r < m:
+                m = r
+    return m
+
+
+@njit(cache=True, nogil=True)
+def masked_min(a, walk, initial):
+    """``min(initial, min(a[i]))`` over cells with ``walk[i] != 0`` (``a[w].min(initial=...)``)."""
+    m = initial
+    for i in range(walk.shape[0]):
+        if walk[i] != 0 and a[i] < m:
+            m = a[i]
+    return m
+
+
+@njit(cache=True, nogil=True)
+def any_greater(a, b):
+    """``np.any(a > b)`` for two equal-length flat arrays, stopping at the first hit."""
+    for i in range(a.shape[0]):
+        if a[i] > b[i]:
+            return True
+    return False
+
+
 # --------------------------------------------------------------------------- paths
 @njit(cache=True)
 def backtrack(pred, W, src, dst):

@@ -92,17 +92,30 @@ def signal_span(rss_dbm: np.ndarray, walkable: np.ndarray, floor_dbm: float | No
     return smax, min(sfloor, smax)
 
 
-def weakness(rss_dbm: np.ndarray, walkable: np.ndarray, floor_dbm: float | None) -> np.ndarray:
-    """``g(S) = (S_max - S) / (S_max - S_floor)`` clipped to [0, 1]; 0 everywhere if the span is 0."""
+def weakness(rss_dbm: np.ndarray, walkable: np.ndarray, floor_dbm: float | None,
+             out: np.ndarray | None = None) -> np.ndarray:
+    """``g(S) = (S_max - S) / (S_max - S_floor)`` clipped to [0, 1]; 0 everywhere if the span is 0.
+
+    Float64; computed in place in ``out`` (same shape) when given, with the same operations (hence
+    the same bits) as without it."""
     smax, sfloor = signal_span(rss_dbm, walkable, floor_dbm)
+    out = np.empty(rss_dbm.shape, np.float64) if out is None else out
     if smax - sfloor <= 0:
-        return np.zeros(rss_dbm.shape, np.float64)
-    return np.clip((smax - rss_dbm.astype(np.float64)) / (smax - sfloor), 0.0, 1.0)
+        out[...] = 0.0
+        return out
+    np.subtract(smax, rss_dbm, out=out, dtype=np.float64)
+    out /= smax - sfloor
+    np.clip(out, 0.0, 1.0, out=out)
+    return out
 
 
-def balanced_factors(g: np.ndarray, lam: float) -> np.ndarray:
-    """Per-metre factor of ``balanced``: ``1 + lam * g``."""
-    return 1.0 + float(lam) * g
+def balanced_factors(g: np.ndarray, lam: float, out: np.ndarray | None = None) -> np.ndarray:
+    """Per-metre factor of ``balanced``: ``1 + lam * g`` (into ``out`` when given, same bits)."""
+    if out is None:
+        return 1.0 + float(lam) * g
+    np.multiply(g, float(lam), out=out)
+    out += 1.0
+    return out
 
 
 def path_cost(grid, cells, objective: str, *, threshold_dbm: float = -100.0, lam: float = 1.0) -> float:

@@ -61,7 +61,7 @@ class Route:
         """The JSON of ``ctmap route --json``: ``{objective, path, cost, stats, snap, twin_version}``."""
         return {
             "objective": self.objective,
-            "path": [[float(x), float(y)] for x, y in self.path_m],
+            "path": np.asarray(self.path_m, np.float64).tolist(),  # lists of Python floats
             "cost": self.cost,
             "stats": dict(self.stats),
             "snap": {"start_m": float(self.snap["start_m"]), "end_m": float(self.snap["end_m"])},

@@ -250,11 +250,17 @@ class Twin:
         if "sinr_db" not in self._cache:
             mw = self.rss_bs_mw
             best, _ = self._best()
-            interf = mw.sum(axis=0) - best
-            noise = np.float32(dbm_to_mw(self.noise_dbm))
+            interf = mw.sum(axis=0)  # the same float32 operations as the expression
+            interf -= best           # 10 log10(max(best, 1e-38) / (max(sum - best, 0) + noise)),
+            np.maximum(interf, 0, out=interf)  # in place (no temporaries of the map's size)
+            interf += np.float32(dbm_to_mw(self.noise_dbm))
+            s = np.maximum(best, np.float32(1e-38))
+            s /= interf
             with np.errstate(divide="ignore"):
-                s = 10 * np.log10(np.maximum(best, np.float32(1e-38)) / (np.maximum(interf, 0) + noise))
-            self._cache["sinr_db"] = np.where(best > 0, s, -50.0).astype(np.float32)
+                np.log10(s, out=s)
+            s *= 10
+            s[~(best > 0)] = -50.0
+            self._cache["sinr_db"] = s
         return self._cache["sinr_db"]
 
     @property
