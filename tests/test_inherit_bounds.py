@@ -116,7 +116,7 @@ def test_inherit_keeps_mask_layers_and_remembered_shortest_routes():
     first = [old.shortest_cells(a, b) for a, b in pairs]
     new = Grid(walk, rss - 5)
     new.inherit(old)
-    assert old._ws is None and new._ws is not None and new._short_routes
+    assert not old._pool and len(new._pool) == 1 and new._short_routes
     fresh = Grid(walk, rss - 5)
     fresh.prepare(("shortest",), n_landmarks=2)
     for (a, b), c in zip(pairs, first):
@@ -199,3 +199,44 @@ def test_lazy_scales_equal_the_eager_ones(seed):
                 continue
             b = eager.route_cells((sx, sy), (dx, dy), obj)
             assert np.array_equal(a.cells, b.cells) and a.cost == b.cost
+
+
+def test_searches_in_parallel_threads_equal_serial_searches():
+    """Many threads routing on one grid at once (each borrowing a workspace from the grid's pool)
+    find exactly the serial answers; at most ``search_threads()`` workspaces are ever made."""
+    import threading
+
+    from ctmap.routing.grid import search_threads
+
+    walk, rss = random_grid(11, n=48)
+    cells = np.argwhere(walk)
+    rng = np.random.default_rng(4)
+    jobs = [(tuple(cells[a][::-1]), tuple(cells[b][::-1]), obj)
+            for a, b in rng.integers(len(cells), size=(12, 2))
+            for obj in ("widest", "inverse-signal", "coverage", "balanced", "shortest", "paper")]
+
+    def run(grid, job):
+        try:
+            r = grid.route_cells(*job[:2], job[2])
+            return r.cells.tobytes(), r.cost, r.stats["cum_power_ratio"]
+        except Exception as e:
+            return type(e).__name__
+
+    ser = Grid(walk, rss)
+    want = [run(ser, j) for j in jobs]
+    par = Grid(walk, rss)
+    got = [None] * len(jobs)
+    start = threading.Barrier(4)
+
+    def worker(i):
+        start.wait()
+        for k in range(i, len(jobs), 4):
+            got[k] = run(par, jobs[k])
+
+    ts = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert got == want
+    assert 1 <= len(par._pool) <= search_threads()

@@ -12,7 +12,9 @@ phases: the best bottleneck first, then the shortest route among cells at least 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import threading
 import time
 from collections import defaultdict
@@ -45,6 +47,18 @@ _NO_TARGETS = np.zeros(0, np.int64)
 _DUMMY_I32 = np.zeros(1, np.int32)
 #: Most shortest routes a grid remembers (see :meth:`Grid._search`); the cache is cleared when full.
 SHORTEST_CACHE_SIZE = 4096
+
+
+def search_threads() -> int:
+    """How many searches may run at once on one grid (and threads :func:`ctmap.twin.updates.replan`
+    uses): ``CTMAP_THREADS`` when set (1 = everything serial), else ``min(2, cpu count)``."""
+    env = os.environ.get("CTMAP_THREADS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise InvalidQuery(f"CTMAP_THREADS must be a whole number >= 1, got {env!r}") from None
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 class _Landmarks(NamedTuple):
@@ -165,11 +179,17 @@ class Grid:
         self.version = version
         self.W = self.nx + 2
         self._walk = self._pad(self.walkable, np.uint8, 0)
-        self._lock = threading.RLock()
-        self._ws: _Workspace | None = None
+        self._lock = threading.RLock()  # landmark tables (prepare / inherit)
+        # Search workspaces: each search borrows one (:meth:`_borrow`), so searches on one grid may run
+        # in parallel threads; idle ones wait in the pool, at most ``search_threads()`` exist at once.
+        self._pool: list[_Workspace] = []
+        self._pool_lock = threading.Lock()
+        self._slots = threading.BoundedSemaphore(search_threads())
+        self._tls = threading.local()
+        self._key_locks: dict = {}
         self._cache: dict = {}
         self._alt: dict[str, _Landmarks] = {}  # a table whose ``walk`` is not ours came from an earlier grid
-        self._short_routes: dict = {}  # (s, d) -> (cells, info) of the shortest search (see _search)
+        self._short_routes: dict = {}  # (s, d) -> (cells, info, tables) of the shortest search (see _shortest)
 
     # ------------------------------------------------------------------ construction
     def _layer(self, arr, name, dtype):
@@ -218,10 +238,40 @@ class Grid:
             raise InvalidQuery(f"objective '{objective}' needs a signal layer; this grid has none (use shortest)")
         return self.rss_dbm
 
+    def _key_lock(self, key) -> threading.RLock:
+        """The lock under which the cache entry ``key`` is made (one per key, so that two threads
+        never build the same layer twice, and building one layer does not hold up another)."""
+        lk = self._key_locks.get(key)
+        if lk is None:
+            with self._pool_lock:
+                lk = self._key_locks.setdefault(key, threading.RLock())
+        return lk
+
     def _cached(self, key, make):
-        if key not in self._cache:
-            self._cache[key] = make()
-        return self._cache[key]
+        """``self._cache[key]``, made by ``make()`` on first use (thread-safe, made once)."""
+        try:
+            return self._cache[key]
+        except KeyError:
+            pass
+        with self._key_lock(key):
+            if key not in self._cache:
+                self._cache[key] = make()
+            return self._cache[key]
+
+    def _cached_one(self, family: str, key, make):
+        """Like :meth:`_cached` for a family of entries of which only the latest is kept (one lambda
+        of ``balanced``, one threshold of ``coverage``)."""
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        with self._key_lock(family):
+            hit = self._cache.get(key)
+            if hit is None:
+                hit = make()
+                for k in [k for k in list(self._cache) if isinstance(k, tuple) and k[0] == family]:
+                    self._cache.pop(k, None)
+                self._cache[key] = hit
+        return hit
 
     def _A(self) -> np.ndarray:
         """Padded inverse-signal entering costs (computed in place, no full-size temporaries)."""
@@ -246,21 +296,15 @@ class Grid:
         return self._cached("S", lambda: self._pad(self.require_signal("paper"), np.float64, -np.inf))
 
     def _B(self, lam: float) -> np.ndarray:
-        key = ("B", float(lam))
-        if key not in self._cache:
-            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "B"]:
-                del self._cache[k]  # keep one lambda only
-            self._cache[key] = balanced_factors(self._g(), lam, out=np.empty_like(self._g()))
-        return self._cache[key]
+        return self._cached_one("B", ("B", float(lam)),
+                                lambda: balanced_factors(self._g(), lam, out=np.empty_like(self._g())))
 
     def _below(self, threshold_dbm: float) -> np.ndarray:
-        key = ("below", float(threshold_dbm))
-        if key not in self._cache:
-            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "below"]:
-                del self._cache[k]
+        def make():
             s = self.require_signal("coverage").astype(np.float64)
-            self._cache[key] = self._pad(s < threshold_dbm, np.uint8, 0)
-        return self._cache[key]
+            return self._pad(s < threshold_dbm, np.uint8, 0)
+
+        return self._cached_one("below", ("below", float(threshold_dbm)), make)
 
     def layer_inverse(self) -> np.ndarray:
         """``[ny, nx]`` inverse-signal entering cost ``1 / (S_hat + 1e-3)``."""
@@ -296,9 +340,40 @@ class Grid:
         return np.stack([flat % self.W - 1, flat // self.W - 1], axis=1).astype(np.int64)
 
     def _workspace(self) -> _Workspace:
-        if self._ws is None:
-            self._ws = _Workspace(self._walk.shape[0])
-        return self._ws
+        """The workspace this thread borrowed (every search runs inside :meth:`_borrow`)."""
+        ws = getattr(self._tls, "ws", None)
+        if ws is None:
+            raise RuntimeError("Grid search outside Grid._borrow()")  # a bug in this module
+        return ws
+
+    @contextlib.contextmanager
+    def _borrow(self):
+        """Lend this thread a search workspace for the block (nested blocks share it).
+
+        Idle workspaces wait in ``_pool``; when none is idle a new one is made, up to
+        :func:`search_threads` in use at once (further threads wait). A search touches no shared
+        state but the read-only layers and its own workspace, and its result does not depend on which
+        workspace it ran in (stamps only compare with the query's own generation), so searches in
+        parallel threads give exactly the results of the same searches one after another."""
+        tls = self._tls
+        if getattr(tls, "ws", None) is not None:
+            yield tls.ws
+            return
+        self._slots.acquire()
+        try:
+            with self._pool_lock:
+                ws = self._pool.pop() if self._pool else None
+            if ws is None:
+                ws = _Workspace(self._walk.shape[0])
+            tls.ws = ws
+            try:
+                yield ws
+            finally:
+                tls.ws = None
+                with self._pool_lock:
+                    self._pool.append(ws)
+        finally:
+            self._slots.release()
 
     def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, smin: float = -np.inf,
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, scale: float = 1.0,
@@ -374,7 +449,7 @@ class Grid:
         hit = self._cache.get(key)
         if hit is not None and hit[0] is alt:
             return hit[1]
-        with self._lock:
+        with self._key_lock(key):
             hit = self._cache.get(key)
             if hit is None or hit[0] is not alt:
                 hit = (alt, make())
@@ -446,15 +521,16 @@ class Grid:
     def _shortest(self, s, d, src: int, tg: np.ndarray) -> tuple[np.ndarray, dict]:
         """The shortest route ``s -> d``, remembered per end-cell pair: the statistics of every route
         compare it with this one, and re-planning asks for the same pairs again. The search is
-        deterministic, so a remembered answer is the one a new search would give (the cache is reset
-        when the ``shortest`` tables change, :meth:`prepare`)."""
+        deterministic, so a remembered answer is the one a new search would give; each entry names
+        the ``shortest`` tables it was found with and counts only while those are this grid's tables
+        (new tables may break ties between equal routes differently; :meth:`prepare` also resets it)."""
+        mode, A, B, cs, cd, alt, scale = self._signal_bounds("shortest", 0.0)
         hit = self._short_routes.get((s, d))
-        if hit is None:
-            mode, A, B, cs, cd, alt, scale = self._signal_bounds("shortest", 0.0)
+        if hit is None or hit[2] is not alt:  # remembered under other tables: search again
             ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt, scale=scale)
             if not self._reached(ws, int(tg[0])):
                 raise self._no_route(s, d)
-            hit = (self._cells(K.backtrack(ws.pred, self.W, src, int(tg[0]))), {"settled": n})
+            hit = (self._cells(K.backtrack(ws.pred, self.W, src, int(tg[0]))), {"settled": n}, alt)
             if len(self._short_routes) >= SHORTEST_CACHE_SIZE:
                 self._short_routes.clear()
             self._short_routes[(s, d)] = hit
@@ -484,7 +560,7 @@ class Grid:
         return self._shortest_above(s, d, b, {"settled": n1, "bottleneck_dbm": b})
 
     def _bottleneck_search(self, src: int, dst: int, smin: float = -np.inf) -> tuple[float, int]:
-        """``(b*, popped)`` of :func:`kernels.bottleneck_search` on this grid's workspace."""
+        """``(b*, popped)`` of :func:`kernels.bottleneck_search` on this thread's workspace."""
         ws = self._workspace()
         while True:
             gen = ws.next_gen()
@@ -579,7 +655,7 @@ class Grid:
         s = self._check_cell(start_cell, "start")
         d = self._check_cell(end_cell, "end")
         opts = {"threshold_dbm": float(threshold_dbm), "lam": float(lam)}
-        with self._lock:
+        with self._borrow():
             if max_detour is not None and objective != "shortest":
                 return self._within_detour(s, d, objective, float(max_detour), opts)
             cells, info = self._search(s, d, objective, threshold_dbm, lam)
@@ -590,7 +666,7 @@ class Grid:
         try:
             s = self._check_cell(start_cell, "start")
             d = self._check_cell(end_cell, "end")
-            with self._lock:
+            with self._borrow():
                 return self._search(s, d, "shortest", -100.0, 0.0)[0]
         except (NoRoute, OutOfBounds, InsideBuilding):
             return None
@@ -657,7 +733,7 @@ class Grid:
                         raise NoRoute(f"pair {i}: {e.message}", **e.details) from None
                     out[i].snap = resolved[i][2]
                 continue
-            with self._lock:
+            with self._borrow():
                 trees = self._tree(s, ends, objective, threshold_dbm, lam)
             for i in idx:
                 d = resolved[i][1]
@@ -767,12 +843,11 @@ class Grid:
             check_options(lam=lam)
             t0 = time.perf_counter()
             if obj == "widest":
-                with self._lock:
+                with self._borrow(), self._lock:
                     self._cache["bottleneck_tree"] = self._bottleneck_tree()
                 out[obj] = time.perf_counter() - t0
                 continue
-            with self._lock:
-                self._alt.pop(obj, None)
+            with self._borrow(), self._lock:  # the new table replaces the old one when complete
                 k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
@@ -812,10 +887,10 @@ class Grid:
         grid's first searches pay no allocation or page faults. The workspace is only scratch (its
         generation stamps keep counting, so no cell looks touched by the new queries); ``old`` gives
         it up under its lock and allocates a fresh one should it be searched again."""
-        with old._lock:
-            ws, old._ws = old._ws, None
-        if ws is not None and self._ws is None and ws.n == self._walk.shape[0]:
-            self._ws = ws
+        with old._pool_lock:
+            idle, old._pool = old._pool, []
+        with self._pool_lock:
+            self._pool.extend(ws for ws in idle if ws.n == self._walk.shape[0])
 
     def _inherit_mask_layers(self, old: "Grid") -> None:
         """When the walkable mask is identical (a power or on/off event), reuse what depends on it

@@ -6,6 +6,7 @@ the grid of ``nx x ny`` cells gets a one-cell border of blocked cells, so the pa
 ``p + offset`` with no bounds checks. Moves follow :mod:`ctmap.routing.geometry` (code ``k`` in
 ``0..7``, straight moves first); a diagonal move needs both side cells walkable (no corner cutting).
 
+Kernels release the GIL (``nogil=True``): searches with separate workspaces run in parallel threads.
 Search state lives in a caller-owned workspace that is reused across queries: ``stamp`` marks the
 cells touched by the current query (``stamp == gen`` open, ``gen + 1`` closed, anything smaller
 untouched), so a new query costs nothing to reset. Predecessors are stored as the move code that
@@ -211,7 +212,7 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, Ah, At, lm_to
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def quantise_landmark(dist, stamp, closed, eps, delta, col, score, ok, first):
     """Store one landmark's distances ``dist`` (valid where ``stamp == closed``) into ``col`` as
     ``floor(dist * (1 - eps) / delta)`` (uint32, ``LM_INF`` where unreached), and fold them into the
@@ -230,7 +231,7 @@ def quantise_landmark(dist, stamp, closed, eps, delta, col, score, ok, first):
             score[i] = d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def max_closed(dist, stamp, closed):
     """Largest ``dist`` over cells with ``stamp == closed`` (0 when none)."""
     m = 0.0
@@ -256,7 +257,7 @@ def _mark_targets(targets, tmark, gen):
 
 
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
              hmode, cs, cd, nlm, lm, delta, sym, Ah, lm_to, delta_to, scale,
              dist, pred, stamp, tmark, gen, hk, hi):
@@ -346,7 +347,7 @@ def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
 
 
 # --------------------------------------------------------------------------- Algorithm 1 of the paper
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi):
     """Algorithm 1 of the CTMap paper, verbatim, on the padded grid.
 
@@ -388,7 +389,7 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
 
 
 # --------------------------------------------------------------------------- widest: best bottleneck
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
     """Best bottleneck ``b* = max over paths of min S`` between ``src`` and ``dst`` (-inf if apart) by
     Prim's best-first search from ``src`` on a max-heap of ``S`` alone, stopped as soon as ``dst`` is
@@ -438,7 +439,7 @@ def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
 
 
 # --------------------------------------------------------------------------- lexicographic coverage
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, stamp, tmark, gen,
                     hk1, hk2, hi):
     """Lexicographic Dijkstra/A* for ``coverage``: minimise (metres below threshold, then length).
@@ -513,7 +514,7 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
 
 
 # --------------------------------------------------------------------------- widest bottlenecks
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _find(uf, x):
     """Union-find root with path halving."""
     while uf[x] != x:
@@ -522,7 +523,7 @@ def _find(uf, x):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck_tree(walk, W, S, order):
     """Kruskal reconstruction tree of the vertex-weighted grid, for exact ``widest`` bottlenecks.
 
@@ -582,7 +583,7 @@ def bottleneck_tree(walk, W, S, order):
     return leaf, npar[:nn].copy(), nw[:nn].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck(leaf, npar, nw, S, s, t):
     """Best bottleneck ``max over paths of min S`` between cells ``s`` and ``t`` (-inf if apart):
     ``min(S[s], S[t], weight of the lowest common ancestor)``."""
@@ -634,7 +635,7 @@ def any_greater(a, b):
 
 
 # --------------------------------------------------------------------------- paths
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def backtrack(pred, W, src, dst):
     """Flat padded indices of the path ``src -> dst`` read from the entering-move codes ``pred``."""
     n = 1

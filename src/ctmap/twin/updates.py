@@ -30,7 +30,9 @@ import getpass
 import json
 import math
 import re
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -697,7 +699,23 @@ def _unaffected(ch: _Change, q: dict) -> str | None:
     return "signals only fell, none on the route, S_max unchanged: the old route is still optimal"
 
 
-def replan(twin: Twin, routes: list) -> dict:
+#: Rough search effort per objective, largest first: the parallel re-plan starts the longest searches
+#: first so that the threads finish together (the order of the results never depends on it).
+_EFFORT = {"widest": 0, "coverage": 1, "balanced": 2, "inverse-signal": 3, "paper": 4, "shortest": 5}
+_POOL: dict = {}
+_POOL_LOCK = threading.Lock()
+
+
+def _executor(n: int) -> ThreadPoolExecutor:
+    """The process's re-plan thread pool of ``n`` workers (made on first use, kept)."""
+    with _POOL_LOCK:
+        ex = _POOL.get(n)
+        if ex is None:
+            ex = _POOL[n] = ThreadPoolExecutor(n, thread_name_prefix="ctmap-replan")
+        return ex
+
+
+def replan(twin: Twin, routes: list, *, threads: int | None = None) -> dict:
     """Re-plan active routes on the twin's current version and report what changed.
 
     Per route: ``changed`` (cell sequence differs), ``blocked_cells`` (cells of the old route that are
@@ -707,48 +725,66 @@ def replan(twin: Twin, routes: list) -> dict:
     update provably cannot have changed its optimum (:func:`_unaffected`; ``kept`` gives the reason).
     The routing grid is the twin's grid of the current version (built now, after an update, from the
     new maps; a twin changed by hand must be ``invalidate()``-d first, as always).
+
+    Routes are searched in ``threads`` parallel threads (default
+    :func:`ctmap.routing.grid.search_threads`: ``CTMAP_THREADS``, else up to 2), each search in its
+    own workspace of the shared grid with the GIL released; every route's search is the same
+    deterministic search as in a serial re-plan, and the rows keep the order of ``routes``, so the
+    report equals the serial one (``threads=1``) apart from the timings.
     """
-    from ..routing import route_stats
+    from ..routing.grid import search_threads
 
     t0 = time.perf_counter()
     grid = twin.grid()
     ch = _Change(twin)
     t_grid = time.perf_counter() - t0
-    rows = []
-    for k, r in enumerate(routes):
-        q = _route_request(r)
-        why = _unaffected(ch, q)
-        if why is not None:
-            rows.append({"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
-                         "end": list(q["end"]), "changed": False, "blocked_cells": 0, "kept": why,
-                         "route": _kept_route(grid, q, twin.version).to_dict()})
-            continue
-        row: dict = {"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
-                     "end": list(q["end"])}
-        old = q["old_cells"]
-        if old is not None and len(old):
-            row["blocked_cells"] = int((~twin.walkable[old[:, 1], old[:, 0]]).sum())
-            old_now = route_stats(grid, old)
-        else:
-            old_now = None
-        try:
-            new = twin.route(q["start"], q["end"], objective=q["objective"], **q["options"])
-        except CTMapError as e:
-            row.update({"changed": True, "error": e.to_dict()})
-            rows.append(row)
-            continue
-        row["route"] = new.to_dict()
-        if old is not None:
-            row["changed"] = not (len(old) == len(new.cells) and np.array_equal(old, new.cells))
-        if old_now is not None:
-            ns = new.stats
-            row["delta"] = {"length_m": ns["length_m"] - old_now["length_m"],
-                            "mean_rss_db": _d(ns["mean_rss_dbm"], old_now["mean_rss_dbm"]),
-                            "min_rss_db": _d(ns["min_rss_dbm"], old_now["min_rss_dbm"])}
-            row["old_route_now"] = {k: old_now[k] for k in ("length_m", "mean_rss_dbm", "min_rss_dbm", "outage_m")}
-        rows.append(row)
+    qs = [_route_request(r) for r in routes]
+    whys = [_unaffected(ch, q) for q in qs]
+    n = search_threads() if threads is None else max(1, int(threads))
+    todo = sum(w is None for w in whys)
+    if n <= 1 or todo <= 1:
+        rows = [_replan_row(twin, grid, k, q, why) for k, (q, why) in enumerate(zip(qs, whys))]
+    else:
+        order = sorted(range(len(qs)), key=lambda k: (whys[k] is not None, _EFFORT.get(qs[k]["objective"], 9), k))
+        ex = _executor(n)
+        futs = {k: ex.submit(_replan_row, twin, grid, k, qs[k], whys[k]) for k in order}
+        rows = [futs[k].result() for k in range(len(qs))]  # the first failure in route order is raised
     return {"twin_version": twin.version, "routes": rows, "changed": sum(bool(r.get("changed")) for r in rows),
             "timings_s": {"grid_s": t_grid, "total_s": time.perf_counter() - t0}}
+
+
+def _replan_row(twin: Twin, grid, k: int, q: dict, why: str | None) -> dict:
+    """One route's row of :func:`replan` (kept when ``why`` says so, else searched again)."""
+    from ..routing import route_stats
+
+    if why is not None:
+        return {"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
+                "end": list(q["end"]), "changed": False, "blocked_cells": 0, "kept": why,
+                "route": _kept_route(grid, q, twin.version).to_dict()}
+    row: dict = {"index": k, "id": q["id"], "objective": q["objective"], "start": list(q["start"]),
+                 "end": list(q["end"])}
+    old = q["old_cells"]
+    if old is not None and len(old):
+        row["blocked_cells"] = int((~twin.walkable[old[:, 1], old[:, 0]]).sum())
+        old_now = route_stats(grid, old)
+    else:
+        old_now = None
+    try:
+        new = grid.route(q["start"], q["end"], objective=q["objective"], **q["options"])
+        new.twin_version = twin.version
+    except CTMapError as e:
+        row.update({"changed": True, "error": e.to_dict()})
+        return row
+    row["route"] = new.to_dict()
+    if old is not None:
+        row["changed"] = not (len(old) == len(new.cells) and np.array_equal(old, new.cells))
+    if old_now is not None:
+        ns = new.stats
+        row["delta"] = {"length_m": ns["length_m"] - old_now["length_m"],
+                        "mean_rss_db": _d(ns["mean_rss_dbm"], old_now["mean_rss_dbm"]),
+                        "min_rss_db": _d(ns["min_rss_dbm"], old_now["min_rss_dbm"])}
+        row["old_route_now"] = {k: old_now[k] for k in ("length_m", "mean_rss_dbm", "min_rss_dbm", "outage_m")}
+    return row
 
 
 def _kept_route(grid, q: dict, version: int):
