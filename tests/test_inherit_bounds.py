@@ -240,3 +240,53 @@ def test_searches_in_parallel_threads_equal_serial_searches():
         t.join()
     assert got == want
     assert 1 <= len(par._pool) <= search_threads()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_bottleneck_flood_equals_prim_and_brute_force(seed):
+    """The priority flood finds the Prim search's ``b*``, which is the brute-force best bottleneck
+    (largest threshold at which the two cells are still joined), with and without a lower bound."""
+    from ctmap.routing import kernels as K
+
+    rng = np.random.default_rng(50 + seed)
+    n = int(rng.integers(6, 30))
+    walk = rng.random((n, n)) > 0.25
+    rss = (-60 - 40 * rng.random((n, n))).astype(np.float32)
+    if seed % 2:
+        rss = np.round(rss / 4) * 4  # many ties
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
+    g = Grid(walk, rss)
+    S = g._S()
+    us, vs, _ = explicit_edges(walk)
+    flat_s = rss.ravel()
+    cells = np.argwhere(walk)
+    with g._borrow() as ws:
+        for _ in range(40):
+            (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+            src, dst = g._flat((sx, sy)), g._flat((dx, dy))
+            if src == dst:
+                continue
+            ws.next_gen()
+            _, b_prim, _ = K.bottleneck_search(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi)
+            ws.next_gen()
+            _, b_flood, _ = K.bottleneck_flood(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi,
+                                               ws.stack())
+            assert b_flood == b_prim
+            # brute force: the largest threshold t with s, d joined by moves of the grid (corners
+            # judged on the mask, as in the search) between cells with S >= t
+            best = -np.inf
+            for t in sorted(set(rss[walk].tolist()), reverse=True):
+                keep = (flat_s[us] >= t) & (flat_s[vs] >= t)
+                m = sparse.coo_matrix((np.ones(keep.sum()), (us[keep], vs[keep])), shape=(n * n, n * n))
+                _, lab = csgraph.connected_components(m, directed=False)
+                if flat_s[sy * n + sx] >= t and flat_s[dy * n + dx] >= t and lab[sy * n + sx] == lab[dy * n + dx]:
+                    best = t
+                    break
+            assert b_flood == best
+            if best > -np.inf:  # a valid lower bound prunes weaker cells and keeps the answer
+                lo = float(rss[rss <= best].min())
+                ws.next_gen()
+                assert K.bottleneck_flood(g._walk, g.W, S, lo, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi,
+                                          ws.stack())[1] == best

@@ -106,6 +106,7 @@ class _Workspace:
         self._hk2 = None  # second key of lexicographic heaps, allocated on first use
         self.hi = np.empty(cap, np.int64)
         self.counts = None  # coverage: four int32 arrays, allocated on first use
+        self._stack = None  # widest flood: one int32 per cell, allocated on first use
 
     def next_gen(self) -> int:
         """Start a new query: a fresh stamp value (arrays are cleared only on int32 wrap-around)."""
@@ -143,6 +144,12 @@ class _Workspace:
         if self._hk2 is None or self._hk2.shape[0] != self.hk.shape[0]:
             self._hk2 = np.empty(self.hk.shape[0], np.float64)
         return self._hk2
+
+    def stack(self) -> np.ndarray:
+        """An int32 stack of one entry per cell (the widest flood), allocated on first use."""
+        if self._stack is None:
+            self._stack = np.empty(self.n, np.int32)
+        return self._stack
 
     def coverage_counts(self):
         if self.counts is None:
@@ -539,7 +546,7 @@ class Grid:
     def _widest(self, s, d, src: int, dst: int):
         """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
         ``S >= b*``. b* comes from the bottleneck tree when prepared (:func:`kernels.bottleneck`),
-        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_search`).
+        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_flood`, a priority flood).
         That search starts from the bounds ``lo <= b* <= hi`` given by the (remembered) shortest
         route, a feasible path (``lo``: its weakest cell), and by the end cells (``hi = min(S[s],
         S[d])``, on every path): it never enters cells weaker than ``lo``, and is not needed at all
@@ -560,12 +567,13 @@ class Grid:
         return self._shortest_above(s, d, b, {"settled": n1, "bottleneck_dbm": b})
 
     def _bottleneck_search(self, src: int, dst: int, smin: float = -np.inf) -> tuple[float, int]:
-        """``(b*, popped)`` of :func:`kernels.bottleneck_search` on this thread's workspace."""
+        """``(b*, expanded)`` of :func:`kernels.bottleneck_flood` (the priority-flood form of
+        :func:`kernels.bottleneck_search`, same ``b*``) on this thread's workspace."""
         ws = self._workspace()
         while True:
             gen = ws.next_gen()
-            status, b, popped = K.bottleneck_search(self._walk, self.W, self._S(), smin, src, dst, ws.stamp, gen,
-                                                    ws.hk, ws.hi)
+            status, b, popped = K.bottleneck_flood(self._walk, self.W, self._S(), smin, src, dst, ws.stamp, gen,
+                                                   ws.hk, ws.hi, ws.stack())
             if status == K.DONE:
                 return float(b), int(popped)
             ws.grow()

@@ -438,6 +438,63 @@ def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
     return DONE, -np.inf, popped
 
 
+@njit(cache=True, nogil=True)
+def bottleneck_flood(walk, W, S, smin, src, dst, stamp, gen, hk, hi, stack):
+    """The ``b*`` of :func:`bottleneck_search` by a priority flood: the same best-first growth from
+    ``src``, except that a discovered cell at least as strong as the current level ``m`` (the least
+    ``S`` expanded so far) goes on a plain stack instead of the heap, since expanding it cannot lower
+    ``m``; the heap is only popped (lowering ``m``) when the stack is empty. Most cells of a large
+    flood never touch the heap.
+
+    Exact, by the argument of :func:`bottleneck_search`: the expanded cells are connected to ``src``
+    and all have ``S >= m``, so ``b* >= min(m, S[dst])`` when ``dst`` is discovered; and whenever
+    ``m`` is lowered to ``S[u]`` by a heap pop, the stack is empty, so every discovered, unexpanded
+    cell is in the heap with ``S <= S[u]``, among them the first unexpanded cell of an optimal path
+    (``dst`` itself is not yet discovered): ``b* <= m``. ``stack``: int32 of at least the number of
+    cells (each cell is pushed at most once). Returns ``(status, b, expanded)``.
+    """
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+    closed = gen + 1
+    cap = hk.shape[0]
+    size = 0
+    top = 1
+    popped = 0
+    stamp[src] = gen
+    stack[0] = src
+    m = S[src]
+    while True:
+        if top > 0:
+            top -= 1
+            u = np.int64(stack[top])
+        elif size > 0:
+            key, u, size = _pop1(hk, hi, size)
+            if S[u] < m:
+                m = S[u]
+        else:
+            break
+        stamp[u] = closed
+        popped += 1
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == gen or stamp[v] == closed or S[v] < smin:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            if v == dst:
+                return DONE, min(m, S[dst]), popped
+            stamp[v] = gen
+            if S[v] >= m:
+                stack[top] = v
+                top += 1
+            else:
+                if size >= cap:
+                    return HEAP_FULL, m, popped
+                size = _push1(hk, hi, size, -S[v], v)
+    return DONE, -np.inf, popped
+
+
 # --------------------------------------------------------------------------- lexicographic coverage
 @njit(cache=True, nogil=True)
 def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, stamp, tmark, gen,
