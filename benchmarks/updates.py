@@ -18,6 +18,8 @@ full rebuild plus 20 %.
     .venv/bin/python benchmarks/updates.py --twin DIR --power-only --rounds 7
                                    # only the power / on-off events (no ray tracing, no rebuild peer),
                                    # repeated; the table then gives medians over the rounds
+    .venv/bin/python benchmarks/updates.py --twin DIR --power-only --rounds 7 --threads 1
+                                   # the same with the routes re-planned one after another
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ def main() -> None:
     ap.add_argument("--power-only", action="store_true",
                     help="only set_power / disable_bs / enable_bs (no ray tracing, no rebuild peer)")
     ap.add_argument("--rounds", type=int, default=1, help="repeat the event sequence; medians are printed")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="re-plan threads (default: CTMAP_THREADS, else up to 2; 1 = serial)")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ctmap-bench-updates-"))
     try:
@@ -132,7 +136,7 @@ def main() -> None:
             res = apply_event(twin, ev)
             t_upd = time.perf_counter() - t
             t = time.perf_counter()
-            rep = replan(twin, routes)
+            rep = replan(twin, routes, threads=args.threads)
             t_replan = time.perf_counter() - t
             t = time.perf_counter()
             twin.save(work / "twin")
