@@ -992,7 +992,8 @@ class Grid:
             start = self._random_walkable(rng, lab == counts.argmax())
         ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A, B=B)
         ok = (ws.stamp == ws.gen + 1).astype(np.uint8)  # the start's component
-        score = ws.dist.astype(np.float32)
+        with np.errstate(over="ignore", invalid="ignore"):  # cells off the tree hold stale values,
+            score = ws.dist.astype(np.float32)           # overwritten next (no warning on stderr)
         score[ok == 0] = -np.inf
         lm, delta = np.empty((n, k), np.uint32), np.empty(k, np.float64)
         lm_to, delta_to = (np.empty((n, k), np.uint32), np.empty(k, np.float64)) if with_reverse else (None, None)
