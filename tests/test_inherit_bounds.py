@@ -82,9 +82,10 @@ def test_inherited_balanced_and_undone_changes_are_exact(seed):
     rss2[:, :20] += 12  # a BS switched on: stronger cells, so some costs fall (scale < 1)
     mid = Grid(walk, rss2)
     got = mid.inherit(base)
-    assert set(got) == {"inverse-signal", "shortest", "balanced"} and 0 < got["balanced"] < 1
+    assert set(got) == {"inverse-signal", "shortest", "balanced"} and 0 < mid.bound_scale("balanced") < 1
     back = Grid(walk, rss.copy())  # and off again: the tables' own field, full strength
-    assert back.inherit(mid) == {"inverse-signal": 1.0, "shortest": 1.0, "balanced": 1.0}
+    assert set(back.inherit(mid)) == set(got)
+    assert {o: back.bound_scale(o) for o in got} == {"inverse-signal": 1.0, "shortest": 1.0, "balanced": 1.0}
     rng = np.random.default_rng(7 + seed)
     cells = np.argwhere(walk)
     checked = 0
@@ -115,7 +116,7 @@ def test_inherit_keeps_mask_layers_and_remembered_shortest_routes():
     first = [old.shortest_cells(a, b) for a, b in pairs]
     new = Grid(walk, rss - 5)
     new.inherit(old)
-    assert old._ws is None and new._ws is not None and new._short_routes
+    assert not old._pool and len(new._pool) == 1 and new._short_routes
     fresh = Grid(walk, rss - 5)
     fresh.prepare(("shortest",), n_landmarks=2)
     for (a, b), c in zip(pairs, first):
@@ -151,3 +152,141 @@ def test_widest_search_equals_the_bottleneck_tree(seed):
             continue
         got = plain.route_cells((sx, sy), (dx, dy), "widest")
         assert got.cost == want.cost and np.array_equal(got.cells, want.cells)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lazy_scales_equal_the_eager_ones(seed):
+    """``inherit`` defers each table's scale to the first route that needs it; the scales, the cost
+    layers and the routes equal those of ``inherit_bounds`` (eager) and the old formula
+    ``min(new cost / table cost)`` over walkable cells."""
+    from ctmap.routing.objectives import balanced_factors, weakness
+
+    walk, rss = random_grid(seed)
+    base = Grid(walk, rss)
+    base.prepare(("inverse-signal", "shortest", "balanced"), n_landmarks=3)
+    rss2 = rss.copy()
+    rss2[:, :15] += 9
+    rss2[30:, :] -= 7
+    walk2 = walk.copy()
+    walk2[5:8, 5:30] = False
+    lazy, eager = Grid(walk2, rss2), Grid(walk2, rss2)
+    assert set(lazy.inherit(base)) == {"inverse-signal", "shortest", "balanced"}
+    assert "A" not in lazy._cache and "g" not in lazy._cache  # nothing of size n computed yet
+    scales = eager.inherit_bounds(base)
+    w = walk2
+    A2 = inverse_signal_costs(rss2, w)
+    A0 = inverse_signal_costs(rss, walk)
+    alpha = float(np.min(A2[w] / A0[w], initial=1.0))
+    assert scales["inverse-signal"] == (1.0 if alpha >= 1 else alpha * (1 - 1e-12))
+    g2, g0 = weakness(rss2, w, None), weakness(rss, walk, None)
+    for lam in (1.0, 0.5, 3.0):
+        beta = float(np.min((1 + lam * g2[w]) / (1 + 1.0 * g0[w]), initial=1.0))
+        want = 1.0 if beta >= 1 else beta * (1 - 1e-12)
+        assert lazy.bound_scale("balanced", lam) == eager.bound_scale("balanced", lam) == want
+        assert np.array_equal(lazy._unpad(lazy._B(lam)), balanced_factors(g2, lam))
+    assert lazy.bound_scale("inverse-signal") == scales["inverse-signal"]
+    assert np.array_equal(lazy.layer_inverse(), A2) and np.array_equal(lazy.layer_weakness(), g2)
+    cells = np.argwhere(walk2)
+    rng = np.random.default_rng(seed)
+    for _ in range(8):
+        (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+        for obj in ("inverse-signal", "balanced", "shortest"):
+            try:
+                a = lazy.route_cells((sx, sy), (dx, dy), obj)
+            except Exception as e:
+                with pytest.raises(type(e)):
+                    eager.route_cells((sx, sy), (dx, dy), obj)
+                continue
+            b = eager.route_cells((sx, sy), (dx, dy), obj)
+            assert np.array_equal(a.cells, b.cells) and a.cost == b.cost
+
+
+def test_searches_in_parallel_threads_equal_serial_searches():
+    """Many threads routing on one grid at once (each borrowing a workspace from the grid's pool)
+    find exactly the serial answers; at most ``search_threads()`` workspaces are ever made."""
+    import threading
+
+    from ctmap.routing.grid import search_threads
+
+    walk, rss = random_grid(11, n=48)
+    cells = np.argwhere(walk)
+    rng = np.random.default_rng(4)
+    jobs = [(tuple(cells[a][::-1]), tuple(cells[b][::-1]), obj)
+            for a, b in rng.integers(len(cells), size=(12, 2))
+            for obj in ("widest", "inverse-signal", "coverage", "balanced", "shortest", "paper")]
+
+    def run(grid, job):
+        try:
+            r = grid.route_cells(*job[:2], job[2])
+            return r.cells.tobytes(), r.cost, r.stats["cum_power_ratio"]
+        except Exception as e:
+            return type(e).__name__
+
+    ser = Grid(walk, rss)
+    want = [run(ser, j) for j in jobs]
+    par = Grid(walk, rss)
+    got = [None] * len(jobs)
+    start = threading.Barrier(4)
+
+    def worker(i):
+        start.wait()
+        for k in range(i, len(jobs), 4):
+            got[k] = run(par, jobs[k])
+
+    ts = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert got == want
+    assert 1 <= len(par._pool) <= search_threads()
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_bottleneck_flood_equals_prim_and_brute_force(seed):
+    """The priority flood finds the Prim search's ``b*``, which is the brute-force best bottleneck
+    (largest threshold at which the two cells are still joined), with and without a lower bound."""
+    from ctmap.routing import kernels as K
+
+    rng = np.random.default_rng(50 + seed)
+    n = int(rng.integers(6, 30))
+    walk = rng.random((n, n)) > 0.25
+    rss = (-60 - 40 * rng.random((n, n))).astype(np.float32)
+    if seed % 2:
+        rss = np.round(rss / 4) * 4  # many ties
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
+    g = Grid(walk, rss)
+    S = g._S()
+    us, vs, _ = explicit_edges(walk)
+    flat_s = rss.ravel()
+    cells = np.argwhere(walk)
+    with g._borrow() as ws:
+        for _ in range(40):
+            (sy, sx), (dy, dx) = cells[rng.integers(len(cells), size=2)]
+            src, dst = g._flat((sx, sy)), g._flat((dx, dy))
+            if src == dst:
+                continue
+            ws.next_gen()
+            _, b_prim, _ = K.bottleneck_search(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi)
+            ws.next_gen()
+            _, b_flood, _ = K.bottleneck_flood(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi,
+                                               ws.stack())
+            assert b_flood == b_prim
+            # brute force: the largest threshold t with s, d joined by moves of the grid (corners
+            # judged on the mask, as in the search) between cells with S >= t
+            best = -np.inf
+            for t in sorted(set(rss[walk].tolist()), reverse=True):
+                keep = (flat_s[us] >= t) & (flat_s[vs] >= t)
+                m = sparse.coo_matrix((np.ones(keep.sum()), (us[keep], vs[keep])), shape=(n * n, n * n))
+                _, lab = csgraph.connected_components(m, directed=False)
+                if flat_s[sy * n + sx] >= t and flat_s[dy * n + dx] >= t and lab[sy * n + sx] == lab[dy * n + dx]:
+                    best = t
+                    break
+            assert b_flood == best
+            if best > -np.inf:  # a valid lower bound prunes weaker cells and keeps the answer
+                lo = float(rss[rss <= best].min())
+                ws.next_gen()
+                assert K.bottleneck_flood(g._walk, g.W, S, lo, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi,
+                                          ws.stack())[1] == best

@@ -12,7 +12,9 @@ phases: the best bottleneck first, then the shortest route among cells at least 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import threading
 import time
 from collections import defaultdict
@@ -45,6 +47,18 @@ _NO_TARGETS = np.zeros(0, np.int64)
 _DUMMY_I32 = np.zeros(1, np.int32)
 #: Most shortest routes a grid remembers (see :meth:`Grid._search`); the cache is cleared when full.
 SHORTEST_CACHE_SIZE = 4096
+
+
+def search_threads() -> int:
+    """How many searches may run at once on one grid (and threads :func:`ctmap.twin.updates.replan`
+    uses): ``CTMAP_THREADS`` when set (1 = everything serial), else ``min(2, cpu count)``."""
+    env = os.environ.get("CTMAP_THREADS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise InvalidQuery(f"CTMAP_THREADS must be a whole number >= 1, got {env!r}") from None
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 class _Landmarks(NamedTuple):
@@ -92,6 +106,7 @@ class _Workspace:
         self._hk2 = None  # second key of lexicographic heaps, allocated on first use
         self.hi = np.empty(cap, np.int64)
         self.counts = None  # coverage: four int32 arrays, allocated on first use
+        self._stack = None  # widest flood: one int32 per cell, allocated on first use
 
     def next_gen(self) -> int:
         """Start a new query: a fresh stamp value (arrays are cleared only on int32 wrap-around)."""
@@ -130,6 +145,12 @@ class _Workspace:
             self._hk2 = np.empty(self.hk.shape[0], np.float64)
         return self._hk2
 
+    def stack(self) -> np.ndarray:
+        """An int32 stack of one entry per cell (the widest flood), allocated on first use."""
+        if self._stack is None:
+            self._stack = np.empty(self.n, np.int32)
+        return self._stack
+
     def coverage_counts(self):
         if self.counts is None:
             self.counts = tuple(np.zeros(self.n, np.int32) for _ in range(4))
@@ -165,13 +186,17 @@ class Grid:
         self.version = version
         self.W = self.nx + 2
         self._walk = self._pad(self.walkable, np.uint8, 0)
-        self._lock = threading.RLock()
-        self._ws: _Workspace | None = None
+        self._lock = threading.RLock()  # landmark tables (prepare / inherit)
+        # Search workspaces: each search borrows one (:meth:`_borrow`), so searches on one grid may run
+        # in parallel threads; idle ones wait in the pool, at most ``search_threads()`` exist at once.
+        self._pool: list[_Workspace] = []
+        self._pool_lock = threading.Lock()
+        self._slots = threading.BoundedSemaphore(search_threads())
+        self._tls = threading.local()
+        self._key_locks: dict = {}
         self._cache: dict = {}
-        self._alt: dict[str, _Landmarks] = {}
-        self._alt_scale: dict = {}  # inverse-signal -> factor <= 1 on inherited landmark terms
-        self._inherited: set[str] = set()  # objectives whose landmarks come from an earlier grid
-        self._short_routes: dict = {}  # (s, d) -> (cells, info) of the shortest search (see _search)
+        self._alt: dict[str, _Landmarks] = {}  # a table whose ``walk`` is not ours came from an earlier grid
+        self._short_routes: dict = {}  # (s, d) -> (cells, info, tables) of the shortest search (see _shortest)
 
     # ------------------------------------------------------------------ construction
     def _layer(self, arr, name, dtype):
@@ -220,10 +245,40 @@ class Grid:
             raise InvalidQuery(f"objective '{objective}' needs a signal layer; this grid has none (use shortest)")
         return self.rss_dbm
 
+    def _key_lock(self, key) -> threading.RLock:
+        """The lock under which the cache entry ``key`` is made (one per key, so that two threads
+        never build the same layer twice, and building one layer does not hold up another)."""
+        lk = self._key_locks.get(key)
+        if lk is None:
+            with self._pool_lock:
+                lk = self._key_locks.setdefault(key, threading.RLock())
+        return lk
+
     def _cached(self, key, make):
-        if key not in self._cache:
-            self._cache[key] = make()
-        return self._cache[key]
+        """``self._cache[key]``, made by ``make()`` on first use (thread-safe, made once)."""
+        try:
+            return self._cache[key]
+        except KeyError:
+            pass
+        with self._key_lock(key):
+            if key not in self._cache:
+                self._cache[key] = make()
+            return self._cache[key]
+
+    def _cached_one(self, family: str, key, make):
+        """Like :meth:`_cached` for a family of entries of which only the latest is kept (one lambda
+        of ``balanced``, one threshold of ``coverage``)."""
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        with self._key_lock(family):
+            hit = self._cache.get(key)
+            if hit is None:
+                hit = make()
+                for k in [k for k in list(self._cache) if isinstance(k, tuple) and k[0] == family]:
+                    self._cache.pop(k, None)
+                self._cache[key] = hit
+        return hit
 
     def _A(self) -> np.ndarray:
         """Padded inverse-signal entering costs (computed in place, no full-size temporaries)."""
@@ -236,29 +291,27 @@ class Grid:
 
     def _g(self) -> np.ndarray:
         """Padded signal weakness ``g`` of ``balanced``."""
-        return self._cached("g", lambda: self._pad(
-            weakness(self.require_signal("balanced"), self.walkable, self.floor_dbm), np.float64, 1.0))
+        def make():
+            flat = np.full((self.ny + 2) * (self.nx + 2), 1.0, np.float64)
+            weakness(self.require_signal("balanced"), self.walkable, self.floor_dbm, out=self._unpad(flat))
+            return flat
+
+        return self._cached("g", make)
 
     def _S(self) -> np.ndarray:
         """Padded signal in dBm (float64) for the paper / widest kernels."""
         return self._cached("S", lambda: self._pad(self.require_signal("paper"), np.float64, -np.inf))
 
     def _B(self, lam: float) -> np.ndarray:
-        key = ("B", float(lam))
-        if key not in self._cache:
-            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "B"]:
-                del self._cache[k]  # keep one lambda only
-            self._cache[key] = balanced_factors(self._g(), lam)
-        return self._cache[key]
+        return self._cached_one("B", ("B", float(lam)),
+                                lambda: balanced_factors(self._g(), lam, out=np.empty_like(self._g())))
 
     def _below(self, threshold_dbm: float) -> np.ndarray:
-        key = ("below", float(threshold_dbm))
-        if key not in self._cache:
-            for k in [k for k in self._cache if isinstance(k, tuple) and k[0] == "below"]:
-                del self._cache[k]
+        def make():
             s = self.require_signal("coverage").astype(np.float64)
-            self._cache[key] = self._pad(s < threshold_dbm, np.uint8, 0)
-        return self._cache[key]
+            return self._pad(s < threshold_dbm, np.uint8, 0)
+
+        return self._cached_one("below", ("below", float(threshold_dbm)), make)
 
     def layer_inverse(self) -> np.ndarray:
         """``[ny, nx]`` inverse-signal entering cost ``1 / (S_hat + 1e-3)``."""
@@ -294,9 +347,40 @@ class Grid:
         return np.stack([flat % self.W - 1, flat // self.W - 1], axis=1).astype(np.int64)
 
     def _workspace(self) -> _Workspace:
-        if self._ws is None:
-            self._ws = _Workspace(self._walk.shape[0])
-        return self._ws
+        """The workspace this thread borrowed (every search runs inside :meth:`_borrow`)."""
+        ws = getattr(self._tls, "ws", None)
+        if ws is None:
+            raise RuntimeError("Grid search outside Grid._borrow()")  # a bug in this module
+        return ws
+
+    @contextlib.contextmanager
+    def _borrow(self):
+        """Lend this thread a search workspace for the block (nested blocks share it).
+
+        Idle workspaces wait in ``_pool``; when none is idle a new one is made, up to
+        :func:`search_threads` in use at once (further threads wait). A search touches no shared
+        state but the read-only layers and its own workspace, and its result does not depend on which
+        workspace it ran in (stamps only compare with the query's own generation), so searches in
+        parallel threads give exactly the results of the same searches one after another."""
+        tls = self._tls
+        if getattr(tls, "ws", None) is not None:
+            yield tls.ws
+            return
+        self._slots.acquire()
+        try:
+            with self._pool_lock:
+                ws = self._pool.pop() if self._pool else None
+            if ws is None:
+                ws = _Workspace(self._walk.shape[0])
+            tls.ws = ws
+            try:
+                yield ws
+            finally:
+                tls.ws = None
+                with self._pool_lock:
+                    self._pool.append(ws)
+        finally:
+            self._slots.release()
 
     def _scalar(self, mode: int, src: int, targets: np.ndarray, *, A=None, B=None, smin: float = -np.inf,
                 heuristic: bool = False, cs: float = 0.0, cd: float = 0.0, alt=None, scale: float = 1.0,
@@ -354,14 +438,40 @@ class Grid:
             return 0, None, None, c, c * SQRT2, self._alt.get("shortest"), 1.0
         if objective == "inverse-signal":
             A = self._A()
-            amin = self._cached("Amin", lambda: float(self.layer_inverse()[self.walkable].min(initial=1.0 / 1e-3)))
-            return 1, A, None, amin, amin, self._alt.get("inverse-signal"), self._alt_scale.get("inverse-signal", 1.0)
+            amin = self._cached("Amin", lambda: float(K.masked_min(A, self._walk, 1.0 / 1e-3)))
+            alt = self._alt.get("inverse-signal")
+            return 1, A, None, amin, amin, alt, self._inverse_scale(alt)
         B = self._B(lam)
-        bmin = 1.0 + lam * self._cached("gmin", lambda: float(self.layer_weakness()[self.walkable].min(initial=0.0)))
+        bmin = 1.0 + lam * self._cached("gmin", lambda: float(K.masked_min(self._g(), self._walk, 0.0)))
         alt = self._alt.get("balanced")
-        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, self._balanced_scale(lam)
+        return 2, None, B, c * bmin, c * SQRT2 * bmin, alt, self._balanced_scale(lam, alt)
 
-    def _balanced_scale(self, lam: float) -> float:
+    def _own(self, alt: _Landmarks) -> bool:
+        """Whether landmark tables were computed on this grid (else inherited from an earlier one)."""
+        return alt.walk is self._walk
+
+    def _scale_cached(self, key, alt: _Landmarks, make) -> float:
+        """A landmark scale cached per ``key`` *and* table (a table replaced by :meth:`prepare` gets its
+        own), computed on first use: a live update pays for it only when such a route is searched."""
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is alt:
+            return hit[1]
+        with self._key_lock(key):
+            hit = self._cache.get(key)
+            if hit is None or hit[0] is not alt:
+                hit = (alt, make())
+                self._cache[key] = hit
+        return hit[1]
+
+    def _inverse_scale(self, alt: _Landmarks | None) -> float:
+        """Factor on the ``inverse-signal`` landmark terms (see :meth:`inherit_bounds`): 1 for tables
+        of this grid, else ``alpha = min(A / A0)`` over walkable cells, shrunk by a relative 1e-12."""
+        if alt is None or self._own(alt):
+            return 1.0
+        return self._scale_cached("inverse_scale", alt,
+                                  lambda: _shrink(float(K.min_ratio(self._A(), alt.base, self._walk))))
+
+    def _balanced_scale(self, lam: float, alt: _Landmarks | None = None) -> float:
         """Factor on the ``balanced`` landmark terms at weight ``lam``.
 
         The tables bound path costs under per-metre factors ``base = 1 + lam0 g0``. Every move of this
@@ -371,17 +481,13 @@ class Grid:
         grid (``g0 = g``) need no pass over the cells: ``beta >= min(1, (1 + lam) / (1 + lam0))``
         since ``g`` lies in [0, 1]. Tables inherited from an earlier grid (another signal map) take the
         exact per-cell minimum, cached per ``lam``."""
-        alt = self._alt.get("balanced")
+        alt = self._alt.get("balanced") if alt is None else alt
         if alt is None:
             return 1.0
-        if "balanced" not in self._inherited:
+        if self._own(alt):
             return min(1.0, (1.0 + lam) / (1.0 + alt.lam0))
-        key = ("balanced_scale", float(lam))
-        if key not in self._cache:
-            w = self._walk == 1
-            ratio = float(np.min(self._B(lam)[w] / alt.base[w], initial=1.0))
-            self._cache[key] = _shrink(ratio)
-        return self._cache[key]
+        return self._scale_cached(("balanced_scale", float(lam)), alt,
+                                  lambda: _shrink(float(K.min_ratio(self._B(lam), alt.base, self._walk))))
 
     def _check_reachable(self, s, d) -> None:
         if self.nx * self.ny <= 8_000_000:
@@ -422,15 +528,16 @@ class Grid:
     def _shortest(self, s, d, src: int, tg: np.ndarray) -> tuple[np.ndarray, dict]:
         """The shortest route ``s -> d``, remembered per end-cell pair: the statistics of every route
         compare it with this one, and re-planning asks for the same pairs again. The search is
-        deterministic, so a remembered answer is the one a new search would give (the cache is reset
-        when the ``shortest`` tables change, :meth:`prepare`)."""
+        deterministic, so a remembered answer is the one a new search would give; each entry names
+        the ``shortest`` tables it was found with and counts only while those are this grid's tables
+        (new tables may break ties between equal routes differently; :meth:`prepare` also resets it)."""
+        mode, A, B, cs, cd, alt, scale = self._signal_bounds("shortest", 0.0)
         hit = self._short_routes.get((s, d))
-        if hit is None:
-            mode, A, B, cs, cd, alt, scale = self._signal_bounds("shortest", 0.0)
+        if hit is None or hit[2] is not alt:  # remembered under other tables: search again
             ws, n = self._scalar(mode, src, tg, A=A, B=B, heuristic=True, cs=cs, cd=cd, alt=alt, scale=scale)
             if not self._reached(ws, int(tg[0])):
                 raise self._no_route(s, d)
-            hit = (self._cells(K.backtrack(ws.pred, self.W, src, int(tg[0]))), {"settled": n})
+            hit = (self._cells(K.backtrack(ws.pred, self.W, src, int(tg[0]))), {"settled": n}, alt)
             if len(self._short_routes) >= SHORTEST_CACHE_SIZE:
                 self._short_routes.clear()
             self._short_routes[(s, d)] = hit
@@ -439,7 +546,7 @@ class Grid:
     def _widest(self, s, d, src: int, dst: int):
         """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
         ``S >= b*``. b* comes from the bottleneck tree when prepared (:func:`kernels.bottleneck`),
-        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_search`).
+        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_flood`, a priority flood).
         That search starts from the bounds ``lo <= b* <= hi`` given by the (remembered) shortest
         route, a feasible path (``lo``: its weakest cell), and by the end cells (``hi = min(S[s],
         S[d])``, on every path): it never enters cells weaker than ``lo``, and is not needed at all
@@ -460,12 +567,13 @@ class Grid:
         return self._shortest_above(s, d, b, {"settled": n1, "bottleneck_dbm": b})
 
     def _bottleneck_search(self, src: int, dst: int, smin: float = -np.inf) -> tuple[float, int]:
-        """``(b*, popped)`` of :func:`kernels.bottleneck_search` on this grid's workspace."""
+        """``(b*, expanded)`` of :func:`kernels.bottleneck_flood` (the priority-flood form of
+        :func:`kernels.bottleneck_search`, same ``b*``) on this thread's workspace."""
         ws = self._workspace()
         while True:
             gen = ws.next_gen()
-            status, b, popped = K.bottleneck_search(self._walk, self.W, self._S(), smin, src, dst, ws.stamp, gen,
-                                                    ws.hk, ws.hi)
+            status, b, popped = K.bottleneck_flood(self._walk, self.W, self._S(), smin, src, dst, ws.stamp, gen,
+                                                   ws.hk, ws.hi, ws.stack())
             if status == K.DONE:
                 return float(b), int(popped)
             ws.grow()
@@ -555,7 +663,7 @@ class Grid:
         s = self._check_cell(start_cell, "start")
         d = self._check_cell(end_cell, "end")
         opts = {"threshold_dbm": float(threshold_dbm), "lam": float(lam)}
-        with self._lock:
+        with self._borrow():
             if max_detour is not None and objective != "shortest":
                 return self._within_detour(s, d, objective, float(max_detour), opts)
             cells, info = self._search(s, d, objective, threshold_dbm, lam)
@@ -566,7 +674,7 @@ class Grid:
         try:
             s = self._check_cell(start_cell, "start")
             d = self._check_cell(end_cell, "end")
-            with self._lock:
+            with self._borrow():
                 return self._search(s, d, "shortest", -100.0, 0.0)[0]
         except (NoRoute, OutOfBounds, InsideBuilding):
             return None
@@ -633,7 +741,7 @@ class Grid:
                         raise NoRoute(f"pair {i}: {e.message}", **e.details) from None
                     out[i].snap = resolved[i][2]
                 continue
-            with self._lock:
+            with self._borrow():
                 trees = self._tree(s, ends, objective, threshold_dbm, lam)
             for i in idx:
                 d = resolved[i][1]
@@ -743,14 +851,11 @@ class Grid:
             check_options(lam=lam)
             t0 = time.perf_counter()
             if obj == "widest":
-                with self._lock:
+                with self._borrow(), self._lock:
                     self._cache["bottleneck_tree"] = self._bottleneck_tree()
                 out[obj] = time.perf_counter() - t0
                 continue
-            with self._lock:
-                self._alt.pop(obj, None)
-                self._alt_scale.pop(obj, None)
-                self._inherited.discard(obj)
+            with self._borrow(), self._lock:  # the new table replaces the old one when complete
                 k = int(n_landmarks)
                 if obj == "inverse-signal":
                     A = self._A()
@@ -769,17 +874,19 @@ class Grid:
             out[obj] = time.perf_counter() - t0
         return out
 
-    def inherit(self, old: "Grid") -> dict:
+    def inherit(self, old: "Grid") -> tuple[str, ...]:
         """Take over what a live update left valid from ``old``, the grid of the previous version.
 
         Search scratch space (:meth:`_inherit_workspace`), layers that depend on the walkable mask
-        alone when it is unchanged (:meth:`_inherit_mask_layers`) and prepared landmark bounds where
-        they provably stay admissible (:meth:`inherit_bounds`). Returns ``inherit_bounds``' answer.
+        alone when it is unchanged (:meth:`_inherit_mask_layers`) and prepared landmark tables where
+        they provably stay admissible (:meth:`_inherit_tables`). Nothing of size ``n`` is computed
+        here: each table's scale (and the cost layer it needs) is computed on first use, by the first
+        route of that objective (:meth:`bound_scale`). Returns the objectives whose tables were taken.
         """
         if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
-            return {}
+            return ()
         self._inherit_workspace(old)
-        out = self.inherit_bounds(old)
+        out = self._inherit_tables(old)
         self._inherit_mask_layers(old)
         return out
 
@@ -788,10 +895,10 @@ class Grid:
         grid's first searches pay no allocation or page faults. The workspace is only scratch (its
         generation stamps keep counting, so no cell looks touched by the new queries); ``old`` gives
         it up under its lock and allocates a fresh one should it be searched again."""
-        with old._lock:
-            ws, old._ws = old._ws, None
-        if ws is not None and self._ws is None and ws.n == self._walk.shape[0]:
-            self._ws = ws
+        with old._pool_lock:
+            idle, old._pool = old._pool, []
+        with self._pool_lock:
+            self._pool.extend(ws for ws in idle if ws.n == self._walk.shape[0])
 
     def _inherit_mask_layers(self, old: "Grid") -> None:
         """When the walkable mask is identical (a power or on/off event), reuse what depends on it
@@ -822,28 +929,38 @@ class Grid:
         ``alpha A0[j] <= A[j]`` per move). ``balanced`` likewise with a per-lambda factor
         (:meth:`_balanced_scale`). Scales are always relative to the table's own field, never chained,
         so a change that is undone (a BS off, then on) gets its bounds back at full strength.
-        Returns ``{objective: scale}`` of what was inherited (empty when nothing could be).
+        Returns ``{objective: scale}`` of what was inherited (empty when nothing could be); the scales are
+        computed here, whereas :meth:`inherit` leaves them to the first route that needs them.
         """
         if old is self or old.shape != self.shape or old.cell_size != self.cell_size:
             return {}
-        out = {}
+        return {obj: self.bound_scale(obj) for obj in self._inherit_tables(old)}
+
+    def _inherit_tables(self, old: "Grid") -> tuple[str, ...]:
+        """Adopt ``old``'s landmark tables where no cell became walkable since they were computed
+        (see :meth:`inherit_bounds`); returns the objectives taken. No scale is computed here."""
+        out = []
         with self._lock:
             for obj, alt in old._alt.items():
-                if obj in self._alt or np.any(self._walk > alt.walk):
+                if obj in self._alt or (obj != "shortest" and self.rss_dbm is None):
                     continue
-                if obj != "shortest" and self.rss_dbm is None:
+                if alt.walk is not self._walk and K.any_greater(self._walk, alt.walk):
                     continue
                 self._alt[obj] = alt
-                self._inherited.add(obj)
-                if obj == "shortest":
-                    out[obj] = 1.0
-                elif obj == "inverse-signal":
-                    w = self._walk == 1
-                    self._alt_scale[obj] = _shrink(float(np.min(self._A()[w] / alt.base[w], initial=1.0)))
-                    out[obj] = self._alt_scale[obj]
-                else:
-                    out[obj] = self._balanced_scale(alt.lam0)
-        return out
+                out.append(obj)
+        return tuple(out)
+
+    def bound_scale(self, objective: str, lam: float | None = None) -> float:
+        """The factor (<= 1) on ``objective``'s landmark terms on this grid (for ``balanced`` at weight
+        ``lam``, by default the weight its tables were computed at): 1 for ``shortest`` and for tables
+        computed here (``balanced`` at that weight); for inherited tables the exact per-cell ratio of
+        :meth:`inherit_bounds`, computed once per table (and lambda) on first use."""
+        alt = self._alt.get(objective)
+        if objective == "inverse-signal":
+            return self._inverse_scale(alt)
+        if objective == "balanced":
+            return self._balanced_scale(float(alt.lam0 if lam is None and alt is not None else lam or 0.0), alt)
+        return 1.0
 
     def _bottleneck_tree(self):
         S = self._S()
@@ -875,7 +992,8 @@ class Grid:
             start = self._random_walkable(rng, lab == counts.argmax())
         ws, _ = self._scalar(mode, start, _NO_TARGETS, A=A, B=B)
         ok = (ws.stamp == ws.gen + 1).astype(np.uint8)  # the start's component
-        score = ws.dist.astype(np.float32)
+        with np.errstate(over="ignore", invalid="ignore"):  # cells off the tree hold stale values,
+            score = ws.dist.astype(np.float32)           # overwritten next (no warning on stderr)
         score[ok == 0] = -np.inf
         lm, delta = np.empty((n, k), np.uint32), np.empty(k, np.float64)
         lm_to, delta_to = (np.empty((n, k), np.uint32), np.empty(k, np.float64)) if with_reverse else (None, None)

@@ -6,6 +6,7 @@ the grid of ``nx x ny`` cells gets a one-cell border of blocked cells, so the pa
 ``p + offset`` with no bounds checks. Moves follow :mod:`ctmap.routing.geometry` (code ``k`` in
 ``0..7``, straight moves first); a diagonal move needs both side cells walkable (no corner cutting).
 
+Kernels release the GIL (``nogil=True``): searches with separate workspaces run in parallel threads.
 Search state lives in a caller-owned workspace that is reused across queries: ``stamp`` marks the
 cells touched by the current query (``stamp == gen`` open, ``gen + 1`` closed, anything smaller
 untouched), so a new query costs nothing to reset. Predecessors are stored as the move code that
@@ -211,7 +212,7 @@ def _heuristic(v, vx, vy, tx, ty, cs, cd, nlm, lm, delta, qt, sym, Ah, At, lm_to
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def quantise_landmark(dist, stamp, closed, eps, delta, col, score, ok, first):
     """Store one landmark's distances ``dist`` (valid where ``stamp == closed``) into ``col`` as
     ``floor(dist * (1 - eps) / delta)`` (uint32, ``LM_INF`` where unreached), and fold them into the
@@ -230,7 +231,7 @@ def quantise_landmark(dist, stamp, closed, eps, delta, col, score, ok, first):
             score[i] = d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def max_closed(dist, stamp, closed):
     """Largest ``dist`` over cells with ``stamp == closed`` (0 when none)."""
     m = 0.0
@@ -256,7 +257,7 @@ def _mark_targets(targets, tmark, gen):
 
 
 # --------------------------------------------------------------------------- scalar Dijkstra / A*
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
              hmode, cs, cd, nlm, lm, delta, sym, Ah, lm_to, delta_to, scale,
              dist, pred, stamp, tmark, gen, hk, hi):
@@ -346,7 +347,7 @@ def dijkstra(walk, S, smin, W, mode, A, B, cell, src, targets, reverse,
 
 
 # --------------------------------------------------------------------------- Algorithm 1 of the paper
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi):
     """Algorithm 1 of the CTMap paper, verbatim, on the padded grid.
 
@@ -388,7 +389,7 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
 
 
 # --------------------------------------------------------------------------- widest: best bottleneck
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
     """Best bottleneck ``b* = max over paths of min S`` between ``src`` and ``dst`` (-inf if apart) by
     Prim's best-first search from ``src`` on a max-heap of ``S`` alone, stopped as soon as ``dst`` is
@@ -437,8 +438,65 @@ def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
     return DONE, -np.inf, popped
 
 
+@njit(cache=True, nogil=True)
+def bottleneck_flood(walk, W, S, smin, src, dst, stamp, gen, hk, hi, stack):
+    """The ``b*`` of :func:`bottleneck_search` by a priority flood: the same best-first growth from
+    ``src``, except that a discovered cell at least as strong as the current level ``m`` (the least
+    ``S`` expanded so far) goes on a plain stack instead of the heap, since expanding it cannot lower
+    ``m``; the heap is only popped (lowering ``m``) when the stack is empty. Most cells of a large
+    flood never touch the heap.
+
+    Exact, by the argument of :func:`bottleneck_search`: the expanded cells are connected to ``src``
+    and all have ``S >= m``, so ``b* >= min(m, S[dst])`` when ``dst`` is discovered; and whenever
+    ``m`` is lowered to ``S[u]`` by a heap pop, the stack is empty, so every discovered, unexpanded
+    cell is in the heap with ``S <= S[u]``, among them the first unexpanded cell of an optimal path
+    (``dst`` itself is not yet discovered): ``b* <= m``. ``stack``: int32 of at least the number of
+    cells (each cell is pushed at most once). Returns ``(status, b, expanded)``.
+    """
+    offs = np.empty(8, np.int64)
+    for k in range(8):
+        offs[k] = _DY[k] * W + _DX[k]
+    closed = gen + 1
+    cap = hk.shape[0]
+    size = 0
+    top = 1
+    popped = 0
+    stamp[src] = gen
+    stack[0] = src
+    m = S[src]
+    while True:
+        if top > 0:
+            top -= 1
+            u = np.int64(stack[top])
+        elif size > 0:
+            key, u, size = _pop1(hk, hi, size)
+            if S[u] < m:
+                m = S[u]
+        else:
+            break
+        stamp[u] = closed
+        popped += 1
+        for k in range(8):
+            v = u + offs[k]
+            if walk[v] == 0 or stamp[v] == gen or stamp[v] == closed or S[v] < smin:
+                continue
+            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
+                continue
+            if v == dst:
+                return DONE, min(m, S[dst]), popped
+            stamp[v] = gen
+            if S[v] >= m:
+                stack[top] = v
+                top += 1
+            else:
+                if size >= cap:
+                    return HEAP_FULL, m, popped
+                size = _push1(hk, hi, size, -S[v], v)
+    return DONE, -np.inf, popped
+
+
 # --------------------------------------------------------------------------- lexicographic coverage
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, stamp, tmark, gen,
                     hk1, hk2, hi):
     """Lexicographic Dijkstra/A* for ``coverage``: minimise (metres below threshold, then length).
@@ -513,7 +571,7 @@ def coverage_search(walk, W, below, src, targets, use_h, na, nb, la, lb, pred, s
 
 
 # --------------------------------------------------------------------------- widest bottlenecks
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _find(uf, x):
     """Union-find root with path halving."""
     while uf[x] != x:
@@ -522,7 +580,7 @@ def _find(uf, x):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck_tree(walk, W, S, order):
     """Kruskal reconstruction tree of the vertex-weighted grid, for exact ``widest`` bottlenecks.
 
@@ -582,7 +640,7 @@ def bottleneck_tree(walk, W, S, order):
     return leaf, npar[:nn].copy(), nw[:nn].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bottleneck(leaf, npar, nw, S, s, t):
     """Best bottleneck ``max over paths of min S`` between cells ``s`` and ``t`` (-inf if apart):
     ``min(S[s], S[t], weight of the lowest common ancestor)``."""
@@ -600,8 +658,41 @@ def bottleneck(leaf, npar, nw, S, s, t):
     return min(S[s], S[t], nw[a])
 
 
+# --------------------------------------------------------------------------- landmark scales
+@njit(cache=True, nogil=True)
+def min_ratio(a, b, walk):
+    """``min(a[i] / b[i])`` over cells with ``walk[i] != 0``, and 1 when that is larger (or none is
+    walkable): ``np.min(a[w] / b[w], initial=1.0)`` in one pass, without the gathered temporaries."""
+    m = 1.0
+    for i in range(walk.shape[0]):
+        if walk[i] != 0:
+            r = a[i] / b[i]
+            if r < m:
+                m = r
+    return m
+
+
+@njit(cache=True, nogil=True)
+def masked_min(a, walk, initial):
+    """``min(initial, min(a[i]))`` over cells with ``walk[i] != 0`` (``a[w].min(initial=...)``)."""
+    m = initial
+    for i in range(walk.shape[0]):
+        if walk[i] != 0 and a[i] < m:
+            m = a[i]
+    return m
+
+
+@njit(cache=True, nogil=True)
+def any_greater(a, b):
+    """``np.any(a > b)`` for two equal-length flat arrays, stopping at the first hit."""
+    for i in range(a.shape[0]):
+        if a[i] > b[i]:
+            return True
+    return False
+
+
 # --------------------------------------------------------------------------- paths
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def backtrack(pred, W, src, dst):
     """Flat padded indices of the path ``src -> dst`` read from the entering-move codes ``pred``."""
     n = 1
