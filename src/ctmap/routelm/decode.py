@@ -370,15 +370,16 @@ def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_
 
 
 def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, root: _Hyp, rss_dbm,
-                         with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 3,
+                         with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 4,
                          max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
-    At each waypoint the model's best valid move is taken; the next ``branch - 1`` valid ones are
+    At each waypoint the model's best valid move is taken; the next ``branch - 1`` legal ones are
     kept on a stack. When a partial route has no valid continuation (its length budget is spent, or
     every legal segment leads away from the end) the search returns to the most recent waypoint
     with an untried alternative. The choice is always the model's (highest log-probability first);
-    the stack only undoes choices the constraints proved hopeless. Returns ``(answer ids, reached
+    the stack only undoes choices the constraints proved hopeless. The reachability check of a
+    move (the expensive part) is made only when the move is taken. Returns ``(answer ids, reached
     the end)``; the search gives up after ``max_expansions`` expansions (default: 2 x the waypoint
     budget).
     """
@@ -390,35 +391,35 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
     while frames and n_exp < max_expansions and (deadline is None or time.perf_counter() < deadline):
         fr = frames[-1]
         h = fr[0]
+        cons.materialise(h.state)
         if fr[1] is None:
-            cons.materialise(h.state)
             fits = n_prompt + len(h.ids) + per_wp + 1 <= limit
-            fr[1] = _expand(rm, cons, h, branch) if fits else []
-            for c in fr[1]:
-                c[4].visited = c[4].labels = None  # light states on the stack
-            h.state = h.state.light()
+            fr[1] = _legal_moves(rm, cons, h, branch) if fits else []
             n_exp += 1
             if len(h.state.waypoints) > len(best.state.waypoints):
                 best = h
         if not fr[1]:
             frames.pop()  # dead end: back up to the last waypoint with an alternative
             continue
-        score, _, x, y, ns = fr[1].pop(0)
+        score, x, y, cells = fr[1].pop(0)
+        ns = cons.advance(h.state, (x, y), cells)
+        if ns is None:
+            continue  # the end is cut off behind this move: try the next one
         ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
         if (x, y) == cons.end:
             return h.ids + ids + [tok.eos_id], True
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
         lp = st.feed(cache, ids)
+        h.state = h.state.light()  # parents on the stack keep no grids (rebuilt if we back up to them)
         frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None])
     return best.ids + [tok.eos_id], False
 
 
-def _expand(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int):
-    """The ``k`` best valid next waypoints of hypothesis ``h`` by the model's move log-probability.
+def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int) -> list:
+    """The ``k`` most likely legal moves of ``h`` as ``(score, x, y, cells)``, best first.
 
-    Moves are tried in decreasing log-probability and the first ``k`` valid ones are kept: the
-    exact top ``k`` of the model's distribution restricted to valid moves.
-    """
+    Legal: :meth:`RouteConstraints.segment` (the reachability after the move is checked when it is
+    taken, :meth:`RouteConstraints.advance`)."""
     tok = rm.tok
     lpm = h.lp[tok.m0:tok.w0]
     x0, y0 = h.state.pos
@@ -429,14 +430,24 @@ def _expand(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int):
             continue
         w = (x0 + int(dx), y0 + int(dy))
         cells = cons.segment(h.state, w)
-        if cells is None:
-            continue
-        ns = cons.advance(h.state, w, cells)
-        if ns is None:
-            continue
-        out.append((h.score + float(lpm[mi]), h, w[0], w[1], ns))
-        if len(out) >= k:
-            break
+        if cells is not None:
+            out.append((h.score + float(lpm[mi]), w[0], w[1], cells))
+            if len(out) >= k:
+                break
+    return out
+
+
+def _expand(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int):
+    """The ``k`` best valid next waypoints of hypothesis ``h`` (beam search): legal moves in the
+    model's order whose end stays reachable, as ``(score, h, x, y, state)``: the top ``k`` of the
+    model's distribution restricted to valid moves (looked for among its ``4 k`` most likely legal ones)."""
+    out: list = []
+    for score, x, y, cells in _legal_moves(rm, cons, h, 4 * k):
+        ns = cons.advance(h.state, (x, y), cells)
+        if ns is not None:
+            out.append((score, h, x, y, ns))
+            if len(out) >= k:
+                break
     return out
 
 
