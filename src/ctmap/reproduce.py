@@ -71,6 +71,7 @@ class ReproduceConfig:
     beam: int = 4  # constrained-decoding beam width (1 = greedy with back-up)
     decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
+    workers: int = 2  # processes predicting the route-model rows in parallel (1: in this process)
 
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
@@ -78,7 +79,7 @@ class ReproduceConfig:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
                        dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=3,
                        ablation_constrained=False, beam=1, untuned_constrained=False,
-                       decode_time_limit_s=10.0)
+                       decode_time_limit_s=10.0, workers=1)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 
@@ -345,13 +346,7 @@ def step_model(cfg, twin, results):
             ("system prompt", ref, f"no system prompt at inference, {dec}", dict(model_dir=full, decoding=dec, system=False)),
         ]
     runs_to_score += [(label, kw) for _, _, label, kw in studies]
-    preds, timings = {}, {}
-    for label, kw in runs_to_score:
-        _progress(f"predicting: {label} ({len(test)} queries)")
-        t1 = time.perf_counter()
-        preds[label] = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam,
-                                       time_limit_s=cfg.decode_time_limit_s, **kw)
-        timings[label] = time.perf_counter() - t1
+    preds, timings = _predict_rows(cfg, twin, test, runs_to_score)
     ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
     by_name = {row["model"]: row for row in ev["rows"]}
     names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
@@ -383,6 +378,46 @@ def step_model(cfg, twin, results):
         "failures": ev["failures"],
         "figures": ["table1.png", "training_loss.png"],
     }
+
+
+def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
+    from . import routelm
+    from .twin.model import Twin
+
+    if not hasattr(twin, "grid"):
+        twin = Twin.load(twin)
+    _progress(f"predicting: {label} ({len(test)} queries)")
+    t1 = time.perf_counter()
+    pred = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam, time_limit_s=cfg.decode_time_limit_s,
+                           **kw)
+    return label, pred, time.perf_counter() - t1
+
+
+def _predict_rows(cfg, twin, test, runs_to_score) -> tuple[dict, dict]:
+    """Predictions and timings of every route-model row; rows of saved models in ``cfg.workers``
+    processes (each loads the twin and the model itself), in-memory models (the untuned copy) here."""
+    preds, timings = {}, {}
+    here = [cfg.workers <= 1 or twin.path is None or "model" in kw for _, kw in runs_to_score]
+    local = [run for run, h in zip(runs_to_score, here) if h]
+    remote = [run for run, h in zip(runs_to_score, here) if not h]
+    futures = []
+    pool = None
+    if remote:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"))
+        futures = [pool.submit(_predict_one, str(twin.path), test, label, kw, cfg) for label, kw in remote]
+    try:
+        for label, kw in local:
+            _, preds[label], timings[label] = _predict_one(twin, test, label, kw, cfg)
+        for f in futures:
+            label, pred, sec = f.result()
+            preds[label], timings[label] = pred, sec
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    return {label: preds[label] for label, _ in runs_to_score}, {label: timings[label] for label, _ in runs_to_score}
 
 
 # --------------------------------------------------------------------------- step 5: live update
@@ -730,13 +765,24 @@ def _report_model(r: Report, results: dict) -> None:
 
 
 # --------------------------------------------------------------------------- driver
-def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None) -> dict:
+def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
+              beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None) -> dict:
     """Run the reproduction into directory ``out``; return the results dict.
 
     ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
-    the twin is always loaded.
+    the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s`` and ``workers``
+    override the mode's route-model settings (test queries scored, constrained beam width, decoding
+    cap per query in seconds, prediction processes).
     """
     cfg = ReproduceConfig.make(out, quick, seed, twin_dir)
+    extra = ""
+    for name, val, flag in (("model_queries", model_queries, "--model-queries"), ("beam", beam, "--beam"),
+                            ("decode_time_limit_s", decode_limit_s, "--decode-limit"), ("workers", workers, "--workers")):
+        if val is not None:
+            if not val > 0:
+                raise InvalidQuery(f"{flag} must be positive, got {val}")
+            setattr(cfg, name, val)
+            extra += f" {flag} {val}"
     cfg.out.mkdir(parents=True, exist_ok=True)
     steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
     unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}
@@ -744,7 +790,7 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
         raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
     t_start = time.perf_counter()
     results: dict = {"paper": PAPER}
-    cmd = "ctmap reproduce --out " + str(cfg.out) + (" --quick" if quick else "") + f" --seed {seed}"
+    cmd = "ctmap reproduce --out " + str(cfg.out) + (" --quick" if quick else "") + f" --seed {seed}" + extra
     results["run"] = {"command": cmd, "seed": seed, "quick": quick,
                       "machine": f"{platform.machine()} with {__import__('os').cpu_count()} cores"}
     rng = np.random.default_rng(seed)

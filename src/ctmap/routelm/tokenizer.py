@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidInput, InvalidQuery
-from ..semantic.dataset import ROUTE_HEADER_RSS, ROUTE_HEADER_XY, format_route_text
+from ..semantic.dataset import ROUTE_HEADER_XY, format_route_text
 
 SPECIAL = ["[PAD]", "[BOS]", "[EOS]", "[UNK]", "[SYS]", "[USR]", "[AST]", "[HDR_RSS]", "[HDR_XY]"]
 RSS_MIN_DBM, RSS_MAX_DBM = -150, 0

@@ -348,7 +348,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         done_in_epoch = state["step"] - state["epoch"] * steps_per_epoch
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
-                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, state["elapsed"] / (p.max_minutes * 60))
+                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, _time_frac(state, total, p.max_minutes))
             ids, att, lab = _collate([tr[i] for i in b], pad_id, no_loss)
             loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
             opt.zero_grad(set_to_none=True)
@@ -406,6 +406,18 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     ckpt.unlink(missing_ok=True)
     say(f"trained in {train_seconds:.0f}s: loss {run['first_loss']:.3f} -> {run['final_loss']:.3f}; wrote {out}")
     return run
+
+
+def _time_frac(state: dict, total: int, max_minutes: float) -> float:
+    """Share of the time cap used, when the run is on course to hit the cap (else 0).
+
+    A run that fits its cap follows the step schedule alone, so it is deterministic; one that will
+    stop on the cap anneals by time instead, so it still ends at the low learning rate."""
+    cap = max_minutes * 60.0
+    elapsed, step = state["elapsed"], state["step"]
+    if step < 10 or elapsed / step * total <= cap:
+        return 0.0
+    return elapsed / cap
 
 
 def _write_loss_files(out: Path, losses: list[float], val_loss: list[float], steps_per_epoch: int) -> None:

@@ -19,10 +19,15 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of every random choice (pairs, dataset split, model init)."),
         twin: Optional[Path] = typer.Option(None, "--twin", help="Use this twin directory instead of building/caching OUT/twin."),
         steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated subset of: pairs,gains,model,update,timing."),
+        model_queries: Optional[int] = typer.Option(None, "--model-queries", help="Score the route model on the first N test queries (default: all in full mode, 3 with --quick)."),
+        beam: Optional[int] = typer.Option(None, "--beam", help="Constrained-decoding beam width (1 = greedy with back-up)."),
+        decode_limit: Optional[float] = typer.Option(None, "--decode-limit", help="Cap of constrained decoding per query, seconds (an unfinished route counts as a failure)."),
+        workers: Optional[int] = typer.Option(None, "--workers", help="Processes predicting the route-model rows in parallel."),
     ) -> None:
         """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
         from ...reproduce import reproduce
 
         reproduce(out, quick=quick, seed=seed, twin_dir=twin,
-                  steps=[s.strip() for s in steps.split(",")] if steps else None)
+                  steps=[s.strip() for s in steps.split(",")] if steps else None, model_queries=model_queries,
+                  beam=beam, decode_limit_s=decode_limit, workers=workers)
         typer.echo(f"Report written to {out / 'report.md'} (numbers in {out / 'results.json'})")
