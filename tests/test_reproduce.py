@@ -79,6 +79,14 @@ def test_quick_reproduction(tmp_path, small_twin_dir):
     assert g["n_pairs"] > 0 and g["length_cost_pct"]["min"] >= -1e-6  # never shorter than the shortest route
     assert results["run"]["seed"] == 0
     # same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters)
-    again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains"])
+    # the rerun predicts the route-model rows in two processes: same rows as the serial first run
+    again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains", "model"],
+                      workers=2)
     assert again["pairs"] == saved["pairs"]
     assert np.isclose(again["gains"]["cum_power_ratio"]["median"], g["cum_power_ratio"]["median"])
+    m0, m1 = saved["model"], again["model"]
+    assert not any(json.loads((out / "models" / v / "run.json").read_text())["stopped_on_time"] for v in m0["training"])
+    assert [r["model"] for r in m1["table1"]] == [r["model"] for r in m0["table1"]]
+    for a, b in zip(m0["table1"] + m0["ablations"], m1["table1"] + m1["ablations"]):
+        assert a == pytest.approx(b, nan_ok=True), a["model"]
+    assert "--workers 2" in again["run"]["command"]

@@ -322,18 +322,17 @@ def step_model(cfg, twin, results):
         runs[variant] = routelm.train(twin, ddir, models[variant], preset=cfg.model_preset, seed=cfg.seed,
                                       progress=_progress)
     full = models["full"]
-    untuned = routelm.untuned_copy(routelm.load_model(full), seed=cfg.seed)
     # (row label, predict options); Table I rows first, then the ablation variants
     decodings = ("free", "constrained") if cfg.ablation_constrained else ("free",)
     runs_to_score = [
         ("route model, free decoding", dict(model_dir=full, decoding="free")),
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
-        ("untuned model, free decoding", dict(model_dir=full, decoding="free", model=untuned)),
+        ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True)),
     ]
     if cfg.untuned_constrained:
         runs_to_score.append(("untuned model, constrained decoding",
-                              dict(model_dir=full, decoding="constrained", model=untuned)))
+                              dict(model_dir=full, decoding="constrained", untuned=True)))
     n_table1 = len(runs_to_score)
     studies = []  # (study, reference label, variant label, variant options)
     for dec in decodings:
@@ -386,6 +385,9 @@ def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
 
     if not hasattr(twin, "grid"):
         twin = Twin.load(twin)
+    kw = dict(kw)
+    if kw.pop("untuned", False):  # same architecture and tokenizer, fresh weights of the run's seed
+        kw["model"] = routelm.untuned_copy(routelm.load_model(kw["model_dir"]), seed=cfg.seed)
     _progress(f"predicting: {label} ({len(test)} queries)")
     t1 = time.perf_counter()
     pred = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam, time_limit_s=cfg.decode_time_limit_s,
@@ -394,30 +396,18 @@ def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
 
 
 def _predict_rows(cfg, twin, test, runs_to_score) -> tuple[dict, dict]:
-    """Predictions and timings of every route-model row; rows of saved models in ``cfg.workers``
-    processes (each loads the twin and the model itself), in-memory models (the untuned copy) here."""
-    preds, timings = {}, {}
-    here = [cfg.workers <= 1 or twin.path is None or "model" in kw for _, kw in runs_to_score]
-    local = [run for run, h in zip(runs_to_score, here) if h]
-    remote = [run for run, h in zip(runs_to_score, here) if not h]
-    futures = []
-    pool = None
-    if remote:
+    """Predictions and timings of every route-model row, in ``cfg.workers`` processes (each loads the
+    twin and the model itself) when the twin is on disk, else here; same rows either way."""
+    if cfg.workers <= 1 or twin.path is None:
+        done = [_predict_one(twin, test, label, kw, cfg) for label, kw in runs_to_score]
+    else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"))
-        futures = [pool.submit(_predict_one, str(twin.path), test, label, kw, cfg) for label, kw in remote]
-    try:
-        for label, kw in local:
-            _, preds[label], timings[label] = _predict_one(twin, test, label, kw, cfg)
-        for f in futures:
-            label, pred, sec = f.result()
-            preds[label], timings[label] = pred, sec
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    return {label: preds[label] for label, _ in runs_to_score}, {label: timings[label] for label, _ in runs_to_score}
+        with ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(_predict_one, str(twin.path), test, label, kw, cfg) for label, kw in runs_to_score]
+            done = [f.result() for f in futures]
+    return {label: pred for label, pred, _ in done}, {label: sec for label, _, sec in done}
 
 
 # --------------------------------------------------------------------------- step 5: live update
