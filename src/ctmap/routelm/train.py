@@ -3,7 +3,9 @@
 :func:`train` fits a causal LM to the assistant answers of the chat records (the loss is the
 next-token cross-entropy on the answer tokens only; the prompt is context). Two kinds of model:
 
-* the default: the task tokenizer and a small GPT-2 trained from scratch (:mod:`.model`);
+* the default: the task tokenizer and a small GPT-2 trained from scratch (:mod:`.model`) on the
+  compact form of each answer and on optimal sub-routes of it (:mod:`.targets`), the loss taken on
+  the move, ``R`` and ``[EOS]`` tokens (the derived tokens are context);
 * ``base_model=PATH``: a pretrained checkpoint on disk (any ``transformers`` causal LM with its
   tokenizer) fine-tuned with LoRA adapters through ``peft``; nothing is downloaded, and a path
   without weights is a clear ``InvalidInput`` error.
@@ -31,7 +33,7 @@ import numpy as np
 
 from ..errors import InvalidInput
 from ..routing.geometry import validate_cells
-from ..semantic.dataset import parse_route_text
+from ..semantic.dataset import ROUTE_HEADER_RSS, assistant_text, format_route_text, parse_route_text, user_query
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
 from .targets import COMPACT_OBJECTIVES, Compactor, route_cells_of_text, training_routes
 from .tokenizer import RouteTokenizer
@@ -140,8 +142,6 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
     the route and its reversal are added (:func:`~ctmap.routelm.targets.training_routes`), each as
     a query of its own in the record's format (same system message, RSS column or not).
     """
-    from ..semantic.dataset import ROUTE_HEADER_RSS, assistant_text, format_route_text, user_query
-
     compactors: dict = {}
     out = []
     for rec in records:
