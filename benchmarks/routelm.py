@@ -56,6 +56,32 @@ def load_twin(args):
     return Twin.load(tdir), str(tdir)
 
 
+def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
+    """Share of the compact target's moves that are the model's argmax (``top1``) or in its top 5,
+    when the model reads the target route so far (no generation: the policy's precision alone)."""
+    import numpy as np
+    import torch
+
+    from ctmap.routelm import load_model
+    from ctmap.routelm.model import get_preset
+    from ctmap.routelm.train import _task_examples
+
+    rm = load_model(model_dir)
+    tok, grid = rm.tok, twin.grid()
+    examples = _task_examples(records, grid, get_preset(rm.run["preset_name"]), np.random.default_rng(0), augment=False)
+    top1, top5 = [], []
+    for (msgs,) in examples:
+        ids, k = tok.encode_record({"messages": msgs})
+        with torch.no_grad():
+            logits = rm.model(input_ids=torch.tensor([ids])).logits[0]
+        for i in range(k, len(ids)):
+            if tok.kind(ids[i]) == "m":
+                lm = logits[i - 1, tok.m0:tok.w0]
+                top1.append(int(lm.argmax()) == ids[i] - tok.m0)
+                top5.append(ids[i] - tok.m0 in lm.topk(5).indices.tolist())
+    return {"top1": float(np.mean(top1)), "top5": float(np.mean(top5)), "moves": len(top1)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
@@ -69,6 +95,8 @@ def main() -> None:
     ap.add_argument("--beam", type=int, default=1, help="constrained beam width (1 = greedy)")
     ap.add_argument("--limit", type=int, default=None, help="score only the first N test queries")
     ap.add_argument("--untuned-limit", type=int, default=20, help="queries for the untuned constrained row")
+    ap.add_argument("--teacher-forced", type=int, default=30,
+                    help="train and test records for the teacher-forced move accuracy of the main model (0: skip)")
     args = ap.parse_args()
 
     from ctmap.routelm import load_model, predict, train, untuned_copy
@@ -128,6 +156,13 @@ def main() -> None:
         f.write_text("".join(json.dumps(p) + "\n" for p in preds[name]))
         say(f"{name}: {time.time() - t0:.0f}s")
 
+    if args.teacher_forced:
+        for split in ("train", "test"):
+            recs = read_jsonl(data["full"] / f"{split}.jsonl")[: args.teacher_forced]
+            acc = teacher_forced_accuracy(models["main"], twin, recs)
+            results[f"teacher_forced_{split}"] = acc
+            say(f"teacher-forced next move on {len(recs)} {split} routes: top-1 {acc['top1']:.1%}, "
+                f"top-5 {acc['top5']:.1%}")
     run_row("routelm free", test, models["main"], "free")
     run_row("routelm constrained", test, models["main"], "constrained")
     run_row("routelm waypoints", test, models["main"], "waypoints")
