@@ -243,9 +243,9 @@ def test_searches_in_parallel_threads_equal_serial_searches():
 
 
 @pytest.mark.parametrize("seed", range(8))
-def test_bottleneck_flood_equals_prim_and_brute_force(seed):
-    """The priority flood finds the Prim search's ``b*``, which is the brute-force best bottleneck
-    (largest threshold at which the two cells are still joined), with and without a lower bound."""
+def test_bottleneck_flood_equals_brute_force(seed):
+    """The priority flood finds the brute-force best bottleneck (largest threshold at which the two
+    cells are still joined), with and without a lower bound."""
     from ctmap.routing import kernels as K
 
     rng = np.random.default_rng(50 + seed)
@@ -269,11 +269,8 @@ def test_bottleneck_flood_equals_prim_and_brute_force(seed):
             if src == dst:
                 continue
             ws.next_gen()
-            _, b_prim, _ = K.bottleneck_search(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi)
-            ws.next_gen()
             _, b_flood, _ = K.bottleneck_flood(g._walk, g.W, S, -np.inf, src, dst, ws.stamp, ws.gen, ws.hk, ws.hi,
                                                ws.stack())
-            assert b_flood == b_prim
             # brute force: the largest threshold t with s, d joined by moves of the grid (corners
             # judged on the mask, as in the search) between cells with S >= t
             best = -np.inf

@@ -424,3 +424,24 @@ def test_compare_has_every_objective(synthetic):
     assert all(v >= lens["shortest"] - 1e-9 for v in lens.values())
     assert routes["widest"].cost <= routes["shortest"].cost + 1e-12  # -min S: widest is at least as strong
     assert routes["paper"].cost == pytest.approx(routes["widest"].cost)
+
+
+def test_bresenham_is_a_king_move_line_within_half_a_cell():
+    """The one segment rule (numba ``line_cells`` behind ``geometry.bresenham``): ends included, one
+    step along the major axis per cell, and every cell within half a cell of the true line."""
+    from ctmap.routing.geometry import bresenham
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        x0, y0, x1, y1 = (int(v) for v in rng.integers(-20, 21, 4))
+        line = bresenham(x0, y0, x1, y1)
+        assert tuple(line[0]) == (x0, y0) and tuple(line[-1]) == (x1, y1)
+        assert len(line) == max(abs(x1 - x0), abs(y1 - y0)) + 1
+        d = np.diff(line, axis=0)
+        assert np.abs(d).max(initial=1) == 1
+        major = 0 if abs(x1 - x0) >= abs(y1 - y0) else 1
+        assert np.all(np.abs(d[:, major]) == 1) or len(line) == 1
+        if len(line) > 1:
+            t = (line[:, major] - (x0, y0)[major]) / ((x1, y1)[major] - (x0, y0)[major])
+            ideal = (x0, y0)[1 - major] + t * ((x1, y1)[1 - major] - (x0, y0)[1 - major])
+            assert np.all(np.abs(line[:, 1 - major] - ideal) <= 0.5 + 1e-9)

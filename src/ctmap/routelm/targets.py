@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit
 
 from ..routing.geometry import rasterize_polyline
+from ..routing.kernels import line_cells
 from ..routing.objectives import balanced_factors
 
 COMPACT_OBJECTIVES = ("inverse-signal", "shortest", "balanced")
@@ -39,28 +40,16 @@ _SQRT2 = float(np.sqrt(2.0))
 
 
 @njit(cache=True)
-def _segment_cost(walk, used, orig, cell_cost, step_mode, x0, y0, x1, y1, j_last, stamp):
-    """Cost of the Bresenham segment ``(x0, y0) -> (x1, y1)`` (start excluded), or -1 if not allowed.
+def _segment_cost(walk, used, orig, cell_cost, step_mode, line, n, j_last, stamp):
+    """Cost of the segment ``line[:n]`` (its first cell excluded), or -1 if it is not allowed.
 
-    Same integer steps as :func:`ctmap.routing.geometry.bresenham`. Not allowed: a blocked cell, a
-    corner cut, a cell of the new route (``used == stamp``), a cell the original route visits after
-    index ``j_last``. ``step_mode`` 0: cost of entering the cell; 1: step length x cell factor.
+    Not allowed: a blocked cell, a corner cut, a cell of the new route (``used == stamp``), a cell
+    the original route visits after index ``j_last``. ``step_mode`` 0: cost of entering the cell;
+    1: step length x cell factor.
     """
-    dx, dy = abs(x1 - x0), -abs(y1 - y0)
-    sx = 1 if x0 < x1 else -1
-    sy = 1 if y0 < y1 else -1
-    err = dx + dy
-    x, y = x0, y0
     total = 0.0
-    while x != x1 or y != y1:
-        px, py = x, y
-        e2 = 2 * err
-        if e2 >= dy:
-            err += dy
-            x += sx
-        if e2 <= dx:
-            err += dx
-            y += sy
+    for k in range(1, n):
+        px, py, x, y = line[k - 1, 0], line[k - 1, 1], line[k, 0], line[k, 1]
         if not walk[y, x] or used[y, x] == stamp or orig[y, x] > j_last:
             return -1.0
         diag = x != px and y != py
@@ -71,25 +60,6 @@ def _segment_cost(walk, used, orig, cell_cost, step_mode, x0, y0, x1, y1, j_last
         else:
             total += (1.4142135623730951 if diag else 1.0) * cell_cost[y, x]
     return total
-
-
-@njit(cache=True)
-def _mark_segment(used, x0, y0, x1, y1, stamp):
-    dx, dy = abs(x1 - x0), -abs(y1 - y0)
-    sx = 1 if x0 < x1 else -1
-    sy = 1 if y0 < y1 else -1
-    err = dx + dy
-    x, y = x0, y0
-    used[y, x] = stamp
-    while x != x1 or y != y1:
-        e2 = 2 * err
-        if e2 >= dy:
-            err += dy
-            x += sx
-        if e2 <= dx:
-            err += dx
-            y += sy
-        used[y, x] = stamp
 
 
 @njit(cache=True)
@@ -107,6 +77,7 @@ def _compact(cells, walk, used, orig, cell_cost, step_mode, stamp, tol, max_segm
                 diag = x != cells[k - 1, 0] and y != cells[k - 1, 1]
                 cum[k] = cum[k - 1] + (1.4142135623730951 if diag else 1.0) * cell_cost[y, x]
     keep = np.empty(n, np.int64)
+    line = np.empty((int(max_segment) + 2, 2), np.int64)
     m = 0
     keep[m] = 0
     m += 1
@@ -120,10 +91,13 @@ def _compact(cells, walk, used, orig, cell_cost, step_mode, stamp, tol, max_segm
             x1, y1 = cells[j, 0], cells[j, 1]
             if (x1 - x0) ** 2 + (y1 - y0) ** 2 > max_segment * max_segment + 1e-9:
                 continue
-            c = _segment_cost(walk, used, orig, cell_cost, step_mode, x0, y0, x1, y1, j, stamp)
+            nl = line_cells(x0, y0, x1, y1, line)
+            c = _segment_cost(walk, used, orig, cell_cost, step_mode, line, nl, j, stamp)
             if c >= 0.0 and c <= (1.0 + tol) * (cum[j] - cum[i]) + 1e-12:
                 best = j
-        _mark_segment(used, x0, y0, cells[best, 0], cells[best, 1], stamp)
+        nl = line_cells(x0, y0, cells[best, 0], cells[best, 1], line)
+        for k in range(nl):
+            used[line[k, 1], line[k, 0]] = stamp
         keep[m] = best
         m += 1
         i = best

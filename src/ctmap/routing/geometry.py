@@ -93,25 +93,14 @@ def bresenham(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
 
     Each step moves one cell along the major axis and at most one along the minor axis, so
     consecutive cells are king-move neighbours. The line is symmetric in the sense that it depends
-    only on the two end cells and the direction of travel.
+    only on the two end cells and the direction of travel. (:func:`ctmap.routing.kernels.line_cells`
+    does the stepping, shared with the numba code that walks segments.)
     """
+    from .kernels import line_cells
+
     x0, y0, x1, y1 = int(x0), int(y0), int(x1), int(y1)
-    dx, dy = abs(x1 - x0), -abs(y1 - y0)
-    sx = 1 if x0 < x1 else -1
-    sy = 1 if y0 < y1 else -1
-    err = dx + dy
-    out = [(x0, y0)]
-    x, y = x0, y0
-    while (x, y) != (x1, y1):
-        e2 = 2 * err
-        if e2 >= dy:
-            err += dy
-            x += sx
-        if e2 <= dx:
-            err += dx
-            y += sy
-        out.append((x, y))
-    return np.array(out, dtype=np.int64)
+    out = np.empty((max(abs(x1 - x0), abs(y1 - y0)) + 1, 2), dtype=np.int64)
+    return out[:line_cells(x0, y0, x1, y1, out)]
 
 
 def rasterize_polyline(points) -> np.ndarray:

@@ -546,7 +546,7 @@ class Grid:
     def _widest(self, s, d, src: int, dst: int):
         """Two-phase exact ``widest``: best bottleneck b*, then the shortest route over cells with
         ``S >= b*``. b* comes from the bottleneck tree when prepared (:func:`kernels.bottleneck`),
-        else from a Prim search stopped when ``d`` is discovered (:func:`kernels.bottleneck_flood`, a priority flood).
+        else from a priority flood stopped when ``d`` is discovered (:func:`kernels.bottleneck_flood`).
         That search starts from the bounds ``lo <= b* <= hi`` given by the (remembered) shortest
         route, a feasible path (``lo``: its weakest cell), and by the end cells (``hi = min(S[s],
         S[d])``, on every path): it never enters cells weaker than ``lo``, and is not needed at all
@@ -567,8 +567,7 @@ class Grid:
         return self._shortest_above(s, d, b, {"settled": n1, "bottleneck_dbm": b})
 
     def _bottleneck_search(self, src: int, dst: int, smin: float = -np.inf) -> tuple[float, int]:
-        """``(b*, expanded)`` of :func:`kernels.bottleneck_flood` (the priority-flood form of
-        :func:`kernels.bottleneck_search`, same ``b*``) on this thread's workspace."""
+        """``(b*, expanded)`` of :func:`kernels.bottleneck_flood` on this thread's workspace."""
         ws = self._workspace()
         while True:
             gen = ws.next_gen()

@@ -388,70 +388,55 @@ def paper_search(walk, W, S, src, targets, pred, stamp, tmark, gen, hk1, hk2, hi
     return DONE, popped
 
 
+# --------------------------------------------------------------------------- straight segments
+@njit(cache=True, nogil=True)
+def line_cells(x0, y0, x1, y1, out):
+    """The 8-connected Bresenham line from ``(x0, y0)`` to ``(x1, y1)``, both ends included, written
+    to ``out`` (int64, at least ``max(|x1 - x0|, |y1 - y0|) + 1`` rows of ``(x, y)``); returns the
+    number of cells. The one segment rule of the project (:func:`ctmap.routing.geometry.bresenham`).
+    """
+    dx, dy = abs(x1 - x0), -abs(y1 - y0)
+    sx = 1 if x0 < x1 else -1
+    sy = 1 if y0 < y1 else -1
+    err = dx + dy
+    x, y = x0, y0
+    out[0, 0], out[0, 1] = x, y
+    n = 1
+    while x != x1 or y != y1:
+        e2 = 2 * err
+        if e2 >= dy:
+            err += dy
+            x += sx
+        if e2 <= dx:
+            err += dx
+            y += sy
+        out[n, 0], out[n, 1] = x, y
+        n += 1
+    return n
+
+
 # --------------------------------------------------------------------------- widest: best bottleneck
 @njit(cache=True, nogil=True)
-def bottleneck_search(walk, W, S, smin, src, dst, stamp, gen, hk, hi):
-    """Best bottleneck ``b* = max over paths of min S`` between ``src`` and ``dst`` (-inf if apart) by
-    Prim's best-first search from ``src`` on a max-heap of ``S`` alone, stopped as soon as ``dst`` is
-    *discovered*: then ``b* = min(m, S[dst])`` with ``m`` the least key popped so far.
+def bottleneck_flood(walk, W, S, smin, src, dst, stamp, gen, hk, hi, stack):
+    """Best bottleneck ``b* = max over paths of min S`` between ``src`` and ``dst`` (-inf if apart)
+    by a priority flood: best-first growth from ``src`` stopped as soon as ``dst`` is *discovered*,
+    where a discovered cell at least as strong as the current level ``m`` (the least ``S`` expanded
+    so far) goes on a plain stack instead of the max-heap of ``S``, since expanding it cannot lower
+    ``m``; the heap is only popped (lowering ``m``) when the stack is empty. Most cells of a large
+    flood never touch the heap. Then ``b* = min(m, S[dst])``:
 
-    - ``b* >= min(m, S[dst])``: the tree path to the cell that discovered ``dst`` is made of popped
-      cells, all ``S >= m``;
-    - ``b* <= m``: until ``dst`` is discovered, an optimal path ``P*`` leaves the popped cells at a
-      discovered, unpopped cell (``S >= b*``), so the heap holds a key ``>= b*`` and every pop takes
-      the largest key; and ``b* <= S[dst]``.
+    - ``b* >= min(m, S[dst])``: the expanded cells are connected to ``src`` and all have ``S >= m``;
+    - ``b* <= m``: whenever ``m`` is lowered to ``S[u]`` by a heap pop, the stack is empty, so every
+      discovered, unexpanded cell is in the heap with ``S <= S[u]``, among them the first unexpanded
+      cell of an optimal path (``dst`` itself is not yet discovered), whose ``S >= b*``; and
+      ``b* <= S[dst]``.
 
     ``smin``: a known lower bound on ``b*`` (the weakest cell of any path found before, else -inf):
-    cells weaker than it are never entered, as they could only be popped after ``dst`` is
-    discovered. Ties in ``S`` may pop in any order (unlike the paper's Algorithm 1, no path is read
-    from the tree). ``stamp``: ``gen`` discovered, ``gen + 1`` popped. Returns ``(status, b, popped)``;
+    cells weaker than it are never entered, as they could only be expanded after ``dst`` is
+    discovered. Ties in ``S`` may expand in any order (unlike the paper's Algorithm 1, no path is
+    read from the tree). ``stamp``: ``gen`` discovered, ``gen + 1`` expanded. ``stack``: int32 of at
+    least the number of cells (each cell is pushed at most once). Returns ``(status, b, expanded)``;
     ``status`` is ``HEAP_FULL`` when the heap ``hk``/``hi`` was too small.
-    """
-    offs = np.empty(8, np.int64)
-    for k in range(8):
-        offs[k] = _DY[k] * W + _DX[k]
-    closed = gen + 1
-    cap = hk.shape[0]
-    size = 0
-    popped = 0
-    stamp[src] = gen
-    size = _push1(hk, hi, size, -S[src], src)
-    m = np.inf
-    while size > 0:
-        key, u, size = _pop1(hk, hi, size)
-        stamp[u] = closed
-        popped += 1
-        if S[u] < m:
-            m = S[u]
-        for k in range(8):
-            v = u + offs[k]
-            if walk[v] == 0 or stamp[v] == gen or stamp[v] == closed or S[v] < smin:
-                continue
-            if k >= 4 and (walk[u + _DX[k]] == 0 or walk[u + _DY[k] * W] == 0):
-                continue
-            if v == dst:
-                return DONE, min(m, S[dst]), popped
-            if size >= cap:
-                return HEAP_FULL, m, popped
-            stamp[v] = gen
-            size = _push1(hk, hi, size, -S[v], v)
-    return DONE, -np.inf, popped
-
-
-@njit(cache=True, nogil=True)
-def bottleneck_flood(walk, W, S, smin, src, dst, stamp, gen, hk, hi, stack):
-    """The ``b*`` of :func:`bottleneck_search` by a priority flood: the same best-first growth from
-    ``src``, except that a discovered cell at least as strong as the current level ``m`` (the least
-    ``S`` expanded so far) goes on a plain stack instead of the heap, since expanding it cannot lower
-    ``m``; the heap is only popped (lowering ``m``) when the stack is empty. Most cells of a large
-    flood never touch the heap.
-
-    Exact, by the argument of :func:`bottleneck_search`: the expanded cells are connected to ``src``
-    and all have ``S >= m``, so ``b* >= min(m, S[dst])`` when ``dst`` is discovered; and whenever
-    ``m`` is lowered to ``S[u]`` by a heap pop, the stack is empty, so every discovered, unexpanded
-    cell is in the heap with ``S <= S[u]``, among them the first unexpanded cell of an optimal path
-    (``dst`` itself is not yet discovered): ``b* <= m``. ``stack``: int32 of at least the number of
-    cells (each cell is pushed at most once). Returns ``(status, b, expanded)``.
     """
     offs = np.empty(8, np.int64)
     for k in range(8):
