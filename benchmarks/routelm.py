@@ -58,7 +58,10 @@ def load_twin(args):
 
 def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
     """Share of the compact target's moves that are the model's argmax (``top1``) or in its top 5,
-    when the model reads the target route so far (no generation: the policy's precision alone)."""
+    when the model reads the target route so far (no generation: the policy's precision alone).
+
+    Peer, on the same moves: ``straight``, the share a policy heading straight for the destination
+    gets right (the longest move towards it, rounded to cells, clipped to the model's step)."""
     import numpy as np
     import torch
 
@@ -69,17 +72,28 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
     rm = load_model(model_dir)
     tok, grid = rm.tok, twin.grid()
     examples = _task_examples(records, grid, get_preset(rm.run["preset_name"]), np.random.default_rng(0), augment=False)
-    top1, top5 = [], []
-    for (msgs,) in examples:
+    top1, top5, straight = [], [], []
+    for msgs in examples:
         ids, k = tok.encode_record({"messages": msgs})
+        end = np.array(tok.destination(msgs))
         with torch.no_grad():
             logits = rm.model(input_ids=torch.tensor([ids])).logits[0]
+        pos = None
         for i in range(k, len(ids)):
-            if tok.kind(ids[i]) == "m":
+            kind = tok.kind(ids[i])
+            if kind == "x":
+                pos = [tok.value(ids[i]), None]
+            elif kind == "y" and pos is not None:
+                pos[1] = tok.value(ids[i])
+            elif kind == "m":
                 lm = logits[i - 1, tok.m0:tok.w0]
                 top1.append(int(lm.argmax()) == ids[i] - tok.m0)
                 top5.append(ids[i] - tok.m0 in lm.topk(5).indices.tolist())
-    return {"top1": float(np.mean(top1)), "top5": float(np.mean(top5)), "moves": len(top1)}
+                d = end - np.array(pos)
+                step = np.rint(d * min(1.0, tok.max_step / max(1, np.abs(d).max()))).astype(int)
+                straight.append(tuple(step) == tok.move(ids[i]))
+    return {"top1": float(np.mean(top1)), "top5": float(np.mean(top5)), "straight": float(np.mean(straight)),
+            "moves": len(top1)}
 
 
 def main() -> None:
@@ -162,7 +176,8 @@ def main() -> None:
             acc = teacher_forced_accuracy(models["main"], twin, recs)
             results[f"teacher_forced_{split}"] = acc
             say(f"teacher-forced next move on {len(recs)} {split} routes: top-1 {acc['top1']:.1%}, "
-                f"top-5 {acc['top5']:.1%}")
+                f"top-5 {acc['top5']:.1%}; straight-for-the-goal peer {acc['straight']:.1%} "
+                f"(ratio {acc['top1'] / max(acc['straight'], 1e-9):.2f}x)")
     run_row("routelm free", test, models["main"], "free")
     run_row("routelm constrained", test, models["main"], "constrained")
     run_row("routelm waypoints", test, models["main"], "waypoints")

@@ -16,6 +16,7 @@ cannot disagree; the test suite checks it.
 
 from __future__ import annotations
 
+import functools
 import json
 import platform
 import shutil
@@ -379,12 +380,19 @@ def step_model(cfg, twin, results):
     }
 
 
-def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
-    from . import routelm
+@functools.lru_cache(maxsize=2)
+def _load_twin(path: str):
+    """A worker's twin, loaded once per process (every row of that worker shares it)."""
     from .twin.model import Twin
 
+    return Twin.load(path)
+
+
+def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
+    from . import routelm
+
     if not hasattr(twin, "grid"):
-        twin = Twin.load(twin)
+        twin = _load_twin(twin)
     kw = dict(kw)
     if kw.pop("untuned", False):  # same architecture and tokenizer, fresh weights of the run's seed
         kw["model"] = routelm.untuned_copy(routelm.load_model(kw["model_dir"]), seed=cfg.seed)

@@ -46,8 +46,8 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import InvalidInput, InvalidQuery, NoRoute
-from ..routing.geometry import bresenham, rasterize_polyline
-from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, user_query
+from ..routing.geometry import bresenham
+from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, route_text_cells, user_query
 from .tokenizer import RouteTokenizer
 
 DECODINGS = ("free", "constrained", "waypoints")
@@ -594,5 +594,5 @@ def generate_route(model_dir, twin, start_cell, end_cell, decoding: str = "const
            "meta": {"start": [int(start_cell[0]), int(start_cell[1])], "end": [int(end_cell[0]), int(end_cell[1])],
                     "objective": "inverse-signal"}}
     text = predict_record(load_model(model_dir), rec, decoding, twin, beam=beam)
-    return [tuple(map(int, c)) for c in rasterize_polyline(parse_route_text(text))]
+    return [tuple(map(int, c)) for c in route_text_cells(text)]
 

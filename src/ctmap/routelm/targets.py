@@ -31,7 +31,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..routing.geometry import rasterize_polyline
 from ..routing.kernels import line_cells
 from ..routing.objectives import balanced_factors
 
@@ -134,7 +133,7 @@ class Compactor:
         """Waypoints (``M x 2``) of the compact polyline of ``cells`` (a valid route of this grid)."""
         cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 2)
         if len(cells) <= 2 or not self.active:
-            return cells[[0, -1]] if len(cells) == 2 else cells.copy()
+            return cells.copy()
         self._stamp += 1
         keep = _compact(cells, self.walk, self.used, self.orig, self.cost, self.mode, self._stamp, self.tol,
                         self.max_segment)
@@ -165,10 +164,3 @@ def training_routes(cells, n_sub: int, rng: np.random.Generator, *, reverse: boo
             part = cells[a:b + 1]
             out.append(part[::-1].copy() if reverse and k % 2 else part)
     return out
-
-
-def route_cells_of_text(text: str) -> np.ndarray:
-    """Cells of a dataset route text (the dataset's waypoints rasterised, as the harness does)."""
-    from ..semantic.dataset import parse_route_text
-
-    return rasterize_polyline(parse_route_text(text))

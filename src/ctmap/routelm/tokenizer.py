@@ -103,9 +103,9 @@ class RouteTokenizer:
         for t in SPECIAL:
             setattr(self, t.strip("[]").lower() + "_id", self.stoi[t])
 
-    #: token-id ranges ``[lo, hi)`` the decoders write themselves (no loss in training): X, Y, DX, DY
     @property
     def derived_ranges(self) -> list[tuple[int, int]]:
+        """Token-id ranges ``[lo, hi)`` the decoders write themselves (no loss in training): X, Y, DX, DY."""
         return [(self.x0, self.r0), (self.dx0, self.m0)]
 
     # ------------------------------------------------------------------ vocabulary

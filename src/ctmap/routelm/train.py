@@ -33,9 +33,10 @@ import numpy as np
 
 from ..errors import InvalidInput
 from ..routing.geometry import validate_cells
-from ..semantic.dataset import ROUTE_HEADER_RSS, assistant_text, format_route_text, parse_route_text, user_query
+from ..semantic.dataset import (ROUTE_HEADER_RSS, assistant_text, format_route_text, parse_route_text,
+                                route_text_cells, user_query)
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
-from .targets import COMPACT_OBJECTIVES, Compactor, route_cells_of_text, training_routes
+from .targets import COMPACT_OBJECTIVES, Compactor, training_routes
 from .tokenizer import RouteTokenizer
 
 CHECKPOINT_EVERY_S = 60.0
@@ -134,7 +135,7 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float
 
 # ---------------------------------------------------------------------- encoders
 def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, augment: bool) -> list[list[dict]]:
-    """The chat messages the task model trains on, per record: compact targets, and sub-routes.
+    """The chat messages (one list per example) the task model trains on: compact targets, and sub-routes.
 
     Each record's route (its answer's waypoints, rasterised) is compacted under the record's own
     objective (:class:`~ctmap.routelm.targets.Compactor`, segments within the record's waypoint
@@ -156,7 +157,7 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
             text = assistant_text(rec)
         except StopIteration:
             raise InvalidInput(f"record {rec.get('id')!r} has no assistant message to train on") from None
-        cells = route_cells_of_text(text)
+        cells = route_text_cells(text)
         if len(cells) < 2 or validate_cells(grid, cells) is not None:
             raise InvalidInput(f"record {rec.get('id')!r}: its route is not a valid route of this twin "
                                "(was the dataset made on another twin?)")
@@ -164,13 +165,11 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
         system = [m for m in rec["messages"] if m.get("role") == "system"]
         n_sub = preset.augment if augment and objective in COMPACT_OBJECTIVES else 0
         parts = training_routes(cells, n_sub, rng, reverse=augment and objective in COMPACT_OBJECTIVES)
-        msgs = []
         for part in parts:
             wp = compact(part)
             rss = grid.rss_dbm[wp[:, 1], wp[:, 0]] if with_rss else None
-            msgs.append(system + [{"role": "user", "content": user_query(part[0], part[-1])},
-                                  {"role": "assistant", "content": format_route_text(wp, rss)}])
-        out.append(msgs)
+            out.append(system + [{"role": "user", "content": user_query(part[0], part[-1])},
+                                 {"role": "assistant", "content": format_route_text(wp, rss)}])
     return out
 
 
@@ -301,8 +300,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         tok = RouteTokenizer.build(records, nx, ny, max_step=_max_step(records, grid.cell_size))
         say(f"compacting {len(records)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
                                                           if p.augment else ""))
-        ex_val = [m for ms in _task_examples(val_recs, grid, p, rng, augment=False) for m in ms]
-        ex_tr = [m for ms in _task_examples(tr_recs, grid, p, rng, augment=True) for m in ms]
+        ex_val = _task_examples(val_recs, grid, p, rng, augment=False)
+        ex_tr = _task_examples(tr_recs, grid, p, rng, augment=True)
         enc = [tok.encode_record({"messages": m}) for m in ex_val + ex_tr]
         val, tr = enc[:len(ex_val)], enc[len(ex_val):]
         pad_id, model = tok.pad_id, None

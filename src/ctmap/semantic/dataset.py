@@ -104,6 +104,13 @@ def parse_route_text(text: str) -> np.ndarray:
     return np.asarray(pts, dtype=np.int64)
 
 
+def route_text_cells(text: str) -> np.ndarray:
+    """The cells of a route text: its waypoints joined by :func:`ctmap.routing.rasterize_polyline`."""
+    from ..routing.geometry import rasterize_polyline
+
+    return rasterize_polyline(parse_route_text(text))
+
+
 # ====================================================================== waypoint simplification
 DEFAULT_WAYPOINT_SPACING_M = 10.0
 N_DISTANCE_BINS = 5
