@@ -66,14 +66,15 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
     import torch
 
     from ctmap.routelm import load_model
-    from ctmap.routelm.model import get_preset
+    from ctmap.routelm.model import Preset
     from ctmap.routelm.train import _task_examples
 
     rm = load_model(model_dir)
     tok, grid = rm.tok, twin.grid()
-    examples = _task_examples(records, grid, get_preset(rm.run["preset_name"]), np.random.default_rng(0), augment=False)
+    examples = _task_examples(records, grid, Preset(**rm.run["preset"]), np.random.default_rng(0), augment=False)
     top1, top5, straight = [], [], []
-    for msgs in examples:
+    for ex in examples:
+        msgs = ex["messages"]
         ids, k = tok.encode_record({"messages": msgs})
         end = np.array(tok.destination(msgs))
         with torch.no_grad():

@@ -113,7 +113,8 @@ def test_training_again_is_a_no_op_and_other_config_is_refused(model, synthetic,
         train(synthetic, data, m, preset="tiny", seed=1, progress=lambda s: None)
 
 
-def test_constrained_routes_are_valid_by_construction(model, synthetic, test_records):
+@pytest.mark.parametrize("context", ["step", "route"])
+def test_constrained_routes_are_valid_by_construction(model, synthetic, test_records, context):
     """Every constrained output is a legal cell path from the start; those that end at the end score valid."""
     from ctmap.routelm import predict
     from ctmap.routing import rasterize_polyline, validate_cells
@@ -121,7 +122,7 @@ def test_constrained_routes_are_valid_by_construction(model, synthetic, test_rec
     from ctmap.semantic.evaluate import evaluate
 
     m, _ = model
-    preds = predict(test_records, m, "constrained", twin=synthetic, beam=1)
+    preds = predict(test_records, m, "constrained", twin=synthetic, beam=1, context=context)
     for rec, p in zip(test_records, preds):
         wp = parse_route_text(p["text"])
         assert tuple(wp[0]) == tuple(rec["meta"]["start"])
@@ -144,12 +145,24 @@ def test_waypoint_mode_is_always_valid(model, synthetic, test_records):
     assert row["success"] == 100.0
 
 
-def test_free_mode_text_is_parseable_route_text(model, synthetic, test_records):
+@pytest.mark.parametrize("context", ["step", "route"])
+def test_free_mode_text_is_parseable_route_text(model, synthetic, test_records, context):
+    from ctmap.routelm import predict
+    from ctmap.semantic.dataset import parse_route_text
+
+    m, _ = model
+    preds = predict(test_records[:2], m, "free", context=context)
+    for rec, p in zip(test_records, preds):
+        assert p["text"].startswith("Route (x, y")
+        assert tuple(parse_route_text(p["text"])[0]) == tuple(rec["meta"]["start"])
+
+
+def test_unknown_context_is_a_clear_error(model, synthetic, test_records):
     from ctmap.routelm import predict
 
     m, _ = model
-    preds = predict(test_records[:2], m, "free")
-    assert all(p["text"].startswith("Route (x, y") for p in preds)
+    with pytest.raises(InvalidQuery, match="context"):
+        predict(test_records[:1], m, "constrained", twin=synthetic, context="history")
 
 
 def test_remove_loops_cuts_cycles():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ctmap.routelm.targets import Compactor, training_routes
+from ctmap.routelm.targets import Compactor, recovery_routes, training_routes
 from ctmap.routing import rasterize_polyline, validate_cells
 from ctmap.routing.objectives import path_cost
 
@@ -72,3 +72,27 @@ def test_sub_routes_and_reversal_are_optimal_for_their_ends(synthetic, objective
             assert path_cost(grid, part, objective) == pytest.approx(path_cost(grid, best, objective), rel=1e-9)
             n += 1
     assert n >= 30
+
+
+@pytest.mark.parametrize("objective", ["inverse-signal", "shortest"])
+def test_recovery_routes_start_off_the_route_and_are_optimal_prefixes(synthetic, objective):
+    """Recovery examples: near the training route, heading for its end or start, optimal for their own ends."""
+    grid = synthetic.grid()
+    rng = np.random.default_rng(2)
+    starts_off, n = 0, 0
+    for s, d in _pairs(grid, 5, seed=11, min_dist=40):
+        cells = grid.route_cells(s, d, objective).cells
+        on_route = {tuple(c) for c in cells.tolist()}
+        parts = recovery_routes(grid, cells, 6, rng, objective, max_offset=15.0, horizon=30)
+        assert len(parts) == 6
+        for k, (part, goal) in enumerate(parts):
+            assert goal == (d if k % 2 == 0 else s)
+            assert validate_cells(grid, part) is None and len(part) <= 30
+            assert np.hypot(*(cells - part[0]).T).min() <= 15.0 + 1
+            if len(part) < 30:
+                assert tuple(part[-1]) == goal  # a short one is the whole route
+            best = grid.route_cells(tuple(part[0]), tuple(part[-1]), objective).cells
+            assert path_cost(grid, part, objective) == pytest.approx(path_cost(grid, best, objective), rel=1e-9)
+            starts_off += tuple(part[0]) not in on_route
+            n += 1
+    assert starts_off >= n // 2  # most start off the route: states the plain targets never show

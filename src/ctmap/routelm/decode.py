@@ -31,6 +31,14 @@ Three ways to turn the model's token distribution into a route, each reported as
     joins consecutive proposals under the record's objective, unusable proposals (outside the
     map, in a building, unreachable) are skipped, and loops formed where joins overlap are cut.
     This is where the planner does the work: the LLM-A* idea, reported separately.
+
+What the model reads before each move is the decoding ``context`` (:class:`_Reader`): ``step``
+(the default) asks it afresh at every waypoint, "from here to the destination", with that
+waypoint's tokens only, exactly the start of a training answer; ``route`` gives it the query and
+the whole route so far, as one growing answer. The model is trained the same way for both. With
+the route so far in context, a model imitating optimal routes repeats its last move after a
+forced deviation and drifts off (the compounding error of behaviour cloning); asked from where it
+stands, it heads for the destination again (numbers in ``docs/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -51,6 +59,7 @@ from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_tex
 from .tokenizer import RouteTokenizer
 
 DECODINGS = ("free", "constrained", "waypoints")
+CONTEXTS = ("step", "route")
 _FOUR = ndimage.generate_binary_structure(2, 1)
 
 
@@ -141,6 +150,34 @@ def _logsoftmax(logits) -> np.ndarray:
     import torch
 
     return torch.log_softmax(logits.float(), dim=-1).numpy()
+
+
+class _Reader:
+    """What the model reads before each move (the decoding context).
+
+    Without ``prompt_at`` (context ``route``): the query and the route so far, one growing
+    key/value cache. With it (context ``step``): before each move, the query *from the current
+    waypoint* (``prompt_at(pos)``: the record's messages with that start) and that waypoint's tokens
+    only, the start of a training answer; the route so far is not in the context (the cache is None).
+    """
+
+    def __init__(self, rm: "RouteModel", prompt: list[int], prompt_at=None):
+        self.st = _Stepper(rm.model)
+        self.prompt = prompt
+        self.prompt_at = prompt_at
+        self.stepwise = prompt_at is not None
+
+    def begin(self, head: list[int]):
+        """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
+        self.hdr = head[0]
+        cache, lp = self.st.start(self.prompt + head)
+        return (None if self.stepwise else cache), lp
+
+    def after(self, cache, ids: list[int], pos):
+        """Log-probabilities of the next move after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
+        if not self.stepwise:
+            return self.st.feed(cache, ids)
+        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:])[1]
 
 
 # ---------------------------------------------------------------------- constraints
@@ -271,21 +308,27 @@ class _Hyp:
     done: bool = field(default=False, compare=False)
 
 
-def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None) -> list[int]:
+def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None,
+                prompt_at=None) -> list[int]:
     """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
 
     The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
     training: the start's ``X Y DX DY`` after the header, and after every move the ``X Y`` it leads
     to and the ``DX DY`` offset to ``end`` (the query's destination). A move that leaves the grid
-    ends the answer there (the harness then judges the unfinished route).
+    ends the answer there (the harness then judges the unfinished route). With ``prompt_at``
+    (context ``step``, :class:`_Reader`) the model is asked afresh from each waypoint; the answer
+    ends when a move reaches ``end`` or the model writes something other than a move, within the
+    waypoint budget of :func:`_waypoint_budget`.
     """
     tok = rm.tok
     st = _Stepper(rm.model)
-    budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     cache, lp = st.start(prompt)
     t = int(np.argmax(lp))
     out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
     pos = (int(start[0]), int(start[1]))
+    if prompt_at is not None:
+        return _free_stepwise(rm, st, prompt_at, out[0], pos, end)
+    budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     feed = out + tok.waypoint_ids(pos[0], pos[1], end)
     out = feed[:]
     while len(out) < budget:
@@ -305,31 +348,73 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     return out
 
 
+def _free_stepwise(rm: RouteModel, st: _Stepper, prompt_at, hdr: int, pos, end) -> list[int]:
+    """Free generation in context ``step``: at each waypoint, the model's argmax move, then its
+    argmax ``R`` for the waypoint reached (when it writes RSS), then the query from there."""
+    tok = rm.tok
+    end = (int(end[0]), int(end[1]))
+    head = tok.waypoint_ids(pos[0], pos[1], end)
+    cache, lp = st.start(prompt_at(pos) + [hdr] + head)
+    if hdr == tok.hdr_rss_id:  # the start's R
+        r = int(np.argmax(lp))
+        head += [r] if tok.kind(r) == "r" else []
+    out = [hdr] + head
+    for _ in range(_waypoint_budget(rm, pos, end)):
+        cache, lp = st.start(prompt_at(pos) + [hdr] + head)
+        t = int(np.argmax(lp))
+        if tok.kind(t) != "m":
+            break
+        dx, dy = tok.move(t)
+        nxt = (pos[0] + dx, pos[1] + dy)
+        if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny) or (dx, dy) == (0, 0):
+            break
+        ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
+        if hdr == tok.hdr_rss_id:
+            r = int(np.argmax(st.feed(cache, ids)))
+            ids += [r] if tok.kind(r) == "r" else []
+        out += ids
+        pos, head = nxt, ids[1:]
+        if pos == end:
+            break
+    return out + [tok.eos_id]
+
+
+def _waypoint_budget(rm: RouteModel, start, end) -> int:
+    """Most waypoints a decoder writes: 1.5 x the training routes' largest detour ratio
+    (segments over their straight-line lower bound) times this query's lower bound, plus 10."""
+    seg = float(rm.run.get("max_segment", rm.tok.max_step))
+    lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
+    return int(np.ceil(rm.run.get("detour", 4.0) * 1.5 * lb)) + 10
+
+
 def _answer_budget(rm: RouteModel) -> int:
     """Most answer tokens a decoder writes: 1.5 x the longest training record (tokens)."""
     return int(1.5 * rm.run.get("max_tokens", rm.n_positions)) if rm.tok is not None else rm.n_positions
 
 
 def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
-                       start, end, beam: int = 4, deadline: float | None = None) -> tuple[list[int], bool]:
+                       start, end, beam: int = 4, deadline: float | None = None,
+                       prompt_at=None) -> tuple[list[int], bool]:
     """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``.
 
     ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
-    returned unfinished (the harness counts it as a failure, ``wrong_endpoints``)."""
+    returned unfinished (the harness counts it as a failure, ``wrong_endpoints``). ``prompt_at``:
+    the prompt from a given waypoint, for context ``step`` (:class:`_Reader`)."""
     tok = rm.tok
     seg = float(rm.run.get("max_segment", tok.max_step))
-    lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
     with_rss = bool(rm.run.get("answer_rss", True))
     per_wp = 6 if with_rss else 5
-    budget_wp = min(int(np.ceil(rm.run.get("detour", 4.0) * 1.5 * lb)) + 10,
-                    (min(rm.n_positions, len(prompt) + _answer_budget(rm)) - len(prompt) - 2) // per_wp)
+    st = _Reader(rm, prompt, prompt_at)
+    budget_wp = _waypoint_budget(rm, start, end)
+    limit = 10**9  # in context step the model reads one waypoint at a time
+    if not st.stepwise:
+        limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
+        budget_wp = min(budget_wp, (limit - len(prompt) - 2) // per_wp)
     cons = RouteConstraints(walkable, end, seg, max_waypoints=budget_wp)
-    st = _Stepper(rm.model)
     s0 = cons.start(start)
     head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id,
             *tok.waypoint_ids(s0.pos[0], s0.pos[1], cons.end, rss_dbm[s0.pos[1], s0.pos[0]] if with_rss else None)]
-    cache, lp = st.start(prompt + head)
-    limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
+    cache, lp = st.begin(head)
     if beam == 1:
         return _greedy_backtracking(rm, st, cons, _Hyp(0.0, head, s0, cache, lp), rss_dbm, with_rss, len(prompt),
                                     limit, per_wp, deadline=deadline)
@@ -351,7 +436,7 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
                 finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
                 continue
             cache = h.cache if all(c[1] is not h for c in cands[k + 1:beam]) else copy.deepcopy(h.cache)
-            lp = st.feed(cache, ids)
+            lp = st.after(cache, ids, (x, y))
             nxt.append(_Hyp(score, h.ids + ids, ns, cache, lp))
         alive = nxt
         if finished:
@@ -369,7 +454,7 @@ def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_
     return tok.waypoint_ids(x, y, end, rss_dbm[y, x] if with_rss else None, prev=prev)
 
 
-def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, root: _Hyp, rss_dbm,
+def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, root: _Hyp, rss_dbm,
                          with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 4,
                          max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
@@ -409,7 +494,7 @@ def _greedy_backtracking(rm: RouteModel, st: _Stepper, cons: RouteConstraints, r
         if (x, y) == cons.end:
             return h.ids + ids + [tok.eos_id], True
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
-        lp = st.feed(cache, ids)
+        lp = st.after(cache, ids, (x, y))
         h.state = h.state.light()  # parents on the stack keep no grids (rebuilt if we back up to them)
         frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None])
     return best.ids + [tok.eos_id], False
@@ -518,12 +603,15 @@ def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
 
 
 def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", twin=None, *, system: bool = True,
-                   beam: int = 4, time_limit_s: float | None = None) -> str:
+                   beam: int = 4, time_limit_s: float | None = None, context: str = "step") -> str:
     """The model's route text for one record's query (the ``text`` of a prediction line).
 
-    ``time_limit_s`` caps constrained decoding per query (an unfinished route is returned)."""
+    ``time_limit_s`` caps constrained decoding per query (an unfinished route is returned);
+    ``context``: what the model reads before each move (module docstring)."""
     if decoding not in DECODINGS:
         raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")
+    if context not in CONTEXTS:
+        raise InvalidQuery(f"unknown context '{context}'; choose one of {', '.join(CONTEXTS)}")
     meta = record.get("meta", {})
     start, end = meta.get("start"), meta.get("end")
     msgs = record["messages"]
@@ -534,19 +622,29 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
         text = _hf_generate(rm, msgs, system)
     else:
         prompt = rm.tok.encode_prompt(msgs, system=system)
+        end = end or rm.tok.destination(msgs)
+        prompt_at = _prompt_from(rm, msgs, end, system) if context == "step" else None
         if decoding == "constrained":
             _need_twin(twin, rm)
             deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
             ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam,
-                                        deadline=deadline)
+                                        deadline=deadline, prompt_at=prompt_at)
             return rm.tok.decode_route(ids)
-        text = rm.tok.decode_route(decode_free(rm, prompt, start or rm.tok.origin(msgs), rm.tok.destination(msgs)))
+        text = rm.tok.decode_route(decode_free(rm, prompt, start or rm.tok.origin(msgs), end, prompt_at=prompt_at))
     if decoding == "free":
         return text
     _need_twin(twin, rm)
     cells = join_waypoints(twin.grid(), start, end, parse_route_text(text), meta.get("objective", "inverse-signal"))
     return format_route_text(cells, twin.rss_dbm[cells[:, 1], cells[:, 0]]) if rm.run.get("answer_rss", True) \
         else format_route_text(cells)
+
+
+def _prompt_from(rm: RouteModel, messages: list[dict], end, system: bool):
+    """``pos -> prompt ids`` of the record's query asked from ``pos`` instead of its start (same
+    system message, the dataset's user template): what the model reads at each waypoint in context step."""
+    sys_msgs = [m for m in messages if m.get("role") == "system"]
+    return lambda pos: rm.tok.encode_prompt(sys_msgs + [{"role": "user", "content": user_query(pos, end)}],
+                                            system=system)
 
 
 def _need_twin(twin, rm: RouteModel) -> None:
@@ -559,12 +657,13 @@ def _need_twin(twin, rm: RouteModel) -> None:
 
 def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=None, *, system: bool = True,
             beam: int = 4, progress=None, model: RouteModel | None = None,
-            time_limit_s: float | None = None) -> list[dict]:
+            time_limit_s: float | None = None, context: str = "step") -> list[dict]:
     """Predictions ``[{"id", "text"}]`` for dataset records (feed them to the evaluation harness).
 
     ``twin`` (Twin or directory; default: the one recorded at training) is needed by the
     constrained and waypoint modes; ``system=False`` drops the system prompt at inference; ``beam``
-    is the constrained beam width; ``model`` overrides ``model_dir`` (e.g. an untuned copy).
+    is the constrained beam width; ``model`` overrides ``model_dir`` (e.g. an untuned copy);
+    ``context`` is what the model reads before each move (``step`` or ``route``, module docstring).
     """
     rm = model or load_model(model_dir)
     if isinstance(twin, (str, Path)) or (twin is None and decoding != "free" and rm.run.get("twin_dir")):
@@ -575,7 +674,7 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     t0 = last = time.time()
     for n, rec in enumerate(records, 1):
         out.append({"id": rec.get("id"), "text": predict_record(rm, rec, decoding, twin, system=system, beam=beam,
-                                                                time_limit_s=time_limit_s)})
+                                                                time_limit_s=time_limit_s, context=context)})
         if progress and (time.time() - last > 10 or n == len(records)):
             progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s")
             last = time.time()

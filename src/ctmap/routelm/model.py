@@ -33,7 +33,9 @@ class Preset:
     learning rate (linear warm-up over ``warmup`` of the steps, cosine decay to 10%).
     max_minutes : wall-clock cap of training (the run records whether it stopped on it).
     augment : sub-routes added per training route (with its reversal; :mod:`ctmap.routelm.targets`),
-        0 for none; compact_tol : allowed relative cost increase of the compact targets.
+        0 for none; recover : expert routes from cells off each training route (recovery examples,
+        :func:`ctmap.routelm.targets.recovery_routes`), 0 for none; compact_tol : allowed relative
+        cost increase of the compact targets.
     """
 
     n_layer: int
@@ -47,6 +49,7 @@ class Preset:
     dropout: float = 0.0
     max_minutes: float = 15.0
     augment: int = 0
+    recover: int = 0
     compact_tol: float = 0.005
 
     def to_dict(self) -> dict:
@@ -54,9 +57,9 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=0.75),
+    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=0.75, recover=2),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
-                      max_minutes=12.0, augment=4),
+                      max_minutes=12.0, augment=2, recover=16),
 }
 
 

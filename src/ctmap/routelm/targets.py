@@ -164,3 +164,40 @@ def training_routes(cells, n_sub: int, rng: np.random.Generator, *, reverse: boo
             part = cells[a:b + 1]
             out.append(part[::-1].copy() if reverse and k % 2 else part)
     return out
+
+
+def recovery_routes(grid, cells, n: int, rng: np.random.Generator, objective: str, *, lam: float = 1.0,
+                    max_offset: float = 60.0, horizon: int = 150, tries: int = 20) -> list[tuple[np.ndarray, tuple]]:
+    """Expert routes back from cells *off* a training route: ``(cells, goal)`` pairs.
+
+    A model that imitates only optimal routes never sees a state off them, so its first slip at
+    generation puts it where it has no data (the compounding error of behaviour cloning). Following
+    the data-augmentation form of DAgger (noise injected around the expert's path), each of the
+    ``n`` examples starts at a cell ``p`` at a uniform distance in ``[2, max_offset]`` cells, in a
+    uniform direction, from a uniform cell of the route, and follows the exact planner's route under
+    the record's own ``objective`` from ``p`` to the route's end (even ``k``) or to its start (odd
+    ``k``: the reversed query). Only the first ``horizon`` cells are kept (the answer then stops
+    short of ``goal``); a prefix of an optimal route is optimal between its own ends.
+    Points that are blocked, outside the map or cut off from the destination are redrawn (at most
+    ``tries`` times per example).
+    """
+    from ..errors import NoRoute
+
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    ny, nx = grid.walkable.shape
+    out: list[tuple[np.ndarray, tuple]] = []
+    for k in range(n):
+        goal = tuple(int(v) for v in (cells[-1] if k % 2 == 0 else cells[0]))
+        for _ in range(tries):
+            c = cells[int(rng.integers(0, len(cells)))]
+            r, a = rng.uniform(2.0, max_offset), rng.uniform(0.0, 2 * np.pi)
+            p = (int(round(c[0] + r * np.cos(a))), int(round(c[1] + r * np.sin(a))))
+            if not (0 <= p[0] < nx and 0 <= p[1] < ny) or not grid.walkable[p[1], p[0]] or p == goal:
+                continue
+            try:
+                route = np.asarray(grid.route_cells(p, goal, objective, lam=lam).cells, dtype=np.int64)
+            except NoRoute:
+                continue
+            out.append((route[:horizon], goal))
+            break
+    return out

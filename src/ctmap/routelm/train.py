@@ -33,10 +33,10 @@ import numpy as np
 
 from ..errors import InvalidInput
 from ..routing.geometry import validate_cells
-from ..semantic.dataset import (ROUTE_HEADER_RSS, assistant_text, format_route_text, parse_route_text,
+from ..semantic.dataset import (ROUTE_HEADER_RSS, assistant_text, format_route_text,
                                 route_text_cells, user_query)
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
-from .targets import COMPACT_OBJECTIVES, Compactor, training_routes
+from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_routes
 from .tokenizer import RouteTokenizer
 
 CHECKPOINT_EVERY_S = 60.0
@@ -134,14 +134,18 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float
 
 
 # ---------------------------------------------------------------------- encoders
-def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, augment: bool) -> list[list[dict]]:
-    """The chat messages (one list per example) the task model trains on: compact targets, and sub-routes.
+def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, augment: bool) -> list[dict]:
+    """The examples the task model trains on: ``{"messages", "open", "route"}`` dicts.
 
     Each record's route (its answer's waypoints, rasterised) is compacted under the record's own
     objective (:class:`~ctmap.routelm.targets.Compactor`, segments within the record's waypoint
     spacing so the harness's jump check passes); with ``augment``, ``preset.augment`` stretches of
-    the route and its reversal are added (:func:`~ctmap.routelm.targets.training_routes`), each as
-    a query of its own in the record's format (same system message, RSS column or not).
+    the route and its reversal are added (:func:`~ctmap.routelm.targets.training_routes`), and
+    ``preset.recover`` expert routes from cells off it (:func:`~ctmap.routelm.targets.recovery_routes`),
+    each as a query of its own in the record's format (same system message, RSS column or not).
+    ``open`` marks an answer that stops short of its goal (a recovery's first stretch; trained
+    without ``[EOS]``); ``route`` is the compact route of a complete answer (else None), from which
+    the decoder's learned bounds are taken.
     """
     compactors: dict = {}
     out = []
@@ -149,9 +153,10 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
         meta = rec.get("meta", {})
         objective = meta.get("objective", "inverse-signal")
         spacing = float(meta.get("waypoint_spacing_m", 10.0) or 10.0) / grid.cell_size
+        lam = float(meta.get("lam", 1.0) or 1.0)
         key = (objective, spacing)
         if key not in compactors:
-            compactors[key] = Compactor(grid, objective, preset.compact_tol, spacing, float(meta.get("lam", 1.0) or 1.0))
+            compactors[key] = Compactor(grid, objective, preset.compact_tol, spacing, lam)
         compact = compactors[key]
         try:
             text = assistant_text(rec)
@@ -163,14 +168,24 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
                                "(was the dataset made on another twin?)")
         with_rss = text.strip().startswith(ROUTE_HEADER_RSS) and grid.rss_dbm is not None
         system = [m for m in rec["messages"] if m.get("role") == "system"]
-        n_sub = preset.augment if augment and objective in COMPACT_OBJECTIVES else 0
-        parts = training_routes(cells, n_sub, rng, reverse=augment and objective in COMPACT_OBJECTIVES)
-        for part in parts:
+        more = augment and objective in COMPACT_OBJECTIVES
+        parts = [(c, c[-1]) for c in training_routes(cells, preset.augment if more else 0, rng, reverse=more)]
+        if more and preset.recover:
+            parts += recovery_routes(grid, cells, preset.recover, rng, objective, lam=lam)
+        for part, goal in parts:
             wp = compact(part)
+            complete = tuple(wp[-1]) == tuple(int(v) for v in goal)
             rss = grid.rss_dbm[wp[:, 1], wp[:, 0]] if with_rss else None
-            out.append(system + [{"role": "user", "content": user_query(part[0], part[-1])},
-                                 {"role": "assistant", "content": format_route_text(wp, rss)}])
+            out.append({"messages": system + [{"role": "user", "content": user_query(wp[0], goal)},
+                                              {"role": "assistant", "content": format_route_text(wp, rss)}],
+                        "open": not complete, "route": wp if complete else None})
     return out
+
+
+def _encode_example(tok: RouteTokenizer, example: dict) -> tuple[list[int], int]:
+    """``(ids, n_prompt)`` of a training example; an ``open`` answer (cut short) loses its ``[EOS]``."""
+    ids, k = tok.encode_record({"messages": example["messages"]})
+    return (ids[:-1], k) if example["open"] else (ids, k)
 
 
 def _max_step(records: list[dict], cell_size: float) -> int:
@@ -302,10 +317,10 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
                                                           if p.augment else ""))
         ex_val = _task_examples(val_recs, grid, p, rng, augment=False)
         ex_tr = _task_examples(tr_recs, grid, p, rng, augment=True)
-        enc = [tok.encode_record({"messages": m}) for m in ex_val + ex_tr]
+        enc = [_encode_example(tok, ex) for ex in ex_val + ex_tr]
         val, tr = enc[:len(ex_val)], enc[len(ex_val):]
         pad_id, model = tok.pad_id, None
-        max_segment, detour = _segment_stats([parse_route_text(m[-1]["content"]) for m in ex_val + ex_tr])
+        max_segment, detour = _segment_stats([ex["route"] for ex in ex_val + ex_tr if ex["route"] is not None])
     seqs = val + tr
     max_len = max(len(s) for s, _ in seqs)
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)

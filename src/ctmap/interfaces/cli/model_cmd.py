@@ -41,6 +41,9 @@ def predict_cmd(
     twin_dir: Path = typer.Option(None, "--twin", help="twin directory (default: the one the model was trained on)"),
     no_system_prompt: bool = typer.Option(False, "--no-system-prompt", help="drop the system message at inference"),
     beam: int = typer.Option(4, "--beam", help="beam width of constrained decoding (1 = greedy)"),
+    context: str = typer.Option("step", "--context",
+                                help="what the model reads before each move: step (the query from the current "
+                                     "waypoint) or route (the query and the route so far)"),
     provider: str = typer.Option("routelm", "--provider", help="routelm (local model) or openai (a tuned model id)"),
 ) -> None:
     """Write the model's route texts for each record; score them with `ctmap evaluate`."""
@@ -57,7 +60,7 @@ def predict_cmd(
         from ...routelm import predict
 
         preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
-                        progress=lambda s: typer.echo(s, err=True))
+                        context=context, progress=lambda s: typer.echo(s, err=True))
     else:
         raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
     write_atomic(out, "".join(json.dumps(r) + "\n" for r in preds))
