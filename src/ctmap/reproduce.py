@@ -728,6 +728,9 @@ def _report_model(r: Report, results: dict) -> None:
           f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
           f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
           f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
+    r.add()
+    r.add("Every model row reads the model step by step (decoding context `step`: before each move, the query "
+          "from the current waypoint to the destination, as at the start of a training answer).")
     if m.get("decode_time_limit_s"):
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
