@@ -219,3 +219,29 @@ def test_cli_predict_writes_predictions(model, data, tmp_path, synthetic):
     assert r.exit_code == 0, r.output
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     assert len(lines) == 2 and all(set(x) == {"id", "text"} for x in lines)
+
+
+def test_recovery_examples_are_open_answers_without_eos(synthetic, data, monkeypatch):
+    """Recovery examples (preset ``recover``) are added per record; a cut answer is trained without [EOS]."""
+    import dataclasses
+    import importlib
+
+    from ctmap.routelm.model import get_preset
+    from ctmap.routelm.targets import recovery_routes
+    from ctmap.routelm.tokenizer import RouteTokenizer
+
+    tr = importlib.import_module("ctmap.routelm.train")  # the module (the package exports the function)
+    grid = synthetic.grid()
+    records = tr.read_records(data / "train.jsonl")[:6]
+    plain = tr._task_examples(records, grid, get_preset("tiny"), np.random.default_rng(0), augment=True)
+    # a short horizon, so that most recoveries on this small twin are cut
+    monkeypatch.setattr(tr, "recovery_routes", lambda *a, **kw: recovery_routes(*a, **kw, horizon=12))
+    preset = dataclasses.replace(get_preset("tiny"), recover=4)
+    ex = tr._task_examples(records, grid, preset, np.random.default_rng(0), augment=True)
+    assert len(ex) == len(plain) + 4 * len(records)
+    assert not any(e["open"] for e in plain) and sum(e["open"] for e in ex) >= 2 * len(records)
+    tok = RouteTokenizer.build(records, grid.shape[1], grid.shape[0], max_step=10)
+    for e in ex:
+        ids, _ = tr._encode_example(tok, e)
+        assert (ids[-1] == tok.eos_id) == (not e["open"])
+        assert (e["route"] is None) == e["open"]
