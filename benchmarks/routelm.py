@@ -10,7 +10,9 @@ route models (``default`` preset) and scores every row with the one evaluation h
   (the zero-shot analogue: no training on routes);
 * Table II: ``no instruction (trained without system prompt)`` vs the main model;
 * Table III: ``shortest-path targets`` (trained on shortest routes, scored on the signal objective);
-* Table IV: ``no system prompt at inference`` (main model, system message dropped from the queries).
+* Table IV: ``no system prompt at inference`` (main model, system message dropped from the queries);
+* the decoding context: the main model's constrained rows read step by step (the default) and with
+  the route so far (the peer), on the first ``--context-limit`` queries, with their ratios.
 
 Usage::
 
@@ -97,6 +99,27 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
             "moves": len(top1)}
 
 
+def context_comparison(model_dir, twin, records: list[dict], limit_s: float) -> dict:
+    """Constrained decoding (greedy with back-up) of one model read in context ``step`` (the default:
+    the query from the current waypoint before each move) and, the peer, in context ``route`` (the
+    route so far in the context), on the same queries and per-query cap; harness rows and the
+    step / route ratios of success and coverage."""
+    from ctmap.routelm import predict
+    from ctmap.semantic.evaluate import evaluate
+
+    preds, secs = {}, {}
+    for ctx in ("step", "route"):
+        t0 = time.time()
+        preds[f"constrained, context {ctx}"] = predict(records, model_dir, "constrained", twin=twin, beam=1,
+                                                       context=ctx, time_limit_s=limit_s)
+        secs[ctx] = (time.time() - t0) / max(1, len(records))
+    rows = {r["model"]: r for r in evaluate(twin, records, preds)["rows"]}
+    step, route = rows["constrained, context step"], rows["constrained, context route"]
+    return {"rows": list(rows.values()), "s_per_query": secs,
+            "success_ratio": step["success"] / max(route["success"], 1e-9),
+            "coverage_ratio": step["coverage"] / max(route["coverage"], 1e-9)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
@@ -110,6 +133,9 @@ def main() -> None:
     ap.add_argument("--beam", type=int, default=1, help="constrained beam width (1 = greedy)")
     ap.add_argument("--limit", type=int, default=None, help="score only the first N test queries")
     ap.add_argument("--untuned-limit", type=int, default=20, help="queries for the untuned constrained row")
+    ap.add_argument("--context-limit", type=int, default=40,
+                    help="queries for the decoding-context comparison (step vs route; 0: skip)")
+    ap.add_argument("--decode-limit", type=float, default=6.0, help="per-query cap (s) of that comparison")
     ap.add_argument("--teacher-forced", type=int, default=30,
                     help="train and test records for the teacher-forced move accuracy of the main model (0: skip)")
     args = ap.parse_args()
@@ -201,6 +227,14 @@ def main() -> None:
     for r in res_u["rows"]:
         r["model"] += f" (first {len(sub)} queries)"
     res["rows"] += res_u["rows"]
+    if args.context_limit:
+        cmp = context_comparison(models["main"], twin, test[: args.context_limit], args.decode_limit)
+        for r in cmp["rows"]:
+            r["model"] += f" (first {args.context_limit} queries, {args.decode_limit:g} s cap)"
+        res["rows"] += cmp["rows"]
+        results["context_comparison"] = {k: cmp[k] for k in ("s_per_query", "success_ratio", "coverage_ratio")}
+        say(f"decoding context step vs route (peer): success ratio {cmp['success_ratio']:.2f}x, "
+            f"coverage ratio {cmp['coverage_ratio']:.2f}x")
     results["rows"], results["failures"] = res["rows"], {**res["failures"], **res_u["failures"]}
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     lines = ["| model | coverage (%) | optimality (%) | success (%) | edit dist. | Fréchet (m) | n |",

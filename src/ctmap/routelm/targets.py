@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..errors import NoRoute
 from ..routing.kernels import line_cells
 from ..routing.objectives import balanced_factors
 
@@ -181,8 +182,6 @@ def recovery_routes(grid, cells, n: int, rng: np.random.Generator, objective: st
     Points that are blocked, outside the map or cut off from the destination are redrawn (at most
     ``tries`` times per example).
     """
-    from ..errors import NoRoute
-
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     ny, nx = grid.walkable.shape
     out: list[tuple[np.ndarray, tuple]] = []

@@ -153,7 +153,7 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
         meta = rec.get("meta", {})
         objective = meta.get("objective", "inverse-signal")
         spacing = float(meta.get("waypoint_spacing_m", 10.0) or 10.0) / grid.cell_size
-        lam = float(meta.get("lam", 1.0) or 1.0)
+        lam = float(meta["lam"]) if meta.get("lam") is not None else 1.0  # lam = 0 is a valid balanced weight
         key = (objective, spacing)
         if key not in compactors:
             compactors[key] = Compactor(grid, objective, preset.compact_tol, spacing, lam)
