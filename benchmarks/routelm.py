@@ -72,6 +72,7 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
     from ctmap.routelm.train import _task_examples
 
     rm = load_model(model_dir)
+    rm.see(twin)
     tok, grid = rm.tok, twin.grid()
     examples = _task_examples(records, grid, Preset(**rm.run["preset"]), np.random.default_rng(0), augment=False)
     top1, top5, straight = [], [], []

@@ -151,7 +151,7 @@ def test_free_mode_text_is_parseable_route_text(model, synthetic, test_records, 
     from ctmap.semantic.dataset import parse_route_text
 
     m, _ = model
-    preds = predict(test_records[:2], m, "free", context=context)
+    preds = predict(test_records[:2], m, "free", twin=synthetic, context=context)
     for rec, p in zip(test_records, preds):
         assert p["text"].startswith("Route (x, y")
         assert tuple(parse_route_text(p["text"])[0]) == tuple(rec["meta"]["start"])
@@ -163,6 +163,8 @@ def test_unknown_context_is_a_clear_error(model, synthetic, test_records):
     m, _ = model
     with pytest.raises(InvalidQuery, match="context"):
         predict(test_records[:1], m, "constrained", twin=synthetic, context="history")
+    with pytest.raises(InvalidQuery, match="observe the twin, need the twin"):
+        predict(test_records[:1], m, "free")  # trained on a Twin object: no directory to load it from
 
 
 def test_remove_loops_cuts_cycles():
@@ -245,3 +247,66 @@ def test_recovery_examples_are_open_answers_without_eos(synthetic, data, monkeyp
         ids, _ = tr._encode_example(tok, e)
         assert (ids[-1] == tok.eos_id) == (not e["open"])
         assert (e["route"] is None) == e["open"]
+
+
+def test_cell_features_match_a_walk_along_each_direction():
+    """The vectorised observations equal a cell-by-cell walk (brute force) on a random small map."""
+    from ctmap.routelm.observe import DIRECTIONS, DISTANCES, N_FEATURES, cell_features
+    from ctmap.routing.objectives import INVERSE_EPS, inverse_signal_costs
+
+    rng = np.random.default_rng(3)
+    walk = rng.random((23, 31)) > 0.3
+    rss = rng.uniform(-120, -40, walk.shape)
+    feats = cell_features(walk, rss, standardise=False)
+    assert feats.shape == (23, 31, N_FEATURES)
+    cost = inverse_signal_costs(rss, walk) * INVERSE_EPS
+    for y, x in [(0, 0), (11, 15), (22, 30), (5, 27)] + [tuple(rng.integers((23, 31))) for _ in range(6)]:
+        want = []
+        for dx, dy in DIRECTIONS:
+            vals, free, run = [], True, 0
+            for s in range(1, DISTANCES[-1] + 1):
+                cx, cy = x + s * dx, y + s * dy
+                free = free and 0 <= cx < 31 and 0 <= cy < 23 and bool(walk[cy, cx])
+                run += free
+                vals.append(cost[cy, cx] if free else 1.0)
+            want += [np.mean(vals[:d]) for d in DISTANCES] + [run / DISTANCES[-1]]
+        want.append(cost[y, x] if walk[y, x] else 1.0)
+        assert np.allclose(feats[y, x], want, atol=1e-5), (y, x)
+    std = cell_features(walk, rss)
+    assert np.allclose(std[walk].mean(axis=0), 0, atol=1e-4)
+
+
+def test_observing_model_reads_the_twin_at_waypoints(model, synthetic, test_records):
+    """The model's next-move distribution depends on the observation of the waypoint it stands on
+    (and only through X Y pairs); a changed signal map reaches the model through ``see``."""
+    import torch
+
+    from ctmap.routelm import load_model
+
+    m, run = model
+    assert run["observe"]
+    rm = load_model(m)
+    rm.see(synthetic)
+    rec = test_records[0]
+    ids, k = rm.tok.encode_record(rec)
+    x = torch.tensor([ids[:k + 6]])
+    with torch.no_grad():
+        before = rm.model(input_ids=x).logits[0, -1].numpy()
+        saved = rm.model.feats.clone()
+        rm.model.feats = torch.zeros_like(saved)
+        blind = rm.model(input_ids=x).logits[0, -1].numpy()
+        words = torch.tensor([rm.tok.encode_text("find a route")])
+        a = rm.model(input_ids=words).logits.numpy()
+        rm.model.feats = saved
+        b = rm.model(input_ids=words).logits.numpy()
+    assert not np.allclose(before, blind, atol=1e-4)
+    assert np.array_equal(a, b)  # no coordinates, nothing observed
+    from ctmap.twin.updates import apply_event
+
+    live = synthetic.copy()
+    rm.see(live)
+    assert torch.equal(rm.model.feats, saved)
+    apply_event(live, {"type": "disable_bs", "bs": live.base_stations[0].name})
+    rm.see(live)  # the live update changed the signal map: the model sees the new one
+    assert rm.seen is live.rss_dbm and not torch.equal(rm.model.feats, saved)
+    rm.see(synthetic)

@@ -74,6 +74,20 @@ class RouteModel:
     path: Path
     hf_tok: object = None
 
+    seen: object = None  # the RSS map whose observations the model reads now
+
+    @property
+    def observes(self) -> bool:
+        return bool(self.run.get("observe"))
+
+    def see(self, twin) -> None:
+        """Let an observing model read ``twin`` (its cell observations; recomputed when the map changes)."""
+        if self.observes and self.seen is not twin.rss_dbm:
+            from .observe import cell_features
+
+            self.model.set_features(cell_features(twin.walkable, twin.rss_dbm))
+            self.seen = twin.rss_dbm
+
     @property
     def n_positions(self) -> int:
         return int(getattr(self.model.config, "n_positions", 0) or self.run.get("n_positions", 2048))
@@ -105,6 +119,12 @@ def _load_cached(path: str) -> RouteModel:
     from transformers import GPT2LMHeadModel
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
+    if run.get("observe"):
+        from .observe import ObservingLM
+
+        tok = RouteTokenizer.load(p / "tokenizer.json")
+        model = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
+        model.load_projection(p / "model")
     model.eval()
     return RouteModel(model, RouteTokenizer.load(p / "tokenizer.json"), run, p)
 
@@ -115,7 +135,8 @@ def untuned_copy(rm: RouteModel, seed: int = 0) -> RouteModel:
 
     if rm.tok is None:
         raise InvalidQuery("the untuned copy is defined for task-tokenizer models only")
-    model = build_model(rm.tok, Preset(**rm.run["preset"]), n_positions=rm.n_positions, seed=seed)
+    preset = Preset(**{**rm.run["preset"], "observe": rm.observes})
+    model = build_model(rm.tok, preset, n_positions=rm.n_positions, seed=seed)
     model.eval()
     return RouteModel(model, rm.tok, {**rm.run, "untuned": True}, rm.path)
 
@@ -621,6 +642,9 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
                                "--base-model); use --decoding free or waypoints")
         text = _hf_generate(rm, msgs, system)
     else:
+        if rm.observes:
+            _need_twin(twin, rm)
+            rm.see(twin)
         prompt = rm.tok.encode_prompt(msgs, system=system)
         end = end or rm.tok.destination(msgs)
         prompt_at = _prompt_from(rm, msgs, end, system) if context == "step" else None
@@ -649,7 +673,8 @@ def _prompt_from(rm: RouteModel, messages: list[dict], end, system: bool):
 
 def _need_twin(twin, rm: RouteModel) -> None:
     if twin is None:
-        raise InvalidQuery("constrained and waypoint decoding need the twin (pass --twin DIR)")
+        raise InvalidQuery("constrained and waypoint decoding, and models that observe the twin, need the twin "
+                           "(pass --twin DIR)")
     if rm.tok is not None and (twin.nx, twin.ny) != (rm.tok.nx, rm.tok.ny):
         raise InvalidQuery(f"the twin is {twin.nx} x {twin.ny} cells but the model was trained on "
                            f"{rm.tok.nx} x {rm.tok.ny}: use the twin the model was trained on")
@@ -666,7 +691,8 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     ``context`` is what the model reads before each move (``step`` or ``route``, module docstring).
     """
     rm = model or load_model(model_dir)
-    if isinstance(twin, (str, Path)) or (twin is None and decoding != "free" and rm.run.get("twin_dir")):
+    if isinstance(twin, (str, Path)) or (twin is None and (decoding != "free" or rm.observes)
+                                         and rm.run.get("twin_dir")):
         from ..twin.model import Twin
 
         twin = Twin.load(twin or rm.run["twin_dir"])

@@ -6,8 +6,10 @@ No weights are downloaded: :func:`build_model` creates a ``transformers.GPT2LMHe
 (sines and cosines of ``ix`` over periods from 4 cells to twice the grid width, columns in one half
 of the embedding, rows in the other; RSS tokens over the dBm range), plus small noise. The input and
 output embeddings are tied, so the output layer scores neighbouring columns and rows alike from the
-first step; nothing else about the map is given to the model: it learns the streets and the signal
-from the training routes.
+first step. With the preset's ``observe`` (the default), each waypoint also carries what can be seen
+of the twin from it, the signal cost down the eight directions and how far each is free
+(:mod:`ctmap.routelm.observe`); what to make of it, and everything beyond those straight lines,
+the model learns from the training routes.
 
 Presets (``PRESETS``) fix the architecture and the training schedule. ``tiny`` is for tests (about
 half a minute on two cores); ``default`` is the model of the benchmark (see ``benchmarks/routelm.py``).
@@ -36,6 +38,8 @@ class Preset:
         0 for none; recover : expert routes from cells off each training route (recovery examples,
         :func:`ctmap.routelm.targets.recovery_routes`), 0 for none; compact_tol : allowed relative
         cost increase of the compact targets.
+    observe : add the observation of the twin around each waypoint to its ``Y`` token's embedding
+        (:mod:`ctmap.routelm.observe`); the model then needs the twin to run.
     """
 
     n_layer: int
@@ -51,6 +55,7 @@ class Preset:
     augment: int = 0
     recover: int = 0
     compact_tol: float = 0.005
+    observe: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -104,11 +109,14 @@ def coordinate_embedding_init(tok: RouteTokenizer, n_embd: int, scale: float = 0
     return emb.astype(np.float32)
 
 
-def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, seed: int = 0):
+def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, seed: int = 0,
+                features: np.ndarray | None = None):
     """A fresh (untrained) ``GPT2LMHeadModel`` for the tokenizer, sized by ``preset``.
 
     ``n_positions`` is the longest sequence the model can read (tokens). The same call with the same
-    seed gives the same weights: it is also the "untuned model" of the evaluation.
+    seed gives the same weights: it is also the "untuned model" of the evaluation. With the preset's
+    ``observe``, the model is wrapped in :class:`ctmap.routelm.observe.ObservingLM` reading
+    ``features`` (:func:`ctmap.routelm.observe.cell_features` of the twin; or set later).
     """
     import torch
     from transformers import GPT2Config, GPT2LMHeadModel
@@ -125,7 +133,14 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     with torch.no_grad():
         model.transformer.wte.weight.copy_(torch.from_numpy(coordinate_embedding_init(tok, p.n_embd, seed=seed)))
     model.tie_weights()
-    return model
+    if not p.observe:
+        return model
+    from .observe import ObservingLM
+
+    wrapped = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
+    if features is not None:
+        wrapped.set_features(features)
+    return wrapped
 
 
 def n_parameters(model) -> int:

@@ -208,6 +208,18 @@ def _segment_stats(waypoints: list[np.ndarray]) -> tuple[float, float]:
     return seg, float(ratio)
 
 
+def _features(grid, p) -> np.ndarray | None:
+    """The twin's cell observations for an observing preset (None otherwise)."""
+    if not p.observe:
+        return None
+    if grid.rss_dbm is None:
+        raise InvalidInput("this preset observes the signal map, but the twin has no RSS map; "
+                           "ray-trace the twin first (ctmap build)")
+    from .observe import cell_features
+
+    return cell_features(grid.walkable, grid.rss_dbm)
+
+
 def _load_base(base_model):
     """Load a local pretrained causal LM and its tokenizer; InvalidInput when no weights are on disk."""
     p = Path(base_model)
@@ -326,7 +338,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
     no_loss = tok.derived_ranges if tok is not None else None
     if model is None:
-        model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed)
+        model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed, features=_features(grid, p))
     model.train()
     params = [q for q in model.parameters() if q.requires_grad]
     opt = torch.optim.AdamW(params, lr=p.lr, weight_decay=p.weight_decay, betas=(0.9, 0.98))
@@ -410,7 +422,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     run = {"kind": "ctmap-routelm", "config_hash": config_hash, **config,
            "twin_dir": twin_dir, "n_train": len(tr_recs), "n_examples": len(tr), "n_val": n_val, "n_params": n_parameters(model),
            "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 3)),
-           "answer_rss": bool(answer_rss), "max_segment": max_segment, "detour": detour, "steps": state["step"], "epochs_done": state["epoch"],
+           "answer_rss": bool(answer_rss), "observe": bool(p.observe and tok is not None), "max_segment": max_segment, "detour": detour, "steps": state["step"], "epochs_done": state["epoch"],
            "train_seconds": round(train_seconds, 1), "stopped_on_time": stopped_on_time,
            "first_loss": float(np.mean(losses[:k])), "final_loss": float(np.mean(losses[-k:])),
            "val_loss": state["val_loss"], "threads": threads}
