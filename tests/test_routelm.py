@@ -310,3 +310,44 @@ def test_observing_model_reads_the_twin_at_waypoints(model, synthetic, test_reco
     rm.see(live)  # the live update changed the signal map: the model sees the new one
     assert rm.seen is live.rss_dbm and not torch.equal(rm.model.feats, saved)
     rm.see(synthetic)
+
+
+def test_incremental_components_equal_a_full_labelling():
+    """After every move, the constraint state's components are those of a fresh labelling of the free cells."""
+    from scipy import ndimage
+
+    from ctmap.routelm.decode import RouteConstraints
+
+    rng = np.random.default_rng(5)
+    splits = moves_made = 0
+    for trial in range(6):
+        walk = rng.random((40, 40)) > 0.25
+        walk[20, :] = walk[:, 20] = True
+        cons = RouteConstraints(walk, (20, 39), max_segment=6)
+        st = cons.start((20, 0))
+        full_labels = cons._labels
+        cons.relabels = 0
+
+        def counted(visited, cons=cons, full_labels=full_labels):
+            cons.relabels += 1
+            return full_labels(visited)
+
+        cons._labels = counted
+        for _ in range(40):
+            moves = [(st.pos[0] + dx, st.pos[1] + dy) for dx, dy in rng.integers(-4, 5, (30, 2))]
+            nxt = None
+            for w in moves:
+                cells = cons.segment(st, w)
+                if cells is not None and w != cons.end and (nxt := cons.advance(st, w, cells)) is not None:
+                    break
+            if nxt is None:
+                break
+            full = ndimage.label(walk & ~nxt.visited, structure=ndimage.generate_binary_structure(2, 1))[0]
+            free = full > 0
+            assert np.array_equal(nxt.labels > 0, free)
+            pairs = set(zip(full[free].tolist(), nxt.labels[free].tolist()))
+            assert len(pairs) == len(np.unique(full[free])) == len(np.unique(nxt.labels[free]))
+            st = nxt
+            moves_made += 1
+        splits += cons.relabels
+    assert 0 < splits < moves_made  # mostly the labels are kept; some moves took the full relabelling

@@ -313,9 +313,30 @@ class RouteConstraints:
         route = np.concatenate([st.cells, cells])
         if w == self.end:
             return RouteState(w, st.waypoints + [w], route, visited, st.labels)
-        labels = self._labels(visited)
+        labels = self._labels_after(st.labels, visited, cells)
         nxt = RouteState(w, st.waypoints + [w], route, visited, labels)
         return nxt if self._touches_end_component(nxt) else None
+
+    def _labels_after(self, labels: np.ndarray, visited: np.ndarray, cells: np.ndarray, margin: int = 3) -> np.ndarray:
+        """The component labels once ``cells`` are used up (``visited`` includes them).
+
+        Removing cells splits no component when their free 4-neighbours are still joined to each
+        other inside a small window around them (any path through the removed cells can then go
+        round them): the labels stay, the cells become 0. Otherwise (a possible split) the free
+        cells are labelled afresh. Both give the same components as a full labelling.
+        """
+        x0, y0 = np.maximum(cells.min(axis=0) - margin, 0)
+        x1, y1 = np.minimum(cells.max(axis=0) + margin + 1, (self.nx, self.ny))
+        win = self.walk[y0:y1, x0:x1] & ~visited[y0:y1, x0:x1]
+        used = np.zeros_like(win)
+        used[cells[:, 1] - y0, cells[:, 0] - x0] = True
+        near = ndimage.binary_dilation(used, structure=_FOUR) & win
+        sub = ndimage.label(win, structure=_FOUR)[0]
+        if len(np.unique(sub[near])) > 1:
+            return self._labels(visited)
+        out = labels.copy()
+        out[cells[:, 1], cells[:, 0]] = 0
+        return out
 
 
 # ---------------------------------------------------------------------- decoders
