@@ -251,7 +251,7 @@ def test_recovery_examples_are_open_answers_without_eos(synthetic, data, monkeyp
 
 def test_cell_features_match_a_walk_along_each_direction():
     """The vectorised observations equal a cell-by-cell walk (brute force) on a random small map."""
-    from ctmap.routelm.observe import DIRECTIONS, DISTANCES, N_FEATURES, cell_features
+    from ctmap.routelm.observe import DIRECTIONS, DISTANCES, N_FEATURES, SCALES, cell_features
     from ctmap.routing.objectives import INVERSE_EPS, inverse_signal_costs
 
     rng = np.random.default_rng(3)
@@ -270,6 +270,12 @@ def test_cell_features_match_a_walk_along_each_direction():
                 run += free
                 vals.append(cost[cy, cx] if free else 1.0)
             want += [np.mean(vals[:d]) for d in DISTANCES] + [run / DISTANCES[-1]]
+        for side in SCALES:
+            for dx, dy in ((0, 0),) + DIRECTIONS:
+                cx, cy = x + dx * side - side // 2, y + dy * side - side // 2
+                xs, ys = slice(max(cx, 0), max(cx + side, 0)), slice(max(cy, 0), max(cy + side, 0))
+                block_w, block_c = walk[ys, xs], cost[ys, xs]
+                want.append(block_c[block_w].mean() if block_w.any() else 1.0)
         want.append(cost[y, x] if walk[y, x] else 1.0)
         assert np.allclose(feats[y, x], want, atol=1e-5), (y, x)
     std = cell_features(walk, rss)
@@ -351,3 +357,17 @@ def test_incremental_components_equal_a_full_labelling():
             moves_made += 1
         splits += cons.relabels
     assert 0 < splits < moves_made  # mostly the labels are kept; some moves took the full relabelling
+
+
+def test_model_of_other_observations_is_refused(model, tmp_path):
+    import shutil
+
+    from ctmap.routelm import load_model
+
+    m, _ = model
+    old = tmp_path / "M_old"
+    shutil.copytree(m, old)
+    run = json.loads((old / "run.json").read_text())
+    (old / "run.json").write_text(json.dumps({**run, "observe_version": 1}))
+    with pytest.raises(InvalidInput, match="observations of version 1.*train the model again"):
+        load_model(old)

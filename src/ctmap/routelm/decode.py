@@ -120,7 +120,11 @@ def _load_cached(path: str) -> RouteModel:
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
     if run.get("observe"):
-        from .observe import ObservingLM
+        from .observe import VERSION, ObservingLM
+
+        if run.get("observe_version") != VERSION:
+            raise InvalidInput(f"{p} was trained on observations of version {run.get('observe_version')}, "
+                               f"this CTMap computes version {VERSION}: train the model again")
 
         tok = RouteTokenizer.load(p / "tokenizer.json")
         model = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)

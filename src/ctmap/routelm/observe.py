@@ -5,13 +5,16 @@ that the bright street lies two blocks east. Instead, every waypoint the model r
 *observation* of the twin around it, like a walker's view down the streets: for each of the eight
 grid directions, the mean inverse-signal cost of the cells met walking straight that way for
 ``2, 4, .. 128`` cells (a building or the map's edge ends the walk, and every cell past that point
-counts at the highest cost), the free run length itself, and the cost of the waypoint's own cell.
+counts at the highest cost) and the free run length itself; then a coarse view of the map, the
+mean cost of the walkable cells in the block of side ``8, 16, .. 128`` cells centred on the
+waypoint and in the eight blocks next to it (so a bright street behind a building, or the bright
+area round a base station 200 m away, is in sight); last, the cost of the waypoint's own cell.
 The cost is the planner's ``inverse-signal`` per-cell cost (:func:`ctmap.routing.objectives.inverse_signal_costs`)
 divided by its maximum ``1/eps``, so 1 is a dead cell and a bright street is near 0; the route's
 cost ``J`` is a sum of exactly these.
 
-These are sensor readings, not plans: a fixed window of the map along straight lines, no search and
-no cost-to-go. They are features of the twin, computed for every cell at once
+These are readings of the map, not plans: straight lines and block averages of the cost, no
+search and no cost-to-go. They are features of the twin, computed for every cell at once
 (:func:`cell_features`), standardised over the walkable cells, and added to the embedding of each
 waypoint's ``Y`` token by the model (:class:`ctmap.routelm.model.ObservingLM`), so sequences are no
 longer than without them.
@@ -23,12 +26,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy import ndimage
 
 from ..routing.objectives import INVERSE_EPS, inverse_signal_costs
 
 DIRECTIONS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
 DISTANCES = (2, 4, 8, 16, 32, 64, 128)  # steps along each direction
-N_FEATURES = len(DIRECTIONS) * (len(DISTANCES) + 1) + 1
+SCALES = (8, 16, 32, 64, 128)  # sides of the map blocks (cells) around the cell
+VERSION = 2  # of the features (in a model's configuration: a model reads the features it was trained on)
+N_FEATURES = len(DIRECTIONS) * (len(DISTANCES) + 1) + len(SCALES) * (len(DIRECTIONS) + 1) + 1
 
 
 def cell_features(walkable: np.ndarray, rss_dbm: np.ndarray, standardise: bool = True) -> np.ndarray:
@@ -36,8 +42,9 @@ def cell_features(walkable: np.ndarray, rss_dbm: np.ndarray, standardise: bool =
 
     Per direction of :data:`DIRECTIONS`: the mean normalised cost of the first ``d`` steps for each
     ``d`` in :data:`DISTANCES` (cells past a building or the edge cost 1), then the free run length
-    (steps before the first blocked cell, at most the longest distance, over that distance); last,
-    the cell's own normalised cost. ``standardise=False`` returns these raw values.
+    (steps before the first blocked cell, at most the longest distance, over that distance); then,
+    per side of :data:`SCALES`, the block means of :func:`_block_features`; last, the cell's own
+    normalised cost. ``standardise=False`` returns these raw values.
     """
     walk = np.asarray(walkable, bool)
     ny, nx = walk.shape
@@ -64,6 +71,7 @@ def cell_features(walkable: np.ndarray, rss_dbm: np.ndarray, standardise: bool =
                 k += 1
         feats[..., k] = run / far
         k += 1
+    k = _block_features(cost, walk, feats, k)
     feats[..., k] = cost
     if not standardise:
         return feats
@@ -72,6 +80,26 @@ def cell_features(walkable: np.ndarray, rss_dbm: np.ndarray, standardise: bool =
     feats -= mean
     feats /= np.where(std > 1e-6, std, 1.0)
     return feats
+
+
+def _block_features(cost: np.ndarray, walk: np.ndarray, feats: np.ndarray, k: int) -> int:
+    """Coarse view: for each side ``s`` of :data:`SCALES`, the mean cost of the walkable cells of the
+    ``s x s`` block centred on the cell and of the eight blocks next to it (offset ``s`` along each
+    direction); cells off the map are not walkable, and a block with no walkable cell costs 1. Written from column ``k``
+    of ``feats``; returns the next free column."""
+    ny, nx = walk.shape
+    for side in SCALES:
+        w = np.zeros((ny + 2 * side, nx + 2 * side), np.float32)
+        w[side:side + ny, side:side + nx] = walk
+        c = np.zeros_like(w)
+        c[side:side + ny, side:side + nx] = np.where(walk, cost, 0.0)
+        num = ndimage.uniform_filter(c, side, mode="constant")
+        den = ndimage.uniform_filter(w, side, mode="constant")
+        pad = np.where(den > 0.5 / side**2, num / np.maximum(den, 1e-9), 1.0).astype(np.float32)
+        for dx, dy in ((0, 0),) + DIRECTIONS:
+            feats[..., k] = pad[side + dy * side:side + dy * side + ny, side + dx * side:side + dx * side + nx]
+            k += 1
+    return k
 
 
 class ObservingLM(torch.nn.Module):

@@ -302,6 +302,10 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     config = {"preset_name": preset if isinstance(preset, str) else "custom", "preset": p.to_dict(),
               "seed": int(seed), "data_sha256": file_hash(train_file), "nx": nx, "ny": ny,
               "base_model": str(Path(base_model).resolve()) if base_model else None}
+    if p.observe and not base_model:
+        from .observe import VERSION
+
+        config["observe_version"] = VERSION
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
     run_file = out / "run.json"
     if run_file.is_file():
