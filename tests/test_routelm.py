@@ -75,7 +75,7 @@ def test_answer_is_moves_with_derived_positions(synthetic, data):
     assert moves == [tuple(int(v) for v in d) for d in np.diff(wp, axis=0)]
     xs = [tok.value(t) for t in ids[k:] if tok.kind(t) == "x"]
     assert xs == list(wp[:, 0])
-    _, _, lab = _collate([(ids, k)], tok.pad_id, tok.derived_ranges)
+    lab = _collate([(ids, k)], tok.pad_id, tok.derived_ranges)["labels"]
     learned = {tok.kind(int(t)) for t in lab[0] if t >= 0}
     assert learned == {"m", "r", "s"}  # moves, RSS, [EOS]
     with pytest.raises(InvalidInput, match="longer than"):
@@ -371,3 +371,40 @@ def test_model_of_other_observations_is_refused(model, tmp_path):
     (old / "run.json").write_text(json.dumps({**run, "observe_version": 1}))
     with pytest.raises(InvalidInput, match="observations of version 1.*train the model again"):
         load_model(old)
+
+
+def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
+    """Trained with Markov attention, the model's outputs at every waypoint of a whole answer are
+    those of the query followed by that waypoint alone: what the decoder reads in context step."""
+    import dataclasses
+
+    import torch
+
+    from ctmap.routelm import RouteTokenizer, build_model
+    from ctmap.routelm.decode import RouteModel, _Reader
+    from ctmap.routelm.model import PRESETS
+    from ctmap.routelm.observe import cell_features
+    from ctmap.routelm.train import _collate
+    from ctmap.semantic.dataset import read_jsonl
+
+    recs = read_jsonl(data / "train.jsonl")
+    tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
+    preset = dataclasses.replace(PRESETS["tiny"], markov=True)
+    model = build_model(tok, preset, n_positions=2048, seed=1,
+                        features=cell_features(synthetic.walkable, synthetic.rss_dbm)).eval()
+    seqs = [tok.encode_record(r) for r in recs[:3]]
+    batch = _collate(seqs, tok.pad_id, tok.derived_ranges, tok.waypoint_start)
+    with torch.no_grad():
+        full = torch.log_softmax(model(**batch).logits, dim=-1).numpy()
+    rm = RouteModel(model, tok, {"preset": preset.to_dict()}, None)
+    for b, (ids, k) in enumerate(seqs):
+        reader = _Reader(rm, ids[:k], prompt_at=lambda pos: [])
+        assert reader.markov
+        starts = [i for i in range(k, len(ids)) if tok.waypoint_start(np.array(ids[i]))] + [len(ids) - 1]
+        for g, (a, z) in enumerate(zip(starts[:4], starts[1:5])):
+            lp = reader.begin(ids[a:z])[1] if g == 0 else reader.after(None, ids[a:z], None)
+            assert np.allclose(lp, full[b, z - 1], atol=1e-4), (b, g)
+        causal = _collate(seqs[:1], tok.pad_id, tok.derived_ranges)
+        with torch.no_grad():  # the ordinary causal reading differs after the first waypoint
+            plain = torch.log_softmax(model(**causal).logits, dim=-1).numpy()
+        assert not np.allclose(plain[0, starts[2] - 1], full[0, starts[2] - 1], atol=1e-4)

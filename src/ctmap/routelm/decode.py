@@ -191,15 +191,26 @@ class _Reader:
         self.prompt = prompt
         self.prompt_at = prompt_at
         self.stepwise = prompt_at is not None
+        # a model trained with Markov attention reads, in context step, the query and the waypoint
+        # alone, the waypoint at the positions after the query (as in its training)
+        self.markov = self.stepwise and bool(rm.run.get("preset", {}).get("markov"))
+        self.base = None
 
     def begin(self, head: list[int]):
         """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
         self.hdr = head[0]
+        if self.markov:
+            self.base = self.st.start(self.prompt)[0]
+            return None, self.after(None, head, None)
         cache, lp = self.st.start(self.prompt + head)
         return (None if self.stepwise else cache), lp
 
     def after(self, cache, ids: list[int], pos):
-        """Log-probabilities of the next move after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
+        """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
+        if self.markov:
+            lp = self.st.feed(self.base, ids)
+            self.base.crop(-len(ids))  # back to the query alone
+            return lp
         if not self.stepwise:
             return self.st.feed(cache, ids)
         return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:])[1]
@@ -373,7 +384,7 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
     pos = (int(start[0]), int(start[1]))
     if prompt_at is not None:
-        return _free_stepwise(rm, st, prompt_at, out[0], pos, end)
+        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end)
     budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     feed = out + tok.waypoint_ids(pos[0], pos[1], end)
     out = feed[:]
@@ -394,19 +405,19 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     return out
 
 
-def _free_stepwise(rm: RouteModel, st: _Stepper, prompt_at, hdr: int, pos, end) -> list[int]:
-    """Free generation in context ``step``: at each waypoint, the model's argmax move, then its
-    argmax ``R`` for the waypoint reached (when it writes RSS), then the query from there."""
+def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[int]:
+    """Free generation in context ``step``: at each waypoint, the model's argmax move, then (when it
+    writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there."""
     tok = rm.tok
     end = (int(end[0]), int(end[1]))
-    head = tok.waypoint_ids(pos[0], pos[1], end)
-    cache, lp = st.start(prompt_at(pos) + [hdr] + head)
-    if hdr == tok.hdr_rss_id:  # the start's R
-        r = int(np.argmax(lp))
+    rss = hdr == tok.hdr_rss_id
+    head = [hdr] + tok.waypoint_ids(pos[0], pos[1], end)
+    if rss:  # the start's R
+        r = int(np.argmax(reader.begin(head)[1]))
         head += [r] if tok.kind(r) == "r" else []
-    out = [hdr] + head
+    out = head
+    lp = reader.begin(head)[1]
     for _ in range(_waypoint_budget(rm, pos, end)):
-        cache, lp = st.start(prompt_at(pos) + [hdr] + head)
         t = int(np.argmax(lp))
         if tok.kind(t) != "m":
             break
@@ -415,13 +426,14 @@ def _free_stepwise(rm: RouteModel, st: _Stepper, prompt_at, hdr: int, pos, end) 
         if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny) or (dx, dy) == (0, 0):
             break
         ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
-        if hdr == tok.hdr_rss_id:
-            r = int(np.argmax(st.feed(cache, ids)))
+        if rss:
+            r = int(np.argmax(reader.after(None, ids, nxt)))
             ids += [r] if tok.kind(r) == "r" else []
         out += ids
-        pos, head = nxt, ids[1:]
+        pos = nxt
         if pos == end:
             break
+        lp = reader.after(None, ids, pos)
     return out + [tok.eos_id]
 
 

@@ -40,6 +40,9 @@ class Preset:
         cost increase of the compact targets.
     observe : add the observation of the twin around each waypoint to its ``Y`` token's embedding
         (:mod:`ctmap.routelm.observe`); the model then needs the twin to run.
+    markov : train each waypoint to read only the query and itself (:func:`markov_attention`): the
+        model learns the policy "from this waypoint, this move" that decoding in context ``step``
+        asks for, and cannot lean on the moves before it.
     """
 
     n_layer: int
@@ -56,6 +59,7 @@ class Preset:
     recover: int = 0
     compact_tol: float = 0.005
     observe: bool = True
+    markov: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -171,3 +175,32 @@ def cosine_lr(step: int, total: int, warmup: float, time_frac: float = 0.0) -> f
         return (step + 1) / w
     t = max((step - w) / max(1, total - w), float(time_frac))
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
+
+
+def markov_attention(starts, n_prompt: list[int], lengths: list[int]):
+    """``(attention mask, position ids)`` under which every waypoint reads the query and itself only.
+
+    ``starts`` : bool ``[B, T]``, True at the first token of each waypoint of the answers (the
+    route header or a move). Tokens of the prompt (the first ``n_prompt[b]``) read the prompt
+    causally; the tokens of a waypoint read the prompt and the waypoint's tokens before them; every
+    waypoint sits at the positions just after the prompt, as the first one does. Padding (from
+    ``lengths[b]``) reads the prompt and itself. The mask is additive (``[B, 1, T, T]``, 0 or the
+    dtype's minimum), so it works with any attention implementation.
+    """
+    import torch
+
+    b, n = starts.shape
+    t = torch.arange(n)[None, :]
+    k = torch.as_tensor(n_prompt)[:, None]
+    pad = t >= torch.as_tensor(lengths)[:, None]
+    prompt = t < k
+    group = torch.cumsum(starts.long(), dim=1)
+    group = torch.where(prompt, torch.zeros_like(group), group)
+    group = torch.where(pad, -1 - t.expand(b, n), group)  # each padding token alone
+    first = torch.cummax(torch.where(starts, t.expand(b, n), torch.zeros_like(group)), dim=1).values
+    pos = torch.where(prompt | pad, torch.where(pad, torch.zeros_like(t), t), k + t - first)
+    allowed = (group[:, None, :] == group[:, :, None]) | (group[:, None, :] == 0)
+    allowed &= t[:, None, :] <= t[:, :, None]
+    mask = torch.zeros((b, 1, n, n))
+    mask.masked_fill_(~allowed[:, None], torch.finfo(mask.dtype).min)
+    return mask, pos

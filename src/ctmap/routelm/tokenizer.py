@@ -108,6 +108,10 @@ class RouteTokenizer:
         """Token-id ranges ``[lo, hi)`` the decoders write themselves (no loss in training): X, Y, DX, DY."""
         return [(self.x0, self.r0), (self.dx0, self.m0)]
 
+    def waypoint_start(self, ids):
+        """Where a waypoint's tokens begin in ``ids`` (an integer tensor or array): the route headers and the moves."""
+        return (ids == self.hdr_rss_id) | (ids == self.hdr_xy_id) | ((ids >= self.m0) & (ids < self.w0))
+
     # ------------------------------------------------------------------ vocabulary
     @property
     def vocab_size(self) -> int:

@@ -95,12 +95,15 @@ def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> l
     return out
 
 
-def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None = None):
-    """Pad ``(ids, n_prompt)`` pairs into input ids, attention mask and labels.
+def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None = None,
+             waypoint_start=None) -> dict:
+    """Pad ``(ids, n_prompt)`` pairs into the model's keyword arguments: ``input_ids``,
+    ``attention_mask``, ``labels`` (and ``position_ids`` with ``waypoint_start``).
 
     Labels are -100 (no loss) on the prompt, the padding, and token ids in the ``no_loss`` ranges
     ``[lo, hi)`` (the derived ``X Y DX DY`` tokens of the task tokenizer, which no decoder asks the
-    model for).
+    model for). ``waypoint_start`` (ids tensor -> bool tensor, True at each waypoint's first token)
+    gives the Markov attention of :func:`ctmap.routelm.model.markov_attention` instead of the causal one.
     """
     import torch
 
@@ -114,10 +117,17 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple
         lab[i, k:len(s)] = torch.tensor(s[k:])
     for lo, hi in no_loss or ():
         lab[(lab >= lo) & (lab < hi)] = -100
-    return ids, att, lab
+    if waypoint_start is None:
+        return {"input_ids": ids, "attention_mask": att, "labels": lab}
+    from .model import markov_attention
+
+    answer = (att > 0) & (torch.arange(n)[None, :] >= torch.tensor([k for _, k in seqs])[:, None])
+    starts = waypoint_start(ids) & answer
+    mask, pos = markov_attention(starts, [k for _, k in seqs], [len(s) for s, _ in seqs])
+    return {"input_ids": ids, "attention_mask": mask, "position_ids": pos, "labels": lab}
 
 
-def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float:
+def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None) -> float:
     """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
     import torch
 
@@ -125,9 +135,9 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None) -> float
     model.eval()
     with torch.no_grad():
         for i in range(0, len(seqs), batch_size):
-            ids, att, lab = _collate(seqs[i:i + batch_size], pad_id, no_loss)
-            k = int((lab[:, 1:] != -100).sum())
-            tot += float(model(input_ids=ids, attention_mask=att, labels=lab).loss) * k
+            batch = _collate(seqs[i:i + batch_size], pad_id, no_loss, waypoint_start)
+            k = int((batch["labels"][:, 1:] != -100).sum())
+            tot += float(model(**batch).loss) * k
             n += k
     model.train()
     return tot / max(1, n)
@@ -341,6 +351,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     max_len = max(len(s) for s, _ in seqs)
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
     no_loss = tok.derived_ranges if tok is not None else None
+    waypoint_start = tok.waypoint_start if tok is not None and p.markov else None
     if model is None:
         model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed, features=_features(grid, p))
     model.train()
@@ -379,8 +390,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, _time_frac(state, total, p.max_minutes))
-            ids, att, lab = _collate([tr[i] for i in b], pad_id, no_loss)
-            loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
+            loss = model(**_collate([tr[i] for i in b], pad_id, no_loss, waypoint_start)).loss
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -404,7 +414,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         else:
             state["epoch"] += 1
             if val:
-                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss))
+                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss, waypoint_start))
             save_ckpt()
             last_ckpt = time.time()
     train_seconds = time.time() - t0
