@@ -400,11 +400,13 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
     for b, (ids, k) in enumerate(seqs):
         reader = _Reader(rm, ids[:k], prompt_at=lambda pos: [])
         assert reader.markov
-        starts = [i for i in range(k, len(ids)) if tok.waypoint_start(np.array(ids[i]))] + [len(ids) - 1]
-        for g, (a, z) in enumerate(zip(starts[:4], starts[1:5])):
+        moves = [i for i in range(k, len(ids)) if tok.kind(ids[i]) == "m"][:5]
+        assert len(moves) >= 3
+        for g, (a, z) in enumerate(zip([k] + moves, moves)):  # the header + first waypoint, then M X Y DX DY R
             lp = reader.begin(ids[a:z])[1] if g == 0 else reader.after(None, ids[a:z], None)
-            assert np.allclose(lp, full[b, z - 1], atol=1e-4), (b, g)
+            assert np.allclose(lp, full[b, z - 1], atol=1e-4), (b, g)  # the next move's distribution
         causal = _collate(seqs[:1], tok.pad_id, tok.derived_ranges)
         with torch.no_grad():  # the ordinary causal reading differs after the first waypoint
             plain = torch.log_softmax(model(**causal).logits, dim=-1).numpy()
-        assert not np.allclose(plain[0, starts[2] - 1], full[0, starts[2] - 1], atol=1e-4)
+        m0 = [i for i in range(seqs[0][1], len(seqs[0][0])) if tok.kind(seqs[0][0][i]) == "m"]
+        assert not np.allclose(plain[0, m0[2] - 1], full[0, m0[2] - 1], atol=1e-4)

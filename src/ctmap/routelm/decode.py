@@ -38,7 +38,10 @@ waypoint's tokens only, exactly the start of a training answer; ``route`` gives 
 the whole route so far, as one growing answer. The model is trained the same way for both. With
 the route so far in context, a model imitating optimal routes repeats its last move after a
 forced deviation and drifts off (the compounding error of behaviour cloning); asked from where it
-stands, it heads for the destination again (numbers in ``docs/RESULTS.md``).
+stands, it heads for the destination again (numbers in ``docs/RESULTS.md``). A model trained with
+Markov attention (preset ``markov``) is read in context ``step`` exactly as it was trained: the
+record's query and the route header once (their key/value cache kept), then the current
+waypoint's ``X Y DX DY (R)`` alone at the positions after them.
 """
 
 from __future__ import annotations
@@ -199,17 +202,17 @@ class _Reader:
     def begin(self, head: list[int]):
         """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
         self.hdr = head[0]
-        if self.markov:
-            self.base = self.st.start(self.prompt)[0]
+        if self.markov:  # the query and the header are read once; a waypoint is X Y DX DY (R)
+            self.base = self.st.start(self.prompt + [self.hdr])[0]
             return None, self.after(None, head, None)
         cache, lp = self.st.start(self.prompt + head)
         return (None if self.stepwise else cache), lp
 
     def after(self, cache, ids: list[int], pos):
         """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
-        if self.markov:
-            lp = self.st.feed(self.base, ids)
-            self.base.crop(-len(ids))  # back to the query alone
+        if self.markov:  # the waypoint alone: without the move into it (or the header)
+            lp = self.st.feed(self.base, ids[1:])
+            self.base.crop(-(len(ids) - 1))  # back to the query and the header
             return lp
         if not self.stepwise:
             return self.st.feed(cache, ids)

@@ -42,7 +42,7 @@ class Preset:
         (:mod:`ctmap.routelm.observe`); the model then needs the twin to run.
     markov : train each waypoint to read only the query and itself (:func:`markov_attention`): the
         model learns the policy "from this waypoint, this move" that decoding in context ``step``
-        asks for, and cannot lean on the moves before it.
+        asks for, and cannot lean on the moves before it (not even the one that led there).
     """
 
     n_layer: int
@@ -68,9 +68,9 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     # tiny trains in about 25 s; its cap is a safety stop far above that, so that the step schedule
     # alone sets its learning rate (a run near its cap anneals by time: load would change the weights)
-    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0),
+    "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
-                      max_minutes=12.0, augment=2, recover=16),
+                      max_minutes=12.0, augment=2, recover=16, markov=True),
 }
 
 
@@ -180,11 +180,11 @@ def cosine_lr(step: int, total: int, warmup: float, time_frac: float = 0.0) -> f
 def markov_attention(starts, n_prompt: list[int], lengths: list[int]):
     """``(attention mask, position ids)`` under which every waypoint reads the query and itself only.
 
-    ``starts`` : bool ``[B, T]``, True at the first token of each waypoint of the answers (the
-    route header or a move). Tokens of the prompt (the first ``n_prompt[b]``) read the prompt
-    causally; the tokens of a waypoint read the prompt and the waypoint's tokens before them; every
-    waypoint sits at the positions just after the prompt, as the first one does. Padding (from
-    ``lengths[b]``) reads the prompt and itself. The mask is additive (``[B, 1, T, T]``, 0 or the
+    ``starts`` : bool ``[B, T]``, True at the first token of each waypoint of the answers (after
+    the shared part). The shared part (the first ``n_prompt[b]`` tokens: the query and the route
+    header) reads itself causally; the tokens of a waypoint (``X Y DX DY (R)`` and the move that
+    leaves it) read the shared part and the waypoint's tokens before them; every waypoint sits at
+    the positions just after the shared part. Padding (from ``lengths[b]``) reads the shared part and itself. The mask is additive (``[B, 1, T, T]``, 0 or the
     dtype's minimum), so it works with any attention implementation.
     """
     import torch

@@ -109,8 +109,9 @@ class RouteTokenizer:
         return [(self.x0, self.r0), (self.dx0, self.m0)]
 
     def waypoint_start(self, ids):
-        """Where a waypoint's tokens begin in ``ids`` (an integer tensor or array): the route headers and the moves."""
-        return (ids == self.hdr_rss_id) | (ids == self.hdr_xy_id) | ((ids >= self.m0) & (ids < self.w0))
+        """Where a waypoint's tokens begin in an answer's ``ids`` (an integer tensor or array): its
+        ``X`` token (a waypoint reads ``X Y DX DY (R)``, then the move from it follows)."""
+        return (ids >= self.x0) & (ids < self.y0)
 
     # ------------------------------------------------------------------ vocabulary
     @property

@@ -121,9 +121,9 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple
         return {"input_ids": ids, "attention_mask": att, "labels": lab}
     from .model import markov_attention
 
-    answer = (att > 0) & (torch.arange(n)[None, :] >= torch.tensor([k for _, k in seqs])[:, None])
-    starts = waypoint_start(ids) & answer
-    mask, pos = markov_attention(starts, [k for _, k in seqs], [len(s) for s, _ in seqs])
+    shared = [k + 1 for _, k in seqs]  # the query and the route header: read by every waypoint
+    answer = (att > 0) & (torch.arange(n)[None, :] >= torch.tensor(shared)[:, None])
+    mask, pos = markov_attention(waypoint_start(ids) & answer, shared, [len(s) for s, _ in seqs])
     return {"input_ids": ids, "attention_mask": mask, "position_ids": pos, "labels": lab}
 
 
