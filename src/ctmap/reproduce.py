@@ -729,8 +729,8 @@ def _report_model(r: Report, results: dict) -> None:
           f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
           f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
     r.add()
-    r.add("Every model row reads the model step by step (decoding context `step`: before each move, the query "
-          "from the current waypoint to the destination, as at the start of a training answer).")
+    r.add("Every model row reads the model step by step (decoding context `step`): before each move, the query "
+          "and the current waypoint only, as in training (Markov attention: each waypoint reads the query and itself).")
     if m.get("decode_time_limit_s"):
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
