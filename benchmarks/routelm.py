@@ -69,19 +69,22 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _task_examples
+    from ctmap.routelm.train import _collate, _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)
     tok, grid = rm.tok, twin.grid()
     examples = _task_examples(records, grid, Preset(**rm.run["preset"]), np.random.default_rng(0), augment=False)
     top1, top5, straight = [], [], []
+    markov = bool(rm.run["preset"].get("markov"))
     for ex in examples:
         msgs = ex["messages"]
         ids, k = tok.encode_record({"messages": msgs})
         end = np.array(tok.destination(msgs))
-        with torch.no_grad():
-            logits = rm.model(input_ids=torch.tensor([ids])).logits[0]
+        batch = _collate([(ids, k)], tok.pad_id, None, tok.waypoint_start if markov else None)
+        batch.pop("labels")
+        with torch.no_grad():  # read as in training (Markov attention when the model was trained so)
+            logits = rm.model(**batch).logits[0]
         pos = None
         for i in range(k, len(ids)):
             kind = tok.kind(ids[i])
