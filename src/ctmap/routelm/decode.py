@@ -122,18 +122,17 @@ def _load_cached(path: str) -> RouteModel:
     from transformers import GPT2LMHeadModel
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
+    tok = RouteTokenizer.load(p / "tokenizer.json")
     if run.get("observe"):
         from .observe import VERSION, ObservingLM
 
         if run.get("observe_version") != VERSION:
             raise InvalidInput(f"{p} was trained on observations of version {run.get('observe_version')}, "
                                f"this CTMap computes version {VERSION}: train the model again")
-
-        tok = RouteTokenizer.load(p / "tokenizer.json")
         model = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
         model.load_projection(p / "model")
     model.eval()
-    return RouteModel(model, RouteTokenizer.load(p / "tokenizer.json"), run, p)
+    return RouteModel(model, tok, run, p)
 
 
 def untuned_copy(rm: RouteModel, seed: int = 0) -> RouteModel:

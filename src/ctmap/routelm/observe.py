@@ -16,8 +16,8 @@ cost ``J`` is a sum of exactly these.
 These are readings of the map, not plans: straight lines and block averages of the cost, no
 search and no cost-to-go. They are features of the twin, computed for every cell at once
 (:func:`cell_features`), standardised over the walkable cells, and added to the embedding of each
-waypoint's ``Y`` token by the model (:class:`ctmap.routelm.model.ObservingLM`), so sequences are no
-longer than without them.
+waypoint's ``Y`` token by the model (:class:`ObservingLM`), so sequences are no longer than
+without them.
 """
 
 from __future__ import annotations
@@ -85,8 +85,8 @@ def cell_features(walkable: np.ndarray, rss_dbm: np.ndarray, standardise: bool =
 def _block_features(cost: np.ndarray, walk: np.ndarray, feats: np.ndarray, k: int) -> int:
     """Coarse view: for each side ``s`` of :data:`SCALES`, the mean cost of the walkable cells of the
     ``s x s`` block centred on the cell and of the eight blocks next to it (offset ``s`` along each
-    direction); cells off the map are not walkable, and a block with no walkable cell costs 1. Written from column ``k``
-    of ``feats``; returns the next free column."""
+    direction); cells off the map are not walkable, and a block with no walkable cell costs 1.
+    Written from column ``k`` of ``feats``; returns the next free column."""
     ny, nx = walk.shape
     for side in SCALES:
         w = np.zeros((ny + 2 * side, nx + 2 * side), np.float32)
