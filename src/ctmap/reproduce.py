@@ -57,7 +57,8 @@ STRONG = "inverse-signal"
 
 @dataclass
 class ReproduceConfig:
-    """Sizes of one reproduction run. ``quick`` fits the whole run in about 5 minutes on 2 cores."""
+    """Sizes of one reproduction run. ``quick`` fits the whole run in about 11 minutes on 2 cores
+    (on the default twin its three tiny models stop on their 3-minute cap)."""
 
     out: Path
     quick: bool = False
