@@ -124,6 +124,47 @@ def context_comparison(model_dir, twin, records: list[dict], limit_s: float) -> 
             "coverage_ratio": step["coverage"] / max(route["coverage"], 1e-9)}
 
 
+def labelling_comparison(twin, records: list[dict]) -> dict:
+    """Time of the constrained decoder's reachability bookkeeping along the oracle routes of
+    ``records`` (compacted to the dataset's waypoints): the incremental component labels
+    (``RouteConstraints.advance``) against the peer, a full 4-connected relabelling after every move,
+    on the same moves in the same run; the two must agree on every component. Returns seconds
+    per move of each and the speed-up."""
+    import numpy as np
+
+    from ctmap.routelm.decode import RouteConstraints
+    from ctmap.semantic.dataset import parse_route_text
+
+    times = {"incremental": 0.0, "full relabelling": 0.0}
+    moves = 0
+    for rec in records:
+        wp = [tuple(map(int, w)) for w in parse_route_text(rec["messages"][-1]["content"])][::10]
+        end = tuple(rec["meta"]["end"])
+        if len(wp) < 3:
+            continue
+        cons = RouteConstraints(twin.walkable, end, max_segment=1e9)
+        st = cons.start(wp[0])
+        for w in wp[1:-1]:
+            cells = cons.segment(st, w)
+            if cells is None:
+                break
+            t0 = time.perf_counter()
+            nxt = cons.advance(st, w, cells)
+            t1 = time.perf_counter()
+            full = cons._labels(nxt.visited) if nxt is not None else None
+            t2 = time.perf_counter()
+            if nxt is None:
+                break
+            assert np.array_equal(full > 0, nxt.labels > 0)
+            assert len(np.unique(full[full > 0])) == len(np.unique(nxt.labels[nxt.labels > 0]))
+            times["incremental"] += t1 - t0
+            times["full relabelling"] += t2 - t1  # the label alone (advance also copies the visited grid)
+            moves += 1
+            st = nxt
+    per = {k: v / max(1, moves) for k, v in times.items()}
+    return {"moves": moves, "s_per_move": per, "speedup": per["full relabelling"] / max(per["incremental"], 1e-12)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
@@ -239,6 +280,11 @@ def main() -> None:
         results["context_comparison"] = {k: cmp[k] for k in ("s_per_query", "success_ratio", "coverage_ratio")}
         say(f"decoding context step vs route (peer): success ratio {cmp['success_ratio']:.2f}x, "
             f"coverage ratio {cmp['coverage_ratio']:.2f}x")
+    lab = labelling_comparison(twin, test[: args.context_limit or 40])
+    results["labelling_comparison"] = lab
+    say(f"reachability labels: incremental {lab['s_per_move']['incremental'] * 1e3:.2f} ms per move vs full "
+        f"relabelling (peer) {lab['s_per_move']['full relabelling'] * 1e3:.2f} ms: {lab['speedup']:.1f}x "
+        f"({lab['moves']} moves)")
     results["rows"], results["failures"] = res["rows"], {**res["failures"], **res_u["failures"]}
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     lines = ["| model | coverage (%) | optimality (%) | success (%) | edit dist. | Fréchet (m) | n |",

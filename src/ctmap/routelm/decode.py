@@ -200,10 +200,12 @@ class _Reader:
 
     def begin(self, head: list[int]):
         """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
-        self.hdr = head[0]
         if self.markov:  # the query and the header are read once; a waypoint is X Y DX DY (R)
-            self.base = self.st.start(self.prompt + [self.hdr])[0]
+            if self.base is None or self.hdr != head[0]:
+                self.base = self.st.start(self.prompt + [head[0]])[0]
+            self.hdr = head[0]
             return None, self.after(None, head, None)
+        self.hdr = head[0]
         cache, lp = self.st.start(self.prompt + head)
         return (None if self.stepwise else cache), lp
 
