@@ -410,3 +410,43 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
             plain = torch.log_softmax(model(**causal).logits, dim=-1).numpy()
         m0 = [i for i in range(seqs[0][1], len(seqs[0][0])) if tok.kind(seqs[0][0][i]) == "m"]
         assert not np.allclose(plain[0, m0[2] - 1], full[0, m0[2] - 1], atol=1e-4)
+
+
+def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
+    """Training packs Markov attention (shared part once, waypoints as a batch of short sequences):
+    its loss and gradients are those of the whole answers read under the Markov mask, open answers
+    (no [EOS]) and answers of different lengths in one batch included."""
+    import dataclasses
+
+    import torch
+
+    from ctmap.routelm import RouteTokenizer, build_model
+    from ctmap.routelm.model import PRESETS, markov_loss
+    from ctmap.routelm.observe import cell_features
+    from ctmap.routelm.train import _collate, pack_markov
+    from ctmap.semantic.dataset import read_jsonl
+
+    recs = read_jsonl(data / "train.jsonl")
+    tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
+    preset = dataclasses.replace(PRESETS["tiny"], markov=True)
+    model = build_model(tok, preset, n_positions=2048, seed=3,
+                        features=cell_features(synthetic.walkable, synthetic.rss_dbm))
+    seqs = [tok.encode_record(r) for r in recs[:4]]
+    seqs[1] = (seqs[1][0][:-1], seqs[1][1])  # an open answer: cut before its [EOS]
+    assert len({len(s) for s, _ in seqs}) > 1
+
+    def loss_and_grad(f):
+        model.zero_grad()
+        loss = f()
+        loss.backward()
+        return float(loss.detach()), model.lm.transformer.h[0].attn.c_attn.weight.grad.clone()
+
+    masked = loss_and_grad(lambda: model(**_collate(seqs, tok.pad_id, tok.derived_ranges, tok.waypoint_start)).loss)
+    packed = loss_and_grad(lambda: markov_loss(model, pack_markov(seqs, tok.pad_id, tok.derived_ranges,
+                                                                  tok.waypoint_start)))
+    causal = loss_and_grad(lambda: model(**_collate(seqs, tok.pad_id, tok.derived_ranges)).loss)
+    assert packed[0] == pytest.approx(masked[0], rel=1e-5)
+    assert torch.allclose(packed[1], masked[1], atol=1e-6, rtol=1e-4)
+    assert causal[0] != pytest.approx(masked[0], rel=1e-3)  # the comparison can tell readings apart
+    with pytest.raises(ValueError, match="first token carries a label"):  # X tokens must stay derived
+        pack_markov(seqs, tok.pad_id, [(tok.dx0, tok.m0)], tok.waypoint_start)

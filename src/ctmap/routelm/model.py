@@ -204,3 +204,29 @@ def markov_attention(starts, n_prompt: list[int], lengths: list[int]):
     mask = torch.zeros((b, 1, n, n))
     mask.masked_fill_(~allowed[:, None], torch.finfo(mask.dtype).min)
     return mask, pos
+
+
+def markov_loss(model, batch: dict):
+    """Mean answer cross-entropy of a packed batch (:func:`ctmap.routelm.train.pack_markov`) under
+    Markov attention: the same loss as the whole answers read under :func:`markov_attention`,
+    computed without the mask.
+
+    The shared parts (query and route header) run once per answer and keep their key/value cache;
+    the cache is gathered to every waypoint of the answer, and all waypoints of the batch then run
+    as one batch of short sequences (``X Y DX DY (R)`` and the move), each at the positions just
+    after its shared part. Attention costs the shared length per token instead of the answer's,
+    there is no ``T x T`` mask, and logits are computed only where a label follows.
+    """
+    import torch
+
+    ce = torch.nn.functional.cross_entropy
+    out = model(input_ids=batch["prefix"], attention_mask=batch["prefix_mask"], use_cache=True)
+    cache = out.cache
+    cache.reorder_cache(batch["owner"])  # each waypoint reads its own answer's shared part
+    keep = batch["keep"]  # group columns whose next token has a label
+    g = model(input_ids=batch["groups"], attention_mask=batch["group_mask"], position_ids=batch["group_pos"],
+              cache=cache, use_cache=True, logits_to_keep=keep)
+    pl, gl = batch["prefix_labels"], batch["group_labels"]
+    tot = ce(out.logits[:, :-1].flatten(0, 1).float(), pl[:, 1:].flatten(), ignore_index=-100, reduction="sum")
+    tot = tot + ce(g.logits.flatten(0, 1).float(), gl[:, keep + 1].flatten(), ignore_index=-100, reduction="sum")
+    return tot / ((pl[:, 1:] != -100).sum() + (gl[:, 1:] != -100).sum()).clamp(min=1)

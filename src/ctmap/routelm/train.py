@@ -127,6 +127,68 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple
     return {"input_ids": ids, "attention_mask": mask, "position_ids": pos, "labels": lab}
 
 
+def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None,
+                waypoint_start) -> dict:
+    """``(ids, n_prompt)`` pairs as the packed batch of :func:`ctmap.routelm.model.markov_loss`.
+
+    Each answer splits into its shared part (the prompt and the route header) and its waypoint
+    groups (from each ``X`` token, ``waypoint_start``, to the next). ``prefix`` / ``prefix_mask`` /
+    ``prefix_labels``: the shared parts, right-padded (labels from ``n_prompt`` on, as in
+    :func:`_collate`); ``groups`` / ``group_labels``: every group of the batch, right-padded;
+    ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
+    group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
+    whose next token carries a label. A label on a group's first token would be predicted across
+    groups, which Markov attention does not allow: it is refused (the tokenizer's ``X`` is derived).
+    """
+    import torch
+
+    pre, groups, owner = [], [], []
+    for b, (s, k) in enumerate(seqs):
+        ids = np.asarray(s)
+        cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
+        if len(cut) == 0 or cut[0] != k + 1:
+            raise ValueError("an answer must start with a waypoint right after its route header")
+        pre.append((s[:k + 1], k))
+        for a, z in zip(cut, list(cut[1:]) + [len(s)]):
+            groups.append(s[a:z])
+            owner.append(b)
+
+    def labelled(rows, first):
+        n = max(len(r) for r in rows)
+        ids = torch.full((len(rows), n), pad_id, dtype=torch.long)
+        lab = torch.full((len(rows), n), -100, dtype=torch.long)
+        for i, r in enumerate(rows):
+            ids[i, :len(r)] = torch.tensor(r)
+            lab[i, first[i]:len(r)] = torch.tensor(r[first[i]:])
+        for lo, hi in no_loss or ():
+            lab[(lab >= lo) & (lab < hi)] = -100
+        return ids, lab
+
+    prefix, prefix_labels = labelled([r for r, _ in pre], [k for _, k in pre])
+    grp, group_labels = labelled(groups, [0] * len(groups))
+    if bool((group_labels[:, 0] != -100).any()):
+        raise ValueError("a waypoint's first token carries a label: it cannot be learned under Markov attention")
+    n_pre = torch.tensor([len(r) for r, _ in pre])
+    own = torch.tensor(owner)
+    g_len = torch.tensor([len(g) for g in groups])
+    cols = torch.arange(grp.shape[1])
+    group_mask = torch.cat([torch.arange(prefix.shape[1])[None, :] < n_pre[own][:, None],
+                            cols[None, :] < g_len[:, None]], dim=1).long()
+    return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
+            "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
+            "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
+            "keep": torch.nonzero((group_labels[:, 1:] != -100).any(dim=0)).flatten()}
+
+
+def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None):
+    """The training loss of ``seqs``: packed Markov attention with ``waypoint_start``, else causal."""
+    if waypoint_start is not None:
+        from .model import markov_loss
+
+        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start))
+    return model(**_collate(seqs, pad_id, no_loss)).loss
+
+
 def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None) -> float:
     """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
     import torch
@@ -135,9 +197,9 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint
     model.eval()
     with torch.no_grad():
         for i in range(0, len(seqs), batch_size):
-            batch = _collate(seqs[i:i + batch_size], pad_id, no_loss, waypoint_start)
-            k = int((batch["labels"][:, 1:] != -100).sum())
-            tot += float(model(**batch).loss) * k
+            part = seqs[i:i + batch_size]
+            k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
+            tot += float(_batch_loss(model, part, pad_id, no_loss, waypoint_start)) * k
             n += k
     model.train()
     return tot / max(1, n)
@@ -390,7 +452,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, _time_frac(state, total, p.max_minutes))
-            loss = model(**_collate([tr[i] for i in b], pad_id, no_loss, waypoint_start)).loss
+            loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
