@@ -441,12 +441,17 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
     return out + [tok.eos_id]
 
 
+# a route may be this many times longer (in waypoints) than the longest detour of the training routes:
+# at 1.5, 1 of the first 40 test queries failed on it, where the same search with 4.5 reached the end
+BUDGET_FACTOR = 4.5
+
+
 def _waypoint_budget(rm: RouteModel, start, end) -> int:
-    """Most waypoints a decoder writes: 1.5 x the training routes' largest detour ratio
-    (segments over their straight-line lower bound) times this query's lower bound, plus 10."""
+    """Most waypoints a decoder writes: ``BUDGET_FACTOR`` x the training routes' largest detour
+    ratio (segments over their straight-line lower bound) times this query's lower bound, plus 10."""
     seg = float(rm.run.get("max_segment", rm.tok.max_step))
     lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
-    return int(np.ceil(rm.run.get("detour", 4.0) * 1.5 * lb)) + 10
+    return int(np.ceil(rm.run.get("detour", 4.0) * BUDGET_FACTOR * lb)) + 10
 
 
 def _answer_budget(rm: RouteModel) -> int:
@@ -485,19 +490,15 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     last = alive[0]
     while alive and (deadline is None or time.perf_counter() < deadline):
         last = max(alive, key=lambda h: h.score)
-        cands = []  # (score, parent, x, y, state)
-        for h in alive:
-            if len(prompt) + len(h.ids) + per_wp + 1 > limit:
-                continue  # out of context: this hypothesis cannot finish
-            cands += _expand(rm, cons, h, beam)
-        cands.sort(key=lambda c: -c[0])
+        # (score, parent, x, y, state); a hypothesis out of context cannot finish
+        cands = _expand(rm, cons, [h for h in alive if len(prompt) + len(h.ids) + per_wp + 1 <= limit], beam)
         nxt = []
-        for k, (score, h, x, y, ns) in enumerate(cands[:beam]):
+        for k, (score, h, x, y, ns) in enumerate(cands):
             ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
             if (x, y) == cons.end:
                 finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
                 continue
-            cache = h.cache if all(c[1] is not h for c in cands[k + 1:beam]) else copy.deepcopy(h.cache)
+            cache = h.cache if all(c[1] is not h for c in cands[k + 1:]) else copy.deepcopy(h.cache)
             lp = st.after(cache, ids, (x, y))
             nxt.append(_Hyp(score, h.ids + ids, ns, cache, lp))
         alive = nxt
@@ -584,12 +585,16 @@ def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int) -> lis
     return out
 
 
-def _expand(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int):
-    """The ``k`` best valid next waypoints of hypothesis ``h`` (beam search): legal moves in the
-    model's order whose end stays reachable, as ``(score, h, x, y, state)``: the top ``k`` of the
-    model's distribution restricted to valid moves (looked for among its ``4 k`` most likely legal ones)."""
+def _expand(rm: RouteModel, cons: RouteConstraints, alive: list[_Hyp], k: int):
+    """The ``k`` best valid next waypoints over the hypotheses ``alive`` (beam search), as ``(score,
+    parent, x, y, state)``: the legal moves of all of them (each one's ``4 k`` most likely), in the
+    order of the summed log-probability, with the reachability check (:meth:`RouteConstraints.advance`,
+    the expensive part) made in that order until ``k`` pass. Each hypothesis can place at most ``k``
+    in the top ``k``, so this is the top ``k`` of each one's best valid moves, checked lazily."""
+    legal = [(score, h, x, y, cells) for h in alive for score, x, y, cells in _legal_moves(rm, cons, h, 4 * k)]
+    legal.sort(key=lambda c: -c[0])
     out: list = []
-    for score, x, y, cells in _legal_moves(rm, cons, h, 4 * k):
+    for score, h, x, y, cells in legal:
         ns = cons.advance(h.state, (x, y), cells)
         if ns is not None:
             out.append((score, h, x, y, ns))
