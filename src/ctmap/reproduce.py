@@ -73,6 +73,7 @@ class ReproduceConfig:
     beam: int = 4  # constrained-decoding beam width (1 = greedy with back-up)
     decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
+    untuned_limit_s: float = 6.0  # its cap per query: an untrained policy wanders until it (or its length budget)
     workers: int = 2  # processes predicting the route-model rows in parallel (1: in this process)
 
     @classmethod
@@ -374,6 +375,7 @@ def step_model(cfg, twin, results):
         "predict_time_s": timings,
         "beam": cfg.beam,
         "decode_time_limit_s": cfg.decode_time_limit_s,
+        "untuned_limit_s": cfg.untuned_limit_s if cfg.untuned_constrained else None,
         "table1": table1,
         "ablations": ablations,
         "failures": ev["failures"],
@@ -395,12 +397,13 @@ def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
     if not hasattr(twin, "grid"):
         twin = _load_twin(twin)
     kw = dict(kw)
+    limit = cfg.decode_time_limit_s
     if kw.pop("untuned", False):  # same architecture and tokenizer, fresh weights of the run's seed
         kw["model"] = routelm.untuned_copy(routelm.load_model(kw["model_dir"]), seed=cfg.seed)
+        limit = min(limit or cfg.untuned_limit_s, cfg.untuned_limit_s)
     _progress(f"predicting: {label} ({len(test)} queries)")
     t1 = time.perf_counter()
-    pred = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam, time_limit_s=cfg.decode_time_limit_s,
-                           **kw)
+    pred = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam, time_limit_s=limit, **kw)
     return label, pred, time.perf_counter() - t1
 
 
@@ -736,6 +739,10 @@ def _report_model(r: Report, results: dict) -> None:
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
               f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
+    if m.get("untuned_limit_s"):
+        r.add()
+        r.add(f"The untuned model's constrained decoding was capped at {r.v('model.untuned_limit_s', 0)} s per query: "
+              "an untrained policy wanders until its cap or its length budget.")
     r.add()
     rows = []
     for i, row in enumerate(m["table1"]):
