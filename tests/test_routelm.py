@@ -450,3 +450,15 @@ def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
     assert causal[0] != pytest.approx(masked[0], rel=1e-3)  # the comparison can tell readings apart
     with pytest.raises(ValueError, match="first token carries a label"):  # X tokens must stay derived
         pack_markov(seqs, tok.pad_id, [(tok.dx0, tok.m0)], tok.waypoint_start)
+
+
+def test_a_segment_may_not_pass_over_the_destination():
+    """A route that crossed its destination could never end on it (no cell twice): such a segment is
+    refused, the one onto the destination is allowed, and so is a parallel one beside it."""
+    from ctmap.routelm.decode import RouteConstraints
+
+    cons = RouteConstraints(np.ones((20, 20), bool), end=(5, 7), max_segment=5.0)
+    st = cons.start((5, 5))
+    assert cons.segment(st, (5, 9)) is None
+    assert cons.segment(st, (5, 7)) is not None
+    assert cons.segment(st, (6, 9)) is not None

@@ -22,9 +22,12 @@ Three ways to turn the model's token distribution into a route, each reported as
     cells): a learned bound, not a planner's. The choice among valid moves is the model's alone:
     beam search over waypoints scored by the sum of the model's log-probabilities of its moves
     (``beam=1`` is greedy, backing up at proven dead ends). No planner cost, distance or signal
-    value enters the score; the reachability check is connectivity only. If the token budget (the
-    model's context) runs out before the destination, the route is returned unfinished and the
-    harness counts it invalid: that is the one way this mode can fail.
+    value enters the score; the reachability check is connectivity only. A valid move always exists
+    (the first step of a 4-connected path to the end), and when none of the model's likeliest
+    moves passes, every legal one is tried. If the length budget (:data:`BUDGET_FACTOR`), the
+    caller's time cap or, in context ``route``, the model's context runs out before the
+    destination, the route is returned unfinished and the harness counts it invalid: those are the
+    ways this mode can fail.
 
 ``waypoints``
     The model proposes waypoints (free generation); the exact planner of :mod:`ctmap.routing`
@@ -300,7 +303,8 @@ class RouteConstraints:
     def segment(self, st: RouteState, w: tuple[int, int]) -> np.ndarray | None:
         """Cells of ``p -> w`` (``p`` excluded) when the segment is legal and ``w`` can still reach the end.
 
-        Legal: in bounds, walkable, no corner cut, no visited cell; reachable: ``w`` is the end or
+        Legal: in bounds, walkable, no corner cut, no visited cell, not over the end (only onto
+        it); reachable: ``w`` is the end or
         lies in the end's component of the free cells (the exact check after using the segment's
         cells up is :meth:`advance`).
         """
@@ -317,6 +321,8 @@ class RouteConstraints:
         xs, ys = cells[:, 0], cells[:, 1]
         if not np.all(self.walk[ys, xs]) or np.any(st.visited[ys, xs]):
             return None
+        if w != self.end and np.any((xs == self.end[0]) & (ys == self.end[1])):
+            return None  # it would pass over the destination, which the route then could never end on
         d = np.diff(line, axis=0)
         diag = (d[:, 0] != 0) & (d[:, 1] != 0)
         if np.any(diag):
@@ -523,9 +529,9 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
     At each waypoint the model's best valid move is taken; the next ``branch - 1`` legal ones are
-    kept on a stack. When a partial route has no valid continuation (its length budget is spent, or
-    every legal segment leads away from the end) the search returns to the most recent waypoint
-    with an untried alternative. The choice is always the model's (highest log-probability first);
+    kept on a stack, and once those are spent, every other legal move, best first. When a partial
+    route has no valid continuation (its length budget is spent, or every legal segment leads away
+    from the end) the search returns to the most recent waypoint with an untried alternative. The choice is always the model's (highest log-probability first);
     the stack only undoes choices the constraints proved hopeless. The reachability check of a
     move (the expensive part) is made only when the move is taken. Returns ``(answer ids, reached
     the end)``; the search gives up after ``max_expansions`` expansions (default: 2 x the waypoint
@@ -533,7 +539,7 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
     """
     tok = rm.tok
     max_expansions = max_expansions or 2 * cons.max_waypoints
-    frames: list[list] = [[root, None]]
+    frames: list[list] = [[root, None, False]]  # [hypothesis, untried legal moves, all moves listed]
     best = root
     n_exp = 0
     while frames and n_exp < max_expansions and (deadline is None or time.perf_counter() < deadline):
@@ -546,6 +552,8 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
             n_exp += 1
             if len(h.state.waypoints) > len(best.state.waypoints):
                 best = h
+        if not fr[1] and not fr[2] and n_prompt + len(h.ids) + per_wp + 1 <= limit:
+            fr[1], fr[2] = _legal_moves(rm, cons, h, None)[branch:], True  # the model's other moves
         if not fr[1]:
             frames.pop()  # dead end: back up to the last waypoint with an alternative
             continue
@@ -559,12 +567,12 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
         lp = st.after(cache, ids, (x, y))
         h.state = h.state.light()  # parents on the stack keep no grids (rebuilt if we back up to them)
-        frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None])
+        frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None, False])
     return best.ids + [tok.eos_id], False
 
 
-def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int) -> list:
-    """The ``k`` most likely legal moves of ``h`` as ``(score, x, y, cells)``, best first.
+def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int | None) -> list:
+    """The ``k`` most likely legal moves of ``h`` (``None``: all) as ``(score, x, y, cells)``, best first.
 
     Legal: :meth:`RouteConstraints.segment` (the reachability after the move is checked when it is
     taken, :meth:`RouteConstraints.advance`)."""
@@ -580,7 +588,7 @@ def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int) -> lis
         cells = cons.segment(h.state, w)
         if cells is not None:
             out.append((h.score + float(lpm[mi]), w[0], w[1], cells))
-            if len(out) >= k:
+            if k is not None and len(out) >= k:
                 break
     return out
 
@@ -591,15 +599,18 @@ def _expand(rm: RouteModel, cons: RouteConstraints, alive: list[_Hyp], k: int):
     order of the summed log-probability, with the reachability check (:meth:`RouteConstraints.advance`,
     the expensive part) made in that order until ``k`` pass. Each hypothesis can place at most ``k``
     in the top ``k``, so this is the top ``k`` of each one's best valid moves, checked lazily."""
-    legal = [(score, h, x, y, cells) for h in alive for score, x, y, cells in _legal_moves(rm, cons, h, 4 * k)]
-    legal.sort(key=lambda c: -c[0])
     out: list = []
-    for score, h, x, y, cells in legal:
-        ns = cons.advance(h.state, (x, y), cells)
-        if ns is not None:
-            out.append((score, h, x, y, ns))
-            if len(out) >= k:
-                break
+    for n in (4 * k, None):  # when none of those passes, every legal move (one always does)
+        legal = [(score, h, x, y, cells) for h in alive for score, x, y, cells in _legal_moves(rm, cons, h, n)]
+        legal.sort(key=lambda c: -c[0])
+        for score, h, x, y, cells in legal:
+            ns = cons.advance(h.state, (x, y), cells)
+            if ns is not None:
+                out.append((score, h, x, y, ns))
+                if len(out) >= k:
+                    return out
+        if out:
+            break
     return out
 
 
