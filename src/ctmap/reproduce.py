@@ -73,7 +73,9 @@ class ReproduceConfig:
     beam: int = 4  # constrained-decoding beam width (1 = greedy with back-up)
     decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
-    untuned_limit_s: float = 6.0  # its cap per query: an untrained policy wanders until it (or its length budget)
+    # cap per query of the rows that read a model off its training (the untuned model, the system
+    # prompt dropped at inference): such a policy wanders until its cap or its length budget
+    unfamiliar_limit_s: float = 6.0
     workers: int = 2  # processes predicting the route-model rows in parallel (1: in this process)
 
     @classmethod
@@ -331,11 +333,11 @@ def step_model(cfg, twin, results):
         ("route model, free decoding", dict(model_dir=full, decoding="free")),
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
-        ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True)),
+        ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
     ]
     if cfg.untuned_constrained:
         runs_to_score.append(("untuned model, constrained decoding",
-                              dict(model_dir=full, decoding="constrained", untuned=True)))
+                              dict(model_dir=full, decoding="constrained", untuned=True, unfamiliar=True)))
     n_table1 = len(runs_to_score)
     studies = []  # (study, reference label, variant label, variant options)
     for dec in decodings:
@@ -345,7 +347,8 @@ def step_model(cfg, twin, results):
              dict(model_dir=models["no_system"], decoding=dec, system=False)),
             ("signal encoding", ref, f"shortest-path targets, {dec}",
              dict(model_dir=models["shortest_targets"], decoding=dec)),
-            ("system prompt", ref, f"no system prompt at inference, {dec}", dict(model_dir=full, decoding=dec, system=False)),
+            ("system prompt", ref, f"no system prompt at inference, {dec}",
+             dict(model_dir=full, decoding=dec, system=False, unfamiliar=True)),
         ]
     runs_to_score += [(label, kw) for _, _, label, kw in studies]
     preds, timings = _predict_rows(cfg, twin, test, runs_to_score)
@@ -375,7 +378,7 @@ def step_model(cfg, twin, results):
         "predict_time_s": timings,
         "beam": cfg.beam,
         "decode_time_limit_s": cfg.decode_time_limit_s,
-        "untuned_limit_s": cfg.untuned_limit_s if cfg.untuned_constrained else None,
+        "unfamiliar_limit_s": cfg.unfamiliar_limit_s,
         "table1": table1,
         "ablations": ablations,
         "failures": ev["failures"],
@@ -400,7 +403,8 @@ def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
     limit = cfg.decode_time_limit_s
     if kw.pop("untuned", False):  # same architecture and tokenizer, fresh weights of the run's seed
         kw["model"] = routelm.untuned_copy(routelm.load_model(kw["model_dir"]), seed=cfg.seed)
-        limit = min(limit or cfg.untuned_limit_s, cfg.untuned_limit_s)
+    if kw.pop("unfamiliar", False):  # the model reads what it was not trained on
+        limit = min(limit or cfg.unfamiliar_limit_s, cfg.unfamiliar_limit_s)
     _progress(f"predicting: {label} ({len(test)} queries)")
     t1 = time.perf_counter()
     pred = routelm.predict(test, twin=twin, progress=_progress, beam=cfg.beam, time_limit_s=limit, **kw)
@@ -739,10 +743,11 @@ def _report_model(r: Report, results: dict) -> None:
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
               f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
-    if m.get("untuned_limit_s"):
+    if m.get("unfamiliar_limit_s"):
         r.add()
-        r.add(f"The untuned model's constrained decoding was capped at {r.v('model.untuned_limit_s', 0)} s per query: "
-              "an untrained policy wanders until its cap or its length budget.")
+        r.add(f"Rows that read a model off its training (the untuned model; the system prompt dropped at "
+              f"inference) were capped at {r.v('model.unfamiliar_limit_s', 0)} s per query: such a policy wanders "
+              "until its cap or its length budget.")
     r.add()
     rows = []
     for i, row in enumerate(m["table1"]):
