@@ -531,8 +531,9 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
     At each waypoint the model's best valid move is taken; the next ``branch - 1`` legal ones are
     kept on a stack, and once those are spent, every other legal move, best first. When a partial
     route has no valid continuation (its length budget is spent, or every legal segment leads away
-    from the end) the search returns to the most recent waypoint with an untried alternative. The choice is always the model's (highest log-probability first);
-    the stack only undoes choices the constraints proved hopeless. The reachability check of a
+    from the end) the search returns to the most recent waypoint with an untried alternative. The
+    choice is always the model's (highest log-probability first); the stack only undoes choices
+    the constraints proved hopeless. The reachability check of a
     move (the expensive part) is made only when the move is taken. Returns ``(answer ids, reached
     the end)``; the search gives up after ``max_expansions`` expansions (default: 2 x the waypoint
     budget).

@@ -66,8 +66,9 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    # tiny trains in about 25 s on the tests' small twin; its cap is a safety stop far above that, so that the step schedule
-    # alone sets its learning rate (a run near its cap anneals by time: load would change the weights)
+    # tiny trains in under half a minute on the tests' small twin; its cap is a safety stop far above that, so
+    # that the step schedule alone sets its learning rate (a run near its cap anneals by time: load
+    # would change the weights)
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True),
@@ -184,8 +185,11 @@ def markov_attention(starts, n_prompt: list[int], lengths: list[int]):
     the shared part). The shared part (the first ``n_prompt[b]`` tokens: the query and the route
     header) reads itself causally; the tokens of a waypoint (``X Y DX DY (R)`` and the move that
     leaves it) read the shared part and the waypoint's tokens before them; every waypoint sits at
-    the positions just after the shared part. Padding (from ``lengths[b]``) reads the shared part and itself. The mask is additive (``[B, 1, T, T]``, 0 or the
-    dtype's minimum), so it works with any attention implementation.
+    the positions just after the shared part. Padding (from ``lengths[b]``) reads the shared part
+    and itself. The mask is additive (``[B, 1, T, T]``, 0 or the dtype's minimum), so it works with
+    any attention implementation. Training computes the same thing without the mask
+    (:func:`markov_loss`); the mask is the reference it is tested against, and what reads a whole
+    answer at once (``benchmarks/routelm.py``).
     """
     import torch
 
