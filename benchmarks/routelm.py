@@ -168,39 +168,48 @@ def labelling_comparison(twin, records: list[dict]) -> dict:
 def packing_comparison(model_dir, twin, records: list[dict], batch_size: int = 8, repeats: int = 2) -> dict:
     """Seconds per training step (forward and backward) under Markov attention, packed (what
     training runs, :func:`ctmap.routelm.model.markov_loss`) against the peer, the same answers read
-    whole under the Markov mask (:func:`ctmap.routelm.model.markov_attention`), on the same batches
-    of the records' training examples; both losses must agree."""
+    whole under the Markov mask (:func:`ctmap.routelm.model.markov_attention`), on the same batches;
+    both losses must agree. Two kinds of batch: ``training`` (the records' training examples, batched
+    as training does, length-sorted pools: mostly short sub-routes and recovery stretches) and
+    ``whole`` (the records' whole answers, eight at a time: the long sequences of the tiny preset,
+    which trains on them alone)."""
     import numpy as np
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _batch_loss, _collate, _encode_example, _task_examples
+    from ctmap.routelm.train import _batch_loss, _batches, _collate, _encode_example, _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)
     tok, model = rm.tok, rm.model
-    examples = _task_examples(records, twin.grid(), Preset(**rm.run["preset"]), np.random.default_rng(0), augment=True)
-    seqs = [_encode_example(tok, ex) for ex in examples]
-    batches = [seqs[i:i + batch_size] for i in range(0, len(seqs) - batch_size + 1, batch_size)]
+    preset = Preset(**rm.run["preset"])
+    rng = np.random.default_rng(0)
+    train = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=True)]
+    whole = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=False)]
+    kinds = {"training": [[train[i] for i in b] for b in _batches([len(s) for s, _ in train], batch_size, rng)],
+             "whole": [whole[i:i + batch_size] for i in range(0, len(whole) - batch_size + 1, batch_size)]}
     ways = {"packed": lambda b: _batch_loss(model, b, tok.pad_id, tok.derived_ranges, tok.waypoint_start),
             "masked": lambda b: model(**_collate(b, tok.pad_id, tok.derived_ranges, tok.waypoint_start)).loss}
-    secs = {k: [] for k in ways}
     model.train()
-    for b in batches:
-        losses = {}
-        for name, f in ways.items():
-            best = float("inf")
-            for _ in range(repeats):
-                model.zero_grad()
-                t0 = time.perf_counter()
-                loss = f(b)
-                loss.backward()
-                best = min(best, time.perf_counter() - t0)
-            secs[name].append(best)
-            losses[name] = float(loss.detach())
-        assert abs(losses["packed"] - losses["masked"]) <= 1e-4 * abs(losses["masked"]), losses
-    per = {k: float(np.mean(v)) for k, v in secs.items()}
-    return {"batches": len(batches), "s_per_step": per, "speedup": per["masked"] / max(per["packed"], 1e-12)}
+    out = {}
+    for kind, batches in kinds.items():
+        secs = {k: [] for k in ways}
+        for b in batches:
+            losses = {}
+            for name, f in ways.items():
+                best = float("inf")
+                for _ in range(repeats):
+                    model.zero_grad()
+                    t0 = time.perf_counter()
+                    loss = f(b)
+                    loss.backward()
+                    best = min(best, time.perf_counter() - t0)
+                secs[name].append(best)
+                losses[name] = float(loss.detach())
+            assert abs(losses["packed"] - losses["masked"]) <= 1e-4 * abs(losses["masked"]), losses
+        per = {k: float(np.mean(v)) for k, v in secs.items()}
+        out[kind] = {"batches": len(batches), "s_per_step": per, "speedup": per["masked"] / max(per["packed"], 1e-12)}
+    return out
 
 
 def main() -> None:
@@ -323,10 +332,11 @@ def main() -> None:
     say(f"reachability labels: incremental {lab['s_per_move']['incremental'] * 1e3:.2f} ms per move vs full "
         f"relabelling (peer) {lab['s_per_move']['full relabelling'] * 1e3:.2f} ms: {lab['speedup']:.1f}x "
         f"({lab['moves']} moves)")
-    pack = packing_comparison(models["main"], twin, read_jsonl(data["full"] / "train.jsonl")[:8])
+    pack = packing_comparison(models["main"], twin, read_jsonl(data["full"] / "train.jsonl")[:16])
     results["packing_comparison"] = pack
-    say(f"Markov training step: packed {pack['s_per_step']['packed']:.3f} s vs the masked answers (peer) "
-        f"{pack['s_per_step']['masked']:.3f} s: {pack['speedup']:.1f}x ({pack['batches']} batches of 8)")
+    for kind, c in pack.items():
+        say(f"Markov training step, {kind} batches: packed {c['s_per_step']['packed']:.3f} s vs the masked "
+            f"answers (peer) {c['s_per_step']['masked']:.3f} s: {c['speedup']:.1f}x ({c['batches']} batches of 8)")
     results["rows"], results["failures"] = res["rows"], {**res["failures"], **res_u["failures"]}
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     lines = ["| model | coverage (%) | optimality (%) | success (%) | edit dist. | Fréchet (m) | n |",
