@@ -57,8 +57,8 @@ STRONG = "inverse-signal"
 
 @dataclass
 class ReproduceConfig:
-    """Sizes of one reproduction run. ``quick`` fits the whole run in about 11 minutes on 2 cores
-    (on the default twin its three tiny models stop on their 3-minute cap)."""
+    """Sizes of one reproduction run. ``quick`` fits the whole run in about 8 minutes on 2 cores
+    (measured 500 s with another job beside it; its three tiny models train in 1-2 minutes each)."""
 
     out: Path
     quick: bool = False
