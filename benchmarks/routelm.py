@@ -212,6 +212,32 @@ def packing_comparison(model_dir, twin, records: list[dict], batch_size: int = 8
     return out
 
 
+def beam_batching_comparison(model_dir, twin, records: list[dict], beam: int = 4) -> dict:
+    """Seconds per query of constrained beam decoding with the beam's new waypoints read in one
+    batched call (:meth:`ctmap.routelm.decode._Reader.after_many`, what decoding runs) against the
+    peer, the same reader called once per waypoint; the routes must be the same."""
+    from ctmap.routelm import decode as D
+
+    rm = D.load_model(model_dir)
+    batched = D._Reader.after_many
+
+    def one_by_one(self, items):
+        return [self.after(cache, ids, pos) for cache, ids, pos in items]
+
+    D.predict_record(rm, records[0], "constrained", twin, beam=beam)  # warm-up, not timed
+    out, routes = {}, {}
+    for name, f in (("one by one", one_by_one), ("batched", batched)):
+        D._Reader.after_many = f
+        try:
+            t0 = time.perf_counter()
+            routes[name] = [D.predict_record(rm, r, "constrained", twin, beam=beam) for r in records]
+            out[name] = (time.perf_counter() - t0) / len(records)
+        finally:
+            D._Reader.after_many = batched
+    assert routes["batched"] == routes["one by one"], "batched reading changed a route"
+    return {"queries": len(records), "s_per_query": out, "speedup": out["one by one"] / max(out["batched"], 1e-12)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
@@ -332,6 +358,10 @@ def main() -> None:
     say(f"reachability labels: incremental {lab['s_per_move']['incremental'] * 1e3:.2f} ms per move vs full "
         f"relabelling (peer) {lab['s_per_move']['full relabelling'] * 1e3:.2f} ms: {lab['speedup']:.1f}x "
         f"({lab['moves']} moves)")
+    bb = beam_batching_comparison(models["main"], twin, test[:20], beam=max(2, args.beam))
+    results["beam_batching_comparison"] = bb
+    say(f"constrained beam {max(2, args.beam)}: batched waypoints {bb['s_per_query']['batched']:.2f} s per query vs one "
+        f"call per waypoint (peer) {bb['s_per_query']['one by one']:.2f} s: {bb['speedup']:.2f}x ({bb['queries']} queries)")
     pack = packing_comparison(models["main"], twin, read_jsonl(data["full"] / "train.jsonl")[:16])
     results["packing_comparison"] = pack
     for kind, c in pack.items():

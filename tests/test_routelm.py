@@ -405,6 +405,10 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
         for g, (a, z) in enumerate(zip([k] + moves, moves)):  # the header + first waypoint, then M X Y DX DY R
             lp = reader.begin(ids[a:z])[1] if g == 0 else reader.after(None, ids[a:z], None)
             assert np.allclose(lp, full[b, z - 1], atol=1e-4), (b, g)  # the next move's distribution
+        groups = [ids[a:z] for a, z in zip(moves, moves[1:])]  # a beam's waypoints, read in one batch
+        many = reader.after_many([(None, grp, None) for grp in groups])
+        assert len(many) == len(groups) >= 2
+        assert all(np.allclose(m, reader.after(None, grp, None), atol=1e-5) for m, grp in zip(many, groups))
         causal = _collate(seqs[:1], tok.pad_id, tok.derived_ranges)
         with torch.no_grad():  # the ordinary causal reading differs after the first waypoint
             plain = torch.log_softmax(model(**causal).logits, dim=-1).numpy()

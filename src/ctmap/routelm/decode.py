@@ -222,6 +222,21 @@ class _Reader:
             return self.st.feed(cache, ids)
         return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:])[1]
 
+    def after_many(self, items: list[tuple]) -> list[np.ndarray]:
+        """:meth:`after` for several ``(cache, ids, pos)`` (a beam's new waypoints). A Markov reader
+        reads them in one batched call: every waypoint reads the same query cache."""
+        if not self.markov or len(items) < 2 or len({len(ids) for _, ids, _ in items}) > 1:
+            return [self.after(cache, ids, pos) for cache, ids, pos in items]
+        import torch
+        from transformers import DynamicCache
+
+        b = len(items)
+        cache = DynamicCache(ddp_cache_data=[(la.keys.expand(b, -1, -1, -1), la.values.expand(b, -1, -1, -1))
+                                             for la in self.base.layers])
+        with torch.no_grad():
+            out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True)
+        return [_logsoftmax(out.logits[i, -1]) for i in range(b)]
+
 
 # ---------------------------------------------------------------------- constraints
 @dataclass
@@ -498,16 +513,16 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
         last = max(alive, key=lambda h: h.score)
         # (score, parent, x, y, state); a hypothesis out of context cannot finish
         cands = _expand(rm, cons, [h for h in alive if len(prompt) + len(h.ids) + per_wp + 1 <= limit], beam)
-        nxt = []
+        grown = []  # (score, answer ids, state, cache, the new waypoint's ids) of the hypotheses that go on
         for k, (score, h, x, y, ns) in enumerate(cands):
             ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
             if (x, y) == cons.end:
                 finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
                 continue
             cache = h.cache if all(c[1] is not h for c in cands[k + 1:]) else copy.deepcopy(h.cache)
-            lp = st.after(cache, ids, (x, y))
-            nxt.append(_Hyp(score, h.ids + ids, ns, cache, lp))
-        alive = nxt
+            grown.append((score, h.ids + ids, ns, cache, ids))
+        lps = st.after_many([(cache, ids, ns.pos) for _, _, ns, cache, ids in grown])
+        alive = [_Hyp(score, ids, ns, cache, lp) for (score, ids, ns, cache, _), lp in zip(grown, lps)]
         if finished:
             best = max(f.score for f in finished)
             alive = [h for h in alive if h.score > best]  # scores only fall: these can no longer win
