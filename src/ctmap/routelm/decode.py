@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from ..errors import InvalidInput, InvalidQuery, NoRoute
+from ..errors import CTMapError, InvalidInput, InvalidQuery, NoRoute
 from ..routing.geometry import bresenham
 from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, route_text_cells, user_query
 from .tokenizer import RouteTokenizer
@@ -467,11 +467,13 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
 BUDGET_FACTOR = 4.5
 
 
-def _waypoint_budget(rm: RouteModel, start, end) -> int:
+def _waypoint_budget(rm: RouteModel, start, end, walk_cells: float | None = None) -> int:
     """Most waypoints a decoder writes: ``BUDGET_FACTOR`` x the training routes' largest detour
-    ratio (segments over their straight-line lower bound) times this query's lower bound, plus 10."""
+    ratio (segments over their straight-line lower bound) times this query's lower bound, plus 10.
+    The bound is ``max_segment`` segments over the straight line, or over ``walk_cells`` (the
+    walkable shortest distance, cells) when given: a query behind a building needs the room."""
     seg = float(rm.run.get("max_segment", rm.tok.max_step))
-    lb = np.ceil(np.hypot(start[0] - end[0], start[1] - end[1]) / seg)
+    lb = np.ceil(max(np.hypot(start[0] - end[0], start[1] - end[1]), walk_cells or 0.0) / seg)
     return int(np.ceil(rm.run.get("detour", 4.0) * BUDGET_FACTOR * lb)) + 10
 
 
@@ -482,18 +484,19 @@ def _answer_budget(rm: RouteModel) -> int:
 
 def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
                        start, end, beam: int = 4, deadline: float | None = None,
-                       prompt_at=None) -> tuple[list[int], bool]:
+                       prompt_at=None, walk_cells: float | None = None) -> tuple[list[int], bool]:
     """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``.
 
     ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
     returned unfinished (the harness counts it as a failure, ``wrong_endpoints``). ``prompt_at``:
-    the prompt from a given waypoint, for context ``step`` (:class:`_Reader`)."""
+    the prompt from a given waypoint, for context ``step`` (:class:`_Reader`); ``walk_cells``: the
+    walkable shortest distance of the query, for its length budget (:func:`_waypoint_budget`)."""
     tok = rm.tok
     seg = float(rm.run.get("max_segment", tok.max_step))
     with_rss = bool(rm.run.get("answer_rss", True))
     per_wp = 6 if with_rss else 5
     st = _Reader(rm, prompt, prompt_at)
-    budget_wp = _waypoint_budget(rm, start, end)
+    budget_wp = _waypoint_budget(rm, start, end, walk_cells)
     limit = 10**9  # in context step the model reads one waypoint at a time
     if not st.stepwise:
         limit = min(rm.n_positions, len(prompt) + _answer_budget(rm))
@@ -725,7 +728,8 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
             _need_twin(twin, rm)
             deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
             ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam,
-                                        deadline=deadline, prompt_at=prompt_at)
+                                        deadline=deadline, prompt_at=prompt_at,
+                                        walk_cells=_walk_distance(twin, start, end))
             return rm.tok.decode_route(ids)
         text = rm.tok.decode_route(decode_free(rm, prompt, start or rm.tok.origin(msgs), end, prompt_at=prompt_at))
     if decoding == "free":
@@ -734,6 +738,17 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
     cells = join_waypoints(twin.grid(), start, end, parse_route_text(text), meta.get("objective", "inverse-signal"))
     return format_route_text(cells, twin.rss_dbm[cells[:, 1], cells[:, 0]]) if rm.run.get("answer_rss", True) \
         else format_route_text(cells)
+
+
+def _walk_distance(twin, start, end) -> float | None:
+    """The walkable shortest distance from ``start`` to ``end`` in cells (None when there is none):
+    the length budget's scale only, never a choice of the decoder."""
+    grid = twin.grid()
+    try:
+        cells = grid.route_cells(tuple(start), tuple(end), "shortest").cells
+    except CTMapError:
+        return None  # the decoder's own checks then say what is wrong
+    return grid.path_cost(cells, "shortest") / grid.cell_size
 
 
 def _prompt_from(rm: RouteModel, messages: list[dict], end, system: bool):
