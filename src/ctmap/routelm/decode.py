@@ -24,10 +24,10 @@ Three ways to turn the model's token distribution into a route, each reported as
     (``beam=1`` is greedy, backing up at proven dead ends). No planner cost, distance or signal
     value enters the score; the reachability check is connectivity only. A valid move always exists
     (the first step of a 4-connected path to the end), and when none of the model's likeliest
-    moves passes, every legal one is tried. If the length budget (:data:`BUDGET_FACTOR`), the
-    caller's time cap or, in context ``route``, the model's context runs out before the
-    destination, the route is returned unfinished and the harness counts it invalid: those are the
-    ways this mode can fail.
+    moves passes, every legal one is tried. If the length budget (:func:`_waypoint_budget`, a
+    bound from the query's walkable shortest distance, never a move), the caller's time cap or, in
+    context ``route``, the model's context runs out before the destination, the route is returned
+    unfinished and the harness counts it invalid: those are the ways this mode can fail.
 
 ``waypoints``
     The model proposes waypoints (free generation); the exact planner of :mod:`ctmap.routing`
