@@ -135,6 +135,21 @@ def test_constrained_routes_are_valid_by_construction(model, synthetic, test_rec
     assert set(fails) <= {"wrong_endpoints"}  # the only way to fail: the search gave up before the end
 
 
+def test_constrained_decoding_reads_the_ends_from_the_query_without_meta(model, synthetic, test_records):
+    """A plain chat record (no ``meta``) is decoded from the ends its user message names: the same
+    route as with the record's meta, from its start."""
+    from ctmap.routelm import predict
+    from ctmap.semantic.dataset import parse_route_text
+
+    m, _ = model
+    recs = test_records[:2]
+    bare = [{"id": r["id"], "messages": r["messages"]} for r in recs]
+    with_meta = predict(recs, m, "constrained", twin=synthetic, beam=2)
+    without = predict(bare, m, "constrained", twin=synthetic, beam=2)
+    assert [p["text"] for p in without] == [p["text"] for p in with_meta]
+    assert [tuple(parse_route_text(p["text"])[0]) for p in without] == [tuple(r["meta"]["start"]) for r in recs]
+
+
 def test_waypoint_mode_is_always_valid(model, synthetic, test_records):
     from ctmap.routelm import predict
     from ctmap.semantic.evaluate import evaluate

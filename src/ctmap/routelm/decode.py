@@ -551,10 +551,9 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
     route has no valid continuation (its length budget is spent, or every legal segment leads away
     from the end) the search returns to the most recent waypoint with an untried alternative. The
     choice is always the model's (highest log-probability first); the stack only undoes choices
-    the constraints proved hopeless. The reachability check of a
-    move (the expensive part) is made only when the move is taken. Returns ``(answer ids, reached
-    the end)``; the search gives up after ``max_expansions`` expansions (default: 2 x the waypoint
-    budget).
+    the constraints proved hopeless. The reachability check of a move (the expensive part) is made
+    only when the move is taken. Returns ``(answer ids, reached the end)``; the search gives up
+    after ``max_expansions`` expansions (default: 2 x the waypoint budget).
     """
     tok = rm.tok
     max_expansions = max_expansions or 2 * cons.max_waypoints
@@ -619,8 +618,9 @@ def _expand(rm: RouteModel, cons: RouteConstraints, alive: list[_Hyp], k: int):
     the expensive part) made in that order until ``k`` pass. Each hypothesis can place at most ``k``
     in the top ``k``, so this is the top ``k`` of each one's best valid moves, checked lazily."""
     out: list = []
-    for n in (4 * k, None):  # when none of those passes, every legal move (one always does)
-        legal = [(score, h, x, y, cells) for h in alive for score, x, y, cells in _legal_moves(rm, cons, h, n)]
+    for first, n in ((0, 4 * k), (4 * k, None)):  # when none of those passes, every other legal move (one will)
+        legal = [(score, h, x, y, cells) for h in alive
+                 for score, x, y, cells in _legal_moves(rm, cons, h, n)[first:]]
         legal.sort(key=lambda c: -c[0])
         for score, h, x, y, cells in legal:
             ns = cons.advance(h.state, (x, y), cells)
@@ -722,7 +722,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
             _need_twin(twin, rm)
             rm.see(twin)
         prompt = rm.tok.encode_prompt(msgs, system=system)
-        end = end or rm.tok.destination(msgs)
+        start, end = start or rm.tok.origin(msgs), end or rm.tok.destination(msgs)  # a record without meta
         prompt_at = _prompt_from(rm, msgs, end, system) if context == "step" else None
         if decoding == "constrained":
             _need_twin(twin, rm)
@@ -731,7 +731,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
                                         deadline=deadline, prompt_at=prompt_at,
                                         walk_cells=_walk_distance(twin, start, end))
             return rm.tok.decode_route(ids)
-        text = rm.tok.decode_route(decode_free(rm, prompt, start or rm.tok.origin(msgs), end, prompt_at=prompt_at))
+        text = rm.tok.decode_route(decode_free(rm, prompt, start, end, prompt_at=prompt_at))
     if decoding == "free":
         return text
     _need_twin(twin, rm)
@@ -745,10 +745,9 @@ def _walk_distance(twin, start, end) -> float | None:
     the length budget's scale only, never a choice of the decoder."""
     grid = twin.grid()
     try:
-        cells = grid.route_cells(tuple(start), tuple(end), "shortest").cells
+        return grid.route_cells(tuple(start), tuple(end), "shortest").cost / grid.cell_size  # cost: metres
     except CTMapError:
         return None  # the decoder's own checks then say what is wrong
-    return grid.path_cost(cells, "shortest") / grid.cell_size
 
 
 def _prompt_from(rm: RouteModel, messages: list[dict], end, system: bool):

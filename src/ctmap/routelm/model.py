@@ -66,9 +66,9 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    # tiny trains in under half a minute on the tests' small twin; its cap is a safety stop far above that, so
-    # that the step schedule alone sets its learning rate (a run near its cap anneals by time: load
-    # would change the weights)
+    # tiny trains in under half a minute on the tests' small twin; its cap is a safety stop far
+    # above that, so that the step schedule alone sets its learning rate (a run near its cap
+    # anneals by time: load would change the weights)
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True),
