@@ -481,3 +481,77 @@ def test_a_segment_may_not_pass_over_the_destination():
     assert cons.segment(st, (5, 9)) is None
     assert cons.segment(st, (5, 7)) is not None
     assert cons.segment(st, (6, 9)) is not None
+
+
+def _decode_args(m, synthetic, rec):
+    from ctmap.routelm import load_model
+    from ctmap.routelm.decode import _prompt_from
+
+    rm = load_model(m)
+    rm.see(synthetic)
+    msgs = rec["messages"]
+    start, end = tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"])
+    prompt = rm.tok.encode_prompt(msgs)
+    return (rm, prompt, synthetic.walkable, synthetic.rss_dbm, start, end), _prompt_from(rm, msgs, end, True)
+
+
+def test_sampled_routes_are_valid_and_drawn_from_the_model(model, synthetic, test_records):
+    """Draws are valid by construction (the harness passes each). Near temperature 0 every draw
+    takes the model's likeliest valid move, so the draws agree, and one that finishes is the greedy
+    route (which then never had to back up); at temperature 1 they differ."""
+    from ctmap.routelm.decode import decode_constrained, sample_constrained
+    from ctmap.semantic.evaluate import check_route_text
+
+    m, _ = model
+    n_cold, distinct_hot = 0, []
+    for rec in test_records:
+        args, prompt_at = _decode_args(m, synthetic, rec)
+        tok = args[0].tok
+        cold = sample_constrained(*args, 4, temperature=1e-6, seed=1, prompt_at=prompt_at)
+        hot = sample_constrained(*args, 8, temperature=1.0, seed=1, prompt_at=prompt_at)
+        for ids in cold + hot:
+            cells, reason = check_route_text(synthetic.grid(), tok.decode_route(ids), args[4], args[5])
+            assert reason is None, reason
+        if cold:
+            n_cold += 1
+            assert all(ids == cold[0] for ids in cold)
+            assert cold[0] == decode_constrained(*args, beam=1, prompt_at=prompt_at)[0]
+        distinct_hot.append(len({tuple(ids) for ids in hot}))
+    assert n_cold >= 1 and max(distinct_hot) >= 2
+    with pytest.raises(InvalidQuery, match="temperature"):
+        sample_constrained(*args, 2, temperature=0.0, prompt_at=prompt_at)
+
+
+def test_best_of_the_draws_costs_no_more_than_the_beam(model, synthetic, test_records):
+    """With draws, constrained decoding returns the cheapest candidate under the query's objective:
+    never dearer than the beam's own route; ``cheapest_route`` skips invalid text and, checked
+    against ``path_cost`` directly, picks the least ``J``."""
+    from ctmap.routelm import predict
+    from ctmap.routelm.decode import cheapest_route
+    from ctmap.routing import path_cost
+    from ctmap.semantic.dataset import route_text_cells
+    from ctmap.semantic.evaluate import check_route_text
+
+    m, _ = model
+    grid = synthetic.grid()
+    beam = predict(test_records, m, "constrained", twin=synthetic, beam=2)
+    best = predict(test_records, m, "constrained", twin=synthetic, beam=2, samples=6)
+
+    def j(rec, text):  # None for a route the harness refuses (an unfinished one)
+        if check_route_text(grid, text, rec["meta"]["start"], rec["meta"]["end"])[1] is not None:
+            return None
+        return path_cost(grid, route_text_cells(text), rec["meta"]["objective"])
+
+    n_valid = 0
+    for rec, b, s in zip(test_records, beam, best):
+        if j(rec, b["text"]) is not None:
+            n_valid += 1
+            assert j(rec, s["text"]) <= j(rec, b["text"]) + 1e-9
+    assert n_valid >= 1
+    rec, two = next((r, (b["text"], s["text"])) for r, b, s in zip(test_records, beam, best)
+                    if j(r, b["text"]) is not None and b["text"] != s["text"])
+    texts = [*two, "not a route"]
+    start, end = rec["meta"]["start"], rec["meta"]["end"]
+    pick = cheapest_route(grid, texts, start, end, rec)
+    assert pick == min(two, key=lambda t: j(rec, t))
+    assert cheapest_route(grid, texts[::-1], start, end, rec) == pick

@@ -62,6 +62,7 @@ from scipy import ndimage
 from ..errors import CTMapError, InvalidInput, InvalidQuery, NoRoute
 from ..routing.geometry import bresenham
 from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, route_text_cells, user_query
+from ..semantic.evaluate import check_route_text, record_cost
 from .tokenizer import RouteTokenizer
 
 DECODINGS = ("free", "constrained", "waypoints")
@@ -482,15 +483,25 @@ def _answer_budget(rm: RouteModel) -> int:
     return int(1.5 * rm.run.get("max_tokens", rm.n_positions)) if rm.tok is not None else rm.n_positions
 
 
-def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
-                       start, end, beam: int = 4, deadline: float | None = None,
-                       prompt_at=None, walk_cells: float | None = None) -> tuple[list[int], bool]:
-    """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``.
+@dataclass
+class _Search:
+    """What every constrained search of one query starts from: the reader, the rules, the start."""
 
-    ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
-    returned unfinished (the harness counts it as a failure, ``wrong_endpoints``). ``prompt_at``:
-    the prompt from a given waypoint, for context ``step`` (:class:`_Reader`); ``walk_cells``: the
-    walkable shortest distance of the query, for its length budget (:func:`_waypoint_budget`)."""
+    reader: _Reader
+    cons: RouteConstraints
+    root: _Hyp
+    limit: int  # most prompt + answer tokens (context ``route``; unlimited in context step)
+    per_wp: int  # tokens per waypoint
+    with_rss: bool
+
+    def fits(self, h: _Hyp, n_prompt: int) -> bool:
+        """Whether ``h`` can take one more waypoint and its ``[EOS]`` within the context."""
+        return n_prompt + len(h.ids) + self.per_wp + 1 <= self.limit
+
+
+def _search_root(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray, start, end,
+                 prompt_at=None, walk_cells: float | None = None) -> _Search:
+    """The reader, the constraints and the start hypothesis of a constrained search (the module docstring)."""
     tok = rm.tok
     seg = float(rm.run.get("max_segment", tok.max_step))
     with_rss = bool(rm.run.get("answer_rss", True))
@@ -506,26 +517,46 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id,
             *tok.waypoint_ids(s0.pos[0], s0.pos[1], cons.end, rss_dbm[s0.pos[1], s0.pos[0]] if with_rss else None)]
     cache, lp = st.begin(head)
+    return _Search(st, cons, _Hyp(0.0, head, s0, cache, lp), limit, per_wp, with_rss)
+
+
+def _grow(rm: RouteModel, sr: _Search, cands: list, rss_dbm) -> tuple[list[_Hyp], list[_Hyp]]:
+    """Write the chosen next waypoints ``cands`` (``(score, parent, x, y, state)``, :func:`_expand`)
+    and read them (one batched call): ``(hypotheses that go on, hypotheses that reached the end)``."""
+    tok = rm.tok
+    grown, finished = [], []  # grown: (score, answer ids, state, cache, the new waypoint's ids)
+    for k, (score, h, x, y, ns) in enumerate(cands):
+        ids = _waypoint_ids(tok, x, y, h.state.pos, sr.cons.end, rss_dbm, sr.with_rss)
+        if (x, y) == sr.cons.end:
+            finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
+            continue
+        cache = h.cache if all(c[1] is not h for c in cands[k + 1:]) else copy.deepcopy(h.cache)
+        grown.append((score, h.ids + ids, ns, cache, ids))
+    lps = sr.reader.after_many([(cache, ids, ns.pos) for _, _, ns, cache, ids in grown])
+    return [_Hyp(score, ids, ns, cache, lp) for (score, ids, ns, cache, _), lp in zip(grown, lps)], finished
+
+
+def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray,
+                       start, end, beam: int = 4, deadline: float | None = None,
+                       prompt_at=None, walk_cells: float | None = None) -> tuple[list[int], bool]:
+    """Constrained beam search (see the module docstring). Returns ``(answer ids, reached the end)``.
+
+    ``deadline`` (a ``time.perf_counter()`` value) stops the search: the best partial route is
+    returned unfinished (the harness counts it as a failure, ``wrong_endpoints``). ``prompt_at``:
+    the prompt from a given waypoint, for context ``step`` (:class:`_Reader`); ``walk_cells``: the
+    walkable shortest distance of the query, for its length budget (:func:`_waypoint_budget`)."""
+    sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
     if beam == 1:
-        return _greedy_backtracking(rm, st, cons, _Hyp(0.0, head, s0, cache, lp), rss_dbm, with_rss, len(prompt),
-                                    limit, per_wp, deadline=deadline)
-    alive = [_Hyp(0.0, head, s0, cache, lp)]
+        return _greedy_backtracking(rm, sr, rss_dbm, len(prompt), deadline=deadline)
+    alive = [sr.root]
     finished: list[_Hyp] = []
     last = alive[0]
     while alive and (deadline is None or time.perf_counter() < deadline):
         last = max(alive, key=lambda h: h.score)
-        # (score, parent, x, y, state); a hypothesis out of context cannot finish
-        cands = _expand(rm, cons, [h for h in alive if len(prompt) + len(h.ids) + per_wp + 1 <= limit], beam)
-        grown = []  # (score, answer ids, state, cache, the new waypoint's ids) of the hypotheses that go on
-        for k, (score, h, x, y, ns) in enumerate(cands):
-            ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
-            if (x, y) == cons.end:
-                finished.append(_Hyp(score, h.ids + ids + [tok.eos_id], ns, None, None, True))
-                continue
-            cache = h.cache if all(c[1] is not h for c in cands[k + 1:]) else copy.deepcopy(h.cache)
-            grown.append((score, h.ids + ids, ns, cache, ids))
-        lps = st.after_many([(cache, ids, ns.pos) for _, _, ns, cache, ids in grown])
-        alive = [_Hyp(score, ids, ns, cache, lp) for (score, ids, ns, cache, _), lp in zip(grown, lps)]
+        # a hypothesis out of context cannot finish
+        alive, done = _grow(rm, sr, _expand(rm, sr.cons, [h for h in alive if sr.fits(h, len(prompt))], beam),
+                            rss_dbm)
+        finished += done
         if finished:
             best = max(f.score for f in finished)
             alive = [h for h in alive if h.score > best]  # scores only fall: these can no longer win
@@ -533,7 +564,43 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
             break
     if finished:
         return max(finished, key=lambda f: f.score).ids, True
-    return last.ids + [tok.eos_id], False
+    return last.ids + [rm.tok.eos_id], False
+
+
+def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray, start, end,
+                       n: int, temperature: float = 1.0, seed: int = 0, deadline: float | None = None,
+                       prompt_at=None, walk_cells: float | None = None) -> list[list[int]]:
+    """``n`` routes drawn from the model under the same constraints (valid by construction).
+
+    At every waypoint each draw takes the first valid move in the order of its move log-probabilities
+    over ``temperature`` plus Gumbel noise: a sample of the model's tempered move distribution
+    restricted to the valid moves (the Gumbel-max trick), so ``temperature`` 1 draws from the
+    model itself. The draws advance together and their waypoints are read in one batched call.
+    Returns the answer ids of the draws that reached the destination within their length budget
+    and ``deadline``, in the order they finished."""
+    if n < 1:
+        return []
+    if not temperature > 0:
+        raise InvalidQuery(f"the sampling temperature must be positive, got {temperature}")
+    sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
+    rng = np.random.default_rng(seed)
+    m0, w0 = rm.tok.m0, rm.tok.w0
+    alive = [sr.root] + [copy.copy(sr.root) for _ in range(n - 1)]
+    if not sr.reader.stepwise:  # a draw reading its own route needs its own cache
+        alive = [_Hyp(h.score, h.ids, h.state, copy.deepcopy(h.cache), h.lp) for h in alive]
+    routes: list[list[int]] = []
+    while alive and (deadline is None or time.perf_counter() < deadline):
+        cands = []
+        for h in alive:
+            if not sr.fits(h, len(prompt)):
+                continue
+            lp = h.lp.copy()
+            lp[m0:w0] = lp[m0:w0] / temperature + rng.gumbel(size=w0 - m0)
+            got = _expand(rm, sr.cons, [_Hyp(h.score, h.ids, h.state, h.cache, lp)], 1)
+            cands += [(score, h, x, y, ns) for score, _, x, y, ns in got]
+        alive, done = _grow(rm, sr, cands, rss_dbm)
+        routes += [f.ids for f in done]
+    return routes
 
 
 def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_rss: bool) -> list[int]:
@@ -541,8 +608,7 @@ def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_
     return tok.waypoint_ids(x, y, end, rss_dbm[y, x] if with_rss else None, prev=prev)
 
 
-def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, root: _Hyp, rss_dbm,
-                         with_rss: bool, n_prompt: int, limit: int, per_wp: int, branch: int = 4,
+def _greedy_backtracking(rm: RouteModel, sr: _Search, rss_dbm, n_prompt: int, branch: int = 4,
                          max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
@@ -555,22 +621,21 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
     only when the move is taken. Returns ``(answer ids, reached the end)``; the search gives up
     after ``max_expansions`` expansions (default: 2 x the waypoint budget).
     """
-    tok = rm.tok
+    tok, cons = rm.tok, sr.cons
     max_expansions = max_expansions or 2 * cons.max_waypoints
-    frames: list[list] = [[root, None, False]]  # [hypothesis, untried legal moves, all moves listed]
-    best = root
+    frames: list[list] = [[sr.root, None, False]]  # [hypothesis, untried legal moves, all moves listed]
+    best = sr.root
     n_exp = 0
     while frames and n_exp < max_expansions and (deadline is None or time.perf_counter() < deadline):
         fr = frames[-1]
         h = fr[0]
         cons.materialise(h.state)
         if fr[1] is None:
-            fits = n_prompt + len(h.ids) + per_wp + 1 <= limit
-            fr[1] = _legal_moves(rm, cons, h, branch) if fits else []
+            fr[1] = _legal_moves(rm, cons, h, branch) if sr.fits(h, n_prompt) else []
             n_exp += 1
             if len(h.state.waypoints) > len(best.state.waypoints):
                 best = h
-        if not fr[1] and not fr[2] and n_prompt + len(h.ids) + per_wp + 1 <= limit:
+        if not fr[1] and not fr[2] and sr.fits(h, n_prompt):
             fr[1], fr[2] = _legal_moves(rm, cons, h, None)[branch:], True  # the model's other moves
         if not fr[1]:
             frames.pop()  # dead end: back up to the last waypoint with an alternative
@@ -579,11 +644,11 @@ def _greedy_backtracking(rm: RouteModel, st: _Reader, cons: RouteConstraints, ro
         ns = cons.advance(h.state, (x, y), cells)
         if ns is None:
             continue  # the end is cut off behind this move: try the next one
-        ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, with_rss)
+        ids = _waypoint_ids(tok, x, y, h.state.pos, cons.end, rss_dbm, sr.with_rss)
         if (x, y) == cons.end:
             return h.ids + ids + [tok.eos_id], True
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
-        lp = st.after(cache, ids, (x, y))
+        lp = sr.reader.after(cache, ids, (x, y))
         h.state = h.state.light()  # parents on the stack keep no grids (rebuilt if we back up to them)
         frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None, False])
     return best.ids + [tok.eos_id], False
@@ -700,11 +765,16 @@ def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
 
 
 def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", twin=None, *, system: bool = True,
-                   beam: int = 4, time_limit_s: float | None = None, context: str = "step") -> str:
+                   beam: int = 4, time_limit_s: float | None = None, context: str = "step", samples: int = 0,
+                   temperature: float = 1.0, seed: int = 0) -> str:
     """The model's route text for one record's query (the ``text`` of a prediction line).
 
     ``time_limit_s`` caps constrained decoding per query (an unfinished route is returned);
-    ``context``: what the model reads before each move (module docstring)."""
+    ``context``: what the model reads before each move (module docstring). With ``samples``,
+    constrained decoding also draws that many routes from the model (:func:`sample_constrained`,
+    at ``temperature``, seeded by ``seed``, within the same time cap) and returns the one of the
+    beam's route and the draws that costs least under the query's objective
+    (:func:`cheapest_route`): the model writes every candidate, the objective only chooses."""
     if decoding not in DECODINGS:
         raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")
     if context not in CONTEXTS:
@@ -727,10 +797,14 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
         if decoding == "constrained":
             _need_twin(twin, rm)
             deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
-            ids, _ = decode_constrained(rm, prompt, twin.walkable, twin.rss_dbm, start, end, beam=beam,
-                                        deadline=deadline, prompt_at=prompt_at,
-                                        walk_cells=_walk_distance(twin, start, end))
-            return rm.tok.decode_route(ids)
+            args = (rm, prompt, twin.walkable, twin.rss_dbm, start, end)
+            walk = _walk_distance(twin, start, end)
+            ids, _ = decode_constrained(*args, beam=beam, deadline=deadline, prompt_at=prompt_at, walk_cells=walk)
+            texts = [rm.tok.decode_route(ids)]
+            if samples:
+                texts += [rm.tok.decode_route(d) for d in sample_constrained(
+                    *args, samples, temperature, seed, deadline=deadline, prompt_at=prompt_at, walk_cells=walk)]
+            return cheapest_route(twin.grid(), texts, start, end, record)
         text = rm.tok.decode_route(decode_free(rm, prompt, start, end, prompt_at=prompt_at))
     if decoding == "free":
         return text
@@ -738,6 +812,18 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
     cells = join_waypoints(twin.grid(), start, end, parse_route_text(text), meta.get("objective", "inverse-signal"))
     return format_route_text(cells, twin.rss_dbm[cells[:, 1], cells[:, 0]]) if rm.run.get("answer_rss", True) \
         else format_route_text(cells)
+
+
+def cheapest_route(grid, texts: list[str], start, end, record: dict) -> str:
+    """The route text of ``texts`` with the least ``J`` under the record's objective
+    (:func:`ctmap.semantic.evaluate.record_cost`, the cost the harness scores), among those the
+    harness's checks pass; the first text on ties, and when none passes."""
+    best, best_j = texts[0], float("inf")
+    for text in texts:
+        cells, _ = check_route_text(grid, text, start, end)
+        if cells is not None and (j := record_cost(grid, cells, record)) < best_j:
+            best, best_j = text, j
+    return best
 
 
 def _walk_distance(twin, start, end) -> float | None:
@@ -769,13 +855,15 @@ def _need_twin(twin, rm: RouteModel) -> None:
 
 def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=None, *, system: bool = True,
             beam: int = 4, progress=None, model: RouteModel | None = None,
-            time_limit_s: float | None = None, context: str = "step") -> list[dict]:
+            time_limit_s: float | None = None, context: str = "step", samples: int = 0,
+            temperature: float = 1.0, seed: int = 0) -> list[dict]:
     """Predictions ``[{"id", "text"}]`` for dataset records (feed them to the evaluation harness).
 
     ``twin`` (Twin or directory; default: the one recorded at training) is needed by the
     constrained and waypoint modes; ``system=False`` drops the system prompt at inference; ``beam``
     is the constrained beam width; ``model`` overrides ``model_dir`` (e.g. an untuned copy);
-    ``context`` is what the model reads before each move (``step`` or ``route``, module docstring).
+    ``context`` is what the model reads before each move (``step`` or ``route``, module docstring);
+    ``samples``, ``temperature``, ``seed``: draws of constrained decoding (:func:`predict_record`).
     """
     rm = model or load_model(model_dir)
     if isinstance(twin, (str, Path)) or (twin is None and (decoding != "free" or rm.observes)
@@ -787,7 +875,9 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     t0 = last = time.time()
     for n, rec in enumerate(records, 1):
         out.append({"id": rec.get("id"), "text": predict_record(rm, rec, decoding, twin, system=system, beam=beam,
-                                                                time_limit_s=time_limit_s, context=context)})
+                                                                time_limit_s=time_limit_s, context=context,
+                                                                samples=samples, temperature=temperature,
+                                                                seed=seed)})
         if progress and (time.time() - last > 10 or n == len(records)):
             progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s")
             last = time.time()

@@ -123,6 +123,14 @@ def _cost_opts(rec: dict) -> dict:
     return {"threshold_dbm": float(m.get("threshold_dbm", -100.0) or -100.0), "lam": float(m.get("lam", 1.0) or 1.0)}
 
 
+def record_cost(grid, cells, rec: dict) -> float:
+    """``J`` of a route's cells under the record's objective and its options (``meta``; the
+    inverse-signal objective when the record names none): the cost every row is scored by."""
+    from ..routing import path_cost
+
+    return path_cost(grid, cells, rec.get("meta", {}).get("objective", "inverse-signal"), **_cost_opts(rec))
+
+
 def oracle_cells(twin, records: list[dict], warnings: list[str] | None = None) -> list[np.ndarray]:
     """The oracle route of every record: its own answer when that is valid on this twin, else replanned.
 
@@ -158,8 +166,6 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
     edit_distance, frechet_m, n, valid}`` (percentages 0..100; distances None when nothing is valid)
     and the failure counts ``{reason: count}`` over :data:`FAILURE_REASONS`.
     """
-    from ..routing import path_cost
-
     grid = twin.grid()
     failures = {r: 0 for r in FAILURE_REASONS}
     ratios, optimal, edits, frechets = [], 0, [], []
@@ -177,10 +183,7 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
             failures[reason] += 1
             ratios.append(0.0)
         else:
-            objective = rec["meta"].get("objective", "inverse-signal")
-            opts = _cost_opts(rec)
-            j_star = path_cost(grid, star, objective, **opts)
-            j = path_cost(grid, cells, objective, **opts)
+            j_star, j = record_cost(grid, star, rec), record_cost(grid, cells, rec)
             ratio = 1.0 if j <= j_star else j_star / j
             ratios.append(ratio)
             optimal += j <= (1.0 + OPTIMALITY_TOLERANCE) * j_star + 1e-12
