@@ -236,6 +236,13 @@ def test_cli_predict_writes_predictions(model, data, tmp_path, synthetic):
     assert r.exit_code == 0, r.output
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     assert len(lines) == 2 and all(set(x) == {"id", "text"} for x in lines)
+    for bad, says in ((["--samples", "2"], "constrained decoding only"),
+                      (["--samples", "2", "--decoding", "constrained", "--temperature", "0"], "temperature")):
+        out2 = tmp_path / "P2.jsonl"
+        r = CliRunner().invoke(app, ["predict", str(small), "--model", str(m), "--out", str(out2),
+                                     "--twin", str(twin_dir), "--decoding", "waypoints", *bad])
+        assert r.exit_code == 2 and says in r.output and "Traceback" not in r.output, r.output
+        assert not out2.exists()
 
 
 def test_recovery_examples_are_open_answers_without_eos(synthetic, data, monkeypatch):
@@ -333,14 +340,17 @@ def test_observing_model_reads_the_twin_at_waypoints(model, synthetic, test_reco
     rm.see(synthetic)
 
 
-def test_incremental_components_equal_a_full_labelling():
-    """After every move, the constraint state's components are those of a fresh labelling of the free cells."""
+@pytest.mark.parametrize("in_place", [False, True])
+def test_incremental_components_equal_a_full_labelling(in_place):
+    """After every move, the constraint state's components are those of a fresh labelling of the free
+    cells, whether the labels were kept, pockets the route closed off relabelled, or all labelled
+    afresh; in place, a refused move leaves the state's grids as they were."""
     from scipy import ndimage
 
     from ctmap.routelm.decode import RouteConstraints
 
     rng = np.random.default_rng(5)
-    splits = moves_made = 0
+    splits = moves_made = refused = pockets = 0
     for trial in range(6):
         walk = rng.random((40, 40)) > 0.25
         walk[20, :] = walk[:, 20] = True
@@ -359,8 +369,13 @@ def test_incremental_components_equal_a_full_labelling():
             nxt = None
             for w in moves:
                 cells = cons.segment(st, w)
-                if cells is not None and w != cons.end and (nxt := cons.advance(st, w, cells)) is not None:
+                if cells is None or w == cons.end:
+                    continue
+                before = st.visited.copy(), st.labels.copy()
+                if (nxt := cons.advance(st, w, cells, in_place)) is not None:
                     break
+                refused += 1
+                assert np.array_equal(st.visited, before[0]) and np.array_equal(st.labels, before[1])
             if nxt is None:
                 break
             full = ndimage.label(walk & ~nxt.visited, structure=ndimage.generate_binary_structure(2, 1))[0]
@@ -371,7 +386,10 @@ def test_incremental_components_equal_a_full_labelling():
             st = nxt
             moves_made += 1
         splits += cons.relabels
+        pockets += cons._fresh - walk.size
     assert 0 < splits < moves_made  # mostly the labels are kept; some moves took the full relabelling
+    assert pockets > 0  # and some closed pockets off
+    assert refused > 0  # some moves cut the end off and were refused
 
 
 def test_model_of_other_observations_is_refused(model, tmp_path):

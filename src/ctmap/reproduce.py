@@ -70,7 +70,10 @@ class ReproduceConfig:
     latency_queries: int = 100
     model_queries: int | None = None  # test queries the route model is scored on (None: the whole split)
     ablation_constrained: bool = True  # also score the ablation variants with constrained decoding
-    beam: int = 4  # constrained-decoding beam width (1 = greedy with back-up)
+    beam: int = 8  # constrained-decoding beam width (1 = greedy with back-up)
+    # routes drawn from the model besides the beam's, for the row that answers with the cheapest
+    # (0: no such row)
+    samples: int = 16
     decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
     # cap per query of the rows that read a model off its training (the untuned model, the system
@@ -83,7 +86,7 @@ class ReproduceConfig:
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
                        dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=3,
-                       ablation_constrained=False, beam=1, untuned_constrained=False,
+                       ablation_constrained=False, beam=1, samples=4, untuned_constrained=False,
                        decode_time_limit_s=10.0, workers=1)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
@@ -332,6 +335,11 @@ def step_model(cfg, twin, results):
     runs_to_score = [
         ("route model, free decoding", dict(model_dir=full, decoding="free")),
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
+    ]
+    if cfg.samples:
+        runs_to_score.append((f"route model, constrained, least J of beam + {cfg.samples} draws",
+                              dict(model_dir=full, decoding="constrained", samples=cfg.samples)))
+    runs_to_score += [
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
         ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
     ]
@@ -377,6 +385,7 @@ def step_model(cfg, twin, results):
                          "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
         "predict_time_s": timings,
         "beam": cfg.beam,
+        "samples": cfg.samples,
         "decode_time_limit_s": cfg.decode_time_limit_s,
         "unfamiliar_limit_s": cfg.unfamiliar_limit_s,
         "table1": table1,
@@ -743,6 +752,13 @@ def _report_model(r: Report, results: dict) -> None:
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
               f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
+    if m.get("samples"):
+        r.add()
+        r.add(f"The row 'least J of beam + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "
+              "under the query's objective, of the beam's route and "
+              f"{r.v('model.samples', 0)} routes drawn from the model (temperature 1, the same constraints, within "
+              "the same cap per query): the model writes every candidate; the objective, which the harness "
+              "scores, only chooses among them. No planner enters.")
     if m.get("unfamiliar_limit_s"):
         r.add()
         r.add(f"Rows that read a model off its training (the untuned model; the system prompt dropped at "
@@ -780,13 +796,15 @@ def _report_model(r: Report, results: dict) -> None:
 
 # --------------------------------------------------------------------------- driver
 def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
-              beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None) -> dict:
+              beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None,
+              samples: int | None = None) -> dict:
     """Run the reproduction into directory ``out``; return the results dict.
 
     ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
-    the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s`` and ``workers``
-    override the mode's route-model settings (test queries scored, constrained beam width, decoding
-    cap per query in seconds, prediction processes).
+    the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
+    ``samples`` override the mode's route-model settings (test queries scored, constrained beam
+    width, decoding cap per query in seconds, prediction processes, draws of the least-J row; 0: no
+    such row).
     """
     cfg = ReproduceConfig.make(out, quick, seed, twin_dir)
     extra = ""
@@ -797,6 +815,11 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
                 raise InvalidQuery(f"{flag} must be positive, got {val}")
             setattr(cfg, name, val)
             extra += f" {flag} {val}"
+    if samples is not None:
+        if samples < 0:
+            raise InvalidQuery(f"--samples must be 0 or more, got {samples}")
+        cfg.samples = int(samples)
+        extra += f" --samples {samples}"
     cfg.out.mkdir(parents=True, exist_ok=True)
     steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
     unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}

@@ -29,6 +29,14 @@ Three ways to turn the model's token distribution into a route, each reported as
     context ``route``, the model's context runs out before the destination, the route is returned
     unfinished and the harness counts it invalid: those are the ways this mode can fail.
 
+    With ``samples`` (``--samples N``), the model also *draws* ``N`` routes under the same rules
+    (:func:`sample_constrained`: at each waypoint a move sampled from the model's distribution
+    restricted to the valid moves), and the answer is the cheapest of the beam's route and the
+    draws under the query's objective (:func:`cheapest_route`: the cost ``J`` the harness scores,
+    read off the twin's RSS map along each finished route). The model writes every candidate; the
+    objective only chooses among whole routes, as a verifier would, and no planner searches. It
+    is reported as its own row.
+
 ``waypoints``
     The model proposes waypoints (free generation); the exact planner of :mod:`ctmap.routing`
     joins consecutive proposals under the record's objective, unusable proposals (outside the
@@ -270,6 +278,7 @@ class RouteConstraints:
         self.end = (int(end[0]), int(end[1]))
         self.max_segment = float(max_segment)
         self.max_waypoints = int(max_waypoints)
+        self._fresh = self.nx * self.ny  # labels given to closed-off pockets (above any full labelling's)
         if not self.inside(self.end) or not self.walk[self.end[1], self.end[0]]:
             raise InvalidQuery(f"destination {self.end} is not a walkable cell of the map")
 
@@ -347,24 +356,39 @@ class RouteConstraints:
                 return None
         return cells
 
-    def advance(self, st: RouteState, w: tuple[int, int], cells: np.ndarray) -> RouteState | None:
-        """The state after moving along ``cells`` to ``w``; None if the end became unreachable."""
-        visited = st.visited.copy()
+    def advance(self, st: RouteState, w: tuple[int, int], cells: np.ndarray,
+                in_place: bool = False) -> RouteState | None:
+        """The state after moving along ``cells`` to ``w``; None if the end became unreachable.
+
+        ``in_place``: the new state takes over ``st``'s grids (``st`` is spent unless None is
+        returned, in which case its grids are as they were): for a search that never goes back."""
+        visited = st.visited if in_place else st.visited.copy()
         visited[cells[:, 1], cells[:, 0]] = True
         route = np.concatenate([st.cells, cells])
         if w == self.end:
             return RouteState(w, st.waypoints + [w], route, visited, st.labels)
-        labels = self._labels_after(st.labels, visited, cells)
+        before = st.labels[cells[:, 1], cells[:, 0]]
+        labels = self._labels_after(st.labels, visited, cells, in_place)
         nxt = RouteState(w, st.waypoints + [w], route, visited, labels)
-        return nxt if self._touches_end_component(nxt) else None
+        if self._touches_end_component(nxt):
+            return nxt
+        if in_place:  # undo
+            visited[cells[:, 1], cells[:, 0]] = False
+            st.labels[cells[:, 1], cells[:, 0]] = before
+        return None
 
-    def _labels_after(self, labels: np.ndarray, visited: np.ndarray, cells: np.ndarray, margin: int = 3) -> np.ndarray:
+    def _labels_after(self, labels: np.ndarray, visited: np.ndarray, cells: np.ndarray, in_place: bool = False,
+                      margin: int = 3) -> np.ndarray:
         """The component labels once ``cells`` are used up (``visited`` includes them).
 
-        Removing cells splits no component when their free 4-neighbours are still joined to each
-        other inside a small window around them (any path through the removed cells can then go
-        round them): the labels stay, the cells become 0. Otherwise (a possible split) the free
-        cells are labelled afresh. Both give the same components as a full labelling.
+        The free cells of a small window around ``cells`` are labelled. When the cells' free
+        4-neighbours all fall in one piece of the window, removing the cells splits nothing (any
+        path through them can go round): the labels stay, the cells become 0. When they fall in
+        several pieces but at most one of those reaches the window's sides (inside the map), the
+        others are pockets the route has closed off, whole components now: they get new labels
+        and the rest stays. Otherwise (a possible split farther out) the free cells are labelled
+        afresh. Each gives the components of a full labelling. ``in_place``: ``labels`` may be
+        changed when nothing splits (the cells' labels are written into it).
         """
         x0, y0 = np.maximum(cells.min(axis=0) - margin, 0)
         x1, y1 = np.minimum(cells.max(axis=0) + margin + 1, (self.nx, self.ny))
@@ -373,10 +397,24 @@ class RouteConstraints:
         used[cells[:, 1] - y0, cells[:, 0] - x0] = True
         near = ndimage.binary_dilation(used, structure=_FOUR) & win
         sub = ndimage.label(win, structure=_FOUR)[0]
-        if len(np.unique(sub[near])) > 1:
-            return self._labels(visited)
-        out = labels.copy()
+        pieces = np.unique(sub[near])
+        pockets = pieces
+        if len(pieces) > 1:
+            sides = np.zeros_like(win)  # the window's sides that are not the map's edge
+            sides[0, :] |= y0 > 0
+            sides[-1, :] |= y1 < self.ny
+            sides[:, 0] |= x0 > 0
+            sides[:, -1] |= x1 < self.nx
+            pockets = np.setdiff1d(pieces, sub[sides & win])
+            if len(pieces) - len(pockets) > 1 or len(np.unique(labels[cells[:, 1], cells[:, 0]])) > 1:
+                return self._labels(visited)
+        out = labels if in_place and len(pieces) <= 1 else labels.copy()  # (advance undoes only the cells)
         out[cells[:, 1], cells[:, 0]] = 0
+        if len(pieces) > 1:
+            view = out[y0:y1, x0:x1]
+            for p in pockets:
+                self._fresh += 1
+                view[sub == p] = self._fresh
         return out
 
 
@@ -585,9 +623,10 @@ def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
     rng = np.random.default_rng(seed)
     m0, w0 = rm.tok.m0, rm.tok.w0
-    alive = [sr.root] + [copy.copy(sr.root) for _ in range(n - 1)]
-    if not sr.reader.stepwise:  # a draw reading its own route needs its own cache
-        alive = [_Hyp(h.score, h.ids, h.state, copy.deepcopy(h.cache), h.lp) for h in alive]
+    s0, cache = sr.root.state, sr.root.cache
+    # every draw owns its grids (advanced in place) and, reading its own route, its cache
+    alive = [_Hyp(0.0, sr.root.ids, RouteState(s0.pos, s0.waypoints, s0.cells, s0.visited.copy(), s0.labels.copy()),
+                  cache if sr.reader.stepwise else copy.deepcopy(cache), sr.root.lp) for _ in range(n)]
     routes: list[list[int]] = []
     while alive and (deadline is None or time.perf_counter() < deadline):
         cands = []
@@ -596,7 +635,7 @@ def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
                 continue
             lp = h.lp.copy()
             lp[m0:w0] = lp[m0:w0] / temperature + rng.gumbel(size=w0 - m0)
-            got = _expand(rm, sr.cons, [_Hyp(h.score, h.ids, h.state, h.cache, lp)], 1)
+            got = _expand(rm, sr.cons, [_Hyp(h.score, h.ids, h.state, h.cache, lp)], 1, in_place=True)
             cands += [(score, h, x, y, ns) for score, _, x, y, ns in got]
         alive, done = _grow(rm, sr, cands, rss_dbm)
         routes += [f.ids for f in done]
@@ -676,19 +715,20 @@ def _legal_moves(rm: RouteModel, cons: RouteConstraints, h: _Hyp, k: int | None)
     return out
 
 
-def _expand(rm: RouteModel, cons: RouteConstraints, alive: list[_Hyp], k: int):
+def _expand(rm: RouteModel, cons: RouteConstraints, alive: list[_Hyp], k: int, in_place: bool = False):
     """The ``k`` best valid next waypoints over the hypotheses ``alive`` (beam search), as ``(score,
     parent, x, y, state)``: the legal moves of all of them (each one's ``4 k`` most likely), in the
     order of the summed log-probability, with the reachability check (:meth:`RouteConstraints.advance`,
     the expensive part) made in that order until ``k`` pass. Each hypothesis can place at most ``k``
-    in the top ``k``, so this is the top ``k`` of each one's best valid moves, checked lazily."""
+    in the top ``k``, so this is the top ``k`` of each one's best valid moves, checked lazily.
+    ``in_place`` (one hypothesis, ``k`` 1): the chosen state takes over the hypothesis's grids."""
     out: list = []
     for first, n in ((0, 4 * k), (4 * k, None)):  # when none of those passes, every other legal move (one will)
         legal = [(score, h, x, y, cells) for h in alive
                  for score, x, y, cells in _legal_moves(rm, cons, h, n)[first:]]
         legal.sort(key=lambda c: -c[0])
         for score, h, x, y, cells in legal:
-            ns = cons.advance(h.state, (x, y), cells)
+            ns = cons.advance(h.state, (x, y), cells, in_place)
             if ns is not None:
                 out.append((score, h, x, y, ns))
                 if len(out) >= k:
@@ -779,6 +819,8 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
         raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")
     if context not in CONTEXTS:
         raise InvalidQuery(f"unknown context '{context}'; choose one of {', '.join(CONTEXTS)}")
+    if samples < 0 or (samples and decoding != "constrained"):
+        raise InvalidQuery(f"samples={samples}: draws are a count (0 or more) and apply to constrained decoding only")
     meta = record.get("meta", {})
     start, end = meta.get("start"), meta.get("end")
     msgs = record["messages"]

@@ -41,6 +41,11 @@ def predict_cmd(
     twin_dir: Path = typer.Option(None, "--twin", help="twin directory (default: the one the model was trained on)"),
     no_system_prompt: bool = typer.Option(False, "--no-system-prompt", help="drop the system message at inference"),
     beam: int = typer.Option(4, "--beam", help="beam width of constrained decoding (1 = greedy)"),
+    samples: int = typer.Option(0, "--samples",
+                                help="constrained decoding also draws N routes from the model and answers with the "
+                                     "cheapest of the beam's route and the draws under the query's objective"),
+    temperature: float = typer.Option(1.0, "--temperature", help="temperature of the --samples draws (1: the model's own)"),
+    seed: int = typer.Option(0, "--seed", help="seed of the --samples draws"),
     context: str = typer.Option("step", "--context",
                                 help="what the model reads before each move: step (the query from the current "
                                      "waypoint) or route (the query and the route so far)"),
@@ -60,7 +65,8 @@ def predict_cmd(
         from ...routelm import predict
 
         preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
-                        context=context, progress=lambda s: typer.echo(s, err=True))
+                        context=context, samples=samples, temperature=temperature, seed=seed,
+                        progress=lambda s: typer.echo(s, err=True))
     else:
         raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
     write_atomic(out, "".join(json.dumps(r) + "\n" for r in preds))

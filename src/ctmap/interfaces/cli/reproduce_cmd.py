@@ -23,11 +23,12 @@ def register(app: typer.Typer) -> None:
         beam: Optional[int] = typer.Option(None, "--beam", help="Constrained-decoding beam width (1 = greedy with back-up)."),
         decode_limit: Optional[float] = typer.Option(None, "--decode-limit", help="Cap of constrained decoding per query, seconds (an unfinished route counts as a failure)."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Processes predicting the route-model rows in parallel."),
+        samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the row that answers with the cheapest of the beam's route and the draws (0: no such row)."),
     ) -> None:
         """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
         from ...reproduce import reproduce
 
         reproduce(out, quick=quick, seed=seed, twin_dir=twin,
                   steps=[s.strip() for s in steps.split(",")] if steps else None, model_queries=model_queries,
-                  beam=beam, decode_limit_s=decode_limit, workers=workers)
+                  beam=beam, decode_limit_s=decode_limit, workers=workers, samples=samples)
         typer.echo(f"Report written to {out / 'report.md'} (numbers in {out / 'results.json'})")
