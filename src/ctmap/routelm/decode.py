@@ -859,10 +859,12 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
 def cheapest_route(grid, texts: list[str], start, end, record: dict) -> str:
     """The route text of ``texts`` with the least ``J`` under the record's objective
     (:func:`ctmap.semantic.evaluate.record_cost`, the cost the harness scores), among those the
-    harness's checks pass; the first text on ties, and when none passes."""
+    harness's checks pass (with its segment limit, the record's waypoint spacing); the first text
+    on ties, and when none passes."""
+    seg = record.get("meta", {}).get("waypoint_spacing_m")
     best, best_j = texts[0], float("inf")
     for text in texts:
-        cells, _ = check_route_text(grid, text, start, end)
+        cells, _ = check_route_text(grid, text, start, end, max_segment_m=seg)
         if cells is not None and (j := record_cost(grid, cells, record)) < best_j:
             best, best_j = text, j
     return best
