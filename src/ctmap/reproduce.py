@@ -74,7 +74,7 @@ class ReproduceConfig:
     # routes drawn from the model besides the beam's, for the row that answers with the cheapest
     # (0: no such row)
     samples: int = 16
-    decode_time_limit_s: float | None = None  # cap of constrained decoding per query (unfinished = failure)
+    decode_time_limit_s: float | None = 40.0  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
     # cap per query of the rows that read a model off its training (the untuned model, the system
     # prompt dropped at inference): such a policy wanders until its cap or its length budget
