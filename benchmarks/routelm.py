@@ -238,6 +238,44 @@ def beam_batching_comparison(model_dir, twin, records: list[dict], beam: int = 4
     return {"queries": len(records), "s_per_query": out, "speedup": out["one by one"] / max(out["batched"], 1e-12)}
 
 
+def drawing_comparison(model_dir, twin, records: list[dict], n: int = 16) -> dict:
+    """Seconds per query of drawing ``n`` routes from the model
+    (:func:`ctmap.routelm.decode.sample_constrained`, what ``--samples`` runs: each draw advanced in
+    place, its reachability labels kept or relabelled locally) against the peer, the same draws with
+    every state copied and the whole map relabelled after every move; same seed, and the drawn
+    routes must be the same."""
+    from ctmap.routelm import decode as D
+
+    rm = D.load_model(model_dir)
+    rm.see(twin)
+    advance, labels_after = D.RouteConstraints.advance, D.RouteConstraints._labels_after
+
+    def copying(self, st, w, cells, in_place=False):
+        return advance(self, st, w, cells, False)
+
+    def whole_map(self, labels, visited, cells, in_place=False, margin=3):
+        return self._labels(visited)
+
+    def draws(rec):
+        msgs, s, e = rec["messages"], tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"])
+        return D.sample_constrained(rm, rm.tok.encode_prompt(msgs), twin.walkable, twin.rss_dbm, s, e, n,
+                                    prompt_at=D._prompt_from(rm, msgs, e, True), walk_cells=D._walk_distance(twin, s, e))
+
+    draws(records[0])  # warm-up, not timed
+    out, routes = {}, {}
+    for name, adv, lab in (("copied, whole map", copying, whole_map), ("in place, local", advance, labels_after)):
+        D.RouteConstraints.advance, D.RouteConstraints._labels_after = adv, lab
+        try:
+            t0 = time.perf_counter()
+            routes[name] = [draws(r) for r in records]
+            out[name] = (time.perf_counter() - t0) / len(records)
+        finally:
+            D.RouteConstraints.advance, D.RouteConstraints._labels_after = advance, labels_after
+    assert routes["in place, local"] == routes["copied, whole map"], "the bookkeeping changed a draw"
+    return {"queries": len(records), "draws": n, "s_per_query": out,
+            "speedup": out["copied, whole map"] / max(out["in place, local"], 1e-12)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--twin", help="twin directory (default: $CTMAP_TWIN, else build the default twin)")
@@ -362,6 +400,11 @@ def main() -> None:
     results["beam_batching_comparison"] = bb
     say(f"constrained beam {max(2, args.beam)}: batched waypoints {bb['s_per_query']['batched']:.2f} s per query vs one "
         f"call per waypoint (peer) {bb['s_per_query']['one by one']:.2f} s: {bb['speedup']:.2f}x ({bb['queries']} queries)")
+    dr = drawing_comparison(models["main"], twin, test[:6])
+    results["drawing_comparison"] = dr
+    say(f"{dr['draws']} draws: in place with local labels {dr['s_per_query']['in place, local']:.2f} s per query vs "
+        f"copied states and whole-map labels (peer) {dr['s_per_query']['copied, whole map']:.2f} s: "
+        f"{dr['speedup']:.2f}x ({dr['queries']} queries)")
     pack = packing_comparison(models["main"], twin, read_jsonl(data["full"] / "train.jsonl")[:16])
     results["packing_comparison"] = pack
     for kind, c in pack.items():
