@@ -367,7 +367,7 @@ class RouteConstraints:
         route = np.concatenate([st.cells, cells])
         if w == self.end:
             return RouteState(w, st.waypoints + [w], route, visited, st.labels)
-        before = st.labels[cells[:, 1], cells[:, 0]]
+        before = st.labels[cells[:, 1], cells[:, 0]] if in_place else None
         labels = self._labels_after(st.labels, visited, cells, in_place)
         nxt = RouteState(w, st.waypoints + [w], route, visited, labels)
         if self._touches_end_component(nxt):
@@ -531,10 +531,11 @@ class _Search:
     limit: int  # most prompt + answer tokens (context ``route``; unlimited in context step)
     per_wp: int  # tokens per waypoint
     with_rss: bool
+    n_prompt: int  # tokens of the query
 
-    def fits(self, h: _Hyp, n_prompt: int) -> bool:
+    def fits(self, h: _Hyp) -> bool:
         """Whether ``h`` can take one more waypoint and its ``[EOS]`` within the context."""
-        return n_prompt + len(h.ids) + self.per_wp + 1 <= self.limit
+        return self.n_prompt + len(h.ids) + self.per_wp + 1 <= self.limit
 
 
 def _search_root(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray, start, end,
@@ -555,7 +556,7 @@ def _search_root(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_db
     head = [tok.hdr_rss_id if with_rss else tok.hdr_xy_id,
             *tok.waypoint_ids(s0.pos[0], s0.pos[1], cons.end, rss_dbm[s0.pos[1], s0.pos[0]] if with_rss else None)]
     cache, lp = st.begin(head)
-    return _Search(st, cons, _Hyp(0.0, head, s0, cache, lp), limit, per_wp, with_rss)
+    return _Search(st, cons, _Hyp(0.0, head, s0, cache, lp), limit, per_wp, with_rss, len(prompt))
 
 
 def _grow(rm: RouteModel, sr: _Search, cands: list, rss_dbm) -> tuple[list[_Hyp], list[_Hyp]]:
@@ -585,14 +586,14 @@ def decode_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     walkable shortest distance of the query, for its length budget (:func:`_waypoint_budget`)."""
     sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
     if beam == 1:
-        return _greedy_backtracking(rm, sr, rss_dbm, len(prompt), deadline=deadline)
+        return _greedy_backtracking(rm, sr, rss_dbm, deadline=deadline)
     alive = [sr.root]
     finished: list[_Hyp] = []
     last = alive[0]
     while alive and (deadline is None or time.perf_counter() < deadline):
         last = max(alive, key=lambda h: h.score)
         # a hypothesis out of context cannot finish
-        alive, done = _grow(rm, sr, _expand(rm, sr.cons, [h for h in alive if sr.fits(h, len(prompt))], beam),
+        alive, done = _grow(rm, sr, _expand(rm, sr.cons, [h for h in alive if sr.fits(h)], beam),
                             rss_dbm)
         finished += done
         if finished:
@@ -618,8 +619,7 @@ def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     and ``deadline``, in the order they finished."""
     if n < 1:
         return []
-    if not temperature > 0:
-        raise InvalidQuery(f"the sampling temperature must be positive, got {temperature}")
+    _check_temperature(temperature)
     sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
     rng = np.random.default_rng(seed)
     m0, w0 = rm.tok.m0, rm.tok.w0
@@ -631,7 +631,7 @@ def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     while alive and (deadline is None or time.perf_counter() < deadline):
         cands = []
         for h in alive:
-            if not sr.fits(h, len(prompt)):
+            if not sr.fits(h):
                 continue
             lp = h.lp.copy()
             lp[m0:w0] = lp[m0:w0] / temperature + rng.gumbel(size=w0 - m0)
@@ -642,12 +642,17 @@ def sample_constrained(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     return routes
 
 
+def _check_temperature(temperature: float) -> None:
+    if not temperature > 0:
+        raise InvalidQuery(f"the sampling temperature must be positive, got {temperature}")
+
+
 def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_rss: bool) -> list[int]:
     """Tokens of one waypoint as the decoder writes it: ``M X Y DX DY (R)`` (R = the twin's RSS)."""
     return tok.waypoint_ids(x, y, end, rss_dbm[y, x] if with_rss else None, prev=prev)
 
 
-def _greedy_backtracking(rm: RouteModel, sr: _Search, rss_dbm, n_prompt: int, branch: int = 4,
+def _greedy_backtracking(rm: RouteModel, sr: _Search, rss_dbm, branch: int = 4,
                          max_expansions: int | None = None, deadline: float | None = None):
     """Greedy constrained decoding that backs up at dead ends (``beam == 1``).
 
@@ -670,11 +675,11 @@ def _greedy_backtracking(rm: RouteModel, sr: _Search, rss_dbm, n_prompt: int, br
         h = fr[0]
         cons.materialise(h.state)
         if fr[1] is None:
-            fr[1] = _legal_moves(rm, cons, h, branch) if sr.fits(h, n_prompt) else []
+            fr[1] = _legal_moves(rm, cons, h, branch) if sr.fits(h) else []
             n_exp += 1
             if len(h.state.waypoints) > len(best.state.waypoints):
                 best = h
-        if not fr[1] and not fr[2] and sr.fits(h, n_prompt):
+        if not fr[1] and not fr[2] and sr.fits(h):
             fr[1], fr[2] = _legal_moves(rm, cons, h, None)[branch:], True  # the model's other moves
         if not fr[1]:
             frames.pop()  # dead end: back up to the last waypoint with an alternative
@@ -821,6 +826,8 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
         raise InvalidQuery(f"unknown context '{context}'; choose one of {', '.join(CONTEXTS)}")
     if samples < 0 or (samples and decoding != "constrained"):
         raise InvalidQuery(f"samples={samples}: draws are a count (0 or more) and apply to constrained decoding only")
+    if samples:
+        _check_temperature(temperature)  # before the beam runs
     meta = record.get("meta", {})
     start, end = meta.get("start"), meta.get("end")
     msgs = record["messages"]
@@ -846,7 +853,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
             if samples:
                 texts += [rm.tok.decode_route(d) for d in sample_constrained(
                     *args, samples, temperature, seed, deadline=deadline, prompt_at=prompt_at, walk_cells=walk)]
-            return cheapest_route(twin.grid(), texts, start, end, record)
+            return cheapest_route(twin.grid(), texts, start, end, record) if len(texts) > 1 else texts[0]
         text = rm.tok.decode_route(decode_free(rm, prompt, start, end, prompt_at=prompt_at))
     if decoding == "free":
         return text
