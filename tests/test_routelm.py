@@ -573,3 +573,96 @@ def test_best_of_the_draws_costs_no_more_than_the_beam(model, synthetic, test_re
     pick = cheapest_route(grid, texts, start, end, rec)
     assert pick == min(two, key=lambda t: j(rec, t))
     assert cheapest_route(grid, texts[::-1], start, end, rec) == pick
+
+
+def _box_query(m, synthetic, start, end, margin=5):
+    """A query of the tiny model on the synthetic twin with the walkable cells cut to a box around
+    its ends (small enough for a brute-force reference)."""
+    from ctmap.routelm import load_model
+    from ctmap.routelm.decode import _prompt_from
+    from ctmap.semantic.dataset import SYSTEM_PROMPT, user_query
+
+    rm = load_model(m)
+    rm.see(synthetic)
+    msgs = [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": user_query(start, end)}]
+    walk = np.zeros_like(synthetic.walkable)
+    (x0, y0), (x1, y1) = np.minimum(start, end) - margin, np.maximum(start, end) + margin + 1
+    walk[y0:y1, x0:x1] = synthetic.walkable[y0:y1, x0:x1]
+    return (rm, rm.tok.encode_prompt(msgs), walk, synthetic.rss_dbm, start, end), _prompt_from(rm, msgs, end, True)
+
+
+def test_astar_finds_the_models_most_likely_route(model, synthetic):
+    """The exact pass returns the route of least summed -log p(move | waypoint): checked against
+    scipy's Dijkstra on the explicit graph (every cell read by the model, every legal move from
+    RouteConstraints.segment); the default greedy-then-exact passes give the same route; a spent
+    deadline gives an unfinished route."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    from ctmap.routelm.decode import RouteConstraints, _search_root, decode_most_likely
+    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.evaluate import check_route_text
+
+    m, _ = model
+    free = np.argwhere(synthetic.walkable[20:70, 20:100]) + [20, 20]
+    rng = np.random.default_rng(3)
+    checked = 0
+    while checked < 3:
+        (sy, sx), (ey, ex) = free[rng.integers(len(free), size=2)]
+        start, end = (int(sx), int(sy)), (int(ex), int(ey))
+        if not 8 <= np.hypot(sx - ex, sy - ey) <= 16:
+            continue
+        args, prompt_at = _box_query(m, synthetic, start, end)
+        rm, walk = args[0], args[2]
+        try:
+            sr = _search_root(*args, prompt_at=prompt_at)
+        except Exception:  # ends not joined inside the box
+            continue
+        tok = rm.tok
+        ids, reached = decode_most_likely(*args, prompt_at=prompt_at, passes=(0.0,))
+        text = tok.decode_route(ids)
+        assert reached and check_route_text(synthetic.grid(), text, start, end)[1] is None
+        # the reference: the model's move log-probabilities at every free cell of the box
+        cells = [tuple(map(int, c)) for c in np.argwhere(walk)[:, ::-1]]
+        lps = sr.reader.after_many([(None, [tok.eos_id, *tok.waypoint_ids(x, y, end, args[3][y, x])], (x, y))
+                                    for x, y in cells])
+        index = {c: i for i, c in enumerate(cells)}
+        cons = RouteConstraints(walk, end, sr.cons.max_segment)
+        st = cons.start(start)
+        st.visited[:] = False  # no cell used: every legal move of the graph
+        st.labels = cons._labels(st.visited)
+        rows, cols, w = [], [], []
+        for c in cells:
+            st.pos = c
+            for mi, (dx, dy) in enumerate(tok.moves):
+                q = (c[0] + int(dx), c[1] + int(dy))
+                if q != c and q in index and c != end and cons.segment(st, q) is not None:
+                    rows.append(index[c])
+                    cols.append(index[q])
+                    w.append(-float(lps[index[c]][tok.m0 + mi]) + 1e-12)  # sparse graphs drop zero weights
+        graph = sp.csr_matrix((w, (rows, cols)), shape=(len(cells), len(cells)))
+        best = dijkstra(graph, indices=index[start])[index[end]]
+        wp = [tuple(map(int, p)) for p in parse_route_text(text)]
+        got = sum(-float(lps[index[a]][tok.m0 + tok.moves.tolist().index([b[0] - a[0], b[1] - a[1]])])
+                  for a, b in zip(wp[:-1], wp[1:]))
+        assert got == pytest.approx(best, abs=1e-4)
+        assert decode_most_likely(*args, prompt_at=prompt_at)[0] == ids  # greedy pass, then the exact one
+        late, reached = decode_most_likely(*args, prompt_at=prompt_at, deadline=0.0)
+        assert not reached and check_route_text(synthetic.grid(), tok.decode_route(late), start, end)[1] == "wrong_endpoints"
+        checked += 1
+
+
+def test_astar_search_through_predict(model, synthetic, test_records):
+    """``search="astar"`` answers valid routes through the same harness; an unknown search and a
+    model read in context route (not Markov) are clear errors."""
+    from ctmap.routelm import predict
+    from ctmap.semantic.evaluate import evaluate
+
+    m, _ = model
+    preds = predict(test_records, m, "constrained", twin=synthetic, search="astar")
+    res = evaluate(synthetic, test_records, preds)
+    assert res["rows"][0]["success"] == 100.0
+    with pytest.raises(InvalidQuery, match="unknown search"):
+        predict(test_records[:1], m, "constrained", twin=synthetic, search="dfs")
+    with pytest.raises(InvalidQuery, match="Markov"):
+        predict(test_records[:1], m, "constrained", twin=synthetic, search="astar", context="route")

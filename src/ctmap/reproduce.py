@@ -74,6 +74,7 @@ class ReproduceConfig:
     # routes drawn from the model besides the beam's, for the row that answers with the cheapest
     # (0: no such row)
     samples: int = 16
+    astar: bool = True  # a row with the A* search: the model's most likely route (``--search astar``)
     decode_time_limit_s: float | None = 40.0  # cap of constrained decoding per query (unfinished = failure)
     untuned_constrained: bool = True  # score the untuned model with constrained decoding too
     # cap per query of the rows that read a model off its training (the untuned model, the system
@@ -336,6 +337,9 @@ def step_model(cfg, twin, results):
         ("route model, free decoding", dict(model_dir=full, decoding="free")),
         ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
     ]
+    if cfg.astar:
+        runs_to_score.append(("route model, constrained, A* (most likely route)",
+                              dict(model_dir=full, decoding="constrained", search="astar")))
     if cfg.samples:
         runs_to_score.append((f"route model, constrained, least J of beam + {cfg.samples} draws",
                               dict(model_dir=full, decoding="constrained", samples=cfg.samples)))
@@ -386,6 +390,7 @@ def step_model(cfg, twin, results):
         "predict_time_s": timings,
         "beam": cfg.beam,
         "samples": cfg.samples,
+        "astar": cfg.astar,
         "decode_time_limit_s": cfg.decode_time_limit_s,
         "unfamiliar_limit_s": cfg.unfamiliar_limit_s,
         "table1": table1,
@@ -752,6 +757,13 @@ def _report_model(r: Report, results: dict) -> None:
         r.add()
         r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
               f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
+    if m.get("astar"):
+        r.add()
+        r.add("The row 'A* (most likely route)' decodes with `--search astar` instead of the beam: the model reads "
+              "each waypoint alone (Markov attention), so a route's log-probability is a sum of move costs and its "
+              "most likely route is a shortest path over the map's cells, found by a greedy A* pass and then an "
+              "exact one (Dijkstra) within the same cap; the answer is the exact route when it finishes in time, "
+              "else the greedy pass's. The model's probabilities alone choose; no planner cost enters.")
     if m.get("samples"):
         r.add()
         r.add(f"The row 'least J of beam + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "

@@ -43,6 +43,10 @@ class Preset:
     markov : train each waypoint to read only the query and itself (:func:`markov_attention`): the
         model learns the policy "from this waypoint, this move" that decoding in context ``step``
         asks for, and cannot lean on the moves before it (not even the one that led there).
+    threads : PyTorch CPU threads of its training (an execution setting: left out of
+        :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
+        this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
+        cap with 1; ``tiny`` with 1, since 2 made its small steps 10x slower (threads waiting).
     """
 
     n_layer: int
@@ -60,9 +64,12 @@ class Preset:
     compact_tol: float = 0.005
     observe: bool = True
     markov: bool = False
+    threads: int = 1
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        del d["threads"]
+        return d
 
 
 PRESETS: dict[str, Preset] = {
@@ -71,7 +78,7 @@ PRESETS: dict[str, Preset] = {
     # anneals by time: load would change the weights)
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
-                      max_minutes=12.0, augment=2, recover=16, markov=True),
+                      max_minutes=12.0, augment=2, recover=16, markov=True, threads=2),
 }
 
 

@@ -341,7 +341,7 @@ def _lora(model):
 
 # ---------------------------------------------------------------------- training
 def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=None, seed: int = 0,
-          threads: int = 1, progress: Callable[[str], None] | None = None) -> dict:
+          threads: int | None = None, progress: Callable[[str], None] | None = None) -> dict:
     """Train a route model on ``dataset_dir/train.jsonl`` and write it to ``out_dir``.
 
     Parameters
@@ -352,8 +352,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     preset : ``"tiny"`` or ``"default"`` (:data:`ctmap.routelm.model.PRESETS`).
     base_model : path of a local pretrained checkpoint to fine-tune with LoRA instead.
     seed : seed of initialisation, batching and the validation split.
-    threads : PyTorch CPU threads (at most 2; 1 by default: on this shared 2-core machine a second
-        thread made the tiny preset's training 10x slower, threads waiting on each other).
+    threads : PyTorch CPU threads, at most 2 (``None``: the preset's, :class:`~ctmap.routelm.model.Preset`).
     progress : callable receiving progress lines (default: stderr).
 
     Returns the run record (also ``out_dir/run.json``): ``preset``, ``data_sha256``, ``n_train``,
@@ -363,8 +362,9 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     import torch
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
-    set_threads(threads)
     p = get_preset(preset)
+    threads = p.threads if threads is None else int(threads)
+    set_threads(threads)
     ds = Path(dataset_dir)
     train_file = ds / "train.jsonl" if ds.is_dir() else ds
     records = read_records(train_file)

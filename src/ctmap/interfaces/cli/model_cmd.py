@@ -41,6 +41,9 @@ def predict_cmd(
     twin_dir: Path = typer.Option(None, "--twin", help="twin directory (default: the one the model was trained on)"),
     no_system_prompt: bool = typer.Option(False, "--no-system-prompt", help="drop the system message at inference"),
     beam: int = typer.Option(4, "--beam", help="beam width of constrained decoding (1 = greedy)"),
+    search: str = typer.Option("beam", "--search",
+                               help="how constrained decoding chooses: beam (beam search of width --beam) or astar "
+                                    "(the model's most likely route, A* over waypoints; Markov-attention models)"),
     samples: int = typer.Option(0, "--samples",
                                 help="constrained decoding also draws N routes from the model and answers with the "
                                      "cheapest of the beam's route and the draws under the query's objective"),
@@ -65,7 +68,7 @@ def predict_cmd(
         from ...routelm import predict
 
         preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
-                        context=context, samples=samples, temperature=temperature, seed=seed,
+                        context=context, samples=samples, temperature=temperature, seed=seed, search=search,
                         progress=lambda s: typer.echo(s, err=True))
     else:
         raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
