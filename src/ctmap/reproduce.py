@@ -340,9 +340,10 @@ def step_model(cfg, twin, results):
     if cfg.astar:
         runs_to_score.append(("route model, constrained, A* (most likely route)",
                               dict(model_dir=full, decoding="constrained", search="astar")))
-    if cfg.samples:
-        runs_to_score.append((f"route model, constrained, least J of beam + {cfg.samples} draws",
-                              dict(model_dir=full, decoding="constrained", samples=cfg.samples)))
+    if cfg.samples:  # the draws join the best route of the search the run uses
+        first, search = ("A*", "astar") if cfg.astar else ("beam", "beam")
+        runs_to_score.append((f"route model, constrained, least J of {first} + {cfg.samples} draws",
+                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search=search)))
     runs_to_score += [
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
         ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
@@ -766,8 +767,9 @@ def _report_model(r: Report, results: dict) -> None:
               "else the greedy pass's. The model's probabilities alone choose; no planner cost enters.")
     if m.get("samples"):
         r.add()
-        r.add(f"The row 'least J of beam + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "
-              "under the query's objective, of the beam's route and "
+        first = "A*" if m.get("astar") else "beam"
+        r.add(f"The row 'least J of {first} + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "
+              f"under the query's objective, of the {first} route and "
               f"{r.v('model.samples', 0)} routes drawn from the model (temperature 1, the same constraints, within "
               "the same cap per query): the model writes every candidate; the objective, which the harness "
               "scores, only chooses among them. No planner enters.")
