@@ -29,9 +29,19 @@ Three ways to turn the model's token distribution into a route, each reported as
     context ``route``, the model's context runs out before the destination, the route is returned
     unfinished and the harness counts it invalid: those are the ways this mode can fail.
 
+    With ``search="astar"`` (``--search astar``), the choice among valid moves is instead the
+    model's *most likely route*, found exactly (:func:`decode_most_likely`). A model trained with
+    Markov attention and read in context ``step`` gives each move a probability that depends on
+    the current waypoint alone, so a route's log-probability is a sum of edge costs
+    ``-log p(move | waypoint)`` over a graph of the map's cells, and the most likely route is a
+    shortest path: A* over cells, each read by the model once, a greedy pass and then the exact
+    one within the time cap. It cannot wander the way a beam can once all its hypotheses share a
+    dead-end prefix (a courtyard filled waypoint by waypoint): a partial route dearer than one
+    still open is never extended. Still no planner cost: only the model's probabilities.
+
     With ``samples`` (``--samples N``), the model also *draws* ``N`` routes under the same rules
     (:func:`sample_constrained`: at each waypoint a move sampled from the model's distribution
-    restricted to the valid moves), and the answer is the cheapest of the beam's route and the
+    restricted to the valid moves), and the answer is the cheapest of the search's route (beam or A*) and the
     draws under the query's objective (:func:`cheapest_route`: the cost ``J`` the harness scores,
     read off the twin's RSS map along each finished route). The model writes every candidate; the
     objective only chooses among whole routes, as a verifier would, and no planner searches. It
@@ -958,7 +968,7 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
     (:func:`decode_most_likely`). With ``samples``,
     constrained decoding also draws that many routes from the model (:func:`sample_constrained`,
     at ``temperature``, seeded by ``seed``, within the same time cap) and returns the one of the
-    beam's route and the draws that costs least under the query's objective
+    search's route and the draws that costs least under the query's objective
     (:func:`cheapest_route`): the model writes every candidate, the objective only chooses."""
     if decoding not in DECODINGS:
         raise InvalidQuery(f"unknown decoding '{decoding}'; choose one of {', '.join(DECODINGS)}")

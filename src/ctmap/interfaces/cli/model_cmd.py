@@ -46,7 +46,7 @@ def predict_cmd(
                                     "(the model's most likely route, A* over waypoints; Markov-attention models)"),
     samples: int = typer.Option(0, "--samples",
                                 help="constrained decoding also draws N routes from the model and answers with the "
-                                     "cheapest of the beam's route and the draws under the query's objective"),
+                                     "cheapest of the search's route and the draws under the query's objective"),
     temperature: float = typer.Option(1.0, "--temperature", help="temperature of the --samples draws (1: the model's own)"),
     seed: int = typer.Option(0, "--seed", help="seed of the --samples draws"),
     context: str = typer.Option("step", "--context",

@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         beam: Optional[int] = typer.Option(None, "--beam", help="Constrained-decoding beam width (1 = greedy with back-up)."),
         decode_limit: Optional[float] = typer.Option(None, "--decode-limit", help="Cap of constrained decoding per query, seconds (an unfinished route counts as a failure)."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Processes predicting the route-model rows in parallel."),
-        samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the row that answers with the cheapest of the beam's route and the draws (0: no such row)."),
+        samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the row that answers with the cheapest of the A* route and the draws (0: no such row)."),
     ) -> None:
         """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
         from ...reproduce import reproduce
