@@ -197,6 +197,14 @@ def test_generate_route_returns_cells(model, synthetic, test_records):
     cells = generate_route(m, synthetic, tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]),
                            decoding="waypoints")
     assert cells[0] == tuple(rec["meta"]["start"]) and cells[-1] == tuple(rec["meta"]["end"])
+    # constrained, from a Markov model: its most likely route (the A* search)
+    from ctmap.routelm import predict
+    from ctmap.semantic.dataset import route_text_cells
+
+    cells = generate_route(m, synthetic, tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]), time_limit_s=None)
+    rec = {**rec, "meta": {**rec["meta"], "objective": "inverse-signal"}}
+    want = route_text_cells(predict([rec], m, "constrained", twin=synthetic, search="astar")[0]["text"])
+    assert cells == [tuple(map(int, c)) for c in want]
 
 
 def test_cli_errors_are_one_line(tmp_path, data):

@@ -1091,17 +1091,23 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     return out
 
 
-def generate_route(model_dir, twin, start_cell, end_cell, decoding: str = "constrained", *, beam: int = 4) -> list:
+def generate_route(model_dir, twin, start_cell, end_cell, decoding: str = "constrained", *, beam: int = 4,
+                   search: str | None = None, time_limit_s: float | None = 30.0) -> list:
     """The model's route from ``start_cell`` to ``end_cell`` (cells ``(ix, iy)``), as a list of cells.
 
     The product path of ``ctmap ask --provider routelm``: the query is written as the dataset's
     system and user messages, decoded, parsed and rasterised. The caller validates it (a free
-    decode may be invalid) and falls back to the planner when needed.
+    decode may be invalid, an unfinished one ends short) and falls back to the planner when needed.
+    ``search``: ``None`` takes the model's most likely route (``astar``) from a model trained with
+    Markov attention, else the beam of width ``beam``; ``time_limit_s`` caps constrained decoding.
     """
     rec = {"id": "ask", "messages": [{"role": "system", "content": SYSTEM_PROMPT},
                                      {"role": "user", "content": user_query(start_cell, end_cell)}],
            "meta": {"start": [int(start_cell[0]), int(start_cell[1])], "end": [int(end_cell[0]), int(end_cell[1])],
                     "objective": "inverse-signal"}}
-    text = predict_record(load_model(model_dir), rec, decoding, twin, beam=beam)
+    rm = load_model(model_dir)
+    if search is None:
+        search = "astar" if rm.tok is not None and rm.run.get("preset", {}).get("markov") else "beam"
+    text = predict_record(rm, rec, decoding, twin, beam=beam, search=search, time_limit_s=time_limit_s)
     return [tuple(map(int, c)) for c in route_text_cells(text)]
 
