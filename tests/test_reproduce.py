@@ -78,6 +78,11 @@ def test_quick_reproduction(tmp_path, small_twin_dir):
     g = saved["gains"]
     assert g["n_pairs"] > 0 and g["length_cost_pct"]["min"] >= -1e-6  # never shorter than the shortest route
     assert results["run"]["seed"] == 0
+    # every route-model row's predictions, one line per scored query, the same queries in each
+    files = sorted((out / "predictions").glob("*.jsonl"))
+    assert len(files) == len(saved["model"]["predict_time_s"]) and any("_A_" in f.name for f in files)
+    ids = [[json.loads(line)["id"] for line in f.read_text().splitlines()] for f in files]
+    assert len(ids[0]) == saved["model"]["n_test"] and all(i == ids[0] for i in ids)
     # same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters)
     # the rerun predicts the route-model rows in two processes: same rows as the serial first run
     again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains", "model"],

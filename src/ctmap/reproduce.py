@@ -365,6 +365,9 @@ def step_model(cfg, twin, results):
         ]
     runs_to_score += [(label, kw) for _, _, label, kw in studies]
     preds, timings = _predict_rows(cfg, twin, test, runs_to_score)
+    for label, pred in preds.items():  # per query, so that a failure can be named and rerun
+        slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_")
+        write_atomic(cfg.out / "predictions" / f"{slug}.jsonl", "".join(json.dumps(p) + "\n" for p in pred))
     ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
     by_name = {row["model"]: row for row in ev["rows"]}
     names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
