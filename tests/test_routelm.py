@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ctmap.errors import InvalidInput, InvalidQuery
+from ctmap.errors import InvalidInput, InvalidQuery, NoRoute
 
 
 @pytest.fixture(scope="module")
@@ -624,7 +624,7 @@ def test_astar_finds_the_models_most_likely_route(model, synthetic):
         rm, walk = args[0], args[2]
         try:
             sr = _search_root(*args, prompt_at=prompt_at)
-        except Exception:  # ends not joined inside the box
+        except NoRoute:  # ends not joined inside the box
             continue
         tok = rm.tok
         ids, reached = decode_most_likely(*args, prompt_at=prompt_at, passes=(0.0,))

@@ -70,6 +70,7 @@ from __future__ import annotations
 import copy
 import heapq
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -114,6 +115,11 @@ class RouteModel:
 
             self.model.set_features(cell_features(twin.walkable, twin.rss_dbm))
             self.seen = twin.rss_dbm
+
+    @property
+    def markov(self) -> bool:
+        """Trained with Markov attention (each waypoint reads the query and itself only)."""
+        return self.tok is not None and bool(self.run.get("preset", {}).get("markov"))
 
     @property
     def n_positions(self) -> int:
@@ -219,7 +225,7 @@ class _Reader:
         self.stepwise = prompt_at is not None
         # a model trained with Markov attention reads, in context step, the query and the waypoint
         # alone, the waypoint at the positions after the query (as in its training)
-        self.markov = self.stepwise and bool(rm.run.get("preset", {}).get("markov"))
+        self.markov = self.stepwise and rm.markov
         self.base = None
 
     def begin(self, head: list[int]):
@@ -291,6 +297,7 @@ class RouteConstraints:
         self.max_segment = float(max_segment)
         self.max_waypoints = int(max_waypoints)
         self._fresh = self.nx * self.ny  # labels given to closed-off pockets (above any full labelling's)
+        self._map_table = None  # what map_moves reads: its moves' table and the padded walkable grid
         if not self.inside(self.end) or not self.walk[self.end[1], self.end[0]]:
             raise InvalidQuery(f"destination {self.end} is not a walkable cell of the map")
 
@@ -367,6 +374,22 @@ class RouteConstraints:
             if not np.all(self.walk[a[:, 1], a[:, 0] + dd[:, 0]] & self.walk[a[:, 1] + dd[:, 1], a[:, 0]]):
                 return None
         return cells
+
+    def map_moves(self, pos, moves: tuple) -> np.ndarray:
+        """Indices of ``moves`` (``(dx, dy)`` pairs) legal from ``pos`` on the map alone, all at once:
+        the rules of :meth:`segment` without the route's own cells, the budget or the reachability
+        (the graph of :func:`decode_most_likely`, where no route is built yet)."""
+        if self._map_table is None or self._map_table[0] is not moves:  # once per search
+            ok, need, inner = _move_table(moves, self.max_segment)
+            pad = int(np.abs(need).max()) + 1
+            self._map_table = (moves, ok, need, inner, pad, np.pad(self.walk, pad))  # out of bounds: not walkable
+        _, ok, need, inner, pad, walk = self._map_table
+        x, y = pos
+        legal = ok & walk[need[..., 1] + y + pad, need[..., 0] + x + pad].all(axis=1)
+        ex, ey = self.end
+        if abs(ex - x) <= pad and abs(ey - y) <= pad:  # never over the destination, only onto it
+            legal &= ~((inner[..., 0] + x == ex) & (inner[..., 1] + y == ey)).any(axis=1)
+        return np.flatnonzero(legal)
 
     def advance(self, st: RouteState, w: tuple[int, int], cells: np.ndarray,
                 in_place: bool = False) -> RouteState | None:
@@ -659,21 +682,22 @@ def _check_temperature(temperature: float) -> None:
         raise InvalidQuery(f"the sampling temperature must be positive, got {temperature}")
 
 
-def _move_table(tok: RouteTokenizer, max_segment: float):
-    """Per move token, relative to the waypoint it leaves: whether it is a move at all (non-zero,
-    within ``max_segment``), the cells that must be walkable (its Bresenham cells after the start and
-    the two side cells of each diagonal step: the corner rule of :meth:`RouteConstraints.segment`),
-    and its cells before its end (the destination may not be among them). Padding repeats ``(0, 0)``."""
-    ok = np.zeros(len(tok.moves), bool)
+@lru_cache(maxsize=8)
+def _move_table(moves: tuple, max_segment: float):
+    """Per move ``(dx, dy)``, relative to the waypoint it leaves: whether it is a move at all
+    (non-zero, within ``max_segment``), the cells that must be walkable (its Bresenham cells after
+    the start and the two side cells of each diagonal step: the corner rule of
+    :meth:`RouteConstraints.segment`), and its cells before its end (the destination may not be
+    among them). Padding repeats ``(0, 0)``, the waypoint itself. The same for every query of a model."""
+    ok = np.zeros(len(moves), bool)
     need, inner = [], []
-    for i, (dx, dy) in enumerate(np.asarray(tok.moves, dtype=np.int64)):
-        line = bresenham(0, 0, int(dx), int(dy))
+    for i, (dx, dy) in enumerate(moves):
+        line = bresenham(0, 0, dx, dy)
         d = np.diff(line, axis=0)
         diag = (d[:, 0] != 0) & (d[:, 1] != 0)
         a, dd = line[:-1][diag], d[diag]
-        sides = np.concatenate([a + dd * [1, 0], a + dd * [0, 1]])
-        ok[i] = (dx or dy) and np.hypot(dx, dy) <= max_segment + 1e-6
-        need.append(np.concatenate([line[1:], sides]))
+        ok[i] = (dx or dy) and math.hypot(dx, dy) <= max_segment + 1e-6
+        need.append(np.concatenate([line[1:], a + dd * [1, 0], a + dd * [0, 1]]))
         inner.append(line[1:-1])
     pad = lambda rows: np.stack([np.pad(r, ((0, max(map(len, rows)) - len(r)), (0, 0))) for r in rows])
     return ok, pad(need), pad(inner)
@@ -711,15 +735,13 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     from ..routing.geometry import rasterize_polyline
     from ..semantic.dataset import simplify_route
 
-    if not (rm.tok is not None and prompt_at is not None and rm.run.get("preset", {}).get("markov")):
+    if not (rm.markov and prompt_at is not None):
         raise InvalidQuery("the A* search needs a model trained with Markov attention, read in context "
                            "step (preset 'markov'); use the beam search")
     sr = _search_root(rm, prompt, walkable, rss_dbm, start, end, prompt_at, walk_cells)
     tok, cons = rm.tok, sr.cons
-    ok, need, inner = _move_table(tok, cons.max_segment)
     moves = np.asarray(tok.moves, dtype=np.int64)
-    pad = int(np.abs(need).max()) + 1
-    walk = np.pad(cons.walk, pad)  # out of bounds = not walkable
+    move_key = tuple(map(tuple, moves.tolist()))
     ex, ey = cons.end
     lp: dict = {tuple(start): sr.root.lp[tok.m0:tok.w0]}  # move log-probabilities of each cell read
 
@@ -732,7 +754,7 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
 
     def search(kappa: float):
         """One A* pass: ``(parent grid, tip, reached the end)``."""
-        h = lambda x, y: kappa * float(np.hypot(x - ex, y - ey))
+        h = lambda x, y: kappa * math.hypot(x - ex, y - ey)
         g = np.full(cons.walk.shape, np.inf)
         parent = np.full(cons.walk.shape + (2,), -1, dtype=np.int64)
         closed = np.zeros(cons.walk.shape, bool)
@@ -747,7 +769,7 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
             closed[y, x] = True
             if (x, y) == cons.end:
                 return parent, cons.end, True
-            d = np.hypot(x - ex, y - ey)
+            d = math.hypot(x - ex, y - ey)
             if d < nearest[0]:
                 nearest = (d, (x, y))
             if (x, y) not in lp:  # read it with the next open cells, in one call
@@ -760,10 +782,7 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
                 read(more)
                 for e in back:
                     heapq.heappush(heap, e)
-            legal = ok & walk[need[..., 1] + y + pad, need[..., 0] + x + pad].all(axis=1)
-            if abs(ex - x) <= pad and abs(ey - y) <= pad:  # never over the destination, only onto it
-                legal &= ~((inner[..., 0] + x == ex) & (inner[..., 1] + y == ey)).any(axis=1)
-            idx = np.flatnonzero(legal)
+            idx = cons.map_moves((x, y), move_key)
             qx, qy = x + moves[idx, 0], y + moves[idx, 1]
             cost = g[y, x] - lp[(x, y)][idx].astype(np.float64)
             better = ~closed[qy, qx] & (cost < g[qy, qx])
@@ -1107,7 +1126,7 @@ def generate_route(model_dir, twin, start_cell, end_cell, decoding: str = "const
                     "objective": "inverse-signal"}}
     rm = load_model(model_dir)
     if search is None:
-        search = "astar" if rm.tok is not None and rm.run.get("preset", {}).get("markov") else "beam"
+        search = "astar" if rm.markov else "beam"
     text = predict_record(rm, rec, decoding, twin, beam=beam, search=search, time_limit_s=time_limit_s)
     return [tuple(map(int, c)) for c in route_text_cells(text)]
 
