@@ -765,9 +765,10 @@ def _report_model(r: Report, results: dict) -> None:
         r.add()
         r.add("The row 'A* (most likely route)' decodes with `--search astar` instead of the beam: the model reads "
               "each waypoint alone (Markov attention), so a route's log-probability is a sum of move costs and its "
-              "most likely route is a shortest path over the map's cells, found by a greedy A* pass and then an "
-              "exact one (Dijkstra) within the same cap; the answer is the exact route when it finishes in time, "
-              "else the greedy pass's. The model's probabilities alone choose; no planner cost enters.")
+              "most likely route is a shortest path over the map's cells, found by two greedy A* passes (a route "
+              "within seconds) and then an exact one (Dijkstra) within the same cap; the answer is the exact "
+              "route when it finishes in time, else the last greedy pass's. The model's probabilities alone "
+              "choose; no planner cost enters.")
     if m.get("samples"):
         r.add()
         first = "A*" if m.get("astar") else "beam"

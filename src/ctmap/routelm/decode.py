@@ -191,7 +191,7 @@ class _Stepper:
 
         cache = DynamicCache()
         with torch.no_grad():
-            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True)
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
         return cache, _logsoftmax(out.logits[0, -1])
 
     def feed(self, cache, ids: list[int]):
@@ -199,7 +199,7 @@ class _Stepper:
         import torch
 
         with torch.no_grad():
-            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True)
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
         return _logsoftmax(out.logits[0, -1])
 
 
@@ -261,7 +261,8 @@ class _Reader:
         cache = DynamicCache(ddp_cache_data=[(la.keys.expand(b, -1, -1, -1), la.values.expand(b, -1, -1, -1))
                                              for la in self.base.layers])
         with torch.no_grad():
-            out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True)
+            out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True,
+                                logits_to_keep=1)
         return [_logsoftmax(out.logits[i, -1]) for i in range(b)]
 
 
@@ -704,10 +705,11 @@ def _move_table(moves: tuple, max_segment: float):
 
 
 # greediness of the successive A* passes (nats per cell of straight-line distance to the destination):
-# a quick greedy pass first, then the exact one (measured on the first 20 test queries, full model,
-# default twin: 0.05 alone 92.9 % coverage at 4.2 s per query; 0.1 already follows the straight line
-# into a courtyard on p00055, 0.59 of the oracle against 0.95)
-ASTAR_PASSES = (0.05, 0.0)
+# a very greedy pass, so that a route exists within seconds, a greedy one, then the exact one (measured
+# on the first 20 test queries, full model, default twin: 0.05 alone 92.9 % coverage at 4.2 s per
+# query, with the exact pass after it 94.5 % at 8.8 s; 0.2 found p00055's route in 2.3 s, 0.63 of the
+# oracle's coverage against 0.95 exact: it follows the straight line into a courtyard)
+ASTAR_PASSES = (0.2, 0.05, 0.0)
 
 
 def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray, start, end,

@@ -164,8 +164,8 @@ class RouteTokenizer:
 
     def togo_ids(self, ix: int, iy: int, end) -> list[int]:
         """The derived ``DX DY`` tokens: offset from waypoint ``(ix, iy)`` to the destination ``end``."""
-        dx = int(np.clip(int(end[0]) - int(ix), -self.nx + 1, self.nx - 1))
-        dy = int(np.clip(int(end[1]) - int(iy), -self.ny + 1, self.ny - 1))
+        dx = min(max(int(end[0]) - int(ix), 1 - self.nx), self.nx - 1)
+        dy = min(max(int(end[1]) - int(iy), 1 - self.ny), self.ny - 1)
         return [self.dx0 + dx + self.nx - 1, self.dy0 + dy + self.ny - 1]
 
     def kind(self, tid: int) -> str:
