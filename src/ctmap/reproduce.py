@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import platform
 import shutil
 import sys
@@ -415,7 +416,10 @@ def _load_twin(path: str):
 def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
     from . import routelm
 
-    if not hasattr(twin, "grid"):
+    if not hasattr(twin, "grid"):  # in a worker: its share of the cores, so that workers do not oversubscribe
+        from .routelm.model import set_threads
+
+        set_threads((os.cpu_count() or 1) // cfg.workers)
         twin = _load_twin(twin)
     kw = dict(kw)
     limit = cfg.decode_time_limit_s
