@@ -5,7 +5,9 @@ waypoint)`` and reads the model at a cell only when the search settles it. The p
 same route the direct way: the model read at every walkable cell of the query's box (batched, 128
 cells per call), the explicit graph of legal moves (``RouteConstraints.map_moves``) handed to
 ``scipy.sparse.csgraph.dijkstra``. Both run on the same box (the walkable cells within ``--margin``
-cells of the query's bounding box), so they search the same graph and must find the same cost.
+cells of the query's bounding box), so they search the same graph and must find the same cost
+(asserted), except where a segment of the search's path crossed an earlier one: the written route
+then has that loop cut and its waypoints written again, and is reported apart.
 
 Prints per query and in total: seconds, cells read, and the ratios peer / A*.
 
@@ -103,21 +105,25 @@ def main() -> None:
     rm = D.load_model(args.model)
     rm.see(twin)
     totals = {"astar_s": 0.0, "peer_s": 0.0, "astar_cells": 0, "peer_cells": 0}
-    n = 0
+    n = loops = 0
     for rec in read_jsonl(Path(args.data) / "test.jsonl"):
         if n >= args.queries:
             break
         msgs, start, end = rec["messages"], tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"])
         walk = box_walkable(twin.walkable, start, end, args.margin)
         prompt, prompt_at = rm.tok.encode_prompt(msgs), D._prompt_from(rm, msgs, end, True)
-        counted = []
-        after_many = D._Reader.after_many
+        counted, cut = [], []
+        after_many, remove_loops = D._Reader.after_many, D.remove_loops
 
         def counting(self, items):
             counted.append(len(items))
             return after_many(self, items)
 
-        D._Reader.after_many = counting
+        def cutting(cells):
+            cut.append(True)
+            return remove_loops(cells)
+
+        D._Reader.after_many, D.remove_loops = counting, cutting
         try:
             t0 = time.perf_counter()
             ids, reached = D.decode_most_likely(rm, prompt, walk, twin.rss_dbm, start, end, prompt_at=prompt_at,
@@ -126,23 +132,29 @@ def main() -> None:
         except D.NoRoute:
             continue  # the ends are not joined inside the box
         finally:
-            D._Reader.after_many = after_many
+            D._Reader.after_many, D.remove_loops = after_many, remove_loops
         t0 = time.perf_counter()
         best, n_cells, lps = read_all_and_dijkstra(rm, prompt, walk, twin.rss_dbm, start, end, prompt_at)
         t_peer = time.perf_counter() - t0
         got = route_cost(rm.tok, rm.tok.decode_route(ids), lps)
-        assert reached and abs(got - best) <= 1e-3 * max(1.0, best), (rec["id"], got, best)
+        assert reached
+        if cut:  # a segment crossed an earlier one: the written route is the search's path with its loop cut
+            loops += 1
+            print(f"{rec['id']}: loop cut, written route {got:.3f} nats against the search's {best:.3f}")
+        else:
+            assert abs(got - best) <= 1e-3 * max(1.0, best), (rec["id"], got, best)
         n += 1
         for k, v in (("astar_s", t_astar), ("peer_s", t_peer), ("astar_cells", sum(counted)), ("peer_cells", n_cells)):
             totals[k] += v
-        print(f"{rec['id']}: cost {best:.3f} nats (both); A* {t_astar:.2f} s, {sum(counted)} cells read; "
+        print(f"{rec['id']}: cost {best:.3f} nats ({'the peer; loop cut' if cut else 'both'}); A* {t_astar:.2f} s, {sum(counted)} cells read; "
               f"read all + scipy {t_peer:.2f} s, {n_cells} cells; {t_peer / t_astar:.1f}x", flush=True)
     if not n:
         sys.exit("no query's ends are joined inside its box: raise --margin")
     print(f"{n} queries, margin {args.margin}: A* {totals['astar_s'] / n:.2f} s per query, "
           f"{totals['astar_cells'] / n:.0f} cells read; read all + scipy (peer) {totals['peer_s'] / n:.2f} s, "
           f"{totals['peer_cells'] / n:.0f} cells; time ratio peer / A* {totals['peer_s'] / totals['astar_s']:.2f}x, "
-          f"cells {totals['peer_cells'] / totals['astar_cells']:.2f}x; same cost on every query")
+          f"cells {totals['peer_cells'] / totals['astar_cells']:.2f}x; same cost on every query but the {loops} "
+          f"whose route had a loop cut")
 
 
 if __name__ == "__main__":
