@@ -55,9 +55,7 @@ def read_all_and_dijkstra(rm, prompt, walk, rss_dbm, start, end, prompt_at, batc
     cells = [tuple(map(int, c)) for c in np.argwhere(walk)[:, ::-1]]
     lps = []
     for i in range(0, len(cells), batch):
-        lps += sr.reader.after_many([(None, [tok.eos_id, *D._waypoint_ids(tok, x, y, None, cons.end, rss_dbm,
-                                                                          sr.with_rss)], (x, y))
-                                     for x, y in cells[i:i + batch]])
+        lps += D.read_cells(rm, sr, cells[i:i + batch], rss_dbm)
     index = -np.ones(walk.shape, dtype=np.int64)
     xy = np.array(cells)
     index[xy[:, 1], xy[:, 0]] = np.arange(len(cells))
@@ -68,7 +66,7 @@ def read_all_and_dijkstra(rm, prompt, walk, rss_dbm, start, end, prompt_at, batc
         idx = cons.map_moves((x, y), move_key)
         rows.append(np.full(len(idx), i))
         cols.append(index[y + moves[idx, 1], x + moves[idx, 0]])
-        w.append(-lps[i][tok.m0 + idx].astype(np.float64) + 1e-12)  # sparse graphs drop zero weights
+        w.append(-lps[i][idx].astype(np.float64) + 1e-12)  # sparse graphs drop zero weights
     graph = sp.csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(len(cells), len(cells)))
     cost = dijkstra(graph, indices=index[start[1], start[0]])[index[end[1], end[0]]]
@@ -81,7 +79,7 @@ def route_cost(tok, text: str, lps: dict) -> float:
 
     wp = [tuple(map(int, p)) for p in parse_route_text(text)]
     move = {tuple(m): i for i, m in enumerate(tok.moves.tolist())}
-    return sum(-float(lps[a][tok.m0 + move[(b[0] - a[0], b[1] - a[1])]]) for a, b in zip(wp[:-1], wp[1:]))
+    return sum(-float(lps[a][move[(b[0] - a[0], b[1] - a[1])]]) for a, b in zip(wp[:-1], wp[1:]))
 
 
 def main() -> None:
@@ -113,17 +111,17 @@ def main() -> None:
         walk = box_walkable(twin.walkable, start, end, args.margin)
         prompt, prompt_at = rm.tok.encode_prompt(msgs), D._prompt_from(rm, msgs, end, True)
         counted, cut = [], []
-        after_many, remove_loops = D._Reader.after_many, D.remove_loops
+        read_cells, remove_loops = D.read_cells, D.remove_loops
 
-        def counting(self, items):
-            counted.append(len(items))
-            return after_many(self, items)
+        def counting(rm_, sr, cells, rss):
+            counted.append(len(cells))
+            return read_cells(rm_, sr, cells, rss)
 
         def cutting(cells):
             cut.append(True)
             return remove_loops(cells)
 
-        D._Reader.after_many, D.remove_loops = counting, cutting
+        D.read_cells, D.remove_loops = counting, cutting
         try:
             t0 = time.perf_counter()
             ids, reached = D.decode_most_likely(rm, prompt, walk, twin.rss_dbm, start, end, prompt_at=prompt_at,
@@ -132,7 +130,7 @@ def main() -> None:
         except D.NoRoute:
             continue  # the ends are not joined inside the box
         finally:
-            D._Reader.after_many, D.remove_loops = after_many, remove_loops
+            D.read_cells, D.remove_loops = read_cells, remove_loops
         t0 = time.perf_counter()
         best, n_cells, lps = read_all_and_dijkstra(rm, prompt, walk, twin.rss_dbm, start, end, prompt_at)
         t_peer = time.perf_counter() - t0
@@ -158,4 +156,10 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ctmap.errors import CTMapError
+
+    try:
+        main()
+    except CTMapError as e:  # a missing model or twin, a model without Markov attention: one line, exit 2
+        print(f"astar: {e}", file=sys.stderr)
+        sys.exit(2)

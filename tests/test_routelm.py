@@ -607,7 +607,7 @@ def test_astar_finds_the_models_most_likely_route(model, synthetic):
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
-    from ctmap.routelm.decode import RouteConstraints, _search_root, decode_most_likely
+    from ctmap.routelm.decode import RouteConstraints, _search_root, decode_most_likely, read_cells
     from ctmap.semantic.dataset import parse_route_text
     from ctmap.semantic.evaluate import check_route_text
 
@@ -632,8 +632,7 @@ def test_astar_finds_the_models_most_likely_route(model, synthetic):
         assert reached and check_route_text(synthetic.grid(), text, start, end)[1] is None
         # the reference: the model's move log-probabilities at every free cell of the box
         cells = [tuple(map(int, c)) for c in np.argwhere(walk)[:, ::-1]]
-        lps = sr.reader.after_many([(None, [tok.eos_id, *tok.waypoint_ids(x, y, end, args[3][y, x])], (x, y))
-                                    for x, y in cells])
+        lps = read_cells(rm, sr, cells, args[3])
         index = {c: i for i, c in enumerate(cells)}
         cons = RouteConstraints(walk, end, sr.cons.max_segment)
         st = cons.start(start)
@@ -647,11 +646,11 @@ def test_astar_finds_the_models_most_likely_route(model, synthetic):
                 if q != c and q in index and c != end and cons.segment(st, q) is not None:
                     rows.append(index[c])
                     cols.append(index[q])
-                    w.append(-float(lps[index[c]][tok.m0 + mi]) + 1e-12)  # sparse graphs drop zero weights
+                    w.append(-float(lps[index[c]][mi]) + 1e-12)  # sparse graphs drop zero weights
         graph = sp.csr_matrix((w, (rows, cols)), shape=(len(cells), len(cells)))
         best = dijkstra(graph, indices=index[start])[index[end]]
         wp = [tuple(map(int, p)) for p in parse_route_text(text)]
-        got = sum(-float(lps[index[a]][tok.m0 + tok.moves.tolist().index([b[0] - a[0], b[1] - a[1]])])
+        got = sum(-float(lps[index[a]][tok.moves.tolist().index([b[0] - a[0], b[1] - a[1]])])
                   for a, b in zip(wp[:-1], wp[1:]))
         assert got == pytest.approx(best, abs=1e-4)
         assert decode_most_likely(*args, prompt_at=prompt_at)[0] == ids  # greedy pass, then the exact one

@@ -396,6 +396,7 @@ def step_model(cfg, twin, results):
         "beam": cfg.beam,
         "samples": cfg.samples,
         "astar": cfg.astar,
+        "astar_passes": list(routelm.decode.ASTAR_PASSES),
         "decode_time_limit_s": cfg.decode_time_limit_s,
         "unfamiliar_limit_s": cfg.unfamiliar_limit_s,
         "table1": table1,
@@ -767,12 +768,13 @@ def _report_model(r: Report, results: dict) -> None:
               f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
     if m.get("astar"):
         r.add()
+        greedy = ", then ".join(f"{k:g}" for k in m.get("astar_passes", [0.0]) if k > 0) or "none"
         r.add("The row 'A* (most likely route)' decodes with `--search astar` instead of the beam: the model reads "
               "each waypoint alone (Markov attention), so a route's log-probability is a sum of move costs and its "
-              "most likely route is a shortest path over the map's cells, found by two greedy A* passes (a route "
-              "within seconds) and then an exact one (Dijkstra) within the same cap; the answer is the exact "
-              "route when it finishes in time, else the last greedy pass's. The model's probabilities alone "
-              "choose; no planner cost enters.")
+              "most likely route is a shortest path over the map's cells, found by greedy A* passes (heuristic "
+              f"{greedy} nats per cell to go: a route within seconds) and then an exact one (Dijkstra) within the "
+              "same cap; the answer is the exact route when it finishes in time, else the last greedy pass's. The "
+              "model's probabilities alone choose; no planner cost enters.")
     if m.get("samples"):
         r.add()
         first = "A*" if m.get("astar") else "beam"

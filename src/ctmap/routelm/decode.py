@@ -748,11 +748,7 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     lp: dict = {tuple(start): sr.root.lp[tok.m0:tok.w0]}  # move log-probabilities of each cell read
 
     def read(cells):
-        # the reader skips the move into a waypoint (Markov attention): any first id will do
-        items = [(None, [tok.eos_id, *_waypoint_ids(tok, x, y, None, cons.end, rss_dbm, sr.with_rss)], (x, y))
-                 for x, y in cells]
-        for c, row in zip(cells, sr.reader.after_many(items)):
-            lp[c] = row[tok.m0:tok.w0]
+        lp.update(zip(cells, read_cells(rm, sr, cells, rss_dbm)))
 
     def search(kappa: float):
         """One A* pass: ``(parent grid, tip, reached the end)``."""
@@ -814,6 +810,16 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     for prev, (x, y) in zip(map(tuple, wps[:-1].tolist()), wps[1:].tolist()):
         ids += _waypoint_ids(tok, x, y, prev, cons.end, rss_dbm, sr.with_rss)
     return ids + [tok.eos_id], reached
+
+
+def read_cells(rm: RouteModel, sr: _Search, cells: list, rss_dbm: np.ndarray) -> list[np.ndarray]:
+    """The move log-probabilities (one row over ``tok.moves`` per cell) of a Markov model read at
+    each of ``cells`` alone, in one batched call: the edge costs ``-log p(move | waypoint)`` of
+    :func:`decode_most_likely`. The reader skips the move into a waypoint, so any first id will do."""
+    tok = rm.tok
+    items = [(None, [tok.eos_id, *_waypoint_ids(tok, x, y, None, sr.cons.end, rss_dbm, sr.with_rss)], (x, y))
+             for x, y in cells]
+    return [row[tok.m0:tok.w0] for row in sr.reader.after_many(items)]
 
 
 def _waypoint_ids(tok: RouteTokenizer, x: int, y: int, prev, end, rss_dbm, with_rss: bool) -> list[int]:
