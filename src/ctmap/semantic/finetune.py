@@ -24,7 +24,7 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 
 
 def _openai_call(what: str, fn, *a, **kw):
-    import openai
+    import openai  # lazy: openai pulls httpx and pydantic (slow to import)
 
     try:
         return fn(*a, **kw)
@@ -99,7 +99,7 @@ def predict_openai(records: list[dict], model: str, *, config: LLMConfig | None 
     A request that fails is recorded with an empty text (the harness counts it unparseable) and the
     error in ``"error"``, so one network hiccup does not lose a whole run.
     """
-    import openai
+    import openai  # lazy: openai pulls httpx and pydantic (slow to import)
 
     cfg = config or load_config(model=model)
     cfg.model = model

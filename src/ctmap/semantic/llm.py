@@ -19,11 +19,12 @@ import json
 import math
 import os
 import re
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InvalidQuery, NotUnderstood, ProviderError
-from .parser import landmark_score, match_landmark, normalize
+from .landmarks import landmark_score, match_landmark, normalize
 from .request import OBJECTIVES, RouteRequest
 
 DEFAULT_CONFIG_PATH = Path("~/.config/ctmap/llm.toml")
@@ -82,8 +83,6 @@ class LLMConfig:
 
 def load_config(path=None, **overrides) -> LLMConfig:
     """Read the LLM configuration: TOML file, then environment, then ``overrides`` (None ignored)."""
-    import tomllib
-
     cfg = LLMConfig()
     p = Path(path or os.environ.get("CTMAP_LLM_CONFIG") or DEFAULT_CONFIG_PATH).expanduser()
     if path is not None and not p.is_file():
@@ -113,7 +112,7 @@ def load_config(path=None, **overrides) -> LLMConfig:
 
 def make_client(config: LLMConfig):
     """An ``openai.OpenAI`` client for ``config`` (no retries: failures fall back quickly)."""
-    import openai
+    import openai  # lazy: openai pulls httpx and pydantic (slow to import)
 
     config.require()
     return openai.OpenAI(base_url=config.base_url, api_key=config.api_key or "not-needed",
@@ -148,7 +147,7 @@ def llm_request(text: str, twin, config: LLMConfig, client=None) -> RouteRequest
     Raises ProviderError when the endpoint fails or answers without a usable tool call, and
     NotUnderstood / InvalidQuery when its arguments do not validate.
     """
-    import openai
+    import openai  # lazy: openai pulls httpx and pydantic (slow to import)
 
     client = client or make_client(config)
     tool = {"type": "function", "function": {"name": TOOL_NAME, "description": "Plan a route on the map.",
@@ -247,7 +246,7 @@ def phrase_answer(facts: str, config: LLMConfig, client=None) -> str | None:
 
     The rephrasing is accepted only if every number in it occurs in ``facts``.
     """
-    import openai
+    import openai  # lazy: openai pulls httpx and pydantic (slow to import)
 
     try:
         client = client or make_client(config)

@@ -1,0 +1,95 @@
+"""Landmark names: the tolerant matching of words to the twin's landmarks, and text normalisation.
+
+:func:`match_landmark` finds the landmark a run of words names (its name, an alias, or its kind;
+case, accents and small typos tolerated; a unique word such as "the station" is enough; an
+ambiguous name is reported, never guessed). :func:`normalize` is the text form every reader of
+queries works on (the offline parser and the LLM provider's checks).
+"""
+
+from __future__ import annotations
+
+import re
+import unicodedata
+
+from rapidfuzz import fuzz
+
+ARTICLES = {"the", "a", "an", "my", "our"}
+
+
+def normalize(text: str) -> str:
+    """Lower case, accents removed, dashes and quotes unified, spaces collapsed."""
+    t = unicodedata.normalize("NFKD", str(text))
+    t = "".join(c for c in t if not unicodedata.combining(c))
+    t = t.replace("\u2212", "-").replace("\u2013", "-").replace("\u2014", " - ").replace("\u2019", "'")
+    t = t.replace("\u2018", "'").replace("\u201c", '"').replace("\u201d", '"').replace("<", " ").replace(">", " ")
+    t = t.lower().replace('"', " ")
+    return re.sub(r"\s+", " ", t).strip()
+
+
+def _tokens(s: str) -> list[str]:
+    return re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(s).replace("_", " "))
+
+
+def _token_score(cand: list[str], name: list[str]) -> float:
+    """Mean best fuzzy ratio of each query word against the name's words; 0 unless every word matches.
+
+    Short words (<= 3 characters) and numbers must match exactly, so "Building A" never matches
+    "Building B"; longer words may carry a small typo (ratio >= 80).
+    """
+    if not cand or not name:
+        return 0.0
+    total = 0.0
+    for w in cand:
+        if len(w) <= 3 or w.isdigit():
+            best = 100.0 if w in name else 0.0
+        else:
+            best = max(fuzz.ratio(w, n) for n in name)
+        if best < 80:
+            return 0.0
+        total += best
+    return total / len(cand)
+
+
+def landmark_score(query: str, lm) -> float:
+    """How well ``query`` names landmark ``lm`` (0..100): its name, aliases, or its kind."""
+    q = _tokens(query)
+    while q and q[0] in ARTICLES:
+        q = q[1:]
+    if not q:
+        return 0.0
+    best = 0.0
+    for name in [lm.name, *lm.aliases]:
+        n = _tokens(name)
+        while n and n[0] in ARTICLES:
+            n = n[1:]
+        if q == n:
+            return 100.0
+        whole = fuzz.ratio(" ".join(q), " ".join(n)) if len(" ".join(q)) >= 5 else 0.0
+        if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)
+            best = max(best, whole * 0.99)
+        best = max(best, _token_score(q, n) * 0.95)  # words of the name ("the station")
+    kind = _tokens(lm.kind or "")
+    if kind and _token_score(q, kind) > 0:
+        best = max(best, _token_score(q, kind) * 0.9)
+    return best
+
+
+def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguous=None):
+    """The landmark that ``query`` names, or None.
+
+    Scores every landmark with :func:`landmark_score`; returns the best when it reaches
+    ``threshold`` and no other landmark scores within 3 points of it. When several do, calls
+    ``on_ambiguous(message)`` (which should raise) or returns None.
+    """
+    scored = sorted(((landmark_score(query, lm), i) for i, lm in enumerate(landmarks)), reverse=True)
+    if not scored or scored[0][0] < threshold:
+        return None
+    top, i0 = scored[0]
+    rivals = [landmarks[i] for s, i in scored[1:] if s >= threshold and s > top - 3 and landmarks[i].name != landmarks[i0].name]
+    if rivals:
+        names = ", ".join([landmarks[i0].name] + [lm.name for lm in rivals[:5]])
+        msg = f"'{query}' could mean several places ({names}); say which one"
+        if on_ambiguous is not None:
+            on_ambiguous(msg)
+        return None
+    return landmarks[i0]

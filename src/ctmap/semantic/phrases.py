@@ -1,0 +1,104 @@
+"""The phrase tables of the offline reader (:mod:`.parser`): what each pass of it recognises.
+
+Regular expressions and word lists, in the reader's pass order: points (latitude/longitude and
+metre forms), constraints (signal floors in dBm, detour limits in percent or as a factor of the
+shortest route), objectives (and the phrases that negate one), endpoint role keywords, and the
+filler words a query may contain without saying anything. The texts they run on are normalised
+first (:func:`ctmap.semantic.landmarks.normalize`): lower case, no accents, unified dashes.
+"""
+
+from __future__ import annotations
+
+import re
+
+NUM = r"[-+]?\d+(?:\.\d+)?"
+_UNIT_M = r"(?:\s*(?:m|meters?|metres?)\b)?"
+_DBM = r"\s*(?:dbm|db)\b"
+_PCT = rf"({NUM})\s*(?:%|percent\b|per cent\b|pct\b)"
+_SHORTEST_REF = r"(?:\s*(?:than|of)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
+_LONGER = rf"(?:\s*(?:longer|more distance|more walking|extra(?:\s*(?:distance|length|walking))?|detour|additional distance){_SHORTEST_REF}?)"
+_QUANT = r"(?:no more than|not more than|at most|up to|max(?:imum)?|less than|under|no longer than|not longer than|only)"
+
+# ---------------------------------------------------------------- pass 1: points
+GEO_PATTERNS = [
+    # lat 60.17, lon 24.94   /  latitude 60.17 longitude 24.94  /  lat=60.17 lng=24.94
+    (re.compile(rf"\blat(?:itude)?\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?"), "latlon"),
+    (re.compile(rf"\b(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?lat(?:itude)?\s*[=:]?\s*({NUM})\s*°?"), "lonlat"),
+    # 60.17°N 24.94°E (hemisphere letters), optionally in parentheses
+    (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ns])\b\s*[,;]?\s*({NUM})\s*°?\s*([ew])\b\s*\)?"), "hemi_ne"),
+    (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ew])\b\s*[,;]?\s*({NUM})\s*°?\s*([ns])\b\s*\)?"), "hemi_en"),
+    # gps / lat,lon / lat/lon (60.17, 24.94)
+    (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
+    (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
+]
+METRE_PATTERNS = [
+    re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[,;]?\s*(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
+    re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
+]
+BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
+
+# ---------------------------------------------------------------- pass 2: constraints
+THRESHOLD_PATTERNS = [
+    re.compile(rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
+               rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|"
+               rf"no weaker than|not weaker than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
+    re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
+               rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
+    re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
+    re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:of|at|=|:)?\s*({NUM}){_DBM}"),
+]
+DETOUR_PATTERNS = [
+    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"), "pct"),
+    (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "pct"),
+    (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
+    (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
+    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
+                rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
+]
+
+# ---------------------------------------------------------------- pass 3: objectives
+NEG = r"(?:not|no|never|avoid|avoiding|without|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
+_OBJECTIVE_PATTERNS = [
+    ("paper", r"algorithm\s*1|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
+    ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
+               r"|bottleneck|widest"),
+    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
+                 r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak spots?|"
+                 r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
+                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"),
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
+                       r"|best[- ]connected|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
+    ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
+    ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception))?"
+                 r"|best of both"),
+]
+OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
+UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
+OBJECTIVE_WORDS = {
+    "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",
+    "coverage": "the fewest metres below the signal threshold", "balanced": "a balance of length and signal",
+    "paper": "the paper's Algorithm 1",
+}
+
+# ---------------------------------------------------------------- pass 4: endpoints
+START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "beginning at",
+             "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
+             "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
+END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
+           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
+SUPPORTED_NOT = ["via", "through", "past", "avoid", "avoiding", "passing", "stopping", "stop at", "and back",
+                  "round trip", "return trip", "and return"]
+HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
+PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
+                 "an", "at", "my", "our", "metres", "meters", "m", "local"}
+FILLER = set("""
+find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
+directions direction please pls can could would will you i we want wants need needs like what whats is are be s
+how do does should take bring lead guide plan compute calculate suggest recommend tell which there here one option
+trip journey with while using use along all whole entire time times throughout at of for on by in that has have
+having and also keeping keep staying stay signal coverage mmwave data connection connectivity reception network 5g
+wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
+now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
+preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some
+any kindly pick choose footpath sidewalk foot
+""".split())
