@@ -20,3 +20,13 @@ def largest_component(walkable: np.ndarray) -> np.ndarray:
     sizes = np.bincount(lab.ravel())
     sizes[0] = 0
     return lab == int(np.argmax(sizes))
+
+
+def walkable_components(walkable: np.ndarray) -> tuple[np.ndarray, int]:
+    """Component labels of the walkable cells under the move rule, and how many components there are.
+
+    ``labels`` has the shape of ``walkable``: 0 on cells that are not walkable, 1..n on walkable
+    ones; two cells have the same label exactly when legal moves join them. The components are the
+    4-connected ones, as in :func:`largest_component` (the mask of the largest label).
+    """
+    return ndimage.label(np.asarray(walkable, bool))

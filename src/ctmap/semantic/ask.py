@@ -5,8 +5,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from scipy import ndimage
 
 from ..errors import CTMapError, InvalidQuery
+from ..raster import largest_component, walkable_components
 from .answer import grounded_answer
 from .parser import parse_query
 from .request import RouteRequest
@@ -43,10 +45,8 @@ def reachable_landmarks(twin, request: RouteRequest) -> tuple[RouteRequest, list
     the move rule), each landmark endpoint outside the largest walkable area is moved to the nearest
     cell of that area, with a warning giving the distance. Coordinates typed by the user are never moved.
     """
-    from scipy import ndimage
-
     c = twin.cell_size
-    lab, n = ndimage.label(twin.walkable)
+    lab, n = walkable_components(twin.walkable)
     if n <= 1 or not request.landmarks:
         return request, []
 
@@ -56,14 +56,12 @@ def reachable_landmarks(twin, request: RouteRequest) -> tuple[RouteRequest, list
 
     if label(request.start) == label(request.end) or 0 in (label(request.start), label(request.end)):
         return request, []
-    sizes = np.bincount(lab.ravel())
-    sizes[0] = 0
-    main = int(np.argmax(sizes))
-    _, (iy, ix) = ndimage.distance_transform_edt(lab != main, return_indices=True)
+    main = largest_component(twin.walkable)
+    _, (iy, ix) = ndimage.distance_transform_edt(~main, return_indices=True)
     warnings, moved = [], {}
     for role, name in request.landmarks.items():
         p = request.start if role == "start" else request.end
-        if label(p) == main:
+        if main[int(p[1] // c), int(p[0] // c)]:
             continue
         jx, jy = int(ix[int(p[1] // c), int(p[0] // c)]), int(iy[int(p[1] // c), int(p[0] // c)])
         q = ((jx + 0.5) * c, (jy + 0.5) * c)
