@@ -98,26 +98,54 @@ def test_default_objective_warns(twin):
     assert any("default" in w for w in res["warnings"])
 
 
-def test_routelm_provider_uses_valid_model_routes_and_falls_back(twin, monkeypatch, tmp_path):
+def test_routelm_provider_uses_valid_model_routes_and_falls_back(twin, tmp_path):
+    from functools import partial
+
     import ctmap.routelm as routelm
 
     grid = twin.grid()
     good = grid.route_cells((5, 60), (110, 20), "shortest").cells
-    monkeypatch.setattr(routelm, "generate_route", lambda *a, **k: [tuple(c) for c in good], raising=False)
-    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", model_dir=tmp_path)
+    model = lambda *a, **k: [tuple(c) for c in good]  # noqa: E731
+    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", route_model=model)
     assert res["route"]["path"] == ((good + 0.5)).tolist() and "route model" in res["answer"]
     # an invalid model route (a jump) falls back to the planner with a note
-    monkeypatch.setattr(routelm, "generate_route", lambda *a, **k: [(5, 60), (110, 20)], raising=False)
-    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", model_dir=tmp_path)
+    jump = lambda *a, **k: [(5, 60), (110, 20)]  # noqa: E731
+    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", route_model=jump)
     assert any("invalid (jump)" in w for w in res["warnings"])
     planned = twin.route((5.5, 60.5), (110.5, 20.5), objective="inverse-signal").to_dict()
     assert res["route"]["path"] == planned["path"]
     # a model directory that is not a model: the planner answers
-    monkeypatch.undo()
-    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", model_dir=tmp_path)
+    not_a_model = partial(routelm.generate_route, tmp_path)
+    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", route_model=not_a_model)
     assert res["route"]["path"] == planned["path"] and any("planner answered" in w for w in res["warnings"])
-    res = ask(twin, "shortest route from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", model_dir=tmp_path)
+    res = ask(twin, "shortest route from (5.5, 60.5) to (110.5, 20.5)", provider="routelm", route_model=not_a_model)
     assert any("strongest-signal queries only" in w for w in res["warnings"])
+    # no route model handed in: the planner answers, with a warning
+    res = ask(twin, "strongest signal from (5.5, 60.5) to (110.5, 20.5)", provider="routelm")
+    assert res["route"]["path"] == planned["path"]
+    assert any("no route model given (model_dir)" in w for w in res["warnings"])
+
+
+def test_ctmap_ask_reaches_the_route_model_of_model_dir(twin, monkeypatch, tmp_path):
+    """``ctmap.ask`` (the documented entry) composes ``ctmap.routelm.generate_route`` into ``ask``."""
+    import ctmap
+    import ctmap.routelm as routelm
+
+    good = twin.grid().route_cells((5, 60), (110, 20), "shortest").cells
+    calls = []
+
+    def generate_route(model_dir, tw, s, d, decoding="constrained"):
+        calls.append((model_dir, tw, s, d, decoding))
+        return [tuple(c) for c in good]
+
+    monkeypatch.setattr(routelm, "generate_route", generate_route)
+    q = "strongest signal from (5.5, 60.5) to (110.5, 20.5)"
+    res = ctmap.ask(twin, q, provider="routelm", model_dir=tmp_path, decoding="free")
+    assert calls == [(tmp_path, twin, (5, 60), (110, 20), "free")]
+    assert res["route"]["path"] == ((good + 0.5)).tolist() and "route model" in res["answer"]
+    res = ctmap.ask(twin, q, provider="routelm")  # no model_dir: the planner answers, as before
+    assert len(calls) == 1 and any("no route model given (model_dir)" in w for w in res["warnings"])
+    assert ctmap.ask(twin, q)["route"]["path"] == ask(twin, q)["route"]["path"]
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,12 @@
 Pipeline: an area becomes a :class:`Twin` (``ctmap.twin``), a Twin becomes a :class:`Grid`
 (``ctmap.routing``), a Grid answers route requests with :class:`Route` objects, and the semantic layer
 (``ctmap.semantic``) turns words into requests and routes into answers.
+
+:func:`ask` (``ctmap.ask``) is the semantic layer's :func:`ctmap.semantic.ask.ask` with the route
+language model of ``ctmap.routelm`` composed in (``provider="routelm"``, ``model_dir=``, ``decoding=``).
 """
+
+import functools
 
 from . import _llvm  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before mitsuba/sionna can be imported)
 from .errors import (  # noqa: F401
@@ -26,4 +31,33 @@ def __getattr__(name):  # lazy: importing ctmap stays cheap
         from . import routing
 
         return getattr(routing, name)
+    if name == "ask":
+        from . import routelm
+        from .semantic.ask import ask as semantic_ask
+
+        globals()["ask"] = _composed_ask(semantic_ask, routelm)
+        return globals()["ask"]
     raise AttributeError(name)
+
+
+def _composed_ask(semantic_ask, routelm):
+    """``ctmap.ask``: ``semantic_ask`` handed the route model of ``routelm`` (looked up at each call)."""
+
+    def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=None, client=None,
+            model_dir=None, decoding: str = "constrained", phrase: bool = False) -> dict:
+        """Answer a route question on ``twin``: :func:`ctmap.semantic.ask.ask` with the route model.
+
+        With ``provider="routelm"`` the route language model in ``model_dir`` proposes the route
+        (:func:`ctmap.routelm.generate_route` with ``decoding``: ``constrained``, ``free`` or
+        ``waypoints``); an invalid or unavailable model, or ``model_dir=None``, falls back to the
+        planner with a warning. The other keywords and the result (``{request, route, answer,
+        warnings}``, the JSON of ``ctmap ask --json``) are those of :func:`ctmap.semantic.ask.ask`.
+        """
+        route_model = None
+        if model_dir is not None:
+            route_model = functools.partial(routelm.generate_route, model_dir, decoding=decoding)
+        return semantic_ask(twin, text, provider, snap=snap, llm=llm, client=client, model_dir=model_dir,
+                            decoding=decoding, phrase=phrase, route_model=route_model)
+
+    ask.__qualname__ = "ask"
+    return ask

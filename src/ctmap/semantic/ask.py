@@ -1,4 +1,10 @@
-"""``ask``: a question in words -> a route request -> the planner's (or route model's) route -> an answer."""
+"""``ask``: a question in words -> a route request -> the planner's (or a route model's) route -> an answer.
+
+Owns the composition of the semantic layer (reading with a provider, endpoints reachable from each
+other, the route, the grounded answer, the warnings) and the checks on a proposed model route; the
+route model itself is handed in (``route_model``), never imported: :func:`ctmap.ask` supplies the one
+of :mod:`ctmap.routelm`.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,9 @@ from scipy import ndimage
 
 from ..errors import CTMapError, InvalidQuery
 from ..raster import largest_component, walkable_components
+from ..routing import Route, path_cost, validate_cells
 from .answer import grounded_answer
+from .llm import LLMConfig, llm_request, load_config, phrase_answer
 from .parser import parse_query
 from .request import RouteRequest
 
@@ -25,8 +33,6 @@ def read_request(twin, text: str, provider: str = "parser", *, llm=None, client=
     """
     warnings: list[str] = []
     if provider == "openai":
-        from .llm import LLMConfig, llm_request, load_config
-
         try:
             cfg = llm if isinstance(llm, LLMConfig) else load_config(**(llm or {}))
             req = llm_request(text, twin, cfg, client=client)
@@ -73,10 +79,12 @@ def reachable_landmarks(twin, request: RouteRequest) -> tuple[RouteRequest, list
     return replace(request, start=moved.get("start", request.start), end=moved.get("end", request.end)), warnings
 
 
-def _routelm_route(twin, request: RouteRequest, model_dir, decoding: str, warnings: list[str]):
-    """The route model's route for ``request``, validated; None (with a warning) to fall back to the planner."""
-    from ..routing import Route, path_cost, validate_cells
+def _model_route(twin, request: RouteRequest, route_model, model_dir, decoding: str, warnings: list[str]):
+    """The route model's route for ``request``, validated; None (with a warning) to fall back to the planner.
 
+    ``route_model(twin, start_cell, end_cell)`` proposes the route as cells ``(ix, iy)``; it is
+    asked only for strongest-signal queries without a detour limit or a signal floor.
+    """
     grid = twin.grid()
     c = grid.cell_size
     s = (int(request.start[0] // c), int(request.start[1] // c))
@@ -84,13 +92,15 @@ def _routelm_route(twin, request: RouteRequest, model_dir, decoding: str, warnin
     if request.objective != "inverse-signal" or request.max_detour is not None or request.threshold_dbm is not None:
         warnings.append("the route model answers strongest-signal queries only; the planner answered this one")
         return None
-    if model_dir is None:
-        warnings.append("no route model given (model_dir); the planner answered")
+    if route_model is None:
+        if model_dir is None:
+            warnings.append("no route model given (model_dir); the planner answered")
+        else:
+            warnings.append("no route model given (route_model; ctmap.ask loads the one in model_dir); "
+                            "the planner answered")
         return None
     try:
-        from ..routelm import generate_route
-
-        cells = np.asarray(generate_route(model_dir, twin, s, d, decoding=decoding), dtype=np.int64).reshape(-1, 2)
+        cells = np.asarray(route_model(twin, s, d), dtype=np.int64).reshape(-1, 2)
     except CTMapError as e:
         warnings.append(f"route model unavailable ({e}); the planner answered")
         return None
@@ -110,7 +120,7 @@ def _routelm_route(twin, request: RouteRequest, model_dir, decoding: str, warnin
 
 
 def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=None, client=None,
-        model_dir=None, decoding: str = "constrained", phrase: bool = False) -> dict:
+        model_dir=None, decoding: str = "constrained", phrase: bool = False, route_model=None) -> dict:
     """Answer a route question on ``twin``.
 
     Returns ``{"request", "route", "answer", "warnings"}``: the request (:meth:`RouteRequest.to_dict`),
@@ -119,9 +129,12 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
 
     ``provider``: ``parser`` (offline, default), ``openai`` (an OpenAI-compatible LLM reads the query;
     ``llm`` = LLMConfig or options; ``phrase=True`` also lets it rephrase the answer, kept only when
-    it changes no number), ``routelm`` (the route language model in ``model_dir`` proposes the route,
-    ``decoding`` as in :func:`ctmap.routelm.generate_route`; an invalid or unavailable model falls
-    back to the planner with a warning). Errors: NotUnderstood, OutOfBounds, InsideBuilding, NoRoute.
+    it changes no number), ``routelm`` (``route_model(twin, start_cell, end_cell) -> cells`` proposes
+    the route; an invalid or unavailable model, or none given, falls back to the planner with a
+    warning). This layer loads no route model: :func:`ctmap.ask` takes ``model_dir`` and ``decoding``
+    (as in :func:`ctmap.routelm.generate_route`) and passes the route model of ``model_dir``; here
+    ``decoding`` is only recorded in the route's info. Errors: NotUnderstood, OutOfBounds,
+    InsideBuilding, NoRoute.
     """
     if provider not in PROVIDERS:
         raise InvalidQuery(f"unknown provider '{provider}'; choose one of {', '.join(PROVIDERS)}")
@@ -131,7 +144,7 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     opts = request.route_options()
     route = None
     if provider == "routelm":
-        route = _routelm_route(twin, request, model_dir, decoding, warnings)
+        route = _model_route(twin, request, route_model, model_dir, decoding, warnings)
     if route is None:
         route = twin.route(request.start, request.end, objective=request.objective, snap=snap, **opts)
     for role in ("start", "end"):
@@ -146,8 +159,6 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     source = "route model" if route.info.get("source") == "routelm" else ""
     answer = grounded_answer(twin, route, shortest, request, source=source)
     if phrase and provider == "openai":
-        from .llm import LLMConfig, load_config, phrase_answer
-
         try:
             cfg = llm if isinstance(llm, LLMConfig) else load_config(**(llm or {}))
             better = phrase_answer(answer, cfg, client=client)

@@ -35,7 +35,15 @@ def ask_cmd(
         from ...semantic.llm import load_config
 
         llm = load_config(llm_config, base_url=base_url, model=llm_model)
-    res = ask(twin, text, provider=provider, snap=snap, llm=llm, model_dir=model_dir, decoding=decoding, phrase=phrase)
+    route_model = None
+    if provider == "routelm" and model_dir is not None:  # the route model is handed to ask (ctmap.ask's composition)
+        from functools import partial
+
+        from ...routelm import generate_route
+
+        route_model = partial(generate_route, model_dir, decoding=decoding)
+    res = ask(twin, text, provider=provider, snap=snap, llm=llm, model_dir=model_dir, decoding=decoding, phrase=phrase,
+              route_model=route_model)
     if as_json:
         echo_json(res)
         return
