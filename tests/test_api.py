@@ -15,6 +15,7 @@ fastapi = pytest.importorskip("fastapi")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from ctmap.interfaces import api as api_mod  # noqa: E402
+from ctmap.semantic.ask import ask  # noqa: E402
 from ctmap.twin.model import Twin  # noqa: E402
 
 
@@ -107,7 +108,7 @@ def test_buildings_landmarks_layers(client, twin):
 
 
 def test_layers_of_a_big_grid_are_sampled(synthetic, monkeypatch):
-    monkeypatch.setattr(api_mod, "MAX_LAYER_CELLS", 1000)
+    monkeypatch.setattr(api_mod.render, "MAX_LAYER_CELLS", 1000)
     t = synthetic
     L = api_mod.layers_payload(t, api_mod.color_scale(t))
     k = L["stride"]
@@ -224,10 +225,6 @@ def test_no_route_between_separated_halves(synthetic):
 
 # ----------------------------------------------------------------------------- ask
 def test_ask_understood_and_not(client, twin):
-    ask = api_mod._semantic_ask()
-    if ask is None:
-        assert_error(client.post("/api/ask", json={"query": "from A to B"}), 501, "NotImplemented")
-        return
     a, b = twin.landmarks[0].name, twin.landmarks[2].name
     r = client.post("/api/ask", json={"query": f"strongest signal route from {a} to {b}"})
     assert r.status_code == 200, r.text
@@ -248,11 +245,6 @@ def test_events(synthetic):
         ev = {"events": [{"type": "set_power", "bs": bs, "power_dbm": t.base_stations[0].power_dbm - 20}]}
         assert_error(c.post("/api/twin/events", json={"events": [{"type": "explode", "bs": bs}]}), 422, "InvalidQuery")
         assert_error(c.post("/api/twin/events", json={"events": []}), 422, "InvalidQuery")
-        if api_mod._updates_module() is None:
-            body = assert_error(c.post("/api/twin/events", json=ev), 501, "NotImplemented")
-            assert "read-only" in body["message"]
-            assert c.get("/api/health").json()["live_updates"] is False
-            return
         s, d = walkable_point(t, 0), walkable_point(t, -1)
         before = c.get("/api/twin/rss", params={"x": s[0], "y": s[1]}).json()
         r = c.post("/api/twin/events", json={**ev, "replan": [{"start": s, "end": d, "objective": "inverse-signal"}]})

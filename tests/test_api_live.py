@@ -11,9 +11,6 @@ from fastapi.testclient import TestClient
 
 from ctmap.interfaces import api as api_mod
 
-pytestmark = pytest.mark.skipif(api_mod._updates_module() is None, reason="no live-update engine in this build")
-
-
 def centre(cell, c):
     return [float((cell[0] + 0.5) * c), float((cell[1] + 0.5) * c)]
 

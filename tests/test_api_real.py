@@ -51,8 +51,6 @@ def test_buildings_and_landmarks(client, small_twin):
 
 
 def test_ask_in_words_on_real_twin(client, small_twin):
-    if api_mod._semantic_ask() is None:
-        pytest.skip("no semantic layer in this build")
     t = small_twin
     area = {tuple(c) for c in largest_area_cells(t).tolist()}
     names = [lm.name for lm in t.landmarks

@@ -21,23 +21,11 @@ EXAMPLES = 20  # per operation and generation mode: small, so the suite stays fa
 schema = schemathesis.openapi.from_asgi("/openapi.json", api_mod.create_app(twin=synthetic_twin(nx=80, ny=60)))
 
 
-def _not_built_yet(path: str) -> bool:
-    """Endpoints whose engine is not in this build answer a deliberate 501 (with a clear message)."""
-    if path in ("/api/twin/events", "/api/twin/rollback"):
-        return api_mod._updates_module() is None
-    if path == "/api/ask":
-        return api_mod._semantic_ask() is None
-    return False
-
-
 @schema.parametrize()
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))
 def test_no_server_errors(case):
     resp = case.call()
-    if resp.status_code == 501 and _not_built_yet(case.path):
-        assert resp.json()["code"] == "NotImplemented"
-        return
     assert resp.status_code < 500, f"{case.method} {case.path} -> {resp.status_code}: {resp.text[:300]}"
     if resp.status_code >= 400:
         body = resp.json()

@@ -168,10 +168,6 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
 
 
 def test_chat_and_typed_places(server, browser, small_twin):
-    from ctmap.interfaces.api import _semantic_ask
-
-    if _semantic_ask() is None:
-        pytest.skip("no semantic layer in this build")
     from scipy import ndimage
 
     t = small_twin

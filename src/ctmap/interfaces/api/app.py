@@ -1,0 +1,56 @@
+"""The FastAPI app over one twin: :func:`create_app` loads and prepares the twin once, then wires the
+state, the body limit, the error handlers, the routers of :mod:`ctmap.interfaces.api.routers` and the
+web page (``/`` and ``/static``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from ... import __version__
+from ...errors import InvalidQuery
+from ...twin.model import Twin
+from .deps import MAX_BODY_BYTES, BodyLimitMiddleware, install_error_handlers
+from .routers import ask, live, routes, twin as twin_routes
+from .state import ServerState
+
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True,
+               save_updates: bool = False) -> FastAPI:
+    """The FastAPI app serving ``twin_dir`` (or an already loaded ``twin``).
+
+    Loads the twin and prepares it (signal layers, routing grid, compiled kernels, heat map) here, once;
+    requests only read. ``live_updates=False`` makes ``POST /api/twin/events`` answer 409 (used when
+    several worker processes each hold their own copy of the twin); ``save_updates=True`` writes every
+    new version into the twin directory (atomically, with its event log) instead of keeping it in memory.
+    """
+    if twin is None:
+        if twin_dir is None:
+            raise InvalidQuery("create_app needs a twin directory or a Twin")
+        twin = Twin.load(twin_dir)
+    state = ServerState(twin, live_updates=live_updates, save_updates=save_updates)
+    app = FastAPI(
+        title="CTMap",
+        version=__version__,
+        description="Connectivity-aware navigation over a radio digital twin. Coordinates are metres in the "
+        "twin's local frame (x east, y north, origin at the south-west corner); signal in dBm.",
+        docs_url=None,  # FastAPI's Swagger and ReDoc pages load their scripts from a CDN: not here
+        redoc_url=None,
+    )
+    app.state.ctmap = state
+    app.add_middleware(BodyLimitMiddleware, max_bytes=MAX_BODY_BYTES)
+    install_error_handlers(app)
+    for area in (twin_routes, routes, ask, live):
+        app.include_router(area.router)
+
+    @app.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(WEB_DIR / "index.html", media_type="text/html")
+
+    app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
+    return app

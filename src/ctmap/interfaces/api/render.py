@@ -1,0 +1,157 @@
+"""What the API draws and reports from a twin: the heat map PNG, its colour scale, the page's layers
+payload, routes as GeoJSON Features and the RSS facts at a point.
+
+Pure functions of a :class:`ctmap.twin.Twin` (no server state). Row 0 of every array is the southmost
+row; images are north up. Units: metres in the local frame, dBm.
+"""
+
+from __future__ import annotations
+
+import base64
+import functools
+import io
+import math
+
+import matplotlib
+import numpy as np
+from PIL import Image
+
+from ...errors import OutOfBounds
+from ...twin.model import Twin
+
+COLORMAP = "viridis"
+COLORMAP_STOPS = 64
+BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
+NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
+
+
+def color_scale(twin: Twin) -> dict:
+    """The heat map's colour range in dBm, fixed at start-up so that live updates stay comparable.
+
+    ``vmin`` is the 2nd and ``vmax`` the 99.8th percentile of the RSS over covered walkable cells,
+    rounded outwards to 5 dB; ``floor_dbm`` is the twin's value for "no signal".
+    """
+    rss = twin.rss_dbm[twin.walkable & twin.covered]
+    if rss.size == 0:
+        lo, hi = -120.0, -40.0
+    else:
+        lo = 5.0 * math.floor(float(np.percentile(rss, 2.0)) / 5.0)
+        hi = 5.0 * math.ceil(float(np.percentile(rss, 99.8)) / 5.0)
+        if hi <= lo:
+            hi = lo + 5.0
+    return {"vmin_dbm": lo, "vmax_dbm": hi, "floor_dbm": twin.rss_floor_dbm}
+
+
+@functools.lru_cache(maxsize=4)
+def colormap_lut(n: int = 256) -> np.ndarray:
+    """``[n, 4]`` uint8 RGBA lookup table of the heat map's colour map (low signal first; read-only)."""
+    lut = (matplotlib.colormaps[COLORMAP](np.linspace(0.0, 1.0, n)) * 255).round().astype(np.uint8)
+    lut.setflags(write=False)
+    return lut
+
+
+def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.ndarray, scale: dict) -> bytes:
+    """PNG of an RSS layer ``[ny, nx]`` in dBm: one pixel per cell, north up (row 0 is south).
+
+    Walkable covered cells take the colour map over ``[vmin_dbm, vmax_dbm]`` (clipped); buildings are
+    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`.
+    """
+    lut = colormap_lut(256)
+    t = (np.asarray(rss_dbm, dtype=np.float64) - scale["vmin_dbm"]) / (scale["vmax_dbm"] - scale["vmin_dbm"])
+    idx = np.clip(np.nan_to_num(t, nan=0.0) * 255.0, 0, 255).round().astype(np.uint8)
+    rgba = lut[idx]
+    rgba[walkable & ~covered] = NO_SIGNAL_RGBA
+    rgba[~walkable] = BUILDING_RGBA
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+MAX_LAYER_CELLS = 2_000_000  # larger grids are sampled for the page (every k-th cell each way)
+
+
+def layers_payload(twin: Twin, scale: dict) -> dict:
+    """The signal grid for the page, compactly: base64 of little-endian arrays in ``[iy, ix]`` order.
+
+    ``rss_cdbm``: int16 best-server RSS in hundredths of a dBm; ``serving``: int8 index of the serving BS
+    (-1 none); ``walkable``: uint8 0/1. Row 0 is the southmost row. Grids over :data:`MAX_LAYER_CELLS`
+    are sampled at the centre of every ``stride`` x ``stride`` block (``cell_size_m`` is then the block
+    size); ``width_m`` and ``height_m`` are always the map's true extent.
+    """
+
+    def b64(a: np.ndarray) -> str:
+        return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+    k = max(1, math.ceil(math.sqrt(twin.nx * twin.ny / MAX_LAYER_CELLS)))
+    pick = (slice(k // 2, None, k), slice(k // 2, None, k))
+    rss = twin.rss_dbm[pick]
+    cdbm = np.clip(np.round(rss.astype(np.float64) * 100.0), -32768, 32767).astype("<i2")
+    return {
+        "version": twin.version,
+        "nx": int(rss.shape[1]),
+        "ny": int(rss.shape[0]),
+        "stride": k,
+        "cell_size_m": twin.cell_size * k,
+        "width_m": twin.nx * twin.cell_size,
+        "height_m": twin.ny * twin.cell_size,
+        "scale": scale,
+        "colormap": ["#%02x%02x%02x" % tuple(int(v) for v in c[:3]) for c in colormap_lut(COLORMAP_STOPS)],
+        "building_rgba": list(BUILDING_RGBA),
+        "no_signal_rgba": list(NO_SIGNAL_RGBA),
+        "base_stations": [bs.name for bs in twin.base_stations],
+        "rss_cdbm": b64(cdbm),
+        "serving": b64(twin.serving_bs[pick].astype("i1")),
+        "walkable": b64(twin.walkable[pick].astype("u1")),
+    }
+
+
+def route_feature(route, twin: Twin, *, wgs84: bool = False) -> dict:
+    """GeoJSON Feature of a :class:`ctmap.routing.Route`.
+
+    ``geometry``: LineString of cell centres in local metres. ``properties``: the JSON of
+    ``ctmap route --json`` without the path (``objective``, ``cost``, ``stats``, ``snap``,
+    ``twin_version``), plus ``rss_dbm`` (per point) and ``distance_m`` (cumulative, metres) for RSS
+    profiles, and, with ``wgs84``, ``wgs84`` = the same LineString as (lon, lat).
+    """
+    path = np.asarray(route.path_m, dtype=np.float64).reshape(-1, 2)
+    steps = np.hypot(*np.diff(path, axis=0).T) if len(path) > 1 else np.zeros(0)
+    # the fields of Route.to_dict() but the path (its list of lists costs 0.6 ms per request to build)
+    props = {
+        "objective": route.objective,
+        "cost": route.cost,
+        "stats": dict(route.stats),
+        "snap": {"start_m": float(route.snap["start_m"]), "end_m": float(route.snap["end_m"])},
+        "twin_version": route.twin_version if route.twin_version is not None else twin.version,
+    }
+    rss = np.round(np.asarray(route.rss_dbm, dtype=np.float64), 2)
+    dist = np.round(np.concatenate([[0.0], np.cumsum(steps)]), 3)
+    if len(path) == 1:  # start and end in one cell: a LineString needs two positions
+        path, rss, dist = np.repeat(path, 2, axis=0), np.repeat(rss, 2), np.repeat(dist, 2)
+    props["rss_dbm"] = rss
+    props["distance_m"] = dist
+    if wgs84:
+        props["wgs84"] = {"type": "LineString", "coordinates": twin.local_to_wgs84(path)}
+    return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": path}, "properties": props}
+
+
+def rss_at(twin: Twin, x: float, y: float) -> dict:
+    """RSS facts at point (x, y) metres: cell, walkable, best-server and per-BS RSS in dBm."""
+    c = twin.cell_size
+    ix, iy = int(math.floor(x / c)), int(math.floor(y / c))
+    if not (0 <= ix < twin.nx and 0 <= iy < twin.ny):
+        raise OutOfBounds(
+            f"point ({x:g}, {y:g}) is outside the map; x must be in [0, {twin.nx * c:g}) and y in [0, {twin.ny * c:g}) metres"
+        )
+    serving = int(twin.serving_bs[iy, ix])
+    return {
+        "x": x,
+        "y": y,
+        "cell": [ix, iy],
+        "walkable": bool(twin.walkable[iy, ix]),
+        "rss_dbm": float(twin.rss_dbm[iy, ix]),
+        "covered": bool(twin.covered[iy, ix]),
+        "serving_bs": twin.base_stations[serving].name if serving >= 0 else None,
+        "sinr_db": float(twin.sinr_db[iy, ix]),
+        "per_bs_dbm": {bs.name: float(twin.rss_bs_dbm[i, iy, ix]) for i, bs in enumerate(twin.base_stations)},
+        "twin_version": twin.version,
+    }

@@ -1,0 +1,55 @@
+"""Live-update endpoints: ``POST /api/twin/events`` (apply events, re-plan routes), ``POST
+/api/twin/rollback`` (restore an earlier version's maps as a new version) and ``GET /api/twin/versions``
+(the version log). The work is :func:`ctmap.interfaces.api.state.apply_update`; this module only
+turns requests into calls of the twin's update functions."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from ....errors import InvalidEvent
+from ..deps import ERR, State, ok
+from ..responses import json_response
+from ..schemas import EventsBody, RollbackBody, UpdateAnswer
+from ..state import apply_update, updates_refused
+
+router = APIRouter()
+
+# 501 stays declared so that the OpenAPI schema is unchanged; the update engine always ships now
+UPDATE_RESPONSES = {**ok(UpdateAnswer), 409: ERR, 501: ERR}
+
+
+@router.post(
+    "/api/twin/events",
+    summary="Apply live updates (BS power, on/off, position; obstacles) and re-plan routes",
+    responses=dict(UPDATE_RESPONSES),
+)
+def events(body: EventsBody, state: State):
+    refused = updates_refused(state)
+    if refused is not None:
+        return refused
+    evs = [e.model_dump(exclude_none=True) for e in body.events]
+    return json_response(apply_update(
+        state, lambda twin, save: [twin.apply(ev, who="api", save=save) for ev in evs], body.replan))
+
+
+@router.post(
+    "/api/twin/rollback",
+    summary="Restore an earlier version's maps exactly (recorded as a new version) and re-plan routes",
+    responses=dict(UPDATE_RESPONSES),
+)
+def rollback(body: RollbackBody, state: State):
+    refused = updates_refused(state)
+    if refused is not None:
+        return refused
+    if body.version == state.twin.version:
+        raise InvalidEvent(f"the twin is already at version {body.version}; nothing to roll back")
+    return json_response(apply_update(
+        state, lambda twin, save: [twin.rollback(body.version, save=save)], body.replan))
+
+
+@router.get("/api/twin/versions", summary="The version log: the build and every applied update")
+def versions(state: State):
+    with state.update_lock:
+        twin = state.master if state.master is not None else state.twin
+        return json_response({"versions": twin.versions()})

@@ -1,0 +1,103 @@
+"""The launcher of the REST API: :func:`serve` runs the app under uvicorn, in one process (live
+updates on) or in several worker processes, each with its own twin and its own ``SO_REUSEPORT`` socket
+so that the kernel balances connections over them (live updates off)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import socket
+import sys
+from pathlib import Path
+
+import uvicorn
+
+from ...errors import CTMapError, InvalidInput, InvalidQuery
+from ...twin.model import Twin
+from .app import create_app
+
+KEEP_ALIVE_S = 30  # idle keep-alive connections are closed after this many seconds
+
+
+def _listen_socket(host: str, port: int, *, reuse_port: bool) -> socket.socket:
+    """A listening TCP socket on ``host:port``; with ``reuse_port`` several processes can each bind one
+    (``SO_REUSEPORT``) and the kernel spreads new connections evenly over them."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    if reuse_port:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as e:
+        sock.close()
+        raise InvalidInput(f"cannot listen on {host}:{port} ({e.strerror}); choose another --port or --host") from None
+    sock.listen(2048)
+    return sock
+
+
+def _url(host: str, port: int) -> str:
+    return f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
+
+
+def _uvicorn_config(app, log_level: str):
+    return uvicorn.Config(app, log_level=log_level, access_log=False, timeout_keep_alive=KEEP_ALIVE_S)
+
+
+def _worker(twin_dir: str, host: str, port: int, log_level: str) -> None:
+    """One server process of :func:`serve` with several workers: its own twin, its own socket."""
+    try:
+        sock = _listen_socket(host, port, reuse_port=True)
+        app = create_app(twin_dir, live_updates=False)
+    except CTMapError as e:  # one line, as everywhere in the CLI
+        sys.stderr.write(f"{e}\n")
+        sys.exit(2)
+    uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
+
+
+def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
+          log_level: str = "warning", save_updates: bool = False, announce=None) -> None:
+    """Serve the API and the page until interrupted.
+
+    One worker: one process, live updates on. Several: ``workers`` processes, each loading the twin and
+    binding its own ``SO_REUSEPORT`` socket, so the kernel balances connections (keep-alive clients
+    included) across them; live updates are off because each process holds its own copy of the twin.
+    ``announce(url)`` is called once the address is bound (``port=0`` picks a free port).
+    """
+    if workers <= 1:
+        sock = _listen_socket(host, port, reuse_port=False)
+        app = create_app(twin_dir, save_updates=save_updates)
+        if announce:
+            announce(_url(host, sock.getsockname()[1]))
+        uvicorn.Server(_uvicorn_config(app, log_level)).run(sockets=[sock])
+        return
+    if port == 0:
+        raise InvalidQuery("several workers need a fixed --port (not 0)")
+    Twin.load(twin_dir)  # a clear error here rather than one per worker
+    _listen_socket(host, port, reuse_port=True).close()  # the port is free for us
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_worker, args=(str(twin_dir), host, port, log_level), name=f"ctmap-worker-{i}")
+             for i in range(workers)]
+    for p in procs:
+        p.start()
+    if announce:
+        announce(_url(host, port))
+
+    def stop(signum, frame):
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        while all(p.is_alive() for p in procs):
+            procs[0].join(timeout=0.5)
+    finally:
+        stop(None, None)
+        for p in procs:
+            p.join(timeout=30)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    codes = [p.exitcode for p in procs]
+    if any(c not in (0, -signal.SIGTERM, None) for c in codes):
+        raise InvalidInput(f"a server worker stopped unexpectedly (exit codes {codes}); see the messages above")

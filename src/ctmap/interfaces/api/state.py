@@ -1,0 +1,195 @@
+"""The server's state: the twin being served, what was derived from it once, and live updates.
+
+Owns :class:`ServerState` (the served snapshot and the edited master, cached heat maps and layers,
+publishing a new version, background preparation), :func:`prepare_twin` (per-twin preprocessing before
+serving) and the one place where the API changes the twin: :func:`apply_update` (through the update
+engine :mod:`ctmap.twin.updates`, with rollback of a failed batch and re-planning) and
+:func:`updates_refused` (the 409 when several workers each hold a copy).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import threading
+import time
+
+import numpy as np
+from fastapi.responses import Response
+
+from ...errors import CTMapError, InvalidQuery
+from ...twin import updates
+from ...twin.model import Twin
+from .render import color_scale, layers_payload, render_heatmap_png
+from .responses import error_response, jsonable
+from .schemas import OBJECTIVE_NAMES, RouteSpec
+
+
+class ServerState:
+    """The twin being served and what was derived from it once (grid, heat maps, colour scale).
+
+    Requests read :attr:`twin`, which is never edited: a live update edits :attr:`master` (through the
+    update engine, under :attr:`update_lock`) and then publishes a prepared snapshot copy of it, so a
+    request that started on one version finishes on it and readers never take a lock.
+    """
+
+    def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False):
+        self.twin = twin  # what requests read: replaced, never edited
+        self.save_updates = save_updates
+        self.master = twin.copy() if live_updates else None  # what the update engine edits in place
+        self.live_updates = live_updates
+        self.started = time.time()
+        self.scale = color_scale(twin)
+        self.update_lock = threading.Lock()
+        self._png: dict[tuple[int, str], bytes] = {}
+        self._layers: dict[int, bytes] = {}
+        self._background: threading.Thread | None = None
+        prepare_twin(twin)
+        self.render(twin)
+
+    def render(self, twin: Twin, *, per_bs: bool = True) -> None:
+        """Render what the page loads for ``twin``: the best-server heat map, the layers payload and
+        (``per_bs``) each BS's heat map, so that no request pays for it."""
+        for bs in [None, *(b.name for b in twin.base_stations if per_bs)]:
+            self.heatmap_png(twin, bs)
+        self.layers_gzip(twin)
+
+    def publish(self, master: Twin) -> Twin:
+        """Serve a snapshot copy of ``master`` from now on (grid built, kernels warm); returns it."""
+        snap = master.copy()
+        prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
+        self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
+        self.twin = snap
+        return snap
+
+    def prepare_in_background(self, twin: Twin) -> threading.Thread:
+        """Build the landmark preprocessing for ``twin`` on a copy in a thread, then serve the copy if
+        ``twin`` is still the current one (so an update answers at once and queries speed up soon after)."""
+
+        def work():
+            ready = twin.copy()
+            prepare_twin(ready, warm=False)
+            with self.update_lock:
+                if self.twin is twin:
+                    self.twin = ready
+
+        th = threading.Thread(target=work, name="ctmap-prepare", daemon=True)
+        th.start()
+        self._background = th
+        return th
+
+    def heatmap_png(self, twin: Twin, bs: str | None) -> bytes:
+        """PNG bytes of the best-server map (``bs=None``) or of one BS, cached per twin version."""
+        key = (twin.version, bs or "")
+        png = self._png.get(key)
+        if png is None:
+            if bs is None:
+                png = render_heatmap_png(twin.rss_dbm, twin.walkable, twin.covered, self.scale)
+            else:
+                try:
+                    i = twin.bs_index(bs)
+                except KeyError:  # the API's contract: a 422 naming the known stations
+                    names = ", ".join(b.name for b in twin.base_stations)
+                    raise InvalidQuery(f"unknown base station '{bs}'; this twin has: {names}") from None
+                png = render_heatmap_png(twin.rss_bs_dbm[i], twin.walkable, twin.rss_bs_mw[i] > 0, self.scale)
+            if len(self._png) > 64:
+                self._png.clear()
+            self._png[key] = png
+        return png
+
+    def layers_gzip(self, twin: Twin) -> bytes:
+        """Gzipped JSON of :func:`layers_payload`, cached per twin version."""
+        data = self._layers.get(twin.version)
+        if data is None:
+            raw = json.dumps(jsonable(layers_payload(twin, self.scale)), separators=(",", ":")).encode()
+            data = gzip.compress(raw, compresslevel=5)
+            self._layers = {twin.version: data}
+        return data
+
+
+PREPARED_OBJECTIVES = ("inverse-signal", "shortest")  # objectives with landmark (ALT) preprocessing
+
+
+def prepare_twin(twin: Twin, *, landmarks: bool = True, warm: bool = True) -> None:
+    """Per-twin preprocessing, done once before serving: signal layers, routing grid, landmark lower
+    bounds for :data:`PREPARED_OBJECTIVES` (``landmarks=True``; about 1 s at 420k cells, after which an
+    inverse-signal query takes milliseconds), and compiled kernels (``warm=True``): one route per
+    objective between two walkable cells, so that the first real request pays no JIT compilation.
+    """
+    _ = twin.rss_dbm, twin.serving_bs, twin.covered
+    grid = twin.grid()
+    if landmarks and hasattr(grid, "prepare"):
+        grid.prepare(PREPARED_OBJECTIVES)
+    cells = np.argwhere(twin.walkable)
+    if not warm or len(cells) < 2:
+        return
+    c = twin.cell_size
+    a, b = cells[0], cells[-1]
+    start, end = ((a[1] + 0.5) * c, (a[0] + 0.5) * c), ((b[1] + 0.5) * c, (b[0] + 0.5) * c)
+    for name in OBJECTIVE_NAMES:
+        try:
+            grid.route(start, end, objective=name)
+        except CTMapError:
+            pass  # e.g. the two cells are not connected: compilation happened anyway
+
+
+def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
+    """Apply ``change`` (a function that edits the twin it is given through the update engine and
+    returns the engine's records) to the served twin, and re-plan the ``replan`` routes.
+
+    The update engine (:mod:`ctmap.twin.updates`) edits :attr:`ServerState.master` in place (it keeps
+    the ray-tracing scene and the version log there); requests are served from a snapshot copy that
+    is swapped in once the update is complete, so a request never sees half an update. If ``change``
+    fails part-way, the maps are rolled back to the previous version (exactly; the restore is itself a
+    logged version) and the error is raised. Re-planning uses the engine's :func:`replan` with the
+    routes as they were on the previous version, so the report says what changed.
+    """
+    save = True if state.save_updates else None
+    with state.update_lock:
+        old = state.twin
+        t0 = time.perf_counter()
+        active = []
+        for spec in replan:
+            entry = {"start": list(spec.start), "end": list(spec.end), "objective": spec.objective, "snap": True}
+            try:
+                entry["cells"] = old.route(tuple(spec.start), tuple(spec.end), objective=spec.objective, snap=True).cells
+            except CTMapError:
+                pass  # no route before the update: re-planned without a comparison
+            active.append(entry)
+        master = state.master
+        first = master.version
+        try:
+            records = change(master, save)
+        except Exception:  # a bad event (4xx) or a failure of the engine: serve what is consistent
+            if master.version != first:  # restore the maps of `first` (a new version), and serve that
+                updates.rollback(master, first, who="api (failed update)", save=save)
+                state.publish(master)
+            raise
+        new = state.publish(master)
+        update_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        report = updates.replan(master, active) if active else {"routes": [], "changed": 0}
+        replan_s = time.perf_counter() - t1
+    state.prepare_in_background(new)
+    return {
+        "twin_version": new.version,
+        "previous_version": old.version,
+        "applied": records,
+        "update_s": round(update_s, 4),
+        "replan_s": round(replan_s, 4),
+        "routes": report["routes"],
+        "changed": report["changed"],
+        "base_stations": new.info()["base_stations"],
+    }
+
+
+def updates_refused(state: ServerState) -> Response | None:
+    """The answer to an update request when updates cannot be made here (else None)."""
+    if not state.live_updates:
+        return error_response(
+            "LiveUpdatesOff",
+            "live updates are off because several server processes each hold a copy of the twin; "
+            "restart with 'ctmap serve DIR --workers 1' to use them",
+            409,
+        )
+    return None
