@@ -1,0 +1,135 @@
+/* CTMap web map: the twin's facts and live updates. Loading the twin, the base-station controls,
+ * obstacles, undo (rollback), the event log, and following versions made by other clients.
+ */
+
+import { $, S, OBJ, api, esc, errText, hint, signed, toast } from "./state.js";
+import { draw, loadHeatmap, loadLayers, mapWrap, obstacleBox, obstacleFeatures } from "./map.js";
+import { planRoute } from "./route.js";
+
+export async function loadTwin() {
+  S.info = await api("/api/twin");
+  renderFacts();
+  await Promise.all([loadLayers(), loadHeatmap()]);
+  renderBsTable();
+}
+
+function renderFacts() {
+  const i = S.info, g = i.grid;
+  $("twin-facts").textContent = `${i.name || "twin"} · ${g.nx}×${g.ny} cells at ${g.cell_size_m} m · ${i.base_stations.length} BS at ${(i.frequency_hz / 1e9).toFixed(2)} GHz · coverage ${(100 * i.coverage_fraction).toFixed(1)}% of walkable cells`;
+  $("twin-version").textContent = String(i.version);
+  const sel = $("layer-select"), cur = sel.value;
+  sel.innerHTML = `<option value="">best server</option>` + i.base_stations.map((b) => `<option value="${esc(b.name)}">${esc(b.name)}</option>`).join("");
+  sel.value = cur;
+}
+
+
+// ------------------------------------------------------------------ live updates
+function renderBsTable() {
+  const t = $("bs-table"); t.innerHTML = "";
+  for (const bs of S.info.base_stations) {
+    const tr = document.createElement("tr");
+    const lo = Math.max(-30, Math.round(bs.power_dbm) - 30), hi = Math.min(80, Math.round(bs.power_dbm) + 20);
+    tr.innerHTML = `<td class="name">${esc(bs.name)}</td>
+      <td><input type="range" min="${lo}" max="${hi}" step="1" value="${bs.power_dbm}" aria-label="${esc(bs.name)} power"> <span class="pw">${bs.power_dbm.toFixed(0)} dBm</span></td>
+      <td><label class="switch" title="on / off"><input type="checkbox" ${bs.enabled ? "checked" : ""} aria-label="${esc(bs.name)} on"><span></span></label></td>`;
+    const range = tr.querySelector("input[type=range]"), pw = tr.querySelector(".pw"), sw = tr.querySelector("input[type=checkbox]");
+    range.addEventListener("input", () => { pw.textContent = `${range.value} dBm`; });
+    range.addEventListener("change", () => sendEvents([{ type: "set_power", bs: bs.name, power_dbm: Number(range.value) }], `${bs.name} → ${range.value} dBm`));
+    sw.addEventListener("change", () => sendEvents([{ type: sw.checked ? "enable_bs" : "disable_bs", bs: bs.name }], `${bs.name} ${sw.checked ? "on" : "off"}`));
+    [range, sw].forEach((el) => { el.disabled = !S.liveOk; });
+    t.appendChild(tr);
+  }
+  $("obstacle-btn").disabled = !S.liveOk;
+  $("undo-btn").disabled = !S.liveOk || S.info.version <= 1;
+}
+
+export function liveUnavailable(message) {
+  S.liveOk = false;
+  const n = $("live-note"); n.textContent = message; n.hidden = false;
+  renderBsTable();
+}
+
+function sendEvents(events, what) { return sendUpdate("/api/twin/events", { events }, what); }
+
+/** POST a live update (events or a rollback) with the routes on screen to re-plan; log what changed. */
+async function sendUpdate(path, payload, what) {
+  if (!S.liveOk) return;
+  const shown = S.start && S.end ? S.routes.filter((r) => r.visible).slice(0, 10) : [];
+  const replan = shown.map((r) => ({ start: S.start, end: S.end, objective: r.objective }));
+  setBusyLive(true);
+  try {
+    const out = await api(path, { method: "POST", body: { ...payload, replan } });
+    const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
+    S.buildings = buildings; renderObstacles();
+    let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;
+    if (replan.length) {
+      html += `, re-plan ${(out.replan_s * 1000).toFixed(0)} ms`;
+      for (const row of out.routes) {
+        const label = (OBJ[row.objective] || {}).label || row.objective;
+        if (row.error) { html += `<br>&nbsp;${label}: ${esc(row.error.code)}`; continue; }
+        const dl = row.delta ? row.delta.length_m : 0, ds = row.delta ? row.delta.mean_rss_db || 0 : 0;
+        html += `<br>&nbsp;${label}: ${row.changed ? "re-routed" : "same path"}` +
+          (row.delta ? `, ${signed(dl, 0)} m, ${signed(ds, 1)} dB mean` : "") +
+          (row.blocked_cells ? `, ${row.blocked_cells} cells were blocked` : "");
+      }
+      await planRoute(); // redraw the shown routes (with their profiles) on the new version
+    }
+    const line = document.createElement("div"); line.innerHTML = html; $("event-log").prepend(line);
+    $("live-sub").textContent = `twin v${out.twin_version}`;
+    return out;
+  } catch (e) {
+    if (e.status === 501 || e.status === 409) liveUnavailable(e.message);
+    else toast(errText(e));
+    renderBsTable(); // restore the controls to the twin's state
+  } finally { setBusyLive(false); }
+}
+
+function setBusyLive(on) { $("live-card").classList.toggle("busy", on); }
+
+
+export async function dropObstacle(w) {
+  setPlacing(false);
+  const taken = new Set(obstacleFeatures().map((f) => f.properties.name));
+  let k = 1; while (taken.has(`obstacle-${k}`)) k++;
+  const box = obstacleBox(w), name = `obstacle-${k}`;
+  await sendEvents([{ type: "add_obstacle", name, box, material: "metal" }], `${name} dropped at ${box.center_m.join(", ")} m`);
+}
+export function renderObstacles() {
+  const ul = $("obstacle-list"); ul.innerHTML = "";
+  for (const f of obstacleFeatures()) {
+    const name = f.properties.name, li = document.createElement("li");
+    li.innerHTML = `<span>${esc(name)} · ${esc(f.properties.material || "")} · ${f.properties.height_m} m high</span><button class="ghost">remove</button>`;
+    li.querySelector("button").addEventListener("click", () => sendEvents([{ type: "remove_obstacle", name }], `${name} removed`));
+    ul.appendChild(li);
+  }
+  draw();
+}
+export function setPlacing(on) {
+  S.placing = on; $("obstacle-btn").classList.toggle("active", on); mapWrap.classList.toggle("placing", on);
+  hint(on ? "Click the map to drop the obstacle (Esc cancels)." : "Click the map to set the start.");
+  draw();
+}
+
+$("obstacle-btn").addEventListener("click", () => setPlacing(!S.placing));
+$("undo-btn").addEventListener("click", () => {
+  const v = S.info.version - 1;
+  sendUpdate("/api/twin/rollback", { version: v }, `undo: maps of v${v} restored`);
+});
+window.addEventListener("keydown", (e) => { if (e.key === "Escape" && S.placing) setPlacing(false); });
+
+/** Another client may update the twin: when the served version changes, reload and re-plan. */
+export async function followVersion() {
+  if (S.following || $("live-card").classList.contains("busy") || document.hidden) return;
+  S.following = true;
+  try {
+    const h = await api("/api/health");
+    if (S.info && h.twin_version !== S.info.version) {
+      const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
+      S.buildings = buildings; renderObstacles();
+      if (S.start && S.end && S.routes.length) await planRoute();
+      $("live-sub").textContent = `twin v${S.info.version}`;
+    }
+  } catch (e) { /* the server may be restarting; try again at the next tick */ }
+  finally { S.following = false; }
+}
+
