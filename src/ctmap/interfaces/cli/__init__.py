@@ -7,9 +7,10 @@ through :func:`ctmap.interfaces.cli.common.guard`, so a :class:`ctmap.errors.CTM
 
 from __future__ import annotations
 
-import importlib
-
 import typer
+
+from ... import __version__
+from . import model_cmd, reproduce_cmd, route_cmd, semantic_cmd, serve_cmd, twin_cmd
 
 app = typer.Typer(
     name="ctmap",
@@ -24,20 +25,11 @@ app = typer.Typer(
 @app.command("version")
 def version() -> None:
     """Print the CTMap version."""
-    from ... import __version__
-
     typer.echo(__version__)
 
 
-# command modules, each with register(app); a module that does not exist yet is skipped
-_MODULES = ["twin_cmd", "route_cmd", "semantic_cmd", "model_cmd", "serve_cmd", "reproduce_cmd"]
-for _name in _MODULES:
-    try:
-        _mod = importlib.import_module(f"{__name__}.{_name}")
-    except ModuleNotFoundError as e:  # pragma: no cover - only while a module is being written
-        if e.name != f"{__name__}.{_name}":
-            raise
-        continue
+# the command modules, each with register(app), in the order of `ctmap --help`
+for _mod in (twin_cmd, route_cmd, semantic_cmd, model_cmd, serve_cmd, reproduce_cmd):
     _mod.register(app)
 
 

@@ -9,6 +9,8 @@ import typer
 
 from ...errors import InvalidQuery
 from ...fileio import write_atomic
+from ...semantic.dataset import read_jsonl
+from ...semantic.finetune import predict_openai
 from .common import guard
 
 
@@ -23,7 +25,7 @@ def train_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the run record (run.json) as JSON"),
 ) -> None:
     """Train a route model on D/train.jsonl; writes M/ (model, tokenizer, run.json, loss.png)."""
-    from ...routelm import train
+    from ...routelm import train  # lazy: scipy.ndimage and numba at import (seconds); torch on use
 
     run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed)
     if as_json:
@@ -55,17 +57,13 @@ def predict_cmd(
     provider: str = typer.Option("routelm", "--provider", help="routelm (local model) or openai (a tuned model id)"),
 ) -> None:
     """Write the model's route texts for each record; score them with `ctmap evaluate`."""
-    from ...semantic.dataset import read_jsonl
-
     records = read_jsonl(records_file)
     if beam < 1:
         raise InvalidQuery("--beam must be at least 1")
     if provider == "openai":
-        from ...semantic.finetune import predict_openai
-
         preds = predict_openai(records, model)
     elif provider == "routelm":
-        from ...routelm import predict
+        from ...routelm import predict  # lazy: scipy.ndimage and numba at import (seconds); torch on use
 
         preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
                         context=context, samples=samples, temperature=temperature, seed=seed, search=search,

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from ...fileio import write_atomic
+from ...twin.model import Twin
 from .common import echo_json, guard, parse_point
 
 OBJECTIVE_HELP = "shortest, paper, inverse-signal, widest, coverage or balanced"
@@ -15,8 +16,7 @@ OBJECTIVE_HELP = "shortest, paper, inverse-signal, widest, coverage or balanced"
 
 def load_grid(path: Path):
     """``(grid, twin)`` for a twin directory, or ``(grid, None)`` for a Moving AI ``.map`` file."""
-    from ...routing import Grid
-    from ...twin.model import Twin
+    from ...routing import Grid  # lazy: numba and the compiled kernels, about 1 s at import
 
     if path.is_file() and path.suffix == ".map":
         return Grid.from_movingai(path), None
@@ -91,7 +91,7 @@ def compare(
     grid, twin = load_grid(twin_dir)
     routes = grid.compare(parse_point(start, "--from"), parse_point(end, "--to"), snap=snap,
                           snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
-    from ...routing.plot import plot_compare
+    from ...routing.plot import plot_compare  # lazy: numba (routing) at import, matplotlib on use
 
     plot_compare(grid, routes, figure, threshold)
     if as_json:

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import typer
 
+from ...errors import InvalidInput, InvalidQuery
 from ...fileio import write_atomic
+from ...semantic.ask import ask
+from ...semantic.dataset import build_dataset, read_jsonl
+from ...semantic.finetune import finetune_openai, predict_openai
+from ...semantic.llm import load_config
+from ...twin.model import Twin
 from .common import echo_json, guard
 
 
@@ -26,14 +32,9 @@ def ask_cmd(
     phrase: bool = typer.Option(False, "--phrase", help="let the LLM phrase the answer (numbers checked)"),
 ) -> None:
     """Answer a route question in words: the route and a short explanation grounded in its numbers."""
-    from ...semantic.ask import ask
-    from ...twin.model import Twin
-
     twin = Twin.load(twin_dir)
     llm = None
     if provider == "openai":
-        from ...semantic.llm import load_config
-
         llm = load_config(llm_config, base_url=base_url, model=llm_model)
     res = ask(twin, text, provider=provider, snap=snap, llm=llm, model_dir=model_dir, decoding=decoding, phrase=phrase)
     if as_json:
@@ -56,9 +57,6 @@ def dataset_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the metadata summary as JSON"),
 ) -> None:
     """Build the paper's fine-tuning dataset (chat records, 80/20 split by pair)."""
-    from ...semantic.dataset import build_dataset
-    from ...twin.model import Twin
-
     twin = Twin.load(twin_dir)
     meta = build_dataset(twin, pairs=pairs, seed=seed, out=out, objective=objective,
                          waypoint_spacing=waypoint_spacing, variant=variant)
@@ -73,9 +71,6 @@ def dataset_cmd(
 
 
 def _load_predictions(specs: list[str]) -> dict:
-    from ...errors import InvalidInput
-    from ...semantic.dataset import read_jsonl
-
     out = {}
     for spec in specs:
         name, sep, path = spec.partition("=")
@@ -100,9 +95,7 @@ def evaluate_cmd(
                                  "(valid, reason, J, J*, ratio, edit distance, Fréchet) to this file"),
 ) -> None:
     """Score route models on a test split (the paper's Table I): success, coverage, optimality, edit, Fréchet."""
-    from ...semantic.dataset import read_jsonl
-    from ...semantic.evaluate import BUILTINS, evaluate, markdown_table
-    from ...twin.model import Twin
+    from ...semantic.evaluate import BUILTINS, evaluate, markdown_table  # lazy: numba, about 1 s at import
 
     twin = Twin.load(twin_dir)
     records = read_jsonl(test)
@@ -133,10 +126,6 @@ def finetune_cmd(
     base_url: str = typer.Option(None, "--base-url", help="endpoint (default: OpenAI)"),
 ) -> None:
     """Fine-tune a chat model on D/train.jsonl (OpenAI protocol); records the model id in D/finetune.json."""
-    from ...errors import InvalidQuery
-    from ...semantic.finetune import finetune_openai
-    from ...semantic.llm import load_config
-
     if provider != "openai":
         raise InvalidQuery(f"unknown fine-tuning provider '{provider}' (only 'openai'); for a local route model "
                            "use 'ctmap train'")
@@ -154,10 +143,6 @@ def predict_openai_cmd(
     base_url: str = typer.Option(None, "--base-url", help="endpoint (default: OpenAI)"),
 ) -> None:
     """Predict routes for test records with an OpenAI-protocol chat model; the output feeds 'ctmap evaluate'."""
-    from ...semantic.dataset import read_jsonl
-    from ...semantic.finetune import predict_openai
-    from ...semantic.llm import load_config
-
     records = read_jsonl(test)
     preds = predict_openai(records, model, config=load_config(llm_config, base_url=base_url, model=model))
     write_atomic(out, "".join(json.dumps(p) + "\n" for p in preds))

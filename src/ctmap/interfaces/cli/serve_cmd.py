@@ -28,7 +28,7 @@ def serve(
 ) -> None:
     """Serve the REST API (described by its OpenAPI schema at /openapi.json) and the web map at
     http://HOST:PORT/. The twin is loaded, and the routing grid prepared, once per process at start-up."""
-    from ..api import serve as run
+    from ..api import serve as run  # lazy: FastAPI, uvicorn, matplotlib and numba, 1-2 s at import
 
     extra = f" with {workers} workers (live updates off)" if workers > 1 else ""
 

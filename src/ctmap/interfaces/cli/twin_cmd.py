@@ -9,6 +9,10 @@ from typing import Optional
 import typer
 
 from ...errors import InvalidEvent, InvalidInput
+from ...twin.export import write_geotiff
+from ...twin.model import Twin
+from ...twin.updates import apply_events, list_versions, refresh_figures
+from ...twin.updates import rollback as do_rollback
 from .common import echo_json, guard
 
 twin_app = typer.Typer(help="Build, inspect, export and live-update radio digital twins.", no_args_is_help=True)
@@ -65,8 +69,8 @@ def build(
     seed: int = typer.Option(42, help="Ray-tracing seed (BS i uses seed + i)."),
 ) -> None:
     """Build a twin: footprints -> meshes -> Sionna RT radio maps -> DIR (twin.json, arrays, scene, figures)."""
-    from ...twin.build import build_twin
-    from ...twin.radio import RTSettings
+    from ...twin.build import build_twin  # lazy: 1-2 s at import (scipy, shapely, the mesh and ray-tracing code)
+    from ...twin.radio import RTSettings  # lazy: as twin.build; Sionna RT/Mitsuba/Dr.Jit on use
 
     settings = RTSettings(samples_per_tx=int(rays), max_depth=max_depth, diffraction=not no_diffraction,
                           edge_diffraction=not no_diffraction, seed=seed, threads=threads,
@@ -90,8 +94,6 @@ def info(
     as_json: bool = typer.Option(False, "--json", help="Print the facts as JSON."),
 ) -> None:
     """Show a twin's grid, base stations, coverage, CRS, version and convergence."""
-    from ...twin.model import Twin
-
     t = Twin.load(directory)
     d = t.info()
     if as_json:
@@ -119,9 +121,6 @@ def export(
     geotiff: Path = typer.Option(..., "--geotiff", help="GeoTIFF file to write (bands: best-server RSS dBm, serving BS, walkable)."),
 ) -> None:
     """Export the twin's signal map as a georeferenced GeoTIFF for GIS tools."""
-    from ...twin.export import write_geotiff
-    from ...twin.model import Twin
-
     p = write_geotiff(Twin.load(directory), geotiff)
     typer.echo(f"wrote {p}")
 
@@ -146,9 +145,6 @@ def update(
     figures: bool = typer.Option(True, help="Redraw DIR/figures/ for the new version afterwards."),
 ) -> None:
     """Apply live-update events (set_power, disable_bs, enable_bs, move_bs, add_obstacle, remove_obstacle)."""
-    from ...twin.model import Twin
-    from ...twin.updates import apply_events, refresh_figures
-
     twin = Twin.load(directory)
     results = apply_events(twin, _read_events(event), save=True)
     if figures:
@@ -167,11 +163,6 @@ def rollback(
     version: int = typer.Option(..., "--to", help="Version to restore (see 'ctmap twin versions')."),
 ) -> None:
     """Roll a twin back to an earlier version (recorded as a new version, the log is kept)."""
-    from ...twin.model import Twin
-    from ...twin.updates import rollback as do_rollback
-
-    from ...twin.updates import refresh_figures
-
     twin = Twin.load(directory)
     r = do_rollback(twin, version, save=True)
     refresh_figures(twin)
@@ -185,9 +176,6 @@ def versions(
     as_json: bool = typer.Option(False, "--json", help="Print as JSON."),
 ) -> None:
     """List a twin's versions and the event log (who, what, when)."""
-    from ...twin.model import Twin
-    from ...twin.updates import list_versions
-
     rows = list_versions(Twin.load(directory))
     if as_json:
         echo_json(rows)
