@@ -14,7 +14,10 @@ from ... import __version__
 from ...errors import InvalidQuery
 from ...twin.model import Twin
 from .deps import MAX_BODY_BYTES, BodyLimitMiddleware, install_error_handlers
-from .routers import ask, live, routes, twin as twin_routes
+from .routers.ask import router as ask_router
+from .routers.live import router as live_router
+from .routers.routes import router as routes_router
+from .routers.twin import router as twin_router
 from .state import ServerState
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
@@ -45,8 +48,8 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     app.state.ctmap = state
     app.add_middleware(BodyLimitMiddleware, max_bytes=MAX_BODY_BYTES)
     install_error_handlers(app)
-    for area in (twin_routes, routes, ask, live):
-        app.include_router(area.router)
+    for router in (twin_router, routes_router, ask_router, live_router):  # the order of /openapi.json
+        app.include_router(router)
 
     @app.get("/", include_in_schema=False)
     def index():
