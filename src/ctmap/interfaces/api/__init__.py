@@ -40,7 +40,32 @@ from .render import (
     rss_at,
 )
 from .responses import error_response, json_response, jsonable
-from .schemas import COORD_LIMIT_M, MAX_REPLAN, OBJECTIVE_NAMES
+from .schemas import (
+    COORD_LIMIT_M,
+    MAX_REPLAN,
+    OBJECTIVE_NAMES,
+    AddObstacle,
+    AskAnswer,
+    AskBody,
+    Box,
+    CompareBody,
+    DisableBs,
+    EnableBs,
+    ErrorBody,
+    EventsBody,
+    Health,
+    MoveBs,
+    PointRss,
+    RemoveObstacle,
+    RollbackBody,
+    RouteBody,
+    RouteCollection,
+    RouteFeature,
+    RouteOptions,
+    RouteSpec,
+    SetPower,
+    UpdateAnswer,
+)
 from .server import KEEP_ALIVE_S, serve
 from .state import PREPARED_OBJECTIVES, ServerState, apply_update, prepare_twin
 
@@ -50,4 +75,8 @@ __all__ = [
     "BodyLimitMiddleware", "ServerState", "apply_update", "color_scale", "colormap_lut", "create_app",
     "error_response", "json_response", "jsonable", "layers_payload", "prepare_twin", "render_heatmap_png",
     "route_feature", "rss_at", "serve",
+    # request and answer models (ctmap.interfaces.api.schemas)
+    "AddObstacle", "AskAnswer", "AskBody", "Box", "CompareBody", "DisableBs", "EnableBs", "ErrorBody",
+    "EventsBody", "Health", "MoveBs", "PointRss", "RemoveObstacle", "RollbackBody", "RouteBody",
+    "RouteCollection", "RouteFeature", "RouteOptions", "RouteSpec", "SetPower", "UpdateAnswer",
 ]
