@@ -1,4 +1,6 @@
-"""Grid geometry shared by every part of routing: moves, path length, validity, rasterisation.
+"""Grid geometry shared by every part of routing: moves, path length, validity, rasterisation, and
+query points to cells (:func:`resolve_point`, :func:`check_cell`, with the errors that name the nearest
+walkable cell).
 
 The movement rule (DESIGN.md, the Moving AI rule): 8-connected moves between walkable cells, a
 straight step has length ``c`` (the cell size in metres), a diagonal step ``c * sqrt(2)``, and a
@@ -11,6 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ..errors import InsideBuilding, InvalidQuery, NoRoute, OutOfBounds
+from .kernels import line_cells
 
 SQRT2 = math.sqrt(2.0)
 
@@ -96,8 +101,6 @@ def bresenham(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
     only on the two end cells and the direction of travel. (:func:`ctmap.routing.kernels.line_cells`
     does the stepping, shared with the numba code that walks segments.)
     """
-    from .kernels import line_cells
-
     x0, y0, x1, y1 = int(x0), int(y0), int(x1), int(y1)
     out = np.empty((max(abs(x1 - x0), abs(y1 - y0)) + 1, 2), dtype=np.int64)
     return out[:line_cells(x0, y0, x1, y1, out)]
@@ -162,3 +165,49 @@ def nearest_walkable(walkable: np.ndarray, x: float, y: float, cell_size: float)
         elif x0 == 0 and y0 == 0 and x1 == nx and y1 == ny:
             return None, math.inf
         r *= 2
+
+
+def resolve_point(grid, point, what: str, snap: bool, snap_radius: float):
+    """Cell of a query point (metres) on ``grid``; OutOfBounds / InsideBuilding, or snap within the cap.
+
+    Returns ``((ix, iy), moved_m)`` where ``moved_m`` is the distance from the point to the centre
+    of the snapped cell (0 when the point's own cell is walkable).
+    """
+    try:
+        x, y = (float(v) for v in point)
+    except (TypeError, ValueError):
+        raise InvalidQuery(f"{what} must be an (x, y) pair of metres, got {point!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InvalidQuery(f"{what} ({x}, {y}) must be finite metres")
+    ix, iy = cell_of_point(x, y, grid.cell_size)
+    inside = 0 <= ix < grid.nx and 0 <= iy < grid.ny
+    if inside and grid.walkable[iy, ix]:
+        return (ix, iy), 0.0
+    cell, dist = nearest_walkable(grid.walkable, x, y, grid.cell_size)
+    if cell is None:
+        raise NoRoute("the map has no walkable cell")
+    if snap and dist <= snap_radius:
+        return cell, dist
+    cx, cy = (cell[0] + 0.5) * grid.cell_size, (cell[1] + 0.5) * grid.cell_size
+    where = (f"is outside the map (0..{grid.nx * grid.cell_size:g} x 0..{grid.ny * grid.cell_size:g} m)"
+             if not inside else "is inside a building")
+    hint = (f", beyond the snap radius of {snap_radius:g} m" if snap
+            else "; pass --snap (snap=True) to use it")
+    err = OutOfBounds if not inside else InsideBuilding
+    raise err(f"{what} ({x:.1f}, {y:.1f}) {where}; nearest walkable cell is ({cell[0]}, {cell[1]}) "
+              f"centred at ({cx:.1f}, {cy:.1f}) m, {dist:.1f} m away{hint}",
+              point_m=[x, y], nearest_cell=list(cell), nearest_m=[cx, cy], distance_m=dist)
+
+
+def check_cell(grid, cell, what: str):
+    """The walkable cell ``(ix, iy)`` of a query given in cells; raise OutOfBounds / InsideBuilding
+    (naming the nearest walkable cell) otherwise."""
+    ix, iy = int(cell[0]), int(cell[1])
+    if not (0 <= ix < grid.nx and 0 <= iy < grid.ny):
+        raise OutOfBounds(f"{what} cell ({ix}, {iy}) is outside the {grid.nx} x {grid.ny} grid")
+    if not grid.walkable[iy, ix]:
+        c, dist = nearest_walkable(grid.walkable, (ix + 0.5) * grid.cell_size, (iy + 0.5) * grid.cell_size,
+                                   grid.cell_size)
+        raise InsideBuilding(f"{what} cell ({ix}, {iy}) is not walkable; nearest walkable cell is "
+                             f"{tuple(c)}, {dist:.1f} m away", nearest_cell=list(c), distance_m=dist)
+    return ix, iy

@@ -2,7 +2,7 @@
 
 Heaps are lazy binary min-heaps held in caller-owned arrays (keys ``hk`` / ``hk1, hk2``, items
 ``hi``); when one would overflow, a kernel returns :data:`HEAP_FULL` and the caller grows the arrays
-and runs the query again (:mod:`ctmap.routing.search`).
+and runs the query again (:mod:`ctmap.routing.runners`).
 """
 
 from __future__ import annotations
