@@ -206,7 +206,7 @@ def test_searches_in_parallel_threads_equal_serial_searches():
     find exactly the serial answers; at most ``search_threads()`` workspaces are ever made."""
     import threading
 
-    from ctmap.routing.grid import search_threads
+    from ctmap.routing.workspace import search_threads
 
     walk, rss = random_grid(11, n=48)
     cells = np.argwhere(walk)

@@ -86,7 +86,7 @@ def test_parallel_replan_equals_serial_replan_and_a_fresh_grid(synthetic):
 def test_replan_threads_follow_ctmap_threads(synthetic, monkeypatch):
     """CTMAP_THREADS=1 keeps the serial path; a bad value is a clear error."""
     from ctmap.errors import InvalidQuery
-    from ctmap.routing.grid import search_threads
+    from ctmap.routing.workspace import search_threads
 
     monkeypatch.setenv("CTMAP_THREADS", "1")
     assert search_threads() == 1

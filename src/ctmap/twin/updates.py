@@ -727,12 +727,12 @@ def replan(twin: Twin, routes: list, *, threads: int | None = None) -> dict:
     new maps; a twin changed by hand must be ``invalidate()``-d first, as always).
 
     Routes are searched in ``threads`` parallel threads (default
-    :func:`ctmap.routing.grid.search_threads`: ``CTMAP_THREADS``, else up to 2), each search in its
+    :func:`ctmap.routing.workspace.search_threads`: ``CTMAP_THREADS``, else up to 2), each search in its
     own workspace of the shared grid with the GIL released; every route's search is the same
     deterministic search as in a serial re-plan, and the rows keep the order of ``routes``, so the
     report equals the serial one (``threads=1``) apart from the timings.
     """
-    from ..routing.grid import search_threads
+    from ..routing.workspace import search_threads
 
     t0 = time.perf_counter()
     grid = twin.grid()
