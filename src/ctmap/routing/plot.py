@@ -27,7 +27,7 @@ def draw_signal_map(ax, walkable, rss_dbm, cell_size: float, base_stations=(), v
 def plot_compare(grid, routes: dict, path: Path, threshold_dbm: float | None = None) -> None:
     """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5);
     the outage threshold is drawn on the profiles when given."""
-    import matplotlib
+    import matplotlib  # lazy: pulls matplotlib and picks its Agg backend, for figures only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
