@@ -131,10 +131,7 @@ def landmarks(grid, mode: int, A, B, wmin: float, k: int, seed: int, with_revers
     rng = np.random.default_rng(seed)
     start = _random_walkable(grid, rng)
     if grid.nx * grid.ny <= 8_000_000:  # start in the largest component
-        lab = grid._pad(grid._labels(), np.int32, 0)
-        counts = np.bincount(lab)
-        counts[0] = 0
-        start = _random_walkable(grid, rng, lab == counts.argmax())
+        start = _random_walkable(grid, rng, grid._pad(grid.main_component, bool, False))
     ws, _ = runners.scalar(grid, mode, start, runners.NO_TARGETS, A=A, B=B)
     ok = (ws.stamp == ws.gen + 1).astype(np.uint8)  # the start's component
     with np.errstate(over="ignore", invalid="ignore"):  # cells off the tree hold stale values,
