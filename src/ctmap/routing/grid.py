@@ -226,7 +226,7 @@ class Grid:
         """
         check_objective(objective)
         check_options(lam, threshold_dbm, snap_radius, max_detour)
-        if objective != "shortest":
+        if OBJECTIVE_TABLE[objective].signal:
             self.require_signal(objective)
         s, ds = resolve_point(self, start, "start", snap, snap_radius)
         d, dd = resolve_point(self, end, "end", snap, snap_radius)
@@ -378,7 +378,7 @@ class Grid:
         Dijkstra (tens of ms at 420k cells, seconds at 25M) and 4 bytes per cell: the distances are
         stored as uint32 fixed point, scaled by ``1 - eps`` and rounded down, with the step ``delta``
         at most ``eps`` times the least move cost, which keeps the bounds consistent, hence A* exact
-        (see :func:`kernels._heuristic`). One array per landmark bounds both directions: ``shortest``
+        (see :func:`kernels.bounds._heuristic`). One array per landmark bounds both directions: ``shortest``
         is symmetric and inverse-signal is an entering cost, ``d(v -> L) = d(L -> v) + A[L] - A[v]``;
         ``balanced`` is neither and keeps a second array from a reverse search (8 bytes per cell).
         ``widest`` builds the bottleneck tree instead (:func:`kernels.bottleneck_tree`), which gives

@@ -20,7 +20,7 @@ from . import runners
 
 
 class Landmarks(NamedTuple):
-    """One prepared ALT landmark set (see :meth:`Grid.prepare` and :func:`kernels._heuristic`).
+    """One prepared ALT landmark set (see :meth:`Grid.prepare` and :func:`kernels.bounds._heuristic`).
 
     ``lm``/``delta``: quantised distances from the landmarks; ``sym``: how the backward term is
     formed; ``lm_to``/``delta_to``: distances to the landmarks (``sym == 0``); ``lam0``: the weight of
