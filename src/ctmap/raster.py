@@ -14,7 +14,7 @@ def largest_component(walkable: np.ndarray) -> np.ndarray:
     4-connected components (``ndimage.label``'s default), never the 8-connected ones.
     """
     walkable = np.asarray(walkable, bool)
-    lab, n = ndimage.label(walkable)
+    lab, n = walkable_components(walkable)
     if n <= 1:
         return walkable.copy()
     sizes = np.bincount(lab.ravel())

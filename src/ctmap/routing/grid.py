@@ -19,10 +19,9 @@ import time
 from collections import defaultdict
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InsideBuilding, InvalidQuery, NoRoute, OutOfBounds
-from ..raster import largest_component
+from ..raster import largest_component, walkable_components
 from . import prepare as P
 from . import runners
 from .geometry import check_cell, resolve_point
@@ -179,7 +178,7 @@ class Grid:
         """4-connected component labels of walkable cells (the move rule's connectivity: a diagonal
         move is only allowed when both side cells are walkable, so it never joins components)."""
         def make():
-            lab, _ = ndimage.label(self.walkable)
+            lab, _ = walkable_components(self.walkable)
             return lab.astype(np.int32)
 
         return self._cache.made("labels", make)
