@@ -1,8 +1,17 @@
-"""Small raster helpers shared by every stage (no stage-specific knowledge here)."""
+"""Small raster helpers shared by every stage (no stage-specific knowledge here).
+
+Owns: the largest walkable component (:func:`largest_component`), cell-centre coordinates of a grid
+(:func:`cell_centres`) and the rasterisation of footprint polygons into a height map
+(:func:`rasterize_heights`). Cells are ``[iy, ix]``, row 0 southmost; cell ``(ix, iy)`` covers
+``[ix*c, (ix+1)*c) x [iy*c, (iy+1)*c)`` metres for cell size ``c``.
+"""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import shapely
 from scipy import ndimage
 
 
@@ -20,3 +29,28 @@ def largest_component(walkable: np.ndarray) -> np.ndarray:
     sizes = np.bincount(lab.ravel())
     sizes[0] = 0
     return lab == int(np.argmax(sizes))
+
+
+def cell_centres(nx: int, ny: int, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centre coordinates ``X, Y`` ``[ny, nx]`` in metres of an ``nx`` x ``ny`` grid of ``cell`` m."""
+    return np.meshgrid((np.arange(nx) + 0.5) * cell, (np.arange(ny) + 0.5) * cell)
+
+
+def rasterize_heights(polygons, heights, nx: int, ny: int, cell: float) -> np.ndarray:
+    """Height map ``[ny, nx]`` (metres): the tallest polygon covering each cell centre, 0 elsewhere.
+
+    ``polygons`` are shapely polygons in the local frame (metres), ``heights`` their heights (metres).
+    """
+    H = np.zeros((ny, nx), dtype=np.float32)
+    for poly, h in zip(polygons, heights):
+        x0, y0, x1, y1 = poly.bounds
+        i0, i1 = max(0, int(x0 // cell)), min(nx, int(math.ceil(x1 / cell)) + 1)
+        j0, j1 = max(0, int(y0 // cell)), min(ny, int(math.ceil(y1 / cell)) + 1)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        X, Y = cell_centres(nx, ny, cell)
+        xs, ys = X[j0:j1, i0:i1], Y[j0:j1, i0:i1]
+        inside = shapely.contains_xy(poly, xs, ys)
+        sub = H[j0:j1, i0:i1]
+        sub[inside] = np.maximum(sub[inside], h)
+    return H

@@ -29,7 +29,7 @@ import shapely
 from scipy import ndimage
 
 from ..errors import InvalidInput
-from ..raster import largest_component
+from ..raster import cell_centres, largest_component, rasterize_heights
 from . import osm as osmmod
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
 from .radio import RTSettings, antenna_record, configure_arrays, convergence_report, post_process, trace_all, trace_bs
@@ -54,28 +54,6 @@ def _progress(progress, msg: str) -> None:
 
 
 # --------------------------------------------------------------------------- rasters
-def cell_centres(nx: int, ny: int, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cell-centre coordinates ``X, Y`` ``[ny, nx]`` in metres."""
-    return np.meshgrid((np.arange(nx) + 0.5) * cell, (np.arange(ny) + 0.5) * cell)
-
-
-def rasterize_heights(polygons, heights, nx: int, ny: int, cell: float) -> np.ndarray:
-    """Height map ``[ny, nx]`` (metres): the tallest polygon covering each cell centre, 0 elsewhere."""
-    H = np.zeros((ny, nx), dtype=np.float32)
-    for poly, h in zip(polygons, heights):
-        x0, y0, x1, y1 = poly.bounds
-        i0, i1 = max(0, int(x0 // cell)), min(nx, int(math.ceil(x1 / cell)) + 1)
-        j0, j1 = max(0, int(y0 // cell)), min(ny, int(math.ceil(y1 / cell)) + 1)
-        if i0 >= i1 or j0 >= j1:
-            continue
-        X, Y = cell_centres(nx, ny, cell)
-        xs, ys = X[j0:j1, i0:i1], Y[j0:j1, i0:i1]
-        inside = shapely.contains_xy(poly, xs, ys)
-        sub = H[j0:j1, i0:i1]
-        sub[inside] = np.maximum(sub[inside], h)
-    return H
-
-
 def walkable_from_heights(height_m: np.ndarray) -> np.ndarray:
     """Walkable mask: cells whose centre is outside every footprint (height map 0)."""
     return height_m <= 0

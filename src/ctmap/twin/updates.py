@@ -41,6 +41,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from ..errors import CTMapError, InvalidEvent
+from ..raster import rasterize_heights
 from .model import BaseStation, Twin
 
 EVENT_TYPES = ("set_power", "disable_bs", "enable_bs", "move_bs", "add_obstacle", "remove_obstacle")
@@ -252,8 +253,6 @@ def drop_scene(twin: Twin) -> None:
 
 def obstacle_mask(twin: Twin, obstacles: list[dict]) -> np.ndarray:
     """Cells whose centre lies inside any obstacle footprint."""
-    from .build import rasterize_heights
-
     if not obstacles:
         return np.zeros((twin.ny, twin.nx), bool)
     H = rasterize_heights([Polygon(o["polygon_m"]) for o in obstacles], [1.0] * len(obstacles), twin.nx, twin.ny,
