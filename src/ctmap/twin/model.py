@@ -7,6 +7,10 @@ with row 0 the southmost row. Cell ``(ix, iy)`` covers ``[ix*c, (ix+1)*c) x [iy*
 Signal layers are derived, never stored twice: per-BS path gain (linear, dimensionless, 0 where no
 ray arrived) times each enabled BS's transmit power gives per-BS RSS; the best server's RSS is
 ``rss_dbm``; cells with no ray from any enabled BS get ``rss_floor_dbm`` (recorded in the manifest).
+
+This module owns the Twin as data (arrays, manifest, base stations, landmarks, derived layers, facts,
+geo conversions, routing through :mod:`ctmap.routing`); the files are :mod:`ctmap.twin.store`'s and
+live updates :class:`ctmap.twin.live.LiveTwin`'s.
 """
 
 from __future__ import annotations
@@ -19,10 +23,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pyproj import Transformer
 
-from ..jsonutil import json_default
+from ..errors import InvalidQuery
+from ..routing import Grid
+from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
+    FORMAT_VERSION,
+    check_grid,
+    corrupt_as_invalid,
+    manifest_json,
+    read_arrays,
+    read_landmarks,
+    read_manifest,
+    save_twin,
+)
 
-FORMAT_VERSION = 1
 DEFAULT_RSS_FLOOR_DBM = -150.0  # value written for cells that no ray reached (never NaN)
 BOLTZMANN_DBM_PER_HZ = -174.0  # thermal noise density at 290 K
 
@@ -171,11 +186,18 @@ class Twin:
     def rss_floor_dbm(self) -> float:
         return float(self.manifest["rss_floor_dbm"])
 
-    def bs_index(self, name: str) -> int:
+    def bs_index(self, name: str, error: type[Exception] | None = None) -> int:
+        """Index of the base station called ``name``.
+
+        Unknown names raise ``KeyError(name)``, or, when ``error`` is an exception class (e.g.
+        :class:`ctmap.errors.InvalidEvent`), ``error("unknown base station 'X'; this twin has BS1, BS2")``."""
         for i, bs in enumerate(self.base_stations):
             if bs.name == name:
                 return i
-        raise KeyError(name)
+        if error is None:
+            raise KeyError(name)
+        names = ", ".join(b.name for b in self.base_stations)
+        raise error(f"unknown base station {name!r}; this twin has {names}")
 
     # ----------------------------------------------------------------- signal layers
     def invalidate(self) -> None:
@@ -277,14 +299,21 @@ class Twin:
     def grid(self):
         """The routing :class:`ctmap.routing.Grid` over this twin (cached until invalidated)."""
         if "grid" not in self._cache:
-            from ..routing import Grid
-
             grid = Grid.from_twin(self)
             prev = self.__dict__.pop("_prev_grid", None)
             if prev is not None:
                 grid.inherit(prev)
             self._cache["grid"] = grid
         return self._cache["grid"]
+
+    def cached_grid(self):
+        """The routing grid built for this twin so far, else the one it will inherit from; never builds one."""
+        return self._cache.get("grid", self.__dict__.get("_prev_grid"))
+
+    def remember_grid(self, grid) -> None:
+        """Let the next :meth:`grid` take over what stays exact from ``grid``, the grid of an earlier
+        version of this twin (:meth:`ctmap.routing.Grid.inherit`); ``None`` forgets it."""
+        self._prev_grid = grid
 
     def route(self, start, end, objective: str = "inverse-signal", **options):
         """Plan a route (metres, local frame); see :meth:`ctmap.routing.Grid.route`."""
@@ -368,13 +397,9 @@ class Twin:
 
     def local_to_wgs84(self, xy_m) -> np.ndarray:
         """Convert local-frame metres ``[..., 2]`` to ``[..., 2]`` (lon, lat) in WGS84."""
-        from ..errors import InvalidQuery
-
         crs = self.manifest.get("crs") or {}
         if not crs.get("epsg") or crs.get("origin_utm_m") is None:
             raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        from pyproj import Transformer
-
         tr = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True)
         xy = np.asarray(xy_m, dtype=float)
         ox, oy = crs["origin_utm_m"]
@@ -383,13 +408,9 @@ class Twin:
 
     def wgs84_to_local(self, lonlat) -> np.ndarray:
         """Convert (lon, lat) ``[..., 2]`` to local-frame metres."""
-        from ..errors import InvalidQuery
-
         crs = self.manifest.get("crs") or {}
         if not crs.get("epsg") or crs.get("origin_utm_m") is None:
             raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        from pyproj import Transformer
-
         tr = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True)
         ll = np.asarray(lonlat, dtype=float)
         x, y = tr.transform(ll[..., 0], ll[..., 1])
@@ -399,25 +420,37 @@ class Twin:
     # ----------------------------------------------------------------- storage
     @classmethod
     def load(cls, path) -> "Twin":
-        from .store import load_twin
-
-        return load_twin(path)
+        """Load a twin directory; raise :class:`ctmap.errors.InvalidTwin` with a clear message when unusable."""
+        path = Path(path)
+        m = read_manifest(path)
+        with corrupt_as_invalid(path):
+            pg, wk, extra = read_arrays(path, m)
+            bss = [BaseStation.from_dict(d) for d in m["base_stations"]]
+            lms = [Landmark.from_dict(d) for d in read_landmarks(path)]
+            check_grid(path, m, pg, wk, len(bss))
+            g = m["grid"]
+            return cls(
+                pg, wk, bss, cell_size=g["cell_size_m"], frequency_hz=m["frequency_hz"], landmarks=lms,
+                manifest=m, extra_arrays=extra, path=path,
+            )
 
     def save(self, path) -> Path:
-        from .store import save_twin
-
+        """Save to directory ``path`` atomically (:func:`ctmap.twin.store.save_twin`); returns it."""
         return save_twin(self, path)
 
-    def copy(self) -> "Twin":
+    def copy(self, *, share_arrays: bool = False) -> "Twin":
+        """An independent copy: base stations, landmarks and manifest are always copied; the arrays too,
+        unless ``share_arrays`` (a successor version that leaves them unchanged shares them, read-only)."""
+        arr = (lambda a: a) if share_arrays else np.copy
         t = Twin(
-            self.path_gain.copy(),
-            self.walkable.copy(),
+            arr(self.path_gain),
+            arr(self.walkable),
             [copy.deepcopy(b) for b in self.base_stations],
             cell_size=self.cell_size,
             frequency_hz=self.frequency_hz,
             landmarks=[copy.deepcopy(lm) for lm in self.landmarks],
             manifest=self.manifest,
-            extra_arrays={k: v.copy() for k, v in self.extra_arrays.items()},
+            extra_arrays={k: arr(v) for k, v in self.extra_arrays.items()},
             path=self.path,
         )
         if getattr(self, "_buildings_geojson", None) is not None:
@@ -429,9 +462,4 @@ class Twin:
             f"Twin({self.manifest.get('name', '')!r}, {self.nx}x{self.ny} cells at {self.cell_size} m, "
             f"{self.n_bs} BS at {self.frequency_hz/1e9:.2f} GHz, version {self.version})"
         )
-
-
-def manifest_json(manifest: dict) -> str:
-    return json.dumps(manifest, indent=2, sort_keys=False, default=json_default)
-
 

@@ -10,10 +10,17 @@ Layout of a twin directory::
 
 Writes are atomic: everything is written into a sibling temporary directory, which then replaces
 the target with two renames, so a build killed half-way leaves any previous twin loadable.
+
+This module owns the files, not the object: it writes any twin-like object (:func:`save_twin` reads
+only its attributes) and reads a directory's manifest and arrays with clear errors
+(:func:`read_manifest`, :func:`read_arrays`, :func:`read_landmarks`, :func:`check_grid`,
+:func:`corrupt_as_invalid`); :meth:`ctmap.twin.model.Twin.load` builds the Twin from them. It never
+imports :mod:`ctmap.twin.model`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -23,12 +30,18 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidTwin
-from .model import FORMAT_VERSION, BaseStation, Landmark, Twin, manifest_json
+from ..jsonutil import json_default
 
+FORMAT_VERSION = 1
 MANIFEST = "twin.json"
 
 
-def write_twin_files(twin: Twin, directory: Path) -> None:
+def manifest_json(manifest: dict) -> str:
+    """The text of ``twin.json`` for ``manifest`` (indented, NumPy values as plain JSON)."""
+    return json.dumps(manifest, indent=2, sort_keys=False, default=json_default)
+
+
+def write_twin_files(twin, directory: Path) -> None:
     """Write the twin's manifest and arrays into an existing, empty ``directory``."""
     arrays = directory / "arrays"
     arrays.mkdir(parents=True, exist_ok=True)
@@ -89,7 +102,7 @@ def _link_or_copy(src, dst):
     return dst
 
 
-def save_twin(twin: Twin, path, extra_files=None) -> Path:
+def save_twin(twin, path, extra_files=None) -> Path:
     """Save ``twin`` to directory ``path`` atomically. ``extra_files(tmpdir)`` may add files."""
 
     def fill(tmp: Path):
@@ -128,8 +141,9 @@ def recover(path: Path) -> bool:
     return False
 
 
-def load_twin(path) -> Twin:
-    """Load a twin directory; raise :class:`InvalidTwin` with a clear message when unusable."""
+def read_manifest(path) -> dict:
+    """The manifest of twin directory ``path`` (after :func:`recover`); :class:`InvalidTwin` with a
+    clear message when the directory is missing, is not a twin, is corrupt or is too new."""
     path = Path(path)
     recover(path)
     if not path.exists():
@@ -148,26 +162,42 @@ def load_twin(path) -> Twin:
         raise InvalidTwin(
             f"twin format version {fv} is newer than this CTMap understands ({FORMAT_VERSION}); upgrade ctmap"
         )
+    return m
+
+
+@contextlib.contextmanager
+def corrupt_as_invalid(path):
+    """Turn a read or parse failure inside the block into :class:`InvalidTwin` ("corrupt or incomplete")."""
     try:
-        pg = np.load(path / "arrays" / "path_gain.npy", allow_pickle=False)
-        wk = np.load(path / "arrays" / "walkable.npy", allow_pickle=False)
-        extra = {}
-        for name in m.get("arrays", []):
-            if name not in ("path_gain", "walkable"):
-                extra[name] = np.load(path / "arrays" / f"{name}.npy", allow_pickle=False)
-        bss = [BaseStation.from_dict(d) for d in m["base_stations"]]
-        lms_path = path / "landmarks.json"
-        lms = [Landmark.from_dict(d) for d in json.loads(lms_path.read_text())] if lms_path.exists() else []
-        g = m["grid"]
-        if pg.shape != (len(bss), g["ny"], g["nx"]) or wk.shape != (g["ny"], g["nx"]):
-            raise InvalidTwin(
-                f"arrays in '{path}' do not match the manifest grid ({pg.shape} vs {g}); rebuild the twin"
-            )
-        return Twin(
-            pg, wk, bss, cell_size=g["cell_size_m"], frequency_hz=m["frequency_hz"], landmarks=lms,
-            manifest=m, extra_arrays=extra, path=path,
-        )
+        yield
     except InvalidTwin:
         raise
     except (OSError, ValueError, KeyError, TypeError, EOFError) as e:
         raise InvalidTwin(f"twin '{path}' is corrupt or incomplete ({type(e).__name__}: {e}); rebuild it") from None
+
+
+def read_arrays(path, manifest: dict) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """``(path_gain, walkable, extra_arrays)`` of twin directory ``path`` (no pickles)."""
+    path = Path(path)
+    pg = np.load(path / "arrays" / "path_gain.npy", allow_pickle=False)
+    wk = np.load(path / "arrays" / "walkable.npy", allow_pickle=False)
+    extra = {}
+    for name in manifest.get("arrays", []):
+        if name not in ("path_gain", "walkable"):
+            extra[name] = np.load(path / "arrays" / f"{name}.npy", allow_pickle=False)
+    return pg, wk, extra
+
+
+def read_landmarks(path) -> list[dict]:
+    """The landmark records of ``landmarks.json`` (none when the file is absent)."""
+    p = Path(path) / "landmarks.json"
+    return json.loads(p.read_text()) if p.exists() else []
+
+
+def check_grid(path, manifest: dict, path_gain: np.ndarray, walkable: np.ndarray, n_bs: int) -> None:
+    """Refuse arrays whose shapes differ from the manifest's grid and base stations."""
+    g = manifest["grid"]
+    if path_gain.shape != (n_bs, g["ny"], g["nx"]) or walkable.shape != (g["ny"], g["nx"]):
+        raise InvalidTwin(
+            f"arrays in '{path}' do not match the manifest grid ({path_gain.shape} vs {g}); rebuild the twin"
+        )
