@@ -125,6 +125,10 @@ class Twin:
     - ``landmarks``: list of :class:`Landmark`; ``manifest``: the parsed ``twin.json``
     - derived: ``rss_dbm`` ``[ny, nx]`` (best server), ``rss_bs_dbm`` ``[n_bs, ny, nx]``,
       ``serving_bs`` ``[ny, nx]`` (-1 none), ``sinr_db`` ``[ny, nx]``
+
+    Live updates are :class:`ctmap.twin.live.LiveTwin`'s (new Twin values); the in-place
+    ``twin.apply(event)``, ``twin.rollback(version)`` and ``twin.versions()`` of earlier releases are
+    added to this class by :mod:`ctmap.twin.updates` (imported with :mod:`ctmap.twin`).
     """
 
     def __init__(
@@ -320,27 +324,6 @@ class Twin:
         r = self.grid().route(start, end, objective=objective, **options)
         r.twin_version = self.version
         return r
-
-    # ----------------------------------------------------------------- live updates
-    def apply(self, event: dict, *, who: str | None = None, save=None) -> dict:
-        """Apply a live-update event (see :mod:`ctmap.twin.updates`); returns the result record.
-
-        ``save=True`` writes the new version into the twin directory atomically."""
-        from .updates import apply_event
-
-        return apply_event(self, event, who=who, save=save)
-
-    def rollback(self, version: int, *, save=None) -> dict:
-        """Restore an earlier version's maps exactly (recorded as a new version)."""
-        from .updates import rollback
-
-        return rollback(self, version, save=save)
-
-    def versions(self) -> list[dict]:
-        """The version log: the build and every applied event (who, what, when)."""
-        from .updates import list_versions
-
-        return list_versions(self)
 
     # ----------------------------------------------------------------- facts
     def info(self) -> dict:
