@@ -38,7 +38,7 @@ def geotiff_tags(twin) -> list[tuple]:
 
 def write_geotiff(twin, path) -> Path:
     """Write the twin's RSS / serving / walkable layers as a GeoTIFF at ``path`` (atomically)."""
-    import tifffile
+    import tifffile  # lazy: only GeoTIFF export needs it
 
     path = Path(path)
     if not path.parent.exists():
@@ -53,7 +53,7 @@ def write_geotiff(twin, path) -> Path:
 
 def read_geotiff(path) -> tuple[np.ndarray, dict]:
     """Read back a GeoTIFF written by :func:`write_geotiff`: (bands [3, ny, nx] north-up, geo tags)."""
-    import tifffile
+    import tifffile  # lazy: only GeoTIFF export needs it
 
     with tifffile.TiffFile(path) as tf:
         page = tf.pages[0]

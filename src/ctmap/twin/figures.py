@@ -15,17 +15,17 @@ import numpy as np
 
 
 def _mpl():
-    import matplotlib
+    import matplotlib  # lazy: matplotlib is slow to import and only figures need it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib
 
     return plt
 
 
 def _ring_path(rings):
     """A matplotlib Path of a polygon with holes (exterior + interior rings)."""
-    from matplotlib.path import Path as MplPath
+    from matplotlib.path import Path as MplPath  # lazy: matplotlib
 
     verts, codes = [], []
     for ring in rings:
@@ -38,9 +38,9 @@ def _ring_path(rings):
 def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0.75", by_height=False):
     """Footprints (holes kept) in grey, or coloured by height; falls back to the mask's outline.
     Returns the ScalarMappable of the height colours (or None)."""
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-    from matplotlib.patches import PathPatch
+    from matplotlib.cm import ScalarMappable  # lazy: matplotlib
+    from matplotlib.colors import Normalize  # lazy: matplotlib
+    from matplotlib.patches import PathPatch  # lazy: matplotlib
 
     feats = (buildings or {}).get("features", [])
     if not feats and walkable is not None:
@@ -51,7 +51,7 @@ def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0
     heights = [float(f.get("properties", {}).get("height_m") or 0.0) for f in feats]
     sm = None
     if by_height and heights:
-        import matplotlib
+        import matplotlib  # lazy: matplotlib
 
         sm = ScalarMappable(Normalize(0, max(heights) or 1.0), matplotlib.colormaps["Greys"])
     for f, h in zip(feats, heights):

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import shapely
+from pyproj import Transformer
 from shapely.geometry import MultiPolygon, Polygon, box, shape
 from shapely.geometry.base import BaseGeometry
 
@@ -170,7 +171,7 @@ def _frame_features(gdf) -> list[Feature]:
 
 def read_pbf(path) -> tuple[list[Feature], list[Feature]]:
     """Buildings and named points of interest of an ``.osm.pbf`` file (WGS84), via pyrosm."""
-    import pyrosm
+    import pyrosm  # lazy: only this reader needs it
 
     try:
         osm = pyrosm.OSM(str(path))
@@ -183,7 +184,7 @@ def read_pbf(path) -> tuple[list[Feature], list[Feature]]:
 
 def read_osm_xml(path) -> tuple[list[Feature], list[Feature]]:
     """Buildings and named points of interest of an ``.osm`` XML file (WGS84), via osmnx."""
-    import osmnx as ox
+    import osmnx as ox  # lazy: pulls geopandas and networkx
 
     def grab(tags):
         try:
@@ -221,7 +222,7 @@ def read_geojson(path) -> tuple[list[Feature], list[Feature]]:
 
 def read_bbox(south: float, west: float, north: float, east: float) -> tuple[list[Feature], list[Feature]]:
     """Fetch buildings and points of interest inside a bbox from the OSM Overpass API (needs internet)."""
-    import osmnx as ox
+    import osmnx as ox  # lazy: pulls geopandas and networkx
 
     if not (-90 <= south < north <= 90 and -180 <= west < east <= 180):
         raise InvalidInput(f"bbox S,W,N,E = {south},{west},{north},{east} is not a valid WGS84 box")
@@ -265,8 +266,6 @@ def utm_epsg(lon: float, lat: float) -> str:
 
 def project(features: list[Feature], epsg: str) -> list[BaseGeometry]:
     """Project WGS84 feature geometries to ``epsg`` (metres)."""
-    from pyproj import Transformer
-
     tr = Transformer.from_crs("EPSG:4326", epsg, always_xy=True)
     return [shapely.transform(f.geometry, lambda c: np.column_stack(tr.transform(c[:, 0], c[:, 1])))
             for f in features]
@@ -309,8 +308,6 @@ def make_window(features: list[Feature], *, bounds_wgs84=None, size_m=(700.0, 60
         c = shapely.union_all([f.geometry.centroid for f in features[:2000]]).centroid
         epsg = utm_epsg(c.x, c.y)
     if bounds_wgs84 is not None:
-        from pyproj import Transformer
-
         w, s, e, n = bounds_wgs84
         if not (w < e and s < n):
             raise InvalidInput(f"window W,S,E,N = {w},{s},{e},{n} is empty; west < east and south < north")

@@ -70,7 +70,7 @@ class RTSettings:
 
 def configure_arrays(scene) -> None:
     """Set the paper's antennas: 38.901 1x1 array at the BS, cross-polarised dipole at the receiver."""
-    from sionna.rt import PlanarArray
+    from sionna.rt import PlanarArray  # lazy: pulls Sionna RT
 
     scene.tx_array = PlanarArray(num_rows=1, num_cols=1, vertical_spacing=0.5, horizontal_spacing=0.5,
                                  pattern="tr38901", polarization="V")
@@ -84,8 +84,8 @@ def antenna_record() -> dict:
 
 
 def _transmitter(bs: BaseStation, offset_m, name: str = "tx"):
-    import mitsuba as mi
-    from sionna.rt import Transmitter
+    import mitsuba as mi  # lazy: pulls Mitsuba / Dr.Jit
+    from sionna.rt import Transmitter  # lazy: pulls Sionna RT
 
     pos = mi.Point3f(*(float(p) + float(o) for p, o in zip(bs.position_m, offset_m)))
     if bs.look_at_m is not None:
@@ -103,7 +103,7 @@ def trace_bs(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: 
     The transmitter is added, traced with transmit power 0 dBm (path gain does not depend on
     power) and removed again, so the scene is left as it was.
     """
-    import drjit as dr
+    import drjit as dr  # lazy: Dr.Jit, Mitsuba and Sionna RT are heavy
     import mitsuba as mi
     from sionna.rt import RadioMapSolver
 

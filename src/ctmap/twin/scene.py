@@ -9,6 +9,11 @@ Layout of ``DIR/scene/``::
 
 Materials are ITU-R P.2040 types from Sionna's table; every type is defined only over frequency
 ranges, so :func:`check_material_frequency` refuses a frequency outside them with a clear error.
+
+Scenes given as sources (a Mitsuba XML file or a scene bundled with Sionna RT, :func:`scene_source`)
+are read here too: their ground level (:func:`ground_level`) and the height map of what stands on the
+ground (:func:`scene_heights`), both by casting rays straight down. Sionna RT, Mitsuba and Dr.Jit are
+imported only when a scene is used (they are heavy).
 """
 
 from __future__ import annotations
@@ -18,8 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from shapely.geometry import Polygon
 
+from .._llvm import require_llvm
 from ..errors import InvalidInput
+from ..raster import cell_centres
 from .mesh import box_mesh, extrude, merge, write_ply
 
 DEFAULT_BUILDING_MATERIAL = "concrete"
@@ -30,10 +38,8 @@ GROUND_THICKNESS_M = 1.0
 
 def itu_ranges(material: str) -> list[tuple[float, float]]:
     """Frequency ranges (Hz) over which the ITU material ``material`` is defined."""
-    from .._llvm import require_llvm
-
     require_llvm()
-    from sionna.rt.radio_materials.itu import ITU_MATERIALS_PROPERTIES
+    from sionna.rt.radio_materials.itu import ITU_MATERIALS_PROPERTIES  # lazy: pulls Sionna RT
 
     if material not in ITU_MATERIALS_PROPERTIES:
         known = ", ".join(sorted(ITU_MATERIALS_PROPERTIES))
@@ -116,8 +122,6 @@ def write_scene(scene_dir, buildings, extent_m: tuple[float, float, float, float
 
 def add_obstacle_xml(root, scene_dir: Path, ob: Obstacle) -> None:
     """Write an obstacle's mesh and add its bsdf and shape to an XML tree."""
-    from shapely.geometry import Polygon
-
     v, f = extrude(Polygon(ob.polygon_m), ob.height_m, ob.z0_m)
     write_ply(Path(scene_dir) / "meshes" / f"obs-{ob.name}.ply", v, f)
     _bsdf(root, f"mat-obs-{ob.name}-material", ob.material, WALL_THICKNESS_M)
@@ -141,12 +145,10 @@ def scene_materials(xml_path) -> list[str]:
 
 def load(xml_path, frequency_hz: float, *, merge_shapes: bool = False):
     """Load a Mitsuba XML scene into Sionna RT at ``frequency_hz`` (materials checked first)."""
-    from .._llvm import require_llvm
-
     require_llvm()
     for mat in scene_materials(xml_path):
         check_material_frequency(mat, frequency_hz)
-    from sionna.rt import load_scene
+    from sionna.rt import load_scene  # lazy: pulls Sionna RT
 
     try:
         scene = load_scene(str(xml_path), merge_shapes=merge_shapes, remove_duplicate_vertices=True)
@@ -160,3 +162,55 @@ def scene_bounds(scene) -> np.ndarray:
     """Axis-aligned bounds ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` of a loaded scene (metres)."""
     bb = scene.mi_scene.bbox()
     return np.array([[bb.min.x, bb.min.y, bb.min.z], [bb.max.x, bb.max.y, bb.max.z]], dtype=float)
+
+
+def scene_source(scene_xml, sionna_scene):
+    """``(xml path, source record)`` of a Mitsuba XML file or a scene bundled with Sionna RT (by name)."""
+    if sionna_scene is not None:
+        require_llvm()
+        import sionna.rt.scene as srs  # lazy: pulls Sionna RT
+
+        path = getattr(srs, str(sionna_scene), None)
+        if not isinstance(path, str) or not path.endswith(".xml"):
+            known = sorted(k for k, v in vars(srs).items() if isinstance(v, str) and v.endswith(".xml"))
+            raise InvalidInput(f"unknown Sionna scene '{sionna_scene}'; known: {', '.join(known)}")
+        return path, {"kind": "sionna_scene", "name": str(sionna_scene), "licence": "bundled with Sionna RT (Apache-2.0); "
+                      "map data (c) OpenStreetMap contributors (ODbL)"}
+    p = Path(scene_xml)
+    if not p.is_file():
+        raise InvalidInput(f"scene file '{scene_xml}' does not exist")
+    return str(p), {"kind": "mitsuba_xml", "file": str(p), "licence": "as given by the scene's author"}
+
+
+def cast_down(scene, x, y, z_top):
+    """First-hit heights (metres, scene frame; -inf where none) of rays cast straight down from ``z_top``
+    at points ``x``, ``y`` of a loaded scene."""
+    import mitsuba as mi  # lazy: pulls Mitsuba / Dr.Jit
+
+    o = mi.Point3f(mi.Float(x.astype(np.float32)), mi.Float(y.astype(np.float32)), mi.Float(np.full(x.size, z_top, np.float32)))
+    ray = mi.Ray3f(o, mi.Vector3f(0, 0, -1))
+    si = scene.mi_scene.ray_intersect(ray)
+    valid = np.array(si.is_valid(), dtype=bool)
+    z = np.array(si.p.z, dtype=np.float64)
+    return np.where(valid, z, -np.inf)
+
+
+def ground_level(scene, cx, cy, bounds) -> float:
+    """Ground height of a scene: the most common first-hit height of downward rays (metres)."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(bounds[0, 0], bounds[1, 0], 4000)
+    y = rng.uniform(bounds[0, 1], bounds[1, 1], 4000)
+    z = cast_down(scene, x, y, bounds[1, 2] + 10)
+    z = z[np.isfinite(z)]
+    if z.size == 0:
+        raise InvalidInput("the scene has no ground surface under its extent")
+    vals, counts = np.unique(np.round(z, 1), return_counts=True)
+    return float(vals[np.argmax(counts)])
+
+
+def scene_heights(scene, nx, ny, cell, offset, bounds) -> np.ndarray:
+    """Height above ground of the first surface over each cell centre (0 for ground, < 0.5 m ignored)."""
+    X, Y = cell_centres(nx, ny, cell)
+    z = cast_down(scene, X.ravel() + offset[0], Y.ravel() + offset[1], bounds[1, 2] + 10).reshape(ny, nx)
+    hgt = np.where(np.isfinite(z), z - offset[2], 0.0)
+    return np.where(hgt > 0.5, hgt, 0.0).astype(np.float32)

@@ -9,6 +9,7 @@ come from the ray-traced twin (:mod:`ctmap.twin.build`).
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from .model import BaseStation, Landmark, Twin
 
@@ -49,8 +50,6 @@ def synthetic_twin(nx: int = 120, ny: int = 90, n_buildings: int = 10, n_bs: int
         layers.append(fspl_gain(np.hypot(d, 24.0), frequency_hz) * 10 ** (-loss_db_per_m * np.minimum(blocked, 40) / 10))
     pg = np.stack(layers).astype(np.float32)
     # a few cells with no ray, far in a corner shadow: realistic holes
-    from scipy import ndimage
-
     landmarks = []
     dist, (iy, ix) = ndimage.distance_transform_edt(~walk, return_indices=True)
     for name, x0, y0, w, h in lms:
