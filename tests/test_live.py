@@ -141,3 +141,18 @@ def test_live_twin_of_a_directory_saves_each_version(synthetic, tmp_path):
     assert Twin.load(d).version == 3 and Twin.load(d).base_stations[1].enabled
     with pytest.raises(InvalidEvent, match="no directory"):
         LiveTwin(synthetic.copy()).apply({"type": "disable_bs", "bs": bs}, save=True)
+
+
+@pytest.mark.parametrize("bad, msg", [
+    ({"box": {"center_m": [30.0, 30.0], "size_m": [2, 2, 2], "yaw_deg": "north"}}, "'yaw_deg' must be a number"),
+    ({"box": {"center_m": [30.0, 30.0], "size_m": [2, 2, 2], "yaw_deg": float("nan")}}, "'yaw_deg' must be a number"),
+    ({"box": {"center_m": [30.0, 30.0], "size_m": [2, 2, 2]}, "z0_m": "low"}, "'z0_m' must be a number"),
+    ({"box": {"center_m": [30.0, 30.0], "size_m": [2, 2, 2]}, "z0_m": float("inf")}, "'z0_m' must be a number"),
+])
+def test_non_numeric_obstacle_fields_are_invalid_events(synthetic, bad, msg):
+    """A rotation or base height that is not a finite number is refused as a bad event (it raised
+    ValueError / a GEOS error, or was accepted as infinity, before)."""
+    live = LiveTwin(synthetic.copy())
+    with pytest.raises(InvalidEvent, match=msg):
+        live.apply({"type": "add_obstacle", "name": "crate", **bad})
+    assert live.version == 1

@@ -62,6 +62,17 @@ def _vec(ev, key, n, what=None) -> tuple[float, ...]:
     return out
 
 
+def _num(d: dict, key: str, default: float, what: str) -> float:
+    v = d.get(key, default)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not math.isfinite(x):
+        raise InvalidEvent(f"'{key}' must be a number ({what}), got {v!r}")
+    return x
+
+
 def obstacle_polygon(ev: dict) -> Polygon:
     """The footprint (local metres) of an ``add_obstacle`` event: its polygon or its rotated box."""
     if ("polygon_m" in ev) == ("box" in ev):
@@ -74,7 +85,7 @@ def obstacle_polygon(ev: dict) -> Polygon:
         w, d, _h = _vec(b, "size_m", 3, "box width, depth, height in metres")
         if w <= 0 or d <= 0:
             raise InvalidEvent(f"box size {w:g} x {d:g} m must be positive")
-        yaw = math.radians(float(b.get("yaw_deg", 0.0)))
+        yaw = math.radians(_num(b, "yaw_deg", 0.0, "box rotation in degrees"))
         c, s = math.cos(yaw), math.sin(yaw)
         pts = [(cx + c * x - s * y, cy + s * x + c * y) for x, y in
                ((-w / 2, -d / 2), (w / 2, -d / 2), (w / 2, d / 2), (-w / 2, d / 2))]
@@ -162,7 +173,7 @@ def validate_event(twin: Twin, ev, obstacles: list[str] | None = None) -> dict:
         except InvalidInput as e:
             raise InvalidEvent(e.message) from None
         out.update({"name": name, "polygon_m": [list(p) for p in list(poly.exterior.coords)[:-1]], "height_m": h,
-                    "material": str(mat), "z0_m": float(ev.get("z0_m", 0.0))})
+                    "material": str(mat), "z0_m": _num(ev, "z0_m", 0.0, "base height in metres")})
         if "box" in ev:
             out["box"] = ev["box"]
     elif kind == "remove_obstacle":
