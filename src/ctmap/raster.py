@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 import shapely
-from scipy import ndimage
 
 
 def largest_component(walkable: np.ndarray) -> np.ndarray:
@@ -38,6 +37,8 @@ def walkable_components(walkable: np.ndarray) -> tuple[np.ndarray, int]:
     ones; two cells have the same label exactly when legal moves join them. The components are the
     4-connected ones, as in :func:`largest_component` (the mask of the largest label).
     """
+    from scipy import ndimage  # lazy: scipy.ndimage costs about 0.6 s at import; `import ctmap` stays cheap
+
     return ndimage.label(np.asarray(walkable, bool))
 
 

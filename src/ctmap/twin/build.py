@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from scipy import ndimage
 
 from ..errors import InvalidInput
 from ..raster import cell_centres, largest_component, rasterize_heights
@@ -70,6 +69,8 @@ def nearest_walkable_index(walkable: np.ndarray):
     """For every cell, the (iy, ix) index arrays of the nearest walkable cell (Euclidean)."""
     if not walkable.any():
         raise InvalidInput("the window has no walkable cell (it lies inside buildings)")
+    from scipy import ndimage  # lazy: scipy.ndimage costs about 0.6 s at import; `import ctmap` stays cheap
+
     _, (iy, ix) = ndimage.distance_transform_edt(~walkable, return_indices=True)
     return iy, ix
 
@@ -99,6 +100,8 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
     """
     ny, nx = height_m.shape
     W, H = nx * cell, ny * cell
+    from scipy import ndimage  # lazy: as in nearest_walkable_index
+
     walk = height_m <= 0
     streets = largest_component(walk)  # the street network (courtyards are not)
     edge = (~walk) & ndimage.binary_dilation(streets, structure=np.ones((3, 3), bool))

@@ -26,7 +26,6 @@ import numpy as np
 from pyproj import Transformer
 
 from ..errors import InvalidQuery
-from ..routing import Grid
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
     check_grid,
@@ -303,6 +302,8 @@ class Twin:
     def grid(self):
         """The routing :class:`ctmap.routing.Grid` over this twin (cached until invalidated)."""
         if "grid" not in self._cache:
+            from ..routing import Grid  # lazy: routing compiles numba kernels (about 1 s at import); `import ctmap` stays cheap
+
             grid = Grid.from_twin(self)
             prev = self.__dict__.pop("_prev_grid", None)
             if prev is not None:

@@ -29,7 +29,6 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from .model import BaseStation
 
@@ -144,6 +143,8 @@ def local_mean(raw: np.ndarray, walkable: np.ndarray, radius: int) -> np.ndarray
     w = walkable.astype(np.float64)
     if radius <= 0:
         return np.where(walkable, raw, 0.0)
+    from scipy import ndimage  # lazy: scipy.ndimage costs about 0.6 s at import; `import ctmap` stays cheap
+
     k = 2 * radius + 1
     num = ndimage.uniform_filter(raw * w, k, mode="constant")
     den = ndimage.uniform_filter(w, k, mode="constant")
@@ -166,6 +167,8 @@ def post_process(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16), min
     if not radii:
         out = np.where(walkable, raw, 0.0)
         return (out, used) if return_radius else out
+    from scipy import ndimage  # lazy: as in local_mean
+
     hit = ((raw > 0) & walkable).astype(np.float64)
     out = np.zeros_like(raw)
     todo = walkable.copy()

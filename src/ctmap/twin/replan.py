@@ -15,8 +15,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..errors import CTMapError, InvalidEvent
-from ..routing import Route, route_stats
-from ..routing.workspace import search_threads
 from .model import Twin
 
 
@@ -145,6 +143,7 @@ def replan(twin: Twin, routes: list, *, threads: int | None = None, previous: di
     t_grid = time.perf_counter() - t0
     qs = [_route_request(r) for r in routes]
     whys = [_unaffected(ch, q) for q in qs]
+    from ..routing.workspace import search_threads  # lazy: routing compiles numba kernels at import (see model.Twin.grid)
     n = search_threads() if threads is None else max(1, int(threads))
     todo = sum(w is None for w in whys)
     if n <= 1 or todo <= 1:
@@ -169,6 +168,7 @@ def _replan_row(twin: Twin, grid, k: int, q: dict, why: str | None) -> dict:
     old = q["old_cells"]
     if old is not None and len(old):
         row["blocked_cells"] = int((~twin.walkable[old[:, 1], old[:, 0]]).sum())
+        from ..routing import route_stats  # lazy: routing compiles numba kernels at import (see model.Twin.grid)
         old_now = route_stats(grid, old)
     else:
         old_now = None
@@ -194,6 +194,7 @@ def _kept_route(grid, q: dict, version: int):
     """The old route re-stamped on the current grid (same cells, cost and statistics recomputed)."""
     cells = np.asarray(q["old_cells"])
     opts = {k: v for k, v in q["options"].items() if k in ("threshold_dbm", "lam")}
+    from ..routing import Route  # lazy: routing compiles numba kernels at import (see model.Twin.grid)
     r = Route(grid, q["objective"], cells, grid.path_cost(cells, q["objective"], **opts), options=opts)
     r.twin_version = version
     return r
