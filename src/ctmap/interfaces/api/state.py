@@ -1,9 +1,9 @@
 """The server's state: the twin being served, what was derived from it once, and live updates.
 
-Owns :class:`ServerState` (the served snapshot and the edited master, cached heat maps and layers,
+Owns :class:`ServerState` (the served snapshot and the update engine, cached heat maps and layers,
 publishing a new version, background preparation), :func:`prepare_twin` (per-twin preprocessing before
 serving) and the one place where the API changes the twin: :func:`apply_update` (through the update
-engine :mod:`ctmap.twin.updates`, with rollback of a failed batch and re-planning) and
+engine :class:`ctmap.twin.live.LiveTwin`, with rollback of a failed batch and re-planning) and
 :func:`updates_refused` (the 409 when several workers each hold a copy).
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from fastapi.responses import Response
 
 from ...errors import CTMapError, InvalidQuery
-from ...twin import updates
+from ...twin.live import LiveTwin
 from ...twin.model import Twin
 from .render import color_scale, layers_payload, render_heatmap_png
 from .responses import error_response, jsonable
@@ -28,15 +28,16 @@ from .schemas import OBJECTIVE_NAMES, RouteSpec
 class ServerState:
     """The twin being served and what was derived from it once (grid, heat maps, colour scale).
 
-    Requests read :attr:`twin`, which is never edited: a live update edits :attr:`master` (through the
-    update engine, under :attr:`update_lock`) and then publishes a prepared snapshot copy of it, so a
-    request that started on one version finishes on it and readers never take a lock.
+    Requests read :attr:`twin`, which is never edited: a live update goes through :attr:`live` (the
+    update engine, under :attr:`update_lock`), which makes a new version, and then a prepared snapshot
+    copy of that version is published, so a request that started on one version finishes on it and
+    readers never take a lock.
     """
 
     def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False):
         self.twin = twin  # what requests read: replaced, never edited
         self.save_updates = save_updates
-        self.master = twin.copy() if live_updates else None  # what the update engine edits in place
+        self.live = LiveTwin(twin.copy()) if live_updates else None  # the update engine: new versions
         self.live_updates = live_updates
         self.started = time.time()
         self.scale = color_scale(twin)
@@ -54,9 +55,9 @@ class ServerState:
             self.heatmap_png(twin, bs)
         self.layers_gzip(twin)
 
-    def publish(self, master: Twin) -> Twin:
-        """Serve a snapshot copy of ``master`` from now on (grid built, kernels warm); returns it."""
-        snap = master.copy()
+    def publish(self, version: Twin) -> Twin:
+        """Serve a snapshot copy of ``version`` from now on (grid built, kernels warm); returns it."""
+        snap = version.copy()
         prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
         self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
         self.twin = snap
@@ -134,12 +135,13 @@ def prepare_twin(twin: Twin, *, landmarks: bool = True, warm: bool = True) -> No
 
 
 def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
-    """Apply ``change`` (a function that edits the twin it is given through the update engine and
-    returns the engine's records) to the served twin, and re-plan the ``replan`` routes.
+    """Apply ``change`` (a function that makes new versions through the update engine it is given,
+    a :class:`~ctmap.twin.live.LiveTwin`, and returns the engine's records) to the served twin, and
+    re-plan the ``replan`` routes.
 
-    The update engine (:mod:`ctmap.twin.updates`) edits :attr:`ServerState.master` in place (it keeps
-    the ray-tracing scene and the version log there); requests are served from a snapshot copy that
-    is swapped in once the update is complete, so a request never sees half an update. If ``change``
+    The engine (:attr:`ServerState.live`) keeps the ray-tracing scene and the version log; requests
+    are served from a snapshot copy of its new version that is swapped in once the update is
+    complete, so a request never sees half an update. If ``change``
     fails part-way, the maps are rolled back to the previous version (exactly; the restore is itself a
     logged version) and the error is raised. Re-planning uses the engine's :func:`replan` with the
     routes as they were on the previous version, so the report says what changed.
@@ -156,19 +158,19 @@ def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
             except CTMapError:
                 pass  # no route before the update: re-planned without a comparison
             active.append(entry)
-        master = state.master
-        first = master.version
+        live = state.live
+        first = live.version
         try:
-            records = change(master, save)
+            records = change(live, save)
         except Exception:  # a bad event (4xx) or a failure of the engine: serve what is consistent
-            if master.version != first:  # restore the maps of `first` (a new version), and serve that
-                updates.rollback(master, first, who="api (failed update)", save=save)
-                state.publish(master)
+            if live.version != first:  # restore the maps of `first` (a new version), and serve that
+                live.rollback(first, who="api (failed update)", save=save)
+                state.publish(live.twin)
             raise
-        new = state.publish(master)
+        new = state.publish(live.twin)
         update_s = time.perf_counter() - t0
         t1 = time.perf_counter()
-        report = updates.replan(master, active) if active else {"routes": [], "changed": 0}
+        report = live.replan(active) if active else {"routes": [], "changed": 0}
         replan_s = time.perf_counter() - t1
     state.prepare_in_background(new)
     return {

@@ -1,13 +1,14 @@
 """Live-update endpoints: ``POST /api/twin/events`` (apply events, re-plan routes), ``POST
 /api/twin/rollback`` (restore an earlier version's maps as a new version) and ``GET /api/twin/versions``
 (the version log). The work is :func:`ctmap.interfaces.api.state.apply_update`; this module only
-turns requests into calls of the twin's update functions."""
+turns requests into calls of the update engine (:class:`ctmap.twin.live.LiveTwin`)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from ....errors import InvalidEvent
+from ....twin.live import LiveTwin
 from ..deps import ERR, State, ok
 from ..responses import json_response
 from ..schemas import EventsBody, RollbackBody, UpdateAnswer
@@ -30,7 +31,7 @@ def events(body: EventsBody, state: State):
         return refused
     evs = [e.model_dump(exclude_none=True) for e in body.events]
     return json_response(apply_update(
-        state, lambda twin, save: [twin.apply(ev, who="api", save=save) for ev in evs], body.replan))
+        state, lambda live, save: [live.apply(ev, who="api", save=save) for ev in evs], body.replan))
 
 
 @router.post(
@@ -45,11 +46,11 @@ def rollback(body: RollbackBody, state: State):
     if body.version == state.twin.version:
         raise InvalidEvent(f"the twin is already at version {body.version}; nothing to roll back")
     return json_response(apply_update(
-        state, lambda twin, save: [twin.rollback(body.version, save=save)], body.replan))
+        state, lambda live, save: [live.rollback(body.version, save=save)], body.replan))
 
 
 @router.get("/api/twin/versions", summary="The version log: the build and every applied update")
 def versions(state: State):
     with state.update_lock:
-        twin = state.master if state.master is not None else state.twin
-        return json_response({"versions": twin.versions()})
+        live = state.live if state.live is not None else LiveTwin(state.twin)  # updates off: the log on disk
+        return json_response({"versions": live.versions()})
