@@ -21,9 +21,8 @@ from .errors import (  # noqa: F401
     OutOfBounds,
     TooBig,
 )
+from ._version import __version__  # noqa: F401
 from .twin.model import BaseStation, Landmark, Twin  # noqa: F401
-
-__version__ = "0.1.0"
 
 
 def __getattr__(name):  # lazy: importing ctmap stays cheap

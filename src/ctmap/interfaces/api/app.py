@@ -10,7 +10,7 @@ from fastapi import FastAPI
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from ... import __version__
+from ..._version import __version__
 from ...errors import InvalidQuery
 from ...twin.model import Twin
 from .deps import MAX_BODY_BYTES, BodyLimitMiddleware, install_error_handlers

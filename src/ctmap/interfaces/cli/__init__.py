@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from ... import __version__
+from ..._version import __version__
 from . import model_cmd, reproduce_cmd, route_cmd, semantic_cmd, serve_cmd, twin_cmd
 
 app = typer.Typer(

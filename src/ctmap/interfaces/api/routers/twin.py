@@ -11,7 +11,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
-from .... import __version__
+from ...._version import __version__
 from ..deps import ERR, State, ok
 from ..render import rss_at
 from ..responses import json_response
