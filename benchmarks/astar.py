@@ -75,7 +75,7 @@ def read_all_and_dijkstra(rm, prompt, walk, rss_dbm, start, end, prompt_at, batc
 
 def route_cost(tok, text: str, lps: dict) -> float:
     """Summed ``-log p(move | waypoint)`` of a route text, from the peer's readings."""
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     wp = [tuple(map(int, p)) for p in parse_route_text(text)]
     move = {tuple(m): i for i, m in enumerate(tok.moves.tolist())}
@@ -95,7 +95,7 @@ def main() -> None:
     import torch
 
     from ctmap.routelm import decode as D
-    from ctmap.semantic.dataset import read_jsonl
+    from ctmap.fileio import read_jsonl
     from ctmap.twin.model import Twin
 
     torch.set_num_threads(args.threads)

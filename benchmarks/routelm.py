@@ -133,7 +133,7 @@ def labelling_comparison(twin, records: list[dict]) -> dict:
     import numpy as np
 
     from ctmap.routelm.decode import RouteConstraints
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     times = {"incremental": 0.0, "full relabelling": 0.0}
     moves = 0
@@ -298,7 +298,8 @@ def main() -> None:
 
     from ctmap.routelm import load_model, predict, train, untuned_copy
     from ctmap.routelm.model import get_preset
-    from ctmap.semantic.dataset import build_dataset, read_jsonl
+    from ctmap.fileio import read_jsonl
+    from ctmap.semantic.dataset import build_dataset
     from ctmap.semantic.evaluate import evaluate
 
     out = Path(args.out)

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from ctmap.errors import InvalidQuery
+from ctmap.fileio import read_jsonl
 from ctmap.routing import path_cost, rasterize_polyline, validate_cells
-from ctmap.semantic.dataset import (
+from ctmap.semantic.dataset import build_dataset
+from ctmap.semantic.routetext import (
     SYSTEM_PROMPT,
     assistant_text,
-    build_dataset,
     format_route_text,
     parse_route_text,
-    read_jsonl,
     simplify_route,
     user_text,
 )

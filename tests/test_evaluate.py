@@ -7,17 +7,18 @@ import numpy as np
 import pytest
 
 from ctmap.errors import InvalidInput
+from ctmap.fileio import read_jsonl
 from ctmap.routing import path_cost
-from ctmap.semantic.dataset import assistant_text, build_dataset, format_route_text, read_jsonl, route_record
+from ctmap.semantic.dataset import build_dataset, route_record
 from ctmap.semantic.evaluate import (
     FAILURE_REASONS,
-    check_route_text,
     discrete_frechet,
     edit_distance,
     evaluate,
     greedy_route,
     markdown_table,
 )
+from ctmap.semantic.routetext import assistant_text, check_route_text, format_route_text
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +108,7 @@ def test_each_broken_route_kind_is_invalid_with_its_reason(synthetic):
     records = [rec("through", (x0, y), (x1, y)), rec("corner", (cx, cy), (cx + 1, cy + 1)),
                rec("border", (0, 10), (0, 14)), rec("plain", (0, 20), (12, 24))]
     from ctmap.routing import rasterize_polyline
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     plain_cells = rasterize_polyline(parse_route_text(assistant_text(records[3])))
     k = len(plain_cells) // 2

@@ -5,8 +5,9 @@ import json
 import pytest
 
 from ctmap.errors import InvalidInput, InvalidQuery, NotUnderstood, ProviderError
+from ctmap.fileio import read_jsonl
 from ctmap.semantic.ask import ask
-from ctmap.semantic.dataset import build_dataset, read_jsonl
+from ctmap.semantic.dataset import build_dataset
 from ctmap.semantic.finetune import finetune_openai, predict_openai
 from ctmap.semantic.llm import ROUTE_REQUEST_SCHEMA, LLMConfig, llm_request, load_config, request_from_tool_arguments
 from fake_openai import FakeOpenAI

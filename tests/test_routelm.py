@@ -30,14 +30,15 @@ def model(tmp_path_factory, synthetic, data):
 
 @pytest.fixture(scope="module")
 def test_records(data):
-    from ctmap.semantic.dataset import read_jsonl
+    from ctmap.fileio import read_jsonl
 
     return read_jsonl(data / "test.jsonl")[:5]
 
 
 def test_tokenizer_round_trip(synthetic, data):
     from ctmap.routelm import RouteTokenizer
-    from ctmap.semantic.dataset import parse_route_text, read_jsonl
+    from ctmap.fileio import read_jsonl
+    from ctmap.semantic.routetext import parse_route_text
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
@@ -64,7 +65,8 @@ def test_answer_is_moves_with_derived_positions(synthetic, data):
     """One move token per step; the X Y after it are where the move leads; only moves, R, EOS are learned."""
     from ctmap.routelm import RouteTokenizer
     from ctmap.routelm.train import _collate
-    from ctmap.semantic.dataset import parse_route_text, read_jsonl
+    from ctmap.fileio import read_jsonl
+    from ctmap.semantic.routetext import parse_route_text
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny, max_step=10)
@@ -118,7 +120,7 @@ def test_constrained_routes_are_valid_by_construction(model, synthetic, test_rec
     """Every constrained output is a legal cell path from the start; those that end at the end score valid."""
     from ctmap.routelm import predict
     from ctmap.routing import rasterize_polyline, validate_cells
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
     from ctmap.semantic.evaluate import evaluate
 
     m, _ = model
@@ -139,7 +141,7 @@ def test_constrained_decoding_reads_the_ends_from_the_query_without_meta(model, 
     """A plain chat record (no ``meta``) is decoded from the ends its user message names: the same
     route as with the record's meta, from its start."""
     from ctmap.routelm import predict
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     m, _ = model
     recs = test_records[:2]
@@ -163,7 +165,7 @@ def test_waypoint_mode_is_always_valid(model, synthetic, test_records):
 @pytest.mark.parametrize("context", ["step", "route"])
 def test_free_mode_text_is_parseable_route_text(model, synthetic, test_records, context):
     from ctmap.routelm import predict
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     m, _ = model
     preds = predict(test_records[:2], m, "free", twin=synthetic, context=context)
@@ -199,7 +201,7 @@ def test_generate_route_returns_cells(model, synthetic, test_records):
     assert cells[0] == tuple(rec["meta"]["start"]) and cells[-1] == tuple(rec["meta"]["end"])
     # constrained, from a Markov model: its most likely route (the A* search)
     from ctmap.routelm import predict
-    from ctmap.semantic.dataset import route_text_cells
+    from ctmap.semantic.routetext import route_text_cells
 
     cells = generate_route(m, synthetic, tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]), time_limit_s=None)
     rec = {**rec, "meta": {**rec["meta"], "objective": "inverse-signal"}}
@@ -258,13 +260,14 @@ def test_recovery_examples_are_open_answers_without_eos(synthetic, data, monkeyp
     import dataclasses
     import importlib
 
+    from ctmap.fileio import read_jsonl
     from ctmap.routelm.model import get_preset
     from ctmap.routelm.targets import recovery_routes
     from ctmap.routelm.tokenizer import RouteTokenizer
 
     tr = importlib.import_module("ctmap.routelm.train")  # the module (the package exports the function)
     grid = synthetic.grid()
-    records = tr.read_records(data / "train.jsonl")[:6]
+    records = read_jsonl(data / "train.jsonl")[:6]
     plain = tr._task_examples(records, grid, get_preset("tiny"), np.random.default_rng(0), augment=True)
     # a short horizon, so that most recoveries on this small twin are cut
     monkeypatch.setattr(tr, "recovery_routes", lambda *a, **kw: recovery_routes(*a, **kw, horizon=12))
@@ -426,7 +429,7 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
     from ctmap.routelm.model import PRESETS
     from ctmap.routelm.observe import cell_features
     from ctmap.routelm.train import _collate
-    from ctmap.semantic.dataset import read_jsonl
+    from ctmap.fileio import read_jsonl
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
@@ -469,7 +472,7 @@ def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
     from ctmap.routelm.model import PRESETS, markov_loss
     from ctmap.routelm.observe import cell_features
     from ctmap.routelm.train import _collate, pack_markov
-    from ctmap.semantic.dataset import read_jsonl
+    from ctmap.fileio import read_jsonl
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
@@ -526,7 +529,7 @@ def test_sampled_routes_are_valid_and_drawn_from_the_model(model, synthetic, tes
     takes the model's likeliest valid move, so the draws agree, and one that finishes is the greedy
     route (which then never had to back up); at temperature 1 they differ."""
     from ctmap.routelm.decode import decode_constrained, sample_constrained
-    from ctmap.semantic.evaluate import check_route_text
+    from ctmap.semantic.routetext import check_route_text
 
     m, _ = model
     n_cold, distinct_hot = 0, []
@@ -555,8 +558,7 @@ def test_best_of_the_draws_costs_no_more_than_the_beam(model, synthetic, test_re
     from ctmap.routelm import predict
     from ctmap.routelm.decode import cheapest_route
     from ctmap.routing import path_cost
-    from ctmap.semantic.dataset import route_text_cells
-    from ctmap.semantic.evaluate import check_route_text
+    from ctmap.semantic.routetext import check_route_text, route_text_cells
 
     m, _ = model
     grid = synthetic.grid()
@@ -588,7 +590,7 @@ def _box_query(m, synthetic, start, end, margin=5):
     its ends (small enough for a brute-force reference)."""
     from ctmap.routelm import load_model
     from ctmap.routelm.decode import _prompt_from
-    from ctmap.semantic.dataset import SYSTEM_PROMPT, user_query
+    from ctmap.semantic.routetext import SYSTEM_PROMPT, user_query
 
     rm = load_model(m)
     rm.see(synthetic)
@@ -608,8 +610,7 @@ def test_astar_finds_the_models_most_likely_route(model, synthetic):
     from scipy.sparse.csgraph import dijkstra
 
     from ctmap.routelm.decode import RouteConstraints, _search_root, decode_most_likely, read_cells
-    from ctmap.semantic.dataset import parse_route_text
-    from ctmap.semantic.evaluate import check_route_text
+    from ctmap.semantic.routetext import check_route_text, parse_route_text
 
     m, _ = model
     free = np.argwhere(synthetic.walkable[20:70, 20:100]) + [20, 20]

@@ -1,10 +1,15 @@
-"""Atomic file writes: the one way CTMap writes a single output file."""
+"""Files in and out: the one atomic writer of a single output file (:func:`write_atomic`) and the
+one reader of JSON-lines files (:func:`read_jsonl`, datasets and predictions)."""
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
+from typing import Callable
+
+from .errors import InvalidInput
 
 
 def write_atomic(path, content) -> Path:
@@ -35,3 +40,31 @@ def write_atomic(path, content) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def read_jsonl(path, check: Callable[[dict], str | None] | None = None) -> list[dict]:
+    """Read a JSON-lines file into a list of objects, one per non-blank line, in file order.
+
+    ``check`` (optional) is asked about every object and returns ``None`` when it is fine, else what
+    is wrong with it (for example ``"is not a chat record (no 'messages' list)"``). A missing file,
+    a line that is not JSON, a line that is not a JSON object, or one ``check`` refuses raises
+    :class:`ctmap.errors.InvalidInput` naming the file and the line (``path:line ...``).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInput(f"'{p}' does not exist or is not a file")
+    out = []
+    with open(p, encoding="utf-8") as f:
+        for n, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise InvalidInput(f"{p}:{n} is not valid JSON ({e.msg})") from None
+            if not isinstance(obj, dict):
+                raise InvalidInput(f"{p}:{n} is not a JSON object")
+            if check is not None and (problem := check(obj)) is not None:
+                raise InvalidInput(f"{p}:{n} {problem}")
+            out.append(obj)
+    return out

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CTMapError, InvalidQuery
-from .fileio import write_atomic
+from .fileio import read_jsonl, write_atomic
 from .jsonutil import json_default
 
 # The paper's numbers, quoted for comparison (ctmap-paper.tex, Tables I-V and text).
@@ -304,8 +304,6 @@ def _row(row: dict, name: str, study: str | None = None) -> dict:
 
 def _split_pct(data_dir: Path) -> list[float]:
     """Train / test shares of a dataset directory, percent of records."""
-    from .semantic.dataset import read_jsonl
-
     n_train, n_test = (len(read_jsonl(data_dir / f"{k}.jsonl")) for k in ("train", "test"))
     return [100 * n_train / (n_train + n_test), 100 * n_test / (n_train + n_test)]
 
@@ -313,7 +311,7 @@ def _split_pct(data_dir: Path) -> list[float]:
 def step_model(cfg, twin, results):
     """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations."""
     from . import routelm
-    from .semantic.dataset import build_dataset, read_jsonl
+    from .semantic.dataset import build_dataset
     from .semantic.evaluate import evaluate
 
     t0 = time.perf_counter()

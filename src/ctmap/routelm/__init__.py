@@ -9,10 +9,11 @@
 * :func:`generate_route` — one route as cells, for ``ctmap ask --provider routelm``.
 """
 
+from ..fileio import read_jsonl as read_records  # the former name of the one JSONL reader
 from .decode import DECODINGS, generate_route, load_model, predict, predict_record, untuned_copy
 from .model import PRESETS, Preset, build_model
 from .tokenizer import RouteTokenizer
-from .train import read_records, train
+from .train import train
 
 __all__ = ["train", "predict", "predict_record", "generate_route", "load_model", "untuned_copy", "DECODINGS",
            "PRESETS", "Preset", "build_model", "RouteTokenizer", "read_records"]

@@ -81,8 +81,8 @@ from scipy import ndimage
 
 from ..errors import CTMapError, InvalidInput, InvalidQuery, NoRoute
 from ..routing.geometry import bresenham
-from ..semantic.dataset import SYSTEM_PROMPT, format_route_text, parse_route_text, route_text_cells, user_query
-from ..semantic.evaluate import check_route_text, record_cost
+from ..semantic.routetext import (SYSTEM_PROMPT, check_route_text, format_route_text, parse_route_text, record_cost,
+                                  route_text_cells, simplify_route, user_query)
 from .tokenizer import RouteTokenizer
 
 DECODINGS = ("free", "constrained", "waypoints")
@@ -735,7 +735,6 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     ``max_segment``), so the answer is valid by construction as in the beam. Returns ``(answer ids,
     reached the end)``; when no pass reached it, the route to the settled cell nearest the destination."""
     from ..routing.geometry import rasterize_polyline
-    from ..semantic.dataset import simplify_route
 
     if not (rm.markov and prompt_at is not None):
         raise InvalidQuery("the A* search needs a model trained with Markov attention, read in context "

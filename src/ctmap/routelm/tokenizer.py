@@ -28,7 +28,7 @@ A record becomes ``[BOS] [SYS] words.. [USR] words/coords.. [AST] [HDR_*] X Y DX
 [EOS]`` (the first waypoint, the start, has no move); the system part is absent when the record has
 no system message. The loss is taken on the moves, the ``R`` tokens and ``[EOS]``. :meth:`RouteTokenizer.decode_route`
 turns the assistant tokens back into the dataset's route text with
-:func:`ctmap.semantic.dataset.format_route_text`, so model output goes through the same parser and
+:func:`ctmap.semantic.routetext.format_route_text`, so model output goes through the same parser and
 harness as every other prediction.
 """
 
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidInput, InvalidQuery
-from ..semantic.dataset import ROUTE_HEADER_XY, format_route_text
+from ..semantic.routetext import ROUTE_HEADER_XY, format_route_text
 
 SPECIAL = ["[PAD]", "[BOS]", "[EOS]", "[UNK]", "[SYS]", "[USR]", "[AST]", "[HDR_RSS]", "[HDR_XY]"]
 RSS_MIN_DBM, RSS_MAX_DBM = -150, 0

@@ -32,9 +32,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InvalidInput
+from ..fileio import read_jsonl
 from ..routing.geometry import validate_cells
-from ..semantic.dataset import (ROUTE_HEADER_RSS, assistant_text, format_route_text,
-                                route_text_cells, user_query)
+from ..semantic.routetext import (ROUTE_HEADER_RSS, assistant_text, chat_record_problem, format_route_text,
+                                  route_text_cells, user_query)
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
 from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_routes
 from .tokenizer import RouteTokenizer
@@ -43,28 +44,6 @@ CHECKPOINT_EVERY_S = 60.0
 
 
 # ---------------------------------------------------------------------- data
-def read_records(path) -> list[dict]:
-    """Read a JSON-lines dataset file into records; InvalidInput names the file and the bad line."""
-    p = Path(path)
-    if not p.is_file():
-        raise InvalidInput(f"dataset file {p} does not exist (make one with `ctmap dataset DIR --out D`)")
-    out = []
-    with p.open() as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except ValueError as e:
-                raise InvalidInput(f"{p}:{n} is not JSON: {e}") from e
-            if not isinstance(rec, dict) or not isinstance(rec.get("messages"), list):
-                raise InvalidInput(f"{p}:{n} is not a chat record (no 'messages' list)")
-            out.append(rec)
-    if not out:
-        raise InvalidInput(f"{p} holds no records")
-    return out
-
-
 def file_hash(path) -> str:
     """SHA-256 of a file's bytes (hex), recorded so that a model names the data it saw."""
     h = hashlib.sha256()
@@ -347,7 +326,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     Parameters
     ----------
     twin : the Twin (or its directory) the dataset was made on; fixes the coordinate vocabulary.
-    dataset_dir : directory with ``train.jsonl`` (records of :mod:`ctmap.semantic.dataset`).
+    dataset_dir : directory with ``train.jsonl`` (chat records of :mod:`ctmap.semantic.dataset`).
     out_dir : the model directory ``M`` (created; resumed when it holds a checkpoint of this run).
     preset : ``"tiny"`` or ``"default"`` (:data:`ctmap.routelm.model.PRESETS`).
     base_model : path of a local pretrained checkpoint to fine-tune with LoRA instead.
@@ -367,7 +346,11 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     set_threads(threads)
     ds = Path(dataset_dir)
     train_file = ds / "train.jsonl" if ds.is_dir() else ds
-    records = read_records(train_file)
+    if not train_file.is_file():
+        raise InvalidInput(f"dataset file {train_file} does not exist (make one with `ctmap dataset DIR --out D`)")
+    records = read_jsonl(train_file, check=chat_record_problem)
+    if not records:
+        raise InvalidInput(f"{train_file} holds no records")
     grid, twin_dir = _load_grid(twin)
     ny, nx = grid.shape
     out = Path(out_dir)

@@ -3,7 +3,7 @@
 For each test record (start s, destination d, objective J = ``meta.objective``) with oracle route R*
 and a model's raw text, the harness
 
-1. parses the text leniently (:func:`ctmap.semantic.dataset.parse_route_text`);
+1. parses the text leniently (:func:`ctmap.semantic.routetext.parse_route_text`);
 2. validates strictly: the first waypoint is s and the last is d (``wrong_endpoints``); no polyline
    segment is longer than the record's waypoint spacing (``jump``: the output format promises
    waypoints at most that far apart; records without it allow any length); the polyline is
@@ -19,6 +19,10 @@ and a model's raw text, the harness
 Built-in rows: ``oracle`` (the records' own answers: exactly 100 / 100 / 100 / 0), ``shortest``
 (the shortest route), ``paper`` (the paper's Algorithm 1) and ``greedy`` (a greedy signal-following
 walk, :func:`greedy_route`).
+
+The checks of one text and the cost ``J`` of a record's route (:func:`check_route_text`,
+:func:`record_cost`) belong to the route-text format (:mod:`ctmap.semantic.routetext`), which the
+route model reads too; they stay importable from here.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 from rapidfuzz.distance import Levenshtein
 
 from ..errors import InvalidInput
-from .dataset import assistant_text, format_route_text, parse_route_text
+from .routetext import assistant_text, check_route_text, cost_options, format_route_text, record_cost
 
 FAILURE_REASONS = ("missing", "unparseable", "wrong_endpoints", "out_of_bounds", "through_building", "jump",
                    "corner_cut", "loop")
@@ -83,52 +87,12 @@ def discrete_frechet(p, q) -> float:
 
 
 # ---------------------------------------------------------------- validation
-def check_route_text(grid, text: str, start, end, *, max_segment_m: float | None = None):
-    """Parse and validate one model output. Returns ``(cells, None)`` or ``(None, reason)``.
-
-    ``start`` / ``end`` are the expected end cells ``(ix, iy)``; ``max_segment_m`` the longest allowed
-    polyline segment (Euclidean, metres; never below one diagonal step), None for no limit. Reasons: :data:`FAILURE_REASONS`.
-    """
-    from ..routing import rasterize_polyline, validate_cells
-
-    if not isinstance(text, str):
-        return None, "unparseable"
-    wp = parse_route_text(text)
-    if len(wp) == 0:
-        return None, "unparseable"
-    if tuple(wp[0]) != tuple(start) or tuple(wp[-1]) != tuple(end):
-        return None, "wrong_endpoints"
-    if len(wp) > 1 and max_segment_m is not None:
-        seg = np.hypot(*np.diff(wp, axis=0).T) * grid.cell_size
-        limit = max(float(max_segment_m), math.sqrt(2.0) * grid.cell_size)  # one diagonal step always allowed
-        if np.any(seg > limit + 1e-6):
-            return None, "jump"
-    cells = rasterize_polyline(wp)
-    reason = validate_cells(grid, cells)
-    if reason is not None:
-        return None, reason
-    return cells, None
-
-
 def _record_cells(rec: dict, key: str) -> tuple[int, int]:
     try:
         v = rec["meta"][key]
         return int(v[0]), int(v[1])
     except (KeyError, TypeError, ValueError, IndexError):
         raise InvalidInput(f"record {rec.get('id')!r} has no meta.{key} [ix, iy]; is it a CTMap dataset record?") from None
-
-
-def _cost_opts(rec: dict) -> dict:
-    m = rec.get("meta", {})
-    return {"threshold_dbm": float(m.get("threshold_dbm", -100.0) or -100.0), "lam": float(m.get("lam", 1.0) or 1.0)}
-
-
-def record_cost(grid, cells, rec: dict) -> float:
-    """``J`` of a route's cells under the record's objective and its options (``meta``; the
-    inverse-signal objective when the record names none): the cost every row is scored by."""
-    from ..routing import path_cost
-
-    return path_cost(grid, cells, rec.get("meta", {}).get("objective", "inverse-signal"), **_cost_opts(rec))
 
 
 def oracle_cells(twin, records: list[dict], warnings: list[str] | None = None) -> list[np.ndarray]:
@@ -150,7 +114,7 @@ def oracle_cells(twin, records: list[dict], warnings: list[str] | None = None) -
             cells, _ = check_route_text(grid, text, s, d)
         if cells is None:
             objective = rec["meta"].get("objective", "inverse-signal")
-            cells = grid.route_cells(s, d, objective, **_cost_opts(rec)).cells
+            cells = grid.route_cells(s, d, objective, **cost_options(rec)).cells
             if warnings is not None:
                 warnings.append(f"record {rec.get('id')}: oracle replanned on twin version {twin.version}")
         out.append(np.asarray(cells, dtype=np.int64))

@@ -15,8 +15,7 @@ import time
 from pathlib import Path
 
 from ..errors import InvalidInput, ProviderError
-from ..fileio import write_atomic
-from .dataset import read_jsonl
+from ..fileio import read_jsonl, write_atomic
 from .llm import LLMConfig, load_config, make_client
 
 PAPER_MODEL = "gpt-4o-mini-2024-07-18"
