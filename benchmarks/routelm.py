@@ -69,7 +69,8 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _collate, _task_examples
+    from ctmap.routelm.batches import _collate
+    from ctmap.routelm.train import _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)
@@ -177,7 +178,8 @@ def packing_comparison(model_dir, twin, records: list[dict], batch_size: int = 8
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _batch_loss, _batches, _collate, _encode_example, _task_examples
+    from ctmap.routelm.batches import _batch_loss, _batches, _collate
+    from ctmap.routelm.train import _encode_example, _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)

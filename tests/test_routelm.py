@@ -64,7 +64,7 @@ def test_tokenizer_round_trip(synthetic, data):
 def test_answer_is_moves_with_derived_positions(synthetic, data):
     """One move token per step; the X Y after it are where the move leads; only moves, R, EOS are learned."""
     from ctmap.routelm import RouteTokenizer
-    from ctmap.routelm.train import _collate
+    from ctmap.routelm.batches import _collate
     from ctmap.fileio import read_jsonl
     from ctmap.semantic.routetext import parse_route_text
 
@@ -428,7 +428,7 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
     from ctmap.routelm.decode import RouteModel, _Reader
     from ctmap.routelm.model import PRESETS
     from ctmap.routelm.observe import cell_features
-    from ctmap.routelm.train import _collate
+    from ctmap.routelm.batches import _collate
     from ctmap.fileio import read_jsonl
 
     recs = read_jsonl(data / "train.jsonl")
@@ -471,7 +471,7 @@ def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
     from ctmap.routelm import RouteTokenizer, build_model
     from ctmap.routelm.model import PRESETS, markov_loss
     from ctmap.routelm.observe import cell_features
-    from ctmap.routelm.train import _collate, pack_markov
+    from ctmap.routelm.batches import _collate, pack_markov
     from ctmap.fileio import read_jsonl
 
     recs = read_jsonl(data / "train.jsonl")

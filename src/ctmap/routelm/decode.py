@@ -973,7 +973,7 @@ def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
     """Greedy text generation of a LoRA-tuned pretrained model."""
     import torch
 
-    from .train import chat_prompt_text
+    from .pretrained import chat_prompt_text
 
     enc = rm.hf_tok(chat_prompt_text(rm.hf_tok, messages, system=system), return_tensors="pt",
                     add_special_tokens=False)

@@ -147,7 +147,7 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     model.tie_weights()
     if not p.observe:
         return model
-    from .observe import ObservingLM
+    from .observe import ObservingLM  # lazy: pulls torch
 
     wrapped = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
     if features is not None:
@@ -218,7 +218,7 @@ def markov_attention(starts, n_prompt: list[int], lengths: list[int]):
 
 
 def markov_loss(model, batch: dict):
-    """Mean answer cross-entropy of a packed batch (:func:`ctmap.routelm.train.pack_markov`) under
+    """Mean answer cross-entropy of a packed batch (:func:`ctmap.routelm.batches.pack_markov`) under
     Markov attention: the same loss as the whole answers read under :func:`markov_attention`,
     computed without the mask.
 

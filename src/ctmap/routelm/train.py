@@ -36,7 +36,10 @@ from ..fileio import read_jsonl
 from ..routing.geometry import validate_cells
 from ..semantic.routetext import (ROUTE_HEADER_RSS, assistant_text, chat_record_problem, format_route_text,
                                   route_text_cells, user_query)
+from ..twin.model import Twin
+from .batches import _batch_loss, _batches, _mean_loss
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
+from .pretrained import _hf_encoder, _load_base, _lora
 from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_routes
 from .tokenizer import RouteTokenizer
 
@@ -56,132 +59,8 @@ def file_hash(path) -> str:
 def _load_grid(twin):
     """(routing grid, twin_dir) of a Twin object or a twin directory."""
     if isinstance(twin, (str, Path)):
-        from ..twin.model import Twin
-
         return Twin.load(twin).grid(), str(Path(twin).resolve())
     return twin.grid(), None
-
-
-def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> list[list[int]]:
-    """Shuffled batches of record indices, each drawn from a length-sorted pool to limit padding."""
-    idx = rng.permutation(len(lengths))
-    pool = batch_size * 16
-    out = []
-    for i in range(0, len(idx), pool):
-        chunk = sorted(idx[i:i + pool], key=lambda j: lengths[j])
-        out += [chunk[k:k + batch_size] for k in range(0, len(chunk), batch_size)]
-    rng.shuffle(out)
-    return out
-
-
-def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None = None,
-             waypoint_start=None) -> dict:
-    """Pad ``(ids, n_prompt)`` pairs into the model's keyword arguments: ``input_ids``,
-    ``attention_mask``, ``labels`` (and ``position_ids`` with ``waypoint_start``).
-
-    Labels are -100 (no loss) on the prompt, the padding, and token ids in the ``no_loss`` ranges
-    ``[lo, hi)`` (the derived ``X Y DX DY`` tokens of the task tokenizer, which no decoder asks the
-    model for). ``waypoint_start`` (ids tensor -> bool tensor, True at each waypoint's first token)
-    gives the Markov attention of :func:`ctmap.routelm.model.markov_attention` instead of the causal one.
-    """
-    import torch
-
-    n = max(len(s) for s, _ in seqs)
-    ids = torch.full((len(seqs), n), pad_id, dtype=torch.long)
-    att = torch.zeros((len(seqs), n), dtype=torch.long)
-    lab = torch.full((len(seqs), n), -100, dtype=torch.long)
-    for i, (s, k) in enumerate(seqs):
-        ids[i, :len(s)] = torch.tensor(s)
-        att[i, :len(s)] = 1
-        lab[i, k:len(s)] = torch.tensor(s[k:])
-    for lo, hi in no_loss or ():
-        lab[(lab >= lo) & (lab < hi)] = -100
-    if waypoint_start is None:
-        return {"input_ids": ids, "attention_mask": att, "labels": lab}
-    from .model import markov_attention
-
-    shared = [k + 1 for _, k in seqs]  # the query and the route header: read by every waypoint
-    answer = (att > 0) & (torch.arange(n)[None, :] >= torch.tensor(shared)[:, None])
-    mask, pos = markov_attention(waypoint_start(ids) & answer, shared, [len(s) for s, _ in seqs])
-    return {"input_ids": ids, "attention_mask": mask, "position_ids": pos, "labels": lab}
-
-
-def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None,
-                waypoint_start) -> dict:
-    """``(ids, n_prompt)`` pairs as the packed batch of :func:`ctmap.routelm.model.markov_loss`.
-
-    Each answer splits into its shared part (the prompt and the route header) and its waypoint
-    groups (from each ``X`` token, ``waypoint_start``, to the next). ``prefix`` / ``prefix_mask`` /
-    ``prefix_labels``: the shared parts, right-padded (labels from ``n_prompt`` on, as in
-    :func:`_collate`); ``groups`` / ``group_labels``: every group of the batch, right-padded;
-    ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
-    group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
-    whose next token carries a label. A label on a group's first token would be predicted across
-    groups, which Markov attention does not allow: it is refused (the tokenizer's ``X`` is derived).
-    """
-    import torch
-
-    pre, groups, owner = [], [], []
-    for b, (s, k) in enumerate(seqs):
-        ids = np.asarray(s)
-        cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
-        if len(cut) == 0 or cut[0] != k + 1:
-            raise ValueError("an answer must start with a waypoint right after its route header")
-        pre.append((s[:k + 1], k))
-        for a, z in zip(cut, list(cut[1:]) + [len(s)]):
-            groups.append(s[a:z])
-            owner.append(b)
-
-    def labelled(rows, first):
-        n = max(len(r) for r in rows)
-        ids = torch.full((len(rows), n), pad_id, dtype=torch.long)
-        lab = torch.full((len(rows), n), -100, dtype=torch.long)
-        for i, r in enumerate(rows):
-            ids[i, :len(r)] = torch.tensor(r)
-            lab[i, first[i]:len(r)] = torch.tensor(r[first[i]:])
-        for lo, hi in no_loss or ():
-            lab[(lab >= lo) & (lab < hi)] = -100
-        return ids, lab
-
-    prefix, prefix_labels = labelled([r for r, _ in pre], [k for _, k in pre])
-    grp, group_labels = labelled(groups, [0] * len(groups))
-    if bool((group_labels[:, 0] != -100).any()):
-        raise ValueError("a waypoint's first token carries a label: it cannot be learned under Markov attention")
-    n_pre = torch.tensor([len(r) for r, _ in pre])
-    own = torch.tensor(owner)
-    g_len = torch.tensor([len(g) for g in groups])
-    cols = torch.arange(grp.shape[1])
-    group_mask = torch.cat([torch.arange(prefix.shape[1])[None, :] < n_pre[own][:, None],
-                            cols[None, :] < g_len[:, None]], dim=1).long()
-    return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
-            "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
-            "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
-            "keep": torch.nonzero((group_labels[:, 1:] != -100).any(dim=0)).flatten()}
-
-
-def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None):
-    """The training loss of ``seqs``: packed Markov attention with ``waypoint_start``, else causal."""
-    if waypoint_start is not None:
-        from .model import markov_loss
-
-        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start))
-    return model(**_collate(seqs, pad_id, no_loss)).loss
-
-
-def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None) -> float:
-    """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
-    import torch
-
-    tot, n = 0.0, 0
-    model.eval()
-    with torch.no_grad():
-        for i in range(0, len(seqs), batch_size):
-            part = seqs[i:i + batch_size]
-            k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
-            tot += float(_batch_loss(model, part, pad_id, no_loss, waypoint_start)) * k
-            n += k
-    model.train()
-    return tot / max(1, n)
 
 
 # ---------------------------------------------------------------------- encoders
@@ -266,56 +145,9 @@ def _features(grid, p) -> np.ndarray | None:
     if grid.rss_dbm is None:
         raise InvalidInput("this preset observes the signal map, but the twin has no RSS map; "
                            "ray-trace the twin first (ctmap build)")
-    from .observe import cell_features
+    from .observe import cell_features  # lazy: pulls torch
 
     return cell_features(grid.walkable, grid.rss_dbm)
-
-
-def _load_base(base_model):
-    """Load a local pretrained causal LM and its tokenizer; InvalidInput when no weights are on disk."""
-    p = Path(base_model)
-    weights = list(p.glob("*.safetensors")) + list(p.glob("*.bin")) + list(p.glob("*.safetensors.index.json"))
-    if not p.is_dir() or not (p / "config.json").is_file() or not weights:
-        raise InvalidInput(f"--base-model {base_model}: no pretrained checkpoint there (need config.json and "
-                           "*.safetensors / *.bin weights on disk; nothing is downloaded)")
-    from transformers import AutoModelForCausalLM, AutoTokenizer
-
-    try:
-        tok = AutoTokenizer.from_pretrained(str(p), local_files_only=True)
-        model = AutoModelForCausalLM.from_pretrained(str(p), local_files_only=True)
-    except (OSError, ValueError) as e:
-        raise InvalidInput(f"--base-model {base_model}: cannot load it: {e}") from e
-    if tok.pad_token_id is None:
-        tok.pad_token = tok.eos_token
-    return model, tok
-
-
-def chat_prompt_text(hf_tok, messages: list[dict], system: bool = True) -> str:
-    """Prompt text for a pretrained model: its chat template when it has one, else plain role lines."""
-    msgs = [m for m in messages if m.get("role") == "user" or (system and m.get("role") == "system")]
-    if getattr(hf_tok, "chat_template", None):
-        return hf_tok.apply_chat_template(msgs, tokenize=False, add_generation_prompt=True)
-    return "".join(f"{m['role'].capitalize()}: {m['content']}\n" for m in msgs) + "Assistant: "
-
-
-def _hf_encoder(hf_tok, records: list[dict]):
-    seqs = []
-    for r in records:
-        prompt = hf_tok(chat_prompt_text(hf_tok, r["messages"]), add_special_tokens=False)["input_ids"]
-        ans = next(m["content"] for m in r["messages"] if m.get("role") == "assistant")
-        ids = prompt + hf_tok(ans, add_special_tokens=False)["input_ids"] + [hf_tok.eos_token_id]
-        seqs.append((ids, len(prompt)))
-    return seqs
-
-
-def _lora(model):
-    from peft import LoraConfig, get_peft_model
-
-    try:
-        return get_peft_model(model, LoraConfig(r=8, lora_alpha=16, lora_dropout=0.05, task_type="CAUSAL_LM"))
-    except ValueError:  # architecture unknown to peft: adapt every linear layer
-        return get_peft_model(model, LoraConfig(r=8, lora_alpha=16, lora_dropout=0.05, task_type="CAUSAL_LM",
-                                                target_modules="all-linear"))
 
 
 # ---------------------------------------------------------------------- training
@@ -338,7 +170,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     ``n_val``, ``n_params``, ``train_seconds``, ``first_loss``, ``final_loss``, ``val_loss`` (per
     epoch), ``stopped_on_time``, ...
     """
-    import torch
+    import torch  # lazy: pulls torch
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     p = get_preset(preset)
@@ -358,7 +190,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
               "seed": int(seed), "data_sha256": file_hash(train_file), "nx": nx, "ny": ny,
               "base_model": str(Path(base_model).resolve()) if base_model else None}
     if p.observe and not base_model:
-        from .observe import VERSION
+        from .observe import VERSION  # lazy: pulls torch
 
         config["observe_version"] = VERSION
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]

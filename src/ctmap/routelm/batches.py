@@ -1,0 +1,132 @@
+"""Batches of the route model's training: shuffled length-sorted batches, padding, packing, losses.
+
+:func:`_batches` draws the batches, :func:`_collate` pads ``(ids, n_prompt)`` pairs into the
+model's keyword arguments (causal, or Markov attention's mask and positions), :func:`pack_markov`
+packs a batch for :func:`ctmap.routelm.model.markov_loss` (each query once, the waypoints as a batch
+of short sequences), :func:`_batch_loss` / :func:`_mean_loss` are the loss of a batch and the
+held-out mean. PyTorch is imported lazily.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import markov_attention, markov_loss
+
+
+def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> list[list[int]]:
+    """Shuffled batches of record indices, each drawn from a length-sorted pool to limit padding."""
+    idx = rng.permutation(len(lengths))
+    pool = batch_size * 16
+    out = []
+    for i in range(0, len(idx), pool):
+        chunk = sorted(idx[i:i + pool], key=lambda j: lengths[j])
+        out += [chunk[k:k + batch_size] for k in range(0, len(chunk), batch_size)]
+    rng.shuffle(out)
+    return out
+
+
+def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None = None,
+             waypoint_start=None) -> dict:
+    """Pad ``(ids, n_prompt)`` pairs into the model's keyword arguments: ``input_ids``,
+    ``attention_mask``, ``labels`` (and ``position_ids`` with ``waypoint_start``).
+
+    Labels are -100 (no loss) on the prompt, the padding, and token ids in the ``no_loss`` ranges
+    ``[lo, hi)`` (the derived ``X Y DX DY`` tokens of the task tokenizer, which no decoder asks the
+    model for). ``waypoint_start`` (ids tensor -> bool tensor, True at each waypoint's first token)
+    gives the Markov attention of :func:`ctmap.routelm.model.markov_attention` instead of the causal one.
+    """
+    import torch  # lazy: pulls torch
+
+    n = max(len(s) for s, _ in seqs)
+    ids = torch.full((len(seqs), n), pad_id, dtype=torch.long)
+    att = torch.zeros((len(seqs), n), dtype=torch.long)
+    lab = torch.full((len(seqs), n), -100, dtype=torch.long)
+    for i, (s, k) in enumerate(seqs):
+        ids[i, :len(s)] = torch.tensor(s)
+        att[i, :len(s)] = 1
+        lab[i, k:len(s)] = torch.tensor(s[k:])
+    for lo, hi in no_loss or ():
+        lab[(lab >= lo) & (lab < hi)] = -100
+    if waypoint_start is None:
+        return {"input_ids": ids, "attention_mask": att, "labels": lab}
+    shared = [k + 1 for _, k in seqs]  # the query and the route header: read by every waypoint
+    answer = (att > 0) & (torch.arange(n)[None, :] >= torch.tensor(shared)[:, None])
+    mask, pos = markov_attention(waypoint_start(ids) & answer, shared, [len(s) for s, _ in seqs])
+    return {"input_ids": ids, "attention_mask": mask, "position_ids": pos, "labels": lab}
+
+
+def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None,
+                waypoint_start) -> dict:
+    """``(ids, n_prompt)`` pairs as the packed batch of :func:`ctmap.routelm.model.markov_loss`.
+
+    Each answer splits into its shared part (the prompt and the route header) and its waypoint
+    groups (from each ``X`` token, ``waypoint_start``, to the next). ``prefix`` / ``prefix_mask`` /
+    ``prefix_labels``: the shared parts, right-padded (labels from ``n_prompt`` on, as in
+    :func:`_collate`); ``groups`` / ``group_labels``: every group of the batch, right-padded;
+    ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
+    group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
+    whose next token carries a label. A label on a group's first token would be predicted across
+    groups, which Markov attention does not allow: it is refused (the tokenizer's ``X`` is derived).
+    """
+    import torch  # lazy: pulls torch
+
+    pre, groups, owner = [], [], []
+    for b, (s, k) in enumerate(seqs):
+        ids = np.asarray(s)
+        cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
+        if len(cut) == 0 or cut[0] != k + 1:
+            raise ValueError("an answer must start with a waypoint right after its route header")
+        pre.append((s[:k + 1], k))
+        for a, z in zip(cut, list(cut[1:]) + [len(s)]):
+            groups.append(s[a:z])
+            owner.append(b)
+
+    def labelled(rows, first):
+        n = max(len(r) for r in rows)
+        ids = torch.full((len(rows), n), pad_id, dtype=torch.long)
+        lab = torch.full((len(rows), n), -100, dtype=torch.long)
+        for i, r in enumerate(rows):
+            ids[i, :len(r)] = torch.tensor(r)
+            lab[i, first[i]:len(r)] = torch.tensor(r[first[i]:])
+        for lo, hi in no_loss or ():
+            lab[(lab >= lo) & (lab < hi)] = -100
+        return ids, lab
+
+    prefix, prefix_labels = labelled([r for r, _ in pre], [k for _, k in pre])
+    grp, group_labels = labelled(groups, [0] * len(groups))
+    if bool((group_labels[:, 0] != -100).any()):
+        raise ValueError("a waypoint's first token carries a label: it cannot be learned under Markov attention")
+    n_pre = torch.tensor([len(r) for r, _ in pre])
+    own = torch.tensor(owner)
+    g_len = torch.tensor([len(g) for g in groups])
+    cols = torch.arange(grp.shape[1])
+    group_mask = torch.cat([torch.arange(prefix.shape[1])[None, :] < n_pre[own][:, None],
+                            cols[None, :] < g_len[:, None]], dim=1).long()
+    return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
+            "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
+            "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
+            "keep": torch.nonzero((group_labels[:, 1:] != -100).any(dim=0)).flatten()}
+
+
+def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None):
+    """The training loss of ``seqs``: packed Markov attention with ``waypoint_start``, else causal."""
+    if waypoint_start is not None:
+        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start))
+    return model(**_collate(seqs, pad_id, no_loss)).loss
+
+
+def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None) -> float:
+    """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
+    import torch  # lazy: pulls torch
+
+    tot, n = 0.0, 0
+    model.eval()
+    with torch.no_grad():
+        for i in range(0, len(seqs), batch_size):
+            part = seqs[i:i + batch_size]
+            k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
+            tot += float(_batch_loss(model, part, pad_id, no_loss, waypoint_start)) * k
+            n += k
+    model.train()
+    return tot / max(1, n)
