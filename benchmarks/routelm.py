@@ -75,9 +75,9 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
     rm = load_model(model_dir)
     rm.see(twin)
     tok, grid = rm.tok, twin.grid()
-    examples = _task_examples(records, grid, Preset(**rm.run["preset"]), np.random.default_rng(0), augment=False)
+    examples = _task_examples(records, grid, Preset(**rm.run.preset), np.random.default_rng(0), augment=False)
     top1, top5, straight = [], [], []
-    markov = bool(rm.run["preset"].get("markov"))
+    markov = bool(rm.run.preset.get("markov"))
     for ex in examples:
         msgs = ex["messages"]
         ids, k = tok.encode_record({"messages": msgs})
@@ -184,7 +184,7 @@ def packing_comparison(model_dir, twin, records: list[dict], batch_size: int = 8
     rm = load_model(model_dir)
     rm.see(twin)
     tok, model = rm.tok, rm.model
-    preset = Preset(**rm.run["preset"])
+    preset = Preset(**rm.run.preset)
     rng = np.random.default_rng(0)
     train = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=True)]
     whole = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=False)]

@@ -1,0 +1,111 @@
+"""Free decoding (``decoding="free"``): the model's argmax, nothing checked (the harness judges).
+
+:func:`decode_free` (the task tokenizer, contexts ``route`` and ``step``) and :func:`_hf_generate`
+(a LoRA-tuned pretrained model: text in, text out); :func:`free_texts` is the strategy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..pretrained import chat_prompt_text
+from .loading import RouteModel
+from .options import DecodeOptions, Query
+from .reader import _Reader, _Stepper
+from .search import _answer_budget, _waypoint_budget
+
+
+def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None,
+                prompt_at=None) -> list[int]:
+    """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
+
+    The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
+    training: the start's ``X Y DX DY`` after the header, and after every move the ``X Y`` it leads
+    to and the ``DX DY`` offset to ``end`` (the query's destination). A move that leaves the grid
+    ends the answer there (the harness then judges the unfinished route). With ``prompt_at``
+    (context ``step``, :class:`_Reader`) the model is asked afresh from each waypoint; the answer
+    ends when a move reaches ``end`` or the model writes something other than a move, within the
+    waypoint budget of :func:`_waypoint_budget`.
+    """
+    tok = rm.tok
+    st = _Stepper(rm.model)
+    cache, lp = st.start(prompt)
+    t = int(np.argmax(lp))
+    out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
+    pos = (int(start[0]), int(start[1]))
+    if prompt_at is not None:
+        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end)
+    budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
+    feed = out + tok.waypoint_ids(pos[0], pos[1], end)
+    out = feed[:]
+    while len(out) < budget:
+        lp = st.feed(cache, feed)
+        t = int(np.argmax(lp))
+        feed = [t]
+        if tok.kind(t) == "m":
+            dx, dy = tok.move(t)
+            nxt = (pos[0] + dx, pos[1] + dy)
+            if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny):
+                break
+            pos = nxt
+            feed = tok.waypoint_ids(pos[0], pos[1], end, prev=(pos[0] - dx, pos[1] - dy))
+        out += feed
+        if t == tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
+            break
+    return out
+
+
+def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[int]:
+    """Free generation in context ``step``: at each waypoint, the model's argmax move, then (when it
+    writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there."""
+    tok = rm.tok
+    end = (int(end[0]), int(end[1]))
+    rss = hdr == tok.hdr_rss_id
+    head = [hdr] + tok.waypoint_ids(pos[0], pos[1], end)
+    if rss:  # the start's R
+        r = int(np.argmax(reader.begin(head)[1]))
+        head += [r] if tok.kind(r) == "r" else []
+    out = head
+    lp = reader.begin(head)[1]
+    for _ in range(_waypoint_budget(rm, pos, end)):
+        t = int(np.argmax(lp))
+        if tok.kind(t) != "m":
+            break
+        dx, dy = tok.move(t)
+        nxt = (pos[0] + dx, pos[1] + dy)
+        if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny) or (dx, dy) == (0, 0):
+            break
+        ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
+        if rss:
+            r = int(np.argmax(reader.after(None, ids, nxt)))
+            ids += [r] if tok.kind(r) == "r" else []
+        out += ids
+        pos = nxt
+        if pos == end:
+            break
+        lp = reader.after(None, ids, pos)
+    return out + [tok.eos_id]
+
+
+def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
+    """Greedy text generation of a LoRA-tuned pretrained model."""
+    import torch  # lazy: pulls torch
+
+    enc = rm.hf_tok(chat_prompt_text(rm.hf_tok, messages, system=system), return_tensors="pt",
+                    add_special_tokens=False)
+    max_new = int(512 if rm.run.max_tokens is None else rm.run.max_tokens)
+    with torch.no_grad():
+        out = rm.model.generate(**enc, max_new_tokens=max_new, do_sample=False, pad_token_id=rm.hf_tok.pad_token_id)
+    return rm.hf_tok.decode(out[0, enc["input_ids"].shape[1]:], skip_special_tokens=True)
+
+
+def free_text(rm: RouteModel, q: Query, opts: DecodeOptions) -> str:
+    """The model's free answer to ``q`` as a route text (also what waypoint decoding starts from)."""
+    if rm.tok is None:  # pretrained + LoRA: text in, text out
+        return _hf_generate(rm, q.messages, opts.system)
+    return rm.tok.decode_route(decode_free(rm, q.prompt, q.start, q.end, prompt_at=q.prompt_at))
+
+
+def free_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
+    """The strategy of ``decoding="free"``: the free answer, unchecked."""
+    return [free_text(rm, q, opts)]

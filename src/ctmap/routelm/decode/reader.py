@@ -1,0 +1,102 @@
+"""Reading the model: incremental forward passes (:class:`_Stepper`) and the decoding context (:class:`_Reader`).
+
+The reader owns what the model reads before each move: in context ``route`` the query and the route
+so far (one growing key/value cache), in context ``step`` the query from the current waypoint and
+that waypoint only, and for a model trained with Markov attention the query's cache kept once and
+each waypoint read alone after it, several in one batched call (:meth:`_Reader.after_many`).
+PyTorch and transformers are imported lazily (only a decode needs them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .loading import RouteModel
+
+
+class _Stepper:
+    """Incremental forward passes with a key/value cache; log-probabilities as numpy arrays."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def start(self, ids: list[int]):
+        """Run the prompt; returns ``(cache, logprobs of the next token)``."""
+        import torch  # lazy: torch and transformers only when decoding
+        from transformers import DynamicCache
+
+        cache = DynamicCache()
+        with torch.no_grad():
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
+        return cache, _logsoftmax(out.logits[0, -1])
+
+    def feed(self, cache, ids: list[int]):
+        """Append ``ids`` to ``cache`` (in place); returns the log-probabilities after the last one."""
+        import torch  # lazy: pulls torch
+
+        with torch.no_grad():
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
+        return _logsoftmax(out.logits[0, -1])
+
+
+def _logsoftmax(logits) -> np.ndarray:
+    import torch  # lazy: pulls torch
+
+    return torch.log_softmax(logits.float(), dim=-1).numpy()
+
+
+class _Reader:
+    """What the model reads before each move (the decoding context).
+
+    Without ``prompt_at`` (context ``route``): the query and the route so far, one growing
+    key/value cache. With it (context ``step``): before each move, the query *from the current
+    waypoint* (``prompt_at(pos)``: the record's messages with that start) and that waypoint's tokens
+    only, the start of a training answer; the route so far is not in the context (the cache is None).
+    """
+
+    def __init__(self, rm: "RouteModel", prompt: list[int], prompt_at=None):
+        self.st = _Stepper(rm.model)
+        self.prompt = prompt
+        self.prompt_at = prompt_at
+        self.stepwise = prompt_at is not None
+        # a model trained with Markov attention reads, in context step, the query and the waypoint
+        # alone, the waypoint at the positions after the query (as in its training)
+        self.markov = self.stepwise and rm.markov
+        self.base = None
+
+    def begin(self, head: list[int]):
+        """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
+        if self.markov:  # the query and the header are read once; a waypoint is X Y DX DY (R)
+            if self.base is None or self.hdr != head[0]:
+                self.base = self.st.start(self.prompt + [head[0]])[0]
+            self.hdr = head[0]
+            return None, self.after(None, head, None)
+        self.hdr = head[0]
+        cache, lp = self.st.start(self.prompt + head)
+        return (None if self.stepwise else cache), lp
+
+    def after(self, cache, ids: list[int], pos):
+        """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
+        if self.markov:  # the waypoint alone: without the move into it (or the header)
+            lp = self.st.feed(self.base, ids[1:])
+            self.base.crop(-(len(ids) - 1))  # back to the query and the header
+            return lp
+        if not self.stepwise:
+            return self.st.feed(cache, ids)
+        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:])[1]
+
+    def after_many(self, items: list[tuple]) -> list[np.ndarray]:
+        """:meth:`after` for several ``(cache, ids, pos)`` (a beam's new waypoints). A Markov reader
+        reads them in one batched call: every waypoint reads the same query cache."""
+        if not self.markov or len(items) < 2 or len({len(ids) for _, ids, _ in items}) > 1:
+            return [self.after(cache, ids, pos) for cache, ids, pos in items]
+        import torch  # lazy: torch and transformers only when decoding
+        from transformers import DynamicCache
+
+        b = len(items)
+        cache = DynamicCache(ddp_cache_data=[(la.keys.expand(b, -1, -1, -1), la.values.expand(b, -1, -1, -1))
+                                             for la in self.base.layers])
+        with torch.no_grad():
+            out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True,
+                                logits_to_keep=1)
+        return [_logsoftmax(out.logits[i, -1]) for i in range(b)]
