@@ -170,3 +170,32 @@ def test_format_and_parse_roundtrip():
     assert parse_route_text(None).shape == (0, 2)
     echo = "Find the strongest-signal path from (1, 2) to (3, 4). Route (x, y): (1, 2) (2, 3) (3, 4)"
     assert parse_route_text(echo).tolist() == [[1, 2], [2, 3], [3, 4]]
+
+
+def test_one_jsonl_reader_and_one_home_of_the_route_text(tmp_path):
+    """One JSONL reader (``ctmap.fileio.read_jsonl``), also under its former names, with errors that
+    name the file and the line; the route-text names of the dataset and the harness are routetext's."""
+    import ctmap.routelm as routelm
+    import ctmap.semantic.dataset as dataset
+    import ctmap.semantic.evaluate as evaluate
+    import ctmap.semantic.routetext as routetext
+    from ctmap.errors import InvalidInput
+
+    assert routelm.read_records is read_jsonl and dataset.read_jsonl is read_jsonl
+    for name in ("SYSTEM_PROMPT", "user_query", "format_route_text", "parse_route_text", "route_text_cells",
+                 "simplify_route", "assistant_text", "user_text"):
+        assert getattr(dataset, name) is getattr(routetext, name)
+    assert evaluate.check_route_text is routetext.check_route_text and evaluate.record_cost is routetext.record_cost
+    p = tmp_path / "r.jsonl"
+    p.write_text('{"messages": []}\n\n{"id": 2}\n')
+    assert read_jsonl(p) == [{"messages": []}, {"id": 2}]
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:3 is not a chat record"):
+        read_jsonl(p, check=routetext.chat_record_problem)
+    p.write_text('{"a": 1}\n[1]\n')
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:2 is not a JSON object"):
+        read_jsonl(p)
+    p.write_text('{"a": 1}\n{"a": \n')
+    with pytest.raises(InvalidInput, match=r"r\.jsonl:2 is not valid JSON"):
+        read_jsonl(p)
+    with pytest.raises(InvalidInput, match="does not exist"):
+        read_jsonl(tmp_path / "missing.jsonl")

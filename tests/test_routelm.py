@@ -674,3 +674,29 @@ def test_astar_search_through_predict(model, synthetic, test_records):
         predict(test_records[:1], m, "constrained", twin=synthetic, search="dfs")
     with pytest.raises(InvalidQuery, match="Markov"):
         predict(test_records[:1], m, "constrained", twin=synthetic, search="astar", context="route")
+
+
+def test_decode_options_are_checked_when_made_and_frozen():
+    """The options of decoding: one frozen record, checked once (the messages of the keyword API),
+    naming the strategy that decodes; the run file is read into a typed record."""
+    import dataclasses
+
+    from ctmap.routelm.decode import ASTAR_PASSES, STRATEGIES, DecodeOptions, TrainingRun
+
+    o = DecodeOptions()
+    assert (o.decoding, o.beam, o.search, o.context, o.passes, o.strategy) == (
+        "constrained", 4, "beam", "step", ASTAR_PASSES, "beam")
+    assert DecodeOptions("constrained", search="astar").strategy == "astar"
+    assert DecodeOptions("waypoints").strategy == "waypoints" and DecodeOptions("free").strategy == "free"
+    assert set(STRATEGIES) == {"free", "waypoints", "beam", "astar"}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.beam = 2
+    for kw, msg in (({"decoding": "x"}, "unknown decoding"), ({"context": "y"}, "unknown context"),
+                    ({"search": "z"}, "unknown search"), ({"samples": -1}, "draws are a count"),
+                    ({"decoding": "free", "samples": 2}, "constrained decoding only"),
+                    ({"samples": 1, "temperature": 0}, "temperature must be positive")):
+        with pytest.raises(InvalidQuery, match=msg):
+            DecodeOptions(**kw)
+    run = TrainingRun.from_dict({"preset": {"markov": True}, "max_segment": 7.5, "n_params": 10})
+    assert run.preset["markov"] and run.max_segment == 7.5 and run.detour == 4.0 and run.answer_rss
+    assert run.raw["n_params"] == 10 and not run.observe and run.max_tokens is None
