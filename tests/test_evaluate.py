@@ -228,3 +228,19 @@ def test_oracle_is_replanned_on_another_twin_version(synthetic, test_records):
     assert rows["oracle"]["success"] == 100.0 and rows["oracle"]["edit_distance"] == 0.0
     # the same signal map: the dataset's answers are still optimal
     assert rows["model"]["coverage"] == pytest.approx(100.0)
+
+
+def test_record_cost_keeps_a_zero_lam_and_threshold(synthetic, test_records):
+    """A record's ``lam = 0`` (balanced = shortest) and ``threshold_dbm = 0`` are its options, not
+    "unset": the harness scores J with them, as training reads them."""
+    from ctmap.semantic.routetext import cost_options, record_cost
+
+    grid = synthetic.grid()
+    rec = test_records[0]
+    cells = grid.route_cells(tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]), "shortest").cells
+    bal = {**rec, "meta": {**rec["meta"], "objective": "balanced", "lam": 0}}
+    assert cost_options(bal) == {"threshold_dbm": -100.0, "lam": 0.0}
+    assert record_cost(grid, cells, bal) == pytest.approx(path_cost(grid, cells, "shortest"))
+    cov = {**rec, "meta": {**rec["meta"], "objective": "coverage", "threshold_dbm": 0.0}}
+    assert record_cost(grid, cells, cov) == pytest.approx(path_cost(grid, cells, "coverage", threshold_dbm=0.0))
+    assert cost_options({"meta": {}}) == {"threshold_dbm": -100.0, "lam": 1.0}

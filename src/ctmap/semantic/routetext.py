@@ -213,9 +213,13 @@ def check_route_text(grid, text: str, start, end, *, max_segment_m: float | None
 
 def cost_options(rec: dict) -> dict:
     """The cost options of a record's objective (``meta.threshold_dbm``, default -100 dBm;
-    ``meta.lam``, default 1): what the planner and :func:`record_cost` are given."""
+    ``meta.lam``, default 1; a missing or null value takes the default, a zero is kept: ``lam = 0``
+    is the balanced objective's shortest end, as in training): what the planner and
+    :func:`record_cost` are given."""
     m = rec.get("meta", {})
-    return {"threshold_dbm": float(m.get("threshold_dbm", -100.0) or -100.0), "lam": float(m.get("lam", 1.0) or 1.0)}
+    threshold, lam = m.get("threshold_dbm"), m.get("lam")
+    return {"threshold_dbm": -100.0 if threshold is None else float(threshold),
+            "lam": 1.0 if lam is None else float(lam)}
 
 
 def record_cost(grid, cells, rec: dict) -> float:
