@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from ...errors import InvalidQuery
-from ...fileio import read_jsonl, write_atomic
+from ...fileio import write_atomic
 from .common import guard
 
 
@@ -55,6 +55,8 @@ def predict_cmd(
     provider: str = typer.Option("routelm", "--provider", help="routelm (local model) or openai (a tuned model id)"),
 ) -> None:
     """Write the model's route texts for each record; score them with `ctmap evaluate`."""
+    from ...semantic.dataset import read_jsonl
+
     records = read_jsonl(records_file)
     if beam < 1:
         raise InvalidQuery("--beam must be at least 1")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ...fileio import read_jsonl, write_atomic
+from ...fileio import write_atomic
 from .common import echo_json, guard
 
 
@@ -74,6 +74,7 @@ def dataset_cmd(
 
 def _load_predictions(specs: list[str]) -> dict:
     from ...errors import InvalidInput
+    from ...semantic.dataset import read_jsonl
 
     out = {}
     for spec in specs:
@@ -99,6 +100,7 @@ def evaluate_cmd(
                                  "(valid, reason, J, J*, ratio, edit distance, Fréchet) to this file"),
 ) -> None:
     """Score route models on a test split (the paper's Table I): success, coverage, optimality, edit, Fréchet."""
+    from ...semantic.dataset import read_jsonl
     from ...semantic.evaluate import BUILTINS, evaluate, markdown_table
     from ...twin.model import Twin
 
@@ -152,6 +154,7 @@ def predict_openai_cmd(
     base_url: str = typer.Option(None, "--base-url", help="endpoint (default: OpenAI)"),
 ) -> None:
     """Predict routes for test records with an OpenAI-protocol chat model; the output feeds 'ctmap evaluate'."""
+    from ...semantic.dataset import read_jsonl
     from ...semantic.finetune import predict_openai
     from ...semantic.llm import load_config
 
