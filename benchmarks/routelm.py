@@ -69,14 +69,15 @@ def teacher_forced_accuracy(model_dir, twin, records: list[dict]) -> dict:
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _collate, _task_examples
+    from ctmap.routelm.batches import _collate
+    from ctmap.routelm.train import _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)
     tok, grid = rm.tok, twin.grid()
-    examples = _task_examples(records, grid, Preset(**rm.run["preset"]), np.random.default_rng(0), augment=False)
+    examples = _task_examples(records, grid, Preset(**rm.run.preset), np.random.default_rng(0), augment=False)
     top1, top5, straight = [], [], []
-    markov = bool(rm.run["preset"].get("markov"))
+    markov = bool(rm.run.preset.get("markov"))
     for ex in examples:
         msgs = ex["messages"]
         ids, k = tok.encode_record({"messages": msgs})
@@ -133,7 +134,7 @@ def labelling_comparison(twin, records: list[dict]) -> dict:
     import numpy as np
 
     from ctmap.routelm.decode import RouteConstraints
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     times = {"incremental": 0.0, "full relabelling": 0.0}
     moves = 0
@@ -177,12 +178,13 @@ def packing_comparison(model_dir, twin, records: list[dict], batch_size: int = 8
 
     from ctmap.routelm import load_model
     from ctmap.routelm.model import Preset
-    from ctmap.routelm.train import _batch_loss, _batches, _collate, _encode_example, _task_examples
+    from ctmap.routelm.batches import _batch_loss, _batches, _collate
+    from ctmap.routelm.train import _encode_example, _task_examples
 
     rm = load_model(model_dir)
     rm.see(twin)
     tok, model = rm.tok, rm.model
-    preset = Preset(**rm.run["preset"])
+    preset = Preset(**rm.run.preset)
     rng = np.random.default_rng(0)
     train = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=True)]
     whole = [_encode_example(tok, ex) for ex in _task_examples(records, twin.grid(), preset, rng, augment=False)]
@@ -298,7 +300,8 @@ def main() -> None:
 
     from ctmap.routelm import load_model, predict, train, untuned_copy
     from ctmap.routelm.model import get_preset
-    from ctmap.semantic.dataset import build_dataset, read_jsonl
+    from ctmap.fileio import read_jsonl
+    from ctmap.semantic.dataset import build_dataset
     from ctmap.semantic.evaluate import evaluate
 
     out = Path(args.out)

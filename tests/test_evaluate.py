@@ -7,17 +7,18 @@ import numpy as np
 import pytest
 
 from ctmap.errors import InvalidInput
+from ctmap.fileio import read_jsonl
 from ctmap.routing import path_cost
-from ctmap.semantic.dataset import assistant_text, build_dataset, format_route_text, read_jsonl, route_record
+from ctmap.semantic.dataset import build_dataset, route_record
 from ctmap.semantic.evaluate import (
     FAILURE_REASONS,
-    check_route_text,
     discrete_frechet,
     edit_distance,
     evaluate,
     greedy_route,
     markdown_table,
 )
+from ctmap.semantic.routetext import assistant_text, check_route_text, format_route_text
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +108,7 @@ def test_each_broken_route_kind_is_invalid_with_its_reason(synthetic):
     records = [rec("through", (x0, y), (x1, y)), rec("corner", (cx, cy), (cx + 1, cy + 1)),
                rec("border", (0, 10), (0, 14)), rec("plain", (0, 20), (12, 24))]
     from ctmap.routing import rasterize_polyline
-    from ctmap.semantic.dataset import parse_route_text
+    from ctmap.semantic.routetext import parse_route_text
 
     plain_cells = rasterize_polyline(parse_route_text(assistant_text(records[3])))
     k = len(plain_cells) // 2
@@ -227,3 +228,19 @@ def test_oracle_is_replanned_on_another_twin_version(synthetic, test_records):
     assert rows["oracle"]["success"] == 100.0 and rows["oracle"]["edit_distance"] == 0.0
     # the same signal map: the dataset's answers are still optimal
     assert rows["model"]["coverage"] == pytest.approx(100.0)
+
+
+def test_record_cost_keeps_a_zero_lam_and_threshold(synthetic, test_records):
+    """A record's ``lam = 0`` (balanced = shortest) and ``threshold_dbm = 0`` are its options, not
+    "unset": the harness scores J with them, as training reads them."""
+    from ctmap.semantic.routetext import cost_options, record_cost
+
+    grid = synthetic.grid()
+    rec = test_records[0]
+    cells = grid.route_cells(tuple(rec["meta"]["start"]), tuple(rec["meta"]["end"]), "shortest").cells
+    bal = {**rec, "meta": {**rec["meta"], "objective": "balanced", "lam": 0}}
+    assert cost_options(bal) == {"threshold_dbm": -100.0, "lam": 0.0}
+    assert record_cost(grid, cells, bal) == pytest.approx(path_cost(grid, cells, "shortest"))
+    cov = {**rec, "meta": {**rec["meta"], "objective": "coverage", "threshold_dbm": 0.0}}
+    assert record_cost(grid, cells, cov) == pytest.approx(path_cost(grid, cells, "coverage", threshold_dbm=0.0))
+    assert cost_options({"meta": {}}) == {"threshold_dbm": -100.0, "lam": 1.0}
