@@ -8,9 +8,7 @@ from pathlib import Path
 import typer
 
 from ...errors import InvalidQuery
-from ...fileio import write_atomic
-from ...semantic.dataset import read_jsonl
-from ...semantic.finetune import predict_openai
+from ...fileio import read_jsonl, write_atomic
 from .common import guard
 
 
@@ -61,6 +59,8 @@ def predict_cmd(
     if beam < 1:
         raise InvalidQuery("--beam must be at least 1")
     if provider == "openai":
+        from ...semantic.finetune import predict_openai  # lazy: ctmap.semantic pulls numba (about 1 s)
+
         preds = predict_openai(records, model)
     elif provider == "routelm":
         from ...routelm import predict  # lazy: scipy.ndimage and numba at import (seconds); torch on use

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import typer
 
 from ...errors import InvalidInput, InvalidQuery
-from ...fileio import write_atomic
-from ...semantic.ask import ask
-from ...semantic.dataset import build_dataset, read_jsonl
-from ...semantic.finetune import finetune_openai, predict_openai
-from ...semantic.llm import load_config
+from ...fileio import read_jsonl, write_atomic
 from ...twin.model import Twin
 from .common import echo_json, guard
 
@@ -32,15 +29,16 @@ def ask_cmd(
     phrase: bool = typer.Option(False, "--phrase", help="let the LLM phrase the answer (numbers checked)"),
 ) -> None:
     """Answer a route question in words: the route and a short explanation grounded in its numbers."""
+    from ...semantic.ask import ask  # lazy: ctmap.semantic pulls numba (about 1 s)
+    from ...semantic.llm import load_config  # lazy: ctmap.semantic pulls numba (about 1 s)
+
     twin = Twin.load(twin_dir)
     llm = None
     if provider == "openai":
         llm = load_config(llm_config, base_url=base_url, model=llm_model)
     route_model = None
     if provider == "routelm" and model_dir is not None:  # the route model is handed to ask (ctmap.ask's composition)
-        from functools import partial
-
-        from ...routelm import generate_route
+        from ...routelm import generate_route  # lazy: as ctmap.semantic; PyTorch on use
 
         route_model = partial(generate_route, model_dir, decoding=decoding)
     res = ask(twin, text, provider=provider, snap=snap, llm=llm, model_dir=model_dir, decoding=decoding, phrase=phrase,
@@ -65,6 +63,8 @@ def dataset_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the metadata summary as JSON"),
 ) -> None:
     """Build the paper's fine-tuning dataset (chat records, 80/20 split by pair)."""
+    from ...semantic.dataset import build_dataset  # lazy: ctmap.semantic pulls numba (about 1 s)
+
     twin = Twin.load(twin_dir)
     meta = build_dataset(twin, pairs=pairs, seed=seed, out=out, objective=objective,
                          waypoint_spacing=waypoint_spacing, variant=variant)
@@ -134,6 +134,9 @@ def finetune_cmd(
     base_url: str = typer.Option(None, "--base-url", help="endpoint (default: OpenAI)"),
 ) -> None:
     """Fine-tune a chat model on D/train.jsonl (OpenAI protocol); records the model id in D/finetune.json."""
+    from ...semantic.finetune import finetune_openai  # lazy: ctmap.semantic pulls numba (about 1 s)
+    from ...semantic.llm import load_config  # lazy: ctmap.semantic pulls numba (about 1 s)
+
     if provider != "openai":
         raise InvalidQuery(f"unknown fine-tuning provider '{provider}' (only 'openai'); for a local route model "
                            "use 'ctmap train'")
@@ -151,6 +154,9 @@ def predict_openai_cmd(
     base_url: str = typer.Option(None, "--base-url", help="endpoint (default: OpenAI)"),
 ) -> None:
     """Predict routes for test records with an OpenAI-protocol chat model; the output feeds 'ctmap evaluate'."""
+    from ...semantic.finetune import predict_openai  # lazy: ctmap.semantic pulls numba (about 1 s)
+    from ...semantic.llm import load_config  # lazy: ctmap.semantic pulls numba (about 1 s)
+
     records = read_jsonl(test)
     preds = predict_openai(records, model, config=load_config(llm_config, base_url=base_url, model=model))
     write_atomic(out, "".join(json.dumps(p) + "\n" for p in preds))

@@ -11,8 +11,9 @@ import typer
 from ...errors import InvalidEvent, InvalidInput
 from ...twin.export import write_geotiff
 from ...twin.model import Twin
-from ...twin.updates import apply_events, list_versions, refresh_figures
-from ...twin.updates import rollback as do_rollback
+from ...twin.build import build_twin
+from ...twin.live import LiveTwin
+from ...twin.radio import RTSettings
 from .common import echo_json, guard
 
 twin_app = typer.Typer(help="Build, inspect, export and live-update radio digital twins.", no_args_is_help=True)
@@ -69,8 +70,6 @@ def build(
     seed: int = typer.Option(42, help="Ray-tracing seed (BS i uses seed + i)."),
 ) -> None:
     """Build a twin: footprints -> meshes -> Sionna RT radio maps -> DIR (twin.json, arrays, scene, figures)."""
-    from ...twin.build import build_twin  # lazy: 1-2 s at import (scipy, shapely, the mesh and ray-tracing code)
-    from ...twin.radio import RTSettings  # lazy: as twin.build; Sionna RT/Mitsuba/Dr.Jit on use
 
     settings = RTSettings(samples_per_tx=int(rays), max_depth=max_depth, diffraction=not no_diffraction,
                           edge_diffraction=not no_diffraction, seed=seed, threads=threads,
@@ -145,10 +144,10 @@ def update(
     figures: bool = typer.Option(True, help="Redraw DIR/figures/ for the new version afterwards."),
 ) -> None:
     """Apply live-update events (set_power, disable_bs, enable_bs, move_bs, add_obstacle, remove_obstacle)."""
-    twin = Twin.load(directory)
-    results = apply_events(twin, _read_events(event), save=True)
+    live = LiveTwin(directory)
+    results = live.apply_events(_read_events(event), save=True)
     if figures:
-        refresh_figures(twin)
+        live.refresh_figures()
     if as_json:
         echo_json(results)
         return
@@ -163,9 +162,9 @@ def rollback(
     version: int = typer.Option(..., "--to", help="Version to restore (see 'ctmap twin versions')."),
 ) -> None:
     """Roll a twin back to an earlier version (recorded as a new version, the log is kept)."""
-    twin = Twin.load(directory)
-    r = do_rollback(twin, version, save=True)
-    refresh_figures(twin)
+    live = LiveTwin(directory)
+    r = live.rollback(version, save=True)
+    live.refresh_figures()
     typer.echo(f"restored version {version} as version {r['version']}")
 
 
@@ -176,7 +175,7 @@ def versions(
     as_json: bool = typer.Option(False, "--json", help="Print as JSON."),
 ) -> None:
     """List a twin's versions and the event log (who, what, when)."""
-    rows = list_versions(Twin.load(directory))
+    rows = LiveTwin(directory).versions()
     if as_json:
         echo_json(rows)
         return
