@@ -6,7 +6,7 @@ docs/ARCHITECTURE.md draws the layers; these tests keep the code to that drawing
 - no module imports a module of a higher layer;
 - no module (Python or the web page's JavaScript) is over 500 lines;
 - a project module is imported inside a function only when importing it pulls a heavy optional
-  dependency (PyTorch, transformers, Sionna/Mitsuba/Dr.Jit) at its own top level.
+  dependency (PyTorch, transformers, Sionna/Mitsuba/Dr.Jit, numba) at its own top level.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ LAYERS = [
     ("interfaces", ("ctmap.interfaces",)),
     ("top", ("ctmap",)),
 ]
-HEAVY = {"torch", "transformers", "peft", "sionna", "mitsuba", "drjit"}
+# heavy at import: PyTorch, transformers/peft, Sionna RT (Mitsuba, Dr.Jit), and numba (about 1 s to import here)
+HEAVY = {"torch", "transformers", "peft", "sionna", "mitsuba", "drjit", "numba"}
 MAX_LINES = 500
 
 
