@@ -158,14 +158,17 @@ def test_no_module_over_500_lines():
 
 
 def _heavy_at_import() -> set[str]:
-    """Modules whose import (their top-level imports, followed through project modules) pulls a heavy package."""
+    """Modules whose import pulls a heavy package: through their top-level imports, followed through
+    project modules, or through the packages above them (importing ``a.b.c`` runs ``a.b``'s ``__init__``)."""
     heavy = {m for m in MODULES
              if any(t.split(".")[0] in HEAVY for t, _, inner in imports_of(m) if not inner)}
+    runs = {m: [t for t, _, inner in es if not inner] + [m.rsplit(".", 1)[0]] * ("." in m)
+            for m, es in EDGES.items()}
     changed = True
     while changed:
         changed = False
-        for m, es in EDGES.items():
-            if m not in heavy and any(t in heavy for t, _, inner in es if not inner):
+        for m, targets in runs.items():
+            if m not in heavy and any(t in heavy for t in targets):
                 heavy.add(m)
                 changed = True
     return heavy
