@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CTMapError, InvalidQuery
-from .fileio import write_atomic
-from .jsonutil import json_default
+from ..errors import CTMapError, InvalidQuery
+from ..fileio import write_atomic
+from ..jsonutil import json_default
 
 # The paper's numbers, quoted for comparison (ctmap-paper.tex, Tables I-V and text).
 PAPER = {
@@ -138,7 +138,7 @@ def _progress(msg: str) -> None:
 
 # --------------------------------------------------------------------------- step 1: twin
 def step_twin(cfg: ReproduceConfig, results: dict):
-    from .twin.model import Twin
+    from ..twin.model import Twin
 
     twin_dir = cfg.twin_dir or (cfg.out / "twin")
     if (twin_dir / "twin.json").exists():
@@ -146,8 +146,8 @@ def step_twin(cfg: ReproduceConfig, results: dict):
         twin = Twin.load(twin_dir)
         cached = True
     else:
-        from .twin.build import build_twin
-        from .twin.radio import RTSettings
+        from ..twin.build import build_twin
+        from ..twin.radio import RTSettings
 
         _progress(f"building the default twin into {twin_dir}")
         settings = RTSettings(samples_per_tx=QUICK_RAYS_PER_BS) if cfg.quick else RTSettings()
@@ -304,7 +304,7 @@ def _row(row: dict, name: str, study: str | None = None) -> dict:
 
 def _split_pct(data_dir: Path) -> list[float]:
     """Train / test shares of a dataset directory, percent of records."""
-    from .semantic.dataset import read_jsonl
+    from ..semantic.dataset import read_jsonl
 
     n_train, n_test = (len(read_jsonl(data_dir / f"{k}.jsonl")) for k in ("train", "test"))
     return [100 * n_train / (n_train + n_test), 100 * n_test / (n_train + n_test)]
@@ -312,9 +312,9 @@ def _split_pct(data_dir: Path) -> list[float]:
 
 def step_model(cfg, twin, results):
     """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations."""
-    from . import routelm
-    from .semantic.dataset import build_dataset, read_jsonl
-    from .semantic.evaluate import evaluate
+    from .. import routelm
+    from ..semantic.dataset import build_dataset, read_jsonl
+    from ..semantic.evaluate import evaluate
 
     t0 = time.perf_counter()
     data = cfg.out / "dataset"
@@ -380,7 +380,7 @@ def step_model(cfg, twin, results):
         ablations.append(_row(by_name[ref], f"full model ({ref.split(', ')[1]})", study))
         ablations.append(_row(by_name[label], label, study))
     _plot_loss(models, cfg.out / "training_loss.png")
-    from .semantic.evaluate import table_figure
+    from ..semantic.evaluate import table_figure
 
     table_figure(table1, cfg.out / "table1.png")
     results["model"] = {
@@ -409,16 +409,16 @@ def step_model(cfg, twin, results):
 @functools.lru_cache(maxsize=2)
 def _load_twin(path: str):
     """A worker's twin, loaded once per process (every row of that worker shares it)."""
-    from .twin.model import Twin
+    from ..twin.model import Twin
 
     return Twin.load(path)
 
 
 def _predict_one(twin, test, label, kw, cfg) -> tuple[str, list, float]:
-    from . import routelm
+    from .. import routelm
 
     if not hasattr(twin, "grid"):  # in a worker: its share of the cores, so that workers do not oversubscribe
-        from .routelm.model import set_threads
+        from ..routelm.model import set_threads
 
         set_threads((os.cpu_count() or 1) // cfg.workers)
         twin = _load_twin(twin)
@@ -451,7 +451,7 @@ def _predict_rows(cfg, twin, test, runs_to_score) -> tuple[dict, dict]:
 
 # --------------------------------------------------------------------------- step 5: live update
 def step_update(cfg, twin, routes, results):
-    from .twin.model import Twin
+    from ..twin.model import Twin
 
     live_dir = cfg.out / "twin-live"
     if live_dir.exists():
@@ -469,7 +469,7 @@ def step_update(cfg, twin, routes, results):
         {"type": "disable_bs", "bs": bs_name},
         {"type": "add_obstacle", "name": "truck1", "box": {"center_m": [float(mid[0]), float(mid[1])], "size_m": size, "yaw_deg": 0.0}, "material": "metal"},
     ]
-    from .twin.updates import replan
+    from ..twin.updates import replan
 
     before = {name: rr[STRONG] for name, rr in routes.items()}
     log = []
@@ -504,7 +504,7 @@ def step_update(cfg, twin, routes, results):
 
 # --------------------------------------------------------------------------- step 6: timing
 def step_timing(cfg, twin, results, rng):
-    from .routing import OBJECTIVES
+    from ..routing import OBJECTIVES
 
     grid = twin.grid()
     pairs = random_walkable_pairs(grid, cfg.latency_queries, rng, 50.0)
@@ -535,7 +535,7 @@ def _plt():
 
 def _heatmap(ax, twin):
     """The twin's best-server RSS on a fixed -120..-40 dBm scale, with buildings and BS."""
-    from .routing.plot import draw_signal_map
+    from ..routing.plot import draw_signal_map
 
     im = draw_signal_map(ax, twin.walkable, twin.rss_dbm, twin.cell_size, twin.base_stations, vmin=-120, vmax=-40)
     ax.set_xlabel("x (m, east)")
@@ -545,7 +545,7 @@ def _heatmap(ax, twin):
 def _plot_named_routes(twin, routes: dict, path: Path, profiles_path: Path) -> None:
     """The three named pairs over the heat map (solid: strongest signal, dashed: shortest), and
     their RSS along distance (the paper's Figs. 4-5)."""
-    from .routing.geometry import step_lengths
+    from ..routing.geometry import step_lengths
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8.5, 7))
