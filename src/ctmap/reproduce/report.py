@@ -1,0 +1,234 @@
+"""``report.md``: :class:`Report` (every number looked up in ``results``, never typed in), the dotted
+:func:`lookup`, and :func:`write_report` with one section writer per step (``_report_*``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import PAPER, ReproduceConfig
+
+
+def lookup(results: dict, path: str):
+    """Value at a dotted path of ``results`` (list items by index: ``rows.0.coverage``)."""
+    cur = results
+    for part in path.split("."):
+        cur = cur[int(part)] if isinstance(cur, list) else cur[part]
+    return cur
+
+
+class Report:
+    """Builds ``report.md`` whose every number is looked up in ``results`` (never typed in)."""
+
+    def __init__(self, results: dict):
+        self.results = results
+        self.lines: list[str] = []
+
+    def v(self, path: str, digits: int = 1) -> str:
+        """Format the number at ``path`` with ``digits`` decimals."""
+        value = lookup(self.results, path)
+        if value is None:
+            return "n/a"
+        if isinstance(value, (int, np.integer)) and digits == 0:
+            return str(int(value))
+        return f"{float(value):.{digits}f}"
+
+    def add(self, text: str = "") -> None:
+        self.lines.append(text)
+
+    def table(self, header: list[str], rows: list[list[str]]) -> None:
+        self.add("| " + " | ".join(header) + " |")
+        self.add("|" + "|".join("---" for _ in header) + "|")
+        for r in rows:
+            self.add("| " + " | ".join(r) + " |")
+        self.add()
+
+    def text(self) -> str:
+        return "\n".join(self.lines) + "\n"
+
+
+def write_report(cfg: ReproduceConfig, results: dict) -> str:
+    """The text of ``report.md`` for ``results`` (a section for each step present in it)."""
+    r = Report(results)
+    r.add("# CTMap reproduction report")
+    r.add()
+    r.add(f"Run: {'quick' if cfg.quick else 'full'} mode, seed {r.v('run.seed', 0)}, total time "
+          f"{r.v('run.total_s', 1)} s on {results['run']['machine']}.")
+    r.add()
+    r.add("```")
+    r.add(results["run"]["command"])
+    r.add("```")
+    r.add()
+    r.add("## 1. The digital twin (paper Figs. 2-3)")
+    r.add()
+    r.add(f"Area: {r.v('twin.nx', 0)} x {r.v('twin.ny', 0)} cells of {r.v('twin.cell_size_m', 1)} m, "
+          f"{r.v('twin.n_buildings', 0)} buildings, {r.v('twin.n_bs', 0)} base stations at {r.v('twin.frequency_ghz', 2)} GHz. Walkable: "
+          f"{r.v('twin.walkable_pct', 1)} % of cells; a ray reached {r.v('twin.coverage_raw_pct', 1)} % of walkable "
+          f"cells ({r.v('twin.coverage_pct', 1)} % after the documented local averaging); mean noise against a "
+          f"denser run {r.v('twin.noise_db', 2)} dB; built in "
+          f"{r.v('twin.build_time_s', 1)} s.")
+    r.add()
+    r.add("![study area](study_area.png)")
+    r.add()
+    r.add("![RSS heat map](heatmap.png)")
+    r.add()
+    if "pairs" in results:
+        _report_pairs(r, results)
+    if "gains" in results:
+        _report_gains(r, results)
+    if "model" in results:
+        _report_model(r, results)
+    if "update" in results:
+        _report_update(r, results)
+    if "timing" in results:
+        _report_timing(r, results)
+    return r.text()
+
+
+def _report_pairs(r: Report, results: dict) -> None:
+    r.add("## 2. Three named routes (paper Figs. 4-5, Table V)")
+    r.add()
+    rows = []
+    for i, p in enumerate(results["pairs"]):
+        k = f"pairs.{i}"
+        rows.append([p["name"],
+                     f"({r.v(k + '.start_m.0', 0)}, {r.v(k + '.start_m.1', 0)}) to ({r.v(k + '.end_m.0', 0)}, {r.v(k + '.end_m.1', 0)})",
+                     f"{r.v(k + '.strong.mean_rss_dbm')} ± {r.v(k + '.strong.std_rss_dbm')}",
+                     f"{r.v(k + '.shortest.mean_rss_dbm')} ± {r.v(k + '.shortest.std_rss_dbm')}",
+                     r.v(k + ".gain_db"),
+                     r.v(k + ".cum_ratio", 2),
+                     f"{r.v(k + '.strong.length_m', 0)} / {r.v(k + '.shortest.length_m', 0)}"])
+    r.table(["pair", "from (m) to (m)", "CTMap RSS (dBm)", "shortest RSS (dBm)", "mean gain (dB)",
+             "cum. power ratio", "length strong / shortest (m)"], rows)
+    r.add("Paper, Table V (mean ± std, dBm):")
+    r.add()
+    r.table(["path", "CTMap", "baseline Dijkstra"],
+            [[r.v(f"paper.table5.{i}.path", 0), f"{r.v(f'paper.table5.{i}.ctmap_mean')} ± {r.v(f'paper.table5.{i}.ctmap_std')}",
+              f"{r.v(f'paper.table5.{i}.baseline_mean')} ± {r.v(f'paper.table5.{i}.baseline_std')}"] for i in range(3)])
+    r.add("![routes](routes.png)")
+    r.add()
+    r.add("![RSS along the routes](profiles.png)")
+    r.add()
+
+
+def _report_gains(r: Report, results: dict) -> None:
+    g = "gains"
+    r.add(f"## 3. Connectivity-aware vs shortest over {r.v('gains.n_pairs', 0)} random pairs")
+    r.add()
+    r.table(["quantity", "median", "p90", "max", "paper"], [
+        ["cumulative power ratio (x)", r.v(f"{g}.cum_power_ratio.median", 2), r.v(f"{g}.cum_power_ratio.p90", 2),
+         r.v(f"{g}.cum_power_ratio.max", 2), f"up to {r.v('paper.claims.cum_rss_ratio_max', 0)}x"],
+        ["mean RSS gain (dB)", r.v(f"{g}.mean_rss_gain_db.median"), r.v(f"{g}.mean_rss_gain_db.p90"),
+         r.v(f"{g}.mean_rss_gain_db.max"), f"up to {r.v('paper.claims.mean_rss_gain_db_max', 0)} dB"],
+        ["worst-case RSS gain (dB)", r.v(f"{g}.min_rss_gain_db.median"), r.v(f"{g}.min_rss_gain_db.p90"),
+         r.v(f"{g}.min_rss_gain_db.max"), "-"],
+        ["outage share, shortest (%)", r.v(f"{g}.outage_pct_shortest.median"), r.v(f"{g}.outage_pct_shortest.p90"),
+         r.v(f"{g}.outage_pct_shortest.max"), "-"],
+        ["outage share, strongest-signal (%)", r.v(f"{g}.outage_pct_strong.median"), r.v(f"{g}.outage_pct_strong.p90"),
+         r.v(f"{g}.outage_pct_strong.max"), "-"],
+        ["extra length (%)", r.v(f"{g}.length_cost_pct.median"), r.v(f"{g}.length_cost_pct.p90"),
+         r.v(f"{g}.length_cost_pct.max"), "-"],
+    ])
+    r.add(f"The strongest-signal route improves the mean RSS on {r.v(f'{g}.share_pairs_gain_pct')} % of pairs.")
+    r.add()
+    r.add("![gain distributions](gains.png)")
+    r.add()
+
+
+def _report_update(r: Report, results: dict) -> None:
+    u = results["update"]
+    r.add("## 5. Live update: a base station off, an obstacle dropped")
+    r.add()
+    r.add(f"Switched off {u['bs_disabled']}, then dropped a metal box of {r.v('update.obstacle_size_m.0', 0)} m x "
+          f"{r.v('update.obstacle_size_m.1', 0)} m x {r.v('update.obstacle_size_m.2', 0)} m at "
+          f"({r.v('update.obstacle_center_m.0', 0)}, {r.v('update.obstacle_center_m.1', 0)}) m on the red route.")
+    r.add()
+    r.table(["event", "update (s)", "re-plan 3 routes (s)", "twin version"],
+            [[ev["event"]["type"], r.v(f"update.events.{i}.apply_s", 3), r.v(f"update.events.{i}.replan_s", 3),
+              r.v(f"update.events.{i}.version", 0)] for i, ev in enumerate(u["events"])])
+    r.table(["route", "length before / after (m)", "mean RSS before / after (dBm)", "changed"],
+            [[x["name"], f"{r.v(f'update.routes.{i}.before_length_m', 0)} / {r.v(f'update.routes.{i}.after_length_m', 0)}",
+              f"{r.v(f'update.routes.{i}.before_mean_rss_dbm')} / {r.v(f'update.routes.{i}.after_mean_rss_dbm')}",
+              "yes" if x["changed"] else "no"] for i, x in enumerate(u["routes"])])
+    r.add("![before and after the update](update.png)")
+    r.add()
+
+
+def _report_timing(r: Report, results: dict) -> None:
+    r.add("## 6. Timing")
+    r.add()
+    r.table(["objective", "p50 (ms)", "p95 (ms)"],
+            [[obj, r.v(f"timing.latency.{obj}.p50_ms", 2), r.v(f"timing.latency.{obj}.p95_ms", 2)]
+             for obj in results["timing"]["latency"]])
+    r.add(f"Twin build: {r.v('timing.twin_build_s', 1)} s; routing preprocessing (landmark bounds, "
+          f"bottleneck tree) {r.v('twin.routing_prepare_s', 1)} s. The paper reports below "
+          f"{r.v('paper.claims.query_time_s', 1)} s per query on the same area size.")
+    r.add()
+
+
+def _report_model(r: Report, results: dict) -> None:
+    m = results["model"]
+    r.add("## 4. Route language model: Table I and ablations")
+    r.add()
+    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs ({r.v('model.split_pct.0', 0)}/{r.v('model.split_pct.1', 0)} "
+          f"split by pair), built in {r.v('model.dataset_time_s', 1)} s; "
+          f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
+          f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
+          f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")
+    r.add()
+    r.add("Every model row reads the model step by step (decoding context `step`): before each move, the query "
+          "and the current waypoint only, as in training (Markov attention: each waypoint reads the query and itself).")
+    if m.get("decode_time_limit_s"):
+        r.add()
+        r.add(f"Constrained decoding was capped at {r.v('model.decode_time_limit_s', 0)} s per query (beam "
+              f"{r.v('model.beam', 0)}); a route unfinished by then counts as a failure (wrong_endpoints).")
+    if m.get("astar"):
+        r.add()
+        greedy = ", then ".join(f"{k:g}" for k in m.get("astar_passes", [0.0]) if k > 0) or "none"
+        r.add("The row 'A* (most likely route)' decodes with `--search astar` instead of the beam: the model reads "
+              "each waypoint alone (Markov attention), so a route's log-probability is a sum of move costs and its "
+              "most likely route is a shortest path over the map's cells, found by greedy A* passes (heuristic "
+              f"{greedy} nats per cell to go: a route within seconds) and then an exact one (Dijkstra) within the "
+              "same cap; the answer is the exact route when it finishes in time, else the last greedy pass's. The "
+              "model's probabilities alone choose; no planner cost enters.")
+    if m.get("samples"):
+        r.add()
+        first = "A*" if m.get("astar") else "beam"
+        r.add(f"The row 'least J of {first} + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "
+              f"under the query's objective, of the {first} route and "
+              f"{r.v('model.samples', 0)} routes drawn from the model (temperature 1, the same constraints, within "
+              "the same cap per query): the model writes every candidate; the objective, which the harness "
+              "scores, only chooses among them. No planner enters.")
+    if m.get("unfamiliar_limit_s"):
+        r.add()
+        r.add(f"Rows that read a model off its training (the untuned model; the system prompt dropped at "
+              f"inference) were capped at {r.v('model.unfamiliar_limit_s', 0)} s per query: such a policy wanders "
+              "until its cap or its length budget.")
+    r.add()
+    rows = []
+    for i, row in enumerate(m["table1"]):
+        k = f"model.table1.{i}"
+        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
+                     r.v(k + ".edit_distance", 2), r.v(k + ".frechet_m", 1)])
+    for i, row in enumerate(PAPER["table1"]):
+        k = f"paper.table1.{i}"
+        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
+                     r.v(k + ".edit_distance", 2), "-"])
+    r.table(["model", "coverage (%)", "optimality (%)", "success (%)", "edit distance", "Fréchet (m)"], rows)
+    if m.get("ablations"):
+        rows = []
+        for i, row in enumerate(m["ablations"]):
+            k = f"model.ablations.{i}"
+            rows.append([row["study"], row["model"], r.v(k + ".coverage"), r.v(k + ".success"),
+                         r.v(k + ".edit_distance", 2)])
+        r.table(["ablation", "variant", "coverage (%)", "success (%)", "edit distance"], rows)
+        r.add(f"Paper: instruction tuning with/without {r.v('paper.table2_instruction.with.coverage')} / "
+              f"{r.v('paper.table2_instruction.without.coverage')} coverage, {r.v('paper.table2_instruction.with.success')} / "
+              f"{r.v('paper.table2_instruction.without.success')} % success; signal encoding vs shortest only "
+              f"{r.v('paper.table3_signal.signal.coverage')} / {r.v('paper.table3_signal.shortest_only.coverage')} coverage; "
+              f"system prompt full / none {r.v('paper.table4_prompt.full.success')} / "
+              f"{r.v('paper.table4_prompt.no_system_prompt.success')} % success.")
+        r.add()
+    for fig in m.get("figures", []):
+        r.add(f"![{fig}]({fig})")
+        r.add()

@@ -1,0 +1,83 @@
+"""The driver :func:`reproduce`: checks the overrides, runs the chosen steps in order, and writes
+``results.json`` and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+from ..errors import InvalidQuery
+from ..fileio import write_atomic
+from ..jsonutil import json_default
+from .config import PAPER, ReproduceConfig, _progress
+from .report import write_report
+from .steps import step_gains, step_pairs, step_timing, step_twin, step_update
+from .steps_model import step_model
+
+
+def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
+              beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None,
+              samples: int | None = None) -> dict:
+    """Run the reproduction into directory ``out``; return the results dict.
+
+    ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
+    the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
+    ``samples`` override the mode's route-model settings (test queries scored, constrained beam
+    width, decoding cap per query in seconds, prediction processes, draws of the least-J row; 0: no
+    such row).
+    """
+    cfg = ReproduceConfig.make(out, quick, seed, twin_dir)
+    extra = ""
+    for name, val, flag in (("model_queries", model_queries, "--model-queries"), ("beam", beam, "--beam"),
+                            ("decode_time_limit_s", decode_limit_s, "--decode-limit"), ("workers", workers, "--workers")):
+        if val is not None:
+            if not val > 0:
+                raise InvalidQuery(f"{flag} must be positive, got {val}")
+            setattr(cfg, name, val)
+            extra += f" {flag} {val}"
+    if samples is not None:
+        if samples < 0:
+            raise InvalidQuery(f"--samples must be 0 or more, got {samples}")
+        cfg.samples = int(samples)
+        extra += f" --samples {samples}"
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
+    unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}
+    if unknown:
+        raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
+    t_start = time.perf_counter()
+    results: dict = {"paper": PAPER}
+    cmd = "ctmap reproduce --out " + str(cfg.out) + (" --quick" if quick else "") + f" --seed {seed}" + extra
+    results["run"] = {"command": cmd, "seed": seed, "quick": quick,
+                      "machine": f"{platform.machine()} with {os.cpu_count()} cores"}
+    rng = np.random.default_rng(seed)
+    twin = step_twin(cfg, results)
+    t0 = time.perf_counter()
+    twin.grid().prepare()  # landmark bounds and bottleneck tree, once per twin (as the server does)
+    results["twin"]["routing_prepare_s"] = time.perf_counter() - t0
+    routes = None
+    if "pairs" in steps or "update" in steps:
+        _progress("step 2: three named pairs")
+        routes = step_pairs(cfg, twin, results, rng)
+    if "gains" in steps:
+        _progress("step 3: gains over random pairs")
+        step_gains(cfg, twin, results, np.random.default_rng(seed + 1))
+    if "model" in steps:
+        _progress("step 4: dataset, route model, Table I and ablations")
+        step_model(cfg, twin, results)
+    if "update" in steps:
+        _progress("step 5: live update")
+        step_update(cfg, twin, routes, results)
+    if "timing" in steps:
+        _progress("step 6: timing")
+        step_timing(cfg, twin, results, np.random.default_rng(seed + 2))
+    results["run"]["total_s"] = time.perf_counter() - t_start
+    write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
+    write_atomic(cfg.out / "report.md", write_report(cfg, results))
+    _progress(f"report: {cfg.out / 'report.md'}")
+    return results
