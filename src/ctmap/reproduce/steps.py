@@ -13,9 +13,9 @@ import numpy as np
 from ..errors import CTMapError
 from ..routing import OBJECTIVES
 from ..twin.build import build_twin
+from ..twin.live import LiveTwin
 from ..twin.model import Twin
 from ..twin.radio import RTSettings
-from ..twin.updates import replan
 from .config import PAIR_NAMES, QUICK_RAYS_PER_BS, STRONG, ReproduceConfig, _progress
 from .figures import _plot_before_after, _plot_gain_distributions, _plot_named_routes
 
@@ -176,12 +176,12 @@ def step_update(cfg, twin, routes, results):
     if live_dir.exists():
         shutil.rmtree(live_dir)
     twin.save(live_dir) if twin.path is None else shutil.copytree(twin.path, live_dir)
-    live = Twin.load(live_dir)
+    live = LiveTwin(live_dir)
     red = routes["red"][STRONG]
-    serving = live.serving_bs[red.cells[:, 1], red.cells[:, 0]]
+    serving = live.twin.serving_bs[red.cells[:, 1], red.cells[:, 0]]
     serving = serving[serving >= 0]
     bs_idx = int(np.bincount(serving).argmax()) if len(serving) else 0
-    bs_name = live.base_stations[bs_idx].name
+    bs_name = live.twin.base_stations[bs_idx].name
     mid = red.path_m[len(red.path_m) // 2]
     size = [8.0, 8.0, 4.0]  # a parked truck's footprint and height, metres
     events = [
@@ -195,7 +195,7 @@ def step_update(cfg, twin, routes, results):
         res = live.apply(ev)
         t_apply = time.perf_counter() - t0
         t0 = time.perf_counter()
-        rep = replan(live, list(before.values()))
+        rep = live.replan(list(before.values()))
         t_replan = time.perf_counter() - t0
         log.append({"event": ev, "apply_s": t_apply, "replan_s": t_replan, "version": live.version,
                     "recomputed": res.get("recomputed") if isinstance(res, dict) else None})
@@ -215,7 +215,7 @@ def step_update(cfg, twin, routes, results):
             for n, row in zip(before, rep["routes"])
         ],
     }
-    _plot_before_after(twin, live, {n: r.path_m for n, r in before.items()},
+    _plot_before_after(twin, live.twin, {n: r.path_m for n, r in before.items()},
                        {n: np.asarray(a["path"]) for n, a in after.items() if a}, cfg.out / "update.png")
 
 

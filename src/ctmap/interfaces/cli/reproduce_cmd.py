@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from ...reproduce import reproduce
 from .common import guard
 
 
@@ -27,6 +26,8 @@ def register(app: typer.Typer) -> None:
         samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the row that answers with the cheapest of the A* route and the draws (0: no such row)."),
     ) -> None:
         """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
+        from ...reproduce import reproduce  # lazy: every stage, numba included (seconds at import)
+
         reproduce(out, quick=quick, seed=seed, twin_dir=twin,
                   steps=[s.strip() for s in steps.split(",")] if steps else None, model_queries=model_queries,
                   beam=beam, decode_limit_s=decode_limit, workers=workers, samples=samples)

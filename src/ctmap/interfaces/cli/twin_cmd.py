@@ -9,10 +9,10 @@ from typing import Optional
 import typer
 
 from ...errors import InvalidEvent, InvalidInput
-from ...twin.export import write_geotiff
-from ...twin.model import Twin
 from ...twin.build import build_twin
+from ...twin.export import write_geotiff
 from ...twin.live import LiveTwin
+from ...twin.model import Twin
 from ...twin.radio import RTSettings
 from .common import echo_json, guard
 
