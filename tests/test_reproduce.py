@@ -92,6 +92,19 @@ def test_quick_reproduction(tmp_path, small_twin_dir):
     m0, m1 = saved["model"], again["model"]
     assert not any(json.loads((out / "models" / v / "run.json").read_text())["stopped_on_time"] for v in m0["training"])
     assert [r["model"] for r in m1["table1"]] == [r["model"] for r in m0["table1"]]
+    # constrained decoding stops on a wall-clock cap per query (an A* row then answers with its last
+    # greedy pass), so on a busy machine such a row may differ between runs; a row that took less than
+    # one cap in both runs cannot have hit it, and every row that decodes without a cap must be equal
+    cap = m0["decode_time_limit_s"]
+
+    def clock_bound(name):
+        return "constrained" in name and cap is not None and max(
+            m.get("predict_time_s", {}).get(name, 0.0) for m in (m0, m1)) >= cap
+
+    compared = 0
     for a, b in zip(m0["table1"] + m0["ablations"], m1["table1"] + m1["ablations"]):
-        assert a == pytest.approx(b, nan_ok=True), a["model"]
+        if not clock_bound(a["model"]):
+            assert a == pytest.approx(b, nan_ok=True), a["model"]
+            compared += 1
+    assert compared >= len(m0["table1"]) + len(m0["ablations"]) - 3  # at most the three constrained rows skipped
     assert "--workers 2" in again["run"]["command"]
