@@ -175,10 +175,14 @@ def test_format_and_parse_roundtrip():
 def test_one_jsonl_reader_and_one_home_of_the_route_text(tmp_path):
     """One JSONL reader (``ctmap.fileio.read_jsonl``), also under its former names, with errors that
     name the file and the line; the route-text names of the dataset and the harness are routetext's."""
+    import importlib
+
     import ctmap.routelm as routelm
     import ctmap.semantic.dataset as dataset
-    import ctmap.semantic.evaluate as evaluate
     import ctmap.semantic.routetext as routetext
+
+    # the module: `import ctmap.semantic.evaluate as x` gives the package's `evaluate`, the function
+    evaluate = importlib.import_module("ctmap.semantic.evaluate")
     from ctmap.errors import InvalidInput
 
     assert routelm.read_records is read_jsonl and dataset.read_jsonl is read_jsonl
