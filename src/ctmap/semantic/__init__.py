@@ -5,8 +5,8 @@
 - :func:`ask` (:mod:`.ask`): question -> request -> route -> grounded answer (:mod:`.answer`);
   providers ``parser``, ``openai`` (:mod:`.llm`), ``routelm`` (the route model is handed in:
   :func:`ctmap.ask` supplies the one of :mod:`ctmap.routelm`);
-- :mod:`.dataset`: :func:`~.dataset.build_dataset`, :func:`~.dataset.format_route_text`,
-  :func:`~.dataset.parse_route_text`;
+- :mod:`.dataset`: :func:`~.dataset.build_dataset`; :mod:`.routetext` (the route-text format):
+  :func:`~.routetext.format_route_text`, :func:`~.routetext.parse_route_text`;
 - :mod:`.evaluate`: :func:`~.evaluate.evaluate` (the paper's Table I metrics);
 - :mod:`.finetune`: OpenAI fine-tuning and predictions.
 
@@ -15,7 +15,8 @@
 """
 
 from .ask import ask  # noqa: F401
-from .dataset import build_dataset, format_route_text, parse_route_text  # noqa: F401
+from .dataset import build_dataset  # noqa: F401
 from .evaluate import evaluate  # noqa: F401
 from .parser import parse_query  # noqa: F401
 from .request import OBJECTIVES, RouteRequest  # noqa: F401
+from .routetext import format_route_text, parse_route_text  # noqa: F401
