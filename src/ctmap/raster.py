@@ -59,8 +59,7 @@ def rasterize_heights(polygons, heights, nx: int, ny: int, cell: float) -> np.nd
         j0, j1 = max(0, int(y0 // cell)), min(ny, int(math.ceil(y1 / cell)) + 1)
         if i0 >= i1 or j0 >= j1:
             continue
-        X, Y = cell_centres(nx, ny, cell)
-        xs, ys = X[j0:j1, i0:i1], Y[j0:j1, i0:i1]
+        xs, ys = np.meshgrid((np.arange(i0, i1) + 0.5) * cell, (np.arange(j0, j1) + 0.5) * cell)  # the window's centres
         inside = shapely.contains_xy(poly, xs, ys)
         sub = H[j0:j1, i0:i1]
         sub[inside] = np.maximum(sub[inside], h)
