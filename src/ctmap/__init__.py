@@ -27,36 +27,27 @@ from .twin.model import BaseStation, Landmark, Twin  # noqa: F401
 
 def __getattr__(name):  # lazy: importing ctmap stays cheap
     if name in ("Grid", "Route"):
-        from . import routing
+        from . import routing  # lazy: numba kernels (about 1 s at import)
 
         return getattr(routing, name)
-    if name == "ask":
-        from . import routelm
-        from .semantic.ask import ask as semantic_ask
-
-        globals()["ask"] = _composed_ask(semantic_ask, routelm)
-        return globals()["ask"]
     raise AttributeError(name)
 
 
-def _composed_ask(semantic_ask, routelm):
-    """``ctmap.ask``: ``semantic_ask`` handed the route model of ``routelm`` (looked up at each call)."""
+def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=None, client=None,
+        model_dir=None, decoding: str = "constrained", phrase: bool = False) -> dict:
+    """Answer a route question on ``twin``: :func:`ctmap.semantic.ask.ask` with the route model composed in.
 
-    def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=None, client=None,
-            model_dir=None, decoding: str = "constrained", phrase: bool = False) -> dict:
-        """Answer a route question on ``twin``: :func:`ctmap.semantic.ask.ask` with the route model.
+    With ``provider="routelm"`` the route language model in ``model_dir`` proposes the route
+    (:func:`ctmap.routelm.generate_route` with ``decoding``: ``constrained``, ``free`` or
+    ``waypoints``); an invalid or unavailable model, or ``model_dir=None``, falls back to the
+    planner with a warning. The other keywords and the result (``{request, route, answer,
+    warnings}``, the JSON of ``ctmap ask --json``) are those of :func:`ctmap.semantic.ask.ask`.
+    """
+    from . import routelm  # lazy: numba at import, PyTorch on use
+    from .semantic.ask import ask as semantic_ask  # lazy: numba (routing) at import
 
-        With ``provider="routelm"`` the route language model in ``model_dir`` proposes the route
-        (:func:`ctmap.routelm.generate_route` with ``decoding``: ``constrained``, ``free`` or
-        ``waypoints``); an invalid or unavailable model, or ``model_dir=None``, falls back to the
-        planner with a warning. The other keywords and the result (``{request, route, answer,
-        warnings}``, the JSON of ``ctmap ask --json``) are those of :func:`ctmap.semantic.ask.ask`.
-        """
-        route_model = None
-        if model_dir is not None:
-            route_model = functools.partial(routelm.generate_route, model_dir, decoding=decoding)
-        return semantic_ask(twin, text, provider, snap=snap, llm=llm, client=client, model_dir=model_dir,
-                            decoding=decoding, phrase=phrase, route_model=route_model)
-
-    ask.__qualname__ = "ask"
-    return ask
+    route_model = None
+    if model_dir is not None:
+        route_model = functools.partial(routelm.generate_route, model_dir, decoding=decoding)
+    return semantic_ask(twin, text, provider, snap=snap, llm=llm, client=client, model_dir=model_dir,
+                        decoding=decoding, phrase=phrase, route_model=route_model)

@@ -38,7 +38,6 @@ class ServerState:
         self.twin = twin  # what requests read: replaced, never edited
         self.save_updates = save_updates
         self.live = LiveTwin(twin.copy()) if live_updates else None  # the update engine: new versions
-        self.live_updates = live_updates
         self.started = time.time()
         self.scale = color_scale(twin)
         self.update_lock = threading.Lock()
@@ -47,6 +46,11 @@ class ServerState:
         self._background: threading.Thread | None = None
         prepare_twin(twin)
         self.render(twin)
+
+    @property
+    def live_updates(self) -> bool:
+        """Whether this process takes live updates (it holds the update engine)."""
+        return self.live is not None
 
     def render(self, twin: Twin, *, per_bs: bool = True) -> None:
         """Render what the page loads for ``twin``: the best-server heat map, the layers payload and

@@ -52,5 +52,5 @@ def rollback(body: RollbackBody, state: State):
 @router.get("/api/twin/versions", summary="The version log: the build and every applied update")
 def versions(state: State):
     with state.update_lock:
-        live = state.live if state.live is not None else LiveTwin(state.twin)  # updates off: the log on disk
+        live = state.live if state.live_updates else LiveTwin(state.twin)  # updates off: the log on disk
         return json_response({"versions": live.versions()})
