@@ -8,8 +8,6 @@ Pipeline: an area becomes a :class:`Twin` (``ctmap.twin``), a Twin becomes a :cl
 language model of ``ctmap.routelm`` composed in (``provider="routelm"``, ``model_dir=``, ``decoding=``).
 """
 
-import functools
-
 from . import _llvm  # noqa: F401  (sets DRJIT_LIBLLVM_PATH before mitsuba/sionna can be imported)
 from .errors import (  # noqa: F401
     CTMapError,
@@ -46,8 +44,6 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     from . import routelm  # lazy: numba at import, PyTorch on use
     from .semantic.ask import ask as semantic_ask  # lazy: numba (routing) at import
 
-    route_model = None
-    if model_dir is not None:
-        route_model = functools.partial(routelm.generate_route, model_dir, decoding=decoding)
+    route_model = None if model_dir is None else routelm.route_model(model_dir, decoding)
     return semantic_ask(twin, text, provider, snap=snap, llm=llm, client=client, model_dir=model_dir,
                         decoding=decoding, phrase=phrase, route_model=route_model)

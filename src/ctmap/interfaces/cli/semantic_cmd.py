@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from functools import partial
 from pathlib import Path
 
 import typer
@@ -38,9 +37,9 @@ def ask_cmd(
         llm = load_config(llm_config, base_url=base_url, model=llm_model)
     route_model = None
     if provider == "routelm" and model_dir is not None:  # the route model is handed to ask (ctmap.ask's composition)
-        from ...routelm import generate_route  # lazy: as ctmap.semantic; PyTorch on use
+        from ...routelm import route_model as model_of  # lazy: numba at import, PyTorch on use
 
-        route_model = partial(generate_route, model_dir, decoding=decoding)
+        route_model = model_of(model_dir, decoding)
     res = ask(twin, text, provider=provider, snap=snap, llm=llm, model_dir=model_dir, decoding=decoding, phrase=phrase,
               route_model=route_model)
     if as_json:
