@@ -91,11 +91,7 @@ class ServerState:
             if bs is None:
                 png = render_heatmap_png(twin.rss_dbm, twin.walkable, twin.covered, self.scale)
             else:
-                try:
-                    i = twin.bs_index(bs)
-                except KeyError:  # the API's contract: a 422 naming the known stations
-                    names = ", ".join(b.name for b in twin.base_stations)
-                    raise InvalidQuery(f"unknown base station '{bs}'; this twin has: {names}") from None
+                i = twin.bs_index(bs, InvalidQuery)  # a 422 naming the known stations
                 png = render_heatmap_png(twin.rss_bs_dbm[i], twin.walkable, twin.rss_bs_mw[i] > 0, self.scale)
             if len(self._png) > 64:
                 self._png.clear()
