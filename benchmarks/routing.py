@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import multiprocessing as mp
+import os
 import resource
 import sys
 import time
@@ -118,8 +119,6 @@ def synthetic_city(nx: int, ny: int, seed: int = 0) -> Grid:
 
 def load_default(twin_dir: str | None) -> tuple[Grid, str]:
     """The default-size grid: ``--twin DIR``, else ``$CTMAP_TWIN``, else the synthetic 700x600 city."""
-    import os
-
     twin_dir = twin_dir or os.environ.get("CTMAP_TWIN")
     if twin_dir:
         from ctmap.twin.model import Twin
@@ -251,8 +250,6 @@ def bench_grid(grid: Grid, label: str, n_pairs: int, n_scipy: int, objectives, m
     res["traced_peak_mb"] = peak / 2**20
     res["peak_rss_mb"] = rss_mb()
     res["prepare_wall_s"] = prep_s
-    import os
-
     res["load"], res["cores"] = os.getloadavg()[0], os.cpu_count()
     return res
 
@@ -275,6 +272,49 @@ def big_worker(size: int, n_pairs: int, scipy: bool, q) -> None:
                        ratio=pct(sts, 50) / row["p50_ms"])
         res["peak_rss_with_scipy_mb"] = rss_mb()
     q.put(res)
+
+
+def fresh_twin_worker(twin_dir: str, pairs, q) -> None:
+    """``Twin.route`` as a new process sees it: load the twin, route ``pairs`` (inverse-signal, metres)
+    with nobody calling ``prepare()``; the first route loads the stored tables or prepares and stores them."""
+    from ctmap.twin.model import Twin
+
+    t0 = time.perf_counter()
+    twin = Twin.load(twin_dir)
+    load_s = time.perf_counter() - t0
+    metres = [((a[0] + 0.5) * twin.cell_size, (a[1] + 0.5) * twin.cell_size) for a, _ in pairs]
+    ends = [((b[0] + 0.5) * twin.cell_size, (b[1] + 0.5) * twin.cell_size) for _, b in pairs]
+    t0 = time.perf_counter()
+    twin.route(metres[0], ends[0])
+    first_s = time.perf_counter() - t0
+    ts = []
+    for s, d in zip(metres, ends):
+        t0 = time.perf_counter()
+        twin.route(s, d)
+        ts.append(time.perf_counter() - t0)
+    q.put({"load_s": load_s, "first_route_s": first_s, "tables": twin.grid().tables, "p50_ms": pct(ts, 50)})
+
+
+def fresh_twin(twin_dir: str, pairs, prepared_p50_ms: float) -> dict:
+    """Twice in new processes on a copy of the twin: without stored tables, then with the ones the first
+    process stored; each p50 against the prepared benchmark's in the same run."""
+    import shutil
+    import tempfile
+
+    ctx = mp.get_context("spawn")
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / "twin"
+        shutil.copytree(twin_dir, copy, ignore=shutil.ignore_patterns("routing"))
+        for run in ("no stored tables", "stored tables"):
+            q = ctx.Queue()
+            p = ctx.Process(target=fresh_twin_worker, args=(str(copy), pairs, q))
+            p.start()
+            res = q.get()
+            p.join()
+            res["ratio_to_prepared"] = res["p50_ms"] / prepared_p50_ms
+            out[run] = res
+    return out
 
 
 def movingai() -> tuple[int, int, float]:
@@ -330,6 +370,17 @@ def main(argv=None) -> int:
         objs = ("inverse-signal", "shortest", "balanced", "coverage", "widest", "paper")
         out["default"] = bench_grid(grid, label, a.pairs, a.scipy_pairs, objs, 1000, 0.0, True)
         print_table(out["default"])
+        twin_dir = a.twin or os.environ.get("CTMAP_TWIN")
+        if twin_dir:
+            inv = next(r for r in out["default"]["rows"] if r["objective"] == "inverse-signal")
+            out["fresh_twin"] = fresh_twin(twin_dir, random_pairs(grid, a.pairs, seed=1), inv["p50_ms"])
+            print(f"\n## Twin.route on a freshly loaded twin (new process, nobody calls prepare()), inverse-signal, "
+                  f"against route_cells after prepare() above ({inv['p50_ms']:.1f} ms p50)")
+            for run, r in out["fresh_twin"].items():
+                print(f"{run:<18} load {r['load_s']:.2f} s, first route {r['first_route_s']:.2f} s "
+                      f"(tables {r['tables']['tables']}), p50 {r['p50_ms']:.1f} ms = {r['ratio_to_prepared']:.2f}x prepared")
+        else:
+            print("\n(fresh-twin figure skipped: it needs a twin directory, --twin DIR or $CTMAP_TWIN)")
         del grid
     if not a.skip_big:
         ctx = mp.get_context("spawn")

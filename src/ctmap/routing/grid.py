@@ -82,6 +82,7 @@ class Grid:
         self._cache = LayerCache()  # cost layers and other values made once (thread-safe)
         self._alt = P.Tables()  # landmark tables; one whose ``walk`` is not ours came from an earlier grid
         self._short_routes: dict = {}  # (s, d) -> (cells, info, tables) of the shortest search
+        self.tables: dict | None = None  # how stored tables came (:func:`tablefile.load_or_prepare`), if they did
 
     # ------------------------------------------------------------------ construction
     def _layer(self, arr, name, dtype):

@@ -193,6 +193,11 @@ class Objective:
         """Build what the objective needs prepared (``prepared`` is not None), under the tables' lock."""
         raise NotImplementedError
 
+    def table_base(self, grid, lam0: float):
+        """The per-cell cost field its landmark tables are computed on (:class:`prepare.Landmarks`
+        ``base``; None when the costs depend on the mask alone)."""
+        return None
+
 
 class _Scalar(Objective):
     """An objective searched by :func:`kernels.dijkstra` (A* with octile and landmark bounds)."""
@@ -263,10 +268,13 @@ class InverseSignal(_Scalar):
 
     def prepare(self, grid, n_landmarks, seed, lam):
         k = int(n_landmarks)
-        A = grid._A()
+        A = self.table_base(grid, 0.0)
         wmin = self.bounds(grid, 1.0)[3]
         grid._alt[self.name] = P.Landmarks(*P.landmarks(grid, 1, A, None, wmin, k, seed), 2, runners.EMPTY_LM,
                                            runners.EMPTY1D, 0.0, grid._walk, A)
+
+    def table_base(self, grid, lam0):
+        return grid._A()
 
 
 class Balanced(_Scalar):
@@ -288,10 +296,13 @@ class Balanced(_Scalar):
 
     def prepare(self, grid, n_landmarks, seed, lam):
         k = int(n_landmarks)
-        B = grid._B(lam)
+        B = self.table_base(grid, lam)
         wmin = self.bounds(grid, lam)[3]
         lm, delta, lm_to, delta_to = P.landmarks(grid, 2, None, B, wmin, k, seed, with_reverse=True)
         grid._alt[self.name] = P.Landmarks(lm, delta, 0, lm_to, delta_to, float(lam), grid._walk, B)
+
+    def table_base(self, grid, lam0):
+        return grid._B(lam0)
 
 
 class Coverage(Objective):

@@ -423,7 +423,8 @@ def buildings_to_geojson(buildings) -> dict:
 
 
 def save_built(twin: Twin, out, work: Path, *, figures=True, per_bs_figures=False, progress=None) -> Path:
-    """Save a freshly built twin with its scene, buildings.geojson and figures, atomically."""
+    """Save a freshly built twin with its scene, buildings.geojson, figures and prepared routing tables
+    (:mod:`ctmap.routing.tablefile`), atomically."""
     def extra(tmp: Path):
         if (work / "scene").exists():
             shutil.copytree(work / "scene", tmp / "scene", dirs_exist_ok=True)
@@ -435,6 +436,13 @@ def save_built(twin: Twin, out, work: Path, *, figures=True, per_bs_figures=Fals
             twin.manifest["timings_s"]["figures_s"] = time.perf_counter() - t
             (tmp / "twin.json").write_text(manifest_json(
                 {**json.loads((tmp / "twin.json").read_text()), "timings_s": twin.manifest["timings_s"]}))
+        from ..routing import tablefile  # lazy: routing compiles numba kernels; the twin package stays cheap to import
+
+        t = time.perf_counter()
+        done = tablefile.load_or_prepare(twin.grid(), tmp)  # stored in the same atomic write as the twin
+        if done["tables"] != "off":
+            _progress(progress, f"prepared routing tables ({', '.join(tablefile.DEFAULT_PREPARED)}) in "
+                                f"{time.perf_counter() - t:.1f} s")
 
     twin.path = None  # a new build never inherits files of an earlier twin at the same place
     p = save_twin(twin, out, extra_files=extra)

@@ -300,14 +300,21 @@ class Twin:
 
     # ----------------------------------------------------------------- routing
     def grid(self):
-        """The routing :class:`ctmap.routing.Grid` over this twin (cached until invalidated)."""
+        """The routing :class:`ctmap.routing.Grid` over this twin (cached until invalidated).
+
+        A twin with a directory routes prepared from its first query on: the grid loads the landmark
+        tables and bottleneck tree stored beside it for exactly these costs, or prepares them and
+        stores them for the next process (:func:`ctmap.routing.tablefile.load_or_prepare`). A grid
+        that follows a live update inherits from the previous version's grid instead."""
         if "grid" not in self._cache:
-            from ..routing import Grid  # lazy: routing compiles numba kernels (about 1 s at import); `import ctmap` stays cheap
+            from ..routing import Grid, tablefile  # lazy: routing compiles numba kernels (about 1 s at import); `import ctmap` stays cheap
 
             grid = Grid.from_twin(self)
             prev = self.__dict__.pop("_prev_grid", None)
             if prev is not None:
                 grid.inherit(prev)
+            elif self.path is not None and Path(self.path).is_dir():
+                grid.tables = tablefile.load_or_prepare(grid, self.path)
             self._cache["grid"] = grid
         return self._cache["grid"]
 

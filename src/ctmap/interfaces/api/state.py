@@ -18,6 +18,7 @@ import numpy as np
 from fastapi.responses import Response
 
 from ...errors import CTMapError, InvalidQuery
+from ...routing.tablefile import DEFAULT_PREPARED
 from ...twin.live import LiveTwin
 from ...twin.model import Twin
 from .render import color_scale, layers_payload, render_heatmap_png
@@ -108,19 +109,20 @@ class ServerState:
         return data
 
 
-PREPARED_OBJECTIVES = ("inverse-signal", "shortest")  # objectives with landmark (ALT) preprocessing
+PREPARED_OBJECTIVES = DEFAULT_PREPARED  # what the server prepares (landmark tables, the widest tree)
 
 
 def prepare_twin(twin: Twin, *, landmarks: bool = True, warm: bool = True) -> None:
     """Per-twin preprocessing, done once before serving: signal layers, routing grid, landmark lower
-    bounds for :data:`PREPARED_OBJECTIVES` (``landmarks=True``; about 1 s at 420k cells, after which an
+    bounds for :data:`PREPARED_OBJECTIVES` (``landmarks=True``; loaded from the twin directory's stored
+    tables when it has them, else about 2.5 s at 420k cells, after which an
     inverse-signal query takes milliseconds), and compiled kernels (``warm=True``): one route per
     objective between two walkable cells, so that the first real request pays no JIT compilation.
     """
     _ = twin.rss_dbm, twin.serving_bs, twin.covered
     grid = twin.grid()
-    if landmarks and hasattr(grid, "prepare"):
-        grid.prepare(PREPARED_OBJECTIVES)
+    if landmarks and hasattr(grid, "prepare") and (grid.tables or {}).get("tables") not in ("loaded", "prepared"):
+        grid.prepare(PREPARED_OBJECTIVES)  # an in-memory twin (a twin directory brings its stored tables)
     cells = np.argwhere(twin.walkable)
     if not warm or len(cells) < 2:
         return
