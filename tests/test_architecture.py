@@ -21,7 +21,8 @@ PKG = SRC / "ctmap"
 
 # lowest first; a module may import its own layer or a lower one
 LAYERS = [
-    ("core", ("ctmap._version", "ctmap.errors", "ctmap.jsonutil", "ctmap.fileio", "ctmap.raster", "ctmap._llvm")),
+    ("core", ("ctmap._version", "ctmap.errors", "ctmap.jsonutil", "ctmap.fileio", "ctmap.raster", "ctmap._llvm",
+              "ctmap.cluster")),
     ("routing", ("ctmap.routing",)),
     ("twin", ("ctmap.twin",)),
     ("semantic", ("ctmap.semantic",)),

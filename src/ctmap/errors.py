@@ -100,3 +100,10 @@ class ProviderError(CTMapError):
 
     code = "ProviderError"
     http_status = 502
+
+
+class ClusterUnavailable(CTMapError):
+    """The distributed engine (a Dask scheduler given by address) cannot be reached."""
+
+    code = "ClusterUnavailable"
+    http_status = 503

@@ -288,27 +288,38 @@ class Grid:
 
     def route_many(self, pairs, objective: str = "inverse-signal", *, snap: bool = False,
                    snap_radius: float = 25.0, threshold_dbm: float = -100.0, lam: float = 1.0,
-                   max_detour: float | None = None) -> list[Route]:
+                   max_detour: float | None = None, errors: str = "raise") -> list:
         """Routes for many ``(start, end)`` pairs (metres), in order.
 
         Pairs that share a start cell share one search tree (a multi-target Dijkstra that stops when
         all their end cells are settled; for ``paper`` one Prim tree; for ``widest`` one Prim tree
-        for the bottlenecks). A bad pair raises its error with the pair's index in the message.
+        for the bottlenecks). A bad pair raises its error with the pair's index in the message, or with
+        ``errors="return"`` takes that error's place in the list (a :class:`CTMapError`, unprefixed) and
+        the other pairs are still routed.
         """
         check_objective(objective)
         check_options(lam, threshold_dbm, snap_radius, max_detour)
-        resolved = []
+        if errors not in ("raise", "return"):
+            raise InvalidQuery(f"errors must be 'raise' or 'return', got {errors!r}")
+
+        def fail(i, e):
+            if errors == "raise":
+                raise type(e)(f"pair {i}: {e.message}", **e.details) from None
+            out[i] = e
+
+        out: list = [None] * len(pairs)
+        resolved = {}
         for i, (a, b) in enumerate(pairs):
             try:
                 s, ds = resolve_point(self, a, "start", snap, snap_radius)
                 d, dd = resolve_point(self, b, "end", snap, snap_radius)
             except (OutOfBounds, InsideBuilding, InvalidQuery) as e:
-                raise type(e)(f"pair {i}: {e.message}", **e.details) from None
-            resolved.append((s, d, {"start_m": ds, "end_m": dd}))
+                fail(i, e)
+                continue
+            resolved[i] = (s, d, {"start_m": ds, "end_m": dd})
         by_src = defaultdict(list)
-        for i, (s, d, _) in enumerate(resolved):
+        for i, (s, d, _) in resolved.items():
             by_src[s].append(i)
-        out: list[Route | None] = [None] * len(resolved)
         opts = {"threshold_dbm": float(threshold_dbm), "lam": float(lam)}
         for s, idx in by_src.items():
             ends = sorted({resolved[i][1] for i in idx} - {s})
@@ -317,7 +328,8 @@ class Grid:
                     try:
                         out[i] = self.route_cells(s, resolved[i][1], objective, max_detour=max_detour, **opts)
                     except NoRoute as e:
-                        raise NoRoute(f"pair {i}: {e.message}", **e.details) from None
+                        fail(i, e)
+                        continue
                     out[i].snap = resolved[i][2]
                 continue
             with self._borrow():
@@ -325,7 +337,8 @@ class Grid:
             for i in idx:
                 d = resolved[i][1]
                 if d not in trees:
-                    raise NoRoute(f"pair {i}: {runners.no_route(s, d).message}")
+                    fail(i, runners.no_route(s, d))
+                    continue
                 cells, info = trees[d]
                 out[i] = Route(self, objective, cells, path_cost(self, cells, objective, **opts), options=opts,
                                info=info, snap=resolved[i][2])

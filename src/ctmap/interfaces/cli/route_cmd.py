@@ -7,7 +7,9 @@ from pathlib import Path
 
 import typer
 
+from ...errors import InvalidInput
 from ...fileio import write_atomic
+from ...twin import batch
 from ...twin.model import Twin
 from .common import echo_json, guard, parse_point
 
@@ -101,6 +103,33 @@ def compare(
     typer.echo(f"figure written to {figure}")
 
 
+def route_batch(
+    twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build')"),
+    pairs: Path = typer.Option(..., "--pairs", help="CSV or Parquet: id, start_x, start_y, end_x, end_y (metres) "
+                                                    "or id, start_lon, start_lat, end_lon, end_lat"),
+    objective: str = typer.Option("inverse-signal", "--objective", help=OBJECTIVE_HELP),
+    out: Path = typer.Option(..., "--out", help="GeoParquet file to write (one row per pair)"),
+    workers: int = typer.Option(None, "--workers", help="local Dask worker processes (default: one per core)"),
+    scheduler: str = typer.Option(None, "--scheduler", help="existing Dask scheduler, tcp://HOST:PORT "
+                                                            "(default $DASK_SCHEDULER_ADDRESS, else a local cluster)"),
+    snap: bool = typer.Option(False, "--snap", help="move points outside the map or in a building to the nearest walkable cell"),
+    threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm (coverage objective, statistics)"),
+    lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
+) -> None:
+    """Route every pair of a file on Dask into GeoParquet; a pair with no route is a row with its error code."""
+    if out.suffix.lower() not in (".parquet", ".geoparquet"):
+        raise InvalidInput(f"--out {out} must end in .parquet (GeoParquet is written)")
+    twin = Twin.load(twin_dir)
+    ids, xy = batch.read_pairs(pairs, twin)
+    progress = lambda m: typer.echo(m, err=True)  # noqa: E731
+    rows = batch.route_batch(twin_dir, ids, xy, objective, workers=workers, scheduler=scheduler,
+                             options={"snap": snap, "threshold_dbm": threshold, "lam": lam}, progress=progress)
+    batch.write_geoparquet(rows, out, twin)
+    failed = sum(1 for r in rows if r["error_code"])
+    typer.echo(f"routed {len(rows) - failed} of {len(rows)} pairs ({failed} with no route: see error_code) -> {out}")
+
+
 def register(app: typer.Typer) -> None:
     app.command("route")(guard(route))
     app.command("compare")(guard(compare))
+    app.command("route-batch")(guard(route_batch))
