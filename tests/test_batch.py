@@ -226,3 +226,19 @@ def test_geoparquet_records_the_frame(tmp_path, small_twin_dir):
 
     line = shapely.from_wkb(table.column("geometry")[0].as_py())
     assert np.allclose(np.asarray(line.coords), r.path_m) and table.column("geometry")[1].as_py() is None
+
+
+def test_dataset_on_dask_gives_the_same_records(dask_processes, tmp_path, synthetic):
+    from ctmap.semantic.dataset import build_dataset
+    from ctmap.twin.synthetic import synthetic_twin
+
+    d = tmp_path / "twin"
+    synthetic.copy().save(d)
+    twin = Twin.load(d)
+    serial = build_dataset(twin, pairs=40, seed=2, out=tmp_path / "serial")
+    on_dask = build_dataset(twin, pairs=40, seed=2, out=tmp_path / "dask", scheduler=dask_processes)
+    for name in ("train.jsonl", "test.jsonl"):
+        assert (tmp_path / "serial" / name).read_text() == (tmp_path / "dask" / name).read_text()
+    assert serial["records"] == on_dask["records"]
+    with pytest.raises(CTMapError, match="needs a saved twin"):
+        build_dataset(synthetic_twin(nx=40, ny=30, n_buildings=2, n_bs=1, seed=1), pairs=5, seed=0, workers=1)

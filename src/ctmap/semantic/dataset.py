@@ -28,6 +28,7 @@ from ..errors import InvalidQuery
 from ..fileio import read_jsonl
 from ..routing import OBJECTIVES, path_length
 from ..routing.stats import cum_power_mw
+from ..twin.batch import route_batch
 from ..twin.store import atomic_directory
 from .routetext import (DEFAULT_WAYPOINT_SPACING_M, ROUTE_HEADER_RSS, ROUTE_HEADER_XY, SYSTEM_PROMPT, USER_TEMPLATE,
                         assistant_text, format_route_text, parse_route_text, route_text_cells, simplify_route,
@@ -140,7 +141,8 @@ def route_record(rid: str, grid, cells, *, objective: str, variant: str = "full"
 
 def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective: str = "inverse-signal",
                   waypoint_spacing: float = DEFAULT_WAYPOINT_SPACING_M, variant: str = "full",
-                  test_fraction: float = 0.2) -> dict:
+                  test_fraction: float = 0.2, workers: int | None = None, scheduler: str | None = None,
+                  progress=None) -> dict:
     """Build the fine-tuning dataset of the paper's Section III-B from ``twin``.
 
     Draws ``pairs`` pairs (:func:`sample_pairs`, depends only on the twin and ``seed``, so every
@@ -148,7 +150,9 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
     (:meth:`ctmap.routing.Grid.route_many`) under ``objective`` (``shortest`` for the
     ``shortest_targets`` variant), writes records, and splits them ``1 - test_fraction`` /
     ``test_fraction`` by pair. With ``out``, writes ``out/train.jsonl``, ``out/test.jsonl`` and
-    ``out/metadata.json`` atomically (the directory is replaced only when complete).
+    ``out/metadata.json`` atomically (the directory is replaced only when complete). With ``workers``
+    or ``scheduler`` the routes are searched on Dask by the batch engine (:func:`ctmap.twin.batch.route_batch`:
+    partitions by source, so each source's tree is grown whole on one worker, giving the same routes).
 
     Returns the metadata dict (counts, bins, timings in seconds, per-pair summaries).
     """
@@ -166,12 +170,15 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
     t1 = time.perf_counter()
     target = "shortest" if variant == "shortest_targets" else objective
     c = grid.cell_size
-    routes = grid.route_many([(((a[0] + 0.5) * c, (a[1] + 0.5) * c), ((b[0] + 0.5) * c, (b[1] + 0.5) * c))
-                              for a, b in pair_cells], objective=target)
+    metres = [(((a[0] + 0.5) * c, (a[1] + 0.5) * c), ((b[0] + 0.5) * c, (b[1] + 0.5) * c)) for a, b in pair_cells]
+    if workers is None and scheduler is None:
+        paths = [r.cells for r in grid.route_many(metres, objective=target)]
+    else:
+        paths = _dask_paths(twin, metres, target, workers, scheduler, progress)
     t2 = time.perf_counter()
-    records = [route_record(f"p{i:05d}", grid, r.cells, objective=target, variant=variant, seed=seed,
+    records = [route_record(f"p{i:05d}", grid, cells, objective=target, variant=variant, seed=seed,
                             twin_version=twin.version, waypoint_spacing=waypoint_spacing)
-               for i, r in enumerate(routes)]
+               for i, cells in enumerate(paths)]
     order = np.random.default_rng(seed + 1).permutation(len(records))
     n_test = max(1, int(round(test_fraction * len(records)))) if len(records) > 1 else 0
     test_idx = set(order[:n_test].tolist())
@@ -198,6 +205,20 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
     if out is not None:
         write_dataset(out, train, test, meta)
     return meta
+
+
+def _dask_paths(twin, metres, objective: str, workers, scheduler, progress) -> list[np.ndarray]:
+    """The routes' cells, searched on Dask by the batch engine over the twin's directory."""
+    if twin.path is None:
+        raise InvalidQuery("routing a dataset on Dask needs a saved twin (its workers load it from its "
+                           "directory): save it first, or leave out --workers/--scheduler")
+    xy = np.array([[a[0], a[1], b[0], b[1]] for a, b in metres], np.float64)
+    rows = route_batch(twin.path, [str(i) for i in range(len(metres))], xy, objective, workers=workers,
+                       scheduler=scheduler, progress=progress)
+    bad = next((r for r in rows if r["error_code"]), None)
+    if bad is not None:  # sampled pairs are connected walkable cells: only a twin changed meanwhile gets here
+        raise InvalidQuery(f"pair {bad['id']}: {bad['error_code']}: {bad['error_message']}")
+    return [np.floor(r["geometry"] / twin.cell_size).astype(np.int64) for r in rows]
 
 
 def write_dataset(out, train: list[dict], test: list[dict], meta: dict):

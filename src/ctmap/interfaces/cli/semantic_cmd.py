@@ -59,6 +59,9 @@ def dataset_cmd(
     waypoint_spacing: float = typer.Option(10.0, "--waypoint-spacing", help="longest waypoint segment, metres "
                                            "(lossless simplification; <= cell size keeps every cell)"),
     variant: str = typer.Option("full", "--variant", help="full, no_system, no_rss or shortest_targets (ablations)"),
+    workers: int = typer.Option(None, "--workers", help="route on a local Dask cluster of N worker processes "
+                                                        "(default: in this process)"),
+    scheduler: str = typer.Option(None, "--scheduler", help="route on an existing Dask scheduler, tcp://HOST:PORT"),
     as_json: bool = typer.Option(False, "--json", help="print the metadata summary as JSON"),
 ) -> None:
     """Build the paper's fine-tuning dataset (chat records, 80/20 split by pair)."""
@@ -66,7 +69,8 @@ def dataset_cmd(
 
     twin = Twin.load(twin_dir)
     meta = build_dataset(twin, pairs=pairs, seed=seed, out=out, objective=objective,
-                         waypoint_spacing=waypoint_spacing, variant=variant)
+                         waypoint_spacing=waypoint_spacing, variant=variant, workers=workers, scheduler=scheduler,
+                         progress=lambda m: typer.echo(m, err=True))
     summary = {k: v for k, v in meta.items() if k != "records"}
     if as_json:
         echo_json(summary)
