@@ -34,6 +34,7 @@ from ..errors import InvalidInput
 from ..raster import cell_centres, largest_component, rasterize_heights
 from . import osm as osmmod
 from . import scene as scenemod
+from .distbuild import trace_on_dask
 from .figures import write_figures
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
 from .radio import RTSettings, antenna_record, configure_arrays, convergence_report, post_process, trace_all, trace_bs
@@ -274,13 +275,17 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
                window=None, size_m=None, bs=None, n_bs: int = 4, power_dbm: float = DEFAULT_POWER_DBM,
                frequency_hz: float = DEFAULT_FREQUENCY_HZ, cell_size: float = 1.0, settings: RTSettings | None = None,
                building_material: str = "concrete", ground_material: str = "medium_dry_ground",
-               figures: bool = True, per_bs_figures: bool = False, progress=None) -> Twin:
+               figures: bool = True, per_bs_figures: bool = False, progress=None, workers: int | None = None,
+               scheduler: str | None = None) -> Twin:
     """Build a twin and (when ``out`` is given) save it atomically to directory ``out``.
 
     Parameters (units): ``window`` (W, S, E, N) degrees WGS84; ``size_m`` (width, height) metres of
     the window when no explicit window is given; ``bs`` a TOML path or a list of
     :class:`BaseStation` (local metres); ``frequency_hz`` Hz; ``cell_size`` metres; ``settings``
-    ray-tracing options (:class:`RTSettings`). ``progress(msg)`` receives progress lines.
+    ray-tracing options (:class:`RTSettings`). ``progress(msg)`` receives progress lines. With
+    ``workers`` or ``scheduler`` the base stations are traced as Dask tasks
+    (:func:`ctmap.twin.distbuild.trace_on_dask`); with ``out`` their results are kept in ``.<out>.build``
+    beside it until the twin is saved, so a killed build started again traces only what is missing.
     Raises :class:`ctmap.errors.InvalidInput` for unusable input, before any ray is traced.
     """
     t_all = time.perf_counter()
@@ -300,7 +305,13 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
             raise InvalidInput(f"'{out}' is a file; give a directory for the twin")
         if outp.exists() and not (outp / "twin.json").exists() and any(outp.iterdir()):
             raise InvalidInput(f"'{out}' exists and is not a twin directory; choose an empty or new directory")
-    work = Path(tempfile.mkdtemp(prefix="ctmap-build-"))
+    distributed = workers is not None or scheduler is not None
+    if distributed and out is not None:  # kept across a killed run: finished tasks are reused
+        work = Path(out).parent / f".{Path(out).name}.build"
+        shutil.rmtree(work / "scene", ignore_errors=True)
+        work.mkdir(parents=True, exist_ok=True)
+    else:
+        work = Path(tempfile.mkdtemp(prefix="ctmap-build-"))
     buildings, pois, pois_xy, crs, offset = [], [], [], {}, (0.0, 0.0, 0.0)
     t = time.perf_counter()
     if scene_xml is not None or sionna_scene is not None:
@@ -348,8 +359,14 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
     check_base_stations(bss, w, h)
     configure_arrays(sc)
     t = time.perf_counter()
-    raw, per_bs = trace_all(sc, bss, size_m=(w, h), cell_size=cell_size, settings=settings, offset_m=offset,
-                            progress=progress)
+    if distributed:
+        raw, per_bs, facts = trace_on_dask(xml, frequency_hz, bss, size_m=(w, h), cell_size=cell_size, settings=settings,
+                                           offset_m=offset, work=work, workers=workers, scheduler=scheduler,
+                                           progress=progress)
+        timings["dask"] = facts
+    else:
+        raw, per_bs = trace_all(sc, bss, size_m=(w, h), cell_size=cell_size, settings=settings, offset_m=offset,
+                                progress=progress)
     timings["trace_s"] = time.perf_counter() - t
     timings["trace_per_bs_s"] = per_bs
     dense = None

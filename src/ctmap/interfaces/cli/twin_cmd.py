@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 
+from ...cluster import scheduler_address
 from ...errors import InvalidEvent, InvalidInput
 from ...twin.build import build_twin
 from ...twin.export import write_geotiff
@@ -68,6 +69,8 @@ def build(
     per_bs_figures: bool = typer.Option(False, help="Also write one RSS heat map per BS into DIR/figures/."),
     threads: int = typer.Option(1, help="Dr.Jit CPU threads: 1 (default) is bitwise deterministic, so live updates equal rebuilds exactly; 0 = all cores."),
     seed: int = typer.Option(42, help="Ray-tracing seed (BS i uses seed + i)."),
+    workers: Optional[int] = typer.Option(None, help="Trace the base stations as Dask tasks on a local cluster of N worker processes (one Dr.Jit thread each); a killed build rerun with the same arguments reuses finished tasks."),
+    scheduler: Optional[str] = typer.Option(None, help="Trace on an existing Dask cluster: tcp://HOST:PORT (also $DASK_SCHEDULER_ADDRESS); its workers must see this file system."),
 ) -> None:
     """Build a twin: footprints -> meshes -> Sionna RT radio maps -> DIR (twin.json, arrays, scene, figures)."""
 
@@ -81,6 +84,7 @@ def build(
         window=_floats(window, 4, "--window"), size_m=_size(size), bs=bs, n_bs=n_bs, power_dbm=power_dbm,
         frequency_hz=frequency, cell_size=cell_size, settings=settings, building_material=building_material,
         ground_material=ground_material, per_bs_figures=per_bs_figures, progress=lambda m: typer.echo(m, err=True),
+        workers=workers, scheduler=scheduler or scheduler_address(),
     )
     c = twin.manifest["convergence"]
     typer.echo(f"{twin!r}: coverage {c['coverage_raw']:.1%} of walkable cells hit by a ray, build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
