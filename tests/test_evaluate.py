@@ -52,6 +52,10 @@ def test_builtin_rows_are_sane(synthetic, test_records):
     assert rows["shortest"]["coverage"] < 100.0 and rows["shortest"]["edit_distance"] > 0
     table = markdown_table(res)
     assert table.count("\n") == 6 and "| oracle | 100.0 | 100.0 | 100.0 | 0.000 | 0.0 |" in table
+    assert "| 100.0-100.0 / 100.0-100.0 |" in table  # the oracle's intervals are a point
+    for row in rows.values():
+        assert row["n"] == 20 and row["coverage_ci95"][0] <= row["coverage"] <= row["coverage_ci95"][1]
+        assert row["success_ci95"][0] <= row["success"] <= row["success_ci95"][1]
 
 
 def test_coverage_is_mean_cost_ratio_over_all_queries(synthetic, test_records):
@@ -244,3 +248,29 @@ def test_record_cost_keeps_a_zero_lam_and_threshold(synthetic, test_records):
     cov = {**rec, "meta": {**rec["meta"], "objective": "coverage", "threshold_dbm": 0.0}}
     assert record_cost(grid, cells, cov) == pytest.approx(path_cost(grid, cells, "coverage", threshold_dbm=0.0))
     assert cost_options({"meta": {}}) == {"threshold_dbm": -100.0, "lam": 1.0}
+
+
+def test_bootstrap_intervals_cover_the_estimate_and_match_the_normal_approximation():
+    from ctmap.semantic.evaluate import bootstrap_ci95
+
+    rng = np.random.default_rng(5)
+    n = 400
+    valid = rng.random(n) < 0.6
+    ratios = np.where(valid, rng.uniform(0.5, 1.0, n), 0.0)
+    optimal = list(rng.random(valid.sum()) < 0.3)
+    edits = list(rng.uniform(0, 0.4, valid.sum()))
+    ci = bootstrap_ci95(list(ratios), list(valid), optimal, edits)
+    p = valid.mean()
+    half = 1.96 * np.sqrt(p * (1 - p) / n) * 100  # normal approximation of a proportion's interval
+    lo, hi = ci["success_ci95"]
+    assert lo < 100 * p < hi and abs((hi - lo) / 2 - half) < 0.15 * half
+    cov = 100 * ratios.mean()
+    se = 100 * ratios.std(ddof=1) / np.sqrt(n)
+    lo, hi = ci["coverage_ci95"]
+    assert lo < cov < hi and abs((hi - lo) / 2 - 1.96 * se) < 0.15 * 1.96 * se
+    assert ci["optimality_ci95"][0] < 100 * np.mean(optimal) < ci["optimality_ci95"][1]
+    assert ci["edit_distance_ci95"][0] < np.mean(edits) < ci["edit_distance_ci95"][1]
+    assert bootstrap_ci95(list(ratios), list(valid), optimal, edits) == ci  # fixed seed: reproducible
+    none = bootstrap_ci95([0.0] * 5, [False] * 5, [], [])
+    assert none["success_ci95"] == [0.0, 0.0] and none["optimality_ci95"] is None and none["edit_distance_ci95"] is None
+    assert bootstrap_ci95([], [], [], []) == dict.fromkeys(none)

@@ -128,11 +128,13 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
 
     Returns ``(row, failures)``: the table row ``{model, success, coverage, optimality,
     edit_distance, frechet_m, n, valid}`` (percentages 0..100; distances None when nothing is valid)
+    with a 95 % bootstrap interval per metric (:func:`bootstrap_ci95`: ``coverage_ci95``, ...)
     and the failure counts ``{reason: count}`` over :data:`FAILURE_REASONS`.
     """
     grid = twin.grid()
     failures = {r: 0 for r in FAILURE_REASONS}
     ratios, optimal, edits, frechets = [], 0, [], []
+    valid_flags, optimal_flags = [], []  # per query / per valid route, for the bootstrap intervals
     c = grid.cell_size
     for rec, star in zip(records, stars):
         rid = rec.get("id")
@@ -143,6 +145,7 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
         else:
             cells, reason = check_route_text(grid, texts[rid], s, d, max_segment_m=seg)
         entry = {"id": rid, "model": model, "valid": cells is not None, "reason": reason}
+        valid_flags.append(cells is not None)
         if cells is None:
             failures[reason] += 1
             ratios.append(0.0)
@@ -150,7 +153,8 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
             j_star, j = record_cost(grid, star, rec), record_cost(grid, cells, rec)
             ratio = 1.0 if j <= j_star else j_star / j
             ratios.append(ratio)
-            optimal += j <= (1.0 + OPTIMALITY_TOLERANCE) * j_star + 1e-12
+            optimal_flags.append(bool(j <= (1.0 + OPTIMALITY_TOLERANCE) * j_star + 1e-12))
+            optimal += optimal_flags[-1]
             edits.append(edit_distance(cells, star))
             frechets.append(discrete_frechet((cells + 0.5) * c, (star + 0.5) * c))
             entry.update(j=j, j_star=j_star, ratio=ratio, edit_distance=edits[-1], frechet_m=frechets[-1])
@@ -167,8 +171,45 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
         "frechet_m": float(np.mean(frechets)) if valid else None,
         "n": n,
         "valid": valid,
+        **bootstrap_ci95(ratios, valid_flags, optimal_flags, edits),
     }
     return row, failures
+
+
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def bootstrap_ci95(ratios, valid, optimal, edits, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> dict:
+    """95 % percentile-bootstrap intervals of the row's metrics, resampling queries with replacement
+    (``resamples`` times, a fixed seed, so a row's intervals are reproducible): ``coverage_ci95``,
+    ``success_ci95``, ``optimality_ci95`` (over the valid routes of each resample) and
+    ``edit_distance_ci95``; ``[lo, hi]`` in the row's units, None where the metric is undefined."""
+    n = len(ratios)
+    keys = ("coverage_ci95", "success_ci95", "optimality_ci95", "edit_distance_ci95")
+    if n == 0:
+        return dict.fromkeys(keys)
+    ratio = np.asarray(ratios, np.float64)
+    ok = np.asarray(valid, bool)
+    opt = np.zeros(n)
+    opt[ok] = np.asarray(optimal, np.float64)
+    edit = np.zeros(n)
+    edit[ok] = np.asarray(edits, np.float64)
+    idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    n_ok = ok[idx].sum(axis=1)
+    has = n_ok > 0
+
+    def ci(values, scale=1.0):
+        if values is None or len(values) == 0:
+            return None
+        lo, hi = np.percentile(values, [2.5, 97.5])
+        return [float(scale * lo), float(scale * hi)]
+
+    return {
+        "coverage_ci95": ci(ratio[idx].mean(axis=1), 100.0),
+        "success_ci95": ci(n_ok / n, 100.0),
+        "optimality_ci95": ci(opt[idx].sum(axis=1)[has] / n_ok[has], 100.0) if ok.any() else None,
+        "edit_distance_ci95": ci(edit[idx].sum(axis=1)[has] / n_ok[has]) if ok.any() else None,
+    }
 
 
 # ---------------------------------------------------------------- built-in rows
@@ -297,13 +338,18 @@ def markdown_table(result: dict) -> str:
     def f(v, nd=1):
         return "-" if v is None else f"{v:.{nd}f}"
 
-    lines = ["| Model | Success (%) | Coverage (%) | Optimality (%) | Edit dist. | Fréchet (m) | n | Failures |",
-             "|---|---:|---:|---:|---:|---:|---:|---|"]
+    def ci(v, nd=1):
+        return "-" if v is None else f"{v[0]:.{nd}f}-{v[1]:.{nd}f}"
+
+    lines = ["| Model | Success (%) | Coverage (%) | Optimality (%) | Edit dist. | Fréchet (m) | n | Failures | "
+             "95 % CI: success / coverage |",
+             "|---|---:|---:|---:|---:|---:|---:|---|---|"]
     for row in result["rows"]:
         fails = result["failures"].get(row["model"], {})
         ftxt = ", ".join(f"{k} {v}" for k, v in fails.items() if v) or "none"
         lines.append(f"| {row['model']} | {f(row['success'])} | {f(row['coverage'])} | {f(row['optimality'])} | "
-                     f"{f(row['edit_distance'], 3)} | {f(row['frechet_m'], 1)} | {row['n']} | {ftxt} |")
+                     f"{f(row['edit_distance'], 3)} | {f(row['frechet_m'], 1)} | {row['n']} | {ftxt} | "
+                     f"{ci(row.get('success_ci95'))} / {ci(row.get('coverage_ci95'))} |")
     return "\n".join(lines) + "\n"
 
 
