@@ -201,7 +201,8 @@ def test_cli_finetune_and_predict(twin_dir, tmp_path):
     from fake_openai import FakeOpenAI
 
     d = tmp_path / "D"
-    assert runner.invoke(app, ["dataset", str(twin_dir), "--pairs", "20", "--out", str(d)]).exit_code == 0
+    assert runner.invoke(app, ["dataset", str(twin_dir), "--pairs", "20", "--out", str(d), "--split", "pair",
+                                "--val-fraction", "0"]).exit_code == 0
     with FakeOpenAI() as srv:
         srv.chat = lambda body: "Route (x, y): (1, 1)"
         r = runner.invoke(app, ["finetune", str(d), "--base-url", srv.base_url, "--poll", "0.01"],

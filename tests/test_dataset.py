@@ -29,8 +29,12 @@ def ds(synthetic, tmp_path_factory):
 
 def test_files_and_split(ds):
     out, meta = ds
-    train, test = read_jsonl(out / "train.jsonl"), read_jsonl(out / "test.jsonl")
-    assert (len(train), len(test)) == (120, 30) == (meta["train"], meta["test"])
+    train, val, test = (read_jsonl(out / f"{k}.jsonl") for k in ("train", "val", "test"))
+    assert (len(train), len(val), len(test)) == (105, 15, 30) == (meta["train"], meta["val"], meta["test"])
+    assert meta["split"]["rule"] == "source"  # the default: whole sources to one side
+    for name, recs in (("train", train), ("val", val), ("test", test)):
+        assert {r["meta"]["split"] for r in recs} == {name}
+    train = train + val
     disk = json.loads((out / "metadata.json").read_text())
     assert disk["seed"] == 3 and disk["twin_version"] == 1 and disk["objective"] == "inverse-signal"
     assert len(disk["records"]) == 150 and {"length_m", "total_rss_dbm"} <= set(disk["records"][0])
@@ -203,3 +207,43 @@ def test_one_jsonl_reader_and_one_home_of_the_route_text(tmp_path):
         read_jsonl(p)
     with pytest.raises(InvalidInput, match="does not exist"):
         read_jsonl(tmp_path / "missing.jsonl")
+
+
+def _sources(recs):
+    return np.array([r["meta"]["start"] for r in recs], float) + 0.5
+
+
+def test_source_split_keeps_test_sources_apart(synthetic, tmp_path):
+    meta = build_dataset(synthetic, pairs=200, seed=1, out=tmp_path / "S", min_separation_m=15.0)
+    recs = {k: read_jsonl(tmp_path / "S" / f"{k}.jsonl") for k in ("train", "val", "test")}
+    test, other = _sources(recs["test"]), _sources(recs["train"] + recs["val"])
+    gap = np.hypot(*(test[:, None, :] - other[None, :, :]).transpose(2, 0, 1)).min()
+    assert gap >= 15.0 and meta["split"]["least_test_to_train_source_m"] == pytest.approx(gap)
+    assert not {tuple(x) for x in test} & {tuple(x) for x in other}
+    assert 0.15 <= meta["test"] / 200 <= 0.3 and meta["val"] > 0
+
+
+def test_region_split_holds_every_test_pair_inside_the_box(synthetic, tmp_path):
+    box = (60.0, 0.0, 120.0, 45.0)
+    meta = build_dataset(synthetic, pairs=100, seed=2, out=tmp_path / "R", split="region", region=box)
+    assert meta["split"]["rule"] == "region" and meta["split"]["region_box_m"] == list(box)
+
+    def inside(p):
+        x, y = p[0] + 0.5, p[1] + 0.5
+        return box[0] <= x < box[2] and box[1] <= y < box[3]
+
+    for k in ("train", "val", "test"):
+        for r in read_jsonl(tmp_path / "R" / f"{k}.jsonl"):
+            assert inside(r["meta"]["start"]) == inside(r["meta"]["end"]) == (k == "test")
+    assert meta["test"] == 20 and meta["val"] == 10
+    with pytest.raises(InvalidQuery, match="--region"):
+        build_dataset(synthetic, pairs=20, seed=2, split="region", region=(0, 0, 500, 10))
+
+
+def test_pair_split_is_the_papers_shuffle(synthetic, tmp_path):
+    meta = build_dataset(synthetic, pairs=150, seed=3, split="pair", val_fraction=0.0)
+    assert (meta["train"], meta["val"], meta["test"]) == (120, 0, 30) and meta["split"]["rule"] == "pair"
+    with pytest.raises(InvalidQuery, match="unknown split"):
+        build_dataset(synthetic, pairs=10, split="random")
+    with pytest.raises(InvalidQuery, match="val_fraction"):
+        build_dataset(synthetic, pairs=10, val_fraction=0.9)

@@ -24,7 +24,7 @@ from ctmap.semantic.routetext import assistant_text, check_route_text, format_ro
 @pytest.fixture(scope="module")
 def test_records(synthetic, tmp_path_factory):
     out = tmp_path_factory.mktemp("ev") / "D"
-    build_dataset(synthetic, pairs=100, seed=1, out=out)
+    build_dataset(synthetic, pairs=100, seed=1, out=out, split="pair", val_fraction=0.0)
     return read_jsonl(out / "test.jsonl")
 
 

@@ -136,7 +136,7 @@ def test_config_sources(tmp_path, monkeypatch):
 @pytest.fixture(scope="module")
 def dataset(synthetic, tmp_path_factory):
     out = tmp_path_factory.mktemp("ft") / "D"
-    build_dataset(synthetic, pairs=20, seed=0, out=out)
+    build_dataset(synthetic, pairs=20, seed=0, out=out, split="pair", val_fraction=0.0)
     return out
 
 

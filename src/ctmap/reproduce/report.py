@@ -170,8 +170,11 @@ def _report_model(r: Report, results: dict) -> None:
     m = results["model"]
     r.add("## 4. Route language model: Table I and ablations")
     r.add()
-    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs ({r.v('model.split_pct.0', 0)}/{r.v('model.split_pct.1', 0)} "
-          f"split by pair), built in {r.v('model.dataset_time_s', 1)} s; "
+    rule = (m.get("split") or {}).get("rule", "pair")
+    r.add(f"Dataset: {r.v('model.dataset_pairs', 0)} pairs ({r.v('model.split_pct.0', 0)}/{r.v('model.split_pct.1', 0)}/"
+          f"{r.v('model.split_pct.2', 0)} % train/validation/test, split by {rule}"
+          + (f": test sources at least {m['split']['min_separation_m']:g} m from every training source"
+             if rule == "source" else "") + f"), built in {r.v('model.dataset_time_s', 1)} s; "
           f"models scored on {r.v('model.n_test', 0)} of the {r.v('model.n_test_split', 0)} test queries; "
           f"{m['preset']} preset, trained in {r.v('model.training.full.seconds', 0)} s (loss "
           f"{r.v('model.training.full.first_loss', 2)} to {r.v('model.training.full.final_loss', 3)}).")

@@ -33,9 +33,9 @@ def _row(row: dict, name: str, study: str | None = None) -> dict:
 
 
 def _split_pct(data_dir: Path) -> list[float]:
-    """Train / test shares of a dataset directory, percent of records."""
-    n_train, n_test = (len(read_jsonl(data_dir / f"{k}.jsonl")) for k in ("train", "test"))
-    return [100 * n_train / (n_train + n_test), 100 * n_test / (n_train + n_test)]
+    """Train / validation / test shares of a dataset directory, percent of records."""
+    n = [len(read_jsonl(data_dir / f"{k}.jsonl")) for k in ("train", "val", "test")]
+    return [100 * k / sum(n) for k in n]
 
 
 def step_model(cfg, twin, results):
@@ -111,6 +111,7 @@ def step_model(cfg, twin, results):
         "n_test": len(test),
         "n_test_split": len(read_jsonl(data / "test.jsonl")),
         "split_pct": _split_pct(data),
+        "split": json.loads((data / "metadata.json").read_text())["split"],
         "preset": cfg.model_preset,
         "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
                          "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},

@@ -33,6 +33,8 @@ from ..twin.store import atomic_directory
 from .routetext import (DEFAULT_WAYPOINT_SPACING_M, ROUTE_HEADER_RSS, ROUTE_HEADER_XY, SYSTEM_PROMPT, USER_TEMPLATE,
                         assistant_text, format_route_text, parse_route_text, route_text_cells, simplify_route,
                         user_query, user_text)
+from .splits import (DEFAULT_MIN_SEPARATION_M, DEFAULT_SPLIT, DEFAULT_VAL_FRACTION, check_split, pair_split,
+                     region_box, region_mask, source_split)
 
 __all__ = ["VARIANTS", "N_DISTANCE_BINS", "DESTINATIONS_PER_SOURCE", "sample_pairs", "route_record", "build_dataset",
            "write_dataset",
@@ -47,16 +49,17 @@ DESTINATIONS_PER_SOURCE = 20
 
 
 # ====================================================================== pair sampling
-def _component_cells(grid, rng) -> np.ndarray:
-    """Walkable cells ``(ix, iy)`` of the largest 4-connected walkable component (all mutually reachable)."""
+def _component_cells(grid, within=None) -> np.ndarray:
+    """Walkable cells ``(ix, iy)`` of the largest 4-connected walkable component (all mutually reachable),
+    only those in the mask ``within`` when given."""
     if not grid.walkable.any():
         raise InvalidQuery("the twin has no walkable cell; a dataset needs walkable routes")
-    iy, ix = np.nonzero(grid.main_component)
+    iy, ix = np.nonzero(grid.main_component if within is None else grid.main_component & within)
     return np.stack([ix, iy], axis=1).astype(np.int64)
 
 
 def sample_pairs(grid, pairs: int, seed: int = 0, *, min_distance_m: float | None = None,
-                 per_source: int = DESTINATIONS_PER_SOURCE, n_bins: int = N_DISTANCE_BINS):
+                 per_source: int = DESTINATIONS_PER_SOURCE, n_bins: int = N_DISTANCE_BINS, within=None):
     """Draw ``pairs`` distinct source-destination cell pairs, stratified over straight-line distance.
 
     Both cells of a pair are walkable and in the largest 4-connected walkable component (so a route
@@ -65,13 +68,15 @@ def sample_pairs(grid, pairs: int, seed: int = 0, *, min_distance_m: float | Non
     random pair distances; each source gets ``per_source`` destinations spread evenly over the bins
     (so the batch router shares one search tree per source). No pair repeats, in either direction.
 
+    ``within`` (a ``[ny, nx]`` mask) keeps both cells of every pair inside it (the ``region`` split).
+
     Returns ``(pairs_list, info)``: a list of ``((ix, iy), (jx, jy))`` tuples and a dict with the bin
     edges (metres) and counts per bin.
     """
     if pairs < 1:
         raise InvalidQuery("--pairs must be at least 1")
     rng = np.random.default_rng(seed)
-    cells = _component_cells(grid, rng)
+    cells = _component_cells(grid, within)
     c = grid.cell_size
     if len(cells) < 2:
         raise InvalidQuery("the walkable area is a single cell; no pairs can be drawn")
@@ -141,15 +146,18 @@ def route_record(rid: str, grid, cells, *, objective: str, variant: str = "full"
 
 def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective: str = "inverse-signal",
                   waypoint_spacing: float = DEFAULT_WAYPOINT_SPACING_M, variant: str = "full",
-                  test_fraction: float = 0.2, workers: int | None = None, scheduler: str | None = None,
-                  progress=None) -> dict:
+                  test_fraction: float = 0.2, split: str = DEFAULT_SPLIT, val_fraction: float = DEFAULT_VAL_FRACTION,
+                  min_separation_m: float = DEFAULT_MIN_SEPARATION_M, region=None, workers: int | None = None,
+                  scheduler: str | None = None, progress=None) -> dict:
     """Build the fine-tuning dataset of the paper's Section III-B from ``twin``.
 
     Draws ``pairs`` pairs (:func:`sample_pairs`, depends only on the twin and ``seed``, so every
     variant shares the same pairs and the same split), routes them in one batch
     (:meth:`ctmap.routing.Grid.route_many`) under ``objective`` (``shortest`` for the
-    ``shortest_targets`` variant), writes records, and splits them ``1 - test_fraction`` /
-    ``test_fraction`` by pair. With ``out``, writes ``out/train.jsonl``, ``out/test.jsonl`` and
+    ``shortest_targets`` variant), writes records, and splits them into train, validation
+    (``val_fraction``) and test (``test_fraction``) by the ``split`` rule (:mod:`ctmap.semantic.splits`:
+    ``source``, ``region`` or ``pair``), recorded in the metadata and in every record's ``meta.split``.
+    With ``out``, writes ``out/train.jsonl``, ``out/val.jsonl``, ``out/test.jsonl`` and
     ``out/metadata.json`` atomically (the directory is replaced only when complete). With ``workers``
     or ``scheduler`` the routes are searched on Dask by the batch engine (:func:`ctmap.twin.batch.route_batch`:
     partitions by source, so each source's tree is grown whole on one worker, giving the same routes).
@@ -160,13 +168,13 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
         raise InvalidQuery(f"unknown dataset variant '{variant}'; choose one of {', '.join(VARIANTS)}")
     if objective not in OBJECTIVES:
         raise InvalidQuery(f"unknown objective '{objective}'; choose one of {', '.join(OBJECTIVES)}")
-    if not 0.0 < test_fraction < 1.0:
-        raise InvalidQuery("test_fraction must be between 0 and 1")
+    check_split(split, test_fraction, val_fraction)
     if not np.isfinite(waypoint_spacing) or waypoint_spacing <= 0:
         raise InvalidQuery("waypoint spacing must be a positive number of metres")
     t0 = time.perf_counter()
     grid = twin.grid()
-    pair_cells, info = sample_pairs(grid, pairs, seed)
+    pair_cells, sides, info = _split_pairs(grid, pairs, seed, split, test_fraction, val_fraction, min_separation_m,
+                                           region)
     t1 = time.perf_counter()
     target = "shortest" if variant == "shortest_targets" else objective
     c = grid.cell_size
@@ -179,15 +187,15 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
     records = [route_record(f"p{i:05d}", grid, cells, objective=target, variant=variant, seed=seed,
                             twin_version=twin.version, waypoint_spacing=waypoint_spacing)
                for i, cells in enumerate(paths)]
-    order = np.random.default_rng(seed + 1).permutation(len(records))
-    n_test = max(1, int(round(test_fraction * len(records)))) if len(records) > 1 else 0
-    test_idx = set(order[:n_test].tolist())
-    train = [r for i, r in enumerate(records) if i not in test_idx]
-    test = [r for i, r in enumerate(records) if i in test_idx]
+    for r, side in zip(records, sides):
+        r["meta"]["split"] = side
+    parts = {side: [r for r, s in zip(records, sides) if s == side] for side in ("train", "val", "test")}
+    train, test = parts["train"], parts["test"]
     t3 = time.perf_counter()
     meta = {
         "twin": twin.manifest.get("name", ""), "twin_version": twin.version, "seed": int(seed),
-        "pairs": len(records), "train": len(train), "test": len(test), "objective": target,
+        "pairs": len(records), "train": len(train), "val": len(parts["val"]), "test": len(test),
+        "split": info.pop("split"), "objective": target,
         "requested_objective": objective, "variant": variant, "waypoint_spacing_m": float(waypoint_spacing),
         "system_prompt": None if variant == "no_system" else SYSTEM_PROMPT, "user_template": USER_TEMPLATE,
         "simplification": "direction changes, greedily merged while the Bresenham line reproduces the cells "
@@ -197,14 +205,46 @@ def build_dataset(twin, pairs: int = 1000, seed: int = 0, out=None, *, objective
         "mean_cells": float(np.mean([r["meta"]["n_cells"] for r in records])),
         "mean_waypoints": float(np.mean([r["meta"]["n_waypoints"] for r in records])),
         "timings_s": {"sample": t1 - t0, "route": t2 - t1, "records": t3 - t2, "total": t3 - t0},
-        "records": [{"id": r["id"], "split": "test" if i in test_idx else "train", "start": r["meta"]["start"],
+        "records": [{"id": r["id"], "split": r["meta"]["split"], "start": r["meta"]["start"],
                      "end": r["meta"]["end"], "length_m": r["meta"]["length_m"],
                      "total_rss_dbm": r["meta"]["total_rss_dbm"], "cum_power_mw": r["meta"]["cum_power_mw"]}
                     for i, r in enumerate(records)],
     }
     if out is not None:
-        write_dataset(out, train, test, meta)
+        write_dataset(out, train, test, meta, val=parts["val"])
     return meta
+
+
+def _split_pairs(grid, pairs: int, seed: int, split: str, test_fraction: float, val_fraction: float,
+                 min_separation_m: float, region) -> tuple[list, list[str], dict]:
+    """The pairs (cells), their sides and the sampling facts with ``info["split"]`` describing the rule."""
+    rule = {"rule": split, "test_fraction": float(test_fraction), "val_fraction": float(val_fraction)}
+    if split == "region":
+        box = region_box(grid.walkable.shape, grid.cell_size, region)
+        inside = region_mask(grid.walkable.shape, grid.cell_size, box)
+        n_test = max(1, int(round(test_fraction * pairs)))
+        test, info_t = sample_pairs(grid, n_test, seed, within=inside)
+        rest, info = sample_pairs(grid, pairs - n_test, seed + 7, within=~inside) if pairs > n_test else ([], {})
+        sides = ["test"] * len(test) + _val_of(len(rest), seed, val_fraction / (1.0 - test_fraction))
+        rule.update(region_box_m=list(box), test_component_cells=info_t["component_cells"])
+        return test + rest, sides, {**info_t, **info, "split": rule}
+    per_source = DESTINATIONS_PER_SOURCE if split == "pair" else min(DESTINATIONS_PER_SOURCE, max(2, pairs // 10))
+    cells, info = sample_pairs(grid, pairs, seed, per_source=per_source)
+    if split == "pair":
+        return cells, pair_split(len(cells), seed, test_fraction, val_fraction), {**info, "split": rule}
+    sides, facts = source_split(cells, grid.cell_size, seed, test_fraction, val_fraction, min_separation_m)
+    rule.update(facts, destinations_per_source=per_source)
+    return cells, sides, {**info, "split": rule}
+
+
+def _val_of(n: int, seed: int, share: float) -> list[str]:
+    """``n`` training-side pairs with a seeded ``share`` of them marked for validation."""
+    order = np.random.default_rng(seed + 2).permutation(n)
+    k = int(round(share * n))
+    sides = ["train"] * n
+    for i in order[:k]:
+        sides[i] = "val"
+    return sides
 
 
 def _dask_paths(twin, metres, objective: str, workers, scheduler, progress) -> list[np.ndarray]:
@@ -221,10 +261,10 @@ def _dask_paths(twin, metres, objective: str, workers, scheduler, progress) -> l
     return [np.floor(r["geometry"] / twin.cell_size).astype(np.int64) for r in rows]
 
 
-def write_dataset(out, train: list[dict], test: list[dict], meta: dict):
-    """Write ``train.jsonl``, ``test.jsonl`` and ``metadata.json`` into directory ``out`` atomically."""
+def write_dataset(out, train: list[dict], test: list[dict], meta: dict, val: list[dict] | None = None):
+    """Write ``train.jsonl``, ``val.jsonl``, ``test.jsonl`` and ``metadata.json`` into directory ``out`` atomically."""
     def fill(tmp: Path):
-        for name, recs in (("train.jsonl", train), ("test.jsonl", test)):
+        for name, recs in (("train.jsonl", train), ("val.jsonl", val or []), ("test.jsonl", test)):
             with open(tmp / name, "w") as f:
                 for r in recs:
                     f.write(json.dumps(r, separators=(",", ":")) + "\n")

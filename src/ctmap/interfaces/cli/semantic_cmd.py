@@ -59,26 +59,49 @@ def dataset_cmd(
     waypoint_spacing: float = typer.Option(10.0, "--waypoint-spacing", help="longest waypoint segment, metres "
                                            "(lossless simplification; <= cell size keeps every cell)"),
     variant: str = typer.Option("full", "--variant", help="full, no_system, no_rss or shortest_targets (ablations)"),
+    split: str = typer.Option("source", "--split", help="source (default: whole sources, >= --min-separation apart, "
+                                                        "to one side), region (a held-out box holds every test pair) "
+                                                        "or pair (the paper's shuffle)"),
+    val_fraction: float = typer.Option(0.1, "--val-fraction", help="share of pairs in val.jsonl, carved from the "
+                                                                   "training side by the same rule (for tuning)"),
+    min_separation: float = typer.Option(20.0, "--min-separation", help="source split: least distance, metres, "
+                                                                        "between a test and a training source"),
+    region: str = typer.Option(None, "--region", help="region split: the held-out box x0,y0,x1,y1 in metres "
+                                                      "(default: the map's north-east quadrant)"),
     workers: int = typer.Option(None, "--workers", help="route on a local Dask cluster of N worker processes "
                                                         "(default: in this process)"),
     scheduler: str = typer.Option(None, "--scheduler", help="route on an existing Dask scheduler, tcp://HOST:PORT"),
     as_json: bool = typer.Option(False, "--json", help="print the metadata summary as JSON"),
 ) -> None:
-    """Build the paper's fine-tuning dataset (chat records, 80/20 split by pair)."""
+    """Build the paper's fine-tuning dataset (chat records; train / val / test by --split)."""
     from ...semantic.dataset import build_dataset  # lazy: ctmap.semantic pulls numba (about 1 s)
 
     twin = Twin.load(twin_dir)
     meta = build_dataset(twin, pairs=pairs, seed=seed, out=out, objective=objective,
-                         waypoint_spacing=waypoint_spacing, variant=variant, workers=workers, scheduler=scheduler,
+                         waypoint_spacing=waypoint_spacing, variant=variant, split=split, val_fraction=val_fraction,
+                         min_separation_m=min_separation, region=_box(region), workers=workers, scheduler=scheduler,
                          progress=lambda m: typer.echo(m, err=True))
     summary = {k: v for k, v in meta.items() if k != "records"}
     if as_json:
         echo_json(summary)
         return
     t = meta["timings_s"]
-    typer.echo(f"{meta['pairs']} pairs ({meta['train']} train / {meta['test']} test) -> {out}; "
+    typer.echo(f"{meta['pairs']} pairs ({meta['train']} train / {meta['val']} val / {meta['test']} test, "
+               f"{meta['split']['rule']} split) -> {out}; "
                f"mean {meta['mean_length_m']:.0f} m, {meta['mean_waypoints']:.1f} waypoints per route; "
                f"{t['total']:.1f} s (routing {t['route']:.1f} s)")
+
+
+def _box(text: str | None):
+    if text is None:
+        return None
+    try:
+        box = [float(v) for v in text.split(",")]
+    except ValueError:
+        box = []
+    if len(box) != 4:
+        raise InvalidInput(f"--region '{text}' must be four numbers x0,y0,x1,y1 in metres")
+    return box
 
 
 def _load_predictions(specs: list[str]) -> dict:
