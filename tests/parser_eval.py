@@ -31,14 +31,18 @@ HELSINKI_CRS = {"epsg": "EPSG:32635", "origin_utm_m": [385586.46494747966, 66718
                 "window_size_m": [700.0, 600.0]}
 
 
-def helsinki_reader_twin():
+def helsinki_reader_twin(merge: bool = True):
     """A twin carrying the landmarks of the default Helsinki twin (as built, 346 entries) and its CRS.
 
-    Its radio map is empty: it is for reading queries only (landmark names, lat/lon), not routing.
+    ``merge``: merge the entries that are one place, as :meth:`Twin.load` does (False: the list as
+    saved, as a reader before the merge saw it). Its radio map is empty: it is for reading queries only (landmark names, lat/lon), not routing.
     """
     from ctmap.twin.model import BaseStation, Landmark, Twin
+    from ctmap.twin.places import merge_landmarks
 
     lms = [Landmark.from_dict(d) for d in json.loads((DATA / "helsinki_landmarks.json").read_text())]
+    if merge:  # as Twin.load does (one place, one landmark)
+        lms = merge_landmarks(lms)
     walk = np.ones((600, 700), bool)
     pg = np.zeros((1, 600, 700), np.float32)
     bs = BaseStation("BS1", (350.0, 300.0, 25.0), power_dbm=40.0)

@@ -10,8 +10,12 @@ from __future__ import annotations
 
 import re
 import unicodedata
+from functools import lru_cache
 
 from rapidfuzz import fuzz
+from shapely.geometry import Point, shape
+
+from .meaning import PLACE_NOUNS
 
 ARTICLES = {"the", "a", "an", "my", "our"}
 
@@ -27,7 +31,12 @@ def normalize(text: str) -> str:
 
 
 def _tokens(s: str) -> list[str]:
-    return re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(s).replace("_", " "))
+    return list(_tokens_cached(str(s)))
+
+
+@lru_cache(maxsize=16384)
+def _tokens_cached(s: str) -> tuple[str, ...]:
+    return tuple(re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(s).replace("_", " ")))
 
 
 def _token_score(cand: list[str], name: list[str]) -> float:
@@ -67,7 +76,8 @@ def landmark_score(query: str, lm) -> float:
         whole = fuzz.ratio(" ".join(q), " ".join(n)) if len(" ".join(q)) >= 5 else 0.0
         if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)
             best = max(best, whole * 0.99)
-        best = max(best, _token_score(q, n) * 0.95)  # words of the name ("the station")
+        if not (len(q) == 1 and q[0] in PLACE_NOUNS):  # "the park" is no name for "Kids Park" (its kind may be)
+            best = max(best, _token_score(q, n) * 0.95)  # words of the name ("the station")
     kind = _tokens(lm.kind or "")
     if kind and _token_score(q, kind) > 0:
         best = max(best, _token_score(q, kind) * 0.9)
@@ -93,3 +103,32 @@ def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguo
             on_ambiguous(msg)
         return None
     return landmarks[i0]
+
+
+#: an area to avoid named by a landmark: its building footprint grown by AVOID_BUFFER_M when the twin
+#: holds the footprint around the landmark's point, else a disc of AVOID_RADIUS_M around that point
+AVOID_BUFFER_M = 10.0
+AVOID_RADIUS_M = 30.0
+
+
+def landmark_area(twin, lm) -> list[tuple[float, float]]:
+    """The polygon (x, y vertices in metres) that "avoid <landmark>" keeps the route out of."""
+    p = Point(float(lm.position_m[0]), float(lm.position_m[1]))
+    area = None
+    try:
+        feats = twin.buildings_geojson().get("features", []) if twin is not None else []
+    except (OSError, ValueError, AttributeError):
+        feats = []
+    for f in feats:
+        try:
+            g = shape(f["geometry"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if g.geom_type in ("Polygon", "MultiPolygon") and g.covers(p):
+            area = g.buffer(AVOID_BUFFER_M, quad_segs=2)
+            break
+    if area is None:
+        area = p.buffer(AVOID_RADIUS_M, quad_segs=4)
+    if area.geom_type == "MultiPolygon":
+        area = max(area.geoms, key=lambda g: g.area)
+    return [(round(float(x), 2), round(float(y), 2)) for x, y in list(area.exterior.coords)[:-1]]

@@ -29,8 +29,10 @@ import re
 from dataclasses import dataclass
 
 from ..errors import NotUnderstood
-from .landmarks import ARTICLES, landmark_score, match_landmark, normalize  # noqa: F401  (landmark_score: re-export)
+from .landmarks import ARTICLES, landmark_area, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
+from .meaning import read_clause
 from .phrases import (  # noqa: F401  (NUM: re-export)
+    AVOID_RE,
     BARE_PAIR,
     DETOUR_PATTERNS,
     END_KW,
@@ -47,6 +49,7 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     SUPPORTED_NOT,
     THRESHOLD_PATTERNS,
     UNSUPPORTED,
+    VIA_RE,
 )
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM, RouteRequest
 
@@ -90,12 +93,18 @@ class _State:
         self.detour: float | None = None
         self.objectives: list[str] = []
         self.places: list[_Place] = []
+        self.via: list[_Place] = []
+        self.avoid: list[tuple[str, list]] = []  # (landmark name, polygon)
+        self.clauses: list[list[str]] = []  # words no phrase table placed (read by .meaning)
+        self.notes: list[str] = []
+        self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
         parts = []
         for p in self.places:
             parts.append(f"{p.role or 'a place'} {p.label}")
+        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n, _ in self.avoid]
         if self.objectives:
             parts.append("objective " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives))
         if self.threshold is not None:
@@ -194,22 +203,25 @@ class _State:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning)\s+to\b", r"\1", t)
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
-                self.fail(f"'{w}' (intermediate stops, areas to avoid, round trips) is not supported; "
-                          "ask for one route from a start to a destination")
+                self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
+                          "(via points and areas to avoid are: 'via X', 'avoid Y')")
+        t = VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
             if role == "between":
                 self._between(words)
+            elif role in ("via", "avoid"):
+                self._waypoints(role, words)
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start
                 next_role = segments[k + 1][0] if k + 1 < len(segments) else None
                 self._unroled(words, leftovers, "start" if next_role == "end" else None)
             else:
                 self._roled(role, words)
-        if leftovers:
-            self.fail(f"did not understand '{self._show(leftovers)}'")
+        self.clauses += [c for c in leftovers if c]
+        self.read_clauses()
         unassigned = [p for p in self.places if p.role is None]
         if unassigned:
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
@@ -233,12 +245,11 @@ class _State:
                       f"({self._landmark_hint()})")
         place.role = role
         self.places.append(place)
-        junk = [w for w in rest if w not in FILLER]
-        if junk:
-            self.fail(f"did not understand '{self._show(junk)}' after the {what} {place.label}")
+        if any(w not in FILLER for w in rest):
+            self.clauses.append(rest)
 
-    def _unroled(self, words: list[str], leftovers: list[str], role: str | None) -> None:
-        # the longest suffix that is a place; the words before it must be filler
+    def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
+        # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
         for i in range(len(words)):
             suffix = words[i:]
             if all(w in FILLER for w in suffix):
@@ -247,9 +258,73 @@ class _State:
             if place is not None:
                 place.role = role
                 self.places.append(place)
-                leftovers.extend(w for w in words[:i] if w not in FILLER)
+                if any(w not in FILLER for w in words[:i]):
+                    leftovers.append(words[:i])
                 return
-        leftovers.extend(w for w in words if w not in FILLER)
+        if any(w not in FILLER for w in words):
+            leftovers.append(words)
+
+    def _waypoints(self, role: str, words: list[str]) -> None:
+        """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
+        what = "via point" if role == "via" else "area to avoid"
+        parts, cur = [], []
+        for w in words:
+            if w in ("and", "then", "&"):
+                parts.append(cur)
+                cur = []
+            else:
+                cur.append(w)
+        parts.append(cur)
+        for part in parts:
+            place, rest = self._resolve_prefix(part)
+            if place is None:
+                if not part or all(w in FILLER for w in part):
+                    self.fail(f"'{role}' must be followed by a known place (the {what} is missing)")
+                self.fail(f"the {what} '{self._show(part)}' is not a point or a known place ({self._landmark_hint()})")
+            if role == "via":
+                self.via.append(place)
+            else:
+                lm = next((x for x in self.twin.landmarks if x.name == place.landmark), None) if place.landmark else None
+                if lm is None:
+                    self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
+                self.avoid.append((lm.name, landmark_area(self.twin, lm)))
+            if any(w not in FILLER for w in rest):
+                self.clauses.append(rest)
+
+    def read_clauses(self) -> None:
+        """Each clause no phrase table placed: an objective in other words, filler, or a refusal naming it."""
+        words_of_places = self._landmark_words()
+        for words in self.clauses:
+            shown = self._show(words)
+            kind, obj, why = read_clause(words, FILLER, words_of_places)
+            if kind == "unread":
+                self.fail(f"did not understand '{shown}' ({why})")
+            elif kind == "objective":
+                if obj not in self.objectives:
+                    self.objectives.append(obj)
+                self.notes.append(f"'{shown}' {why}")
+            elif kind == "negated":
+                self.negated.append((shown, obj))
+            else:
+                self.notes.append(f"ignored '{shown}' (it names no place, number, objective or constraint)")
+        for shown, obj in self.negated:
+            if not self.objectives or obj in self.objectives:
+                self.fail(f"'{shown}' says what the route should not be; say what it should optimise "
+                          "(e.g. 'strongest signal' or 'shortest')")
+            self.notes.append(f"'{shown}' (not {OBJECTIVE_WORDS[obj]}) agrees with the objective asked for")
+
+    def _landmark_words(self) -> set[str]:
+        cache = getattr(self.twin, "_cache", None)
+        key = ("reader-landmark-words", len(self.twin.landmarks) if self.twin is not None else 0)
+        if isinstance(cache, dict) and key in cache:
+            return cache[key]
+        out = set()
+        for lm in (self.twin.landmarks if self.twin is not None else []):
+            for n in [lm.name, *lm.aliases]:
+                out.update(w for w in re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n)) if len(w) >= 5)
+        if isinstance(cache, dict):
+            cache[key] = out
+        return out
 
     def _between(self, words: list[str]) -> None:
         for i, w in enumerate(words):
@@ -309,7 +384,9 @@ class _State:
         objective, assumed = self._objective()
         landmarks = {p.role: p.landmark for p in (s, e) if p.landmark}
         return RouteRequest(start=s.point, end=e.point, objective=objective, threshold_dbm=self.threshold,
-                            max_detour=self.detour, landmarks=landmarks, assumed=assumed)
+                            max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
+                            avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
+                            assumed=assumed + self.notes)
 
     def _objective(self) -> tuple[str, list[str]]:
         objs = set(self.objectives)
@@ -340,7 +417,7 @@ class _State:
 def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     """Split tokens into (role, words) segments at role keywords and hard stops."""
     kws = sorted([(k.split(), "start") for k in START_KW] + [(k.split(), "end") for k in END_KW]
-                 + [(["between"], "between")], key=lambda kv: -len(kv[0]))
+                 + [(["between"], "between"), (["via"], "via"), (["avoid"], "avoid")], key=lambda kv: -len(kv[0]))
     segs: list[list] = [[None, []]]
     i = 0
     while i < len(tokens):

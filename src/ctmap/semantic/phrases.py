@@ -62,7 +62,8 @@ _OBJECTIVE_PATTERNS = [
     ("paper", r"algorithm\s*1|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
     ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
                r"|bottleneck|widest"),
-    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
+    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak spots?|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"),
@@ -86,8 +87,16 @@ START_KW = ["starting from", "starting at", "start from", "start at", "start in"
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
-SUPPORTED_NOT = ["via", "through", "past", "avoid", "avoiding", "passing", "stopping", "stop at", "and back",
-                  "round trip", "return trip", "and return"]
+SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
+# via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
+# endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
+# "by way of X", "stopping at X" -> via X)
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without)\s+(?:go(?:ing)?\s+|pass(?:ing)?\s+|walk(?:ing)?\s+)?"
+                      r"(?:through|via|past|by|near|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
+                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of)"
+                      r"|(?:avoid|avoiding|avoids|bypass|bypassing)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
+VIA_RE = re.compile(r"\b(?:by way of|(?:passing|pass|going|go|walking|walk)\s+(?:by|through|past|via)|"
+                    r"(?:stopping|stop)\s+(?:at|by)|with\s+a\s+stop\s+at|via|through|passing|past)\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
                  "an", "at", "my", "our", "metres", "meters", "m", "local"}

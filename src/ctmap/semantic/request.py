@@ -11,6 +11,8 @@ from ..errors import InvalidQuery
 OBJECTIVES = ("shortest", "paper", "inverse-signal", "widest", "coverage", "balanced")
 DEFAULT_OBJECTIVE = "inverse-signal"
 DEFAULT_THRESHOLD_DBM = -100.0
+MAX_VIA = 8
+MAX_AVOID = 8
 
 
 @dataclass
@@ -23,6 +25,9 @@ class RouteRequest:
     - ``max_detour``: largest allowed extra length as a fraction of the shortest route (0.2 = 20 %
       longer), or None.
     - ``landmarks``: role (``"start"``/``"end"``) -> landmark name, for endpoints given by name.
+    - ``via``: points (x, y) in metres the route must pass through, in order (empty: none).
+    - ``avoid``: areas the route must not enter, each ``{"name", "polygon"}`` with the polygon a list
+      of (x, y) vertices in metres (empty: none).
     - ``assumed``: notes about defaults the reader filled in (not part of equality or the JSON).
     """
 
@@ -32,6 +37,8 @@ class RouteRequest:
     threshold_dbm: float | None = None
     max_detour: float | None = None
     landmarks: dict[str, str] = field(default_factory=dict)
+    via: list = field(default_factory=list)
+    avoid: list = field(default_factory=list)
     assumed: list[str] = field(default_factory=list, compare=False, repr=False)
 
     def __post_init__(self):
@@ -55,6 +62,12 @@ class RouteRequest:
         bad = set(self.landmarks) - {"start", "end"}
         if bad:
             raise InvalidQuery(f"landmark roles must be 'start' or 'end', not {sorted(bad)}")
+        if not isinstance(self.via, (list, tuple)) or not isinstance(self.avoid, (list, tuple)):
+            raise InvalidQuery("'via' must be a list of [x, y] points and 'avoid' a list of {name, polygon}")
+        if len(self.via) > MAX_VIA or len(self.avoid) > MAX_AVOID:
+            raise InvalidQuery(f"at most {MAX_VIA} via points and {MAX_AVOID} avoid areas")
+        self.via = [_point(p, f"via point {k + 1}") for k, p in enumerate(self.via)]
+        self.avoid = [_area(a, k) for k, a in enumerate(self.avoid)]
 
     def to_dict(self) -> dict:
         """The ``request`` object of ``ctmap ask --json``."""
@@ -65,6 +78,8 @@ class RouteRequest:
             "threshold_dbm": self.threshold_dbm,
             "max_detour": self.max_detour,
             "landmarks": dict(self.landmarks),
+            "via": [[float(x), float(y)] for x, y in self.via],
+            "avoid": [{"name": a["name"], "polygon": [[float(x), float(y)] for x, y in a["polygon"]]} for a in self.avoid],
         }
 
     @classmethod
@@ -72,14 +87,14 @@ class RouteRequest:
         """Build (and validate) a request from its JSON form; raise InvalidQuery on bad input."""
         if not isinstance(d, dict):
             raise InvalidQuery("a route request must be a JSON object")
-        unknown = set(d) - {"start", "end", "objective", "threshold_dbm", "max_detour", "landmarks"}
+        unknown = set(d) - {"start", "end", "objective", "threshold_dbm", "max_detour", "landmarks", "via", "avoid"}
         if unknown:
             raise InvalidQuery(f"unknown route request fields {sorted(unknown)}")
         if "start" not in d or "end" not in d:
             raise InvalidQuery("a route request needs 'start' and 'end' as [x, y] in metres")
         return cls(start=d["start"], end=d["end"], objective=d.get("objective") or DEFAULT_OBJECTIVE,
                    threshold_dbm=d.get("threshold_dbm"), max_detour=d.get("max_detour"),
-                   landmarks=d.get("landmarks") or {})
+                   landmarks=d.get("landmarks") or {}, via=d.get("via") or [], avoid=d.get("avoid") or [])
 
     def route_options(self) -> dict:
         """Keyword options for :meth:`ctmap.routing.Grid.route` implied by this request."""
@@ -99,3 +114,15 @@ def _point(p, what: str) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise InvalidQuery(f"{what} must be finite metres, got {p!r}")
     return (x, y)
+
+
+def _area(a, k: int) -> dict:
+    if not isinstance(a, dict) or "polygon" not in a:
+        raise InvalidQuery(f"avoid area {k + 1} must be an object {{name, polygon}} with the polygon as [[x, y], ...] in metres")
+    try:
+        poly = [_point(p, f"avoid area {k + 1} vertex") for p in a["polygon"]]
+    except TypeError:
+        raise InvalidQuery(f"avoid area {k + 1}: the polygon must be a list of [x, y] vertices in metres") from None
+    if len(poly) < 3:
+        raise InvalidQuery(f"avoid area {k + 1}: a polygon needs at least 3 vertices, got {len(poly)}")
+    return {"name": str(a.get("name") or f"area {k + 1}"), "polygon": poly}

@@ -36,6 +36,7 @@ from . import osm as osmmod
 from . import scene as scenemod
 from .figures import write_figures
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
+from .places import merge_landmarks
 from .radio import RTSettings, antenna_record, configure_arrays, convergence_report, post_process, trace_all, trace_bs
 from .store import manifest_json, save_twin
 from .validate import los_fspl_check
@@ -203,24 +204,26 @@ def make_landmarks(buildings, pois, window, walkable: np.ndarray, cell: float, p
     so a landmark next to an enclosed courtyard still gets a reachable cell.
     Aliases: English / Finnish / Swedish names (``name:en`` ...) and, when exactly one landmark has a
     kind, a generic phrase for it ("the station" for a railway station, "the museum", ...). Named
-    buildings come first, so "the station" names the station building when there is one.
+    buildings come first, so "the station" names the station building when there is one. Entries
+    that are the same place (a shared name within :data:`ctmap.twin.places.MERGE_RADIUS_M`, or a node
+    inside its own building) are merged, keeping every alias (:func:`ctmap.twin.places.merge_landmarks`).
     """
     ny, nx = walkable.shape
     W, H = nx * cell, ny * cell
     iy_w, ix_w = nearest_walkable_index(largest_component(walkable) if walkable.any() else walkable)
-    items = []  # (name, kind, point, tags)
+    items = []  # (name, kind, point, tags, footprint)
     for b in buildings:
         if b.name:
             p = b.polygon.representative_point()
-            items.append((b.name, b.kind, (p.x, p.y), b.tags))
+            items.append((b.name, b.kind, (p.x, p.y), b.tags, b.polygon))
     for f, g in zip(pois, pois_xy or []):
         name = f.tags.get("name")
         if isinstance(name, str) and name:
             p = g.representative_point() if g.geom_type != "Point" else g
             items.append((name, str(f.tags.get("railway") and "train_station" or f.tags.get("amenity")
-                                    or f.tags.get("tourism") or "place"), (p.x - window.x0, p.y - window.y0), f.tags))
-    seen, out = set(), []
-    for name, kind, (x, y), tags in items:
+                                    or f.tags.get("tourism") or "place"), (p.x - window.x0, p.y - window.y0), f.tags, None))
+    seen, out, footprints = set(), [], []
+    for name, kind, (x, y), tags, footprint in items:
         if not (0 <= x < W and 0 <= y < H) or name in seen:
             continue
         seen.add(name)
@@ -230,6 +233,7 @@ def make_landmarks(buildings, pois, window, walkable: np.ndarray, cell: float, p
                    if isinstance(tags.get(k), str) and tags[k] != name]
         out.append(Landmark(name, kind, (float(x), float(y)), (float((ii + 0.5) * cell), float((jj + 0.5) * cell)),
                             list(dict.fromkeys(aliases))))
+        footprints.append(footprint)
         out[-1]._kinds = _kinds(tags, kind)  # temporary, for generic aliases below
     by_alias: dict[str, list[int]] = {}
     for k, lm in enumerate(out):
@@ -242,7 +246,7 @@ def make_landmarks(buildings, pois, window, walkable: np.ndarray, cell: float, p
             out[ks[0]].aliases.append(a)  # stations: the first (a building) wins; others only when unique
     for lm in out:
         del lm._kinds
-    return out
+    return merge_landmarks(out, footprints=footprints)
 
 
 # --------------------------------------------------------------------------- sources

@@ -26,6 +26,7 @@ import numpy as np
 from pyproj import Transformer
 
 from ..errors import InvalidQuery
+from .places import merge_landmarks
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
     check_grid,
@@ -410,7 +411,7 @@ class Twin:
         with corrupt_as_invalid(path):
             pg, wk, extra = read_arrays(path, m)
             bss = [BaseStation.from_dict(d) for d in m["base_stations"]]
-            lms = [Landmark.from_dict(d) for d in read_landmarks(path)]
+            lms = merge_landmarks([Landmark.from_dict(d) for d in read_landmarks(path)])
             check_grid(path, m, pg, wk, len(bss))
             g = m["grid"]
             return cls(

@@ -1,0 +1,173 @@
+"""Reading what a leftover clause of a query means: an objective in other words, filler, or unread.
+
+The offline reader (:mod:`.parser`) first applies its phrase tables; the words it could not place
+are handed here clause by clause. :func:`read_clause` decides, in this order:
+
+1. **unread**: the clause holds a number, a unit, a place-like noun ("harbour", "zoo"), a constraint
+   CTMap does not plan for ("stairs", "traffic lights") or a word close to a landmark's name: the
+   query says something the reader cannot honour, so it refuses, naming the clause;
+2. **objective**: the clause carries a cue of an objective (signal, reception, connection, speed,
+   dead spots ...; small typos corrected against that vocabulary with rapidfuzz). Its meaning is
+   read by the sentence-embedding model (:func:`embedder`) as the objective whose prototype
+   phrases are nearest (cosine >= :data:`THRESHOLD`, ahead of the runner-up by :data:`MARGIN`);
+   when the cue words themselves vote for one objective and the model names another, or the model is
+   unsure, the clause is unread (refused). Without the model (not installed, or
+   ``CTMAP_EMBEDDINGS=0``) the cue words' vote decides alone (documented fallback);
+3. **filler**: no cue, no number, no place: "for my XR headset", "I'm in a hurry" (a cue, so 2),
+   "thanks!" are ignored, with a note.
+
+The model is WordLlama (``wordllama`` on PyPI, MIT licence, 19 MB wheel with its 256-dimension
+``l2_supercat`` weights and tokenizer inside): loaded offline from the package's own files (no
+download) once per process, with the prototypes' embeddings cached.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from functools import lru_cache
+
+import numpy as np
+from rapidfuzz import fuzz, process
+
+#: calibrated on the development set (tests/data/parser_dev.jsonl): see the module docstring
+THRESHOLD = 0.45
+MARGIN = 0.08
+
+PROTOTYPES = {
+    "inverse-signal": ["strongest signal", "best reception", "maximize received signal strength", "good coverage",
+                       "high signal power", "full bars on my phone", "reliable strong connection"],
+    "coverage": ["avoid dead zones", "fewest dead spots", "do not lose connection", "never drop the signal",
+                 "stay connected the whole way", "no signal outages", "where my phone works",
+                 "never offline", "always online"],
+    "shortest": ["shortest route", "as fast as possible", "quickest way", "i am in a hurry", "least walking distance",
+                 "asap"],
+    "balanced": ["balance distance and signal", "trade off length against signal", "a compromise between distance and reception"],
+    "widest": ["maximise the weakest signal", "the best worst-case signal", "keep the weakest point strong"],
+}
+
+VOTES = {
+    "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
+                "shortest speed speedy rapid hurried walking distance minimal",
+    "coverage": "dead drop drops dropping dropout dropouts lose losing lost offline online connected disconnect "
+                "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
+                "interruptions interrupted uninterrupted continuous works working",
+    "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
+                      "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full",
+    "balanced": "balance balanced trade tradeoff trade-off compromise",
+    "widest": "weakest worst worst-case bottleneck",
+}
+VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
+GENERIC = set("signal signals reception coverage connection connectivity network phone mobile cellular data internet "
+              "wifi 5g 4g lte received strength rss radio call calls stream streaming video upload uploading "
+              "download downloading bars".split())
+CUE_VOCAB = sorted(set(VOTE) | GENERIC)
+NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
+UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "
+            "second seconds sec secs hour hours h hr hrs step steps block blocks db dbm percent %".split())
+PLACE_NOUNS = set("""station museum park square street road avenue lane library church cathedral chapel hall hotel
+building market cafe café restaurant bar pub university theatre theater office bank tower bridge harbour harbor port
+stop plaza mall centre center gate shop store school hospital zoo aquarium beach wheel monument statue memorial
+stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
+house palace embassy cinema casino pharmacy clinic library""".split())
+CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
+downhill crowd crowds crowded lit lighting safe safest safety shade shady covered indoor indoors outdoor rain dry
+wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
+scenic view views cheap toll tolls elevator lift escalator ramp ramps""".split())
+
+
+def _enabled() -> bool:
+    return os.environ.get("CTMAP_EMBEDDINGS", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+@lru_cache(maxsize=1)
+def _load():
+    try:
+        from pathlib import Path
+
+        import wordllama
+
+        model = wordllama.WordLlama.load(cache_dir=Path(wordllama.__file__).parent, disable_download=True)
+    except Exception:  # noqa: BLE001  (any failure to load means: use the rules)
+        return None
+    protos = {k: _unit(model.embed(v)) for k, v in PROTOTYPES.items()}
+    return model, protos
+
+
+def embedder():
+    """(model, prototype embeddings) or None when the model is unavailable or disabled."""
+    return _load() if _enabled() else None
+
+
+def _unit(a) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    return a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+
+
+def similarities(text: str) -> dict[str, float] | None:
+    """Cosine of ``text`` to each objective's nearest prototype, or None without the model."""
+    e = embedder()
+    if e is None:
+        return None
+    model, protos = e
+    v = _unit(model.embed([text]))[0]
+    return {k: float(np.max(p @ v)) for k, p in protos.items()}
+
+
+def correct(word: str) -> str:
+    """``word`` or the cue word it is a small typo of (rapidfuzz ratio >= 85, words of 4+ letters)."""
+    if len(word) < 4 or word in VOTE or word in GENERIC or not word.isalpha():
+        return word
+    hit = process.extractOne(word, CUE_VOCAB, scorer=fuzz.ratio, score_cutoff=85)
+    return hit[0] if hit else word
+
+
+def read_clause(words: list[str], filler: set[str], landmark_words: set[str]) -> tuple[str, str | None, str]:
+    """What a clause (its normalised words) means: ``(kind, objective, why)``.
+
+    ``kind`` is ``"unread"`` (refuse; ``why`` names the problem), ``"objective"`` (``objective`` set;
+    ``why`` says how it was read), ``"negated"`` (a negated cue of ``objective``: "no hurry") or
+    ``"filler"``. ``filler`` are the words that say nothing on their own, ``landmark_words`` the
+    words of the twin's landmark names (a clause close to one may be an unread place).
+    """
+    core = [w for w in words if w not in filler]
+    for w in core:
+        if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w):
+            return "unread", None, "a number or point"
+        if w in UNITS:
+            return "unread", None, f"the unit '{w}'"
+        if w in PLACE_NOUNS:
+            return "unread", None, f"'{w}' looks like a place"
+        if w in CONSTRAINTS:
+            return "unread", None, f"'{w}' is not something CTMap plans for"
+    fixed = [correct(w) for w in words]
+    cues = [w for w in fixed if w in VOTE or w in GENERIC]
+    for w in core:
+        if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
+            return "unread", None, f"'{w}' looks like a place name"
+    if not cues:
+        return "filler", None, ""
+    votes = {VOTE[w] for w in cues if w in VOTE}
+    negated = any(w in NEGATORS for w in fixed)
+    sims = similarities(" ".join(fixed))
+    sure = None
+    if sims is not None:
+        ranked = sorted(sims.items(), key=lambda kv: -kv[1])
+        (top, s1), (_, s2) = ranked[0], ranked[1]
+        if s1 >= THRESHOLD and s1 - s2 >= MARGIN:
+            sure = top
+    if len(votes) == 1:
+        best = next(iter(votes))
+        if sure is not None and sure != best:
+            return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
+        how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
+    elif sure is not None and (not votes or sure in votes):
+        best = sure
+        how = f"read as {best} by meaning (similarity {s1:.2f})"
+    elif sims is not None:
+        return "unread", None, f"not sure what it asks for (nearest: {top}, similarity {s1:.2f})"
+    else:
+        return "unread", None, "no single objective in its words" if not votes else "several objectives in its words"
+    if negated and best != "coverage":
+        return "negated", best, how
+    return "objective", best, how
