@@ -38,7 +38,9 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
 
     Every number is taken from the two routes' statistics: length (m) and its excess over the
     shortest route (%), mean and minimum signal (dBm), metres below the request's threshold, and the
-    place where the shortest route is weakest when this route stays clearly stronger there.
+    place where the shortest route is weakest when this route stays clearly stronger there. Via
+    points and areas to avoid are said to be honoured ("avoids Stockmann as asked"); ``shortest`` is
+    the shortest route between the two endpoints without them, so the excess length includes them.
     """
     st, ref = route.stats, shortest.stats
     L, L0 = float(st["length_m"]), float(ref["length_m"])
@@ -54,6 +56,11 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
             parts = [f"{L:.0f} m, as long as the shortest route"]
         else:
             parts = [f"{L:.0f} m, {pct:.0f}% longer than the shortest route ({L0:.0f} m)"]
+    via, avoid = list(getattr(request, "via", []) or []), list(getattr(request, "avoid", []) or [])
+    if via:
+        parts.append("via " + ", ".join(_place(twin, p).removeprefix("near ") for p in via) + " as asked")
+    if avoid:
+        parts.append("avoids " + " and ".join(a["name"] for a in avoid) + " as asked")
     mean, mn = st.get("mean_rss_dbm"), st.get("min_rss_dbm")
     if mean is not None and mn is not None:
         if same:

@@ -12,10 +12,12 @@ from dataclasses import replace
 
 import numpy as np
 from scipy import ndimage
+from shapely.geometry import Polygon
 
 from ..errors import CTMapError, InvalidQuery
-from ..raster import largest_component, walkable_components
+from ..raster import largest_component, rasterize_heights, walkable_components
 from ..routing import Route, path_cost, validate_cells
+from ..routing.via import route_via
 from .answer import grounded_answer
 from .llm import LLMConfig, llm_request, load_config, phrase_answer
 from .parser import parse_query
@@ -79,6 +81,28 @@ def reachable_landmarks(twin, request: RouteRequest) -> tuple[RouteRequest, list
     return replace(request, start=moved.get("start", request.start), end=moved.get("end", request.end)), warnings
 
 
+def avoid_mask(twin, request: RouteRequest) -> np.ndarray | None:
+    """Cells ``[ny, nx]`` whose centre lies in one of the request's avoid polygons (None when it has none)."""
+    if not request.avoid:
+        return None
+    polys = [Polygon(a["polygon"]) for a in request.avoid]
+    return rasterize_heights(polys, [1.0] * len(polys), twin.nx, twin.ny, twin.cell_size) > 0
+
+
+def planned_route(twin, request: RouteRequest, *, snap: bool = False):
+    """The planner's route for ``request``: through its via points, out of its avoid areas."""
+    opts = request.route_options()
+    if not request.via and not request.avoid:
+        return twin.route(request.start, request.end, objective=request.objective, snap=snap, **opts)
+    blocked = avoid_mask(twin, request)
+    route = route_via(twin.grid(), request.start, request.end, request.objective, via=request.via,
+                      blocked=blocked, snap=snap, **opts)
+    route.twin_version = twin.version
+    if blocked is not None and blocked[route.cells[:, 1], route.cells[:, 0]].any():  # never, by construction
+        raise CTMapError("internal error: the route enters an area to avoid")
+    return route
+
+
 def _model_route(twin, request: RouteRequest, route_model, model_dir, decoding: str, warnings: list[str]):
     """The route model's route for ``request``, validated; None (with a warning) to fall back to the planner.
 
@@ -91,6 +115,9 @@ def _model_route(twin, request: RouteRequest, route_model, model_dir, decoding: 
     d = (int(request.end[0] // c), int(request.end[1] // c))
     if request.objective != "inverse-signal" or request.max_detour is not None or request.threshold_dbm is not None:
         warnings.append("the route model answers strongest-signal queries only; the planner answered this one")
+        return None
+    if request.via or request.avoid:
+        warnings.append("the route model does not take via points or areas to avoid; the planner answered this one")
         return None
     if route_model is None:
         if model_dir is None:
@@ -141,17 +168,17 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     request, warnings = read_request(twin, text, provider, llm=llm, client=client)
     request, notes = reachable_landmarks(twin, request)
     warnings += notes
-    opts = request.route_options()
     route = None
     if provider == "routelm":
         route = _model_route(twin, request, route_model, model_dir, decoding, warnings)
     if route is None:
-        route = twin.route(request.start, request.end, objective=request.objective, snap=snap, **opts)
+        route = planned_route(twin, request, snap=snap)
     for role in ("start", "end"):
         moved = float(route.snap.get(f"{role}_m", 0.0))
         if moved > 0:
             warnings.append(f"the {role} was inside a building or off the map; moved {moved:.1f} m to the nearest walkable cell")
-    if route.objective != request.objective:
+    legs = route.info.get("legs") or []
+    if route.objective != request.objective or any(leg["objective"] != request.objective for leg in legs):
         warnings.append(f"the {request.objective} route was more than {100 * (request.max_detour or 0):.0f}% longer "
                         f"than the shortest; used the balanced route that fits (lambda {route.info.get('lam', 0):.3g})")
     threshold = {"threshold_dbm": request.threshold_dbm} if request.threshold_dbm is not None else {}

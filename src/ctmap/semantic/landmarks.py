@@ -71,7 +71,7 @@ def landmark_score(query: str, lm) -> float:
         n = _tokens(name)
         while n and n[0] in ARTICLES:
             n = n[1:]
-        if q == n:
+        if q == n or "".join(q).replace("-", "") == "".join(n).replace("-", ""):  # "kaisa talo" = "Kaisa-talo"
             return 100.0
         whole = fuzz.ratio(" ".join(q), " ".join(n)) if len(" ".join(q)) >= 5 else 0.0
         if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)

@@ -39,7 +39,7 @@ PROTOTYPES = {
                        "high signal power", "full bars on my phone", "reliable strong connection"],
     "coverage": ["avoid dead zones", "fewest dead spots", "do not lose connection", "never drop the signal",
                  "stay connected the whole way", "no signal outages", "where my phone works",
-                 "never offline", "always online"],
+                 "never offline", "always online", "uninterrupted coverage", "keep the connection stable"],
     "shortest": ["shortest route", "as fast as possible", "quickest way", "i am in a hurry", "least walking distance",
                  "asap"],
     "balanced": ["balance distance and signal", "trade off length against signal", "a compromise between distance and reception"],
@@ -51,7 +51,7 @@ VOTES = {
                 "shortest speed speedy rapid hurried walking distance minimal",
     "coverage": "dead drop drops dropping dropout dropouts lose losing lost offline online connected disconnect "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
-                "interruptions interrupted uninterrupted continuous works working",
+                "interruptions interrupted uninterrupted continuous works working dropped stable steady",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
                       "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full",
     "balanced": "balance balanced trade tradeoff trade-off compromise",
@@ -59,8 +59,11 @@ VOTES = {
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 GENERIC = set("signal signals reception coverage connection connectivity network phone mobile cellular data internet "
-              "wifi 5g 4g lte received strength rss radio call calls stream streaming video upload uploading "
-              "download downloading bars".split())
+              "wifi 5g 4g lte received strength rss radio bars".split())
+#: words that may open a clause of its own after a place ("to Kappeli for my headset"); any other word
+#: right after a place may be the rest of its name ("to the Kaisa talo"), so such a clause is not filler
+CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
+using keeping keeping staying stay keep that which where since cause to by via if when just also asap""".split())
 CUE_VOCAB = sorted(set(VOTE) | GENERIC)
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
 UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "
@@ -122,13 +125,16 @@ def correct(word: str) -> str:
     return hit[0] if hit else word
 
 
-def read_clause(words: list[str], filler: set[str], landmark_words: set[str]) -> tuple[str, str | None, str]:
+def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
+                after_place: bool = False) -> tuple[str, str | None, str]:
     """What a clause (its normalised words) means: ``(kind, objective, why)``.
 
     ``kind`` is ``"unread"`` (refuse; ``why`` names the problem), ``"objective"`` (``objective`` set;
     ``why`` says how it was read), ``"negated"`` (a negated cue of ``objective``: "no hurry") or
     ``"filler"``. ``filler`` are the words that say nothing on their own, ``landmark_words`` the
     words of the twin's landmark names (a clause close to one may be an unread place).
+    ``after_place``: the clause follows a place in the same phrase, so without a cue and without a
+    connector first (:data:`CONNECTORS`) it may be the rest of the place's name: unread.
     """
     core = [w for w in words if w not in filler]
     for w in core:
@@ -146,6 +152,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str]) ->
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
     if not cues:
+        if after_place and words[0] not in CONNECTORS:
+            return "unread", None, "it may be part of a place's name"
         return "filler", None, ""
     votes = {VOTE[w] for w in cues if w in VOTE}
     negated = any(w in NEGATORS for w in fixed)

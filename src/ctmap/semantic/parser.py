@@ -74,7 +74,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = normalize(text)
+    t = normalize(re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text))  # "A -> B"
     t = state.extract_points(t)
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
@@ -95,7 +95,7 @@ class _State:
         self.places: list[_Place] = []
         self.via: list[_Place] = []
         self.avoid: list[tuple[str, list]] = []  # (landmark name, polygon)
-        self.clauses: list[list[str]] = []  # words no phrase table placed (read by .meaning)
+        self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
         self.notes: list[str] = []
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
 
@@ -246,7 +246,7 @@ class _State:
         place.role = role
         self.places.append(place)
         if any(w not in FILLER for w in rest):
-            self.clauses.append(rest)
+            self.clauses.append((rest, True))
 
     def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
@@ -254,15 +254,16 @@ class _State:
             suffix = words[i:]
             if all(w in FILLER for w in suffix):
                 break
-            place = self._resolve(suffix)
+            # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
+            place = self._resolve(suffix, strict=role is None)
             if place is not None:
                 place.role = role
                 self.places.append(place)
                 if any(w not in FILLER for w in words[:i]):
-                    leftovers.append(words[:i])
+                    leftovers.append((words[:i], False))
                 return
         if any(w not in FILLER for w in words):
-            leftovers.append(words)
+            leftovers.append((words, False))
 
     def _waypoints(self, role: str, words: list[str]) -> None:
         """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
@@ -289,14 +290,14 @@ class _State:
                     self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
                 self.avoid.append((lm.name, landmark_area(self.twin, lm)))
             if any(w not in FILLER for w in rest):
-                self.clauses.append(rest)
+                self.clauses.append((rest, True))
 
     def read_clauses(self) -> None:
         """Each clause no phrase table placed: an objective in other words, filler, or a refusal naming it."""
         words_of_places = self._landmark_words()
-        for words in self.clauses:
+        for words, after_place in self.clauses:
             shown = self._show(words)
-            kind, obj, why = read_clause(words, FILLER, words_of_places)
+            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
             if kind == "unread":
                 self.fail(f"did not understand '{shown}' ({why})")
             elif kind == "objective":
@@ -345,7 +346,7 @@ class _State:
                 return place, words[n:]
         return None, words
 
-    def _resolve(self, words: list[str]) -> _Place | None:
+    def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
         core = [w for w in words if w not in PLACE_FILLER]
         if len(core) == 1 and re.fullmatch(r"<p\d+>", core[0]):
@@ -358,7 +359,7 @@ class _State:
         if not words:
             return None
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                            on_ambiguous=self.fail)
+                            threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
         if lm is None:
             return None
         return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
