@@ -30,9 +30,15 @@ from functools import lru_cache
 import numpy as np
 from rapidfuzz import fuzz, process
 
-#: calibrated on the development set (tests/data/parser_dev.jsonl): see the module docstring
+#: calibrated on the development set (tests/data/parser_dev.jsonl): the model's pick counts when its
+#: cosine is >= THRESHOLD and ahead of the runner-up by MARGIN (every accepted dev pick was right; the
+#: lowest was 0.47, margin 0.11); when it decides alone (the clause's words vote for no objective)
+#: between the two signal objectives (strongest signal / no dead zones), which static embeddings
+#: confuse, it must lead by MARGIN_SIGNAL (the largest margin of a wrong dev pick was 0.24)
 THRESHOLD = 0.45
 MARGIN = 0.08
+MARGIN_SIGNAL = 0.25
+SIGNAL_PAIR = {"inverse-signal", "coverage"}
 
 PROTOTYPES = {
     "inverse-signal": ["strongest signal", "best reception", "maximize received signal strength", "good coverage",
@@ -51,9 +57,10 @@ VOTES = {
                 "shortest speed speedy rapid hurried walking distance minimal",
     "coverage": "dead drop drops dropping dropout dropouts lose losing lost offline online connected disconnect "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
-                "interruptions interrupted uninterrupted continuous works working dropped stable steady",
+                "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
+                "unreachable reachability service",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
-                      "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full",
+                      "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better",
     "balanced": "balance balanced trade tradeoff trade-off compromise",
     "widest": "weakest worst worst-case bottleneck",
 }
@@ -65,6 +72,9 @@ GENERIC = set("signal signals reception coverage connection connectivity network
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping keeping staying stay keep that which where since cause to by via if when just also asap""".split())
 CUE_VOCAB = sorted(set(VOTE) | GENERIC)
+#: asking for signal without a break along the whole way is the coverage objective
+CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
+                        r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up)\b")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
 UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "
             "second seconds sec secs hour hours h hr hrs step steps block blocks db dbm percent %".split())
@@ -156,13 +166,16 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, "it may be part of a place's name"
         return "filler", None, ""
     votes = {VOTE[w] for w in cues if w in VOTE}
+    if CONTINUITY.search(" ".join(fixed)):
+        votes.add("coverage")
     negated = any(w in NEGATORS for w in fixed)
     sims = similarities(" ".join(fixed))
     sure = None
     if sims is not None:
         ranked = sorted(sims.items(), key=lambda kv: -kv[1])
-        (top, s1), (_, s2) = ranked[0], ranked[1]
-        if s1 >= THRESHOLD and s1 - s2 >= MARGIN:
+        (top, s1), (second, s2) = ranked[0], ranked[1]
+        need = MARGIN_SIGNAL if not votes and {top, second} == SIGNAL_PAIR else MARGIN
+        if s1 >= THRESHOLD and s1 - s2 >= need:
             sure = top
     if len(votes) == 1:
         best = next(iter(votes))

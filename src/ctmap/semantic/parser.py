@@ -125,13 +125,28 @@ class _State:
         for pat, kind in GEO_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
         for pat in METRE_PATTERNS:
-            t = pat.sub(lambda m: self._add_point(float(m.group(1)), float(m.group(2)),
-                                                  f"({_fmt(m.group(1))}, {_fmt(m.group(2))})"), t)
+            t = pat.sub(self._pair, t)
         return t
 
     def extract_points_bare(self, t: str) -> str:
-        return BARE_PAIR.sub(lambda m: self._add_point(float(m.group(1)), float(m.group(2)),
-                                                         f"({_fmt(m.group(1))}, {_fmt(m.group(2))})"), t)
+        return BARE_PAIR.sub(self._pair, t)
+
+    def _pair(self, m: re.Match) -> str:
+        """A pair of numbers: metres, or a latitude/longitude when both carry 4+ decimals (60.168441, 24.939486)."""
+        a, b = m.group(1), m.group(2)
+        if all("." in v and len(v.split(".")[1]) >= 4 for v in (a, b)):
+            crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
+            if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+                self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but this twin is not georeferenced; "
+                          "give the point in local metres, e.g. (40, 60)")
+            for lat, lon in ((float(a), float(b)), (float(b), float(a))):
+                if -90 <= lat <= 90 and -180 <= lon <= 180:
+                    x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+                    if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
+                        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
+            self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
+                      "say 'lat ..., lon ...' or give local metres")
+        return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
 
     def _geo(self, m: re.Match, kind: str) -> str:
         if kind == "latlon":
@@ -200,7 +215,9 @@ class _State:
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
-        t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning)\s+to\b", r"\1", t)
+        t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
+                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
+        t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
@@ -217,7 +234,9 @@ class _State:
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start
                 next_role = segments[k + 1][0] if k + 1 < len(segments) else None
-                self._unroled(words, leftovers, "start" if next_role == "end" else None)
+                # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
+                role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 else None
+                self._unroled(words, leftovers, role)
             else:
                 self._roled(role, words)
         self.clauses += [c for c in leftovers if c]

@@ -41,7 +41,7 @@ BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_
 THRESHOLD_PATTERNS = [
     re.compile(rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|"
-               rf"no weaker than|not weaker than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
+               rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
@@ -52,6 +52,7 @@ DETOUR_PATTERNS = [
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "pct"),
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
+    (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking))"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
 ]
@@ -66,7 +67,8 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak spots?|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
-                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"),
+                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
+                 r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
