@@ -111,7 +111,7 @@ def test_without_the_model_cue_words_decide_and_generic_clauses_are_refused(twin
     assert parse_query("from (5, 5) to (110, 80), I'm in a hurry", twin).objective == "shortest"
     assert parse_query("from (5, 5) to (110, 80) maximizing received signal strength", twin).objective == "inverse-signal"
     with pytest.raises(NotUnderstood, match="single objective"):
-        parse_query("from (5, 5) to (110, 80), signal strength matters", twin)
+        parse_query("from (5, 5) to (110, 80), with mobile data", twin)
 
 
 def test_model_loads_offline_from_the_package():

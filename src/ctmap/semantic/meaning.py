@@ -72,6 +72,10 @@ GENERIC = set("signal signals reception coverage connection connectivity network
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping keeping staying stay keep that which where since cause to by via if when just also asap""".split())
 CUE_VOCAB = sorted(set(VOTE) | GENERIC)
+#: saying that signal matters ("reception is key", "5G matters to me") asks for the strongest signal;
+#: these words vote only next to a word about signal
+IMPORTANCE = set("""matters matter important importance key priority prioritise prioritize first care lots plenty
+more quality decent solid rely essential crucial vital focus""".split())
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up)\b")
@@ -168,6 +172,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     votes = {VOTE[w] for w in cues if w in VOTE}
     if CONTINUITY.search(" ".join(fixed)):
         votes.add("coverage")
+    if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):
+        votes.add("inverse-signal")
     negated = any(w in NEGATORS for w in fixed)
     sims = similarities(" ".join(fixed))
     sure = None

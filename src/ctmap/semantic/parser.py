@@ -245,6 +245,12 @@ class _State:
         if unassigned:
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
+        ends = [p for p in self.places if p.role == "end"]
+        if len(ends) > 1:  # "from A to B and then to C": B is a via point on the way to C
+            for p in ends[:-1]:
+                p.role = None
+                self.places.remove(p)
+            self.via = ends[:-1] + self.via
         for role in ("start", "end"):
             n = sum(p.role == role for p in self.places)
             if n > 1:
@@ -362,8 +368,15 @@ class _State:
         for n in range(len(words), 0, -1):
             place = self._resolve(words[:n])
             if place is not None:
-                return place, words[n:]
+                rest = words[n:]
+                if rest and place.landmark and rest[0] in self._kind_words(place.landmark):  # "the Porthania building"
+                    rest = rest[1:]
+                return place, rest
         return None, words
+
+    def _kind_words(self, name: str) -> set[str]:
+        lm = next((x for x in self.twin.landmarks if x.name == name), None)
+        return {"building"} | (set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set())
 
     def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""

@@ -96,9 +96,11 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without)\s+(?:go(?:ing)?\s+|pass(?:ing)?\s+|walk(?:ing)?\s+)?"
                       r"(?:through|via|past|by|near|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
                       r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of)"
-                      r"|(?:avoid|avoiding|avoids|bypass|bypassing)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
+                      r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
+                      r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|pass|going|go|walking|walk)\s+(?:by|through|past|via)|"
-                    r"(?:stopping|stop)\s+(?:at|by)|with\s+a\s+stop\s+at|via|through|passing|past)\b")
+                    r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
+                    r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past)\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
                  "an", "at", "my", "our", "metres", "meters", "m", "local"}
