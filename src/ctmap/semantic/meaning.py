@@ -61,16 +61,17 @@ VOTES = {
                 "unreachable reachability service",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
                       "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better",
-    "balanced": "balance balanced trade tradeoff trade-off compromise",
+    "balanced": "balance balanced trade tradeoff trade-off compromise mix",
     "widest": "weakest worst worst-case bottleneck",
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 GENERIC = set("signal signals reception coverage connection connectivity network phone mobile cellular data internet "
-              "wifi 5g 4g lte received strength rss radio bars".split())
+              "wifi 5g 4g lte received strength rss radio bars covered".split())
 #: words that may open a clause of its own after a place ("to Kappeli for my headset"); any other word
 #: right after a place may be the rest of its name ("to the Kaisa talo"), so such a clause is not filler
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
-using keeping keeping staying stay keep that which where since cause to by via if when just also asap""".split())
+using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
+however ok okay thx cheers""".split())
 CUE_VOCAB = sorted(set(VOTE) | GENERIC)
 #: saying that signal matters ("reception is key", "5G matters to me") asks for the strongest signal;
 #: these words vote only next to a word about signal
@@ -86,9 +87,10 @@ PLACE_NOUNS = set("""station museum park square street road avenue lane library 
 building market cafe café restaurant bar pub university theatre theater office bank tower bridge harbour harbor port
 stop plaza mall centre center gate shop store school hospital zoo aquarium beach wheel monument statue memorial
 stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
-house palace embassy cinema casino pharmacy clinic library""".split())
+house palace embassy cinema casino pharmacy clinic streets roads squares parks stations buildings museums shops
+stores cafes bars pubs restaurants hotels bridges""".split())
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
-downhill crowd crowds crowded lit lighting safe safest safety shade shady covered indoor indoors outdoor rain dry
+downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps""".split())
 

@@ -235,7 +235,8 @@ class _State:
                 # a place right before "to" ("the station to the library") is the start
                 next_role = segments[k + 1][0] if k + 1 < len(segments) else None
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
-                role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 else None
+                no_end = all(r != "end" for r, _ in segments)
+                role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
                 self._unroled(words, leftovers, role)
             else:
                 self._roled(role, words)
@@ -246,7 +247,7 @@ class _State:
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
         ends = [p for p in self.places if p.role == "end"]
-        if len(ends) > 1:  # "from A to B and then to C": B is a via point on the way to C
+        if len(ends) > 1 and re.search(r"\bthen\b", t):  # "from A to B and then to C": B is a via point
             for p in ends[:-1]:
                 p.role = None
                 self.places.remove(p)
