@@ -26,6 +26,19 @@ sys.path.insert(0, str(ROOT / "tests"))
 from parser_eval import helsinki_reader_twin, read_set, score, wilson  # noqa: E402
 
 
+REASONS = [("several places", "ambiguous place"), ("not sure what it asks", "meaning unsure"),
+           ("disagree", "words and meaning disagree"), ("part of a place", "may be part of a name"),
+           ("looks like a place", "place-like words"), ("not a point or a known place", "unknown place"),
+           ("number or point", "a number"), ("the unit", "a unit"), ("not something CTMap plans", "unsupported"),
+           ("single objective", "no single objective"), ("missing", "missing endpoint"),
+           ("contradictory", "contradictory"), ("at once", "two objectives"), ("not clear whether", "role unclear")]
+
+
+def reason(message: str) -> str:
+    """A refusal's category (counts only: a held-out set is scored without reading its cases)."""
+    return next((label for key, label in REASONS if key in message), "other")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", default=[str(ROOT / "tests/data/parser_heldout2.jsonl")])
@@ -50,7 +63,7 @@ def main(argv=None) -> int:
             if outcome == "wrong":
                 cats.update(f"wrong:{d}" for d in (detail.split(",") if not detail.startswith(("crash", "answered")) else [detail.split(":")[0]]))
             elif outcome in ("refused", "unclear"):
-                cats[outcome] += 1
+                cats[f"{outcome}:{reason(detail)}"] += 1
         print(f"{Path(f).name}: {n} cases; right {c['right']} ({100 * c['right'] / n:.1f} %, Wilson 95 % CI "
               f"{100 * lo:.1f}-{100 * hi:.1f} %), wrong {c['wrong']}, refused {c['refused']}, "
               f"refused without naming the problem {c['unclear']}; {1000 * dt / n:.2f} ms per query")

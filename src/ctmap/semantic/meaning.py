@@ -32,9 +32,9 @@ from rapidfuzz import fuzz, process
 
 #: calibrated on the development set (tests/data/parser_dev.jsonl): the model's pick counts when its
 #: cosine is >= THRESHOLD and ahead of the runner-up by MARGIN (every accepted dev pick was right; the
-#: lowest was 0.47, margin 0.11); when it decides alone (the clause's words vote for no objective)
-#: between the two signal objectives (strongest signal / no dead zones), which static embeddings
-#: confuse, it must lead by MARGIN_SIGNAL (the largest margin of a wrong dev pick was 0.24)
+#: lowest was 0.47, margin 0.11); between the two signal objectives (strongest signal / no dead
+#: zones), which static embeddings confuse, its pick (to decide, or to veto the clause's words) must
+#: lead by MARGIN_SIGNAL (the largest margin of a wrong dev pick between them was 0.24)
 THRESHOLD = 0.45
 MARGIN = 0.08
 MARGIN_SIGNAL = 0.25
@@ -182,7 +182,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     if sims is not None:
         ranked = sorted(sims.items(), key=lambda kv: -kv[1])
         (top, s1), (second, s2) = ranked[0], ranked[1]
-        need = MARGIN_SIGNAL if not votes and {top, second} == SIGNAL_PAIR else MARGIN
+        need = MARGIN_SIGNAL if {top, second} == SIGNAL_PAIR else MARGIN
         if s1 >= THRESHOLD and s1 - s2 >= need:
             sure = top
     if len(votes) == 1:

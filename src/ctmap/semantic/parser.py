@@ -54,6 +54,15 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM, RouteRequest
 
 
+#: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
+KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
+                 "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
+                 "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
+                 "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
+                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",)}
+KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
+
+
 @dataclass
 class _Place:
     role: str | None  # "start", "end" or None (not yet assigned)
@@ -370,14 +379,19 @@ class _State:
             place = self._resolve(words[:n])
             if place is not None:
                 rest = words[n:]
-                if rest and place.landmark and rest[0] in self._kind_words(place.landmark):  # "the Porthania building"
-                    rest = rest[1:]
+                if place.landmark:  # "the Porthania building", "Kinopalatsi cinema", "the Ateneum art museum"
+                    kinds = self._kind_words(place.landmark)
+                    if rest[:1] and rest[0] in kinds:
+                        rest = rest[1:]
+                    elif len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
+                        rest = rest[2:]
                 return place, rest
         return None, words
 
     def _kind_words(self, name: str) -> set[str]:
         lm = next((x for x in self.twin.landmarks if x.name == name), None)
-        return {"building"} | (set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set())
+        kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
+        return {"building", "place"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
 
     def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
