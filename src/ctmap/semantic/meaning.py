@@ -54,11 +54,11 @@ PROTOTYPES = {
 
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
-                "shortest speed speedy rapid hurried walking distance minimal",
+                "shortest speed speedy rapid hurried walking distance",
     "coverage": "dead drop drops dropping dropout dropouts lose losing lost offline online connected disconnect "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
-                "unreachable reachability service",
+                "unreachable reachability service loss losses no-signal",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
                       "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better",
     "balanced": "balance balanced trade tradeoff trade-off compromise mix",
@@ -77,6 +77,13 @@ CUE_VOCAB = sorted(set(VOTE) | GENERIC)
 #: these words vote only next to a word about signal
 IMPORTANCE = set("""matters matter important importance key priority prioritise prioritize first care lots plenty
 more quality decent solid rely essential crucial vital focus""".split())
+#: a clause asking to optimise something ("minimum travel time") is never filler: if its words name no
+#: objective the reader knows, it refuses rather than fall back to the default objective
+OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise minimize minimising minimizing maximise
+maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
+#: phrases voting for the shortest route
+SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
+                           r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b")
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up)\b")
@@ -88,7 +95,7 @@ building market cafe café restaurant bar pub university theatre theater office 
 stop plaza mall centre center gate shop store school hospital zoo aquarium beach wheel monument statue memorial
 stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
 house palace embassy cinema casino pharmacy clinic streets roads squares parks stations buildings museums shops
-stores cafes bars pubs restaurants hotels bridges""".split())
+stores cafes pubs restaurants hotels bridges""".split())
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
@@ -167,11 +174,14 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     for w in core:
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
-    if not cues:
+    short = bool(SHORT_PHRASES.search(" ".join(fixed)))
+    if not cues and not short:
+        if any(w in OPTIMISE for w in fixed):
+            return "unread", None, "it asks to optimise something CTMap does not know"
         if after_place and words[0] not in CONNECTORS:
             return "unread", None, "it may be part of a place's name"
         return "filler", None, ""
-    votes = {VOTE[w] for w in cues if w in VOTE}
+    votes = {VOTE[w] for w in cues if w in VOTE} | ({"shortest"} if short else set())
     if CONTINUITY.search(" ".join(fixed)):
         votes.add("coverage")
     if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):

@@ -66,7 +66,7 @@ _OBJECTIVE_PATTERNS = [
                r"|(?:keep|make|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,3}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
-                 r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak spots?|"
+                 r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
