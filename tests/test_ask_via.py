@@ -186,3 +186,29 @@ def test_loaded_twin_merges_and_the_name_is_no_longer_ambiguous(tmp_path):
     assert len(loaded.landmarks) == len(t.landmarks) - 1
     r = parse_query("from central railway station to Kiasma", loaded)
     assert r.landmarks["start"] == "Central Railway Station"
+
+
+def test_random_text_never_crashes_the_reader(twin):
+    """Any string, or any mix of the reader's own words: a request or a CTMapError, never another exception."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    words = st.sampled_from(["from", "to", "via", "avoid", "avoiding", "not", "through", "passing", "by", "then",
+                             "keep", "away", "and", "(40, 60)", "(62,41)", "60.168441, 24.939486", "Kiasma", "the",
+                             "station", "Ateneum", "for", "my", "xr", "headset", "hurry", "don't", "lose",
+                             "connection", "fewest", "dead", "spots", "-90", "dBm", "20%", "longer", "->", "minimum",
+                             "building", "cinema", ",", ".", "!", "?", "thanks", "signal", "matters", "no", "quick"])
+    texts = st.one_of(st.text(max_size=100), st.lists(words, max_size=16).map(" ".join))
+
+    @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(texts)
+    def run(text):
+        try:
+            r = parse_query(text, twin)
+        except CTMapError as e:
+            assert e.message
+            return
+        assert r.start != r.end and all(len(p) == 2 for p in r.via)
+        assert all(len(a["polygon"]) >= 3 for a in r.avoid)
+
+    run()
