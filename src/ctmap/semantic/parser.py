@@ -29,8 +29,10 @@ import re
 from dataclasses import dataclass
 
 from ..errors import NotUnderstood
-from .landmarks import ARTICLES, landmark_score, match_landmark, normalize  # noqa: F401  (landmark_score: re-export)
+from .landmarks import ARTICLES, landmark_area, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
+from .meaning import read_clause
 from .phrases import (  # noqa: F401  (NUM: re-export)
+    AVOID_RE,
     BARE_PAIR,
     DETOUR_PATTERNS,
     END_KW,
@@ -47,8 +49,18 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     SUPPORTED_NOT,
     THRESHOLD_PATTERNS,
     UNSUPPORTED,
+    VIA_RE,
 )
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM, RouteRequest
+
+
+#: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
+KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
+                 "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
+                 "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
+                 "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
+                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",)}
+KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
 @dataclass
@@ -71,7 +83,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = normalize(text)
+    t = normalize(re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text))  # "A -> B"
     t = state.extract_points(t)
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
@@ -90,12 +102,18 @@ class _State:
         self.detour: float | None = None
         self.objectives: list[str] = []
         self.places: list[_Place] = []
+        self.via: list[_Place] = []
+        self.avoid: list[tuple[str, list]] = []  # (landmark name, polygon)
+        self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
+        self.notes: list[str] = []
+        self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
         parts = []
         for p in self.places:
             parts.append(f"{p.role or 'a place'} {p.label}")
+        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n, _ in self.avoid]
         if self.objectives:
             parts.append("objective " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives))
         if self.threshold is not None:
@@ -116,13 +134,28 @@ class _State:
         for pat, kind in GEO_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
         for pat in METRE_PATTERNS:
-            t = pat.sub(lambda m: self._add_point(float(m.group(1)), float(m.group(2)),
-                                                  f"({_fmt(m.group(1))}, {_fmt(m.group(2))})"), t)
+            t = pat.sub(self._pair, t)
         return t
 
     def extract_points_bare(self, t: str) -> str:
-        return BARE_PAIR.sub(lambda m: self._add_point(float(m.group(1)), float(m.group(2)),
-                                                         f"({_fmt(m.group(1))}, {_fmt(m.group(2))})"), t)
+        return BARE_PAIR.sub(self._pair, t)
+
+    def _pair(self, m: re.Match) -> str:
+        """A pair of numbers: metres, or a latitude/longitude when both carry 4+ decimals (60.168441, 24.939486)."""
+        a, b = m.group(1), m.group(2)
+        if all("." in v and len(v.split(".")[1]) >= 4 for v in (a, b)):
+            crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
+            if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+                self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but this twin is not georeferenced; "
+                          "give the point in local metres, e.g. (40, 60)")
+            for lat, lon in ((float(a), float(b)), (float(b), float(a))):
+                if -90 <= lat <= 90 and -180 <= lon <= 180:
+                    x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+                    if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
+                        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
+            self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
+                      "say 'lat ..., lon ...' or give local metres")
+        return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
 
     def _geo(self, m: re.Match, kind: str) -> str:
         if kind == "latlon":
@@ -191,29 +224,43 @@ class _State:
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
-        t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning)\s+to\b", r"\1", t)
+        t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
+                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
+        t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
-                self.fail(f"'{w}' (intermediate stops, areas to avoid, round trips) is not supported; "
-                          "ask for one route from a start to a destination")
+                self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
+                          "(via points and areas to avoid are: 'via X', 'avoid Y')")
+        t = VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
             if role == "between":
                 self._between(words)
+            elif role in ("via", "avoid"):
+                self._waypoints(role, words)
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start
                 next_role = segments[k + 1][0] if k + 1 < len(segments) else None
-                self._unroled(words, leftovers, "start" if next_role == "end" else None)
+                # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
+                no_end = all(r != "end" for r, _ in segments)
+                role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
+                self._unroled(words, leftovers, role)
             else:
                 self._roled(role, words)
-        if leftovers:
-            self.fail(f"did not understand '{self._show(leftovers)}'")
+        self.clauses += [c for c in leftovers if c]
+        self.read_clauses()
         unassigned = [p for p in self.places if p.role is None]
         if unassigned:
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
+        ends = [p for p in self.places if p.role == "end"]
+        if len(ends) > 1 and re.search(r"\bthen\b", t):  # "from A to B and then to C": B is a via point
+            for p in ends[:-1]:
+                p.role = None
+                self.places.remove(p)
+            self.via = ends[:-1] + self.via
         for role in ("start", "end"):
             n = sum(p.role == role for p in self.places)
             if n > 1:
@@ -233,23 +280,87 @@ class _State:
                       f"({self._landmark_hint()})")
         place.role = role
         self.places.append(place)
-        junk = [w for w in rest if w not in FILLER]
-        if junk:
-            self.fail(f"did not understand '{self._show(junk)}' after the {what} {place.label}")
+        if any(w not in FILLER for w in rest):
+            self.clauses.append((rest, True))
 
-    def _unroled(self, words: list[str], leftovers: list[str], role: str | None) -> None:
-        # the longest suffix that is a place; the words before it must be filler
+    def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
+        # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
         for i in range(len(words)):
             suffix = words[i:]
             if all(w in FILLER for w in suffix):
                 break
-            place = self._resolve(suffix)
+            # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
+            place = self._resolve(suffix, strict=role is None)
             if place is not None:
                 place.role = role
                 self.places.append(place)
-                leftovers.extend(w for w in words[:i] if w not in FILLER)
+                if any(w not in FILLER for w in words[:i]):
+                    leftovers.append((words[:i], False))
                 return
-        leftovers.extend(w for w in words if w not in FILLER)
+        if any(w not in FILLER for w in words):
+            leftovers.append((words, False))
+
+    def _waypoints(self, role: str, words: list[str]) -> None:
+        """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
+        what = "via point" if role == "via" else "area to avoid"
+        parts, cur = [], []
+        for w in words:
+            if w in ("and", "then", "&"):
+                parts.append(cur)
+                cur = []
+            else:
+                cur.append(w)
+        parts.append(cur)
+        for part in parts:
+            place, rest = self._resolve_prefix(part)
+            if place is None:
+                if not part or all(w in FILLER for w in part):
+                    self.fail(f"'{role}' must be followed by a known place (the {what} is missing)")
+                self.fail(f"the {what} '{self._show(part)}' is not a point or a known place ({self._landmark_hint()})")
+            if role == "via":
+                self.via.append(place)
+            else:
+                lm = next((x for x in self.twin.landmarks if x.name == place.landmark), None) if place.landmark else None
+                if lm is None:
+                    self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
+                self.avoid.append((lm.name, landmark_area(self.twin, lm)))
+            if any(w not in FILLER for w in rest):
+                self.clauses.append((rest, True))
+
+    def read_clauses(self) -> None:
+        """Each clause no phrase table placed: an objective in other words, filler, or a refusal naming it."""
+        words_of_places = self._landmark_words()
+        for words, after_place in self.clauses:
+            shown = self._show(words)
+            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
+            if kind == "unread":
+                self.fail(f"did not understand '{shown}' ({why})")
+            elif kind == "objective":
+                if obj not in self.objectives:
+                    self.objectives.append(obj)
+                self.notes.append(f"'{shown}' {why}")
+            elif kind == "negated":
+                self.negated.append((shown, obj))
+            else:
+                self.notes.append(f"ignored '{shown}' (it names no place, number, objective or constraint)")
+        for shown, obj in self.negated:
+            if not self.objectives or obj in self.objectives:
+                self.fail(f"'{shown}' says what the route should not be; say what it should optimise "
+                          "(e.g. 'strongest signal' or 'shortest')")
+            self.notes.append(f"'{shown}' (not {OBJECTIVE_WORDS[obj]}) agrees with the objective asked for")
+
+    def _landmark_words(self) -> set[str]:
+        cache = getattr(self.twin, "_cache", None)
+        key = ("reader-landmark-words", len(self.twin.landmarks) if self.twin is not None else 0)
+        if isinstance(cache, dict) and key in cache:
+            return cache[key]
+        out = set()
+        for lm in (self.twin.landmarks if self.twin is not None else []):
+            for n in [lm.name, *lm.aliases]:
+                out.update(w for w in re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n)) if len(w) >= 5)
+        if isinstance(cache, dict):
+            cache[key] = out
+        return out
 
     def _between(self, words: list[str]) -> None:
         for i, w in enumerate(words):
@@ -267,10 +378,22 @@ class _State:
         for n in range(len(words), 0, -1):
             place = self._resolve(words[:n])
             if place is not None:
-                return place, words[n:]
+                rest = words[n:]
+                if place.landmark:  # "the Porthania building", "Kinopalatsi cinema", "the Ateneum art museum"
+                    kinds = self._kind_words(place.landmark)
+                    if rest[:1] and rest[0] in kinds:
+                        rest = rest[1:]
+                    elif len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
+                        rest = rest[2:]
+                return place, rest
         return None, words
 
-    def _resolve(self, words: list[str]) -> _Place | None:
+    def _kind_words(self, name: str) -> set[str]:
+        lm = next((x for x in self.twin.landmarks if x.name == name), None)
+        kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
+        return {"building", "place"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
+
+    def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
         core = [w for w in words if w not in PLACE_FILLER]
         if len(core) == 1 and re.fullmatch(r"<p\d+>", core[0]):
@@ -283,7 +406,7 @@ class _State:
         if not words:
             return None
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                            on_ambiguous=self.fail)
+                            threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
         if lm is None:
             return None
         return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
@@ -309,7 +432,9 @@ class _State:
         objective, assumed = self._objective()
         landmarks = {p.role: p.landmark for p in (s, e) if p.landmark}
         return RouteRequest(start=s.point, end=e.point, objective=objective, threshold_dbm=self.threshold,
-                            max_detour=self.detour, landmarks=landmarks, assumed=assumed)
+                            max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
+                            avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
+                            assumed=assumed + self.notes)
 
     def _objective(self) -> tuple[str, list[str]]:
         objs = set(self.objectives)
@@ -340,7 +465,7 @@ class _State:
 def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     """Split tokens into (role, words) segments at role keywords and hard stops."""
     kws = sorted([(k.split(), "start") for k in START_KW] + [(k.split(), "end") for k in END_KW]
-                 + [(["between"], "between")], key=lambda kv: -len(kv[0]))
+                 + [(["between"], "between"), (["via"], "via"), (["avoid"], "avoid")], key=lambda kv: -len(kv[0]))
     segs: list[list] = [[None, []]]
     i = 0
     while i < len(tokens):

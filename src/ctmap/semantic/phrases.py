@@ -41,7 +41,7 @@ BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_
 THRESHOLD_PATTERNS = [
     re.compile(rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|"
-               rf"no weaker than|not weaker than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
+               rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
@@ -52,6 +52,7 @@ DETOUR_PATTERNS = [
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "pct"),
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
+    (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking))"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
 ]
@@ -59,13 +60,16 @@ DETOUR_PATTERNS = [
 # ---------------------------------------------------------------- pass 3: objectives
 NEG = r"(?:not|no|never|avoid|avoiding|without|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
-    ("paper", r"algorithm\s*1|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
+    ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
     ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
-               r"|bottleneck|widest"),
-    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
-                 r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak spots?|"
+               r"|bottleneck|widest"
+               r"|(?:keep|make|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,3}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
+    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
+                 r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
-                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"),
+                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
+                 r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
@@ -86,8 +90,18 @@ START_KW = ["starting from", "starting at", "start from", "start at", "start in"
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
-SUPPORTED_NOT = ["via", "through", "past", "avoid", "avoiding", "passing", "stopping", "stop at", "and back",
-                  "round trip", "return trip", "and return"]
+SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
+# via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
+# endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
+# "by way of X", "stopping at X" -> via X)
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without)\s+(?:go(?:ing)?\s+|pass(?:ing)?\s+|walk(?:ing)?\s+)?"
+                      r"(?:through|via|past|by|near|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
+                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of)"
+                      r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
+                      r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
+VIA_RE = re.compile(r"\b(?:by way of|(?:passing|pass|going|go|walking|walk)\s+(?:by|through|past|via)|"
+                    r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
+                    r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past)\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
                  "an", "at", "my", "our", "metres", "meters", "m", "local"}
