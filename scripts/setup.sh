@@ -23,6 +23,20 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   fi
 fi
 
+# The web page's two browser libraries, from npm into a git-ignored folder that the app serves under
+# /vendor/ (no CDN, no build step): Leaflet (BSD-2-Clause) for the map and axe-core (MPL-2.0) for the
+# browser test's accessibility check. Skipped when present, so the page works offline afterwards.
+WEB_VENDOR=.web-vendor
+if [ ! -f "$WEB_VENDOR/node_modules/leaflet/dist/leaflet.js" ] || [ ! -f "$WEB_VENDOR/node_modules/axe-core/axe.min.js" ]; then
+  if command -v npm >/dev/null 2>&1; then
+    echo "setup: installing leaflet and axe-core from npm into $WEB_VENDOR"
+    mkdir -p "$WEB_VENDOR"
+    npm install --prefix "$WEB_VENDOR" --no-audit --no-fund --no-save --loglevel=error leaflet@1.9.4 axe-core@4.10 >/dev/null
+  else
+    echo "setup: npm is missing, so the web map cannot load Leaflet; run: apt-get install -y npm, then this script again" >&2
+  fi
+fi
+
 hash_now=$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$hash_now" ]; then
   exit 0

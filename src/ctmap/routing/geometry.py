@@ -171,7 +171,15 @@ def resolve_point(grid, point, what: str, snap: bool, snap_radius: float):
     """Cell of a query point (metres) on ``grid``; OutOfBounds / InsideBuilding, or snap within the cap.
 
     Returns ``((ix, iy), moved_m)`` where ``moved_m`` is the distance from the point to the centre
-    of the snapped cell (0 when the point's own cell is walkable).
+    of the snapped cell (0 when the point's own cell is used).
+
+    The snap rule (``snap=True``): a point is moved to the nearest cell of the grid's main area
+    (``grid.main_component``, the largest set of mutually reachable walkable cells) when that lies
+    within ``snap_radius`` metres, so that a point in an enclosed courtyard or just inside a building
+    ends on the streets every route can reach. A walkable point whose main area is farther stays
+    where it is (a route inside its own area may exist); a point outside the map or inside a
+    building whose main area is farther goes to its nearest walkable cell within the radius, and is
+    refused beyond it. Without ``snap`` a walkable point is used as it is and any other is refused.
     """
     try:
         x, y = (float(v) for v in point)
@@ -181,7 +189,17 @@ def resolve_point(grid, point, what: str, snap: bool, snap_radius: float):
         raise InvalidQuery(f"{what} ({x}, {y}) must be finite metres")
     ix, iy = cell_of_point(x, y, grid.cell_size)
     inside = 0 <= ix < grid.nx and 0 <= iy < grid.ny
-    if inside and grid.walkable[iy, ix]:
+    walkable_here = inside and bool(grid.walkable[iy, ix])
+    if walkable_here and not snap:
+        return (ix, iy), 0.0
+    main = getattr(grid, "main_component", None) if snap else None
+    if main is not None:
+        if walkable_here and main[iy, ix]:
+            return (ix, iy), 0.0
+        cell, dist = nearest_walkable(main, x, y, grid.cell_size)
+        if cell is not None and dist <= snap_radius:
+            return cell, dist
+    if walkable_here:
         return (ix, iy), 0.0
     cell, dist = nearest_walkable(grid.walkable, x, y, grid.cell_size)
     if cell is None:

@@ -4,6 +4,7 @@ web page (``/`` and ``/static``)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from fastapi import FastAPI
@@ -13,6 +14,7 @@ from fastapi.staticfiles import StaticFiles
 from ..._version import __version__
 from ...errors import InvalidQuery
 from ...twin.model import Twin
+from .responses import error_response
 from .deps import MAX_BODY_BYTES, BodyLimitMiddleware, install_error_handlers
 from .routers.ask import router as ask_router
 from .routers.live import router as live_router
@@ -21,6 +23,9 @@ from .routers.twin import router as twin_router
 from .state import ServerState
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+# Leaflet and axe-core, installed from npm by scripts/setup.sh into the checkout's .web-vendor/ (git-ignored;
+# the package is installed editable), or wherever CTMAP_WEB_VENDOR points (a folder holding node_modules/)
+VENDOR_DIR = Path(os.environ.get("CTMAP_WEB_VENDOR") or Path(__file__).resolve().parents[4] / ".web-vendor") / "node_modules"
 
 
 def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True,
@@ -55,5 +60,12 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     def index():
         return FileResponse(WEB_DIR / "index.html", media_type="text/html")
 
+    if VENDOR_DIR.is_dir():
+        app.mount("/vendor", StaticFiles(directory=VENDOR_DIR), name="vendor")
+    else:
+        @app.get("/vendor/{path:path}", include_in_schema=False)
+        def vendor_missing(path: str):
+            return error_response("MissingDependency", "the web map's libraries (Leaflet, axe-core) are not installed; "
+                                  "run scripts/setup.sh once (it installs them from npm)", 404)
     app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
     return app

@@ -16,7 +16,7 @@ import matplotlib
 import numpy as np
 from PIL import Image
 
-from ...errors import OutOfBounds
+from ...errors import InvalidQuery, OutOfBounds
 from ...twin.model import Twin
 
 COLORMAP = "viridis"
@@ -74,7 +74,8 @@ def layers_payload(twin: Twin, scale: dict) -> dict:
     """The signal grid for the page, compactly: base64 of little-endian arrays in ``[iy, ix]`` order.
 
     ``rss_cdbm``: int16 best-server RSS in hundredths of a dBm; ``serving``: int8 index of the serving BS
-    (-1 none); ``walkable``: uint8 0/1. Row 0 is the southmost row. Grids over :data:`MAX_LAYER_CELLS`
+    (-1 none); ``walkable``: uint8 0/1; ``main``: uint8 1 on the main area (the largest set of
+    mutually reachable walkable cells, which routes with ``snap`` use), 0 elsewhere. Row 0 is the southmost row. Grids over :data:`MAX_LAYER_CELLS`
     are sampled at the centre of every ``stride`` x ``stride`` block (``cell_size_m`` is then the block
     size); ``width_m`` and ``height_m`` are always the map's true extent.
     """
@@ -102,6 +103,8 @@ def layers_payload(twin: Twin, scale: dict) -> dict:
         "rss_cdbm": b64(cdbm),
         "serving": b64(twin.serving_bs[pick].astype("i1")),
         "walkable": b64(twin.walkable[pick].astype("u1")),
+        "main": b64(twin.grid().main_component[pick].astype("u1")),
+        "enclosed_rgba": list(ENCLOSED_RGBA),
     }
 
 
@@ -155,3 +158,72 @@ def rss_at(twin: Twin, x: float, y: float) -> dict:
         "per_bs_dbm": {bs.name: float(twin.rss_bs_dbm[i, iy, ix]) for i, bs in enumerate(twin.base_stations)},
         "twin_version": twin.version,
     }
+
+
+# ----------------------------------------------------------------------------- map tiles
+TILE_PX = 256  # Leaflet's tile size; with L.CRS.Simple one metre is 2**z pixels at zoom z
+TILE_ZOOMS = (-8, 6)  # the zoom levels served (inclusive)
+ENCLOSED_RGBA = (120, 86, 150, 255)  # walkable cells no route from the streets reaches (hatched)
+ABOVE_T_RGBA = (34, 160, 90, 255)  # coverage layer: RSS at or above the threshold T
+BELOW_T_RGBA = (220, 60, 60, 255)  # coverage layer: RSS below T (but some signal)
+TILE_LAYERS = ("best", "coverage")  # besides one layer per base station (its name)
+
+
+def layer_rgba(twin: Twin, layer: str, scale: dict, threshold_dbm: float = -100.0) -> np.ndarray:
+    """``[ny, nx, 4]`` uint8 colours of one tile layer, one per cell (row 0 south; not flipped).
+
+    ``best``: the best server's RSS on the heat map's colour scale; ``coverage``: RSS at or above
+    ``threshold_dbm`` against below it; a base station's name: that station's RSS. Buildings are
+    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`, walkable cells outside
+    the main area (``twin.grid().main_component``: no route from the streets reaches them)
+    :data:`ENCLOSED_RGBA` (the tiles hatch them over their signal colour).
+    """
+    if layer == "best":
+        rss, covered = twin.rss_dbm, twin.covered
+    elif layer == "coverage":
+        rss, covered = twin.rss_dbm, twin.covered
+    else:
+        i = twin.bs_index(layer, InvalidQuery)  # a 422 naming the known stations
+        rss, covered = twin.rss_bs_dbm[i], twin.rss_bs_mw[i] > 0
+    if layer == "coverage":
+        rgba = np.empty(rss.shape + (4,), np.uint8)
+        rgba[...] = BELOW_T_RGBA
+        rgba[np.asarray(rss) >= threshold_dbm] = ABOVE_T_RGBA
+    else:
+        t = (np.asarray(rss, dtype=np.float64) - scale["vmin_dbm"]) / (scale["vmax_dbm"] - scale["vmin_dbm"])
+        rgba = colormap_lut(256)[np.clip(np.nan_to_num(t, nan=0.0) * 255.0, 0, 255).round().astype(np.uint8)]
+    walk = twin.walkable
+    rgba[walk & ~covered] = NO_SIGNAL_RGBA
+    rgba[~walk] = BUILDING_RGBA
+    return rgba
+
+
+def tile_png(rgba: np.ndarray, enclosed: np.ndarray, cell_size: float, z: int, tx: int, ty: int) -> bytes:
+    """PNG of the ``TILE_PX`` square tile ``(z, tx, ty)`` of a layer in Leaflet's ``L.CRS.Simple``.
+
+    Pixel ``(row r, column c)`` of the tile has its centre at ``x = (tx * 256 + c + 0.5) / 2**z``
+    metres east and ``y = -(ty * 256 + r + 0.5) / 2**z`` metres north (the simple CRS flips y), and
+    takes the colour of the cell there (nearest cell, so a tile shows the grid at the view's
+    resolution); pixels off the map are transparent, cells of ``enclosed`` are hatched.
+    """
+    ny, nx = rgba.shape[:2]
+    scale = 2.0 ** z
+    offs = np.arange(TILE_PX, dtype=np.float64) + 0.5
+    xs = (tx * TILE_PX + offs) / scale
+    ys = -(ty * TILE_PX + offs) / scale
+    ix = np.floor(xs / cell_size).astype(np.int64)
+    iy = np.floor(ys / cell_size).astype(np.int64)
+    okx, oky = (ix >= 0) & (ix < nx), (iy >= 0) & (iy < ny)
+    out = np.zeros((TILE_PX, TILE_PX, 4), np.uint8)
+    if okx.any() and oky.any():
+        rows, cols = np.nonzero(oky)[0], np.nonzero(okx)[0]
+        sub_iy, sub_ix = iy[rows][:, None], ix[cols][None, :]
+        block = rgba[sub_iy, sub_ix].copy()
+        gr = (ty * TILE_PX + rows)[:, None]
+        gc = (tx * TILE_PX + cols)[None, :]
+        stripe = ((gr + gc) % 8) < 3  # a diagonal hatch, continuous across tiles
+        block[enclosed[sub_iy, sub_ix] & stripe] = ENCLOSED_RGBA
+        out[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] = block
+    buf = io.BytesIO()
+    Image.fromarray(out, "RGBA").save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()

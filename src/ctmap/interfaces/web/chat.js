@@ -2,10 +2,10 @@
  * its route drawn like a planned one.
  */
 
-import { $, S, OBJ, api, esc, errText } from "./state.js";
+import { $, S, OBJ, api, clearToast, esc, errText } from "./state.js";
 import { draw, rssAt } from "./map.js";
 import { drawProfile } from "./profile.js";
-import { renderStats, setMode, syncInputs } from "./route.js";
+import { renderStats, routeHint, setMode, syncInputs } from "./route.js";
 
 // ------------------------------------------------------------------ chat (/api/ask)
 function chatMsg(cls, html) {
@@ -40,8 +40,9 @@ $("chat-form").addEventListener("submit", async (e) => {
       S.routes = [{ objective: f.properties.objective, feature: f, visible: true }];
       if (OBJ[f.properties.objective]) $("objective-select").value = f.properties.objective;
       setMode("single", false);
-      syncInputs(); renderStats(); drawProfile(); draw();
+      syncInputs(); renderStats(); drawProfile(); draw(); clearToast(); routeHint();
     }
   } catch (err) { wait.className = "msg bot err"; wait.textContent = errText(err); }
+  $("chat-log").scrollTop = $("chat-log").scrollHeight;
 });
 

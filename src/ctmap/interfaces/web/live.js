@@ -3,13 +3,14 @@
  */
 
 import { $, S, OBJ, api, esc, errText, hint, signed, toast } from "./state.js";
-import { draw, loadHeatmap, loadLayers, mapWrap, obstacleBox, obstacleFeatures } from "./map.js";
+import { draw, loadLayers, mapWrap, obstacleBox, obstacleFeatures, refreshTiles } from "./map.js";
 import { planRoute } from "./route.js";
 
 export async function loadTwin() {
   S.info = await api("/api/twin");
   renderFacts();
-  await Promise.all([loadLayers(), loadHeatmap()]);
+  await loadLayers();
+  refreshTiles();
   renderBsTable();
 }
 
@@ -17,9 +18,6 @@ function renderFacts() {
   const i = S.info, g = i.grid;
   $("twin-facts").textContent = `${i.name || "twin"} · ${g.nx}×${g.ny} cells at ${g.cell_size_m} m · ${i.base_stations.length} BS at ${(i.frequency_hz / 1e9).toFixed(2)} GHz · coverage ${(100 * i.coverage_fraction).toFixed(1)}% of walkable cells`;
   $("twin-version").textContent = String(i.version);
-  const sel = $("layer-select"), cur = sel.value;
-  sel.innerHTML = `<option value="">best server</option>` + i.base_stations.map((b) => `<option value="${esc(b.name)}">${esc(b.name)}</option>`).join("");
-  sel.value = cur;
 }
 
 
@@ -49,7 +47,28 @@ export function liveUnavailable(message) {
   renderBsTable();
 }
 
-function sendEvents(events, what) { return sendUpdate("/api/twin/events", { events }, what); }
+/** Events run as a background job on the server (GET /api/twin/jobs/{id}): the page shows its stage and
+ * progress and stays usable meanwhile; only the live-update controls wait for it. */
+function sendEvents(events, what) { return sendUpdate("/api/twin/events?background=true", { events }, what); }
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+async function followJob(job) {
+  const box = $("live-progress"), bar = box.querySelector("progress"), txt = box.querySelector("span");
+  box.hidden = false;
+  while (true) {
+    const left = job.estimated && job.stage === "tracing" && job.estimate_s
+      ? `, about ${Math.max(0, Math.round(job.estimate_s - (job.stage_elapsed_s || 0)))} s left (estimated from the last update)` : "";
+    bar.value = job.fraction || 0;
+    txt.textContent = `${job.what}: ${job.message}${job.done ? "" : ` · ${Math.round(job.elapsed_s || 0)} s${left}`}`;
+    S.job = job;
+    if (job.done) break;
+    await sleep(400);
+    job = await api(`/api/twin/jobs/${encodeURIComponent(job.id)}`);
+  }
+  box.hidden = true;
+  if (job.error) throw Object.assign(new Error(job.error.message), { code: job.error.code, status: job.error.status });
+  return job.result;
+}
 
 /** POST a live update (events or a rollback) with the routes on screen to re-plan; log what changed. */
 async function sendUpdate(path, payload, what) {
@@ -58,7 +77,8 @@ async function sendUpdate(path, payload, what) {
   const replan = shown.map((r) => ({ start: S.start, end: S.end, objective: r.objective }));
   setBusyLive(true);
   try {
-    const out = await api(path, { method: "POST", body: { ...payload, replan } });
+    let out = await api(path, { method: "POST", body: { ...payload, replan } });
+    if (out && out.id && out.stage) out = await followJob(out);
     const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
     S.buildings = buildings; renderObstacles();
     let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;
@@ -84,7 +104,11 @@ async function sendUpdate(path, payload, what) {
   } finally { setBusyLive(false); }
 }
 
-function setBusyLive(on) { $("live-card").classList.toggle("busy", on); }
+function setBusyLive(on) {
+  $("live-card").classList.toggle("busy", on);
+  $("live-card").querySelectorAll("input, button").forEach((el) => { el.disabled = on || !S.liveOk; });
+  if (!on) $("undo-btn").disabled = !S.liveOk || S.info.version <= 1;
+}
 
 
 export async function dropObstacle(w) {
@@ -106,7 +130,7 @@ export function renderObstacles() {
 }
 export function setPlacing(on) {
   S.placing = on; $("obstacle-btn").classList.toggle("active", on); mapWrap.classList.toggle("placing", on);
-  hint(on ? "Click the map to drop the obstacle (Esc cancels)." : "Click the map to set the start.");
+  hint(on ? "Click the map to drop the obstacle (Esc cancels)." : "Click or tap the map to set the start.");
   draw();
 }
 

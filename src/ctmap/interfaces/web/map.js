@@ -1,207 +1,156 @@
-/* CTMap web map: the map canvas. Loading the signal layers and the heat map, the view transform
- * (world metres <-> screen pixels, north up), sampling the grid, drawing everything on the map and the
- * colour bar. Pointer interactions are in mapinput.js.
+/* CTMap web map: the map, drawn by Leaflet (served by the app from npm under /vendor/, no CDN) in
+ * L.CRS.Simple, whose units are the twin's local metres (lat = y north, lng = x east). The signal layers
+ * are tiles of /api/tiles at the resolution of the view; buildings, landmarks, base stations, routes and
+ * pins are vector layers. Also the compact signal grid (/api/twin/layers) that the hover readout samples,
+ * and the colour bar. Pointer interactions are in mapinput.js.
  */
 
-import { $, S, OBJ, b64bytes, api, round1, toast, indexAtDistance } from "./state.js";
+import { $, S, OBJ, b64bytes, api, esc, indexAtDistance, routeOptions, toast } from "./state.js";
 
-export const mapCanvas = $("map"), mapWrap = $("map-wrap"), ctx = mapCanvas.getContext("2d");
+export const mapWrap = $("map-wrap");
+const L = window.L;
+export let map = null;
+const groups = {};
+let base = null;          // the tile layer shown
+let bounds = null;
 
 // ------------------------------------------------------------------ loading
 export async function loadLayers() {
-  const L = await api("/api/twin/layers");
-  L.rss = new Int16Array(b64bytes(L.rss_cdbm).buffer);   // hundredths of dBm, little-endian
-  L.serving = new Int8Array(b64bytes(L.serving).buffer);
-  L.walk = b64bytes(L.walkable);
-  S.layers = L;
+  const P = await api("/api/twin/layers");
+  P.rss = new Int16Array(b64bytes(P.rss_cdbm).buffer);   // hundredths of dBm, little-endian
+  P.serving = new Int8Array(b64bytes(P.serving).buffer);
+  P.walk = b64bytes(P.walkable);
+  P.main = b64bytes(P.main);
+  S.layers = P;
   drawColorbar();
 }
 
-export function loadHeatmap() {
-  return new Promise((resolve) => {
-    const img = new Image();
-    const q = new URLSearchParams({ v: String(S.info.version) });
-    if (S.layer) q.set("bs", S.layer);
-    img.onload = () => { S.img = img; draw(); resolve(); };
-    img.onerror = () => { toast("could not load the heat map"); resolve(); };
-    img.src = "/api/twin/heatmap.png?" + q.toString();
+/** The map itself, once the layers payload is in (its extent fixes the bounds). */
+export function initMap() {
+  const P = S.layers;
+  bounds = L.latLngBounds([0, 0], [P.height_m, P.width_m]);
+  map = L.map("map", { crs: L.CRS.Simple, minZoom: -6, maxZoom: 5, zoomSnap: 0.25, zoomDelta: 0.5,
+    attributionControl: false, maxBounds: bounds.pad(0.5), maxBoundsViscosity: 0.8, keyboard: true });
+  map.getContainer().setAttribute("aria-label", "signal map: click or tap to set the start, then the end");
+  L.control.scale({ metric: true, imperial: false, maxWidth: 140 }).addTo(map);
+  for (const k of ["buildings", "landmarks", "bs", "routes", "marks"]) groups[k] = L.layerGroup().addTo(map);
+  const bases = { "Best server": tiles("best"), "Coverage (at or above T)": tiles("coverage") };
+  for (const b of S.info.base_stations) bases[`${b.name} only`] = tiles(b.name);
+  base = bases["Best server"].addTo(map);
+  S.baseLayers = bases;
+  S.control = L.control.layers(bases, { "Buildings": groups.buildings, "Landmarks": groups.landmarks },
+    { collapsed: window.innerWidth < 700, position: "topright" }).addTo(map);
+  map.on("baselayerchange", (e) => { base = e.layer; S.layer = e.layer.options.layer; });
+  fit();
+  S.map = map;
+}
+
+function tiles(layer) {
+  const t = L.tileLayer("/api/tiles/{layer}/{z}/{x}/{y}.png?v={v}&t={t}", {
+    layer, v: () => S.info.version, t: () => routeOptions().threshold_dbm, bounds, noWrap: true,
+    minNativeZoom: -6, maxNativeZoom: 5, tileSize: 256, keepBuffer: 2, className: "heat",
   });
+  t.on("tileerror", () => toast("Some map tiles did not load. Reload the page; if it stays, restart the server."));
+  return t;
 }
 
-// ------------------------------------------------------------------ view transform
-export function worldSize() { const L = S.layers; return [L.width_m, L.height_m]; }
-export function w2s(x, y) { return [S.view.ox + x * S.view.k, S.view.oy - y * S.view.k]; }
-export function s2w(px, py) { return [(px - S.view.ox) / S.view.k, (S.view.oy - py) / S.view.k]; }
+/** Reload the tiles (a new twin version or a new threshold T) and the vector layers. */
+export function refreshTiles() { if (base) base.redraw(); }
 
-export function fit() {
-  const W = mapWrap.clientWidth, H = mapWrap.clientHeight, [ww, wh] = worldSize();
-  const k = Math.min(W / ww, H / wh) * 0.97;
-  S.view = { k, ox: (W - ww * k) / 2, oy: H - (H - wh * k) / 2 };
-  S.fitted = true;
-  draw();
-}
+export function fit() { if (map) map.fitBounds(bounds, { padding: [8, 8] }); }
+export function worldSize() { return [S.layers.width_m, S.layers.height_m]; }
+export function inMap(x, y) { const [w, h] = worldSize(); return x >= 0 && y >= 0 && x < w && y < h; }
 
-export function resizeCanvas() {
-  const dpr = window.devicePixelRatio || 1;
-  mapCanvas.width = Math.max(1, Math.round(mapWrap.clientWidth * dpr));
-  mapCanvas.height = Math.max(1, Math.round(mapWrap.clientHeight * dpr));
-  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-  if (S.layers && !S.fitted) fit(); else draw();
-}
+/** Page coordinates (CSS px) of world point (x, y) metres (for tests and the curious). */
+S.screenOf = (x, y) => {
+  const p = map.latLngToContainerPoint([y, x]), r = map.getContainer().getBoundingClientRect();
+  return [r.left + p.x, r.top + p.y];
+};
 
 // ------------------------------------------------------------------ sampling the grid
 export function cellAt(x, y) {
-  const L = S.layers; if (!L) return null;
-  const ix = Math.floor(x / L.cell_size_m), iy = Math.floor(y / L.cell_size_m);
-  if (ix < 0 || iy < 0 || ix >= L.nx || iy >= L.ny) return null;
-  return { ix, iy, i: iy * L.nx + ix };
+  const P = S.layers; if (!P) return null;
+  const ix = Math.floor(x / P.cell_size_m), iy = Math.floor(y / P.cell_size_m);
+  if (ix < 0 || iy < 0 || ix >= P.nx || iy >= P.ny) return null;
+  return { ix, iy, i: iy * P.nx + ix };
 }
 export function rssAt(x, y) { const c = cellAt(x, y); return c ? S.layers.rss[c.i] / 100 : null; }
 
-// ------------------------------------------------------------------ drawing the map
+// ------------------------------------------------------------------ vector layers
+const ll = (p) => [p[1], p[0]];
+
+/** Redraw every vector layer from the state (cheap: a few hundred shapes). */
 export function draw() {
-  const W = mapWrap.clientWidth, H = mapWrap.clientHeight;
-  ctx.clearRect(0, 0, W, H);
-  ctx.fillStyle = "#1b2130"; ctx.fillRect(0, 0, W, H);
-  if (!S.layers) return;
-  const [ww, wh] = worldSize();
-  const [x0, y0] = w2s(0, wh);
-  if (S.img) {
-    ctx.imageSmoothingEnabled = false;
-    ctx.drawImage(S.img, x0, y0, ww * S.view.k, wh * S.view.k);
-  }
-  ctx.strokeStyle = "rgba(255,255,255,.25)"; ctx.lineWidth = 1;
-  ctx.strokeRect(x0, y0, ww * S.view.k, wh * S.view.k);
-  ctx.save(); ctx.beginPath(); ctx.rect(x0, y0, ww * S.view.k, wh * S.view.k); ctx.clip();
-  drawBuildings();
-  ctx.restore();
-  drawObstacles();
-  for (const r of S.routes) if (r.visible) drawRoute(r);
-  drawProfileMarker();
-  if (S.start) drawPin(S.start, "#22c55e", "A");
-  if (S.end) drawPin(S.end, "#ef4444", "B");
-  if ($("show-landmarks").checked) drawLandmarks();
-  drawBaseStations();
-  if (S.placing && S.hoverWorld) drawObstacleShape(obstacleBox(S.hoverWorld), true);
-  drawScaleBar();
+  if (!map) return;
+  drawBuildings(); drawLandmarks(); drawBaseStations(); drawRoutes(); drawMarks();
 }
 
-function pathOf(geom) {
-  if (!geom) return [];
-  if (geom.type === "Polygon") return [geom.coordinates];
-  if (geom.type === "MultiPolygon") return geom.coordinates;
-  return [];
-}
-
+let buildingsFor = null;
 function drawBuildings() {
-  const fc = S.buildings; if (!fc || !fc.features) return;
-  ctx.strokeStyle = "rgba(55,60,78,.85)"; ctx.lineWidth = 1;
-  ctx.beginPath();
-  for (const f of fc.features) if (!(f.properties && f.properties.kind === "obstacle")) for (const poly of pathOf(f.geometry)) for (const ring of poly) {
-    ring.forEach((p, j) => { const [sx, sy] = w2s(p[0], p[1]); j ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); });
-    ctx.closePath();
+  if (buildingsFor === S.buildings) return;
+  buildingsFor = S.buildings; groups.buildings.clearLayers();
+  if (!S.buildings) return;
+  L.geoJSON(S.buildings, { interactive: false, style: (f) => (f.properties && f.properties.kind === "obstacle")
+    ? { color: "#c2410c", weight: 2, fillColor: "#f97316", fillOpacity: 0.5 }
+    : { color: "#394056", weight: 1, fill: false, opacity: 0.7 } }).addTo(groups.buildings);
+}
+
+let landmarksFor = null;
+function drawLandmarks() {
+  if (landmarksFor === S.landmarks) return;
+  landmarksFor = S.landmarks; groups.landmarks.clearLayers();
+  for (const lm of S.landmarks) {
+    L.circleMarker(ll(lm.position_m), { radius: 5, color: "#ffffff", weight: 2, fillColor: "#db2777", fillOpacity: 1, className: "landmark" })
+      .bindTooltip(esc(lm.name) + (lm.count > 1 ? ` (${lm.count} places)` : ""), { direction: "top", offset: [0, -4] })
+      .addTo(groups.landmarks);
   }
-  ctx.stroke();
-}
-
-function drawRoute(r) {
-  const pts = r.feature.geometry.coordinates; if (!pts.length) return;
-  const col = (OBJ[r.objective] || {}).color || "#fff";
-  const trace = () => { ctx.beginPath(); pts.forEach((p, j) => { const [sx, sy] = w2s(p[0], p[1]); j ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); }); };
-  ctx.lineJoin = "round"; ctx.lineCap = "round";
-  trace(); ctx.strokeStyle = "rgba(10,12,20,.7)"; ctx.lineWidth = 6.5; ctx.stroke();
-  trace(); ctx.strokeStyle = col; ctx.lineWidth = 3.2; ctx.stroke();
-}
-
-function drawPin(p, color, letter) {
-  const [sx, sy] = w2s(p[0], p[1]);
-  ctx.beginPath(); ctx.arc(sx, sy, 8, 0, 2 * Math.PI);
-  ctx.fillStyle = color; ctx.fill(); ctx.lineWidth = 2.5; ctx.strokeStyle = "#fff"; ctx.stroke();
-  ctx.fillStyle = "#fff"; ctx.font = "bold 10px system-ui, sans-serif"; ctx.textAlign = "center"; ctx.textBaseline = "middle";
-  ctx.fillText(letter, sx, sy + 0.5);
 }
 
 function drawBaseStations() {
+  groups.bs.clearLayers();
   if (!S.info) return;
-  ctx.font = "600 11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "middle";
   for (const bs of S.info.base_stations) {
-    const [sx, sy] = w2s(bs.position_m[0], bs.position_m[1]);
     const on = bs.enabled, sel = S.layer === bs.name;
-    ctx.save(); ctx.translate(sx, sy); ctx.rotate(Math.PI / 4);
-    ctx.fillStyle = on ? "#f97316" : "#64748b"; ctx.strokeStyle = sel ? "#fde047" : "#fff"; ctx.lineWidth = sel ? 3 : 2;
-    ctx.fillRect(-6, -6, 12, 12); ctx.strokeRect(-6, -6, 12, 12); ctx.restore();
-    const label = `${bs.name} ${on ? bs.power_dbm.toFixed(0) + " dBm" : "off"}`;
-    halo(label, sx + 11, sy);
+    const icon = L.divIcon({ className: "bs-icon" + (on ? "" : " off") + (sel ? " sel" : ""), iconSize: [14, 14],
+      html: `<i></i><span>${esc(bs.name)} ${on ? bs.power_dbm.toFixed(0) + " dBm" : "off"}</span>` });
+    L.marker(ll(bs.position_m), { icon, interactive: false, keyboard: false }).addTo(groups.bs);
   }
 }
 
-function halo(text, x, y) {
-  ctx.lineWidth = 3; ctx.strokeStyle = "rgba(15,20,32,.85)"; ctx.strokeText(text, x, y);
-  ctx.fillStyle = "#fff"; ctx.fillText(text, x, y);
+function drawRoutes() {
+  groups.routes.clearLayers();
+  for (const r of S.routes) {
+    if (!r.visible) continue;
+    const pts = r.feature.geometry.coordinates.map(ll), col = (OBJ[r.objective] || {}).color || "#fff";
+    L.polyline(pts, { color: "#0a0c14", opacity: 0.7, weight: 7, interactive: false }).addTo(groups.routes);
+    L.polyline(pts, { color: col, weight: 3.5, className: "route route-" + r.objective })
+      .bindTooltip((OBJ[r.objective] || {}).label || r.objective, { sticky: true }).addTo(groups.routes);
+  }
 }
 
-function drawLandmarks() {
-  if (!S.landmarks.length) return;
-  ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "middle";
-  const placed = []; // label boxes already drawn: a label that would overlap one is left out
-  const names = S.landmarks.length <= 40 || S.view.k >= 1.8; // many places: names once zoomed in
-  for (const lm of S.landmarks) {
-    const [sx, sy] = w2s(lm.position_m[0], lm.position_m[1]);
-    ctx.beginPath(); ctx.arc(sx, sy, 2.5, 0, 2 * Math.PI); ctx.fillStyle = "#1e293b"; ctx.fill();
-    if (!names) continue;
-    const box = [sx + 5, sy - 7, sx + 5 + ctx.measureText(lm.name).width, sy + 7];
-    if (placed.some((b) => box[0] < b[2] && b[0] < box[2] && box[1] < b[3] && b[1] < box[3])) continue;
-    placed.push(box); ctx.fillStyle = "#1e293b"; ctx.fillText(lm.name, sx + 5, sy);
+function pin(p, color, letter, label) {
+  const icon = L.divIcon({ className: "pin", iconSize: [20, 20], html: `<b style="background:${color}">${letter}</b>` });
+  return L.marker(ll(p), { icon, interactive: false, keyboard: false, alt: label });
+}
+
+export function drawMarks() {
+  groups.marks.clearLayers();
+  if (S.start) pin(S.start, "#15803d", "A", "start").addTo(groups.marks);
+  if (S.end) pin(S.end, "#b91c1c", "B", "end").addTo(groups.marks);
+  if (S.profileHover != null) for (const r of S.routes) {
+    if (!r.visible) continue;
+    const i = indexAtDistance(r.feature.properties.distance_m, S.profileHover); if (i == null) continue;
+    L.circleMarker(ll(r.feature.geometry.coordinates[i]), { radius: 6, weight: 3, color: (OBJ[r.objective] || {}).color, fill: false, interactive: false }).addTo(groups.marks);
+  }
+  if (S.placing && S.hoverWorld) {
+    const b = obstacleBox(S.hoverWorld), [cx, cy] = b.center_m, [w, d] = b.size_m;
+    L.rectangle([[cy - d / 2, cx - w / 2], [cy + d / 2, cx + w / 2]], { color: "#f97316", weight: 2, dashArray: "4 3", fillOpacity: 0.25, interactive: false }).addTo(groups.marks);
   }
 }
 
 export function obstacleBox(center) {
   const w = +$("ob-w").value || 12, d = +$("ob-d").value || 4, h = +$("ob-h").value || 4;
-  return { center_m: [round1(center[0]), round1(center[1])], size_m: [w, d, h], yaw_deg: 0 };
-}
-
-function drawObstacleShape(box, preview) {
-  const [cx, cy] = box.center_m, [w, d] = box.size_m;
-  const [sx, sy] = w2s(cx - w / 2, cy + d / 2);
-  ctx.save();
-  ctx.setLineDash(preview ? [4, 3] : []);
-  ctx.fillStyle = "rgba(249,115,22,.25)";
-  ctx.strokeStyle = "#f97316"; ctx.lineWidth = 2;
-  ctx.fillRect(sx, sy, w * S.view.k, d * S.view.k); ctx.strokeRect(sx, sy, w * S.view.k, d * S.view.k);
-  ctx.restore();
-}
-function drawObstacles() {
-  ctx.save(); ctx.fillStyle = "rgba(249,115,22,.45)"; ctx.strokeStyle = "#f97316"; ctx.lineWidth = 2;
-  for (const f of obstacleFeatures()) for (const poly of pathOf(f.geometry)) {
-    ctx.beginPath();
-    for (const ring of poly) ring.forEach((p, j) => { const [sx, sy] = w2s(p[0], p[1]); j ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); });
-    ctx.closePath(); ctx.fill(); ctx.stroke();
-  }
-  ctx.restore();
-}
-
-function drawScaleBar() {
-  const W = mapWrap.clientWidth, H = mapWrap.clientHeight;
-  const target = 110 / S.view.k, pow = Math.pow(10, Math.floor(Math.log10(target)));
-  const m = [1, 2, 5, 10].map((f) => f * pow).filter((v) => v <= target).pop() || pow;
-  const px = m * S.view.k, x = W - px - 16, y = H - 16;
-  ctx.fillStyle = "rgba(15,20,32,.65)"; ctx.fillRect(x - 8, y - 20, px + 16, 28);
-  ctx.strokeStyle = "#fff"; ctx.lineWidth = 2; ctx.beginPath();
-  ctx.moveTo(x, y - 4); ctx.lineTo(x, y); ctx.lineTo(x + px, y); ctx.lineTo(x + px, y - 4); ctx.stroke();
-  ctx.fillStyle = "#fff"; ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "center"; ctx.textBaseline = "bottom";
-  ctx.fillText(`${m} m`, x + px / 2, y - 5);
-}
-
-function drawProfileMarker() {
-  if (S.profileHover == null) return;
-  for (const r of S.routes) {
-    if (!r.visible) continue;
-    const i = indexAtDistance(r.feature.properties.distance_m, S.profileHover);
-    if (i == null) continue;
-    const p = r.feature.geometry.coordinates[i], [sx, sy] = w2s(p[0], p[1]);
-    ctx.beginPath(); ctx.arc(sx, sy, 6, 0, 2 * Math.PI);
-    ctx.lineWidth = 3; ctx.strokeStyle = (OBJ[r.objective] || {}).color || "#fff"; ctx.stroke();
-  }
+  return { center_m: [Math.round(center[0] * 10) / 10, Math.round(center[1] * 10) / 10], size_m: [w, d, h], yaw_deg: 0 };
 }
 
 /** Obstacles added by live updates: the buildings layer's features of kind "obstacle". */
@@ -211,20 +160,25 @@ export function obstacleFeatures() {
 
 // ------------------------------------------------------------------ colour bar
 export function drawColorbar() {
-  const cv = $("colorbar"), c = cv.getContext("2d"), L = S.layers;
-  const W = cv.width, x0 = 8, x1 = W - 8, y0 = 4, h = 14;
+  const cv = $("colorbar"), c = cv.getContext("2d"), P = S.layers;
+  const W = cv.width, x0 = 14, x1 = W - 14, y0 = 4, h = 14;
   c.clearRect(0, 0, W, cv.height);
   const g = c.createLinearGradient(x0, 0, x1, 0);
-  L.colormap.forEach((col, i) => g.addColorStop(i / (L.colormap.length - 1), col));
+  P.colormap.forEach((col, i) => g.addColorStop(i / (P.colormap.length - 1), col));
   c.fillStyle = g; c.fillRect(x0, y0, x1 - x0, h);
   c.strokeStyle = "rgba(0,0,0,.25)"; c.strokeRect(x0 + .5, y0 + .5, x1 - x0 - 1, h - 1);
-  const { vmin_dbm: lo, vmax_dbm: hi } = L.scale;
+  const { vmin_dbm: lo, vmax_dbm: hi } = P.scale;
   const step = (hi - lo) > 60 ? 20 : 10;
-  c.fillStyle = "#475569"; c.font = "11px system-ui, sans-serif"; c.textAlign = "center"; c.textBaseline = "top";
-  for (let v = Math.ceil(lo / step) * step; v <= hi; v += step) {
+  c.fillStyle = "#334155"; c.font = "11px system-ui, sans-serif"; c.textBaseline = "top";
+  const ticks = [];
+  for (let v = Math.ceil(lo / step) * step; v <= hi; v += step) ticks.push(v);
+  ticks.forEach((v, j) => {
     const x = x0 + (v - lo) / (hi - lo) * (x1 - x0);
+    // the end labels are aligned inwards so that the minus sign is never clipped
+    c.textAlign = j === 0 && x - x0 < 12 ? "left" : j === ticks.length - 1 && x1 - x < 12 ? "right" : "center";
     c.fillRect(x, y0 + h, 1, 4); c.fillText(String(v), x, y0 + h + 5);
-  }
+  });
   c.textAlign = "right"; c.fillText("RSS (dBm)", x1, y0 + h + 17);
+  cv.setAttribute("aria-label", `colour bar: received signal from ${lo} dBm (dark purple) to ${hi} dBm (yellow)`);
+  S.colorbarTicks = ticks;
 }
-

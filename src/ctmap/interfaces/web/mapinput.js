@@ -1,28 +1,39 @@
-/* CTMap web map: pointer and toolbar interactions on the map. Hover readout (the RSS at the cursor),
- * pan, zoom, clicks (handed to the handler set with setMapClick), layer choice, landmarks, fit.
+/* CTMap web map: pointer interactions on the map. The hover readout (what the cell under the cursor is,
+ * its RSS), clicks and taps (handed to the handler set with setMapClick; Leaflet tells a click from a
+ * drag), and the obstacle preview while placing one. Pan, zoom, the scale and the layer switch are
+ * Leaflet's own controls (map.js).
  */
 
 import { $, S, api, esc } from "./state.js";
-import { cellAt, draw, fit, loadHeatmap, mapCanvas, mapWrap, s2w } from "./map.js";
+import { cellAt, drawMarks, fit, map, mapWrap } from "./map.js";
 
 let clickHandler = () => {};
-/** What a click on the map (not a drag) does with its world point [x, y] in metres. */
+/** What a click or tap on the map does with its world point [x, y] in metres. */
 export function setMapClick(fn) { clickHandler = fn; }
 
+/** What the cell at world point w is, in one consistent line: building, enclosed area, or its signal. */
+export function describeCell(w) {
+  const c = cellAt(w[0], w[1]);
+  if (!c) return null;
+  const P = S.layers, rss = P.rss[c.i] / 100, srv = P.serving[c.i];
+  if (P.walk[c.i] !== 1) return { kind: "building", html: "<i>building or obstacle</i> (no route passes here)" };
+  const sig = rss <= P.scale.floor_dbm + 1e-6 ? "no signal (no ray reaches this cell)"
+    : `<b>${rss.toFixed(1)} dBm</b>${srv >= 0 ? " · served by " + esc(P.base_stations[srv]) : ""}`;
+  if (P.main[c.i] !== 1) return { kind: "enclosed", html: `${sig}<br><i>enclosed area: no route from the streets reaches it</i>` };
+  return { kind: "street", html: sig };
+}
+
 // ------------------------------------------------------------------ tooltip (hover RSS)
-function showTooltip(px, py, w) {
-  const tip = $("tooltip"), c = cellAt(w[0], w[1]);
-  if (!c) { tip.hidden = true; return; }
-  const L = S.layers, rss = L.rss[c.i] / 100, walk = L.walk[c.i] === 1, srv = L.serving[c.i];
-  const floor = L.scale.floor_dbm;
-  const sig = rss <= floor + 1e-6 ? "no signal" : `<b>${rss.toFixed(1)} dBm</b>${srv >= 0 ? " · " + L.base_stations[srv] : ""}`;
-  tip.innerHTML = `${w[0].toFixed(1)}, ${w[1].toFixed(1)} m<br>${sig}${walk ? "" : "<br><i>building / obstacle</i>"}` +
-    (S.layer ? `<br><span id="tip-bs">${esc(S.layer)}: …</span>` : "");
+function showTooltip(pt, w) {
+  const tip = $("tooltip"), d = describeCell(w);
+  if (!d) { tip.hidden = true; return; }
+  tip.innerHTML = `${w[0].toFixed(1)}, ${w[1].toFixed(1)} m<br>${d.html}` +
+    (S.layer && S.layer !== "best" && S.layer !== "coverage" && d.kind !== "building" ? `<br><span id="tip-bs">${esc(S.layer)}: …</span>` : "");
   tip.hidden = false;
-  if (S.layer) fetchLayerRss(w);
+  if (document.getElementById("tip-bs")) fetchLayerRss(w);
   const W = mapWrap.clientWidth;
-  tip.style.left = (px + 14 + tip.offsetWidth > W ? px - tip.offsetWidth - 10 : px + 14) + "px";
-  tip.style.top = Math.max(4, py - 10) + "px";
+  tip.style.left = (pt.x + 14 + tip.offsetWidth > W ? pt.x - tip.offsetWidth - 10 : pt.x + 14) + "px";
+  tip.style.top = Math.max(4, pt.y - 10) + "px";
 }
 
 /** With one BS's layer shown, its RSS at the cursor comes from /api/twin/rss (debounced). */
@@ -40,36 +51,17 @@ function fetchLayerRss(w) {
   }, 60);
 }
 
-
 // ------------------------------------------------------------------ interactions on the map
-let drag = null;
-mapCanvas.addEventListener("mousedown", (e) => { drag = { x: e.offsetX, y: e.offsetY, ox: S.view.ox, oy: S.view.oy, moved: false }; });
-window.addEventListener("mouseup", (e) => {
-  if (!drag) return;
-  const wasDrag = drag.moved; drag = null; mapWrap.classList.remove("dragging");
-  if (!wasDrag && e.target === mapCanvas && S.layers) clickHandler(s2w(e.offsetX, e.offsetY));
-});
-mapCanvas.addEventListener("mousemove", (e) => {
-  if (!S.layers) return;
-  if (drag) {
-    const dx = e.offsetX - drag.x, dy = e.offsetY - drag.y;
-    if (!drag.moved && Math.hypot(dx, dy) > 4) { drag.moved = true; mapWrap.classList.add("dragging"); }
-    if (drag.moved) { S.view.ox = drag.ox + dx; S.view.oy = drag.oy + dy; draw(); }
-  }
-  const w = s2w(e.offsetX, e.offsetY);
-  S.hoverWorld = w;
-  showTooltip(e.offsetX, e.offsetY, w);
-  if (S.placing) draw();
-});
-mapCanvas.addEventListener("mouseleave", () => { $("tooltip").hidden = true; S.hoverWorld = null; if (S.placing) draw(); });
-mapCanvas.addEventListener("wheel", (e) => {
-  e.preventDefault();
-  const f = Math.exp(-e.deltaY * 0.0015), [wx, wy] = s2w(e.offsetX, e.offsetY);
-  const k = Math.min(Math.max(S.view.k * f, 0.05), 80);
-  S.view = { k, ox: e.offsetX - wx * k, oy: e.offsetY + wy * k };
-  draw();
-}, { passive: false });
+export function wireMap() {
+  map.on("click", (e) => clickHandler([e.latlng.lng, e.latlng.lat]));
+  map.on("mousemove", (e) => {
+    const w = [e.latlng.lng, e.latlng.lat];
+    S.hoverWorld = w;
+    showTooltip(e.containerPoint, w);
+    if (S.placing) drawMarks();
+  });
+  map.on("mouseout", () => { $("tooltip").hidden = true; S.hoverWorld = null; if (S.placing) drawMarks(); });
+  map.on("movestart", () => { $("tooltip").hidden = true; });
+}
 
-$("layer-select").addEventListener("change", () => { S.layer = $("layer-select").value; loadHeatmap(); });
-$("show-landmarks").addEventListener("change", draw);
 $("fit-btn").addEventListener("click", fit);

@@ -3,7 +3,7 @@
  */
 
 import { $, S, OBJ, fmt, indexAtDistance, routeOptions } from "./state.js";
-import { draw } from "./map.js";
+import { drawMarks as draw } from "./map.js";
 
 // ------------------------------------------------------------------ RSS profile chart
 const profile = $("profile"), pctx = profile.getContext("2d");

@@ -5,32 +5,31 @@
 
 // ------------------------------------------------------------------ constants
 export const OBJ = {
-  "shortest":       { label: "Shortest",         color: "#ff5c7a", chart: "#e11d48" },
-  "inverse-signal": { label: "Strongest signal", color: "#22d3ee", chart: "#0891b2" },
-  "widest":         { label: "Widest (max-min)", color: "#fb923c", chart: "#ea580c" },
-  "coverage":       { label: "Coverage",         color: "#c084fc", chart: "#9333ea" },
-  "balanced":       { label: "Balanced",         color: "#f8fafc", chart: "#475569" },
-  "paper":          { label: "Paper Alg. 1",     color: "#a3e635", chart: "#65a30d" },
+  "shortest":       { label: "Shortest",                      color: "#ff5c7a", chart: "#e11d48" },
+  "inverse-signal": { label: "Strongest signal",              color: "#22d3ee", chart: "#0891b2" },
+  "widest":         { label: "Best weakest point",            color: "#fb923c", chart: "#ea580c" },
+  "coverage":       { label: "Least distance below T",        color: "#c084fc", chart: "#9333ea" },
+  "balanced":       { label: "Balanced length and signal",    color: "#f8fafc", chart: "#475569" },
+  "paper":          { label: "Paper's Algorithm 1",           color: "#a3e635", chart: "#65a30d" },
 };
 export const COMPARE_DEFAULT = ["shortest", "inverse-signal"];
-// [key, label, unit, decimals, better ("min" | "max" | null), scale]
+// [key, label, unit, decimals, better ("min" | "max" | null), scale, what the row means]
 export const METRICS = [
-  ["length_m", "Length", "m", 1, "min", 1],
-  ["mean_rss_dbm", "Mean RSS", "dBm", 1, "max", 1],
-  ["min_rss_dbm", "Min RSS", "dBm", 1, "max", 1],
-  ["p10_rss_dbm", "P10 RSS", "dBm", 1, "max", 1],
-  ["std_rss_dbm", "RSS std", "dB", 1, null, 1],
-  ["cum_power_ratio", "Power / shortest", "×", 2, "max", 1],
-  ["outage_m", "Below T", "m", 1, "min", 1],
-  ["outage_share", "Below T", "%", 1, "min", 100],
-  ["handovers", "Handovers", "", 0, "min", 1],
-  ["mean_sinr_db", "Mean SINR", "dB", 1, "max", 1],
+  ["length_m", "Length", "m", 1, "min", 1, "length of the route"],
+  ["mean_rss_dbm", "Mean signal", "dBm", 1, "max", 1, "mean received signal strength (RSS) along the route; higher is better"],
+  ["min_rss_dbm", "Weakest signal", "dBm", 1, "max", 1, "the lowest RSS on the route"],
+  ["p10_rss_dbm", "10th percentile", "dBm", 1, "max", 1, "a tenth of the route has a signal below this"],
+  ["std_rss_dbm", "Signal spread", "dB", 1, null, 1, "standard deviation of the RSS along the route"],
+  ["cum_power_ratio", "Power vs shortest", "×", 2, "max", 1, "received power summed along the route (linear, mW), over the shortest route's"],
+  ["outage_m", "Below T", "m", 1, "min", 1, "metres of the route where the signal is below the threshold T"],
+  ["outage_share", "Below T", "%", 1, "min", 100, "share of the route's length below the threshold T"],
+  ["handovers", "Handovers", "", 0, "min", 1, "how often the serving base station changes along the route"],
+  ["mean_sinr_db", "Mean SINR", "dB", 1, "max", 1, "mean signal to interference and noise ratio along the route"],
 ];
 
 // ------------------------------------------------------------------ state
 export const S = {
   info: null, layers: null, buildings: null, landmarks: [], img: null, layer: "",
-  view: { k: 1, ox: 0, oy: 0 }, fitted: false,
   start: null, end: null, mode: "single",
   routes: [],            // [{objective, feature, visible}]
   placing: false,
@@ -67,9 +66,31 @@ export function hint(text) { $("mode-hint").textContent = text; }
 let toastTimer = null;
 export function toast(text, ok = false) {
   const t = $("toast"); t.textContent = text; t.className = "toast" + (ok ? " ok" : ""); t.hidden = false;
-  clearTimeout(toastTimer); toastTimer = setTimeout(() => { t.hidden = true; }, ok ? 2500 : 6000);
+  clearTimeout(toastTimer); toastTimer = setTimeout(() => { t.hidden = true; }, ok ? 3000 : 9000);
 }
-export function errText(e) { return e.code ? `${e.code}: ${e.message}` : String(e.message || e); }
+/** An error in plain words with what to do (the code word stays in the API's JSON, e.code). */
+export function errText(e) {
+  const m = String((e && e.message) || e || "").replace(/;? ?pass --snap \(snap=True\) to use it/, "");
+  const lead = {
+    OutOfBounds: "That point is outside the map.",
+    InsideBuilding: "That point is inside a building.",
+    NoRoute: "No route joins these two points.",
+    NotUnderstood: "I could not read that as a route request.",
+    InvalidQuery: "That request could not be used.",
+    Network: "The server does not answer. Check that `ctmap serve` is still running, then try again.",
+    LiveUpdatesOff: "Live updates are off on this server.",
+  }[e && e.code];
+  const what = {
+    OutOfBounds: "Click inside the map.",
+    InsideBuilding: "Click on a street (a coloured cell), or nearer to one.",
+    NoRoute: "Pick points on the streets (not in a hatched enclosed area).",
+    NotUnderstood: `Try for example: “${S.example || "strongest signal from Building A to Building C"}”.`,
+  }[e && e.code];
+  if (!lead) return m || "Something went wrong; try again.";
+  if (e.code === "Network") return lead;
+  return `${lead} ${m.charAt(0).toUpperCase()}${m.slice(1)}${m.endsWith(".") ? "" : "."}${what ? " " + what : ""}`;
+}
+export function clearToast() { clearTimeout(toastTimer); $("toast").hidden = true; }
 export const round1 = (v) => Math.round(v * 10) / 10;
 export const esc = (s) => String(s).replace(/[&<>"']/g, (ch) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[ch]));
 export function fmt(v, dec) { return v == null || !Number.isFinite(v) ? "–" : v.toFixed(dec); }

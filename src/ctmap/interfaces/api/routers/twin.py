@@ -1,5 +1,5 @@
-"""Read-only endpoints over the served twin: health, facts, heat map, buildings, landmarks, RSS at a
-point and the compact signal layers of the page. Coordinates in metres (local frame), signal in dBm."""
+"""Read-only endpoints over the served twin: health, facts, heat map, map tiles, buildings, landmarks,
+place names, the snap rule at a point, RSS at a point and the compact signal layers of the page. Coordinates in metres (local frame), signal in dBm."""
 
 from __future__ import annotations
 
@@ -8,12 +8,16 @@ import os
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 
 from ...._version import __version__
+from ....errors import NoRoute
+from ....routing.geometry import nearest_walkable, resolve_point
+from ....semantic.landmarks import landmark_score, match_landmark, normalize
 from ..deps import ERR, State, ok
 from ..render import rss_at
+from ..tiles import tiles_of
 from ..responses import json_response
 from ..schemas import COORD_LIMIT_M, Health, PointRss
 
@@ -81,3 +85,92 @@ def layers(state: State, request: Request):
     if "gzip" in request.headers.get("accept-encoding", ""):
         return Response(data, media_type="application/json", headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
     return Response(gzip.decompress(data), media_type="application/json")
+
+
+@router.get(
+    "/api/tiles/{layer}/{z}/{x}/{y}.png",
+    summary="A 256-px map tile of a signal layer (Leaflet L.CRS.Simple: 2**z px per metre, y flipped)",
+    responses={200: {"content": {"image/png": {}}}, 422: ERR},
+    response_class=Response,
+)
+def tile(state: State,
+         layer: Annotated[str, Path(max_length=64, description="best, coverage, or a base station's name")],
+         z: int, x: int, y: int,
+         t: Annotated[float, Query(ge=-200.0, le=50.0, description="coverage threshold T, dBm")] = -100.0,
+         v: Annotated[int | None, Query(description="the twin version the client shows (for caching)")] = None):
+    tw = state.twin
+    png = tiles_of(state).tile(tw, layer, z, x, y, t)
+    cache = "public, max-age=600" if v == tw.version else "no-cache"  # a versioned URL never changes
+    return Response(png, media_type="image/png", headers={"Cache-Control": cache, "X-CTMap-Twin-Version": str(tw.version)})
+
+
+@router.get("/api/twin/snap", summary="Where a clicked point goes under the snap rule of POST /api/route (snap: true)",
+            responses={200: {"description": "the point used for routes"}, 422: ERR})
+def snap(
+    state: State,
+    x: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres east")],
+    y: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres north")],
+    radius: Annotated[float, Query(gt=0.0, le=500.0, description="snap radius, metres")] = 25.0,
+    snap: bool = True,
+):
+    """The cell a route from or to (x, y) uses, how far the point moved, and whether routes reach it.
+
+    Outside the map or inside a building beyond the radius: 422 OutOfBounds / InsideBuilding. A
+    walkable point in an enclosed area (a courtyard no route from the main area reaches) whose main
+    area is beyond the radius: 422 NoRoute, saying how far the main area is.
+    """
+    tw = state.twin
+    g = tw.grid()
+    (ix, iy), moved = resolve_point(g, (x, y), "the point", snap, radius)
+    c = tw.cell_size
+    centre = [(ix + 0.5) * c, (iy + 0.5) * c]
+    if not g.main_component[iy, ix]:
+        _, d = nearest_walkable(g.main_component, x, y, c)
+        raise NoRoute(f"the point ({x:.1f}, {y:.1f}) lies in an enclosed area (such as a courtyard) that no route "
+                      f"from the streets reaches; the streets are {d:.0f} m away, beyond the snap radius of "
+                      f"{radius:g} m. Click on a street or nearer to one.", distance_m=d, point_m=[x, y])
+    return json_response({"point_m": [x, y], "cell": [ix, iy], "snapped_m": centre if moved > 0 else [x, y],
+                          "moved_m": round(moved, 2), "main_area": True, "twin_version": tw.version})
+
+
+def unique_places(landmarks) -> list[dict]:
+    """The twin's landmarks with names merged: one entry per normalised name (the first one's cell),
+    its aliases the union of the group's, ``count`` how many landmarks share the name."""
+    out: dict[str, dict] = {}
+    for lm in landmarks:
+        key = normalize(lm.name)
+        if not key:
+            continue
+        d = out.get(key)
+        if d is None:
+            out[key] = {**lm.to_dict(), "count": 1}
+        else:
+            d["count"] += 1
+            d["aliases"] = sorted(set(d["aliases"]) | set(lm.aliases))
+    return list(out.values())
+
+
+@router.get("/api/places", summary="Place names, merged; with q, the places that match it (the Ask box's matcher)")
+def places(state: State,
+           q: Annotated[str, Query(max_length=200, description="words naming a place")] = "",
+           limit: Annotated[int, Query(ge=1, le=2000)] = 10):
+    """Without ``q``: every place once, by name. With ``q``: ``match`` is the place the Ask box would
+    read (or null, with ``message`` saying why), and ``places`` the best-scoring ones."""
+    tw = state.twin
+    uniq = unique_places(tw.landmarks)
+    if not q.strip():
+        return json_response({"places": sorted(uniq, key=lambda d: normalize(d["name"]))[:limit], "match": None})
+    ambiguous: list[str] = []
+    lm = match_landmark(q, tw.landmarks, on_ambiguous=ambiguous.append)
+    best: dict[str, float] = {}
+    for lm2 in tw.landmarks:
+        key = normalize(lm2.name)
+        best[key] = max(best.get(key, 0.0), landmark_score(q, lm2))
+    scored = sorted((d for d in uniq if best.get(normalize(d["name"]), 0.0) > 0),
+                    key=lambda d: -best[normalize(d["name"])])
+    match = None
+    if lm is not None:
+        match = next(d for d in uniq if normalize(d["name"]) == normalize(lm.name))
+    msg = ambiguous[0] if ambiguous else (None if match else f"no place is called '{q}'; pick one from the list, "
+                                          "or type x, y in metres")
+    return json_response({"places": scored[:limit], "match": match, "message": msg})
