@@ -274,7 +274,17 @@ def test_page_and_every_asset_served_locally(client):
         assert a.startswith("/"), f"asset {a} is not served by the app"
         ra = client.get(a)
         assert ra.status_code == 200, a
+        if a.startswith("/vendor/"):  # Leaflet, from npm by scripts/setup.sh: its comments name web sites
+            continue
         assert not re.search(r"https?://", ra.text.replace("http://www.w3.org/2000/svg", "")), a
+    assert any(a.startswith("/vendor/leaflet/") for a in assets)  # the map library, served by the app
+
+
+def test_missing_map_library_is_explained(twin_dir, tmp_path, monkeypatch):
+    monkeypatch.setenv("CTMAP_WEB_VENDOR", str(tmp_path / "none"))
+    with TestClient(api_mod.create_app(twin_dir)) as c:
+        body = assert_error(c.get("/vendor/leaflet/dist/leaflet.js"), 404, "MissingDependency")
+        assert "scripts/setup.sh" in body["message"]
 
 
 def test_openapi_lists_the_endpoints(client):
@@ -284,3 +294,153 @@ def test_openapi_lists_the_endpoints(client):
         assert p in paths, p
     assert "post" in paths["/api/route"] and "get" in paths["/api/twin"]
     assert client.get("/docs").status_code == 404  # its page would load scripts from a CDN
+
+
+# ----------------------------------------------------------------------------- the snap rule, tiles, places, jobs
+COURT = (slice(30, 56), slice(20, 56))  # a building block [iy, ix] ...
+YARD = (slice(38, 48), slice(30, 46))  # ... around an enclosed courtyard (10 x 16 cells)
+
+
+@pytest.fixture(scope="module")
+def yard_twin(synthetic):
+    """The synthetic twin with a closed block around a courtyard: a walkable area no route reaches."""
+    t = synthetic.copy()
+    w = t.walkable.copy()
+    w[COURT] = False
+    w[YARD] = True
+    t.walkable = w
+    dup = t.landmarks[0]
+    t.landmarks = [*t.landmarks, type(dup)(name=dup.name.upper(), kind=dup.kind, position_m=(5.5, 5.5),
+                                            cell_m=(5.5, 5.5), aliases=["the first one"])]
+    t.invalidate()
+    return t
+
+
+@pytest.fixture(scope="module")
+def yard_client(yard_twin):
+    with TestClient(api_mod.create_app(twin=yard_twin)) as c:
+        yield c
+
+
+def main_area(twin):
+    from scipy import ndimage
+
+    lab, _ = ndimage.label(twin.walkable)  # 4-connected: the move rule's components
+    return lab == np.argmax(np.bincount(lab.ravel())[1:]) + 1
+
+
+def nearest_main(twin, p):
+    """Brute force: the main-area cell centre nearest to p and its distance (the independent reference)."""
+    iy, ix = np.nonzero(main_area(twin))
+    cx, cy = (ix + 0.5) * twin.cell_size, (iy + 0.5) * twin.cell_size
+    d = np.hypot(cx - p[0], cy - p[1])
+    k = int(np.argmin(d))
+    return [float(cx[k]), float(cy[k])], float(d[k])
+
+
+def test_snap_moves_courtyard_points_to_the_main_area(yard_client, yard_twin):
+    t = yard_twin
+    yard = [40.5, 42.5]  # inside the courtyard: walkable, but no route leaves it
+    assert t.walkable[42, 40] and not main_area(t)[42, 40]
+    street = walkable_point(t, -1)
+    body = {"start": yard, "end": street, "objective": "shortest"}
+    assert_error(yard_client.post("/api/route", json=body), 404, "NoRoute")  # without snap: separate areas
+    r = yard_client.post("/api/route", json={**body, "snap": True})
+    assert r.status_code == 200, r.text
+    q, d = nearest_main(t, yard)
+    f = r.json()
+    assert f["properties"]["snap"]["start_m"] == pytest.approx(d, abs=1e-6) and d > 0
+    assert f["geometry"]["coordinates"][0] == pytest.approx(q)
+    assert f["properties"]["snap"]["end_m"] == 0.0
+    # within a radius smaller than the way out, the courtyard point stays where it is: no route
+    assert_error(yard_client.post("/api/route", json={**body, "snap": True, "snap_radius": d / 2}), 404, "NoRoute")
+
+
+def test_snap_endpoint_answers_a_click(yard_client, yard_twin):
+    t = yard_twin
+    q, d = nearest_main(t, [40.5, 42.5])
+    r = yard_client.get("/api/twin/snap", params={"x": 40.5, "y": 42.5})
+    assert r.status_code == 200, r.text
+    assert r.json()["snapped_m"] == pytest.approx(q) and r.json()["moved_m"] == pytest.approx(d, abs=0.01)
+    body = assert_error(yard_client.get("/api/twin/snap", params={"x": 40.5, "y": 42.5, "radius": d / 2}), 404, "NoRoute")
+    assert "enclosed" in body["message"] and f"{d:.0f} m" in body["message"]
+    assert_error(yard_client.get("/api/twin/snap", params={"x": -400, "y": 10}), 400, "OutOfBounds")
+    assert_error(yard_client.get("/api/twin/snap", params={"x": 21.5, "y": 31.5, "snap": False}), 400, "InsideBuilding")
+    street = walkable_point(t, -1)  # a street point stays where it is
+    r = yard_client.get("/api/twin/snap", params={"x": street[0], "y": street[1]}).json()
+    assert r["moved_m"] == 0 and r["snapped_m"] == street
+
+
+def test_tiles_show_the_layers_at_the_view_resolution(yard_client, yard_twin):
+    from PIL import Image
+
+    from ctmap.interfaces.api.render import BUILDING_RGBA, ENCLOSED_RGBA, colormap_lut
+
+    t = yard_twin
+    scale = yard_client.get("/api/twin/layers").json()["scale"]
+    r = yard_client.get("/api/tiles/best/0/0/-1.png")  # zoom 0: 1 px per metre, x 0..256 m, y 256..0 m
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    img = np.asarray(Image.open(io.BytesIO(r.content)).convert("RGBA"))
+    assert img.shape == (256, 256, 4)
+    lut = colormap_lut(256)
+    for ix, iy in [(5, 5), (100, 70), (40, 42), (21, 31), (60, 20)]:
+        px = img[255 - iy, ix]  # pixel row r has its centre at y = 256 - r - 0.5
+        if not t.walkable[iy, ix]:
+            assert tuple(px) == BUILDING_RGBA
+        elif main_area(t)[iy, ix] or tuple(px) != ENCLOSED_RGBA:  # enclosed cells are hatched over their colour
+            v = (t.rss_dbm[iy, ix] - scale["vmin_dbm"]) / (scale["vmax_dbm"] - scale["vmin_dbm"])
+            assert tuple(px) == tuple(lut[int(round(np.clip(v, 0, 1) * 255))])
+    assert (img[255 - 42, 30:46] == ENCLOSED_RGBA).all(axis=1).any()  # the courtyard is drawn distinctly
+    assert img[100, 200, 3] == 0 and img[0, 0, 3] == 0  # off the map (x > 120 m, y > 90 m): transparent
+    # zoom -1: 2 m per pixel, the whole map in one tile
+    img2 = np.asarray(Image.open(io.BytesIO(yard_client.get("/api/tiles/best/-1/0/-1.png").content)).convert("RGBA"))
+    assert (img2[:, :60, 3] > 0).sum() == 45 * 60 and img2[255 - 22, 10].tolist() == img[255 - 45, 21].tolist()
+    cov = np.asarray(Image.open(io.BytesIO(yard_client.get("/api/tiles/coverage/0/0/-1.png?t=-60").content)).convert("RGBA"))
+    iy, ix = np.argwhere(main_area(t) & t.covered)[0]
+    want = (34, 160, 90, 255) if t.rss_dbm[iy, ix] >= -60 else (220, 60, 60, 255)
+    assert tuple(cov[255 - iy, ix]) == want
+    assert yard_client.get(f"/api/tiles/{t.base_stations[1].name}/0/0/-1.png").status_code == 200
+    assert_error(yard_client.get("/api/tiles/nope/0/0/-1.png"), 422, "InvalidQuery")
+    assert_error(yard_client.get("/api/tiles/best/40/0/-1.png"), 422, "InvalidQuery")
+
+
+def test_places_match_tolerantly_and_merge_duplicates(yard_client, yard_twin):
+    t = yard_twin
+    first = t.landmarks[0].name
+    all_ = yard_client.get("/api/places", params={"limit": 2000}).json()["places"]
+    names = [p["name"].lower() for p in all_]
+    assert len(names) == len(set(names)) == len({lm.name.lower() for lm in t.landmarks})
+    assert next(p for p in all_ if p["name"].lower() == first.lower())["count"] == 2
+    for q in (first.lower(), "the " + first, first[:-1] + " " + first[-1].lower(), "the first one"):
+        r = yard_client.get("/api/places", params={"q": q}).json()
+        assert r["match"] is not None and r["match"]["name"].lower() == first.lower(), (q, r)
+    r = yard_client.get("/api/places", params={"q": "nowhere street 99"}).json()
+    assert r["match"] is None and "no place" in r["message"]
+
+
+def test_background_update_reports_progress_then_its_answer(yard_client, yard_twin):
+    import time
+
+    bs = yard_twin.base_stations[0]
+    v0 = yard_client.get("/api/health").json()["twin_version"]
+    start, end = walkable_point(yard_twin, 0), walkable_point(yard_twin, -1)
+    r = yard_client.post("/api/twin/events?background=true", json={
+        "events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm - 3}],
+        "replan": [{"start": start, "end": end, "objective": "shortest"}]})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["stage"] in ("queued", "tracing", "replanning", "done") and 0 <= job["fraction"] <= 1
+    seen = []
+    for _ in range(200):
+        job = yard_client.get(f"/api/twin/jobs/{job['id']}").json()
+        seen.append(job["fraction"])
+        if job["done"]:
+            break
+        time.sleep(0.05)
+    assert job["done"] and job["stage"] == "done" and job["error"] is None
+    assert seen == sorted(seen) and job["fraction"] == 1.0
+    assert job["result"]["twin_version"] == v0 + 1 and len(job["result"]["routes"]) == 1
+    assert yard_client.get("/api/health").json()["twin_version"] == v0 + 1
+    bad = yard_client.post("/api/twin/events?background=true", json={"events": [{"type": "set_power", "bs": "nope", "power_dbm": 1}]})
+    assert_error(bad, 400, "InvalidEvent")  # a bad event is refused at once, not as a failed job
+    assert_error(yard_client.get("/api/twin/jobs/u999"), 422, "InvalidQuery")

@@ -25,7 +25,8 @@ from .state import ServerState
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 # Leaflet and axe-core, installed from npm by scripts/setup.sh into the checkout's .web-vendor/ (git-ignored;
 # the package is installed editable), or wherever CTMAP_WEB_VENDOR points (a folder holding node_modules/)
-VENDOR_DIR = Path(os.environ.get("CTMAP_WEB_VENDOR") or Path(__file__).resolve().parents[4] / ".web-vendor") / "node_modules"
+def vendor_dir() -> Path:
+    return Path(os.environ.get("CTMAP_WEB_VENDOR") or Path(__file__).resolve().parents[4] / ".web-vendor") / "node_modules"
 
 
 def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, live_updates: bool = True,
@@ -60,8 +61,9 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
     def index():
         return FileResponse(WEB_DIR / "index.html", media_type="text/html")
 
-    if VENDOR_DIR.is_dir():
-        app.mount("/vendor", StaticFiles(directory=VENDOR_DIR), name="vendor")
+    vendor = vendor_dir()
+    if vendor.is_dir():
+        app.mount("/vendor", StaticFiles(directory=vendor), name="vendor")
     else:
         @app.get("/vendor/{path:path}", include_in_schema=False)
         def vendor_missing(path: str):

@@ -48,7 +48,8 @@ class Jobs:
         job_id = f"u{next(self._ids)}"
         job = {"id": job_id, "what": what, "stage": "queued", "message": "waiting for the update before it",
                "fraction": 0.0, "estimated": True, "created": time.time(), "stage_started": time.monotonic(),
-               "estimate_s": self._estimate(kind, n_bs), "elapsed_s": 0.0, "done": False,
+               "estimate_s": self._estimate(kind, n_bs), "estimate_from": "last update" if kind in self._last_s else "first guess",
+               "elapsed_s": 0.0, "done": False,
                "result": None, "error": None, "routes": len(replan)}
 
         def stage(name: str, message: str):

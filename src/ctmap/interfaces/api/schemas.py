@@ -39,7 +39,8 @@ class RouteOptions(_Strict):
         None, ge=0.0, le=10.0, description="at most this share longer than the shortest route (0.2 = +20%)"
     )
     lam: float = Field(1.0, ge=0.0, le=1.0e4, description="lambda of the balanced objective")
-    snap: bool = Field(False, description="move a point inside a building to the nearest walkable cell")
+    snap: bool = Field(False, description="move each point to the nearest cell of the main walkable area (the largest "
+                       "area every route reaches: out of buildings and enclosed courtyards) within snap_radius")
     snap_radius: float = Field(25.0, gt=0.0, le=500.0, description="largest snap distance, metres")
     wgs84: bool = Field(False, description="also return the geometry in WGS84 (georeferenced twins only)")
 

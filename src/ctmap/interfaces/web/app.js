@@ -6,7 +6,7 @@
  * live.js (twin facts, live updates).
  */
 
-import { $, S, OBJ, api, clearToast, errText, esc, hint, toast } from "./state.js";
+import { $, S, OBJ, api, clearToast, errText, esc, hint, routeOptions, toast } from "./state.js";
 import { draw, initMap, inMap, worldSize } from "./map.js";
 import { setMapClick, wireMap } from "./mapinput.js";
 import { drawProfile } from "./profile.js";
@@ -20,8 +20,8 @@ async function checkPoint(w) {
     const [W, H] = worldSize();
     throw Object.assign(new Error(`(${w[0].toFixed(0)}, ${w[1].toFixed(0)}) m is beyond the map's edge (0 to ${W.toFixed(0)} m east, 0 to ${H.toFixed(0)} m north). Nothing was set`), { code: "OutOfBounds" });
   }
-  const snap = $("snap-input").checked;
-  return api(`/api/twin/snap?x=${w[0].toFixed(2)}&y=${w[1].toFixed(2)}&snap=${snap}`);
+  const o = routeOptions();
+  return api(`/api/twin/snap?x=${w[0].toFixed(2)}&y=${w[1].toFixed(2)}&snap=${o.snap}&radius=${o.snap_radius}`);
 }
 
 let clickSeq = 0;

@@ -52,14 +52,14 @@ export function liveUnavailable(message) {
 function sendEvents(events, what) { return sendUpdate("/api/twin/events?background=true", { events }, what); }
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-async function followJob(job) {
+async function followJob(job, what) {
   const box = $("live-progress"), bar = box.querySelector("progress"), txt = box.querySelector("span");
   box.hidden = false;
   while (true) {
     const left = job.estimated && job.stage === "tracing" && job.estimate_s
-      ? `, about ${Math.max(0, Math.round(job.estimate_s - (job.stage_elapsed_s || 0)))} s left (estimated from the last update)` : "";
+      ? `, about ${Math.max(1, Math.round(job.estimate_s - (job.stage_elapsed_s || 0)))} s left (${job.estimate_from === "last update" ? "estimated from the last update" : "a first guess"})` : "";
     bar.value = job.fraction || 0;
-    txt.textContent = `${job.what}: ${job.message}${job.done ? "" : ` · ${Math.round(job.elapsed_s || 0)} s${left}`}`;
+    txt.textContent = `${what}: ${job.message}${job.done ? "" : ` · ${Math.round(job.elapsed_s || 0)} s${left}`}`;
     S.job = job;
     if (job.done) break;
     await sleep(400);
@@ -78,7 +78,7 @@ async function sendUpdate(path, payload, what) {
   setBusyLive(true);
   try {
     let out = await api(path, { method: "POST", body: { ...payload, replan } });
-    if (out && out.id && out.stage) out = await followJob(out);
+    if (out && out.id && out.stage) out = await followJob(out, what);
     const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
     S.buildings = buildings; renderObstacles();
     let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;

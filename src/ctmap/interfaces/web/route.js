@@ -117,4 +117,4 @@ $("swap-btn").addEventListener("click", () => { [S.start, S.end] = [S.end, S.sta
 $("clear-btn").addEventListener("click", () => { S.start = S.end = null; S.routes = []; syncInputs(); renderStats(); drawProfile(); draw(); clearToast(); hint("Click or tap the map to set the start."); });
 ["start-input", "end-input"].forEach((id) => $(id).addEventListener("keydown", (e) => { if (e.key === "Enter") planRoute(); }));
 $("threshold-input").addEventListener("change", () => { refreshTiles(); if (S.start && S.end) planRoute(); });
-$("snap-input").addEventListener("change", () => { if (S.start && S.end) planRoute(); });
+["snap-input", "snap-radius"].forEach((id) => $(id).addEventListener("change", () => { if (S.start && S.end) planRoute(); }));

@@ -104,5 +104,7 @@ export function indexAtDistance(dist, d) {
 }
 export function routeOptions() {
   const thr = Number($("threshold-input").value);
-  return { snap: $("snap-input").checked, threshold_dbm: Number.isFinite(thr) ? thr : -100 };
+  const rad = Number($("snap-radius").value);
+  return { snap: $("snap-input").checked, snap_radius: Number.isFinite(rad) && rad > 0 ? Math.min(rad, 500) : 50,
+    threshold_dbm: Number.isFinite(thr) ? thr : -100 };
 }

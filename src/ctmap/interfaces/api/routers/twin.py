@@ -3,6 +3,7 @@ place names, the snap rule at a point, RSS at a point and the compact signal lay
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import os
 import time
@@ -133,44 +134,41 @@ def snap(
                           "moved_m": round(moved, 2), "main_area": True, "twin_version": tw.version})
 
 
-def unique_places(landmarks) -> list[dict]:
-    """The twin's landmarks with names merged: one entry per normalised name (the first one's cell),
-    its aliases the union of the group's, ``count`` how many landmarks share the name."""
-    out: dict[str, dict] = {}
+def unique_places(landmarks) -> list[tuple]:
+    """The twin's landmarks with names merged: one ``(landmark, dict)`` per normalised name (the first
+    one's place, the group's aliases joined; ``count`` in the dict is how many landmarks share the name)."""
+    out: dict[str, list] = {}
     for lm in landmarks:
         key = normalize(lm.name)
         if not key:
             continue
-        d = out.get(key)
-        if d is None:
-            out[key] = {**lm.to_dict(), "count": 1}
+        if key not in out:
+            out[key] = [lm, {**lm.to_dict(), "count": 1}]
         else:
+            first, d = out[key]
             d["count"] += 1
             d["aliases"] = sorted(set(d["aliases"]) | set(lm.aliases))
-    return list(out.values())
+            out[key][0] = dataclasses.replace(first, aliases=tuple(d["aliases"]) if isinstance(first.aliases, tuple) else d["aliases"])
+    return [(lm, d) for lm, d in out.values()]
 
 
 @router.get("/api/places", summary="Place names, merged; with q, the places that match it (the Ask box's matcher)")
 def places(state: State,
            q: Annotated[str, Query(max_length=200, description="words naming a place")] = "",
            limit: Annotated[int, Query(ge=1, le=2000)] = 10):
-    """Without ``q``: every place once, by name. With ``q``: ``match`` is the place the Ask box would
-    read (or null, with ``message`` saying why), and ``places`` the best-scoring ones."""
-    tw = state.twin
-    uniq = unique_places(tw.landmarks)
+    """Without ``q``: every place once, by name. With ``q``: ``match`` is the place the Ask box's matcher
+    (:func:`ctmap.semantic.landmarks.match_landmark`) reads in it among the merged places (or null,
+    with ``message`` saying why), and ``places`` the best-scoring ones."""
+    uniq = unique_places(state.twin.landmarks)
     if not q.strip():
-        return json_response({"places": sorted(uniq, key=lambda d: normalize(d["name"]))[:limit], "match": None})
+        return json_response({"places": sorted((d for _, d in uniq), key=lambda d: normalize(d["name"]))[:limit],
+                              "match": None})
     ambiguous: list[str] = []
-    lm = match_landmark(q, tw.landmarks, on_ambiguous=ambiguous.append)
-    best: dict[str, float] = {}
-    for lm2 in tw.landmarks:
-        key = normalize(lm2.name)
-        best[key] = max(best.get(key, 0.0), landmark_score(q, lm2))
-    scored = sorted((d for d in uniq if best.get(normalize(d["name"]), 0.0) > 0),
-                    key=lambda d: -best[normalize(d["name"])])
-    match = None
-    if lm is not None:
-        match = next(d for d in uniq if normalize(d["name"]) == normalize(lm.name))
+    lms = [lm for lm, _ in uniq]
+    hit = match_landmark(q, lms, on_ambiguous=ambiguous.append)
+    scores = [landmark_score(q, lm) for lm in lms]
+    order = sorted((i for i, sc in enumerate(scores) if sc > 0), key=lambda i: -scores[i])
+    match = next((d for lm, d in uniq if lm is hit), None)
     msg = ambiguous[0] if ambiguous else (None if match else f"no place is called '{q}'; pick one from the list, "
                                           "or type x, y in metres")
-    return json_response({"places": scored[:limit], "match": match, "message": msg})
+    return json_response({"places": [uniq[i][1] for i in order[:limit]], "match": match, "message": msg})
