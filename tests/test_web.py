@@ -1,9 +1,13 @@
-"""Browser test: the web map in headless Chromium (Debian's system browser, driven by Playwright)
-against a real uvicorn server on 127.0.0.1 over the small ray-traced twin.
+"""Browser test: the web map (Leaflet, served by the app from npm) in headless Chromium (Debian's
+system browser, driven by Playwright) against a real uvicorn server on 127.0.0.1 over the small
+ray-traced twin.
 
-It clicks two walkable points on the map, checks that a route is drawn and its statistics appear
-(and agree with the API), switches to compare mode, reads the RSS at the cursor, and saves a
-screenshot to ``$CTMAP_TEST_OUTPUT`` (default ``tmp/test-output/`` in the repository).
+It clicks two points on the map and checks the route drawn and its statistics (against the API),
+compare mode, the readout at the cursor, the legend, 20 random clicked pairs (each routes or is
+answered at once), clicks outside the map and deep in a building (refused, nothing set), a fuzzy
+place name, the phone layout with touch, the accessibility check (axe-core, from npm), the layer
+switch, and an obstacle drop's progress; it saves a screenshot per viewport to ``$CTMAP_TEST_OUTPUT``
+(default ``tmp/test-output/`` in the repository; ``docs/screenshots/`` holds copies).
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 OUTPUT = Path(os.environ.get("CTMAP_TEST_OUTPUT", Path(__file__).resolve().parents[1] / "tmp" / "test-output"))
+
+
+VENDOR = Path(os.environ.get("CTMAP_WEB_VENDOR") or Path(__file__).resolve().parents[1] / ".web-vendor") / "node_modules"
 
 
 def free_port() -> int:
@@ -61,6 +68,8 @@ def server(small_twin_dir):
 def browser():
     if not Path(CHROMIUM).exists() or shutil.which("chromium") is None:
         pytest.skip("Debian's chromium is not installed (apt-get install chromium)")
+    if not (VENDOR / "leaflet" / "dist" / "leaflet.js").exists():
+        pytest.skip("the web map's libraries are not installed: run scripts/setup.sh (npm install of leaflet, axe-core)")
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -69,52 +78,71 @@ def browser():
 
 
 def screen_of(page, x, y):
-    """Page coordinates (CSS px) of world point (x, y) metres, from the page's own view transform."""
-    v = page.evaluate("() => window.ctmap.view")
-    box = page.locator("#map").bounding_box()
-    return box["x"] + v["ox"] + x * v["k"], box["y"] + v["oy"] - y * v["k"]
+    """Page coordinates (CSS px) of world point (x, y) metres, from the Leaflet map's own transform."""
+    return tuple(page.evaluate("([x, y]) => window.ctmap.screenOf(x, y)", [x, y]))
+
+
+def open_page(browser, server, width, height, **context):
+    ctx = browser.new_context(viewport={"width": width, "height": height}, **context)
+    page = ctx.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" and "404" not in m.text else None)
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    page.wait_for_function("() => document.querySelectorAll('.leaflet-tile-loaded').length > 0", timeout=30_000)
+    return page, errors
+
+
+def main_cells(t):
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(t.walkable)  # 4-connected areas: the move rule's components
+    main = labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1
+    return main, np.argwhere(main)
+
+
+def centre(t, cell):
+    return ((cell[1] + 0.5) * t.cell_size, (cell[0] + 0.5) * t.cell_size)
+
+
+def click_and_wait(page, x, y, role):
+    """Click world point (x, y); wait until the page set the start/end (or planned) or said why not."""
+    page.evaluate("() => { window.__n = window.ctmap.routes.length; window.__s = JSON.stringify(window.ctmap.start); "
+                  "document.getElementById('toast').hidden = true; window.ctmap.refused = null; }")
+    page.mouse.click(*screen_of(page, x, y))
+    cond = ("() => window.ctmap.refused || !document.getElementById('toast').hidden || "
+            + ("JSON.stringify(window.ctmap.start) !== window.__s" if role == "start" else "(window.ctmap.routes.length > 0 && !window.ctmap.busy)")
+            + ")")
+    page.wait_for_function("() => (" + cond[6:], timeout=10_000)  # immediate: no second click needed
 
 
 def test_click_two_points_route_and_stats(server, browser, small_twin):
-    page = browser.new_page(viewport={"width": 1480, "height": 1150})
-    errors = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-    page.goto(server + "/")
-    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
-
-    # two far-apart cells of the largest walkable area (south-west-most and north-east-most)
-    from scipy import ndimage
-
     t = small_twin
-    labels, n = ndimage.label(t.walkable)  # 4-connected areas: each is certainly routable within
-    biggest = np.argmax(np.bincount(labels.ravel())[1:]) + 1
-    cells = np.argwhere(labels == biggest)
+    page, errors = open_page(browser, server, 1400, 900)
+    main, cells = main_cells(t)
     score = cells[:, 0] + cells[:, 1]
-    a, b = cells[np.argmin(score)], cells[np.argmax(score)]
-    pa = ((a[1] + 0.5) * t.cell_size, (a[0] + 0.5) * t.cell_size)
-    pb = ((b[1] + 0.5) * t.cell_size, (b[0] + 0.5) * t.cell_size)
-    page.mouse.click(*screen_of(page, *pa))
-    page.mouse.click(*screen_of(page, *pb))
+    pa, pb = centre(t, cells[np.argmin(score)]), centre(t, cells[np.argmax(score)])
+    click_and_wait(page, *pa, "start")
+    click_and_wait(page, *pb, "end")
     page.wait_for_selector("#stats-table tr[data-metric=length_m]", timeout=60_000)
-
     routes = page.evaluate("() => window.ctmap.routes.map(r => [r.objective, r.feature.geometry.coordinates.length])")
     assert len(routes) == 1 and routes[0][0] == "inverse-signal" and routes[0][1] > 10
     shown = float(page.locator("#stats-table tr[data-metric=length_m] td").nth(1).inner_text())
     ref = httpx.post(server + "/api/route", json={"start": page.evaluate("() => window.ctmap.start"),
                                                    "end": page.evaluate("() => window.ctmap.end"),
-                                                   "objective": "inverse-signal", "snap": True}).json()
+                                                   "objective": "inverse-signal", "snap": True, "snap_radius": 50}).json()
     assert shown == pytest.approx(ref["properties"]["stats"]["length_m"], abs=0.05)
+    assert page.locator("#stats-table tr[data-metric=mean_rss_dbm]").get_attribute("title")  # rows explain themselves
+    assert "Objective cost" not in page.locator("#stats-table").inner_text()
+    assert "(inverse-signal)" not in page.locator("#objective-select").inner_text()  # objectives in words
 
-    # the route is drawn: the canvas pixel under the route's middle point is the route colour
+    # the route is drawn: the route's own SVG path (its colour) lies under the route's middle point
     mid = ref["geometry"]["coordinates"][len(ref["geometry"]["coordinates"]) // 2]
-    sx, sy = screen_of(page, *mid)
-    box = page.locator("#map").bounding_box()
-    rgb = page.evaluate(
-        """([x, y]) => { const c = document.getElementById('map'); const d = window.devicePixelRatio || 1;
-             return Array.from(c.getContext('2d').getImageData(Math.round(x * d), Math.round(y * d), 1, 1).data); }""",
-        [sx - box["x"], sy - box["y"]])
-    assert rgb[:3] == [0x22, 0xD3, 0xEE]  # the strongest-signal route colour
+    hit = page.evaluate("([x, y]) => document.elementsFromPoint(x, y).map(e => e.getAttribute('class') || '').join(' ')",
+                        list(screen_of(page, *mid)))
+    assert "route-inverse-signal" in hit
+    assert page.locator("path.route-inverse-signal").get_attribute("stroke") == "#22d3ee"
 
     # compare mode: the shortest and the strongest-signal routes, side by side in the table
     page.click("#mode-compare")
@@ -131,14 +159,31 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     page.click("#route-toggles .chip[data-objective=widest]")
     page.wait_for_selector("#stats-table th[data-objective=widest]", state="detached")
 
-    # hovering shows the RSS at the cursor, equal to the twin's value there
-    ix, iy = cells[len(cells) // 3][1], cells[len(cells) // 3][0]
-    page.mouse.move(*screen_of(page, (ix + 0.5) * t.cell_size, (iy + 0.5) * t.cell_size))
+    # hovering: the RSS at the cursor equals the twin's; a building says so and nothing else
+    iy, ix = cells[len(cells) // 3]
+    page.mouse.move(*screen_of(page, *centre(t, (iy, ix))))
     tip = page.locator("#tooltip")
     tip.wait_for(state="visible")
-    text = tip.inner_text()
     if t.covered[iy, ix]:
-        assert f"{t.rss_dbm[iy, ix]:.1f} dBm" in text
+        assert f"{t.rss_dbm[iy, ix]:.1f} dBm" in tip.inner_text()
+    by, bx = np.argwhere(~t.walkable)[len(np.argwhere(~t.walkable)) // 2]
+    page.mouse.move(*screen_of(page, *centre(t, (by, bx))))
+    page.wait_for_function("() => document.getElementById('tooltip').innerText.includes('building')")
+    assert "no signal" not in tip.inner_text() and "dBm" not in tip.inner_text()
+    ey, ex = np.argwhere(t.walkable & ~main)[0]
+    page.mouse.move(*screen_of(page, *centre(t, (ey, ex))))
+    page.wait_for_function("() => document.getElementById('tooltip').innerText.includes('enclosed area')")
+
+    # the legend matches the map: enclosed areas and landmarks are listed, the colour bar reads in dBm
+    legend = page.locator(".legend").inner_text()
+    assert "enclosed area" in legend and "landmark" in legend
+    ticks = page.evaluate("() => window.ctmap.colorbarTicks")
+    assert ticks and all(v < 0 for v in ticks)  # e.g. "-100", never "100"
+    names = {lm.name.lower() for lm in t.landmarks}
+    assert page.locator("path.landmark").count() == len(names)
+    page.locator("path.landmark").first.hover(force=True)
+    page.wait_for_selector(".leaflet-tooltip")
+    assert page.locator(".leaflet-tooltip").last.inner_text().split(" (")[0].lower() in names
 
     # live update: switch the first BS off; the twin version goes up and the shown routes are re-planned
     v0 = page.evaluate("() => window.ctmap.info.version")
@@ -155,41 +200,84 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     assert page.evaluate("() => window.ctmap.info.base_stations[0].enabled") is True
     assert "undo" in page.locator("#event-log div").first.inner_text()
 
-    # hover the middle of the profile chart so the screenshot shows the linked marker
-    pbox = page.locator("#profile").bounding_box()
+    pbox = page.locator("#profile").bounding_box()  # the profile's linked marker, for the screenshot
     page.mouse.move(pbox["x"] + pbox["width"] * 0.55, pbox["y"] + pbox["height"] / 2)
     page.evaluate("() => { document.querySelector('.side').scrollTop = 0; }")
     OUTPUT.mkdir(parents=True, exist_ok=True)
-    shot = OUTPUT / "web.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
+    page.screenshot(path=str(OUTPUT / "desktop.png"))
+    assert (OUTPUT / "desktop.png").stat().st_size > 20_000
     assert not errors, errors
     page.close()
 
 
-def test_chat_and_typed_places(server, browser, small_twin):
+def test_twenty_random_clicked_pairs_route_or_say_why_at_once(server, browser, small_twin):
+    """Points drawn uniformly over the walkable cells (enclosed courtyards included, as a user would
+    click anything that looks like open ground): every pair routes or is answered at click time."""
+    t = small_twin
+    page, errors = open_page(browser, server, 1400, 900)
+    rng = np.random.default_rng(23)
+    walk = np.argwhere(t.walkable)
+    routed, refused = 0, []
+    for _ in range(20):
+        a, b = walk[rng.integers(len(walk), size=2)]
+        pa = (centre(t, a)[0] + rng.uniform(-0.4, 0.4), centre(t, a)[1] + rng.uniform(-0.4, 0.4))
+        pb = (centre(t, b)[0] + rng.uniform(-0.4, 0.4), centre(t, b)[1] + rng.uniform(-0.4, 0.4))
+        page.click("#clear-btn")
+        click_and_wait(page, *pa, "start")
+        if page.evaluate("() => window.ctmap.refused"):
+            refused.append(page.locator("#toast").inner_text())
+            continue
+        click_and_wait(page, *pb, "end")
+        if page.evaluate("() => window.ctmap.routes.length") > 0:
+            routed += 1
+        else:
+            refused.append(page.locator("#toast").inner_text())
+    assert routed >= 19, refused
+    for msg in refused:  # specific: says where the point is and what to do, no internal code word
+        assert ("enclosed" in msg or "building" in msg or "outside" in msg) and "NoRoute" not in msg, msg
+    assert not errors, errors
+    page.close()
+
+
+def test_outside_or_deep_building_clicks_set_nothing(server, browser, small_twin):
+    t = small_twin
+    page, _ = open_page(browser, server, 1400, 900)
+    H = t.ny * t.cell_size
+    click_and_wait(page, -3.0, H / 2, "start")
+    assert page.evaluate("() => window.ctmap.start") is None
+    msg = page.locator("#toast").inner_text()
+    assert "outside the map" in msg and "Nothing was set" in msg and "OutOfBounds" not in msg
+    # deep in a building (beyond a 3 m snap radius): refused at the click, with the distance
     from scipy import ndimage
 
+    d = ndimage.distance_transform_edt(~t.walkable)  # metres (1 m cells) to the nearest walkable cell
+    iy, ix = np.unravel_index(np.argmax(d), d.shape)
+    assert d[iy, ix] > 4
+    page.fill("#snap-radius", "3")
+    click_and_wait(page, *centre(t, (iy, ix)), "start")
+    assert page.evaluate("() => window.ctmap.start") is None
+    msg = page.locator("#toast").inner_text()
+    assert "inside a building" in msg and "m away" in msg and "InsideBuilding" not in msg
+    page.close()
+
+
+def test_chat_and_fuzzy_typed_places(server, browser, small_twin):
     t = small_twin
-    labels, _ = ndimage.label(t.walkable)
-    big = np.argmax(np.bincount(labels.ravel())[1:]) + 1
-    names = [lm.name for lm in t.landmarks
-             if labels[int(lm.cell_m[1] // t.cell_size), int(lm.cell_m[0] // t.cell_size)] == big]
-    page = browser.new_page(viewport={"width": 1480, "height": 1150})
-    page.goto(server + "/")
-    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    main, _ = main_cells(t)
+    names = [lm.name for lm in t.landmarks if main[int(lm.cell_m[1] // t.cell_size), int(lm.cell_m[0] // t.cell_size)]]
+    page, _ = open_page(browser, server, 1400, 900)
     page.fill("#chat-input", f"strongest signal from {names[0]} to {names[-1]}")
     page.click("#chat-send")
     page.wait_for_function("() => window.ctmap.routes.length === 1", timeout=60_000)
     answer = page.locator("#chat-log .msg.bot").last.inner_text()
     assert len(answer) > 20 and "…" != answer.strip()
-    page.wait_for_selector("#stats-table tr[data-metric=length_m]")
+    assert "m," in page.locator("#mode-hint").inner_text()  # the hint line follows the Ask box's route
     r = page.evaluate("() => window.ctmap.routes[0].feature")
     assert len(r["geometry"]["coordinates"]) > 5
     assert all(v is not None for v in r["properties"]["rss_dbm"])  # profile sampled from the grid
-    # typing place names (or "x, y") into start and end plans the same kind of route
-    page.fill("#start-input", names[0])
-    page.fill("#end-input", names[-1])
+    # place boxes match tolerantly, on the server, with the Ask box's matcher
+    page.fill("#start-input", "the " + names[0].lower())
+    page.fill("#end-input", names[-1].upper())
     page.select_option("#objective-select", "shortest")
     page.wait_for_function("() => window.ctmap.routes.length === 1 && window.ctmap.routes[0].objective === 'shortest'",
                            timeout=60_000)
@@ -198,23 +286,50 @@ def test_chat_and_typed_places(server, browser, small_twin):
     page.fill("#end-input", "nowhere-street 99")
     page.press("#end-input", "Enter")
     page.wait_for_selector("#toast:not([hidden])")
-    assert "known place" in page.locator("#toast").inner_text()
-    # nonsense is answered in the chat as an error, and nothing crashes
+    assert "place this map knows" in page.locator("#toast").inner_text()
+    # a later success clears the old message
+    page.fill("#end-input", names[-1])
+    page.press("#end-input", "Enter")
+    page.wait_for_selector("#toast", state="hidden", timeout=30_000)
+    # nonsense is answered in plain words with an example, and nothing crashes
     page.fill("#chat-input", "bake me a cake")
     page.click("#chat-send")
     page.wait_for_selector("#chat-log .msg.err", timeout=60_000)
-    assert "NotUnderstood" in page.locator("#chat-log .msg.err").last.inner_text()
+    err = page.locator("#chat-log .msg.err").last.inner_text()
+    assert "NotUnderstood" not in err and "could not read" in err and "for example" in err
     page.close()
+
+
+def test_phone_layout_touch_and_accessibility(server, browser, small_twin):
+    t = small_twin
+    page, errors = open_page(browser, server, 420, 800, has_touch=True, is_mobile=True)
+    box = page.locator("#map").bounding_box()
+    card = page.locator("#route-card").bounding_box()
+    assert box["height"] >= 0.55 * 800 and box["y"] >= 0 and box["y"] + box["height"] <= 800
+    assert box["y"] + box["height"] <= card["y"]  # the map comes above the cards
+    _, cells = main_cells(t)
+    score = cells[:, 0] + cells[:, 1]
+    for cell, role in ((cells[np.argmin(score)], "start"), (cells[np.argmax(score)], "end")):
+        page.touchscreen.tap(*screen_of(page, *centre(t, cell)))
+        page.wait_for_function("() => window.ctmap.start" if role == "start" else "() => window.ctmap.routes.length === 1",
+                               timeout=30_000)
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(OUTPUT / "phone.png"))
+    for p in (page, open_page(browser, server, 1400, 900)[0]):
+        p.add_script_tag(url="/vendor/axe-core/axe.min.js")
+        bad = p.evaluate("""async () => (await axe.run(document)).violations
+            .filter(v => v.impact === 'serious' || v.impact === 'critical')
+            .map(v => v.id + ': ' + v.nodes.slice(0, 3).map(n => n.target.join(' ')).join(', '))""")
+        assert not bad, bad
+    assert not errors, errors
 
 
 def test_one_base_station_layer(server, browser, small_twin):
     t = small_twin
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    page.goto(server + "/")
-    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    page, _ = open_page(browser, server, 1280, 900)
     name = t.base_stations[1].name
-    page.select_option("#layer-select", name)
-    page.wait_for_function(f"() => window.ctmap.img && window.ctmap.img.src.includes('bs={name}')")
+    page.locator(".leaflet-control-layers label", has_text=f"{name} only").click()
+    page.wait_for_function(f"() => [...document.querySelectorAll('.leaflet-tile-loaded')].some(i => i.src.includes('/api/tiles/{name}/'))")
     iy, ix = np.argwhere(t.walkable & (t.rss_bs_mw[1] > 0))[1000]
     page.mouse.move(*screen_of(page, (ix + 0.5) * t.cell_size, (iy + 0.5) * t.cell_size))
     page.wait_for_selector("#tip-bs b", timeout=30_000)
@@ -223,9 +338,7 @@ def test_one_base_station_layer(server, browser, small_twin):
 
 
 def test_page_follows_updates_from_other_clients(server, browser, small_twin):
-    page = browser.new_page(viewport={"width": 1280, "height": 900})
-    page.goto(server + "/")
-    page.wait_for_selector("body[data-state=ready]", timeout=60_000)
+    page, _ = open_page(browser, server, 1280, 900)
     v0 = page.evaluate("() => window.ctmap.info.version")
     bs = small_twin.base_stations[0]
     r = httpx.post(server + "/api/twin/events", json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm - 10}]})
@@ -233,4 +346,40 @@ def test_page_follows_updates_from_other_clients(server, browser, small_twin):
     page.wait_for_function(f"() => window.ctmap.info.version === {v0 + 1}", timeout=30_000)
     assert page.evaluate("() => window.ctmap.info.base_stations[0].power_dbm") == bs.power_dbm - 10
     httpx.post(server + "/api/twin/events", json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm}]})
+    page.close()
+
+
+def test_obstacle_drop_shows_progress_and_page_stays_usable(server, browser, small_twin):
+    """Last: it re-traces the twin (every BS) and changes the walkable mask."""
+    t = small_twin
+    page, errors = open_page(browser, server, 1400, 900)
+    page.evaluate("""() => { window.__seen = []; setInterval(() => { const j = window.ctmap.job;
+        if (j) window.__seen.push([j.stage, j.fraction, j.done, document.querySelector('#live-progress span').textContent]); }, 100); }""")
+    _, cells = main_cells(t)
+    score = cells[:, 0] + cells[:, 1]
+    a, b = centre(t, cells[np.argmin(score)]), centre(t, cells[np.argmax(score)])
+    page.fill("#start-input", f"{a[0]}, {a[1]}")
+    page.fill("#end-input", f"{b[0]}, {b[1]}")
+    page.press("#end-input", "Enter")
+    page.wait_for_function("() => window.ctmap.routes.length === 1", timeout=30_000)
+    v0 = page.evaluate("() => window.ctmap.info.version")
+    page.click("#obstacle-btn")
+    iy, ix = cells[len(cells) // 2]
+    page.mouse.click(*screen_of(page, *centre(t, (iy, ix))))
+    page.wait_for_selector("#live-progress:not([hidden])", timeout=10_000)
+    page.wait_for_function("() => window.ctmap.job && window.ctmap.job.stage === 'tracing'", timeout=30_000)
+    # meanwhile the page answers: compare mode plans on the served version
+    page.click("#mode-compare")
+    page.wait_for_selector("#stats-table th[data-objective=shortest]", timeout=60_000)
+    still_running = page.evaluate("() => !window.ctmap.job.done")
+    page.wait_for_selector("#event-log div", timeout=180_000)
+    seen = page.evaluate("() => window.__seen")
+    tracing = [s for s in seen if s[0] == "tracing"]
+    assert tracing and all(0 < s[1] < 1 for s in tracing) and "re-tracing" in tracing[0][3] and " s" in tracing[0][3]
+    assert still_running  # the route was planned while the update ran
+    assert page.evaluate("() => window.ctmap.info.version") == v0 + 1
+    assert "obstacle-1 dropped" in page.locator("#event-log div").first.inner_text()
+    assert page.evaluate("() => window.ctmap.routes.every(r => r.feature.properties.twin_version === %d)" % (v0 + 1))
+    assert page.locator("#live-progress").is_hidden()
+    assert not errors, errors
     page.close()

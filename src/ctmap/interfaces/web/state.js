@@ -80,12 +80,14 @@ export function errText(e) {
     Network: "The server does not answer. Check that `ctmap serve` is still running, then try again.",
     LiveUpdatesOff: "Live updates are off on this server.",
   }[e && e.code];
+  const cutOff = e && e.code === "NoRoute" && m.includes("enclosed area");
   const what = {
     OutOfBounds: "Click inside the map.",
     InsideBuilding: "Click on a street (a coloured cell), or nearer to one.",
     NoRoute: "Pick points on the streets (not in a hatched enclosed area).",
     NotUnderstood: `Try for example: “${S.example || "strongest signal from Building A to Building C"}”.`,
   }[e && e.code];
+  if (cutOff) return `That point is cut off from the streets: ${m}`;
   if (!lead) return m || "Something went wrong; try again.";
   if (e.code === "Network") return lead;
   return `${lead} ${m.charAt(0).toUpperCase()}${m.slice(1)}${m.endsWith(".") ? "" : "."}${what ? " " + what : ""}`;
