@@ -183,7 +183,7 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     assert page.locator("path.landmark").count() == len(names)
     page.locator("path.landmark").first.hover(force=True)
     page.wait_for_selector(".leaflet-tooltip")
-    assert page.locator(".leaflet-tooltip").last.inner_text().split(" (")[0].lower() in names
+    assert page.locator(".leaflet-tooltip").last.inner_text().split(" · ")[0].lower() in names
 
     # live update: switch the first BS off; the twin version goes up and the shown routes are re-planned
     v0 = page.evaluate("() => window.ctmap.info.version")

@@ -64,7 +64,7 @@ async function init() {
   try {
     const [health, buildings, places] = await Promise.all([api("/api/health"), api("/api/twin/buildings"), api("/api/places?limit=2000")]);
     S.buildings = buildings; S.landmarks = places.places || [];
-    $("place-names").innerHTML = S.landmarks.map((l) => `<option value="${esc(l.name)}">`).join("");
+    $("place-names").innerHTML = S.landmarks.map((l) => `<option value="${esc(l.name)}" label="${esc(String(l.kind || "").replace(/_/g, " "))}">`).join("");
     if (S.landmarks.length >= 2) S.example = `strongest signal from ${S.landmarks[0].name} to ${S.landmarks[1].name}`;
     if (S.example) $("chat-example").textContent = `“${S.example}”`;
     await loadTwin();

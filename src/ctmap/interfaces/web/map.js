@@ -40,7 +40,7 @@ export function initMap() {
   S.baseLayers = bases;
   S.control = L.control.layers(bases, { "Buildings": groups.buildings, "Landmarks": groups.landmarks },
     { collapsed: window.innerWidth < 700, position: "topright" }).addTo(map);
-  map.on("baselayerchange", (e) => { base = e.layer; S.layer = e.layer.options.layer; });
+  map.on("baselayerchange", (e) => { base = e.layer; S.layer = e.layer.options.layer; drawBaseStations(); });
   fit();
   S.map = map;
 }
@@ -101,7 +101,8 @@ function drawLandmarks() {
   landmarksFor = S.landmarks; groups.landmarks.clearLayers();
   for (const lm of S.landmarks) {
     L.circleMarker(ll(lm.position_m), { radius: 5, color: "#ffffff", weight: 2, fillColor: "#db2777", fillOpacity: 1, className: "landmark" })
-      .bindTooltip(esc(lm.name) + (lm.count > 1 ? ` (${lm.count} places)` : ""), { direction: "top", offset: [0, -4] })
+      .bindTooltip(esc(lm.name) + (lm.kind ? ` · ${esc(String(lm.kind).replace(/_/g, " "))}` : "") +
+        (lm.count > 1 ? ` (${lm.count} places of this name)` : ""), { direction: "top", offset: [0, -4] })
       .addTo(groups.landmarks);
   }
 }
