@@ -107,14 +107,15 @@ def centre(t, cell):
 
 
 def click_and_wait(page, x, y, role):
-    """Click world point (x, y); wait until the page set the start/end (or planned) or said why not."""
-    page.evaluate("() => { window.__n = window.ctmap.routes.length; window.__s = JSON.stringify(window.ctmap.start); "
-                  "document.getElementById('toast').hidden = true; window.ctmap.refused = null; }")
+    """Click world point (x, y); wait until the page set the start (or planned, for the end) or said
+    why not: the answer comes at that click, never only after a second one."""
+    page.evaluate("() => { window.__s = JSON.stringify(window.ctmap.start); window.ctmap.refused = null; "
+                  "document.getElementById('toast').hidden = true; }")
     page.mouse.click(*screen_of(page, x, y))
-    cond = ("() => window.ctmap.refused || !document.getElementById('toast').hidden || "
-            + ("JSON.stringify(window.ctmap.start) !== window.__s" if role == "start" else "(window.ctmap.routes.length > 0 && !window.ctmap.busy)")
-            + ")")
-    page.wait_for_function("() => (" + cond[6:], timeout=10_000)  # immediate: no second click needed
+    done = ("JSON.stringify(window.ctmap.start) !== window.__s" if role == "start"
+            else "window.ctmap.routes.length > 0 && !window.ctmap.busy")
+    page.wait_for_function(f"() => window.ctmap.refused || !document.getElementById('toast').hidden || ({done})",
+                           timeout=10_000)
 
 
 def test_click_two_points_route_and_stats(server, browser, small_twin):
@@ -313,6 +314,8 @@ def test_phone_layout_touch_and_accessibility(server, browser, small_twin):
         page.touchscreen.tap(*screen_of(page, *centre(t, cell)))
         page.wait_for_function("() => window.ctmap.start" if role == "start" else "() => window.ctmap.routes.length === 1",
                                timeout=30_000)
+    page.click("#fit-btn")  # the whole map in the screenshot
+    page.wait_for_timeout(400)
     OUTPUT.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(OUTPUT / "phone.png"))
     for p in (page, open_page(browser, server, 1400, 900)[0]):
