@@ -13,6 +13,7 @@ switch, and an obstacle drop's progress; it saves a screenshot per viewport to `
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import threading
@@ -212,17 +213,19 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
 
 
 def test_twenty_random_clicked_pairs_route_or_say_why_at_once(server, browser, small_twin):
-    """Points drawn uniformly over the walkable cells (enclosed courtyards included, as a user would
-    click anything that looks like open ground): every pair routes or is answered at click time."""
+    """Points drawn uniformly over the whole map (streets, buildings and enclosed courtyards alike):
+    every pair routes or is answered at the click that cannot be used, and at least 19 of 20 route."""
     t = small_twin
     page, errors = open_page(browser, server, 1400, 900)
     rng = np.random.default_rng(23)
-    walk = np.argwhere(t.walkable)
-    routed, refused = 0, []
+    W, H = t.nx * t.cell_size, t.ny * t.cell_size
+    routed, refused, kinds, hints = 0, [], set(), []
+    main, _ = main_cells(t)
     for _ in range(20):
-        a, b = walk[rng.integers(len(walk), size=2)]
-        pa = (centre(t, a)[0] + rng.uniform(-0.4, 0.4), centre(t, a)[1] + rng.uniform(-0.4, 0.4))
-        pb = (centre(t, b)[0] + rng.uniform(-0.4, 0.4), centre(t, b)[1] + rng.uniform(-0.4, 0.4))
+        pa, pb = rng.uniform([0, 0], [W, H]), rng.uniform([0, 0], [W, H])
+        for p in (pa, pb):
+            ix, iy = int(p[0] // t.cell_size), int(p[1] // t.cell_size)
+            kinds.add("street" if main[iy, ix] else "enclosed" if t.walkable[iy, ix] else "building")
         page.click("#clear-btn")
         click_and_wait(page, *pa, "start")
         if page.evaluate("() => window.ctmap.refused"):
@@ -231,9 +234,12 @@ def test_twenty_random_clicked_pairs_route_or_say_why_at_once(server, browser, s
         click_and_wait(page, *pb, "end")
         if page.evaluate("() => window.ctmap.routes.length") > 0:
             routed += 1
+            hints.append(page.locator("#mode-hint").inner_text())
         else:
             refused.append(page.locator("#toast").inner_text())
     assert routed >= 19, refused
+    assert kinds == {"street", "enclosed", "building"}  # the draw met every kind of place
+    assert any(re.search(r"snapped \d+\.\d m to the streets", h) for h in hints), hints  # the snap distance is shown
     for msg in refused:  # specific: says where the point is and what to do, no internal code word
         assert ("enclosed" in msg or "building" in msg or "outside" in msg) and "NoRoute" not in msg, msg
     assert not errors, errors
