@@ -11,6 +11,10 @@ need_apt=()
 if [ "${CTMAP_WITH_BROWSER:-0}" = 1 ]; then
   command -v chromium >/dev/null 2>&1 || need_apt+=(chromium chromium-driver)
 fi
+WEB_VENDOR=.web-vendor  # the web page's libraries from npm (below)
+if [ ! -f "$WEB_VENDOR/node_modules/leaflet/dist/leaflet.js" ] || [ ! -f "$WEB_VENDOR/node_modules/axe-core/axe.min.js" ]; then
+  command -v npm >/dev/null 2>&1 || need_apt+=(npm)
+fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     echo "setup: installing Debian packages: ${need_apt[*]}"
@@ -26,7 +30,6 @@ fi
 # The web page's two browser libraries, from npm into a git-ignored folder that the app serves under
 # /vendor/ (no CDN, no build step): Leaflet (BSD-2-Clause) for the map and axe-core (MPL-2.0) for the
 # browser test's accessibility check. Skipped when present, so the page works offline afterwards.
-WEB_VENDOR=.web-vendor
 if [ ! -f "$WEB_VENDOR/node_modules/leaflet/dist/leaflet.js" ] || [ ! -f "$WEB_VENDOR/node_modules/axe-core/axe.min.js" ]; then
   if command -v npm >/dev/null 2>&1; then
     echo "setup: installing leaflet and axe-core from npm into $WEB_VENDOR"
