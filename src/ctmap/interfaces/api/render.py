@@ -1,5 +1,6 @@
-"""What the API draws and reports from a twin: the heat map PNG, its colour scale, the page's layers
-payload, routes as GeoJSON Features and the RSS facts at a point.
+"""What the API draws and reports from a twin: the heat map PNG, its colour scale, the map tiles (one
+layer's colours and a tile of them, for Leaflet's L.CRS.Simple), the page's layers payload, routes as GeoJSON
+Features and the RSS facts at a point.
 
 Pure functions of a :class:`ctmap.twin.Twin` (no server state). Row 0 of every array is the southmost
 row; images are north up. Units: metres in the local frame, dBm.
