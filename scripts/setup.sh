@@ -11,6 +11,10 @@ need_apt=()
 if [ "${CTMAP_WITH_BROWSER:-0}" = 1 ]; then
   command -v chromium >/dev/null 2>&1 || need_apt+=(chromium chromium-driver)
 fi
+WEB_VENDOR=.web-vendor  # the web page's libraries from npm (below)
+if [ ! -f "$WEB_VENDOR/node_modules/leaflet/dist/leaflet.js" ] || [ ! -f "$WEB_VENDOR/node_modules/axe-core/axe.min.js" ]; then
+  command -v npm >/dev/null 2>&1 || need_apt+=(npm)
+fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     echo "setup: installing Debian packages: ${need_apt[*]}"
@@ -20,6 +24,19 @@ if [ ${#need_apt[@]} -gt 0 ]; then
     echo "setup: missing Debian packages: ${need_apt[*]}" >&2
     echo "setup: run as root: apt-get update && apt-get install -y ${need_apt[*]}" >&2
     exit 1
+  fi
+fi
+
+# The web page's two browser libraries, from npm into a git-ignored folder that the app serves under
+# /vendor/ (no CDN, no build step): Leaflet (BSD-2-Clause) for the map and axe-core (MPL-2.0) for the
+# browser test's accessibility check. Skipped when present, so the page works offline afterwards.
+if [ ! -f "$WEB_VENDOR/node_modules/leaflet/dist/leaflet.js" ] || [ ! -f "$WEB_VENDOR/node_modules/axe-core/axe.min.js" ]; then
+  if command -v npm >/dev/null 2>&1; then
+    echo "setup: installing leaflet and axe-core from npm into $WEB_VENDOR"
+    mkdir -p "$WEB_VENDOR"
+    npm install --prefix "$WEB_VENDOR" --no-audit --no-fund --no-save --loglevel=error leaflet@1.9.4 axe-core@4.10 >/dev/null
+  else
+    echo "setup: npm is missing, so the web map cannot load Leaflet; run: apt-get install -y npm, then this script again" >&2
   fi
 fi
 
