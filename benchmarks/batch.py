@@ -6,7 +6,8 @@ Usage::
 
 Draws ``sources x per-source`` pairs of walkable cells in the twin's main walkable area (each source with
 ``per-source`` destinations, as a dataset does), routes them (1) in this process with
-``Grid.route_many`` (the peer: one search tree per source, no Dask), (2) with ``route_batch`` on an
+``Grid.route_many`` with each route's statistics and geometry (the peer: one search tree per source,
+no Dask; the same work as a row of the output), (2) with ``route_batch`` on an
 embedded LocalCluster of 1 and of 2 worker processes. Prints pairs per second of each, the speed-up of
 2 workers over 1 and over the peer, the cluster start-up time (not counted in pairs/s), and checks that
 every cost equals the peer's.
@@ -65,6 +66,8 @@ def main(argv=None) -> int:
     n = len(xy)
     t0 = time.perf_counter()
     peer = twin.grid().route_many([((r[0], r[1]), (r[2], r[3])) for r in xy], objective=a.objective)
+    for r in peer:
+        _ = r.stats, r.path_m  # what each output row carries, so both sides do the same work
     peer_s = time.perf_counter() - t0
     print(f"{n} pairs ({a.sources} sources x {a.per_source}), {a.objective}, twin {twin.nx}x{twin.ny}")
     print(f"in-process route_many (peer): {peer_s:.1f} s = {n / peer_s:.0f} pairs/s")
