@@ -240,7 +240,7 @@ def test_ask_understood_and_not(client, twin):
 # ----------------------------------------------------------------------------- live updates
 def test_events(synthetic):
     t = synthetic.copy()
-    with TestClient(api_mod.create_app(twin=t)) as c:
+    with TestClient(api_mod.create_app(twin=t, allow_anonymous_writes=True)) as c:
         bs = t.base_stations[0].name
         ev = {"events": [{"type": "set_power", "bs": bs, "power_dbm": t.base_stations[0].power_dbm - 20}]}
         assert_error(c.post("/api/twin/events", json={"events": [{"type": "explode", "bs": bs}]}), 422, "InvalidQuery")

@@ -17,7 +17,7 @@ def centre(cell, c):
 
 def test_failed_batch_restores_the_maps(synthetic):
     t = synthetic.copy()
-    with TestClient(api_mod.create_app(twin=t)) as c:
+    with TestClient(api_mod.create_app(twin=t, allow_anonymous_writes=True)) as c:
         p = centre(np.argwhere(t.walkable)[300][::-1], t.cell_size)
         before = c.get("/api/twin/rss", params={"x": p[0], "y": p[1]}).json()
         bs = t.base_stations[0].name
@@ -35,7 +35,7 @@ def test_switching_a_bs_off_changes_served_map_and_heatmap(synthetic):
     from PIL import Image
 
     t = synthetic.copy()
-    with TestClient(api_mod.create_app(twin=t)) as c:
+    with TestClient(api_mod.create_app(twin=t, allow_anonymous_writes=True)) as c:
         png0 = c.get("/api/twin/heatmap.png").content
         bs = t.base_stations[1].name
         out = c.post("/api/twin/events", json={"events": [{"type": "disable_bs", "bs": bs}]}).json()
@@ -65,7 +65,7 @@ def test_obstacle_on_the_route_moves_it(small_twin_dir, small_twin):
     s = centre(cells[np.argmin(cells.sum(1))][::-1], t.cell_size)
     d = centre(cells[np.argmax(cells.sum(1))][::-1], t.cell_size)
     files_before = sorted(p.name for p in small_twin_dir.rglob("*"))
-    with TestClient(api_mod.create_app(small_twin_dir)) as c:
+    with TestClient(api_mod.create_app(small_twin_dir, allow_anonymous_writes=True)) as c:
         r0 = c.post("/api/route", json={"start": s, "end": d, "objective": "shortest"}).json()
         path = np.asarray(r0["geometry"]["coordinates"])
         mid = path[len(path) // 2]
@@ -97,7 +97,7 @@ def test_save_updates_writes_new_versions(synthetic, tmp_path):
     d = tmp_path / "twin"
     synthetic.copy().save(d)
     bs = synthetic.base_stations[2].name
-    with TestClient(api_mod.create_app(d, save_updates=True)) as c:
+    with TestClient(api_mod.create_app(d, save_updates=True, allow_anonymous_writes=True)) as c:
         out = c.post("/api/twin/events", json={"events": [{"type": "set_power", "bs": bs, "power_dbm": 33}]}).json()
     saved = Twin.load(d)
     assert saved.version == out["twin_version"] == 2
@@ -107,7 +107,7 @@ def test_save_updates_writes_new_versions(synthetic, tmp_path):
 
 def test_rollback_restores_and_is_logged(synthetic):
     t = synthetic.copy()
-    with TestClient(api_mod.create_app(twin=t)) as c:
+    with TestClient(api_mod.create_app(twin=t, allow_anonymous_writes=True)) as c:
         p = centre(np.argwhere(t.walkable)[700][::-1], t.cell_size)
         before = c.get("/api/twin/rss", params={"x": p[0], "y": p[1]}).json()
         bs = t.base_stations[0].name

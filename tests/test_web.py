@@ -41,7 +41,7 @@ def server(small_twin_dir):
     from ctmap.interfaces.api import create_app
 
     port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(create_app(small_twin_dir), host="127.0.0.1", port=port,
+    srv = uvicorn.Server(uvicorn.Config(create_app(small_twin_dir, allow_anonymous_writes=True), host="127.0.0.1", port=port,
                                         log_level="warning", access_log=False))
     th = threading.Thread(target=srv.run, daemon=True)
     th.start()

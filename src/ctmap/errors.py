@@ -1,7 +1,8 @@
 """Typed errors shared by every layer of CTMap.
 
 Every error carries a stable ``code`` word (``OutOfBounds``, ``InsideBuilding``, ``NoRoute``,
-``NotUnderstood``, ``InvalidQuery``, ``TooBig``, ``InvalidTwin``, ``InvalidEvent``, ...). The CLI prints
+``NotUnderstood``, ``InvalidQuery``, ``TooBig``, ``InvalidTwin``, ``InvalidEvent``, ``Unauthorized``,
+``WritesDisabled``, ``RateLimited``, ``TooExpensive``, ...). The CLI prints
 ``<code>: <message>`` on one line of stderr and exits with status 2; the REST API answers 4xx with
 ``{"code": ..., "message": ...}``. Messages say what is wrong and what to do about it.
 """
@@ -100,3 +101,31 @@ class ProviderError(CTMapError):
 
     code = "ProviderError"
     http_status = 502
+
+
+class Unauthorized(CTMapError):
+    """A write request carries no valid credentials (missing, malformed or wrong bearer token)."""
+
+    code = "Unauthorized"
+    http_status = 401
+
+
+class WritesDisabled(CTMapError):
+    """The server takes no writes: no API token is configured (and anonymous writes are not allowed)."""
+
+    code = "WritesDisabled"
+    http_status = 403
+
+
+class RateLimited(CTMapError):
+    """A client sent more requests than the server's per-client rate allows."""
+
+    code = "RateLimited"
+    http_status = 429
+
+
+class TooExpensive(CTMapError):
+    """A request would cost more than the server's per-request budget (cells searched, wall time)."""
+
+    code = "TooExpensive"
+    http_status = 422

@@ -1,15 +1,50 @@
-"""Files in and out: the one atomic writer of a single output file (:func:`write_atomic`) and the
-one reader of JSON-lines files (:func:`read_jsonl`, datasets and predictions)."""
+"""Files in and out: the one atomic writer of a single output file (:func:`write_atomic`), the
+one reader of JSON-lines files (:func:`read_jsonl`, datasets and predictions) and the crash-test hook
+(:func:`crash_point`)."""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable
 
 from .errors import InvalidInput
+
+
+PAUSE_ENV = "CTMAP_TEST_PAUSE_AT"  # crash tests: the point to stop at, e.g. "atomic:filled" or "atomic:filled#2"
+PAUSE_FILE_ENV = "CTMAP_TEST_PAUSE_FILE"  # crash tests: the marker file written when the point is reached
+_passed: dict[str, int] = {}
+
+
+def crash_point(name: str) -> None:
+    """A documented hook for crash tests; does nothing unless ``CTMAP_TEST_PAUSE_AT`` names this point.
+
+    When the environment variable ``CTMAP_TEST_PAUSE_AT`` is ``name`` (or ``name#k``: the k-th time
+    this process reaches it), the process writes the point's name into the file named by
+    ``CTMAP_TEST_PAUSE_FILE`` and then sleeps until it is killed, so that a test can ``kill -9`` it at
+    exactly that point of a write. The points: ``atomic:start`` (nothing written yet), ``atomic:partial``
+    (a twin's arrays written, its manifest not), ``atomic:filled`` (the new content complete in its
+    temporary directory), ``atomic:swapped`` (the old content moved aside, the new one not yet in
+    place), ``atomic:done`` (the new content in place, the old one not yet removed), and
+    ``file:filled`` / ``file:done`` around the rename of :func:`write_atomic`.
+    """
+    want = os.environ.get(PAUSE_ENV)
+    if not want:
+        return
+    point, _, nth = want.partition("#")
+    if point != name:
+        return
+    _passed[name] = _passed.get(name, 0) + 1
+    if _passed[name] != (int(nth) if nth.isdigit() else 1):
+        return
+    marker = os.environ.get(PAUSE_FILE_ENV)
+    if marker:
+        Path(marker).write_text(want)
+    while True:  # until killed
+        time.sleep(60)
 
 
 def write_atomic(path, content) -> Path:
@@ -35,7 +70,9 @@ def write_atomic(path, content) -> Path:
             tmp.write_bytes(content)
         else:
             tmp.write_text(content)
+        crash_point("file:filled")
         os.replace(tmp, path)
+        crash_point("file:done")
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -9,7 +9,13 @@ Layout of a twin directory::
     figures/             PNG figures written with every build
 
 Writes are atomic: everything is written into a sibling temporary directory, which then replaces
-the target with two renames, so a build killed half-way leaves any previous twin loadable.
+the target with two renames, so a build killed half-way leaves any previous twin loadable. The
+temporary names carry the writer's process id (``.<name>.tmp-<pid>-*``, ``.<name>.old-<pid>``): the
+next write removes those of processes that are gone (a reader ignores them), and a read first puts
+back a previous twin left aside by a write killed between its two renames (:func:`recover`).
+Processes that share a twin directory (the API's workers) coordinate through :func:`twin_lock`
+(``fcntl`` locks on ``.<name>.lock`` beside it): writers exclusively, readers of a newer version shared.
+The crash tests stop a write at the points of :func:`ctmap.fileio.crash_point`.
 
 This module owns the files, not the object: it writes any twin-like object (:func:`save_twin` reads
 only its attributes) and reads a directory's manifest and arrays with clear errors
@@ -21,8 +27,10 @@ imports :mod:`ctmap.twin.model`.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -30,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidTwin
+from ..fileio import crash_point
 from ..jsonutil import json_default
 
 FORMAT_VERSION = 1
@@ -49,6 +58,7 @@ def write_twin_files(twin, directory: Path) -> None:
     np.save(arrays / "walkable.npy", twin.walkable.astype(bool))
     for name, arr in twin.extra_arrays.items():
         np.save(arrays / f"{name}.npy", arr)
+    crash_point("atomic:partial")
     (directory / "landmarks.json").write_text(json.dumps([lm.to_dict() for lm in twin.landmarks], indent=1))
     gj = getattr(twin, "_buildings_geojson", None)  # footprints (obstacles live in the manifest)
     src = Path(twin.path) / "buildings.geojson" if twin.path is not None else None
@@ -75,22 +85,72 @@ def atomic_directory(target: Path, fill) -> Path:
     """
     target = Path(target).resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    recover(target)  # a previous write killed between its renames: its old content first
+    remove_stale(target)
+    crash_point("atomic:start")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
     try:
         fill(tmp)
+        crash_point("atomic:filled")
         old = None
         if target.exists():
             old = target.parent / f".{target.name}.old-{os.getpid()}"
             if old.exists():
                 shutil.rmtree(old)
             os.rename(target, old)
+            crash_point("atomic:swapped")
         os.rename(tmp, target)
+        crash_point("atomic:done")
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return target
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(target: Path) -> list[Path]:
+    """Remove the leftovers of writes to ``target`` by processes that are gone (killed mid-write):
+    ``.<name>.tmp-<pid>-*`` always, ``.<name>.old-<pid>`` once ``target`` is in place. Returns them."""
+    target = Path(target)
+    pat = re.compile(rf"^\.{re.escape(target.name)}\.(tmp|old)-(\d+)(-.*)?$")
+    gone = []
+    if not target.parent.is_dir():
+        return gone
+    for p in target.parent.iterdir():
+        m = pat.match(p.name)
+        if not m or int(m.group(2)) == os.getpid() or _alive(int(m.group(2))):
+            continue
+        if m.group(1) == "old" and not target.exists():
+            continue  # the only complete copy: recover() puts it back
+        shutil.rmtree(p, ignore_errors=True)
+        gone.append(p)
+    return gone
+
+
+@contextlib.contextmanager
+def twin_lock(path, *, exclusive: bool = True):
+    """Hold an ``fcntl`` lock on ``.<name>.lock`` beside twin directory ``path`` for the block:
+    exclusive for a process that writes a new version, shared for one that reads a version another
+    process wrote (so that it never reads between a writer's two renames)."""
+    path = Path(path).resolve()
+    lock = path.parent / f".{path.name}.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def _link_or_copy(src, dst):

@@ -1,4 +1,4 @@
-"""The JSON answers of the REST API: plain JSON of NumPy data, the one error shape, the worker header.
+"""The JSON answers of the REST API: plain JSON of NumPy data and the one error shape.
 
 Owns :func:`jsonable` (the API's NaN-safe view of nested data; NumPy conversion is delegated to
 :func:`ctmap.jsonutil.json_default`, the project's one ``default=`` hook), :func:`json_response` and
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from typing import Any
 
 import numpy as np
@@ -51,9 +50,8 @@ def jsonable(obj: Any) -> Any:
 def json_response(obj: Any, status_code: int = 200) -> Response:
     """A JSON response that never fails on numpy types or NaN (they become numbers / null)."""
     body = json.dumps(jsonable(obj), separators=(",", ":"), allow_nan=False)
-    # X-CTMap-Worker: which server process answered (to check load balancing over --workers)
-    return Response(body, status_code=status_code, media_type="application/json",
-                    headers={"X-CTMap-Worker": str(os.getpid())})
+    # X-CTMap-Worker and X-CTMap-Twin-Version are added to every answer by the request gate (.gate)
+    return Response(body, status_code=status_code, media_type="application/json")
 
 
 def error_response(code: str, message: str, status_code: int, details: dict | None = None) -> Response:

@@ -180,6 +180,11 @@ class Health(BaseModel):
     uptime_s: float
     live_updates: bool
     pid: int
+    ready: bool
+    writes: Literal["token", "anonymous", "off"]
+    writes_enabled: bool
+    workers: int
+    shared_log: bool
 
 
 class PointRss(BaseModel):

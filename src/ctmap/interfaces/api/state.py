@@ -4,15 +4,23 @@ Owns :class:`ServerState` (the served snapshot and the update engine, cached hea
 publishing a new version, background preparation), :func:`prepare_twin` (per-twin preprocessing before
 serving) and the one place where the API changes the twin: :func:`apply_update` (through the update
 engine :class:`ctmap.twin.live.LiveTwin`, with rollback of a failed batch and re-planning) and
-:func:`updates_refused` (the 409 when several workers each hold a copy).
+:func:`updates_refused` (the 409 when updates are off).
+
+Each request reads one snapshot: the request middleware (:mod:`.gate`) pins :attr:`ServerState.twin`
+to the version served when the request starts (:func:`pin_request`), so every read of it in that
+request, in any thread, gets the same Twin, and the answer's ``X-CTMap-Twin-Version`` names it. With a
+shared twin directory (several workers) updates are written there and followed by every worker
+(:mod:`.follow`).
 """
 
 from __future__ import annotations
 
+import contextvars
 import gzip
 import json
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 from fastapi.responses import Response
@@ -20,9 +28,35 @@ from fastapi.responses import Response
 from ...errors import CTMapError, InvalidQuery
 from ...twin.live import LiveTwin
 from ...twin.model import Twin
+from ...twin.store import twin_lock
+from .follow import Follower, catch_up
+from .limits import Limits, RateLimiter, SearchPool
 from .render import color_scale, layers_payload, render_heatmap_png
 from .responses import error_response, jsonable
 from .schemas import OBJECTIVE_NAMES, RouteSpec
+from .security import WriteAuth
+
+
+class Pin:
+    """The snapshot one request reads (``twin``); a write moves it to the version it made."""
+
+    __slots__ = ("state", "twin")
+
+    def __init__(self, state, twin):
+        self.state, self.twin = state, twin
+
+
+_REQUEST: contextvars.ContextVar[Pin | None] = contextvars.ContextVar("ctmap_request", default=None)
+
+
+def pin_request(state: "ServerState") -> tuple[Pin, contextvars.Token]:
+    """Pin ``state.twin`` for the current request (context) to the version served now."""
+    pin = Pin(state, state.current)
+    return pin, _REQUEST.set(pin)
+
+
+def unpin_request(token: contextvars.Token) -> None:
+    _REQUEST.reset(token)
 
 
 class ServerState:
@@ -34,10 +68,20 @@ class ServerState:
     readers never take a lock.
     """
 
-    def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False):
-        self.twin = twin  # what requests read: replaced, never edited
-        self.save_updates = save_updates
+    def __init__(self, twin: Twin, *, live_updates: bool = True, save_updates: bool = False,
+                 shared_dir: str | Path | None = None):
+        self._twin = twin  # what requests read: replaced, never edited
+        self.shared_dir = Path(shared_dir) if shared_dir is not None else None  # followed by every worker
+        self.save_updates = save_updates or self.shared_dir is not None
         self.live = LiveTwin(twin.copy()) if live_updates else None  # the update engine: new versions
+        self.follower: Follower | None = None
+        # set by create_app: write credentials, worker count, cost limits, search pool, access log
+        self.auth = WriteAuth()
+        self.workers = 1
+        self.limits = Limits()
+        self.limiter: RateLimiter | None = None
+        self.pool = SearchPool()
+        self.access_log = None
         self.started = time.time()
         self.scale = color_scale(twin)
         self.update_lock = threading.Lock()
@@ -46,6 +90,36 @@ class ServerState:
         self._background: threading.Thread | None = None
         prepare_twin(twin)
         self.render(twin)
+
+    @property
+    def twin(self) -> Twin:
+        """The twin a request reads: the snapshot pinned at the request's start (else :attr:`current`)."""
+        pin = _REQUEST.get()
+        return pin.twin if pin is not None and pin.state is self else self._twin
+
+    @twin.setter
+    def twin(self, value: Twin) -> None:
+        self._twin = value
+
+    @property
+    def current(self) -> Twin:
+        """The version served to requests that start now."""
+        return self._twin
+
+    def follow(self, interval: float | None = None) -> Follower:
+        """Start following the shared twin directory's version log (several workers)."""
+        self.follower = Follower(self, *(() if interval is None else (interval,)))
+        self.follower.start()
+        return self.follower
+
+    def versions(self) -> list[dict]:
+        """The version log (of the engine; of the directory when updates are off here)."""
+        with self.update_lock:
+            live = self.live if self.live_updates else LiveTwin(self.current)
+            if self.shared_dir is None:
+                return live.versions()
+            with twin_lock(self.shared_dir, exclusive=False):
+                return live.versions()
 
     @property
     def live_updates(self) -> bool:
@@ -59,12 +133,13 @@ class ServerState:
             self.heatmap_png(twin, bs)
         self.layers_gzip(twin)
 
-    def publish(self, version: Twin) -> Twin:
-        """Serve a snapshot copy of ``version`` from now on (grid built, kernels warm); returns it."""
-        snap = version.copy()
+    def publish(self, version: Twin, *, copy: bool = True) -> Twin:
+        """Serve a snapshot copy of ``version`` (``copy=False``: ``version`` itself) from now on, grid
+        built and kernels warm, with one reference swap; returns it."""
+        snap = version.copy() if copy else version
         prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
         self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
-        self.twin = snap
+        self._twin = snap
         return snap
 
     def prepare_in_background(self, twin: Twin) -> threading.Thread:
@@ -75,8 +150,8 @@ class ServerState:
             ready = twin.copy()
             prepare_twin(ready, warm=False)
             with self.update_lock:
-                if self.twin is twin:
-                    self.twin = ready
+                if self._twin is twin:
+                    self._twin = ready
 
         th = threading.Thread(target=work, name="ctmap-prepare", daemon=True)
         th.start()
@@ -147,8 +222,8 @@ def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
     routes as they were on the previous version, so the report says what changed.
     """
     save = True if state.save_updates else None
-    with state.update_lock:
-        old = state.twin
+    with state.update_lock, _shared_write(state):
+        old = state.current
         t0 = time.perf_counter()
         active = []
         for spec in replan:
@@ -168,6 +243,9 @@ def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
                 state.publish(live.twin)
             raise
         new = state.publish(live.twin)
+        pin = _REQUEST.get()
+        if pin is not None and pin.state is state:
+            pin.twin = new  # the answer carries the version it made
         update_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         report = live.replan(active) if active else {"routes": [], "changed": 0}
@@ -185,13 +263,31 @@ def apply_update(state: ServerState, change, replan: list[RouteSpec]) -> dict:
     }
 
 
+class _shared_write:
+    """Hold the shared directory's exclusive lock and catch up with it first (several workers)."""
+
+    def __init__(self, state: ServerState):
+        self.state, self._lock = state, None
+
+    def __enter__(self):
+        if self.state.shared_dir is not None:
+            self._lock = twin_lock(self.state.shared_dir)
+            self._lock.__enter__()
+            catch_up(self.state, locked=True)
+        return self
+
+    def __exit__(self, *exc):
+        if self._lock is not None:
+            self._lock.__exit__(*exc)
+        return False
+
+
 def updates_refused(state: ServerState) -> Response | None:
     """The answer to an update request when updates cannot be made here (else None)."""
     if not state.live_updates:
         return error_response(
             "LiveUpdatesOff",
-            "live updates are off because several server processes each hold a copy of the twin; "
-            "restart with 'ctmap serve DIR --workers 1' to use them",
+            "live updates are off on this server (it was created with live_updates=False)",
             409,
         )
     return None

@@ -1,16 +1,50 @@
 /* CTMap web map: the twin's facts and live updates. Loading the twin, the base-station controls,
  * obstacles, undo (rollback), the event log, and following versions made by other clients.
+ * Writes need the server's token (GET /api/health says "writes": token | anonymous | off): the page
+ * asks for it before it shows the live-update controls, keeps it in sessionStorage and sends it as
+ * "Authorization: Bearer TOKEN" with every write.
  */
 
 import { $, S, OBJ, api, esc, errText, hint, signed, toast } from "./state.js";
 import { draw, loadHeatmap, loadLayers, mapWrap, obstacleBox, obstacleFeatures } from "./map.js";
 import { planRoute } from "./route.js";
 
+const TOKEN_KEY = "ctmap.apiToken";
+let writes = null; // the server's write mode, from /api/health: "token" | "anonymous" | "off"
+
+function authHeaders() {
+  const t = sessionStorage.getItem(TOKEN_KEY);
+  return writes === "token" && t ? { Authorization: `Bearer ${t}` } : {};
+}
+
+/** Show the live-update controls only when writes can be made: anonymous writes, or a token given. */
+function gateControls() {
+  const unlocked = writes === "anonymous" || (writes === "token" && !!sessionStorage.getItem(TOKEN_KEY));
+  if (writes === "off") S.liveOk = false;
+  for (const el of [$("bs-table"), $("obstacle-btn").parentElement, $("obstacle-list")]) el.style.display = unlocked ? "" : "none";
+  let form = $("token-form");
+  if (writes === "token" && !unlocked && !form) {
+    form = document.createElement("form"); form.id = "token-form"; form.className = "row small";
+    form.innerHTML = `<input id="token-input" type="password" autocomplete="off" placeholder="API token" aria-label="API token for live updates"><button class="primary">Unlock</button>`;
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      const v = $("token-input").value.trim();
+      if (v) { sessionStorage.setItem(TOKEN_KEY, v); form.remove(); $("live-note").hidden = true; gateControls(); }
+    });
+    $("live-note").after(form);
+  }
+  if (writes === "off") liveUnavailable("Live updates are off: this server has no write token (start it with --token-file FILE).");
+}
+
 export async function loadTwin() {
+  if (writes === null) {
+    try { writes = (await api("/api/health")).writes || "anonymous"; } catch (e) { writes = "anonymous"; }
+  }
   S.info = await api("/api/twin");
   renderFacts();
   await Promise.all([loadLayers(), loadHeatmap()]);
   renderBsTable();
+  gateControls();
 }
 
 function renderFacts() {
@@ -58,7 +92,7 @@ async function sendUpdate(path, payload, what) {
   const replan = shown.map((r) => ({ start: S.start, end: S.end, objective: r.objective }));
   setBusyLive(true);
   try {
-    const out = await api(path, { method: "POST", body: { ...payload, replan } });
+    const out = await api(path, { method: "POST", body: { ...payload, replan }, headers: authHeaders() });
     const [buildings] = await Promise.all([api("/api/twin/buildings"), loadTwin()]);
     S.buildings = buildings; renderObstacles();
     let html = `<b>v${out.twin_version}</b> ${esc(what)} · update ${(out.update_s * 1000).toFixed(0)} ms`;
@@ -78,7 +112,8 @@ async function sendUpdate(path, payload, what) {
     $("live-sub").textContent = `twin v${out.twin_version}`;
     return out;
   } catch (e) {
-    if (e.status === 501 || e.status === 409) liveUnavailable(e.message);
+    if (e.status === 501 || e.status === 409 || e.status === 403) liveUnavailable(e.message);
+    else if (e.status === 401) { sessionStorage.removeItem(TOKEN_KEY); toast(errText(e)); gateControls(); }
     else toast(errText(e));
     renderBsTable(); // restore the controls to the twin's state
   } finally { setBusyLive(false); }

@@ -8,7 +8,6 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from ....errors import InvalidEvent
-from ....twin.live import LiveTwin
 from ..deps import ERR, State, ok
 from ..responses import json_response
 from ..schemas import EventsBody, RollbackBody, UpdateAnswer
@@ -43,7 +42,7 @@ def rollback(body: RollbackBody, state: State):
     refused = updates_refused(state)
     if refused is not None:
         return refused
-    if body.version == state.twin.version:
+    if body.version == state.current.version:
         raise InvalidEvent(f"the twin is already at version {body.version}; nothing to roll back")
     return json_response(apply_update(
         state, lambda live, save: [live.rollback(body.version, save=save)], body.replan))
@@ -51,6 +50,4 @@ def rollback(body: RollbackBody, state: State):
 
 @router.get("/api/twin/versions", summary="The version log: the build and every applied update")
 def versions(state: State):
-    with state.update_lock:
-        live = state.live if state.live_updates else LiveTwin(state.twin)  # updates off: the log on disk
-        return json_response({"versions": live.versions()})
+    return json_response({"versions": state.versions()})

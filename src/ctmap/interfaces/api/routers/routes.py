@@ -6,6 +6,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from ..deps import State, ok
+from ..limits import check_budget, run_bounded
 from ..render import route_feature
 from ..responses import json_response
 from ..schemas import OBJECTIVE_NAMES, CompareBody, RouteBody, RouteCollection, RouteFeature, RouteOptions
@@ -25,9 +26,11 @@ def route_options(body: RouteOptions) -> dict:
 
 
 @router.post("/api/route", summary="One route as a GeoJSON Feature", responses=ok(RouteFeature))
-async def route(body: RouteBody, state: State):  # inline: CPU-bound and GIL-bound, so a thread would only add overhead
+async def route(body: RouteBody, state: State):
     t = state.twin
-    r = t.route(tuple(body.start), tuple(body.end), objective=body.objective, **route_options(body))
+    check_budget(state.limits, t, [body.objective], body.max_detour)  # search budget (.limits)
+    r = await run_bounded(state.pool, state.limits, lambda: t.route(
+        tuple(body.start), tuple(body.end), objective=body.objective, **route_options(body)))
     return json_response(route_feature(r, t, wgs84=body.wgs84))
 
 
@@ -36,10 +39,13 @@ async def compare(body: CompareBody, state: State):
     t = state.twin
     names = body.objectives or list(OBJECTIVE_NAMES)
     opts = route_options(body)
+    check_budget(state.limits, t, names, body.max_detour)  # search budget (.limits)
     if set(names) == set(OBJECTIVE_NAMES):
-        routes = t.grid().compare(tuple(body.start), tuple(body.end), **opts)
+        routes = await run_bounded(state.pool, state.limits,
+                                   lambda: t.grid().compare(tuple(body.start), tuple(body.end), **opts))
     else:
-        routes = {n: t.route(tuple(body.start), tuple(body.end), objective=n, **opts) for n in names}
+        routes = await run_bounded(state.pool, state.limits, lambda: {
+            n: t.route(tuple(body.start), tuple(body.end), objective=n, **opts) for n in names})
     feats = []
     for name in names:
         r = routes[name]

@@ -31,6 +31,11 @@ def health(state: State):
         "uptime_s": round(time.time() - state.started, 3),
         "live_updates": state.live_updates,
         "pid": os.getpid(),
+        "ready": True,  # the twin is loaded and prepared before the server answers at all
+        "writes": state.auth.mode,  # token | anonymous | off
+        "writes_enabled": state.auth.writes_enabled and state.live_updates,
+        "workers": state.workers,
+        "shared_log": state.shared_dir is not None,
     })
 
 
