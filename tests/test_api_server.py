@@ -81,8 +81,33 @@ def test_serve_one_worker(twin_dir, synthetic):
     assert b"Traceback" not in proc.stderr.read()
 
 
-def test_serve_two_workers_share_the_port(twin_dir):
-    proc, url = start([twin_dir, "--workers", "2"], free_port())
+TOKEN = "two-workers-test-token-0123456789"
+
+
+def worker_answer(url, path, want_pid=None, **kw):
+    """GET ``path`` on a new connection (the kernel picks the worker) until ``want_pid`` answers."""
+    for _ in range(2000):
+        r = httpx.get(url + path, **kw)
+        if want_pid is None or r.headers["x-ctmap-worker"] == want_pid:
+            return r
+    raise AssertionError(f"worker {want_pid} never answered")
+
+
+def test_serve_two_workers_share_live_updates(synthetic, tmp_path):
+    """Two real worker processes: an update posted through one is served by both within the
+    documented delay, answers never mix versions, and writes through either worker make one linear log."""
+    import threading
+
+    from ctmap.interfaces.api.follow import FOLLOW_DELAY_S
+    from ctmap.twin.live import LiveTwin
+    from ctmap.twin.model import Twin
+
+    d = tmp_path / "twin"
+    synthetic.copy().save(d)
+    (tmp_path / "tokens").write_text(TOKEN + "\n")
+    proc, url = start([d, "--workers", "2", "--token-file", tmp_path / "tokens", "--rate-limit", "0"], free_port())
+    bs = synthetic.base_stations[0]
+    power = {1: bs.power_dbm}  # version -> BS1 power in that version
     try:
         pids = set()
         for _ in range(1200):  # new connections are spread over both processes by the kernel, once
@@ -91,10 +116,47 @@ def test_serve_two_workers_share_the_port(twin_dir):
                 break
             time.sleep(0.05)
         assert len(pids) == 2
-        r = httpx.post(url + "/api/twin/events", json={"events": [{"type": "disable_bs", "bs": "BS1"}]})
-        assert r.status_code == 409 and r.json()["code"] == "LiveUpdatesOff"
+        auth = {"Authorization": f"Bearer {TOKEN}"}
+        ev = {"events": [{"type": "disable_bs", "bs": "BS1"}]}
+        assert httpx.post(url + "/api/twin/events", json=ev).status_code == 401  # no token: refused by any worker
+        mixed, seen, done = [], [], threading.Event()
+
+        def reader():  # every answer: header version == body version, and the body is that version's
+            while not done.is_set():
+                r = httpx.get(url + "/api/twin")
+                v = int(r.headers["x-ctmap-twin-version"])
+                body = r.json()
+                seen.append((r.headers["x-ctmap-worker"], v))
+                if body["version"] != v or (v in power and body["base_stations"][0]["power_dbm"] != power[v]):
+                    mixed.append((v, body["version"], body["base_stations"][0]["power_dbm"]))
+
+        readers = [threading.Thread(target=reader) for _ in range(3)]
+        for th in readers:
+            th.start()
+        writers = set()
+        for k in range(1, 5):  # four updates, each through whichever worker the kernel picks
+            power[k + 1] = bs.power_dbm - 3 * k
+            r = httpx.post(url + "/api/twin/events", headers=auth,
+                           json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": power[k + 1]}]})
+            assert r.status_code == 200, r.text
+            assert r.json()["twin_version"] == k + 1 == int(r.headers["x-ctmap-twin-version"])
+            writers.add(r.headers["x-ctmap-worker"])
+            time.sleep(FOLLOW_DELAY_S)  # the documented delay: now every worker serves it
+            for pid in pids:
+                h = worker_answer(url, "/api/health", str(pid)).json()
+                assert h["twin_version"] == k + 1 and h["shared_log"] is True, (pid, h)
+        done.set()
+        for th in readers:
+            th.join()
+        assert not mixed, mixed[:5]
+        assert {p for p, _ in seen} == {str(p) for p in pids} and {v for _, v in seen} >= {1, 5}
+        log = worker_answer(url, "/api/twin/versions").json()["versions"]
+        assert [row["version"] for row in log] == [1, 2, 3, 4, 5]
     finally:
         stop(proc)
+    on_disk = Twin.load(d)
+    assert on_disk.version == 5 and on_disk.base_stations[0].power_dbm == power[5]
+    assert [row["version"] for row in LiveTwin(d).versions()] == [1, 2, 3, 4, 5]
 
 
 def test_serve_bad_input_is_one_line(tmp_path):

@@ -93,6 +93,5 @@ def create_app(twin_dir: str | Path | None = None, *, twin: Twin | None = None, 
 
     app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
     if shared_log:
-        state.follow(follow_interval)
-        app.add_event_handler("shutdown", state.follower.stop)
+        state.follow(follow_interval)  # a daemon thread: it ends with the process
     return app

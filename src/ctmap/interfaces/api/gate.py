@@ -43,9 +43,13 @@ class RequestGate:
         async def stamped(msg):
             if msg["type"] == "http.response.start":
                 status[0] = msg["status"]
-                msg["headers"] = [*msg.get("headers", []), *extra,
-                                  (b"x-ctmap-twin-version", str(pin.twin.version).encode()),
-                                  (b"x-ctmap-worker", self.pid), (b"x-request-id", rid.encode())]
+                headers = list(msg.get("headers", []))
+                have = {k.lower() for k, _ in headers}
+                for k, v in (*extra, (b"x-ctmap-twin-version", str(pin.twin.version).encode()),
+                             (b"x-ctmap-worker", self.pid), (b"x-request-id", rid.encode())):
+                    if k not in have:  # an endpoint's own (e.g. the heat map's version) is kept
+                        headers.append((k, v))
+                msg["headers"] = headers
             await send(msg)
 
         try:
