@@ -17,6 +17,8 @@ client's, p99 < 1 s.
 
     .venv/bin/python benchmarks/load.py                 # synthetic 700 x 600 m twin (the paper's size)
     .venv/bin/python benchmarks/load.py --twin DIR      # any twin directory, e.g. the default twin
+    .venv/bin/python benchmarks/load.py --mixed         # the soak: routes and compares beside live updates,
+                                                        # 50 clients, 10 minutes, --workers 2 (benchmarks/soak.py)
 """
 
 from __future__ import annotations
@@ -55,11 +57,12 @@ def route_pairs(twin, n: int, seed: int) -> list[tuple[list[float], list[float]]
     return [(pts[a].tolist(), pts[b].tolist()) for a, b in idx]
 
 
-def start_server(twin_dir: Path, port: int, workers: int, log) -> subprocess.Popen:
-    """``ctmap serve`` in its own process group, on 127.0.0.1 only; its stderr goes to ``log``."""
-    exe = Path(sys.executable).with_name("ctmap")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-c", "from ctmap.interfaces.cli import main; main()"]
-    cmd += ["serve", str(twin_dir), "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)]
+def start_server(twin_dir: Path, port: int, workers: int, log, extra=()) -> subprocess.Popen:
+    """``ctmap serve`` in its own process group, on 127.0.0.1 only; its stderr goes to ``log``.
+    Run with the interpreter running this script (so ``PYTHONPATH`` picks the code under test)."""
+    cmd = [sys.executable, "-c", "from ctmap.interfaces.cli import main; main()"]
+    cmd += ["serve", str(twin_dir), "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers),
+            "--rate-limit", "0", *map(str, extra)]  # the load comes from one address: no per-client limit
     return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=log)
 
 
@@ -114,23 +117,27 @@ class RawConnection:
         self.reader = self.writer = None
 
     async def post(self, path: str, body: bytes) -> tuple[int, str, bytes]:
+        status, headers, data = await self.request("POST", path, body)
+        return status, headers.get("x-ctmap-worker", "?"), data
+
+    async def request(self, method: str, path: str, body: bytes = b"", headers: dict | None = None):
+        """``(status, headers, body)``; header names lower-case."""
         if self.writer is None:
             self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
-        self.writer.write(b"POST %s HTTP/1.1\r\nHost: %s\r\nContent-Type: application/json\r\n"
-                          b"Content-Length: %d\r\n\r\n%s" % (path.encode(), self.host.encode(), len(body), body))
+        extra = "".join(f"{k}: {v}\r\n" for k, v in (headers or {}).items()).encode()
+        ctype = b"Content-Type: application/json\r\n" if method == "POST" else b""
+        self.writer.write(b"%s %s HTTP/1.1\r\nHost: %s\r\n%s%sContent-Length: %d\r\n\r\n%s" % (
+            method.encode(), path.encode(), self.host.encode(), ctype, extra, len(body), body))
         status_line = await self.reader.readline()
         if not status_line:
             await self.close()
             raise ConnectionError("connection closed by the server")
-        status, length, worker = int(status_line.split()[1]), 0, "?"
+        status, length, got = int(status_line.split()[1]), 0, {}
         while (line := await self.reader.readline()) not in (b"\r\n", b""):
             key, _, val = line.partition(b":")
-            key = key.strip().lower()
-            if key == b"content-length":
-                length = int(val)
-            elif key == b"x-ctmap-worker":
-                worker = val.strip().decode()
-        return status, worker, await self.reader.readexactly(length)
+            got[key.strip().lower().decode()] = val.strip().decode()
+        length = int(got.get("content-length", 0))
+        return status, got, await self.reader.readexactly(length)
 
     async def close(self):
         if self.writer is not None:
@@ -231,7 +238,18 @@ def main(argv=None) -> int:
                     "that other load on the machine falls on both alike")
     ap.add_argument("--client", choices=("raw", "httpx"), default="raw",
                     help="load generator: lean asyncio HTTP/1.1 (default) or httpx.AsyncClient")
+    ap.add_argument("--mixed", action="store_true",
+                    help="soak instead: --clients routing and comparing for --duration seconds while one client "
+                    "posts an update every --update-every seconds (benchmarks/soak.py)")
+    ap.add_argument("--duration", type=float, default=600.0, help="--mixed: seconds of load")
+    ap.add_argument("--update-every", type=float, default=3.0, help="--mixed: seconds between updates")
+    ap.add_argument("--compare-share", type=float, default=0.3, help="--mixed: share of compare requests")
     args = ap.parse_args(argv)
+    if args.mixed:
+        from soak import run_soak  # benchmarks/soak.py, beside this file
+
+        return run_soak(args, free_port=free_port, route_pairs=route_pairs, start_server=start_server,
+                        wait_ready=wait_ready, stop_server=stop_server, connection=RawConnection)
 
     from ctmap.twin.model import Twin
 

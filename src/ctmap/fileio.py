@@ -27,7 +27,8 @@ def crash_point(name: str) -> None:
     ``CTMAP_TEST_PAUSE_FILE`` and then sleeps until it is killed, so that a test can ``kill -9`` it at
     exactly that point of a write. The points: ``atomic:start`` (nothing written yet), ``atomic:partial``
     (a twin's arrays written, its manifest not), ``atomic:filled`` (the new content complete in its
-    temporary directory), ``atomic:swapped`` (the old content moved aside, the new one not yet in
+    temporary directory), ``atomic:swapped`` (the new content exchanged into place, the old
+    one at the temporary name; with two renames: the old content moved aside, the new one not yet in
     place), ``atomic:done`` (the new content in place, the old one not yet removed), and
     ``file:filled`` / ``file:done`` around the rename of :func:`write_atomic`.
     """

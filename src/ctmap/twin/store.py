@@ -9,7 +9,8 @@ Layout of a twin directory::
     figures/             PNG figures written with every build
 
 Writes are atomic: everything is written into a sibling temporary directory, which then replaces
-the target with two renames, so a build killed half-way leaves any previous twin loadable. The
+the target in one step (Linux ``renameat2`` exchange; elsewhere two renames), so a build killed
+half-way leaves any previous twin loadable. The
 temporary names carry the writer's process id (``.<name>.tmp-<pid>-*``, ``.<name>.old-<pid>``): the
 next write removes those of processes that are gone (a reader ignores them), and a read first puts
 back a previous twin left aside by a write killed between its two renames (:func:`recover`).
@@ -27,6 +28,7 @@ imports :mod:`ctmap.twin.model`.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import json
 import os
@@ -92,8 +94,13 @@ def atomic_directory(target: Path, fill) -> Path:
     try:
         fill(tmp)
         crash_point("atomic:filled")
+        if target.exists() and _exchange(tmp, target):  # one atomic step: new in place, old at tmp
+            crash_point("atomic:swapped")
+            crash_point("atomic:done")
+            shutil.rmtree(tmp, ignore_errors=True)
+            return target
         old = None
-        if target.exists():
+        if target.exists():  # no renameat2 here: two renames (recover() finishes an interrupted pair)
             old = target.parent / f".{target.name}.old-{os.getpid()}"
             if old.exists():
                 shutil.rmtree(old)
@@ -107,6 +114,22 @@ def atomic_directory(target: Path, fill) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return target
+
+
+_RENAME_EXCHANGE = 2  # renameat2 flag (Linux >= 3.15)
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories atomically (Linux ``renameat2(RENAME_EXCHANGE)``): no moment without
+    ``b``. False where the call is not available (then the caller renames twice)."""
+    if os.environ.get("CTMAP_NO_RENAME_EXCHANGE"):  # tests of the two-rename path
+        return False
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    return fn(_AT_FDCWD, os.fsencode(str(a)), _AT_FDCWD, os.fsencode(str(b)), _RENAME_EXCHANGE) == 0
 
 
 def _alive(pid: int) -> bool:

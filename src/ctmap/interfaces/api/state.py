@@ -168,8 +168,10 @@ class ServerState:
             else:
                 i = twin.bs_index(bs, InvalidQuery)  # a 422 naming the known stations
                 png = render_heatmap_png(twin.rss_bs_dbm[i], twin.walkable, twin.rss_bs_mw[i] > 0, self.scale)
-            if len(self._png) > 64:
-                self._png.clear()
+            if len(self._png) > 64 or any(v < twin.version - 1 for v, _ in self._png):
+                # keep the maps of this version and the one before (requests in flight); older ones
+                # are never asked for again, so memory stays flat however many updates come
+                self._png = {k: v for k, v in self._png.items() if twin.version - 1 <= k[0] <= twin.version}
             self._png[key] = png
         return png
 
