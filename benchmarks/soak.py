@@ -114,7 +114,9 @@ def run_soak(args, *, free_port, route_pairs, start_server, wait_ready, stop_ser
     d = np.asarray(res["delays"]) if res["delays"] else np.zeros(1)
     print(f"updates applied: {len(applied)} (versions {applied[0] if applied else '-'}..{applied[-1] if applied else '-'}), "
           f"through workers {res['writers']}; seen by all {len(pids)} workers: {len(res['seen_by_all'])}; "
-          f"delay until every worker served it: median {np.median(d):.2f} s, max {d.max():.2f} s")
+          f"delay until every worker served it (server clocks): median {np.median(d):.2f} s, max {d.max():.2f} s; "
+          f"until the health polls saw it (with queueing): median {np.median(res['polled'] or [0]):.2f} s, "
+          f"max {max(res['polled'] or [0]):.2f} s")
     print(f"final log: versions 1..{max(log_versions)} contiguous: {log_versions == list(range(1, max(log_versions) + 1))}; "
           f"final BS power {final.base_stations[0].power_dbm} == last set {power[max(power)]}: "
           f"{final.base_stations[0].power_dbm == power[max(power)]}")
@@ -136,7 +138,7 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
     t_end = time.perf_counter() + args.duration
     warm_at = time.perf_counter() + args.duration / 10
     out = {"n": 0, "status": {}, "codes": {}, "conn_errors": 0, "lat": {}, "torn": [], "applied": [],
-           "seen_by_all": set(), "delays": [], "writers": set(), "mem_warm": None}
+           "seen_by_all": set(), "delays": [], "polled": [], "writers": set(), "mem_warm": None}
     objectives = ["shortest", "inverse-signal", "balanced", "widest", "coverage"]
     rng = random.Random(args.seed)
 
@@ -186,20 +188,29 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
             record(kind, status, headers, data, time.perf_counter() - t)
         await conn.close()
 
-    async def seen_everywhere(version):
-        seen: set[str] = set()
+    async def seen_everywhere(version, writer):
+        """Poll every worker's health until it serves ``version``; the delay is taken from the
+        workers' own clocks (``twin_since``: when each began serving it), so that the queueing of
+        the health requests behind the load does not count."""
+        since: dict[str, float] = {}
         for _ in range(100_000):
             c = connection(host, port)  # a new connection: the kernel picks the worker
             try:
                 status, headers, data = await c.request("GET", "/api/health")
             finally:
                 await c.close()
-            if status == 200 and json.loads(data)["twin_version"] >= version:
-                seen.add(headers.get("x-ctmap-worker"))
-            if len(seen) >= len(pids):
-                return True
-            await asyncio.sleep(0.02)
-        return False
+            h = json.loads(data) if status == 200 else {}
+            w = headers.get("x-ctmap-worker")
+            if h.get("twin_version") == version:
+                since[w] = h["twin_since"]
+            elif h.get("twin_version", 0) > version and w not in since:
+                since[w] = float("nan")  # already past it (a later update): served, delay unknown
+            if len(since) >= len(pids):
+                if writer in since and all(v == v for v in since.values()):
+                    return max(since.values()) - since[writer]
+                return float("nan")
+            await asyncio.sleep(0.05)
+        return None
 
     async def updater():
         conn = connection(host, port)
@@ -221,9 +232,12 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
             out["applied"].append(v)
             out["writers"].add(headers.get("x-ctmap-worker"))
             t0 = time.perf_counter()
-            if await seen_everywhere(v):
+            delay = await seen_everywhere(v, headers.get("x-ctmap-worker"))
+            if delay is not None:
                 out["seen_by_all"].add(v)
-                out["delays"].append(time.perf_counter() - t0)
+                out["polled"].append(time.perf_counter() - t0)
+                if delay == delay:
+                    out["delays"].append(delay)
             await asyncio.sleep(max(0.0, t_next - time.perf_counter()))
         await conn.close()
 

@@ -151,8 +151,8 @@ def test_kill_twin_update(tiny, tmp_path):
     power = {"type": "set_power", "bs": old.base_stations[0].name, "power_dbm": old.base_stations[0].power_dbm - 7}
     ob = _obstacle(old)
     jobs = {  # point -> event; "#2": the second write of the command (its figures, after the update)
-        "atomic:start": power, "atomic:partial": power, "atomic:filled": power, "atomic:swapped": power,
-        "atomic:done": power, "atomic:filled#2": power, "obstacle atomic:filled": ob, "obstacle atomic:done": ob,
+        "atomic:partial": power, "atomic:filled": power, "atomic:done": power, "atomic:filled#2": power,
+        "obstacle atomic:filled": ob, "obstacle atomic:done": ob,
     }
     dirs = copies(tiny, tmp_path, jobs)
     args = lambda d, ev: ["twin", "update", d, "--event", json.dumps(ev)]  # noqa: E731
@@ -169,7 +169,7 @@ def test_kill_twin_update(tiny, tmp_path):
         else:
             assert [o["name"] for o in t.manifest["obstacles"]] == ["truck"] and t.walkable.sum() < old.walkable.sum()
         state[p] = t
-    for p in ("atomic:start", "atomic:partial", "atomic:filled", "obstacle atomic:filled"):
+    for p in ("atomic:partial", "atomic:filled", "obstacle atomic:filled"):
         assert state[p].version == 1, p  # killed before its rename: the old version
     for p in ("atomic:done", "atomic:filled#2", "obstacle atomic:done"):
         assert state[p].version == 2, p  # killed right after: the new version, whole

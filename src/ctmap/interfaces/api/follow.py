@@ -50,7 +50,7 @@ def catch_up(state, *, locked: bool = False) -> bool:
         with twin_lock(directory, exclusive=False):
             twin = Twin.load(directory)
     state.live = LiveTwin(twin.copy())
-    snap = state.publish(twin, copy=False)
+    snap = state.publish(twin, copy=False, render_first=False)
     state.prepare_in_background(snap)
     return True
 

@@ -185,6 +185,7 @@ class Health(BaseModel):
     writes_enabled: bool
     workers: int
     shared_log: bool
+    twin_since: float
 
 
 class PointRss(BaseModel):

@@ -83,6 +83,7 @@ class ServerState:
         self.pool = SearchPool()
         self.access_log = None
         self.started = time.time()
+        self.since = self.started  # when this process began serving the current version
         self.scale = color_scale(twin)
         self.update_lock = threading.Lock()
         self._png: dict[tuple[int, str], bytes] = {}
@@ -133,13 +134,18 @@ class ServerState:
             self.heatmap_png(twin, bs)
         self.layers_gzip(twin)
 
-    def publish(self, version: Twin, *, copy: bool = True) -> Twin:
+    def publish(self, version: Twin, *, copy: bool = True, render_first: bool = True) -> Twin:
         """Serve a snapshot copy of ``version`` (``copy=False``: ``version`` itself) from now on, grid
-        built and kernels warm, with one reference swap; returns it."""
+        built and kernels warm, with one reference swap; returns it. The page's maps are rendered
+        before the swap (``render_first``) or right after it (a follower: the version is served sooner)."""
         snap = version.copy() if copy else version
         prepare_twin(snap, landmarks=False, warm=False)  # kernels are compiled already
-        self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
+        if render_first:
+            self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
         self._twin = snap
+        self.since = time.time()
+        if not render_first:
+            self.render(snap, per_bs=False)
         return snap
 
     def prepare_in_background(self, twin: Twin) -> threading.Thread:

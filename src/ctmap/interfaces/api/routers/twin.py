@@ -36,6 +36,7 @@ def health(state: State):
         "writes_enabled": state.auth.writes_enabled and state.live_updates,
         "workers": state.workers,
         "shared_log": state.shared_dir is not None,
+        "twin_since": round(state.since, 3),  # epoch seconds: when this process began serving twin_version
     })
 
 
