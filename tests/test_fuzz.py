@@ -18,19 +18,22 @@ from ctmap.twin.synthetic import synthetic_twin  # noqa: E402
 
 EXAMPLES = 20  # per operation and generation mode: small, so the suite stays fast
 
-schema = schemathesis.openapi.from_asgi("/openapi.json", api_mod.create_app(twin=synthetic_twin(nx=80, ny=60)))
+TOKEN = "fuzz-token-0123456789abcdef"  # writes need a bearer token; schemathesis also tries them without
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+schema = schemathesis.openapi.from_asgi(
+    "/openapi.json", api_mod.create_app(twin=synthetic_twin(nx=80, ny=60), tokens=[TOKEN]))
 
 
 @schema.parametrize()
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))
 def test_no_server_errors(case):
-    resp = case.call()
+    resp = case.call(headers=AUTH)
     assert resp.status_code < 500, f"{case.method} {case.path} -> {resp.status_code}: {resp.text[:300]}"
     if resp.status_code >= 400:
         body = resp.json()
         assert set(body) >= {"code", "message"} and body["message"], body
-    case.validate_response(resp, excluded_checks=_excluded())
+    case.validate_response(resp, excluded_checks=_excluded(), headers=AUTH)
 
 
 def _excluded():
