@@ -88,7 +88,9 @@ class ServerState:
         self.update_lock = threading.Lock()
         self._png: dict[tuple[int, str], bytes] = {}
         self._layers: dict[int, bytes] = {}
-        self._background: threading.Thread | None = None
+        self._background: threading.Thread | None = None  # the preparation thread, while it runs
+        self._bg_next: Twin | None = None
+        self._bg_lock = threading.Lock()
         prepare_twin(twin)
         self.render(twin)
 
@@ -150,19 +152,30 @@ class ServerState:
 
     def prepare_in_background(self, twin: Twin) -> threading.Thread:
         """Build the landmark preprocessing for ``twin`` on a copy in a thread, then serve the copy if
-        ``twin`` is still the current one (so an update answers at once and queries speed up soon after)."""
+        ``twin`` is still the current one (so an update answers at once and queries speed up soon after).
+        One such thread at a time: versions that arrive while it works are coalesced (only the newest
+        is prepared next), so frequent updates never pile up preparations."""
+        with self._bg_lock:
+            self._bg_next = twin
+            if self._background is None:
+                self._background = threading.Thread(target=self._prepare_loop, name="ctmap-prepare", daemon=True)
+                self._background.start()
+            return self._background
 
-        def work():
+    def _prepare_loop(self) -> None:
+        while True:
+            with self._bg_lock:
+                twin, self._bg_next = self._bg_next, None
+                if twin is None:
+                    self._background = None
+                    return
+            if self._twin is not twin:
+                continue  # already replaced by a newer version
             ready = twin.copy()
             prepare_twin(ready, warm=False)
             with self.update_lock:
                 if self._twin is twin:
                     self._twin = ready
-
-        th = threading.Thread(target=work, name="ctmap-prepare", daemon=True)
-        th.start()
-        self._background = th
-        return th
 
     def heatmap_png(self, twin: Twin, bs: str | None) -> bytes:
         """PNG bytes of the best-server map (``bs=None``) or of one BS, cached per twin version."""
