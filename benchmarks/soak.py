@@ -100,7 +100,8 @@ def run_soak(args, *, free_port, route_pairs, start_server, wait_ready, stop_ser
     finally:
         stop_server(proc)
     applied = res["applied"]
-    lost = [v for v in applied if v not in log_versions or v not in res["seen_by_all"]]
+    # lost: acknowledged but not in the final log, or not served (itself or a later version) by a worker
+    lost = [v for v in applied if v not in log_versions]
     torn = res["torn"]
     lat = res["lat"]
     print(f"\nrequests served: {res['n']} in {res['wall_s']:.0f} s ({res['n'] / res['wall_s']:.1f} req/s)")
@@ -113,10 +114,10 @@ def run_soak(args, *, free_port, route_pairs, start_server, wait_ready, stop_ser
     print(f"  {'all':<8} {len(allv):>7} requests  p50 {np.percentile(allv, 50):8.1f} ms  p99 {np.percentile(allv, 99):8.1f} ms")
     d = np.asarray(res["delays"]) if res["delays"] else np.zeros(1)
     print(f"updates applied: {len(applied)} (versions {applied[0] if applied else '-'}..{applied[-1] if applied else '-'}), "
-          f"through workers {res['writers']}; seen by all {len(pids)} workers: {len(res['seen_by_all'])}; "
-          f"delay until every worker served it (server clocks): median {np.median(d):.2f} s, max {d.max():.2f} s; "
-          f"until the health polls saw it (with queueing): median {np.median(res['polled'] or [0]):.2f} s, "
-          f"max {max(res['polled'] or [0]):.2f} s")
+          f"through workers {res['writers']}; served by all {len(pids)} workers: {len(res['seen_by_all'])}, "
+          f"by a later version only (a worker skipped it): {res['skipped']}; delay from the writer serving it to "
+          f"the last worker serving it (server clocks): median {np.median(d):.2f} s, p99 {np.percentile(d, 99):.2f} s, "
+          f"max {d.max():.2f} s")
     print(f"final log: versions 1..{max(log_versions)} contiguous: {log_versions == list(range(1, max(log_versions) + 1))}; "
           f"final BS power {final.base_stations[0].power_dbm} == last set {power[max(power)]}: "
           f"{final.base_stations[0].power_dbm == power[max(power)]}")
@@ -138,7 +139,7 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
     t_end = time.perf_counter() + args.duration
     warm_at = time.perf_counter() + args.duration / 10
     out = {"n": 0, "status": {}, "codes": {}, "conn_errors": 0, "lat": {}, "torn": [], "applied": [],
-           "seen_by_all": set(), "delays": [], "polled": [], "writers": set(), "mem_warm": None}
+           "seen_by_all": set(), "delays": [], "writer_of": {}, "skipped": 0, "mem_warm": None}
     objectives = ["shortest", "inverse-signal", "balanced", "widest", "coverage"]
     rng = random.Random(args.seed)
 
@@ -188,32 +189,7 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
             record(kind, status, headers, data, time.perf_counter() - t)
         await conn.close()
 
-    async def seen_everywhere(version, writer):
-        """Poll every worker's health until it serves ``version``; the delay is taken from the
-        workers' own clocks (``twin_since``: when each began serving it), so that the queueing of
-        the health requests behind the load does not count."""
-        since: dict[str, float] = {}
-        for _ in range(100_000):
-            c = connection(host, port)  # a new connection: the kernel picks the worker
-            try:
-                status, headers, data = await c.request("GET", "/api/health")
-            finally:
-                await c.close()
-            h = json.loads(data) if status == 200 else {}
-            w = headers.get("x-ctmap-worker")
-            if h.get("twin_version") == version:
-                since[w] = h["twin_since"]
-            elif h.get("twin_version", 0) > version and w not in since:
-                since[w] = float("nan")  # already past it (a later update): served, delay unknown
-            if len(since) >= len(pids):
-                if writer in since and all(v == v for v in since.values()):
-                    return max(since.values()) - since[writer]
-                return float("nan")
-            await asyncio.sleep(0.05)
-        return None
-
     async def updater():
-        conn = connection(host, port)
         k = 0
         base = power[max(power)]
         while time.perf_counter() + args.update_every < t_end:
@@ -221,25 +197,39 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
             k += 1
             p = base - (k % 7)  # a different power from the version before, every time
             body = json.dumps({"events": [{"type": "set_power", "bs": bs_name, "power_dbm": p}]}).encode()
-            status, headers, data = await conn.request("POST", "/api/twin/events", body,
-                                                       {"Authorization": f"Bearer {TOKEN}"})
+            conn = connection(host, port)  # a new connection per update: an idle one may have been closed
+            try:
+                status, headers, data = await conn.request("POST", "/api/twin/events", body,
+                                                           {"Authorization": f"Bearer {TOKEN}"})
+            except (OSError, asyncio.IncompleteReadError):
+                out["codes"]["update connection error"] = out["codes"].get("update connection error", 0) + 1
+                continue
+            finally:
+                await conn.close()
             if status != 200:
                 out["codes"]["update " + str(status)] = out["codes"].get("update " + str(status), 0) + 1
-                await asyncio.sleep(max(0.0, t_next - time.perf_counter()))
-                continue
-            v = json.loads(data)["twin_version"]
-            power[v] = p
-            out["applied"].append(v)
-            out["writers"].add(headers.get("x-ctmap-worker"))
-            t0 = time.perf_counter()
-            delay = await seen_everywhere(v, headers.get("x-ctmap-worker"))
-            if delay is not None:
-                out["seen_by_all"].add(v)
-                out["polled"].append(time.perf_counter() - t0)
-                if delay == delay:
-                    out["delays"].append(delay)
+            else:
+                v = json.loads(data)["twin_version"]
+                power[v] = p
+                out["applied"].append(v)
+                out["writer_of"][v] = headers.get("x-ctmap-worker")
             await asyncio.sleep(max(0.0, t_next - time.perf_counter()))
-        await conn.close()
+
+    async def served_times():
+        """Every worker's ``version_times`` (when it began serving each version), once the load stopped."""
+        got: dict[str, dict] = {}
+        while len(got) < len(pids):
+            c = connection(host, port)  # a new connection: the kernel picks the worker
+            try:
+                status, headers, data = await c.request("GET", "/api/health")
+            finally:
+                await c.close()
+            if status == 200:
+                h = json.loads(data)
+                if h["twin_version"] >= max(out["applied"] or [1]):
+                    got[headers.get("x-ctmap-worker")] = {int(v): t for v, t in h["version_times"].items()}
+            await asyncio.sleep(0.1)
+        return got
 
     async def memory_probe():
         await asyncio.sleep(max(0.0, warm_at - time.perf_counter()))
@@ -248,5 +238,13 @@ async def _soak(args, url, pairs, bs_name, power, pids, connection, memory) -> d
     t0 = time.perf_counter()
     await asyncio.gather(*(client(i) for i in range(args.clients)), updater(), memory_probe())
     out["wall_s"] = time.perf_counter() - t0
-    out["writers"] = sorted(w for w in out["writers"] if w)
+    times = await served_times()
+    out["writers"] = sorted({w for w in out["writer_of"].values() if w})
+    for v in out["applied"]:
+        w = out["writer_of"][v]
+        if all(v in t for t in times.values()):
+            out["seen_by_all"].add(v)
+            out["delays"].append(max(t[v] for t in times.values()) - times[w][v])
+        else:  # a worker went from an earlier version straight to a later one (which includes this one)
+            out["skipped"] += 1
     return out

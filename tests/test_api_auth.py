@@ -175,3 +175,38 @@ def test_answers_carry_the_version_they_were_computed_on(twin):
             assert c.get("/api/twin/heatmap.png").headers["x-ctmap-twin-version"] == str(v)
             up = c.post("/api/twin/events", json=event(twin, dp=-v), headers={"Authorization": f"Bearer {TOKEN}"})
             assert up.headers["x-ctmap-twin-version"] == str(up.json()["twin_version"]) == str(v + 1)
+
+
+def test_workers_sharing_a_directory_follow_one_log(synthetic, tmp_path):
+    """Two apps over one twin directory (as two workers): a write through either is served by both,
+    a worker that is behind catches up before it writes, and the log on disk stays linear."""
+    import time
+
+    from ctmap.interfaces.api.follow import FOLLOW_DELAY_S, catch_up
+    from ctmap.twin.live import LiveTwin
+    from ctmap.twin.model import Twin
+
+    d = tmp_path / "twin"
+    synthetic.copy().save(d)
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    # B polls slowly, so that it is still behind when it takes the second write
+    a = api_mod.create_app(d, shared_log=True, tokens=[TOKEN], workers=2, follow_interval=0.05)
+    b = api_mod.create_app(d, shared_log=True, tokens=[TOKEN], workers=2, follow_interval=3600)
+    with TestClient(a) as ca, TestClient(b) as cb:
+        bs = synthetic.base_stations[0]
+        r = ca.post("/api/twin/events", headers=auth,
+                    json={"events": [{"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm - 4}]})
+        assert r.status_code == 200 and r.json()["twin_version"] == 2
+        assert cb.get("/api/health").json()["twin_version"] == 1  # B has not looked yet
+        r = cb.post("/api/twin/events", headers=auth, json={"events": [{"type": "disable_bs", "bs": bs.name}]})
+        assert r.status_code == 200 and r.json()["twin_version"] == 3 and r.json()["previous_version"] == 2
+        info = cb.get("/api/twin").json()  # B caught up first: version 3 holds both changes
+        assert info["base_stations"][0]["power_dbm"] == bs.power_dbm - 4 and info["base_stations"][0]["enabled"] is False
+        for _ in range(int(FOLLOW_DELAY_S / 0.05)):
+            if ca.get("/api/health").json()["twin_version"] == 3:
+                break
+            time.sleep(0.05)
+        assert ca.get("/api/twin").json() == info  # A follows B's write
+        assert not catch_up(b.state.ctmap)  # nothing newer on disk
+    assert Twin.load(d).version == 3
+    assert [v["version"] for v in LiveTwin(d).versions()] == [1, 2, 3]

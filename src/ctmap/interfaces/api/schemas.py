@@ -186,6 +186,7 @@ class Health(BaseModel):
     workers: int
     shared_log: bool
     twin_since: float
+    version_times: dict[str, float]
 
 
 class PointRss(BaseModel):

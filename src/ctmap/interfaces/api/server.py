@@ -11,6 +11,7 @@ request's searches are bounded by the search budget of :mod:`ctmap.interfaces.ap
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import signal
 import socket
@@ -56,8 +57,21 @@ def _uvicorn_config(app, log_level: str):
                           limit_concurrency=MAX_CONNECTIONS, timeout_graceful_shutdown=GRACEFUL_S)
 
 
+def _steady_malloc() -> None:
+    """glibc: a fixed mmap threshold (large arrays are mapped and unmapped, not kept in the heap as
+    the dynamic threshold would after the first free) and at most 2 arenas, so that a server making
+    and dropping twin versions for hours keeps a steady size. Elsewhere nothing."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD: 1 MiB
+    mallopt(-8, 2)  # M_ARENA_MAX
+
+
 def _worker(twin_dir: str, host: str, port: int, log_level: str, app_kw: dict) -> None:
     """One server process of :func:`serve` with several workers: its own twin, its own socket."""
+    _steady_malloc()
     try:
         sock = _listen_socket(host, port, reuse_port=True)
         app = create_app(twin_dir, shared_log=True, **app_kw)
@@ -89,6 +103,7 @@ def serve(twin_dir: str | Path, host: str = "127.0.0.1", port: int = 8000, worke
                   max_search_cells=max_search_cells, request_timeout=request_timeout, access_log=access_log,
                   workers=workers)
     if workers <= 1:
+        _steady_malloc()
         sock = _listen_socket(host, port, reuse_port=False)
         app = create_app(twin_dir, save_updates=save_updates, **app_kw)
         if announce:

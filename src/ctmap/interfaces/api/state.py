@@ -16,6 +16,7 @@ shared twin directory (several workers) updates are written there and followed b
 from __future__ import annotations
 
 import contextvars
+import ctypes
 import gzip
 import json
 import threading
@@ -84,6 +85,7 @@ class ServerState:
         self.access_log = None
         self.started = time.time()
         self.since = self.started  # when this process began serving the current version
+        self.version_times: dict[int, float] = {twin.version: self.started}  # version -> since (last 1024)
         self.scale = color_scale(twin)
         self.update_lock = threading.Lock()
         self._png: dict[tuple[int, str], bytes] = {}
@@ -146,8 +148,12 @@ class ServerState:
             self.render(snap, per_bs=False)  # per-BS maps of a new version: on first request
         self._twin = snap
         self.since = time.time()
+        self.version_times[snap.version] = self.since
+        if len(self.version_times) > 1024:
+            del self.version_times[min(self.version_times)]
         if not render_first:
             self.render(snap, per_bs=False)
+        release_memory()
         return snap
 
     def prepare_in_background(self, twin: Twin) -> threading.Thread:
@@ -176,6 +182,8 @@ class ServerState:
             with self.update_lock:
                 if self._twin is twin:
                     self._twin = ready
+            del twin, ready
+            release_memory()
 
     def heatmap_png(self, twin: Twin, bs: str | None) -> bytes:
         """PNG bytes of the best-server map (``bs=None``) or of one BS, cached per twin version."""
@@ -203,6 +211,23 @@ class ServerState:
             self._layers = {twin.version: data}
         return data
 
+
+def release_memory() -> None:
+    """Hand memory freed by an old version back to the system (glibc ``malloc_trim``; elsewhere
+    nothing): versions are large arrays made and dropped all the time, and without it the freed
+    heap stays with the process, so its size would creep up over a long run of updates."""
+    if _TRIM is not None:
+        _TRIM(0)
+
+
+def _malloc_trim():
+    try:
+        return ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+_TRIM = _malloc_trim()
 
 PREPARED_OBJECTIVES = ("inverse-signal", "shortest")  # objectives with landmark (ALT) preprocessing
 

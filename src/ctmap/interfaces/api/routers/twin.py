@@ -37,6 +37,7 @@ def health(state: State):
         "workers": state.workers,
         "shared_log": state.shared_dir is not None,
         "twin_since": round(state.since, 3),  # epoch seconds: when this process began serving twin_version
+        "version_times": {str(v): round(t, 3) for v, t in state.version_times.items()},  # each version's since
     })
 
 
