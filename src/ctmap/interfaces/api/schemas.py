@@ -181,6 +181,13 @@ class Health(BaseModel):
     uptime_s: float
     live_updates: bool
     pid: int
+    ready: bool
+    writes: Literal["token", "anonymous", "off"]
+    writes_enabled: bool
+    workers: int
+    shared_log: bool
+    twin_since: float
+    version_times: dict[str, float]
 
 
 class PointRss(BaseModel):
