@@ -318,7 +318,7 @@ def yard_twin(synthetic):
 
 @pytest.fixture(scope="module")
 def yard_client(yard_twin):
-    with TestClient(api_mod.create_app(twin=yard_twin)) as c:
+    with TestClient(api_mod.create_app(twin=yard_twin, allow_anonymous_writes=True)) as c:
         yield c
 
 
