@@ -195,13 +195,13 @@ def test_kill_twin_update(tiny, tmp_path):
 
 def _dataset_files(d: Path) -> dict:
     meta = json.loads((d / "metadata.json").read_text())
-    train = [json.loads(x) for x in (d / "train.jsonl").read_text().splitlines()]
-    test = [json.loads(x) for x in (d / "test.jsonl").read_text().splitlines()]
-    # one run's files: the counts, the ids and the seed agree across the three files
-    assert len(train) == meta["train"] and len(test) == meta["test"]
-    assert sorted(r["id"] for r in train + test) == sorted(r["id"] for r in meta["records"])
-    assert {r["meta"]["seed"] for r in train + test} == {meta["seed"]}
-    return {"meta": {k: v for k, v in meta.items() if k != "timings_s"}, "train": train, "test": test}
+    train, val, test = ([json.loads(x) for x in (d / f"{k}.jsonl").read_text().splitlines()]
+                        for k in ("train", "val", "test"))
+    # one run's files: the counts, the ids and the seed agree across the four files
+    assert len(train) == meta["train"] and len(val) == meta["val"] and len(test) == meta["test"]
+    assert sorted(r["id"] for r in train + val + test) == sorted(r["id"] for r in meta["records"])
+    assert {r["meta"]["seed"] for r in train + val + test} == {meta["seed"]}
+    return {"meta": {k: v for k, v in meta.items() if k != "timings_s"}, "train": train, "val": val, "test": test}
 
 
 def test_kill_dataset(synthetic, tmp_path):

@@ -12,6 +12,7 @@ switch, and an obstacle drop's progress; it saves a screenshot per viewport to `
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -41,16 +42,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="module")
-def server(small_twin_dir):
-    """A real uvicorn server over the small twin, on a free loopback port; yields its base URL."""
+@contextlib.contextmanager
+def live_server(app):
+    """Serve ``app`` with a real uvicorn server on a free loopback port; yields its base URL."""
     import uvicorn
 
-    from ctmap.interfaces.api import create_app
-
     port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(create_app(small_twin_dir, allow_anonymous_writes=True), host="127.0.0.1", port=port,
-                                        log_level="warning", access_log=False))
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", access_log=False))
     th = threading.Thread(target=srv.run, daemon=True)
     th.start()
     url = f"http://127.0.0.1:{port}"
@@ -60,9 +58,20 @@ def server(small_twin_dir):
                 break
         except httpx.HTTPError:
             time.sleep(0.05)
-    yield url
-    srv.should_exit = True
-    th.join(timeout=30)
+    try:
+        yield url
+    finally:
+        srv.should_exit = True
+        th.join(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def server(small_twin_dir):
+    """A real uvicorn server over the small twin, on a free loopback port; yields its base URL."""
+    from ctmap.interfaces.api import create_app
+
+    with live_server(create_app(small_twin_dir, allow_anonymous_writes=True)) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")
@@ -380,12 +389,15 @@ def test_obstacle_drop_shows_progress_and_page_stays_usable(server, browser, sma
     # meanwhile the page answers: compare mode plans on the served version
     page.click("#mode-compare")
     page.wait_for_selector("#stats-table th[data-objective=shortest]", timeout=60_000)
-    still_running = page.evaluate("() => !window.ctmap.job.done")
+    # planned during the update: the job still runs, or the answer was computed on the version the
+    # update had not yet replaced (an update publishes its version only when it ends)
+    still_running, planned_on = page.evaluate(
+        "() => [!window.ctmap.job.done, window.ctmap.routes[0].feature.properties.twin_version]")
     page.wait_for_selector("#event-log div", timeout=180_000)
     seen = page.evaluate("() => window.__seen")
     tracing = [s for s in seen if s[0] == "tracing"]
     assert tracing and all(0 < s[1] < 1 for s in tracing) and "re-tracing" in tracing[0][3] and " s" in tracing[0][3]
-    assert still_running  # the route was planned while the update ran
+    assert still_running or planned_on == v0, planned_on  # the route was planned while the update ran
     assert page.evaluate("() => window.ctmap.info.version") == v0 + 1
     assert "obstacle-1 dropped" in page.locator("#event-log div").first.inner_text()
     assert page.evaluate("() => window.ctmap.routes.every(r => r.feature.properties.twin_version === %d)" % (v0 + 1))

@@ -4,12 +4,9 @@ is refused, and asked for again). Headless Chromium, a real uvicorn server on 12
 
 from __future__ import annotations
 
-import threading
-import time
-
 import httpx
 import pytest
-from test_web import browser, free_port  # noqa: F401 (the browser fixture)
+from test_web import browser, live_server  # noqa: F401 (the browser fixture)
 
 pytestmark = pytest.mark.browser
 TOKEN = "page-test-token-0123456789abcdef"
@@ -17,27 +14,12 @@ TOKEN = "page-test-token-0123456789abcdef"
 
 @pytest.fixture(scope="module")
 def token_server(synthetic, tmp_path_factory):
-    import uvicorn
-
     from ctmap.interfaces.api import create_app
 
     d = tmp_path_factory.mktemp("web_token") / "twin"
     synthetic.copy().save(d)
-    port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(create_app(d, tokens=[TOKEN]), host="127.0.0.1", port=port,
-                                        log_level="warning", access_log=False))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(400):
-        try:
-            if httpx.get(url + "/api/health", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.05)
-    yield url
-    srv.should_exit = True
-    th.join(timeout=30)
+    with live_server(create_app(d, tokens=[TOKEN])) as url:
+        yield url
 
 
 def test_page_asks_for_the_token_before_live_controls(token_server, browser):  # noqa: F811

@@ -17,7 +17,6 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-import weakref
 
 from ...errors import CTMapError, InvalidQuery
 from .state import apply_update
@@ -115,14 +114,6 @@ class Jobs:
             return out
 
 
-_ALL: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-_ALL_LOCK = threading.Lock()
-
-
 def jobs_of(state) -> Jobs:
     """The :class:`Jobs` of a :class:`~ctmap.interfaces.api.state.ServerState` (made on first use)."""
-    with _ALL_LOCK:
-        jobs = _ALL.get(state)
-        if jobs is None:
-            jobs = _ALL[state] = Jobs()
-        return jobs
+    return state.attached("jobs", Jobs)

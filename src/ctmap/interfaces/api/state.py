@@ -94,8 +94,19 @@ class ServerState:
         self._background: threading.Thread | None = None  # the preparation thread, while it runs
         self._bg_next: Twin | None = None
         self._bg_lock = threading.Lock()
+        self._attached: dict = {}  # per-server helpers made on first use (update jobs, tile cache)
+        self._attached_lock = threading.Lock()
         prepare_twin(twin)
         self.render(twin)
+
+    def attached(self, name: str, make):
+        """The per-server helper ``name``, made by ``make()`` on first use (one per server, thread-safe):
+        the background update jobs (:func:`ctmap.interfaces.api.jobs.jobs_of`), the tile cache
+        (:func:`ctmap.interfaces.api.tiles.tiles_of`)."""
+        with self._attached_lock:
+            if name not in self._attached:
+                self._attached[name] = make()
+            return self._attached[name]
 
     @property
     def twin(self) -> Twin:

@@ -9,7 +9,6 @@ new cache, so a tile never mixes versions. One cache per :class:`ServerState` (:
 from __future__ import annotations
 
 import threading
-import weakref
 from collections import OrderedDict
 
 import numpy as np
@@ -67,14 +66,6 @@ class TileCache:
         return png
 
 
-_CACHES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-_CACHES_LOCK = threading.Lock()
-
-
 def tiles_of(state) -> TileCache:
     """The :class:`TileCache` of a :class:`~ctmap.interfaces.api.state.ServerState` (made on first use)."""
-    with _CACHES_LOCK:
-        cache = _CACHES.get(state)
-        if cache is None:
-            cache = _CACHES[state] = TileCache(state.scale)
-        return cache
+    return state.attached("tiles", lambda: TileCache(state.scale))

@@ -113,7 +113,7 @@ def tile(state: State,
 
 
 @router.get("/api/twin/snap", summary="Where a clicked point goes under the snap rule of POST /api/route (snap: true)",
-            responses={200: {"description": "the point used for routes"}, 422: ERR})
+            responses={200: {"description": "the point used for routes"}, 400: ERR, 404: ERR, 422: ERR})
 def snap(
     state: State,
     x: Annotated[float, Query(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, allow_inf_nan=False, description="metres east")],
