@@ -163,6 +163,14 @@ def test_wall_time_budget(twin):
     with TestClient(api_mod.create_app(twin=twin, request_timeout=1e-4)) as c:
         r = c.post("/api/compare", json={"start": s, "end": d})
         assert r.status_code == 422 and r.json()["code"] == "TooExpensive" and "wall time" in r.json()["message"]
+        r = c.post("/api/ask", json={"query": f"strongest signal from ({s[0]}, {s[1]}) to ({d[0]}, {d[1]})"})
+        assert r.status_code == 422 and r.json()["code"] == "TooExpensive", r.text  # words are bounded too
+    with TestClient(api_mod.create_app(twin=twin, max_search_cells=int(twin.walkable.sum()) - 1)) as c:
+        r = c.post("/api/ask", json={"query": f"strongest signal from ({s[0]}, {s[1]}) to ({d[0]}, {d[1]})"})
+        assert r.status_code == 422 and r.json()["code"] == "TooExpensive", r.text
+    with TestClient(api_mod.create_app(twin=twin)) as c:
+        r = c.post("/api/ask", json={"query": f"strongest signal from ({s[0]}, {s[1]}) to ({d[0]}, {d[1]})"})
+        assert r.status_code == 200, r.text
 
 
 def test_answers_carry_the_version_they_were_computed_on(twin):
