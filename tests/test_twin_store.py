@@ -130,3 +130,22 @@ def test_write_atomic_keeps_old_file_on_failure_and_normal_permissions(tmp_path)
         write_atomic(target, broken)
     assert target.read_text() == '{"a": 1}'
     assert [p.name for p in tmp_path.iterdir()] == ["out.json"]  # no temporary left behind
+
+
+def test_cli_update_waits_for_the_writers_lock(tmp_path, synthetic):
+    """`ctmap twin update` takes the same exclusive lock as a multi-worker server's writer."""
+    from ctmap.twin.store import twin_lock
+
+    d = tmp_path / "twin"
+    synthetic.copy().save(d)
+    bs = synthetic.base_stations[0]
+    cmd = [os.path.join(os.path.dirname(sys.executable), "ctmap"), "twin", "update", str(d), "--no-figures", "--event",
+           json.dumps({"type": "set_power", "bs": bs.name, "power_dbm": bs.power_dbm - 3})]
+    with twin_lock(d):
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)  # long enough to load and write when nothing holds the lock
+        assert p.poll() is None  # still waiting for the lock
+        assert Twin.load(d).version == synthetic.version
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert Twin.load(d).version == synthetic.version + 1

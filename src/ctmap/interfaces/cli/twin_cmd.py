@@ -14,6 +14,7 @@ from ...twin.build import build_twin
 from ...twin.export import write_geotiff
 from ...twin.live import LiveTwin
 from ...twin.model import Twin
+from ...twin.store import twin_lock
 from ...twin.radio import RTSettings
 from .common import echo_json, guard
 
@@ -148,10 +149,12 @@ def update(
     figures: bool = typer.Option(True, help="Redraw DIR/figures/ for the new version afterwards."),
 ) -> None:
     """Apply live-update events (set_power, disable_bs, enable_bs, move_bs, add_obstacle, remove_obstacle)."""
-    live = LiveTwin(directory)
-    results = live.apply_events(_read_events(event), save=True)
-    if figures:
-        live.refresh_figures()
+    events = _read_events(event)
+    with twin_lock(directory):  # the writers' lock a multi-worker server takes too: one writer at a time
+        live = LiveTwin(directory)
+        results = live.apply_events(events, save=True)
+        if figures:
+            live.refresh_figures()
     if as_json:
         echo_json(results)
         return
@@ -166,9 +169,10 @@ def rollback(
     version: int = typer.Option(..., "--to", help="Version to restore (see 'ctmap twin versions')."),
 ) -> None:
     """Roll a twin back to an earlier version (recorded as a new version, the log is kept)."""
-    live = LiveTwin(directory)
-    r = live.rollback(version, save=True)
-    live.refresh_figures()
+    with twin_lock(directory):
+        live = LiveTwin(directory)
+        r = live.rollback(version, save=True)
+        live.refresh_figures()
     typer.echo(f"restored version {version} as version {r['version']}")
 
 
