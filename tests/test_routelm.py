@@ -676,6 +676,29 @@ def test_astar_search_through_predict(model, synthetic, test_records):
         predict(test_records[:1], m, "constrained", twin=synthetic, search="astar", context="route")
 
 
+def test_queries_that_reach_the_time_cap_are_flagged_and_counted(model, synthetic, test_records):
+    """Every decoder has a default per-query cap; a query that runs until it is flagged in its
+    prediction and counted by the harness beside the failure reasons."""
+    from ctmap.routelm import predict
+    from ctmap.routelm.decode.options import DEFAULT_TIME_LIMIT_S, DecodeOptions
+    from ctmap.semantic.evaluate import evaluate
+
+    assert DecodeOptions().time_limit_s == DEFAULT_TIME_LIMIT_S > 0
+    m, _ = model
+    lines = []
+    preds = predict(test_records[:3], m, "constrained", twin=synthetic, beam=2, time_limit_s=1e-9,
+                    progress=lines.append)
+    assert [p.get("capped") for p in preds] == [True] * 3
+    assert "3 stopped at the 1e-09 s cap" in lines[-1]
+    res = evaluate(synthetic, test_records[:3], preds)
+    assert res["failures"]["model"]["capped"] == res["rows"][0]["capped"] == 3
+    ok = predict(test_records[:2], m, "constrained", twin=synthetic, beam=2)
+    assert not any(p.get("capped") for p in ok)  # the default cap is far above a tiny model's decoding
+    assert "capped" not in evaluate(synthetic, test_records[:2], ok)["failures"]["model"]
+    with pytest.raises(InvalidQuery, match="time limit"):
+        DecodeOptions(time_limit_s=-1.0)
+
+
 def test_decode_options_are_checked_when_made_and_frozen():
     """The options of decoding: one frozen record, checked once (the messages of the keyword API),
     naming the strategy that decodes; the run file is read into a typed record."""

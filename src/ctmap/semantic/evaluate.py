@@ -289,6 +289,11 @@ def _as_texts(preds) -> dict:
     return out
 
 
+def _n_capped(preds) -> int:
+    """How many prediction lines say their query stopped at the decoder's time cap (``"capped": true``)."""
+    return 0 if isinstance(preds, dict) else sum(1 for p in preds if isinstance(p, dict) and p.get("capped"))
+
+
 def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_segment_m: float | None = None,
              details: bool = False) -> dict:
     """Score route models on dataset ``records`` over ``twin``.
@@ -309,12 +314,15 @@ def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_seg
     names = list(BUILTINS) if builtin is True else list(builtin or ())
     for name in names:
         models[name] = builtin_texts(twin, records, name, stars)
+    capped: dict[str, int] = {}  # predictions whose query stopped at the decoder's time cap, per model
     if predictions is not None:
         if isinstance(predictions, dict) and predictions and all(isinstance(v, (list, dict)) for v in predictions.values()):
             for name, preds in predictions.items():
                 models[name] = _as_texts(preds)
+                capped[name] = _n_capped(preds)
         else:
             models["model"] = _as_texts(predictions)
+            capped["model"] = _n_capped(predictions)
     if not models:
         raise InvalidInput("nothing to evaluate: give predictions or built-in rows")
     rows, failures, queries = [], {}, []
@@ -325,6 +333,8 @@ def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_seg
             warnings.append(f"{name}: {len(extra)} predictions have ids not in the test records (ignored)")
         row, fails = score(twin, records, texts, stars, model=name, max_segment_m=max_segment_m,
                            details=queries if details else None)
+        if capped.get(name):
+            fails["capped"] = row["capped"] = capped[name]  # beside the reasons: how many ran out of time
         rows.append(row)
         failures[name] = fails
     out = {"rows": rows, "failures": failures, "warnings": warnings}

@@ -52,6 +52,9 @@ def predict_cmd(
     context: str = typer.Option("step", "--context",
                                 help="what the model reads before each move: step (the query from the current "
                                      "waypoint) or route (the query and the route so far)"),
+    time_limit: float = typer.Option(60.0, "--time-limit", help="cap of constrained decoding per query, seconds; "
+                                                                 "a query that reaches it answers its best unfinished "
+                                                                 "route (scored as a failure); 0: no cap"),
     provider: str = typer.Option("routelm", "--provider", help="routelm (local model) or openai (a tuned model id)"),
 ) -> None:
     """Write the model's route texts for each record; score them with `ctmap evaluate`."""
@@ -67,11 +70,13 @@ def predict_cmd(
 
         preds = predict(records, Path(model), decoding, twin=twin_dir, system=not no_system_prompt, beam=beam,
                         context=context, samples=samples, temperature=temperature, seed=seed, search=search,
-                        progress=lambda s: typer.echo(s, err=True))
+                        time_limit_s=time_limit or None, progress=lambda s: typer.echo(s, err=True))
     else:
         raise InvalidQuery(f"unknown provider '{provider}'; choose routelm or openai")
     write_atomic(out, "".join(json.dumps(r) + "\n" for r in preds))
-    typer.echo(f"wrote {len(preds)} predictions to {out}")
+    capped = sum(1 for r in preds if r.get("capped"))
+    typer.echo(f"wrote {len(preds)} predictions to {out}"
+               + (f"; {capped} stopped at the {time_limit:g} s cap (\"capped\": true)" if capped else ""))
 
 
 def register(app: typer.Typer) -> None:

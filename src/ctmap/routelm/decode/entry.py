@@ -105,7 +105,9 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     ``system=False`` drops the system prompt at inference; ``beam`` is the constrained beam width;
     ``context`` is what the model reads before each move (``step`` or ``route``, package docstring);
     ``samples``, ``temperature``, ``seed``: draws of constrained decoding; ``search``: ``beam`` or
-    ``astar``; ``time_limit_s``: the cap of constrained decoding per query.
+    ``astar``; ``time_limit_s``: the cap of constrained decoding per query (default
+    :data:`~ctmap.routelm.decode.options.DEFAULT_TIME_LIMIT_S`). A prediction whose query ran until the
+    cap carries ``"capped": true``.
     """
     rm = model or load_model(model_dir)
     if isinstance(twin, (str, Path)) or (twin is None and (decoding != "free" or rm.observes) and rm.run.twin_dir):
@@ -114,11 +116,19 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
         return []
     opts = DecodeOptions(decoding, **options)
     out = []
+    capped = 0
+    cap = opts.time_limit_s if decoding == "constrained" else None
     t0 = last = time.time()
     for n, rec in enumerate(records, 1):
-        out.append({"id": rec.get("id"), "text": decode_record(rm, rec, twin, opts)})
+        q0 = time.perf_counter()
+        row = {"id": rec.get("id"), "text": decode_record(rm, rec, twin, opts)}
+        if cap is not None and time.perf_counter() - q0 >= cap:  # the search ran until its deadline
+            row["capped"] = True
+            capped += 1
+        out.append(row)
         if progress and (time.time() - last > 10 or n == len(records)):
-            progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s")
+            progress(f"{decoding}: {n}/{len(records)} queries, {time.time() - t0:.0f}s"
+                     + (f", {capped} stopped at the {cap:g} s cap" if cap is not None else ""))
             last = time.time()
     return out
 

@@ -29,6 +29,11 @@ def _check_temperature(temperature: float) -> None:
         raise InvalidQuery(f"the sampling temperature must be positive, got {temperature}")
 
 
+#: The default cap of constrained decoding per query, seconds: a user gets an answer (or a counted
+#: failure) within it, whatever the model; ``--time-limit`` / ``time_limit_s`` overrides it (None: no cap).
+DEFAULT_TIME_LIMIT_S = 60.0
+
+
 @dataclass(frozen=True)
 class DecodeOptions:
     """How to decode a query (checked when made; InvalidQuery names a bad value).
@@ -36,7 +41,8 @@ class DecodeOptions:
     decoding : one of :data:`DECODINGS`. system : keep the record's system prompt in the prompt.
     beam : the beam width of ``search="beam"`` (1: greedy with back-up). search : one of
     :data:`SEARCHES` (constrained decoding). time_limit_s : the cap of constrained decoding per
-    query, seconds (None: none; an unfinished route is returned). context : what the model reads
+    query, seconds (default :data:`DEFAULT_TIME_LIMIT_S`; None: none; a query that reaches it returns
+    its best unfinished route, which the harness scores as a failure). context : what the model reads
     before each move, one of :data:`CONTEXTS`. samples : routes also drawn by constrained decoding
     (0: none), at ``temperature``, seeded by ``seed``. passes : the A* passes (nats per cell of
     straight-line distance; :data:`ASTAR_PASSES`).
@@ -45,7 +51,7 @@ class DecodeOptions:
     decoding: str = "constrained"
     system: bool = True
     beam: int = 4
-    time_limit_s: float | None = None
+    time_limit_s: float | None = 60.0  # DEFAULT_TIME_LIMIT_S
     context: str = "step"
     samples: int = 0
     temperature: float = 1.0
@@ -65,6 +71,8 @@ class DecodeOptions:
                                "decoding only")
         if self.samples:
             _check_temperature(self.temperature)
+        if self.time_limit_s is not None and not self.time_limit_s > 0:
+            raise InvalidQuery(f"the time limit per query must be a positive number of seconds, got {self.time_limit_s}")
 
     @property
     def strategy(self) -> str:
