@@ -113,3 +113,13 @@ def test_a_killed_client_is_resumed_with_the_finished_tasks(small_twin_dir, tmp_
     reused = [line for line in res.stderr.splitlines() if line.startswith("ray tracing on Dask")]
     assert reused and " 0 reused" not in reused[0], res.stderr[-2000:]
     assert np.array_equal(Twin.load(out).path_gain, Twin.load(small_twin_dir).path_gain)
+
+
+def test_an_unreachable_scheduler_leaves_nothing_behind(tmp_path):
+    from ctmap.errors import ClusterUnavailable
+
+    out = tmp_path / "twin"
+    with pytest.raises(ClusterUnavailable, match="tcp://127.0.0.1:9"):
+        build_twin(out, settings=RTSettings(**SETTINGS), per_bs_figures=False, figures=False,
+                   scheduler="tcp://127.0.0.1:9", **SMALL_TWIN_KW)
+    assert not out.exists() and not (tmp_path / ".twin.build").exists()

@@ -31,6 +31,7 @@ from ..cluster import dask_client
 from ..errors import CTMapError, InvalidInput, InvalidQuery
 from ..fileio import write_atomic
 from .model import Twin
+from .store import read_manifest
 
 LOCAL_COLUMNS = ("start_x", "start_y", "end_x", "end_y")
 WGS84_COLUMNS = ("start_lon", "start_lat", "end_lon", "end_lat")
@@ -161,7 +162,7 @@ def route_batch(twin_dir, ids, xy, objective: str = "inverse-signal", *, workers
     if objective not in OBJECTIVES:
         raise InvalidQuery(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
     twin_dir = str(Path(twin_dir).resolve())
-    cell = Twin.load(twin_dir).cell_size
+    cell = float(read_manifest(Path(twin_dir))["grid"]["cell_size_m"])  # the workers load the arrays, not the client
     out: list = [None] * len(ids)
     t0 = time.perf_counter()
     with dask_client(workers, scheduler, progress) as client:

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from ..errors import InvalidInput
+from ..errors import ClusterUnavailable, InvalidInput
 from ..raster import cell_centres, largest_component, rasterize_heights
 from . import osm as osmmod
 from . import scene as scenemod
@@ -364,9 +364,14 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
     configure_arrays(sc)
     t = time.perf_counter()
     if distributed:
-        raw, per_bs, facts = trace_on_dask(xml, frequency_hz, bss, size_m=(w, h), cell_size=cell_size, settings=settings,
-                                           offset_m=offset, work=work, workers=workers, scheduler=scheduler,
-                                           progress=progress)
+        try:
+            raw, per_bs, facts = trace_on_dask(xml, frequency_hz, bss, size_m=(w, h), cell_size=cell_size,
+                                               settings=settings, offset_m=offset, work=work, workers=workers,
+                                               scheduler=scheduler, progress=progress)
+        except ClusterUnavailable:
+            if not any((work / "tasks").glob("bs*.npy")):  # nothing to resume: leave nothing behind
+                shutil.rmtree(work, ignore_errors=True)
+            raise
         timings["dask"] = facts
     else:
         raw, per_bs = trace_all(sc, bss, size_m=(w, h), cell_size=cell_size, settings=settings, offset_m=offset,
