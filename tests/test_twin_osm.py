@@ -43,6 +43,8 @@ def test_invalid_polygons_are_repaired_and_holes_kept():
 
 def test_geojson_source_window_and_errors(shared_dir, tmp_path):
     path = shared_dir / "external" / "osm_campus_colorado_college" / "colorado_college_buildings.geojson"
+    if not path.is_file():  # the shared data sits beside the checkout (../shared), as for the Moving AI tests
+        pytest.skip(f"campus footprints not found at {path}")
     feats, _ = osm.read_source(path)
     assert len(feats) > 20
     win = osm.make_window(feats, size_m=(300.0, 250.0))
