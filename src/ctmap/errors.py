@@ -57,6 +57,20 @@ class NoRoute(CTMapError):
     http_status = 404
 
 
+class NoSegment(CTMapError):
+    """A point is farther than the snap radius from every street of the network (network mode)."""
+
+    code = "NoSegment"
+    http_status = 422
+
+
+class NoNetwork(CTMapError):
+    """Network mode was asked of a twin without a street network (a scene, GeoJSON footprints)."""
+
+    code = "NoNetwork"
+    http_status = 422
+
+
 class NotUnderstood(CTMapError):
     """A natural-language query could not be turned into a complete route request."""
 

@@ -24,6 +24,15 @@ def draw_signal_map(ax, walkable, rss_dbm, cell_size: float, base_stations=(), v
     return im
 
 
+def _profile(route, c: float):
+    """Distance along a route (m) and its signal (dBm): per cell on the grid, per sample on the streets."""
+    if hasattr(route, "profile"):
+        return route.profile()
+    if route.rss_dbm is None:
+        return None, None
+    return np.concatenate([[0.0], np.cumsum(step_lengths(route.cells, c))]), route.rss_dbm
+
+
 def plot_compare(grid, routes: dict, path: Path, threshold_dbm: float | None = None) -> None:
     """Figure of ``routes`` over the signal heat map, and their RSS along distance (paper Figs. 4-5);
     the outage threshold is drawn on the profiles when given."""
@@ -40,15 +49,15 @@ def plot_compare(grid, routes: dict, path: Path, threshold_dbm: float | None = N
     for name, r in routes.items():
         xy = r.path_m
         ax.plot(xy[:, 0], xy[:, 1], lw=1.6, label=name)
-        if r.rss_dbm is not None:
-            dist = np.concatenate([[0.0], np.cumsum(step_lengths(r.cells, c))])
-            ax2.plot(dist, r.rss_dbm, lw=1.2, label=f"{name} ({dist[-1]:.0f} m)")
+        dist, rss = _profile(r, c)
+        if rss is not None:
+            ax2.plot(dist, rss, lw=1.2, label=f"{name} ({dist[-1]:.0f} m)")
     first = next(iter(routes.values())).path_m
     ax.plot(*first[0], "ko", ms=6)
     ax.plot(*routes[next(iter(routes))].path_m[-1], "k*", ms=10)
     ax.set(xlabel="x (m, east)", ylabel="y (m, north)", title="Routes over the signal map")
     ax.legend(loc="best", fontsize=8)
-    lows = [r.rss_dbm.min() for r in routes.values() if r.rss_dbm is not None]
+    lows = [p[1].min() for p in (_profile(r, c) for r in routes.values()) if p[1] is not None and len(p[1])]
     if threshold_dbm is not None and lows and threshold_dbm >= min(lows) - 10:  # only when near the data
         ax2.axhline(threshold_dbm, color="k", ls="--", lw=0.8, label=f"threshold {threshold_dbm:g} dBm")
     ax2.set(xlabel="distance along route (m)", ylabel="RSS (dBm)", title="Signal along each route")

@@ -71,3 +71,44 @@ def route_stats(grid, cells, *, threshold_dbm: float = -100.0, reference_cells=N
     if grid.sinr_db is not None and len(arr):
         out["mean_sinr_db"] = float(grid.sinr_db[arr[:, 1], arr[:, 0]].astype(np.float64).mean())
     return out
+
+
+def sample_stats(grid, cells, lengths, *, threshold_dbm: float = -100.0, reference_cum_mw: float | None = None) -> dict:
+    """Statistics (keys :data:`STAT_KEYS`) of a route given as samples along it: ``cells`` ``[M, 2]``
+    ``(iy, ix)`` under each sample and ``lengths`` ``[M]`` metres walked over it (network mode).
+
+    The same quantities as :func:`route_stats`, per metre instead of per cell: signal statistics
+    are length-weighted (the 10th percentile too), ``cum_power_mw`` sums ``P * l / c`` (a cell's
+    power per cell length walked, so both modes agree on a straight 1 m-cell walk), ``outage_m`` sums
+    the lengths below ``threshold_dbm``; ``cells`` counts the cells in walking order (a cell
+    repeated by consecutive samples once); ``cum_power_ratio`` divides by ``reference_cum_mw``.
+    """
+    cells = np.asarray(cells, np.int64).reshape(-1, 2)
+    w = np.asarray(lengths, np.float64)
+    out = dict.fromkeys(STAT_KEYS)
+    length = float(w.sum())
+    out["length_m"] = length
+    flat = cells[:, 0] * grid.nx + cells[:, 1]
+    out["cells"] = int(1 + np.count_nonzero(flat[1:] != flat[:-1])) if len(flat) else 0
+    if not len(w) or length <= 0:
+        return out
+    if grid.rss_dbm is not None:
+        s = grid.rss_dbm[cells[:, 0], cells[:, 1]].astype(np.float64)
+        mean = float((w * s).sum() / length)
+        out["mean_rss_dbm"] = mean
+        out["std_rss_dbm"] = float(np.sqrt(max(0.0, (w * (s - mean) ** 2).sum() / length)))
+        out["min_rss_dbm"] = float(s.min())
+        order = np.argsort(s, kind="stable")
+        cw = np.cumsum(w[order])
+        out["p10_rss_dbm"] = float(s[order][min(len(s) - 1, int(np.searchsorted(cw, 0.1 * length)))])
+        cum = float((np.power(10.0, s / 10.0) * w).sum() / grid.cell_size)
+        out["cum_power_mw"] = cum
+        out["outage_m"] = float(w[s < threshold_dbm].sum())
+        out["outage_share"] = out["outage_m"] / length
+        if reference_cum_mw:
+            out["cum_power_ratio"] = cum / reference_cum_mw
+    if grid.serving is not None:
+        out["handovers"] = count_handovers(grid.serving[cells[:, 0], cells[:, 1]])
+    if grid.sinr_db is not None:
+        out["mean_sinr_db"] = float((w * grid.sinr_db[cells[:, 0], cells[:, 1]]).sum() / length)
+    return out

@@ -59,3 +59,52 @@ def read_geotiff(path) -> tuple[np.ndarray, dict]:
         page = tf.pages[0]
         tags = {t.code: t.value for t in page.tags.values() if t.code in (33550, 33922, 34735, 42113)}
         return page.asarray(), tags
+
+
+# --------------------------------------------------------------------------- GPX
+GPX_NS = "http://www.topografix.com/GPX/1/1"
+
+
+def gpx_document(routes, twin, *, name: str = "CTMap route") -> str:
+    """GPX 1.1 text of one or more routes (WGS84): per route a ``<rte>`` whose ``<rtept>`` are the
+    starts of its instruction steps (``<name>``/``<desc>`` the instruction) when it has them, and a
+    ``<trk>`` of its full polyline. Metadata names the twin, its version and the objective."""
+    from xml.sax.saxutils import escape
+
+    crs = twin.manifest.get("crs") or {}
+    if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+        raise InvalidInput("this twin is not georeferenced (no CRS recorded); GPX needs WGS84 coordinates")
+
+    def pt(tag, lonlat, inner=""):
+        return f'<{tag} lat="{lonlat[1]:.8f}" lon="{lonlat[0]:.8f}">{inner}</{tag}>'
+
+    out = ['<?xml version="1.0" encoding="UTF-8"?>',
+           f'<gpx version="1.1" creator="CTMap" xmlns="{GPX_NS}">',
+           f"<metadata><name>{escape(name)}</name><desc>{escape(twin.manifest.get('name', ''))}, twin version "
+           f"{twin.version}</desc></metadata>"]
+    trks = []  # the schema wants every <rte> before the first <trk>
+    for k, r in enumerate(routes):
+        path = np.asarray(r.path_m, float)
+        ll = twin.local_to_wgs84(path)
+        label = escape(f"{r.objective} ({getattr(r, 'mode', 'grid')}) {k + 1}")
+        steps = getattr(r, "instructions", None)
+        out.append(f"<rte><name>{label}</name>")
+        if steps:
+            starts = np.cumsum([0.0] + [s["distance_m"] for s in steps[:-1]])
+            seg = np.hypot(*np.diff(path, axis=0).T)
+            along = np.concatenate([[0.0], np.cumsum(seg)])
+            for s, d in zip(steps, starts):
+                i = min(int(np.searchsorted(along, d - 1e-6)), len(path) - 1)
+                out.append(pt("rtept", ll[i], f"<name>{escape(s['turn'])}</name><desc>{escape(s['text'])}</desc>"))
+        else:
+            out += [pt("rtept", ll[0]), pt("rtept", ll[-1])]
+        out.append("</rte>")
+        trks.append(f"<trk><name>{label}</name><trkseg>" + "".join(pt("trkpt", p) for p in ll) + "</trkseg></trk>")
+    out += trks
+    out.append("</gpx>")
+    return "\n".join(out) + "\n"
+
+
+def write_gpx(routes, twin, path) -> Path:
+    """Write :func:`gpx_document` to ``path`` atomically."""
+    return write_atomic(path, gpx_document(routes, twin))

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 from pyproj import Transformer
 
-from ..errors import InvalidQuery
+from ..errors import InvalidQuery, NoNetwork
+from . import streets
 from .places import merge_landmarks
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
@@ -328,8 +329,42 @@ class Twin:
         version of this twin (:meth:`ctmap.routing.Grid.inherit`); ``None`` forgets it."""
         self._prev_grid = grid
 
-    def route(self, start, end, objective: str = "inverse-signal", **options):
-        """Plan a route (metres, local frame); see :meth:`ctmap.routing.Grid.route`."""
+    @property
+    def has_network(self) -> bool:
+        """Whether the twin stores a street network (:mod:`ctmap.twin.streets`)."""
+        return bool(self.manifest.get("network")) and all(k in self.extra_arrays for k in streets.ARRAYS)
+
+    def network(self):
+        """The street :class:`ctmap.routing.network.Network` over :meth:`grid` (cached like it);
+        :class:`ctmap.errors.NoNetwork` when the twin has none."""
+        if "network" not in self._cache:
+            if not self.has_network:
+                raise NoNetwork("this twin has no street network (it was built from a scene, GeoJSON footprints "
+                                "or before networks were stored); use --mode grid, or rebuild it from an OSM file")
+            from ..routing.network import Network  # lazy: routing compiles numba kernels
+
+            self._cache["network"] = Network.from_arrays(self.extra_arrays, self.manifest["network"], self.grid(),
+                                                         version=self.version)
+        return self._cache["network"]
+
+    def resolve_mode(self, mode: str | None) -> str:
+        """``"network"`` or ``"grid"`` for a requested mode (``None``/``"auto"``: network when the twin has one)."""
+        if mode in (None, "auto"):
+            return "network" if self.has_network else "grid"
+        if mode not in ("network", "grid"):
+            raise InvalidQuery(f"unknown mode '{mode}'; choose network (along the streets) or grid (any walkable cell)")
+        return mode
+
+    def route(self, start, end, objective: str = "inverse-signal", *, mode: str = "grid", **options):
+        """Plan a route (metres, local frame). ``mode="grid"`` (default): any walkable cell,
+        :meth:`ctmap.routing.Grid.route`; ``"network"``: along the streets,
+        :func:`ctmap.routing.netroute.plan` (options ``snap_radius``, ``threshold_dbm``, ``lam``,
+        ``via``, ``avoid``); ``"auto"``: network when the twin has one."""
+        if self.resolve_mode(mode) == "network":
+            from ..routing.netroute import plan  # lazy: routing compiles numba kernels
+
+            options.pop("snap", None)
+            return plan(self.network(), start, end, objective, **options)
         r = self.grid().route(start, end, objective=objective, **options)
         r.twin_version = self.version
         return r
@@ -366,6 +401,8 @@ class Twin:
             "landmarks": len(self.landmarks),
             "obstacles": [o["name"] for o in m.get("obstacles", [])],
             "events": len(m.get("events", [])),
+            "network": ({k: m["network"][k] for k in ("nodes", "edges", "length_m", "source")}
+                        if self.has_network else None),
         }
 
     def buildings_geojson(self) -> dict:

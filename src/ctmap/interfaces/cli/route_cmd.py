@@ -9,7 +9,7 @@ import typer
 
 from ...errors import InvalidInput
 from ...fileio import write_atomic
-from ...twin import batch
+from ...twin import batch, export, planner
 from ...twin.model import Twin
 from .common import echo_json, guard, parse_point
 
@@ -43,39 +43,74 @@ def stats_table(routes: dict) -> str:
     return "\n".join(lines)
 
 
+MODE_HELP = ("network: along the OSM walking network stored with the twin; grid: over any walkable cell; "
+             "default: network when the twin has one, else grid")
+
+
+def _echo_route(r) -> None:
+    typer.echo(stats_table({r.objective: r}))
+    moved = [f"{w} moved {r.snap[k]:.1f} m" for w, k in (("start", "start_m"), ("end", "end_m")) if r.snap[k] > 0]
+    if moved:
+        typer.echo(("snapped onto the streets: " if getattr(r, "mode", "grid") == "network" else "snapped: ")
+                   + ", ".join(moved))
+    if "lam" in r.info:
+        typer.echo(f"max detour {r.info['max_detour']:.0%}: balanced route with lambda = {r.info['lam']:.4g}")
+    for i, st in enumerate(getattr(r, "instructions", None) or [], 1):
+        typer.echo(f"{i:>3}. {st['text']}")
+
+
 def route(
     twin_dir: Path = typer.Argument(..., help="twin directory (from 'ctmap twin build') or a Moving AI .map file"),
     start: str = typer.Option(..., "--from", help="start X,Y in metres (local frame)"),
     end: str = typer.Option(..., "--to", help="destination X,Y in metres (local frame)"),
     objective: str = typer.Option("inverse-signal", "--objective", help=OBJECTIVE_HELP),
-    snap: bool = typer.Option(False, "--snap", help="move a point outside the map or in a building to the nearest walkable cell"),
-    snap_radius: float = typer.Option(25.0, "--snap-radius", help="largest snap distance, metres"),
+    mode: str = typer.Option(None, "--mode", help=MODE_HELP),
+    via: list[str] = typer.Option(None, "--via", help="pass through X,Y (metres; repeat for several, in order)"),
+    avoid: Path = typer.Option(None, "--avoid", help="GeoJSON polygons never to enter (WGS84, or \"frame\": \"local\" metres)"),
+    alternatives: int = typer.Option(1, "--alternatives", help="up to K distinct routes (network mode)"),
+    snap: bool = typer.Option(False, "--snap", help="grid mode: move a point outside the map or in a building to the nearest walkable cell"),
+    snap_radius: float = typer.Option(25.0, "--snap-radius", help="largest snap distance, metres (network mode: onto a street)"),
     threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm (coverage objective, statistics)"),
     lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
-    max_detour: float = typer.Option(None, "--max-detour", help="at most this fraction longer than shortest (0.2 = 20%)"),
+    max_detour: float = typer.Option(None, "--max-detour", help="grid mode: at most this fraction longer than shortest (0.2 = 20%)"),
     as_json: bool = typer.Option(False, "--json", help="print the route as JSON"),
     geojson: Path = typer.Option(None, "--geojson", help="also write the route as GeoJSON to this file"),
+    gpx: Path = typer.Option(None, "--gpx", help="also write the route as GPX 1.1 (WGS84) to this file"),
 ) -> None:
-    """Plan one route and print it (a table, or JSON with --json)."""
-    grid, twin = load_grid(twin_dir)
-    r = grid.route(parse_point(start, "--from"), parse_point(end, "--to"), objective=objective, snap=snap,
-                   snap_radius=snap_radius, threshold_dbm=threshold, lam=lam, max_detour=max_detour)
-    if twin is not None:
-        r.twin_version = twin.version
+    """Plan one route and print it (a table and, along the streets, turn-by-turn steps; JSON with --json)."""
+    a, b = parse_point(start, "--from"), parse_point(end, "--to")
+    if twin_dir.is_file() and twin_dir.suffix == ".map":
+        if mode == "network" or via or avoid or gpx:
+            raise InvalidInput("a Moving AI map has no streets, no CRS and no named areas: give only --from/--to")
+        grid, _ = load_grid(twin_dir)
+        routes = [grid.route(a, b, objective=objective, snap=snap, snap_radius=snap_radius, threshold_dbm=threshold,
+                             lam=lam, max_detour=max_detour)]
+        twin = None
+    else:
+        twin = Twin.load(twin_dir)
+        areas = planner.read_avoid(avoid, twin) if avoid is not None else []
+        routes = planner.plan_routes(twin, a, b, objective, mode=mode, via=[parse_point(v, "--via") for v in via or ()],
+                                     avoid=areas, alternatives=alternatives, snap=snap, snap_radius=snap_radius,
+                                     threshold_dbm=threshold, lam=lam, max_detour=max_detour)
     if geojson is not None:
-        doc = r.to_geojson(twin)
+        docs = [r.to_geojson(twin) for r in routes]
+        doc = docs[0] if len(docs) == 1 else {"type": "FeatureCollection",
+                                              "features": [dict(f, properties={**f["properties"], "alternative": i})
+                                                           for i, d in enumerate(docs) for f in d["features"]]}
         write_atomic(geojson, lambda p: p.write_text(json.dumps(doc)))
+    if gpx is not None:
+        export.write_gpx(routes, twin, gpx)
     if as_json:
-        echo_json(r.to_dict())
+        echo_json(routes[0].to_dict() if len(routes) == 1 else
+                  {"alternatives": [r.to_dict() for r in routes], "rule": routes[0].info.get("alternatives_rule")})
         return
-    typer.echo(stats_table({r.objective: r}))
-    moved = [f"{w} moved {r.snap[k]:.1f} m" for w, k in (("start", "start_m"), ("end", "end_m")) if r.snap[k] > 0]
-    if moved:
-        typer.echo("snapped: " + ", ".join(moved))
-    if "lam" in r.info:
-        typer.echo(f"max detour {r.info['max_detour']:.0%}: balanced route with lambda = {r.info['lam']:.4g}")
-    if geojson is not None:
-        typer.echo(f"GeoJSON written to {geojson}")
+    for i, r in enumerate(routes):
+        if len(routes) > 1:
+            typer.echo(f"\nalternative {i + 1} of {len(routes)}")
+        _echo_route(r)
+    for what, p in (("GeoJSON", geojson), ("GPX", gpx)):
+        if p is not None:
+            typer.echo(f"{what} written to {p}")
 
 
 def compare(
@@ -88,11 +123,20 @@ def compare(
     lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
     figure: Path = typer.Option(Path("compare.png"), "--figure", help="where to write the PNG figure"),
     as_json: bool = typer.Option(False, "--json", help="print {objective: route JSON} instead of a table"),
+    mode: str = typer.Option(None, "--mode", help=MODE_HELP),
 ) -> None:
     """Every objective side by side: a table and a figure of the routes and their signal profiles."""
     grid, twin = load_grid(twin_dir)
-    routes = grid.compare(parse_point(start, "--from"), parse_point(end, "--to"), snap=snap,
-                          snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
+    a, b = parse_point(start, "--from"), parse_point(end, "--to")
+    if twin is not None and twin.resolve_mode(mode) == "network":
+        from ...routing.objectives import OBJECTIVES  # lazy: numba (routing) at import
+
+        routes = {o: planner.plan_routes(twin, a, b, o, mode="network", snap_radius=snap_radius,
+                                         threshold_dbm=threshold, lam=lam)[0] for o in OBJECTIVES}
+    else:
+        if mode == "network":
+            raise InvalidInput("a Moving AI map has no streets; use --mode grid")
+        routes = grid.compare(a, b, snap=snap, snap_radius=snap_radius, threshold_dbm=threshold, lam=lam)
     from ...routing.plot import plot_compare  # lazy: numba (routing) at import, matplotlib on use
 
     plot_compare(grid, routes, figure, threshold)

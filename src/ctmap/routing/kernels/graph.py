@@ -1,0 +1,171 @@
+"""Search kernels over an explicit graph in CSR form (the street network of network mode).
+
+The graph is undirected and stored as a CSR adjacency of directed arcs: ``indptr`` ``[n + 1]``,
+``nbr`` (head node of each arc) and ``eid`` (the undirected edge the arc belongs to). Edge weights are
+two float64 arrays ``w1, w2`` indexed by edge: the search minimises ``(sum w1, sum w2)``
+lexicographically (``w2`` breaks ties of ``w1``: the length for every objective, so equal-cost routes
+come back as the shortest of them). ``allowed[e]`` switches an edge off (avoid areas, the second
+phase of ``widest``).
+
+Queries start from several nodes at once with initial costs (the two ends of the edge the start
+point snapped to, each at its partial cost along that edge) and end at several target nodes with a
+final cost each (the ends of the destination's edge): the answer is the target minimising cost to it
+plus its final cost. The search stops when the popped key is no smaller than the best answer, which
+is exact because all weights and final costs are non-negative.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .heap import _less2, _pop2, _push2
+
+
+@njit(cache=True, nogil=True)
+def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, tgt2,
+                 d1, d2, pnode, pedge):
+    """Lexicographic multi-source Dijkstra; returns ``(best target index or -1, cost1, cost2, settled)``.
+
+    ``d1, d2`` (float64 ``[n]``), ``pnode, pedge`` (int64 ``[n]``) are outputs: the costs of settled
+    nodes and their predecessor node and edge (-1 for a source reached at its initial cost).
+    """
+    n = len(indptr) - 1
+    for i in range(n):
+        d1[i] = np.inf
+        d2[i] = np.inf
+        pnode[i] = -1
+        pedge[i] = -1
+    done = np.zeros(n, np.bool_)
+    cap = len(nbr) + len(src) + 1
+    hk1 = np.empty(cap, np.float64)
+    hk2 = np.empty(cap, np.float64)
+    hi = np.empty(cap, np.int64)
+    size = 0
+    for k in range(len(src)):
+        s = src[k]
+        if _less2(src1[k], src2[k], d1[s], d2[s]):
+            d1[s] = src1[k]
+            d2[s] = src2[k]
+            size = _push2(hk1, hk2, hi, size, src1[k], src2[k], s)
+    b1 = np.inf
+    b2 = np.inf
+    bt = -1
+    settled = 0
+    while size > 0:
+        k1 = hk1[0]
+        k2 = hk2[0]
+        u, size = _pop2(hk1, hk2, hi, size)
+        if done[u] or _less2(d1[u], d2[u], k1, k2):
+            continue
+        if not _less2(k1, k2, b1, b2):
+            break
+        done[u] = True
+        settled += 1
+        for t in range(len(tgt)):
+            if tgt[t] == u and _less2(k1 + tgt1[t], k2 + tgt2[t], b1, b2):
+                b1 = k1 + tgt1[t]
+                b2 = k2 + tgt2[t]
+                bt = t
+        for j in range(indptr[u], indptr[u + 1]):
+            e = eid[j]
+            if not allowed[e]:
+                continue
+            v = nbr[j]
+            if done[v]:
+                continue
+            n1 = k1 + w1[e]
+            n2 = k2 + w2[e]
+            if _less2(n1, n2, d1[v], d2[v]):
+                d1[v] = n1
+                d2[v] = n2
+                pnode[v] = u
+                pedge[v] = e
+                size = _push2(hk1, hk2, hi, size, n1, n2, v)
+    return bt, b1, b2, settled
+
+
+@njit(cache=True, nogil=True)
+def best_first(indptr, nbr, eid, allowed, node_s, src, tgt, pnode, pedge):
+    """The paper's Algorithm 1 on a graph: expand nodes by decreasing signal ``node_s`` from the sources,
+    a node's predecessor fixed when it is first discovered; stop when a target is popped.
+
+    Returns the index of the popped target (-1 when none is reachable) and the number expanded;
+    ``pnode``/``pedge`` hold the discovery tree (-1 at the sources).
+    """
+    n = len(indptr) - 1
+    for i in range(n):
+        pnode[i] = -1
+        pedge[i] = -1
+    seen = np.zeros(n, np.bool_)
+    cap = n + len(src) + 1
+    hk1 = np.empty(cap, np.float64)
+    hk2 = np.empty(cap, np.float64)
+    hi = np.empty(cap, np.int64)
+    size = 0
+    order = 0.0
+    for k in range(len(src)):
+        s = src[k]
+        if not seen[s]:
+            seen[s] = True
+            size = _push2(hk1, hk2, hi, size, -node_s[s], order, s)
+            order += 1.0
+    expanded = 0
+    while size > 0:
+        u, size = _pop2(hk1, hk2, hi, size)
+        expanded += 1
+        for t in range(len(tgt)):
+            if tgt[t] == u:
+                return t, expanded
+        for j in range(indptr[u], indptr[u + 1]):
+            e = eid[j]
+            v = nbr[j]
+            if not allowed[e] or seen[v]:
+                continue
+            seen[v] = True
+            pnode[v] = u
+            pedge[v] = e
+            size = _push2(hk1, hk2, hi, size, -node_s[v], order, v)
+            order += 1.0
+    return -1, expanded
+
+
+@njit(cache=True, nogil=True)
+def maximin(indptr, nbr, eid, bw, allowed, src, srcb, tgt, tgtb):
+    """Largest bottleneck (the weakest edge value ``bw`` on the way, maximised) from the sources
+    (each with its own bottleneck ``srcb``) to any target (capped by ``tgtb``); ``-inf`` if none."""
+    n = len(indptr) - 1
+    b = np.full(n, -np.inf)
+    done = np.zeros(n, np.bool_)
+    cap = len(nbr) + len(src) + 1
+    hk1 = np.empty(cap, np.float64)
+    hk2 = np.zeros(cap, np.float64)
+    hi = np.empty(cap, np.int64)
+    size = 0
+    for k in range(len(src)):
+        s = src[k]
+        if srcb[k] > b[s]:
+            b[s] = srcb[k]
+            size = _push2(hk1, hk2, hi, size, -srcb[k], 0.0, s)
+    best = -np.inf
+    while size > 0:
+        key = -hk1[0]
+        u, size = _pop2(hk1, hk2, hi, size)
+        if done[u] or key < b[u]:
+            continue
+        if key <= best:
+            break
+        done[u] = True
+        for t in range(len(tgt)):
+            if tgt[t] == u:
+                best = max(best, min(key, tgtb[t]))
+        for j in range(indptr[u], indptr[u + 1]):
+            e = eid[j]
+            v = nbr[j]
+            if not allowed[e] or done[v]:
+                continue
+            nb = min(key, bw[e])
+            if nb > b[v]:
+                b[v] = nb
+                size = _push2(hk1, hk2, hi, size, -nb, 0.0, v)
+    return best
