@@ -295,3 +295,26 @@ def test_read_avoid_frames(small_twin):
         read_avoid({"type": "Polygon", "coordinates": [[[1000, 1000], [4000, 1000], [4000, 4000], [1000, 1000]]]},
                    small_twin)
     assert math.isfinite(Polygon(got[0]["polygon"]).area)
+
+
+def test_api_route_network_mode(small_twin_dir, small_twin):
+    from fastapi.testclient import TestClient
+
+    import ctmap.interfaces.api as api_mod
+
+    net = small_twin.network()
+    a, b = net.xy[0].tolist(), net.xy[int(np.argmax(np.hypot(*(net.xy - net.xy[0]).T)))].tolist()
+    with TestClient(api_mod.create_app(small_twin_dir)) as c:
+        r = c.post("/api/route", json={"start": a, "end": b, "mode": "network"})
+        assert r.status_code == 200, r.text
+        props = r.json()["properties"]
+        assert props["mode"] == "network"
+        assert sum(s["distance_m"] for s in props["instructions"]) == pytest.approx(props["stats"]["length_m"])
+        assert props["distance_m"][-1] == pytest.approx(props["stats"]["length_m"], abs=1e-3)  # rounded to mm
+        grid = c.post("/api/route", json={"start": a, "end": b, "snap": True}).json()["properties"]
+        assert "instructions" not in grid  # the default stays grid mode
+        far = c.post("/api/route", json={"start": [5000.0, 5000.0], "end": b, "mode": "network"})
+        assert far.status_code == 422 and far.json()["code"] == "NoSegment"
+        cmp = c.post("/api/compare", json={"start": a, "end": b, "mode": "network",
+                                           "objectives": ["shortest", "widest"]})
+        assert cmp.status_code == 200 and all(f["properties"]["mode"] == "network" for f in cmp.json()["features"])

@@ -82,6 +82,16 @@ class NetworkRoute:
                                        threshold_dbm=self.threshold_dbm)
         return self._steps
 
+    @property
+    def rss_dbm(self) -> np.ndarray | None:
+        """Signal (dBm) at each point of :attr:`path_m` (the cell under it)."""
+        if self.grid.rss_dbm is None:
+            return None
+        c = self.grid.cell_size
+        ix = np.clip((self.path_m[:, 0] // c).astype(np.int64), 0, self.grid.nx - 1)
+        iy = np.clip((self.path_m[:, 1] // c).astype(np.int64), 0, self.grid.ny - 1)
+        return self.grid.rss_dbm[iy, ix].astype(np.float64)
+
     def profile(self) -> tuple[np.ndarray, np.ndarray | None]:
         """Distance along the route (metres, at each sample's middle) and the signal there (dBm)."""
         _, cells, lens = self._samples

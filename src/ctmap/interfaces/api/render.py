@@ -135,6 +135,9 @@ def route_feature(route, twin: Twin, *, wgs84: bool = False) -> dict:
     props["distance_m"] = dist
     if wgs84:
         props["wgs84"] = {"type": "LineString", "coordinates": twin.local_to_wgs84(path)}
+    if getattr(route, "mode", "grid") == "network":
+        props["mode"] = "network"
+        props["instructions"] = route.instructions
     return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": path}, "properties": props}
 
 

@@ -45,10 +45,23 @@ class RouteOptions(_Strict):
     wgs84: bool = Field(False, description="also return the geometry in WGS84 (georeferenced twins only)")
 
 
+class AvoidArea(_Strict):
+    name: str = Field("area", max_length=100)
+    polygon: list[Point] = Field(min_length=3, max_length=2000, description="exterior ring, [x, y] metres")
+
+
+ModeName = Literal["grid", "network", "auto"]
+MODE_DOC = ("grid: any walkable cell (the default, as before); network: along the OSM walking network stored with "
+            "the twin (turn-by-turn instructions); auto: network when the twin has one")
+
+
 class RouteBody(RouteOptions):
     start: Point
     end: Point
     objective: ObjectiveName = "inverse-signal"
+    mode: ModeName = Field("grid", description=MODE_DOC)
+    via: list[Point] = Field(default_factory=list, max_length=10, description="points to pass, in order")
+    avoid: list[AvoidArea] = Field(default_factory=list, max_length=20, description="areas never entered")
 
 
 class CompareBody(RouteOptions):
@@ -57,6 +70,7 @@ class CompareBody(RouteOptions):
     objectives: list[ObjectiveName] | None = Field(
         None, min_length=1, max_length=len(OBJECTIVE_NAMES), description="default: every objective"
     )
+    mode: ModeName = Field("grid", description=MODE_DOC)
 
 
 class AskBody(_Strict):
@@ -159,6 +173,9 @@ class RouteProperties(BaseModel):
     rss_dbm: list[Num] = Field(description="RSS at each point of the geometry, dBm")
     distance_m: list[float] = Field(description="distance along the route at each point, metres")
     wgs84: LineString | None = Field(None, description="the geometry as (lon, lat), when asked for")
+    mode: ModeName | None = Field(None, description="network for a route along the streets (absent: grid)")
+    instructions: list[dict[str, Any]] | None = Field(
+        None, description="network mode: turn-by-turn steps {text, street, turn, distance_m, mean_rss_dbm, min_rss_dbm}")
 
 
 class RouteFeature(BaseModel):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from ....twin import planner
 from ..deps import State, ok
 from ..limits import check_budget, run_bounded
 from ..render import route_feature
@@ -29,8 +30,10 @@ def route_options(body: RouteOptions) -> dict:
 async def route(body: RouteBody, state: State):
     t = state.twin
     check_budget(state.limits, t, [body.objective], body.max_detour)  # search budget (.limits)
-    r = await run_bounded(state.pool, state.limits, lambda: t.route(
-        tuple(body.start), tuple(body.end), objective=body.objective, **route_options(body)))
+    avoid = [{"name": a.name, "polygon": a.polygon} for a in body.avoid]
+    r = await run_bounded(state.pool, state.limits, lambda: planner.plan_routes(
+        t, tuple(body.start), tuple(body.end), body.objective, mode=body.mode, via=body.via, avoid=avoid,
+        **route_options(body))[0])
     return json_response(route_feature(r, t, wgs84=body.wgs84))
 
 
@@ -40,7 +43,11 @@ async def compare(body: CompareBody, state: State):
     names = body.objectives or list(OBJECTIVE_NAMES)
     opts = route_options(body)
     check_budget(state.limits, t, names, body.max_detour)  # search budget (.limits)
-    if set(names) == set(OBJECTIVE_NAMES):
+    if t.resolve_mode(body.mode) == "network":
+        routes = await run_bounded(state.pool, state.limits, lambda: {
+            n: planner.plan_routes(t, tuple(body.start), tuple(body.end), n, mode="network", **opts)[0]
+            for n in names})
+    elif set(names) == set(OBJECTIVE_NAMES):
         routes = await run_bounded(state.pool, state.limits,
                                    lambda: t.grid().compare(tuple(body.start), tuple(body.end), **opts))
     else:
