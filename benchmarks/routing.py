@@ -363,7 +363,14 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-big", action="store_true", help="also time scipy at the big size (needs ~6 GB)")
     ap.add_argument("--movingai", action="store_true", help="run every Moving AI street scenario")
     ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument("--network", metavar="TWIN", help="only network mode on this twin against networkx "
+                                                      "(benchmarks/network.py)")
     a = ap.parse_args(argv)
+    if a.network:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import network  # noqa: PLC0415  (the sibling benchmark)
+
+        return network.main(["--twin", a.network])
     out = {}
     if not a.skip_default:
         grid, label = load_default(a.twin)

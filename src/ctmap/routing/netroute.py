@@ -43,11 +43,18 @@ class NetworkRoute:
         self.options = dict(options or {})
         self.info = dict(info or {})
         self.twin_version = network.version
-        self.path_m = network.parts_path(self.parts) if path_m is None else np.asarray(path_m)
+        self._path = None if path_m is None else np.asarray(path_m)
         self._pieces = None
         self.reference = None  # a callable giving the shortest route between the same points (stats)
         self._stats = None
         self._steps = None
+
+    @property
+    def path_m(self) -> np.ndarray:
+        """The polyline ``[M, 2]`` (metres, local frame), built on first use."""
+        if self._path is None:
+            self._path = self.network.parts_path(self.parts)
+        return self._path
 
     @property
     def _samples(self):

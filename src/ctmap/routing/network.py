@@ -38,6 +38,7 @@ from ..errors import InvalidQuery, NoRoute, NoSegment
 from . import kernels as K
 from .objectives import INVERSE_EPS, OBJECTIVES, check_objective, check_options, signal_span
 
+BUCKET_M = 25.0  # side of the snapping index's buckets, metres
 ADDITIVE = ("shortest", "inverse-signal", "balanced", "coverage")
 
 
@@ -73,6 +74,7 @@ class Network:
         self.length = np.hypot(*(b - a).T)
         self._csr()
         self._sample()
+        self._buckets()
         self._cache: dict = {}
 
     # ------------------------------------------------------------------ construction
@@ -86,6 +88,27 @@ class Network:
         np.cumsum(np.bincount(heads, minlength=n), out=self.indptr[1:])
         self.nbr = tails[order].astype(np.int64)
         self.eid = eid[order].astype(np.int64)
+
+    def _buckets(self, size: float = BUCKET_M) -> None:
+        """A uniform grid of ``size``-metre buckets listing the segments whose bounding box meets each
+        (the snapping index)."""
+        a, b = self.xy[self.edges[:, 0]], self.xy[self.edges[:, 1]]
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        self.b0 = self.xy.min(0) - size
+        nb = np.floor((self.xy.max(0) + size - self.b0) / size).astype(np.int64) + 1
+        self.nbx, self.nby = int(nb[0]), int(nb[1])
+        i0, i1 = ((lo - self.b0) // size).astype(np.int64), ((hi - self.b0) // size).astype(np.int64)
+        items = [[] for _ in range(self.nbx * self.nby)]
+        for e in range(len(self.edges)):
+            for j in range(i0[e, 1], i1[e, 1] + 1):
+                for i in range(i0[e, 0], i1[e, 0] + 1):
+                    items[j * self.nbx + i].append(e)
+        self.bptr = np.zeros(len(items) + 1, np.int64)
+        np.cumsum([len(x) for x in items], out=self.bptr[1:])
+        self.bitems = np.array([e for x in items for e in x], np.int64)
+        self.bsize = float(size)
+        self._seg = (np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+                     np.ascontiguousarray(b[:, 0]), np.ascontiguousarray(b[:, 1]))
 
     def _sample(self) -> None:
         """Pieces of every edge: ``off`` (CSR offsets per edge), ``pcell`` (iy, ix) and ``plen`` metres."""
@@ -158,24 +181,30 @@ class Network:
             self._cache[key] = red.reduceat(v, self.off[:-1])
         return self._cache[key]
 
+    def _prefix(self, vals: np.ndarray) -> np.ndarray:
+        """Prefix sums of piece values (``P[i]`` = sum of pieces before ``i``), cached per array."""
+        key = ("prefix", id(vals))
+        if key not in self._cache:
+            self._cache[key] = (vals, np.concatenate([[0.0], np.cumsum(vals)]))
+        return self._cache[key][1]
+
     def partial(self, vals: np.ndarray, edge: int, t0: float, t1: float, bottleneck: bool) -> float:
         """The value of the stretch ``[t0, t1]`` (fractions of ``edge``, either order): the pieces'
         values pro rata (sums) or the smallest value of a piece it touches (bottlenecks)."""
-        lo, hi = min(t0, t1), max(t0, t1)
+        lo, hi = (t0, t1) if t0 <= t1 else (t1, t0)
         n = int(self.npieces[edge])
-        pv = vals[self.off[edge]: self.off[edge + 1]]
+        o = int(self.off[edge])
         if bottleneck:
             k0, k1 = min(int(lo * n), n - 1), min(int(math.ceil(hi * n - 1e-12)) - 1, n - 1)
-            return float(pv[k0: max(k0, k1) + 1].min())
-        return float(self._cum(pv, n, hi) - self._cum(pv, n, lo))
+            return float(vals[o + k0: o + max(k0, k1) + 1].min())
+        P = self._prefix(vals)
 
-    @staticmethod
-    def _cum(pv: np.ndarray, n: int, t: float) -> float:
-        m = min(int(t * n), n)
-        out = float(pv[:m].sum())
-        if m < n:
-            out += (t * n - m) * float(pv[m])
-        return out
+        def cum(t):
+            m = min(int(t * n), n)
+            out = P[o + m] - P[o]
+            return out + (t * n - m) * vals[o + m] if m < n else out
+
+        return float(cum(hi) - cum(lo))
 
     # ------------------------------------------------------------------ snapping
     def allowed_edges(self, avoid=None) -> np.ndarray:
@@ -198,25 +227,18 @@ class Network:
         p = np.asarray(point, np.float64).reshape(2)
         if not np.all(np.isfinite(p)):
             raise InvalidQuery(f"{what} must be two finite numbers (x, y metres), got {point!r}")
-        if allowed is None or allowed.all():
-            if "tree" not in self._cache:
-                self._cache["tree"] = shapely.STRtree(self._segments())
-            cand = self._cache["tree"].query_nearest(shapely.points(p), all_matches=True)
-        else:
-            cand = np.flatnonzero(allowed)
-        if len(cand) == 0:
+        ok = np.ones(len(self.edges), bool) if allowed is None else allowed
+        e, t, d = K.snap_point(float(p[0]), float(p[1]), float(snap_radius), *self._seg, ok, self.bptr, self.bitems,
+                               float(self.b0[0]), float(self.b0[1]), self.bsize, self.nbx, self.nby)
+        if e >= 0:
+            a, b = self.xy[self.edges[e, 0]], self.xy[self.edges[e, 1]]
+            return Snap(int(e), float(t), a + t * (b - a), float(d))
+        if not ok.any():
             raise NoRoute("every street of the network meets an avoid area; give smaller avoid areas")
-        a, b = self.xy[self.edges[cand, 0]], self.xy[self.edges[cand, 1]]
-        ab = b - a
-        t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0.0, 1.0)
-        q = a + t[:, None] * ab
-        d = np.hypot(*(q - p).T)
-        i = int(np.argmin(d))
-        if d[i] > snap_radius:
-            raise NoSegment(f"{what} ({p[0]:.1f}, {p[1]:.1f}) is {d[i]:.1f} m from the nearest street, beyond "
-                            f"the snap radius of {snap_radius:g} m; move it onto a street, widen --snap-radius, "
-                            "or use --mode grid")
-        return Snap(int(cand[i]), float(t[i]), q[i], float(d[i]))
+        far = shapely.distance(shapely.points(p), self._segments()[ok]).min()  # the message's distance
+        raise NoSegment(f"{what} ({p[0]:.1f}, {p[1]:.1f}) is {far:.1f} m from the nearest street, beyond "
+                        f"the snap radius of {snap_radius:g} m; move it onto a street, widen --snap-radius, "
+                        "or use --mode grid")
 
     # ------------------------------------------------------------------ search
     def _ends(self, sn: Snap, vals, bottleneck: bool):
@@ -289,18 +311,11 @@ class Network:
         return self._parts(s, d, int(tgt[bt]), pn, pe), {"expanded": int(expanded)}
 
     def _parts(self, s: Snap, d: Snap, last: int, pn, pe) -> list:
-        chain = []
-        node = last
-        while pn[node] >= 0:
-            e = int(pe[node])
-            u = int(pn[node])
-            chain.append((e, 0.0, 1.0) if self.edges[e, 0] == u else (e, 1.0, 0.0))
-            node = u
-        first = node
-        chain.reverse()
+        es, fw, first = K.chain_parts(pn, pe, last, self.edges)
         t_first = 0.0 if self.edges[s.edge, 0] == first else 1.0
         t_last = 0.0 if self.edges[d.edge, 0] == last else 1.0
-        return [(s.edge, s.t, t_first), *chain, (d.edge, t_last, d.t)]
+        mid = [(e, 0.0, 1.0) if f else (e, 1.0, 0.0) for e, f in zip(es.tolist(), fw.tolist())]
+        return [(s.edge, s.t, t_first), *mid, (d.edge, t_last, d.t)]
 
     # ------------------------------------------------------------------ values of a route
     def parts_value(self, parts, objective: str, threshold_dbm=-100.0, lam=1.0) -> float:
@@ -311,10 +326,13 @@ class Network:
         if bottleneck:
             _, k, _ = self._piece_index(parts)
             return -float(vals[k].min())
-        full = [e for e, a, b in parts if {a, b} == {0.0, 1.0}]
-        total = float(self.edge_values(objective, threshold_dbm, lam)[full].sum()) if full else 0.0
-        return total + sum(self.partial(vals, e, a, b, False) for e, a, b in parts
-                           if {a, b} != {0.0, 1.0} and a != b)
+        full, rest = [], 0.0
+        for e, a, b in parts:
+            if a + b == 1.0 and a * b == 0.0:  # a whole edge, either way
+                full.append(e)
+            elif a != b:
+                rest += self.partial(vals, e, a, b, False)
+        return rest + (float(self.edge_values(objective, threshold_dbm, lam)[full].sum()) if full else 0.0)
 
     def _piece_index(self, parts):
         """Per stretch of a piece, in walking order: part index, global piece index, metres."""

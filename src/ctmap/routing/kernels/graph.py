@@ -169,3 +169,59 @@ def maximin(indptr, nbr, eid, bw, allowed, src, srcb, tgt, tgtb):
                 b[v] = nb
                 size = _push2(hk1, hk2, hi, size, -nb, 0.0, v)
     return best
+
+
+@njit(cache=True, nogil=True)
+def snap_point(px, py, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, size, nbx, nby):
+    """Nearest point of an allowed segment ``(ax, ay) -> (bx, by)`` to ``(px, py)`` within ``radius``,
+    scanning only the buckets (square cells of ``size`` metres from ``(x0, y0)``, CSR ``bptr`` /
+    ``bitems`` of the segments whose bounding box meets each) that the radius reaches.
+
+    Returns ``(edge, t, distance)``; edge -1 when no allowed segment lies within the radius.
+    """
+    i0 = max(0, int((px - radius - x0) // size))
+    i1 = min(nbx - 1, int((px + radius - x0) // size))
+    j0 = max(0, int((py - radius - y0) // size))
+    j1 = min(nby - 1, int((py + radius - y0) // size))
+    best, be, bt = np.inf, -1, 0.0
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            b = j * nbx + i
+            for k in range(bptr[b], bptr[b + 1]):
+                e = bitems[k]
+                if not allowed[e]:
+                    continue
+                dx, dy = bx[e] - ax[e], by[e] - ay[e]
+                L2 = dx * dx + dy * dy
+                t = ((px - ax[e]) * dx + (py - ay[e]) * dy) / L2 if L2 > 0 else 0.0
+                t = min(1.0, max(0.0, t))
+                qx, qy = ax[e] + t * dx - px, ay[e] + t * dy - py
+                d = np.sqrt(qx * qx + qy * qy)
+                if d < best or (d == best and e < be):
+                    best, be, bt = d, e, t
+    if best > radius:
+        return -1, 0.0, best
+    return be, bt, best
+
+
+@njit(cache=True, nogil=True)
+def chain_parts(pnode, pedge, last, edges):
+    """Edges and directions from the source a search started at to node ``last``: ``(edge ids,
+    forward flags, first node)`` in walking order (forward: walked from ``edges[e, 0]`` to ``edges[e, 1]``)."""
+    n = 0
+    node = last
+    while pnode[node] >= 0:
+        n += 1
+        node = pnode[node]
+    es = np.empty(n, np.int64)
+    fw = np.empty(n, np.bool_)
+    node = last
+    i = n - 1
+    while pnode[node] >= 0:
+        e = pedge[node]
+        u = pnode[node]
+        es[i] = e
+        fw[i] = edges[e, 0] == u
+        node = u
+        i -= 1
+    return es, fw, node
