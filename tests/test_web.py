@@ -142,7 +142,19 @@ def test_click_two_points_route_and_stats(server, browser, small_twin):
     shown = float(page.locator("#stats-table tr[data-metric=length_m] td").nth(1).inner_text())
     ref = httpx.post(server + "/api/route", json={"start": page.evaluate("() => window.ctmap.start"),
                                                    "end": page.evaluate("() => window.ctmap.end"),
-                                                   "objective": "inverse-signal", "snap": True, "snap_radius": 50}).json()
+                                                   "objective": "inverse-signal", "snap": True, "snap_radius": 50,
+                                                   "mode": "network"}).json()
+    # the twin has a street network: the page routes along the streets by default and says how
+    assert page.locator("#way-select").input_value() == "network" and page.locator("#way-row").is_visible()
+    steps = page.locator("#directions-list li")
+    assert steps.count() == len(ref["properties"]["instructions"]) and "Arrive" in steps.last.inner_text()
+    assert page.locator(".leaflet-control-layers-overlays label", has_text="Streets").count() == 1
+    page.select_option("#way-select", "grid")  # the same pair over any walkable cell: no directions
+    page.wait_for_function("() => !window.ctmap.busy && window.ctmap.routes.length === 1 && "
+                           "!window.ctmap.routes[0].feature.properties.instructions", timeout=30_000)
+    assert page.locator("#directions-card").is_hidden()
+    page.select_option("#way-select", "network")
+    page.wait_for_selector("#directions-card:not([hidden])", timeout=30_000)
     assert shown == pytest.approx(ref["properties"]["stats"]["length_m"], abs=0.05)
     assert page.locator("#stats-table tr[data-metric=mean_rss_dbm]").get_attribute("title")  # rows explain themselves
     assert "Objective cost" not in page.locator("#stats-table").inner_text()

@@ -178,3 +178,21 @@ def read_network(path, window) -> tuple[dict, dict] | None:
     else:
         return None
     return build_network(segs, window, source=str(p.name))
+
+
+def streets_geojson(arrays: dict, record: dict) -> dict:
+    """The stored network as GeoJSON (local metres): one MultiLineString feature per OSM way, with its
+    ``name`` (may be empty), ``kind`` and ``osm_id``."""
+    xy, e, meta, ways = (arrays[k] for k in ARRAYS)
+    names, kinds = record.get("names", []), record.get("kinds", [])
+    by_way: dict[int, list] = {}
+    for i in range(len(e)):
+        by_way.setdefault(int(ways[i]), []).append(i)
+    feats = []
+    for wid, idx in by_way.items():
+        m = meta[idx[0]]
+        lines = [[[round(float(v), 2) for v in xy[e[i, 0]]], [round(float(v), 2) for v in xy[e[i, 1]]]] for i in idx]
+        feats.append({"type": "Feature", "geometry": {"type": "MultiLineString", "coordinates": lines},
+                      "properties": {"name": names[m[0]] if m[0] < len(names) else "",
+                                     "kind": kinds[m[1]] if m[1] < len(kinds) else "way", "osm_id": wid}})
+    return {"type": "FeatureCollection", "frame": "local", "features": feats}

@@ -108,6 +108,10 @@ def info(
     for b in d["base_stations"]:
         x, y, z = b["position_m"]
         typer.echo(f"  {b['name']}: ({x:.1f}, {y:.1f}, {z:.1f}) m, {b['power_dbm']:g} dBm{'' if b['enabled'] else ' (off)'}  {b['mount']}")
+    net = d.get("network")
+    typer.echo(f"  street network: {net['nodes']} nodes, {net['edges']} segments, {net['length_m'] / 1000:.1f} km "
+               f"(from {net['source']}; routes default to --mode network)" if net else
+               "  street network: none (routes use the grid)")
     conv = d.get("convergence") or {}
     if "noise" in conv:
         typer.echo(f"  convergence: rays reach {conv['coverage_raw']:.1%} of walkable cells; noise "

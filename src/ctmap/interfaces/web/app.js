@@ -11,6 +11,7 @@ import { draw, initMap, inMap, worldSize } from "./map.js";
 import { setMapClick, wireMap } from "./mapinput.js";
 import { drawProfile } from "./profile.js";
 import { planRoute, renderStats, syncInputs } from "./route.js";
+import { loadStreets } from "./streets.js";
 import "./chat.js";
 import { dropObstacle, followVersion, liveUnavailable, loadTwin, renderObstacles } from "./live.js";
 
@@ -69,6 +70,7 @@ async function init() {
     if (S.example) $("chat-example").textContent = `“${S.example}”`;
     await loadTwin();
     initMap(); wireMap();
+    try { await loadStreets(S.map, S.control); } catch (e) { toast("The street network did not load: " + errText(e)); }
     if (!health.live_updates) liveUnavailable("Live updates are not available on this server (read-only twin).");
     renderObstacles(); draw();
     new ResizeObserver(() => { if (S.map) S.map.invalidateSize(); drawProfile(); }).observe($("map-wrap"));

@@ -5,6 +5,7 @@
 import { $, S, OBJ, COMPARE_DEFAULT, METRICS, api, clearToast, errText, esc, fmt, hint, round1, routeOptions, toast } from "./state.js";
 import { draw, refreshTiles } from "./map.js";
 import { drawProfile } from "./profile.js";
+import { renderDirections } from "./streets.js";
 
 export function syncInputs() {
   $("start-input").value = S.start ? `${round1(S.start[0])}, ${round1(S.start[1])}` : "";
@@ -71,7 +72,7 @@ export function routeHint() {
 export function renderStats() {
   const table = $("stats-table"), empty = $("stats-empty"), chips = $("route-toggles");
   chips.innerHTML = "";
-  if (!S.routes.length) { table.hidden = true; chips.hidden = true; empty.hidden = false; $("stats-sub").textContent = ""; $("stats-help").hidden = true; return; }
+  if (!S.routes.length) { table.hidden = true; chips.hidden = true; empty.hidden = false; $("stats-sub").textContent = ""; $("stats-help").hidden = true; renderDirections(); return; }
   table.hidden = false; empty.hidden = true;
   $("stats-sub").textContent = `twin v${S.routes[0].feature.properties.twin_version}`;
   chips.hidden = S.routes.length < 2;
@@ -100,6 +101,7 @@ export function renderStats() {
   }
   table.innerHTML = html + "</tbody>";
   $("stats-help").hidden = false;
+  renderDirections();
 }
 
 // ------------------------------------------------------------------ controls
@@ -117,4 +119,4 @@ $("swap-btn").addEventListener("click", () => { [S.start, S.end] = [S.end, S.sta
 $("clear-btn").addEventListener("click", () => { S.start = S.end = null; S.routes = []; syncInputs(); renderStats(); drawProfile(); draw(); clearToast(); hint("Click or tap the map to set the start."); });
 ["start-input", "end-input"].forEach((id) => $(id).addEventListener("keydown", (e) => { if (e.key === "Enter") planRoute(); }));
 $("threshold-input").addEventListener("change", () => { refreshTiles(); if (S.start && S.end) planRoute(); });
-["snap-input", "snap-radius"].forEach((id) => $(id).addEventListener("change", () => { if (S.start && S.end) planRoute(); }));
+["snap-input", "snap-radius", "way-select"].forEach((id) => $(id).addEventListener("change", () => { if (S.start && S.end) planRoute(); }));

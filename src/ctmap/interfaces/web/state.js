@@ -107,6 +107,7 @@ export function indexAtDistance(dist, d) {
 export function routeOptions() {
   const thr = Number($("threshold-input").value);
   const rad = Number($("snap-radius").value);
+  const way = $("way-row") && !$("way-row").hidden ? $("way-select").value : "grid";
   return { snap: $("snap-input").checked, snap_radius: Number.isFinite(rad) && rad > 0 ? Math.min(rad, 500) : 50,
-    threshold_dbm: Number.isFinite(thr) ? thr : -100 };
+    threshold_dbm: Number.isFinite(thr) ? thr : -100, mode: way };
 }

@@ -13,9 +13,10 @@ from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 
 from ...._version import __version__
-from ....errors import NoRoute
+from ....errors import NoNetwork, NoRoute
 from ....routing.geometry import nearest_walkable, resolve_point
 from ....semantic.landmarks import landmark_score, match_landmark, normalize
+from ....twin.streets import streets_geojson
 from ..deps import ERR, State, ok
 from ..render import rss_at
 from ..tiles import tiles_of
@@ -71,6 +72,14 @@ def heatmap(state: State,
 @router.get("/api/twin/buildings", summary="Building footprints (GeoJSON, local metres)")
 def buildings(state: State):
     return json_response(state.twin.buildings_geojson())
+
+
+@router.get("/api/twin/streets", summary="The street network of network mode (GeoJSON, local metres; 422 NoNetwork when none)")
+def streets(state: State):
+    t = state.twin
+    if not t.has_network:
+        raise NoNetwork("this twin has no street network; routes use the grid")
+    return json_response(streets_geojson(t.extra_arrays, t.manifest["network"]))
 
 
 @router.get("/api/twin/landmarks", summary="Named places with their nearest walkable cell")
