@@ -159,6 +159,16 @@ class NetworkRoute:
 
 def _legs(network: Network, points, objective, opts, allowed, snap_radius, weights=None):
     """Search every leg between consecutive points; returns (parts, snaps, info)."""
+    if objective in ADDITIVE:  # the compiled path; None where the general one must say what is wrong
+        got = [network.leg_additive(a, b, objective, allowed=allowed, weights=weights, snap_radius=snap_radius, **opts)
+               for (a, _), (b, _) in zip(points[:-1], points[1:])]
+        if all(g is not None for g in got):
+            parts = [p for g in got for p in g[0]]
+            snaps = [got[0][1]] + [g[2] for g in got]
+            info = {"settled": sum(g[3]["settled"] for g in got)}
+            if weights is None:  # the search's own sum: the route's cost (the same pieces, added in walking order)
+                info["cost"] = sum(g[3]["cost"] for g in got)
+            return parts, snaps, info
     snaps = [network.snap(p, w, snap_radius, allowed) for p, w in points]
     parts, info = [], {"settled": 0}
     for a, b in zip(snaps[:-1], snaps[1:]):
@@ -201,7 +211,9 @@ def plan(network: Network, start, end, objective: str = "inverse-signal", *, sna
 
 
 def _finish(network, objective, parts, snaps, opts, info, snap_radius, allowed) -> NetworkRoute:
-    cost = network.parts_value(parts, objective, **opts)
+    cost = info.pop("cost", None)
+    if cost is None:
+        cost = network.parts_value(parts, objective, **opts)
     route = NetworkRoute(network, objective, parts, cost, snap={"start_m": snaps[0].dist_m, "end_m": snaps[-1].dist_m},
                          options={**opts, "snap_radius": snap_radius}, info=info)
 

@@ -30,6 +30,7 @@ switch off each edge that meets them.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import shapely
@@ -75,6 +76,7 @@ class Network:
         self._csr()
         self._sample()
         self._buckets()
+        self._all = np.ones(len(self.edges), bool)  # "every edge allowed", shared read-only
         self._cache: dict = {}
 
     # ------------------------------------------------------------------ construction
@@ -107,6 +109,7 @@ class Network:
         np.cumsum([len(x) for x in items], out=self.bptr[1:])
         self.bitems = np.array([e for x in items for e in x], np.int64)
         self.bsize = float(size)
+        self.b0x, self.b0y = float(self.b0[0]), float(self.b0[1])
         self._seg = (np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
                      np.ascontiguousarray(b[:, 0]), np.ascontiguousarray(b[:, 1]))
 
@@ -296,6 +299,42 @@ class Network:
             raise NoRoute("no route along the streets between these points")
         return self._parts(s, d, int(tgt[bt]), pn, pe), info
 
+    def leg_additive(self, a, b, objective: str, *, threshold_dbm=-100.0, lam=1.0, allowed=None, weights=None,
+                     snap_radius: float = 25.0):
+        """One leg of an additive objective in one compiled call (snap both points, search): returns
+        ``(parts, snap_a, snap_b, info)`` (``info["cost"]``: the leg's cost under ``weights`` if given),
+        or ``None`` when a point is beyond the radius or no route exists (the caller's general path
+        then raises the error that says so)."""
+        allowed = self._all if allowed is None else allowed
+        vals = self.piece_values(objective, threshold_dbm, lam)
+        w1 = self.edge_values(objective, threshold_dbm, lam) if weights is None else weights
+        ax, ay, bx, by = (float(v) for v in (a[0], a[1], b[0], b[1]))
+        if not all(map(math.isfinite, (ax, ay, bx, by))):
+            return None
+        ws = self._work()
+        st, es, ts, ds, ed, td, dd, last, settled, cost = K.query_additive(
+            ax, ay, bx, by, float(snap_radius), *self._seg, allowed, self.bptr, self.bitems,
+            self.b0x, self.b0y, self.bsize, self.nbx, self.nby, self.edges, self.length, self.off,
+            self.npieces, vals, self._prefix(vals), w1, self.length, self.indptr, self.nbr, self.eid, *ws)
+        if st in (1, 2, 4):
+            return None
+        sa, sb = self._snap_at(es, ts, ds), self._snap_at(ed, td, dd)
+        parts = [(sa.edge, sa.t, sb.t)] if st == 3 else self._parts(sa, sb, int(last), ws[2], ws[3])
+        return parts, sa, sb, {"settled": int(settled), "cost": float(cost)}
+
+    def _snap_at(self, e: int, t: float, d: float) -> Snap:
+        u, v = self.edges[e]
+        return Snap(e, t, self.xy[u] + t * (self.xy[v] - self.xy[u]), d)
+
+    def _work(self):
+        """Scratch arrays of a search (costs, predecessors), one set per thread."""
+        key = ("work", threading.get_ident())
+        ws = self._cache.get(key)
+        if ws is None:
+            n = len(self.xy)
+            ws = self._cache[key] = (np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64))
+        return ws
+
     def _paper(self, s: Snap, d: Snap, allowed, pn, pe):
         if s.edge == d.edge:  # the start's first expansion discovers the end directly
             return [(s.edge, s.t, d.t)], {"expanded": 1}
@@ -314,7 +353,8 @@ class Network:
         es, fw, first = K.chain_parts(pn, pe, last, self.edges)
         t_first = 0.0 if self.edges[s.edge, 0] == first else 1.0
         t_last = 0.0 if self.edges[d.edge, 0] == last else 1.0
-        mid = [(e, 0.0, 1.0) if f else (e, 1.0, 0.0) for e, f in zip(es.tolist(), fw.tolist())]
+        fwd, back = (0.0, 1.0), (1.0, 0.0)
+        mid = [(e, *(fwd if f else back)) for e, f in zip(es.tolist(), fw.tolist())]
         return [(s.edge, s.t, t_first), *mid, (d.edge, t_last, d.t)]
 
     # ------------------------------------------------------------------ values of a route

@@ -23,11 +23,11 @@ it calls in another file does: after editing one of these modules, clear ``__pyc
 
 from .bottleneck import bottleneck, bottleneck_flood, bottleneck_tree
 from .bounds import LM_INF, LM_MAX, TIE, any_greater, masked_min, max_closed, min_ratio, quantise_landmark
-from .graph import best_first, chain_parts, lex_dijkstra, maximin, snap_point
+from .graph import best_first, chain_parts, lex_dijkstra, maximin, query_additive, snap_point
 from .heap import DONE, HEAP_FULL
 from .moves import SQRT2, backtrack, line_cells, move_offsets
 from .search import coverage_search, dijkstra, paper_search
 
-__all__ = ["lex_dijkstra", "best_first", "maximin", "snap_point", "chain_parts", "SQRT2", "HEAP_FULL", "DONE", "TIE", "LM_INF", "LM_MAX", "move_offsets", "line_cells", "backtrack",
+__all__ = ["lex_dijkstra", "best_first", "maximin", "snap_point", "chain_parts", "query_additive", "SQRT2", "HEAP_FULL", "DONE", "TIE", "LM_INF", "LM_MAX", "move_offsets", "line_cells", "backtrack",
            "quantise_landmark", "max_closed", "min_ratio", "masked_min", "any_greater", "dijkstra",
            "paper_search", "coverage_search", "bottleneck_flood", "bottleneck_tree", "bottleneck"]

@@ -225,3 +225,57 @@ def chain_parts(pnode, pedge, last, edges):
         node = u
         i -= 1
     return es, fw, node
+
+
+@njit(cache=True, inline="always")
+def _cum(P, vals, o, n, t):
+    """Value of an edge's pieces from its first node to fraction ``t`` (pro rata inside a piece)."""
+    m = min(int(t * n), n)
+    out = P[o + m] - P[o]
+    if m < n:
+        out += (t * n - m) * vals[o + m]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby,
+                   edges, length, off, npieces, vals, P, w1, w2, indptr, nbr, eid, d1, d2, pnode, pedge):
+    """One additive query end to end: snap both points, search, and say how it ends.
+
+    Returns ``(status, es, ts, ds, ed, td, dd, last, settled, cost)``: status 0 routed through the graph
+    (``last`` the target node), 3 the direct stretch along the shared edge is best, 1/2 the start/end
+    is beyond the radius, 4 no route; ``e*, t*, d*`` the snaps (edge, fraction, distance).
+    """
+    es, ts, ds = snap_point(sx, sy, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby)
+    if es < 0:
+        return 1, es, ts, ds, -1, 0.0, 0.0, -1, 0, np.inf
+    ed, td, dd = snap_point(tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby)
+    if ed < 0:
+        return 2, es, ts, ds, ed, td, dd, -1, 0, np.inf
+    src = np.empty(2, np.int64)
+    tgt = np.empty(2, np.int64)
+    s1 = np.empty(2)
+    s2 = np.empty(2)
+    q1 = np.empty(2)
+    q2 = np.empty(2)
+    o, n = off[es], npieces[es]
+    c = _cum(P, vals, o, n, ts)
+    src[0], src[1] = edges[es, 0], edges[es, 1]
+    s1[0], s1[1] = c, _cum(P, vals, o, n, 1.0) - c
+    s2[0], s2[1] = length[es] * ts, length[es] * (1.0 - ts)
+    o, n = off[ed], npieces[ed]
+    c = _cum(P, vals, o, n, td)
+    tgt[0], tgt[1] = edges[ed, 0], edges[ed, 1]
+    q1[0], q1[1] = c, _cum(P, vals, o, n, 1.0) - c
+    q2[0], q2[1] = length[ed] * td, length[ed] * (1.0 - td)
+    bt, c1, c2, settled = lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, s1, s2, tgt, q1, q2,
+                                       d1, d2, pnode, pedge)
+    if es == ed:
+        o, n = off[es], npieces[es]
+        direct = abs(_cum(P, vals, o, n, td) - _cum(P, vals, o, n, ts))
+        dl = abs(td - ts) * length[es]
+        if bt < 0 or direct < c1 or (direct == c1 and dl <= c2):
+            return 3, es, ts, ds, ed, td, dd, -1, settled, direct
+    if bt < 0:
+        return 4, es, ts, ds, ed, td, dd, -1, settled, np.inf
+    return 0, es, ts, ds, ed, td, dd, tgt[bt], settled, c1
