@@ -1,8 +1,8 @@
 """Small raster helpers shared by every stage (no stage-specific knowledge here).
 
 Owns: walkable components under the move rule (:func:`walkable_components`, :func:`largest_component`), cell-centre coordinates of a grid
-(:func:`cell_centres`) and the rasterisation of footprint polygons into a height map
-(:func:`rasterize_heights`). Cells are ``[iy, ix]``, row 0 southmost; cell ``(ix, iy)`` covers
+(:func:`cell_centres`), the rasterisation of footprint polygons into a height map
+(:func:`rasterize_heights`) and of lines into cells no legal move crosses (:func:`supercover_lines`). Cells are ``[iy, ix]``, row 0 southmost; cell ``(ix, iy)`` covers
 ``[ix*c, (ix+1)*c) x [iy*c, (iy+1)*c)`` metres for cell size ``c``.
 """
 
@@ -64,3 +64,37 @@ def rasterize_heights(polygons, heights, nx: int, ny: int, cell: float) -> np.nd
         sub = H[j0:j1, i0:i1]
         sub[inside] = np.maximum(sub[inside], h)
     return H
+
+
+def supercover_lines(lines, nx: int, ny: int, cell: float) -> np.ndarray:
+    """Boolean mask ``[ny, nx]`` of every cell whose closed square a line touches (the supercover).
+
+    ``lines`` are shapely (Multi)LineStrings or polygon boundaries in the local frame (metres). A
+    cell counts when its closed square ``[ix*c, (ix+1)*c] x [iy*c, (iy+1)*c]`` meets a segment,
+    corners included (tested exactly by the separating axes x, y and the segment's normal, with a
+    tolerance of 1e-9 c that only ever adds cells). No legal move crosses such a line: a straight
+    move lies inside the closed squares of its two cells and a diagonal move inside the 2 x 2 block
+    whose four cells must all be walkable (the move rule), so a move that met the line would start,
+    end or cut a corner in a blocked cell.
+    """
+    out = np.zeros((ny, nx), dtype=bool)
+    eps = 1e-9  # in cells
+    for line in lines:
+        for part in getattr(line, "geoms", [line]):
+            xy = np.asarray(part.coords, dtype=float)[:, :2] / cell  # cell units
+            for (x0, y0), (x1, y1) in zip(xy[:-1], xy[1:]):
+                # candidates: the cells of the bounding box, and the ones left of / below it (a point on a
+                # cell's edge touches both cells of that edge); the exact test below keeps the touched ones
+                i0, i1 = max(0, int(math.floor(min(x0, x1))) - 1), min(nx - 1, int(math.floor(max(x0, x1) + eps)))
+                j0, j1 = max(0, int(math.floor(min(y0, y1))) - 1), min(ny - 1, int(math.floor(max(y0, y1) + eps)))
+                if i0 > i1 or j0 > j1:
+                    continue
+                ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1))
+                inx = (ii <= max(x0, x1) + eps) & (ii + 1 >= min(x0, x1) - eps)
+                iny = (jj <= max(y0, y1) + eps) & (jj + 1 >= min(y0, y1) - eps)
+                dx, dy = x1 - x0, y1 - y0  # corners' sides of the segment's line: some <= 0 <= some
+                s = [dx * (jj + b - y0) - dy * (ii + a - x0) for a in (0, 1) for b in (0, 1)]
+                tol = eps * max(1.0, math.hypot(dx, dy))
+                hit = inx & iny & (np.minimum.reduce(s) <= tol) & (np.maximum.reduce(s) >= -tol)
+                out[jj[hit], ii[hit]] = True
+    return out

@@ -32,6 +32,7 @@ import shapely
 
 from ..errors import ClusterUnavailable, InvalidInput
 from ..raster import cell_centres, largest_component, rasterize_heights
+from . import layers as layermod
 from . import osm as osmmod
 from . import scene as scenemod
 from .distbuild import trace_on_dask
@@ -280,7 +281,7 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
                frequency_hz: float = DEFAULT_FREQUENCY_HZ, cell_size: float = 1.0, settings: RTSettings | None = None,
                building_material: str = "concrete", ground_material: str = "medium_dry_ground",
                figures: bool = True, per_bs_figures: bool = False, progress=None, workers: int | None = None,
-               scheduler: str | None = None) -> Twin:
+               scheduler: str | None = None, walkable_layers=None) -> Twin:
     """Build a twin and (when ``out`` is given) save it atomically to directory ``out``.
 
     Parameters (units): ``window`` (W, S, E, N) degrees WGS84; ``size_m`` (width, height) metres of
@@ -290,6 +291,8 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
     ``workers`` or ``scheduler`` the base stations are traced as Dask tasks
     (:func:`ctmap.twin.distbuild.trace_on_dask`); with ``out`` their results are kept in ``.<out>.build``
     beside it until the twin is saved, so a killed build started again traces only what is missing.
+    ``walkable_layers`` names the layers that block walking (default all of
+    :data:`ctmap.twin.layers.LAYERS`; scenes and GeoJSON have buildings only).
     Raises :class:`ctmap.errors.InvalidInput` for unusable input, before any ray is traced.
     """
     t_all = time.perf_counter()
@@ -303,6 +306,7 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
         raise InvalidInput("give at most one source: --osm, --bbox, --scene or --sionna-scene")
     for mat in (building_material, ground_material):
         scenemod.check_material_frequency(mat, frequency_hz)
+    walkable_layers = layermod.check_layer_names(walkable_layers)
     if out is not None:
         outp = Path(out)
         if outp.exists() and not outp.is_dir():
@@ -351,7 +355,9 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
         height = rasterize_heights([b.polygon for b in buildings], [b.height_m for b in buildings], nx, ny, cell_size)
         timings["scene_s"] = time.perf_counter() - t
         _progress(progress, f"wrote and loaded the scene ({timings['scene_s']:.1f} s)")
-    walkable = walkable_from_heights(height)
+    walkable, blocked_by, layer_record = layermod.walkable_layers(  # buildings, water, rail, barriers
+        height, cell_size, walkable_layers, window=_win_or_none(crs) if crs else None,
+        source=layermod.layer_source(scenario, osm, bbox) if crs else None, progress=progress)
     if not walkable.any():
         raise InvalidInput("the window has no walkable cell")
     if bs is None:
@@ -410,8 +416,9 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
         "noise": {"bandwidth_hz": 100e6, "noise_figure_db": 7.0},
         "events": [],
         "obstacles": [],
+        "walkable_layers": layer_record,
     }
-    extra = {"building_height_m": height.astype(np.float32), "ray_hit": (raw > 0)}
+    extra = {"building_height_m": height.astype(np.float32), "ray_hit": (raw > 0), "blocked_by": blocked_by}
     twin = Twin(pg, walkable, bss, cell_size=cell_size, frequency_hz=frequency_hz, landmarks=landmarks,
                 manifest=manifest, extra_arrays=extra)
     twin._buildings_geojson = buildings_to_geojson(buildings)

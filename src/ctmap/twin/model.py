@@ -290,6 +290,17 @@ class Twin:
         return self._cache["sinr_db"]
 
     @property
+    def walkable_layers(self) -> dict[str, int]:
+        """Blocked cells per walkability layer, ``{layer: cells}`` (layers may share cells), from the
+        manifest's ``walkable_layers`` (:mod:`ctmap.twin.layers`); a twin built before the layers
+        has buildings only, counted from its height map (else from its mask)."""
+        rec = self.manifest.get("walkable_layers")
+        if rec:
+            return {k: int(v["cells"]) for k, v in rec.items()}
+        h = self.extra_arrays.get("building_height_m")
+        return {"buildings": int((h > 0).sum()) if h is not None else int((~self.walkable).sum())}
+
+    @property
     def walkable_fraction(self) -> float:
         return float(self.walkable.mean())
 
@@ -355,6 +366,7 @@ class Twin:
                 for bs in self.base_stations
             ],
             "walkable_fraction": self.walkable_fraction,
+            "walkable_layers": self.walkable_layers,
             "coverage_fraction": self.coverage_fraction,
             "rss_floor_dbm": self.rss_floor_dbm,
             "crs": self.crs,

@@ -72,6 +72,7 @@ def build(
     seed: int = typer.Option(42, help="Ray-tracing seed (BS i uses seed + i)."),
     workers: Optional[int] = typer.Option(None, help="Trace the base stations as Dask tasks on a local cluster of N worker processes (one Dr.Jit thread each); a killed build rerun with the same arguments reuses finished tasks."),
     scheduler: Optional[str] = typer.Option(None, help="Trace on an existing Dask cluster: tcp://HOST:PORT (also $DASK_SCHEDULER_ADDRESS); its workers must see this file system."),
+    walkable_layers: str = typer.Option("buildings,water,rail,barriers", help="Layers that block walking, comma-separated: buildings (always), water, rail, barriers (OSM sources; scenes have buildings only)."),
 ) -> None:
     """Build a twin: footprints -> meshes -> Sionna RT radio maps -> DIR (twin.json, arrays, scene, figures)."""
 
@@ -85,7 +86,7 @@ def build(
         window=_floats(window, 4, "--window"), size_m=_size(size), bs=bs, n_bs=n_bs, power_dbm=power_dbm,
         frequency_hz=frequency, cell_size=cell_size, settings=settings, building_material=building_material,
         ground_material=ground_material, per_bs_figures=per_bs_figures, progress=lambda m: typer.echo(m, err=True),
-        workers=workers, scheduler=scheduler or scheduler_address(),
+        workers=workers, scheduler=scheduler or scheduler_address(), walkable_layers=walkable_layers,
     )
     c = twin.manifest["convergence"]
     typer.echo(f"{twin!r}: coverage {c['coverage_raw']:.1%} of walkable cells hit by a ray, build {twin.manifest['timings_s']['total_s']:.1f} s -> {out}")
@@ -105,6 +106,7 @@ def info(
         return
     typer.echo(repr(t))
     typer.echo(f"  walkable {d['walkable_fraction']:.1%}, coverage {d['coverage_fraction']:.1%}, CRS {d['crs']}")
+    typer.echo("  blocked cells by layer: " + ", ".join(f"{k} {v:,}" for k, v in d["walkable_layers"].items()))
     for b in d["base_stations"]:
         x, y, z = b["position_m"]
         typer.echo(f"  {b['name']}: ({x:.1f}, {y:.1f}, {z:.1f}) m, {b['power_dbm']:g} dBm{'' if b['enabled'] else ' (off)'}  {b['mount']}")
