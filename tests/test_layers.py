@@ -258,3 +258,64 @@ def test_no_route_through_a_closed_fence():
     walk = ~supercover_lines([LineString([(-1, 10.3), (31, 12.7)])], 30, 20, 1.0)
     with pytest.raises(NoRoute):
         Grid(walk).route((5.5, 2.5), (5.5, 17.5), objective="shortest")
+
+
+def _twin_with_water():
+    """A synthetic twin whose row band 40-44 is water (bit 1 of ``blocked_by``), not a building."""
+    from ctmap.twin.synthetic import synthetic_twin
+
+    base = synthetic_twin(nx=80, ny=60, n_buildings=4, n_bs=2, seed=1)
+    water = np.zeros_like(base.walkable)
+    water[40:45] = True
+    bb = ((~base.walkable).astype(np.uint8)) | (water.astype(np.uint8) << 1)
+    t = Twin(base.path_gain, bb == 0, base.base_stations, cell_size=1.0, manifest={
+        "name": "w", "walkable_layers": {"buildings": {"tags": [], "cells": int((~base.walkable).sum())},
+                                         "water": {"tags": [], "cells": int(water.sum())}}},
+             extra_arrays={"blocked_by": bb})
+    return t, base, water
+
+
+def test_web_tiles_and_payload_tell_the_layers_apart():
+    import base64
+
+    from ctmap.interfaces.api import render
+
+    t, base, water = _twin_with_water()
+    scale = render.color_scale(t)
+    rgba = render.layer_rgba(t, "best", scale)
+    only_water = water & base.walkable
+    assert (rgba[only_water] == render.LAYER_RGBA["water"]).all()
+    assert (rgba[~base.walkable] == render.BUILDING_RGBA).all()  # a building over the water stays a building
+    assert not (rgba[t.walkable] == render.LAYER_RGBA["water"]).all(axis=-1).any()
+    old = render.layer_rgba(base, "best", render.color_scale(base))  # no blocked_by: buildings only
+    assert (old[~base.walkable] == render.BUILDING_RGBA).all()
+    p = render.layers_payload(t, scale)
+    got = np.frombuffer(base64.b64decode(p["blocked_by"]), np.uint8).reshape(p["ny"], p["nx"])
+    assert np.array_equal(got, t.extra_arrays["blocked_by"]) and p["layer_rgba"]["water"] == list(render.LAYER_RGBA["water"])
+    png = render.render_heatmap_png(t.rss_dbm, t.walkable, t.covered, scale, t)
+    from PIL import Image
+    import io
+
+    img = np.asarray(Image.open(io.BytesIO(png)))[::-1]  # row 0 south again
+    assert (img[only_water] == render.LAYER_RGBA["water"]).all()
+
+
+def test_study_area_figure_draws_each_layer(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ctmap.twin import figures
+
+    t, base, water = _twin_with_water()
+    fig, ax = plt.subplots()
+    handles = figures._draw_layers(ax, t)
+    assert [h.get_label() for h in handles] == [f"water ({int(water.sum()):,} cells blocked)"]
+    img = ax.images[0].get_array()
+    assert np.allclose(img[water & base.walkable], matplotlib.colors.to_rgba(figures.LAYER_COLOURS["water"]))
+    assert (img[~water | ~base.walkable][..., 3] == 0).all()
+    plt.close(fig)
+    assert figures._draw_layers(plt.subplots()[1], base) == []  # a twin without layers: nothing drawn
+    p = figures.study_area(t, tmp_path / "s.png")
+    assert p.stat().st_size > 10_000

@@ -1,7 +1,8 @@
 """Figures written with every build (like the paper's Figs. 2-3), into ``DIR/figures/``.
 
-- ``study_area.png``: footprints (shaded by height), BS positions with their pointing direction,
-  the radio-map window;
+- ``study_area.png``: footprints (shaded by height), the other walkability layers (water, rail,
+  barriers; :mod:`ctmap.twin.layers`) in their own colours, BS positions with their pointing
+  direction, the radio-map window;
 - ``rss_best.png``: best-server RSS heat map in dBm (colour bar in dBm), buildings in grey,
   cells with no coverage in white;
 - ``rss_<BS>.png`` per BS on request.
@@ -12,6 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from .layers import LAYERS
+
+LAYER_COLOURS = {"water": "#5696e0", "rail": "#967a62", "barriers": "#22222c"}  # as the web page's tiles
 
 
 def _mpl():
@@ -63,6 +68,26 @@ def _draw_buildings(ax, buildings: dict | None, walkable=None, cell=1.0, face="0
     return sm
 
 
+def _draw_layers(ax, twin) -> list:
+    """The cells water, rail and barriers block (from the twin's ``blocked_by``), each in its colour;
+    returns legend handles naming each layer with its blocked cells (none for twins without layers)."""
+    from matplotlib.colors import to_rgba  # lazy: matplotlib
+    from matplotlib.patches import Patch  # lazy: matplotlib
+
+    bb = twin.extra_arrays.get("blocked_by")
+    if bb is None:
+        return []
+    c, cells = twin.cell_size, twin.walkable_layers
+    img = np.zeros(bb.shape + (4,))
+    handles = []
+    for bit, name in enumerate(LAYERS):
+        if name in LAYER_COLOURS and name in cells:
+            img[((bb >> bit) & 1 == 1) & (bb & 1 == 0)] = to_rgba(LAYER_COLOURS[name])
+            handles.append(Patch(color=LAYER_COLOURS[name], label=f"{name} ({cells[name]:,} cells blocked)"))
+    ax.imshow(img, origin="lower", extent=(0, twin.nx * c, 0, twin.ny * c), interpolation="nearest", zorder=3)
+    return handles
+
+
 def _draw_bs(ax, twin):
     for bs in twin.base_stations:
         x, y, z = bs.position_m
@@ -93,6 +118,7 @@ def study_area(twin, path, buildings: dict | None = None) -> Path:
     sm = _draw_buildings(ax, buildings, twin.walkable, twin.cell_size, by_height=True)
     W, H = twin.nx * twin.cell_size, twin.ny * twin.cell_size
     ax.plot([0, W, W, 0, 0], [0, 0, H, H, 0], color="tab:blue", lw=1.5, label="radio-map window")
+    layer_handles = _draw_layers(ax, twin)
     _draw_bs(ax, twin)
     for lm in twin.landmarks[:40]:
         ax.plot(*lm.position_m, "k.", ms=2)
@@ -102,7 +128,7 @@ def study_area(twin, path, buildings: dict | None = None) -> Path:
     ax.set_ylim(-m, H + m)
     if sm is not None:
         fig.colorbar(sm, ax=ax, shrink=0.85).set_label("building height (m)")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(handles=ax.get_legend_handles_labels()[0] + layer_handles, loc="lower right", fontsize=8, framealpha=0.85)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -122,6 +148,9 @@ def rss_map(twin, path, layer: np.ndarray | None = None, title: str | None = Non
     im = ax.imshow(show, origin="lower", extent=(0, twin.nx * c, 0, twin.ny * c), cmap="viridis", vmin=vmin, vmax=vmax,
                    interpolation="nearest")
     _draw_buildings(ax, buildings, twin.walkable, c, face="0.55")
+    layer_handles = _draw_layers(ax, twin)  # blocked cells of water, rail, barriers: not "no coverage"
+    if layer_handles:
+        ax.legend(handles=layer_handles, loc="lower right", fontsize=7, framealpha=0.85)
     _draw_bs(ax, twin)
     cb = fig.colorbar(im, ax=ax, shrink=0.85)
     cb.set_label("RSS (dBm)")

@@ -18,12 +18,30 @@ import numpy as np
 from PIL import Image
 
 from ...errors import InvalidQuery, OutOfBounds
+from ...twin.layers import LAYERS
 from ...twin.model import Twin
 
 COLORMAP = "viridis"
 COLORMAP_STOPS = 64
 BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
 NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
+LAYER_RGBA = {  # cells a walkability layer blocks (ctmap.twin.layers), drawn over the building colour
+    "water": (86, 150, 224, 255), "rail": (150, 122, 98, 255), "barriers": (34, 34, 44, 255)}
+
+
+def paint_blocked(rgba: np.ndarray, twin: Twin) -> np.ndarray:
+    """Colour the cells no route passes in ``rgba`` ``[ny, nx, 4]`` (in place): buildings and obstacles
+    :data:`BUILDING_RGBA`, cells that water, rail or a barrier blocks (and no building) their
+    :data:`LAYER_RGBA` colour, from the twin's ``blocked_by`` bitmask (twins built before the layers
+    have none: their blocked cells are all buildings)."""
+    walk = twin.walkable
+    rgba[~walk] = BUILDING_RGBA
+    bb = twin.extra_arrays.get("blocked_by")
+    if bb is not None and bb.shape == walk.shape:
+        for bit, name in enumerate(LAYERS):
+            if name in LAYER_RGBA:
+                rgba[~walk & ((bb >> bit) & 1 == 1) & (bb & 1 == 0)] = LAYER_RGBA[name]
+    return rgba
 
 
 def color_scale(twin: Twin) -> dict:
@@ -51,11 +69,13 @@ def colormap_lut(n: int = 256) -> np.ndarray:
     return lut
 
 
-def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.ndarray, scale: dict) -> bytes:
+def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.ndarray, scale: dict,
+                       twin: Twin | None = None) -> bytes:
     """PNG of an RSS layer ``[ny, nx]`` in dBm: one pixel per cell, north up (row 0 is south).
 
     Walkable covered cells take the colour map over ``[vmin_dbm, vmax_dbm]`` (clipped); buildings are
-    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`.
+    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`; with ``twin``, cells
+    its other layers block are coloured as in :func:`paint_blocked`.
     """
     lut = colormap_lut(256)
     t = (np.asarray(rss_dbm, dtype=np.float64) - scale["vmin_dbm"]) / (scale["vmax_dbm"] - scale["vmin_dbm"])
@@ -63,6 +83,8 @@ def render_heatmap_png(rss_dbm: np.ndarray, walkable: np.ndarray, covered: np.nd
     rgba = lut[idx]
     rgba[walkable & ~covered] = NO_SIGNAL_RGBA
     rgba[~walkable] = BUILDING_RGBA
+    if twin is not None:
+        paint_blocked(rgba, twin)
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
@@ -106,6 +128,9 @@ def layers_payload(twin: Twin, scale: dict) -> dict:
         "walkable": b64(twin.walkable[pick].astype("u1")),
         "main": b64(twin.grid().main_component[pick].astype("u1")),
         "enclosed_rgba": list(ENCLOSED_RGBA),
+        # what blocks each cell: bit 0 buildings, 1 water, 2 rail, 3 barriers (0 on walkable cells and obstacles)
+        "blocked_by": b64(np.asarray(twin.extra_arrays.get("blocked_by", (~twin.walkable).astype("u1")), "u1")[pick]),
+        "layer_rgba": {k: list(v) for k, v in LAYER_RGBA.items()},
     }
 
 
@@ -175,7 +200,8 @@ def layer_rgba(twin: Twin, layer: str, scale: dict, threshold_dbm: float = -100.
 
     ``best``: the best server's RSS on the heat map's colour scale; ``coverage``: RSS at or above
     ``threshold_dbm`` against below it; a base station's name: that station's RSS. Buildings are
-    :data:`BUILDING_RGBA`, walkable cells with no signal :data:`NO_SIGNAL_RGBA`, walkable cells outside
+    :data:`BUILDING_RGBA` (water, rail and barriers their :data:`LAYER_RGBA`), walkable cells with no
+    signal :data:`NO_SIGNAL_RGBA`, walkable cells outside
     the main area (``twin.grid().main_component``: no route from the streets reaches them)
     :data:`ENCLOSED_RGBA` (the tiles hatch them over their signal colour).
     """
@@ -195,8 +221,7 @@ def layer_rgba(twin: Twin, layer: str, scale: dict, threshold_dbm: float = -100.
         rgba = colormap_lut(256)[np.clip(np.nan_to_num(t, nan=0.0) * 255.0, 0, 255).round().astype(np.uint8)]
     walk = twin.walkable
     rgba[walk & ~covered] = NO_SIGNAL_RGBA
-    rgba[~walk] = BUILDING_RGBA
-    return rgba
+    return paint_blocked(rgba, twin)
 
 
 def tile_png(rgba: np.ndarray, enclosed: np.ndarray, cell_size: float, z: int, tx: int, ty: int) -> bytes:

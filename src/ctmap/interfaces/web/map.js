@@ -21,6 +21,7 @@ export async function loadLayers() {
   P.serving = new Int8Array(b64bytes(P.serving).buffer);
   P.walk = b64bytes(P.walkable);
   P.main = b64bytes(P.main);
+  P.blocked = P.blocked_by ? b64bytes(P.blocked_by) : null;  // bits: 1 buildings, 2 water, 4 rail, 8 barriers
   S.layers = P;
   drawColorbar();
 }

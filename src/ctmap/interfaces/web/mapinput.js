@@ -11,12 +11,18 @@ let clickHandler = () => {};
 /** What a click or tap on the map does with its world point [x, y] in metres. */
 export function setMapClick(fn) { clickHandler = fn; }
 
-/** What the cell at world point w is, in one consistent line: building, enclosed area, or its signal. */
+/** What blocks a cell, from the twin's walkability layers (bit 1 buildings, 2 water, 4 rail, 8 barriers). */
+function blockedBy(b) {
+  if (!b || (b & 1)) return "building or obstacle";
+  return [[2, "water"], [4, "railway tracks"], [8, "fence, wall or hedge"]].filter(([k]) => b & k).map(([, w]) => w).join(", ");
+}
+
+/** What the cell at world point w is, in one consistent line: building, water, rail, barrier, enclosed area, or its signal. */
 export function describeCell(w) {
   const c = cellAt(w[0], w[1]);
   if (!c) return null;
   const P = S.layers, rss = P.rss[c.i] / 100, srv = P.serving[c.i];
-  if (P.walk[c.i] !== 1) return { kind: "building", html: "<i>building or obstacle</i> (no route passes here)" };
+  if (P.walk[c.i] !== 1) return { kind: "building", html: `<i>${blockedBy(P.blocked ? P.blocked[c.i] : 1)}</i> (no route passes here)` };
   const sig = rss <= P.scale.floor_dbm + 1e-6 ? "no signal (no ray reaches this cell)"
     : `<b>${rss.toFixed(1)} dBm</b>${srv >= 0 ? " · served by " + esc(P.base_stations[srv]) : ""}`;
   if (P.main[c.i] !== 1) return { kind: "enclosed", html: `${sig}<br><i>enclosed area: no route from the streets reaches it</i>` };
