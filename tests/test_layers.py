@@ -319,3 +319,15 @@ def test_study_area_figure_draws_each_layer(tmp_path):
     assert figures._draw_layers(plt.subplots()[1], base) == []  # a twin without layers: nothing drawn
     p = figures.study_area(t, tmp_path / "s.png")
     assert p.stat().st_size > 10_000
+
+
+def test_live_obstacles_keep_the_layers():
+    """An obstacle's walkable mask starts from every layer of the build, not the buildings alone."""
+    from ctmap.twin.events import base_walkable, obstacle_mask
+
+    t, base, water = _twin_with_water()
+    t.extra_arrays["building_height_m"] = np.where(base.walkable, 0.0, 10.0).astype(np.float32)
+    assert np.array_equal(base_walkable(t), t.walkable) and not base_walkable(t)[water].any()
+    ob = {"name": "box", "polygon_m": [[10, 10], [20, 10], [20, 20], [10, 20]], "height_m": 3.0}
+    t.manifest["obstacles"] = [ob]
+    assert not (base_walkable(t) & ~obstacle_mask(t, [ob]))[water].any()

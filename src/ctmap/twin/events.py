@@ -223,7 +223,11 @@ def obstacle_mask(twin: Twin, obstacles: list[dict]) -> np.ndarray:
 
 
 def base_walkable(twin: Twin) -> np.ndarray:
-    """Walkable mask of the buildings alone (without obstacles)."""
+    """Walkable mask of the build's layers (buildings, water, rail, barriers: ``blocked_by`` == 0),
+    without obstacles; a twin built before the layers: its buildings alone."""
+    bb = twin.extra_arrays.get("blocked_by")
+    if bb is not None:
+        return bb == 0
     h = twin.extra_arrays.get("building_height_m")
     if h is not None:
         return h <= 0
