@@ -135,7 +135,7 @@ def test_level_crossing_and_gate_open_a_passage_and_tunnels_do_not():
     assert _crosses(~m["rail"], (5, 5), (5, 45)), "the road crosses the track at grade"
     assert not m["rail"][20:30, 10].any() and m["rail"][23:27, 50].all()  # the tunnel footway opens nothing
     assert _crosses(~m["barriers"], (20, 10), (40, 10)), "the gate opens the wall"
-    assert m["barriers"][30:, 30].all() and f["barriers"]["gates"] == 1 and f["rail"]["tracks"] == 1
+    assert m["barriers"][30:, 30].all() and f["barriers"]["gates_on_barriers"] == 1 and f["rail"]["tracks"] == 1
 
 
 def test_sea_lies_right_of_the_coastline():
@@ -331,3 +331,40 @@ def test_live_obstacles_keep_the_layers():
     ob = {"name": "box", "polygon_m": [[10, 10], [20, 10], [20, 20], [10, 20]], "height_m": 3.0}
     t.manifest["obstacles"] = [ob]
     assert not (base_walkable(t) & ~obstacle_mask(t, [ob]))[water].any()
+
+
+OSM_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="ctmap-test">
+  <node id="1" lat="60.1700" lon="24.9400"/><node id="2" lat="60.1704" lon="24.9400"/>
+  <node id="3" lat="60.1702" lon="24.9396"/><node id="4" lat="60.1702" lon="24.9400"><tag k="barrier" v="gate"/></node>
+  <node id="5" lat="60.1702" lon="24.9404"/>
+  <node id="6" lat="60.1700" lon="24.9410"/><node id="7" lat="60.1704" lon="24.9410"/>
+  <way id="10"><nd ref="1"/><nd ref="4"/><nd ref="2"/><tag k="barrier" v="fence"/></way>
+  <way id="11"><nd ref="3"/><nd ref="4"/><nd ref="5"/><tag k="highway" v="footway"/></way>
+  <way id="12"><nd ref="6"/><nd ref="7"/><tag k="railway" v="rail"/></way>
+</osm>
+"""
+
+
+def test_osm_xml_layers_are_read(tmp_path):
+    from ctmap.twin.osm import Feature, make_window
+
+    p = tmp_path / "a.osm"
+    p.write_text(OSM_XML)
+    assert layers.layer_source(osm=p) == ("xml", str(p)) and layers.layer_source(osm=tmp_path / "b.geojson") is None
+    raw = layers.read_features(layers.layer_source(osm=p))
+    win = make_window([Feature(Point(24.9403, 60.1702), {})], size_m=(120.0, 100.0))
+    loc = layers.local_features(raw, win)
+    assert {r: len(v) for r, v in loc.items()} == {"barrier_line": 1, "path": 1, "gate": 1, "rail_track": 1}
+    m, f = layers.layer_masks(loc, 120, 100, 1.0)
+    assert m["barriers"].sum() > 30 and m["rail"].sum() > 150
+    ix = int(((loc["gate"][0][0]).x) // 1)
+    walk = ~m["barriers"]
+    assert _crosses(walk, (ix - 15, 50), (ix + 15, 50))  # the gate opens the fence
+
+
+def test_unreadable_layer_source_is_a_clear_error(tmp_path):
+    p = tmp_path / "bad.osm.pbf"
+    p.write_bytes(b"not a pbf")
+    with pytest.raises(InvalidInput, match="cannot read the walkability layers.*--walkable-layers buildings"):
+        layers.read_features(("pbf", str(p)))

@@ -89,12 +89,17 @@ def supercover_lines(lines, nx: int, ny: int, cell: float) -> np.ndarray:
                 j0, j1 = max(0, int(math.floor(min(y0, y1))) - 1), min(ny - 1, int(math.floor(max(y0, y1) + eps)))
                 if i0 > i1 or j0 > j1:
                     continue
-                ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1))
+                ii = np.arange(i0, i1 + 1, dtype=float)[None, :]
+                jj = np.arange(j0, j1 + 1, dtype=float)[:, None]
                 inx = (ii <= max(x0, x1) + eps) & (ii + 1 >= min(x0, x1) - eps)
                 iny = (jj <= max(y0, y1) + eps) & (jj + 1 >= min(y0, y1) - eps)
                 dx, dy = x1 - x0, y1 - y0  # corners' sides of the segment's line: some <= 0 <= some
-                s = [dx * (jj + b - y0) - dy * (ii + a - x0) for a in (0, 1) for b in (0, 1)]
+                sx0, sx1 = -dy * (ii - x0), -dy * (ii + 1 - x0)
+                sy0, sy1 = dx * (jj - y0), dx * (jj + 1 - y0)
+                lo = np.minimum(sx0, sx1) + np.minimum(sy0, sy1)
+                hi = np.maximum(sx0, sx1) + np.maximum(sy0, sy1)
                 tol = eps * max(1.0, math.hypot(dx, dy))
-                hit = inx & iny & (np.minimum.reduce(s) <= tol) & (np.maximum.reduce(s) >= -tol)
-                out[jj[hit], ii[hit]] = True
+                hit = inx & iny & (lo <= tol) & (hi >= -tol)
+                r, c = np.nonzero(hit)
+                out[r + j0, c + i0] = True
     return out

@@ -295,10 +295,10 @@ def crossings(ways, lines) -> list:
     return out
 
 
-def _carve_crossings(ways, lines, nx, ny, cell) -> np.ndarray:
-    """Cells of pedestrian ways within :data:`CROSSING_RADIUS_M` of where they cross ``lines``."""
+def _carve_crossings(pairs, nx, ny, cell) -> np.ndarray:
+    """Cells of pedestrian ways within :data:`CROSSING_RADIUS_M` of their crossings (:func:`crossings`)."""
     r = max(CROSSING_RADIUS_M, 2 * cell)
-    near = [w.intersection(p.buffer(r, 16)) for w, p in crossings(ways, lines)]
+    near = [w.intersection(p.buffer(r, 16)) for w, p in pairs]
     return band_mask(near, PATH_HALF_WIDTH_M, nx, ny, cell)
 
 
@@ -311,14 +311,17 @@ def layer_masks(features: dict[str, list], nx: int, ny: int, cell: float) -> tup
     g = {r: [x for x, _ in v] for r, v in features.items()}
     paths = _lines(g.get("path", []))
     bridges = _lines(g.get("bridge_path", []))
-    all_ways = paths + bridges
     bridge_cells = band_mask(bridges, PATH_HALF_WIDTH_M, nx, ny, cell)
-    way_cells = band_mask(all_ways, PATH_HALF_WIDTH_M, nx, ny, cell)
+    sea = sea_polygons(g.get("coastline", []), nx * cell, ny * cell)
+    areas = _polys(g.get("water", []) + sea + g.get("rail_area", []))  # where every pedestrian way is carved
+    if areas:
+        zone = shapely.union_all(areas).buffer(PATH_HALF_WIDTH_M + 2 * cell)
+        inside = [w.intersection(zone) for w in paths + bridges if w.intersects(zone)]
+    way_cells = band_mask(inside, PATH_HALF_WIDTH_M, nx, ny, cell) if areas else np.zeros((ny, nx), bool)
     platforms = area_mask(g.get("platform", []), nx, ny, cell) | band_mask(
         [x for x in g.get("platform", []) if x.geom_type.endswith("LineString")], PLATFORM_HALF_WIDTH_M, nx, ny, cell)
     masks, facts = {}, {}
 
-    sea = sea_polygons(g.get("coastline", []), nx * cell, ny * cell)
     water = area_mask(g.get("water", []) + sea, nx, ny, cell)
     carve = way_cells
     masks["water"] = water & ~carve
@@ -328,21 +331,26 @@ def layer_masks(features: dict[str, list], nx: int, ny: int, cell: float) -> tup
     tracks = _lines(g.get("rail_track", []))
     corridor = band_mask(tracks, RAIL_HALF_WIDTH_M, nx, ny, cell)
     yard = area_mask(g.get("rail_area", []), nx, ny, cell)
-    carve_tracks = bridge_cells | platforms | _carve_crossings(paths, tracks, nx, ny, cell) | disc_mask(
+    at_grade = crossings(paths, tracks)
+    carve_tracks = bridge_cells | platforms | _carve_crossings(at_grade, nx, ny, cell) | disc_mask(
         g.get("level_crossing", []), LEVEL_CROSSING_RADIUS_M, nx, ny, cell)
     rail = (corridor & ~carve_tracks) | (yard & ~(way_cells | platforms))
     masks["rail"] = rail
     facts["rail"] = {"features": len(tracks) + len(g.get("rail_area", [])), "tracks": len(tracks),
-                     "areas": len(g.get("rail_area", [])), "level_crossings": len(g.get("level_crossing", [])),
+                     "areas": len(g.get("rail_area", [])), "level_crossing_nodes": len(g.get("level_crossing", [])),
+                     "crossings": len(at_grade),
                      "carved_cells": int(((corridor | yard) & ~rail).sum()), "half_width_m": RAIL_HALF_WIDTH_M}
 
     blines = _lines(g.get("barrier_line", []) + g.get("barrier_area", []))
     barrier = supercover_lines(blines, nx, ny, cell) | area_mask(g.get("barrier_area", []), nx, ny, cell)
-    carve_b = bridge_cells | _carve_crossings(paths, blines, nx, ny, cell) | disc_mask(
-        g.get("gate", []), GATE_RADIUS_M, nx, ny, cell)
+    gaps = crossings(paths, blines)
+    carve_b = bridge_cells | _carve_crossings(gaps, nx, ny, cell) | disc_mask(g.get("gate", []), GATE_RADIUS_M, nx, ny, cell)
     masks["barriers"] = barrier & ~carve_b
+    on_line = shapely.union_all(blines) if blines else None
+    gates = [p for p in g.get("gate", []) if on_line is not None and shapely.dwithin(on_line, p, GATE_RADIUS_M)]
     facts["barriers"] = {"features": len(g.get("barrier_line", [])) + len(g.get("barrier_area", [])),
-                         "gates": len(g.get("gate", [])), "carved_cells": int((barrier & carve_b).sum())}
+                         "gates_on_barriers": len(gates), "crossings": len(gaps),
+                         "carved_cells": int((barrier & carve_b).sum())}
     return masks, facts
 
 
@@ -354,8 +362,8 @@ def walkable_layers(height_m: np.ndarray, cell: float, layers=None, *, window=No
     ``layers`` names (``None`` = all of :data:`LAYERS`); ``window`` the :class:`ctmap.twin.osm.Window`
     and ``source`` a :func:`layer_source` (``None`` for scenes and GeoJSON: buildings only).
     Returns ``(walkable [ny, nx] bool, blocked_by [ny, nx] uint8, record)`` where ``record`` is
-    ``{layer: {"tags": [...], "cells": blocked cells, ...}}`` (layers may share cells) plus the
-    carve-out rules under ``"_carve"``.
+    ``{layer: {"tags": [...], "cells": blocked cells, ...}}`` (layers may share cells; the optional
+    layers add counts of their features and carved cells, and the carve-out rules and radii).
     """
     chosen = check_layer_names(layers)
     ny, nx = height_m.shape
@@ -375,7 +383,7 @@ def walkable_layers(height_m: np.ndarray, cell: float, layers=None, *, window=No
         blocked_by |= (m.astype(np.uint8) << LAYERS.index(n))
         record[n] = {"tags": LAYER_TAGS[n], "cells": int(m.sum()), **facts.get(n, {})}
         if n != "buildings":
-            record[n].update(carved_by=CARVE_TAGS[n], **radii)
+            record[n].update(cells_outside_buildings=int((m & ~masks["buildings"]).sum()), carved_by=CARVE_TAGS[n], **radii)
     walkable = blocked_by == 0
     if progress is not None:
         progress("walkable layers: " + ", ".join(f"{n} {record[n]['cells']} cells" for n in masks))
