@@ -165,7 +165,7 @@ def helsinki():
     H = rasterize_heights([b.polygon for b in bld], [b.height_m for b in bld], 700, 600, 1.0)
     raw = layers.read_features(layers.layer_source("helsinki"))
     walk, blocked_by, rec = layers.walkable_layers(H, 1.0, None, window=win, source=layers.layer_source("helsinki"))
-    return dict(H=H, win=win, raw=raw, walk=walk, blocked_by=blocked_by, rec=rec,
+    return dict(H=H, win=win, raw=raw, walk=walk, blocked_by=blocked_by, rec=rec, feats=feats,
                 local=layers.local_features(raw, win))
 
 
@@ -195,8 +195,35 @@ def test_helsinki_water_window_has_the_ponds(helsinki):
     m, f = layers.layer_masks(loc, 100, 100, 1.0)
     assert f["water"]["features"] >= 3 and m["water"].sum() > 150
     expect = layers.area_mask([g for g, _ in loc["water"]], 100, 100, 1.0)
+    walk = ~m["water"]
+    ponds = shapely.union_all([g for g, _ in loc["water"]])
+    cells = np.argwhere(Grid(walk).main_component)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        a, b = cells[rng.integers(len(cells), size=2)]
+        r = Grid(walk).route((a[1] + 0.5, a[0] + 0.5), (b[1] + 0.5, b[0] + 0.5), objective="shortest")
+        assert not m["water"][r.cells[:, 1], r.cells[:, 0]].any()
+        iy, ix = np.nonzero(expect & ~m["water"])  # carved: ways over the water
+        inside = ponds.buffer(-1.5).difference(shapely.union_all(shapely.box(ix, iy, ix + 1, iy + 1)))  # not its edge
+        assert not (len(r.cells) > 1 and LineString(r.path_m).intersects(inside))
     assert np.array_equal(m["water"], expect & ~layers.band_mask([g for g, _ in loc.get("path", []) + loc.get("bridge_path", [])],
                                                                    layers.PATH_HALF_WIDTH_M, 100, 100, 1.0))
+
+
+def test_helsinki_sea_from_the_coastline_holds_no_buildings(helsinki):
+    from ctmap.twin import osm
+    from ctmap.twin.osm import Window
+
+    w = helsinki["win"]
+    for dx, dy, n_sea in [(150, 950, 1), (700, 1000, 0)]:  # the bay north of the station; a coastline fragment
+        win = Window(w.epsg, w.x0 + dx, w.y0 + dy, 300.0, 300.0)
+        m, f = layers.layer_masks(layers.local_features(helsinki["raw"], win), 300, 300, 1.0)
+        bld = osm.buildings_in_window(helsinki["feats"], win)
+        H = rasterize_heights([b.polygon for b in bld], [b.height_m for b in bld], 300, 300, 1.0) > 0
+        assert f["water"]["coastlines"] >= 1 and f["water"]["sea_polygons"] == n_sea
+        assert (H & m["water"]).sum() < 0.01 * H.sum()  # the sea side is the side without houses
+        if n_sea:
+            assert m["water"].sum() > 20_000
 
 
 def test_helsinki_routes_keep_off_water_rail_and_barrier_lines(helsinki):
@@ -205,20 +232,23 @@ def test_helsinki_routes_keep_off_water_rail_and_barrier_lines(helsinki):
     main = g.main_component
     rng = np.random.default_rng(0)
     cells = np.argwhere(main)
-    lines = [ln for ln in layers._lines([x for x, _ in helsinki["local"].get("barrier_line", [])])]
-    sc = supercover_lines(lines, 700, 600, 1.0)
-    carved = sc & ~layers.layer_of(bb, "barriers")  # openings (gates, crossings) the route may pass
-    iy, ix = np.nonzero(carved)
-    holes = shapely.union_all(shapely.box(ix - 1e-6, iy - 1e-6, ix + 1 + 1e-6, iy + 1 + 1e-6))
-    closed = shapely.union_all(lines).difference(holes)
-    assert not closed.is_empty
+    def closed(role, layer):
+        """The layer's lines without the cells carved out of them (gates, crossings: a route may pass)."""
+        lines = layers._lines([x for x, _ in helsinki["local"].get(role, [])])
+        iy, ix = np.nonzero(supercover_lines(lines, 700, 600, 1.0) & ~layers.layer_of(bb, layer))
+        holes = shapely.union_all(shapely.box(ix - 1e-6, iy - 1e-6, ix + 1 + 1e-6, iy + 1 + 1e-6))
+        return shapely.union_all(lines).difference(holes)
+
+    fences, tracks = closed("barrier_line", "barriers"), closed("rail_track", "rail")
+    assert not fences.is_empty and not tracks.is_empty
     for _ in range(12):
         a, b = cells[rng.integers(len(cells), size=2)]
         r = g.route(((a[1] + 0.5), (a[0] + 0.5)), ((b[1] + 0.5), (b[0] + 0.5)), objective="shortest")
         c = r.cells
         assert (bb[c[:, 1], c[:, 0]] == 0).all(), "a route entered a blocked cell"
         path = LineString(r.path_m) if len(c) > 1 else Point(r.path_m[0])
-        assert not path.intersects(closed), "a route crossed a fence, wall or hedge"
+        assert not path.intersects(fences), "a route crossed a fence, wall or hedge"
+        assert not path.intersects(tracks), "a route crossed a railway track"
 
 
 def test_twin_info_lists_layers_and_old_twins_still_load(small_twin_dir, tmp_path):

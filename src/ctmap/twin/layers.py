@@ -268,7 +268,8 @@ def disc_mask(points, radius_m: float, nx: int, ny: int, cell: float) -> np.ndar
 
 def sea_polygons(coastlines, width_m: float, height_m: float) -> list:
     """The sea inside the window (plus :data:`MARGIN_M`): faces of the window cut by the coastline
-    that lie on its right-hand side (OSM coastlines keep the land on the left)."""
+    that lie on its right-hand side (OSM coastlines keep the land on the left). A coastline that
+    ends inside the window (a fragment cut off by the extract) leaves its face undecided: land."""
     lines = _lines(coastlines)
     if not lines:
         return []
@@ -278,7 +279,12 @@ def sea_polygons(coastlines, width_m: float, height_m: float) -> list:
     faces = list(shapely.polygonize([cut]).geoms)
     right = shapely.union_all([shapely.buffer(ln, -1.0, single_sided=True) for ln in lines])
     left = shapely.union_all([shapely.buffer(ln, 1.0, single_sided=True) for ln in lines])
-    return [f for f in faces if f.intersection(right).area > f.intersection(left).area]
+    out = []
+    for f in faces:  # a face the coastline bounds has one side of it only; a fragment that ends inside
+        r, lft = f.intersection(right).area, f.intersection(left).area  # a face has both: it decides nothing
+        if r > 0 and lft < 0.1 * r:
+            out.append(f)
+    return out
 
 
 def crossings(ways, lines) -> list:
