@@ -16,7 +16,7 @@ import numpy as np
 
 from .layers import LAYERS
 
-LAYER_COLOURS = {"water": "#5696e0", "rail": "#967a62", "barriers": "#22222c"}  # as the web page's tiles
+LAYER_COLOURS = {"water": "#5696e0", "rail": "#967a62", "barriers": "#0c0c0c"}  # as the web page's tiles
 
 
 def _mpl():

@@ -26,7 +26,7 @@ COLORMAP_STOPS = 64
 BUILDING_RGBA = (205, 205, 212, 255)  # non-walkable cells on the heat map
 NO_SIGNAL_RGBA = (72, 72, 80, 255)  # walkable cells that no enabled BS reaches
 LAYER_RGBA = {  # cells a walkability layer blocks (ctmap.twin.layers), drawn over the building colour
-    "water": (86, 150, 224, 255), "rail": (150, 122, 98, 255), "barriers": (34, 34, 44, 255)}
+    "water": (86, 150, 224, 255), "rail": (150, 122, 98, 255), "barriers": (12, 12, 12, 255)}
 
 
 def paint_blocked(rgba: np.ndarray, twin: Twin) -> np.ndarray:
