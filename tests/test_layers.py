@@ -206,8 +206,10 @@ def test_helsinki_water_window_has_the_ponds(helsinki):
         iy, ix = np.nonzero(expect & ~m["water"])  # carved: ways over the water
         inside = ponds.buffer(-1.5).difference(shapely.union_all(shapely.box(ix, iy, ix + 1, iy + 1)))  # not its edge
         assert not (len(r.cells) > 1 and LineString(r.path_m).intersects(inside))
-    assert np.array_equal(m["water"], expect & ~layers.band_mask([g for g, _ in loc.get("path", []) + loc.get("bridge_path", [])],
-                                                                   layers.PATH_HALF_WIDTH_M, 100, 100, 1.0))
+    ways = loc.get("path", []) + loc.get("bridge_path", [])
+    carved = layers.band_mask([g for g, _ in ways], layers.PATH_HALF_WIDTH_M, 100, 100, 1.0) | layers.area_mask(
+        [g for g, t in ways if t.get("area") == "yes" or t.get("man_made") == "pier"], 100, 100, 1.0)
+    assert np.array_equal(m["water"], expect & ~carved)  # the ponds less the ways over them
 
 
 def test_helsinki_sea_from_the_coastline_holds_no_buildings(helsinki):
@@ -398,3 +400,15 @@ def test_unreadable_layer_source_is_a_clear_error(tmp_path):
     p.write_bytes(b"not a pbf")
     with pytest.raises(InvalidInput, match="cannot read the walkability layers.*--walkable-layers buildings"):
         layers.read_features(("pbf", str(p)))
+
+
+def test_pier_area_is_carved_but_a_footway_loop_round_a_pond_is_not():
+    pond = Polygon([(20, 20), (60, 20), (60, 60), (20, 60)])
+    loop = Polygon([(18, 18), (62, 18), (62, 62), (18, 62)])  # a closed footway round the pond (pyrosm: a polygon)
+    pier = Polygon([(38, 10), (42, 10), (42, 45), (38, 45)])
+    m, f = layers.layer_masks(_feats([(pond, {"natural": "water"}), (loop, {"highway": "footway"})]), 80, 80, 1.0)
+    assert m["water"][25:55, 25:55].all()
+    m, f = layers.layer_masks(_feats([(pond, {"natural": "water"}), (loop, {"highway": "footway"}),
+                                      (pier, {"man_made": "pier"})]), 80, 80, 1.0)
+    assert not m["water"][20:44, 39:41].any() and m["water"][50:58, 39:41].all()
+    assert _crosses(~m["water"], (40, 5), (40, 44))

@@ -22,8 +22,8 @@ supercover of the line (4-connected, so a carved way is a passage):
 
 - bridges (``bridge=*`` other than ``no``) are carved out of water, rail and barriers along their
   whole length;
-- inside water and ``landuse=railway`` areas every pedestrian way is carved out (piers, quays,
-  station forecourts);
+- inside water and ``landuse=railway`` areas every pedestrian way (and pedestrian area, and
+  ``man_made=pier``) is carved out (piers, quays, station forecourts);
 - where a pedestrian way crosses a track or a barrier line (a level crossing, a gap in a fence),
   its cells within :data:`CROSSING_RADIUS_M` of the crossing point are carved out of that layer;
 - nodes ``railway=level_crossing|crossing`` open a disc of :data:`LEVEL_CROSSING_RADIUS_M` in the
@@ -56,7 +56,7 @@ LAYER_TAGS = {
     "barriers": ["barrier=wall", "barrier=fence", "barrier=retaining_wall", "barrier=hedge", "barrier=city_wall"],
 }
 CARVE_TAGS = {  # what is carved back out of each layer (highway=* means a pedestrian way, see the module doc)
-    "water": ["highway=* inside water (piers, quays)", "bridge=*"],
+    "water": ["highway=* inside water (piers, quays)", "man_made=pier", "bridge=*"],
     "rail": ["bridge=*", "highway=* crossing a track", "highway=* inside landuse=railway",
              "railway=level_crossing|crossing", "railway=platform"],
     "barriers": ["bridge=*", "highway=* crossing the line", "barrier=gate|entrance|kissing_gate|...", "entrance=*"],
@@ -77,10 +77,10 @@ MARGIN_M = 30.0  # features read this far beyond the window, so edges are raster
 # one query for every feature the layers and carve-outs read (pyrosm keeps a feature matching any key)
 _PBF_FILTER = {"natural": ["water", "coastline"], "waterway": ["riverbank", "dock"],
                "railway": [*RAIL_VALUES, "platform", "level_crossing", "crossing"], "landuse": ["railway"],
-               "barrier": [*BARRIER_VALUES, *GATE_VALUES], "highway": True, "entrance": True}
+               "barrier": [*BARRIER_VALUES, *GATE_VALUES], "highway": True, "entrance": True, "man_made": ["pier"]}
 _XML_TAGS = {"natural": ["water", "coastline"], "waterway": ["riverbank", "dock"],
              "railway": [*RAIL_VALUES, "platform", "level_crossing", "crossing"], "landuse": "railway",
-             "barrier": [*BARRIER_VALUES, *GATE_VALUES], "highway": True, "entrance": True}
+             "barrier": [*BARRIER_VALUES, *GATE_VALUES], "highway": True, "entrance": True, "man_made": "pier"}
 
 
 def check_layer_names(names) -> tuple[str, ...]:
@@ -177,6 +177,8 @@ def role(tags: dict, geom_type: str) -> str | None:
         if hw in NOT_PEDESTRIAN or _tag(tags, "foot") == "no" or _below_ground(tags):
             return None
         return "bridge_path" if _bridge(tags) else "path"
+    if _tag(tags, "man_made") == "pier":
+        return "path"
     if _tag(tags, "railway") == "platform":
         return None if _below_ground(tags) else "platform"
     if _tag(tags, "natural") == "coastline":
@@ -322,8 +324,14 @@ def layer_masks(features: dict[str, list], nx: int, ny: int, cell: float) -> tup
     areas = _polys(g.get("water", []) + sea + g.get("rail_area", []))  # where every pedestrian way is carved
     if areas:
         zone = shapely.union_all(areas).buffer(PATH_HALF_WIDTH_M + 2 * cell)
-        inside = [w.intersection(zone) for w in paths + bridges if w.intersects(zone)]
-    way_cells = band_mask(inside, PATH_HALF_WIDTH_M, nx, ny, cell) if areas else np.zeros((ny, nx), bool)
+        ways = [(x, t) for r in ("path", "bridge_path") for x, t in features.get(r, []) if x.intersects(zone)]
+        inside = [x.intersection(zone) for x, _ in ways]
+        # an area only with area=yes or a pier: a closed footway around a pond is a loop, not a pier
+        inside_areas = [x.intersection(zone) for x, t in ways
+                        if _tag(t, "area") == "yes" or _tag(t, "man_made") == "pier"]
+    way_cells = np.zeros((ny, nx), bool)
+    if areas:  # pedestrian areas (squares, piers mapped as areas) are carved whole, ways as bands
+        way_cells = band_mask(inside, PATH_HALF_WIDTH_M, nx, ny, cell) | area_mask(inside_areas, nx, ny, cell)
     platforms = area_mask(g.get("platform", []), nx, ny, cell) | band_mask(
         [x for x in g.get("platform", []) if x.geom_type.endswith("LineString")], PLATFORM_HALF_WIDTH_M, nx, ny, cell)
     masks, facts = {}, {}
