@@ -389,6 +389,8 @@ def walkable_layers(height_m: np.ndarray, cell: float, layers=None, *, window=No
         more, more_facts = layer_masks(feats, nx, ny, cell)
         for n in optional:
             masks[n], facts[n] = more[n], more_facts[n]
+    elif optional and progress is not None:
+        progress(f"walkable layers: this source has buildings only ({', '.join(optional)} need an OSM source)")
     blocked_by = np.zeros((ny, nx), np.uint8)
     record = {}
     radii = {"path_half_width_m": PATH_HALF_WIDTH_M, "crossing_radius_m": CROSSING_RADIUS_M,
