@@ -276,9 +276,11 @@ def test_cli_route_network_json_gpx_and_errors(small_twin_dir, small_twin, tmp_p
 def test_twin_without_network(synthetic):
     from ctmap.errors import NoNetwork
 
-    assert not synthetic.has_network and synthetic.resolve_mode(None) == "grid"
+    from ctmap.twin.planner import plan_routes, resolve_mode
+
+    assert not synthetic.has_network and resolve_mode(synthetic, None) == "grid"
     with pytest.raises(NoNetwork, match="no street network"):
-        synthetic.route((10, 10), (50, 50), mode="network")
+        plan_routes(synthetic, (10, 10), (50, 50), mode="network")
 
 
 def test_read_avoid_frames(small_twin):

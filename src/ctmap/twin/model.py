@@ -291,6 +291,17 @@ class Twin:
         return self._cache["sinr_db"]
 
     @property
+    def walkable_layers(self) -> dict[str, int]:
+        """Blocked cells per walkability layer, ``{layer: cells}`` (layers may share cells), from the
+        manifest's ``walkable_layers`` (:mod:`ctmap.twin.layers`); a twin built before the layers
+        has buildings only, counted from its height map (else from its mask)."""
+        rec = self.manifest.get("walkable_layers")
+        if rec:
+            return {k: int(v["cells"]) for k, v in rec.items()}
+        h = self.extra_arrays.get("building_height_m")
+        return {"buildings": int((h > 0).sum()) if h is not None else int((~self.walkable).sum())}
+
+    @property
     def walkable_fraction(self) -> float:
         return float(self.walkable.mean())
 
@@ -347,24 +358,9 @@ class Twin:
                                                          version=self.version)
         return self._cache["network"]
 
-    def resolve_mode(self, mode: str | None) -> str:
-        """``"network"`` or ``"grid"`` for a requested mode (``None``/``"auto"``: network when the twin has one)."""
-        if mode in (None, "auto"):
-            return "network" if self.has_network else "grid"
-        if mode not in ("network", "grid"):
-            raise InvalidQuery(f"unknown mode '{mode}'; choose network (along the streets) or grid (any walkable cell)")
-        return mode
-
-    def route(self, start, end, objective: str = "inverse-signal", *, mode: str = "grid", **options):
-        """Plan a route (metres, local frame). ``mode="grid"`` (default): any walkable cell,
-        :meth:`ctmap.routing.Grid.route`; ``"network"``: along the streets,
-        :func:`ctmap.routing.netroute.plan` (options ``snap_radius``, ``threshold_dbm``, ``lam``,
-        ``via``, ``avoid``); ``"auto"``: network when the twin has one."""
-        if self.resolve_mode(mode) == "network":
-            from ..routing.netroute import plan  # lazy: routing compiles numba kernels
-
-            options.pop("snap", None)
-            return plan(self.network(), start, end, objective, **options)
+    def route(self, start, end, objective: str = "inverse-signal", **options):
+        """Plan a route over any walkable cell (metres, local frame); see :meth:`ctmap.routing.Grid.route`.
+        Along the streets, or either way by a request's ``mode``: :func:`ctmap.twin.planner.plan_routes`."""
         r = self.grid().route(start, end, objective=objective, **options)
         r.twin_version = self.version
         return r
@@ -390,6 +386,7 @@ class Twin:
                 for bs in self.base_stations
             ],
             "walkable_fraction": self.walkable_fraction,
+            "walkable_layers": self.walkable_layers,
             "coverage_fraction": self.coverage_fraction,
             "rss_floor_dbm": self.rss_floor_dbm,
             "crs": self.crs,
@@ -426,25 +423,11 @@ class Twin:
 
     def local_to_wgs84(self, xy_m) -> np.ndarray:
         """Convert local-frame metres ``[..., 2]`` to ``[..., 2]`` (lon, lat) in WGS84."""
-        crs = self.manifest.get("crs") or {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        tr = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True)
-        xy = np.asarray(xy_m, dtype=float)
-        ox, oy = crs["origin_utm_m"]
-        lon, lat = tr.transform(xy[..., 0] + ox, xy[..., 1] + oy)
-        return np.stack([lon, lat], axis=-1)
+        return _transform(self.manifest, xy_m, to_wgs84=True)
 
     def wgs84_to_local(self, lonlat) -> np.ndarray:
         """Convert (lon, lat) ``[..., 2]`` to local-frame metres."""
-        crs = self.manifest.get("crs") or {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        tr = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True)
-        ll = np.asarray(lonlat, dtype=float)
-        x, y = tr.transform(ll[..., 0], ll[..., 1])
-        ox, oy = crs["origin_utm_m"]
-        return np.stack([x - ox, y - oy], axis=-1)
+        return _transform(self.manifest, lonlat, to_wgs84=False)
 
     # ----------------------------------------------------------------- storage
     @classmethod
@@ -492,3 +475,16 @@ class Twin:
             f"{self.n_bs} BS at {self.frequency_hz/1e9:.2f} GHz, version {self.version})"
         )
 
+
+def _transform(manifest: dict, pts, *, to_wgs84: bool) -> np.ndarray:
+    """Local metres <-> WGS84 (lon, lat) through the twin's recorded UTM zone and origin."""
+    crs = manifest.get("crs") or {}
+    if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+        raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
+    a = np.asarray(pts, dtype=float)
+    ox, oy = crs["origin_utm_m"]
+    if to_wgs84:
+        u, v = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True).transform(a[..., 0] + ox, a[..., 1] + oy)
+        return np.stack([u, v], axis=-1)
+    x, y = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True).transform(a[..., 0], a[..., 1])
+    return np.stack([x - ox, y - oy], axis=-1)

@@ -79,11 +79,20 @@ def avoid_cells(twin, avoid) -> np.ndarray | None:
     return rasterize_heights(polys, [1.0] * len(polys), twin.nx, twin.ny, twin.cell_size) > 0
 
 
+def resolve_mode(twin, mode: str | None) -> str:
+    """``"network"`` or ``"grid"`` for a requested mode (``None``/``"auto"``: network when the twin has one)."""
+    if mode in (None, "auto"):
+        return "network" if twin.has_network else "grid"
+    if mode not in ("network", "grid"):
+        raise InvalidQuery(f"unknown mode '{mode}'; choose network (along the streets) or grid (any walkable cell)")
+    return mode
+
+
 def plan_routes(twin, start, end, objective: str = "inverse-signal", *, mode: str | None = None, via=(),
                 avoid=(), alternatives: int = 1, snap: bool = False, snap_radius: float = 25.0,
                 threshold_dbm: float = -100.0, lam: float = 1.0, max_detour: float | None = None) -> list:
     """The routes for one request (one, or up to ``alternatives`` in network mode); see the module."""
-    mode = twin.resolve_mode(mode)
+    mode = resolve_mode(twin, mode)
     via = [tuple(map(float, v)) for v in (via or ())]
     opts = {"threshold_dbm": threshold_dbm, "lam": lam, "snap_radius": snap_radius}
     if mode == "network":
@@ -105,7 +114,7 @@ def plan_routes(twin, start, end, objective: str = "inverse-signal", *, mode: st
         raise InvalidQuery("alternatives are computed along the streets; use --mode network (the twin needs a "
                            "street network)")
     if not via and not avoid:
-        return [twin.route(start, end, objective, mode="grid", snap=snap, max_detour=max_detour, **opts)]
+        return [twin.route(start, end, objective, snap=snap, max_detour=max_detour, **opts)]
     from ..routing.via import route_via  # lazy: routing compiles numba kernels
 
     r = route_via(twin.grid(), start, end, objective, via=via, blocked=avoid_cells(twin, avoid), snap=snap,

@@ -128,7 +128,7 @@ def compare(
     """Every objective side by side: a table and a figure of the routes and their signal profiles."""
     grid, twin = load_grid(twin_dir)
     a, b = parse_point(start, "--from"), parse_point(end, "--to")
-    if twin is not None and twin.resolve_mode(mode) == "network":
+    if twin is not None and planner.resolve_mode(twin, mode) == "network":
         from ...routing.objectives import OBJECTIVES  # lazy: numba (routing) at import
 
         routes = {o: planner.plan_routes(twin, a, b, o, mode="network", snap_radius=snap_radius,

@@ -43,7 +43,7 @@ async def compare(body: CompareBody, state: State):
     names = body.objectives or list(OBJECTIVE_NAMES)
     opts = route_options(body)
     check_budget(state.limits, t, names, body.max_detour)  # search budget (.limits)
-    if t.resolve_mode(body.mode) == "network":
+    if planner.resolve_mode(t, body.mode) == "network":
         routes = await run_bounded(state.pool, state.limits, lambda: {
             n: planner.plan_routes(t, tuple(body.start), tuple(body.end), n, mode="network", **opts)[0]
             for n in names})
