@@ -320,3 +320,20 @@ def test_api_route_network_mode(small_twin_dir, small_twin):
         cmp = c.post("/api/compare", json={"start": a, "end": b, "mode": "network",
                                            "objectives": ["shortest", "widest"]})
         assert cmp.status_code == 200 and all(f["properties"]["mode"] == "network" for f in cmp.json()["features"])
+
+
+def test_live_obstacle_closes_the_streets_it_meets(street_grid, small_twin):
+    net = street_grid
+    a, b = (10.0, 45.0), (110.0, 45.0)
+    base = plan(net, a, b, "shortest")
+    block = LineString(base.path_m).interpolate(0.5, normalized=True).buffer(3.0)
+    closed = Network(net.xy, net.edges, net.grid, closed=[block])
+    r = plan(closed, a, b, "shortest")
+    assert not LineString(r.path_m).intersects(block) and r.stats["length_m"] > base.stats["length_m"]
+    # a twin's obstacles reach its network
+    t = small_twin.copy()
+    n0 = t.network()
+    mid = n0.xy[n0.edges[len(n0.edges) // 2]].mean(0)
+    t.manifest = {**t.manifest, "obstacles": [{"name": "works", "polygon_m": box(*(mid - 2), *(mid + 2)).exterior.coords[:]}]}
+    t.invalidate()
+    assert (~t.network()._all).sum() >= 1 and n0._all.all()

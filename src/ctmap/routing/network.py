@@ -56,10 +56,11 @@ class Network:
     """A street network over a grid: nodes ``[N, 2]`` metres, edges ``[E, 2]`` node indices.
 
     ``names`` / ``kinds`` are per-edge strings (street name, or '' ; the way's kind: footway,
-    sidewalk, steps, ...). ``version`` stamps routes like a grid's.
+    sidewalk, steps, ...). ``version`` stamps routes like a grid's. ``closed`` polygons (shapely; the
+    twin's live obstacles) close every edge that meets them for every query.
     """
 
-    def __init__(self, node_xy, edges, grid, *, names=None, kinds=None, ways=None, version=None):
+    def __init__(self, node_xy, edges, grid, *, names=None, kinds=None, ways=None, version=None, closed=None):
         self.xy = np.asarray(node_xy, np.float64).reshape(-1, 2)
         self.edges = np.asarray(edges, np.int64).reshape(-1, 2)
         if len(self.edges) == 0:
@@ -76,8 +77,9 @@ class Network:
         self._csr()
         self._sample()
         self._buckets()
-        self._all = np.ones(len(self.edges), bool)  # "every edge allowed", shared read-only
         self._cache: dict = {}
+        self._all = np.ones(len(self.edges), bool)
+        self._all = self.allowed_edges(closed)  # the edges open to every query, shared read-only
 
     # ------------------------------------------------------------------ construction
     def _csr(self) -> None:
@@ -131,14 +133,14 @@ class Network:
         self.plen = self.length[edge] / n[edge]
 
     @classmethod
-    def from_arrays(cls, arrays: dict, record: dict, grid, version=None) -> "Network":
+    def from_arrays(cls, arrays: dict, record: dict, grid, version=None, closed=None) -> "Network":
         """Network from a twin's stored arrays (:mod:`ctmap.twin.streets`) and its manifest record."""
         meta = arrays["street_meta"]
         names, kinds = record.get("names", []), record.get("kinds", [])
         return cls(arrays["street_nodes"], arrays["street_edges"], grid,
                    names=[names[i] if i < len(names) else "" for i in meta[:, 0]],
                    kinds=[kinds[i] if i < len(kinds) else "way" for i in meta[:, 1]],
-                   ways=arrays.get("street_ways"), version=version)
+                   ways=arrays.get("street_ways"), version=version, closed=closed)
 
     # ------------------------------------------------------------------ piece values
     def piece_signal(self) -> np.ndarray:
@@ -212,7 +214,7 @@ class Network:
     # ------------------------------------------------------------------ snapping
     def allowed_edges(self, avoid=None) -> np.ndarray:
         """Boolean per edge: False for an edge that meets any avoid polygon (shapely geometries)."""
-        ok = np.ones(len(self.edges), bool)
+        ok = self._all.copy()
         if avoid:
             segs = self._segments()
             for poly in avoid:
@@ -230,7 +232,7 @@ class Network:
         p = np.asarray(point, np.float64).reshape(2)
         if not np.all(np.isfinite(p)):
             raise InvalidQuery(f"{what} must be two finite numbers (x, y metres), got {point!r}")
-        ok = np.ones(len(self.edges), bool) if allowed is None else allowed
+        ok = self._all if allowed is None else allowed
         e, t, d = K.snap_point(float(p[0]), float(p[1]), float(snap_radius), *self._seg, ok, self.bptr, self.bitems,
                                float(self.b0[0]), float(self.b0[1]), self.bsize, self.nbx, self.nby)
         if e >= 0:
@@ -257,7 +259,7 @@ class Network:
         """Optimal parts ``[(edge, t_from, t_to), ...]`` from snap ``s`` to snap ``d`` and search facts.
 
         ``weights`` overrides the per-edge primary weights of an additive objective (alternatives)."""
-        allowed = np.ones(len(self.edges), bool) if allowed is None else allowed
+        allowed = self._all if allowed is None else allowed
         n = len(self.xy)
         d1, d2 = np.empty(n), np.empty(n)
         pn, pe = np.empty(n, np.int64), np.empty(n, np.int64)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from pyproj import Transformer
 
 from ..errors import InvalidQuery, NoNetwork
@@ -354,8 +355,9 @@ class Twin:
                                 "or before networks were stored); use --mode grid, or rebuild it from an OSM file")
             from ..routing.network import Network  # lazy: routing compiles numba kernels
 
+            closed = [shapely.Polygon(o["polygon_m"]) for o in self.manifest.get("obstacles", [])]
             self._cache["network"] = Network.from_arrays(self.extra_arrays, self.manifest["network"], self.grid(),
-                                                         version=self.version)
+                                                         version=self.version, closed=closed)
         return self._cache["network"]
 
     def route(self, start, end, objective: str = "inverse-signal", **options):
