@@ -337,3 +337,17 @@ def test_live_obstacle_closes_the_streets_it_meets(street_grid, small_twin):
     t.manifest = {**t.manifest, "obstacles": [{"name": "works", "polygon_m": box(*(mid - 2), *(mid + 2)).exterior.coords[:]}]}
     t.invalidate()
     assert (~t.network()._all).sum() >= 1 and n0._all.all()
+
+
+def test_grid_alternatives_distinct_by_the_documented_rule(synthetic):
+    from ctmap.routing.netroute import ALT_MAX_OVERLAP
+    from ctmap.twin.planner import plan_routes
+
+    routes = plan_routes(synthetic, (5.0, 5.0), (115.0, 85.0), "inverse-signal", mode="grid", alternatives=3, snap=True)
+    assert 2 <= len(routes) <= 3
+    assert routes[0].cost == pytest.approx(synthetic.route((5.0, 5.0), (115.0, 85.0), snap=True).cost)
+    for i, r in enumerate(routes[1:], 1):
+        cells = {tuple(c) for c in r.cells.tolist()}
+        for q in routes[:i]:
+            assert len(cells & {tuple(c) for c in q.cells.tolist()}) / len(cells) <= ALT_MAX_OVERLAP
+        assert r.cost >= routes[0].cost - 1e-9

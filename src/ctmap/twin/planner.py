@@ -5,9 +5,12 @@ an objective, ``mode`` (``network`` along the OSM walking network stored with th
 any walkable cell, ``auto``/``None``: network when the twin has one), via points, avoid polygons and a
 number of alternatives. :func:`read_avoid` reads avoid areas from a GeoJSON document.
 
-What each mode offers: ``max_detour`` is a grid-mode option (the balanced lambda search); alternatives
-are a network-mode answer (:func:`ctmap.routing.netroute.alternatives`). Asking for one in the other
-mode is refused with a message saying which mode has it.
+What each mode offers: ``max_detour`` is a grid-mode option (the balanced lambda search; refused along
+the streets with a message saying so). Alternatives exist in both modes: along the streets by the
+penalty rule of :func:`ctmap.routing.netroute.alternatives`; on the grid by :func:`grid_alternatives`
+(each next route may not use the cells of the routes found before it, widened by one cell, except
+within :data:`ALT_END_M` of the start and the end; kept when at most ``ALT_MAX_OVERLAP`` of its cells
+are cells of a kept route).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import Polygon, shape
 
-from ..errors import InvalidInput, InvalidQuery
+from ..errors import InvalidInput, InvalidQuery, NoRoute
 from ..raster import rasterize_heights
 
 
@@ -111,8 +114,8 @@ def plan_routes(twin, start, end, objective: str = "inverse-signal", *, mode: st
             r.twin_version = twin.version
         return routes
     if alternatives and alternatives > 1:
-        raise InvalidQuery("alternatives are computed along the streets; use --mode network (the twin needs a "
-                           "street network)")
+        return grid_alternatives(twin, start, end, objective, int(alternatives), via=via, avoid=avoid, snap=snap,
+                                 max_detour=max_detour, **opts)
     if not via and not avoid:
         return [twin.route(start, end, objective, snap=snap, max_detour=max_detour, **opts)]
     from ..routing.via import route_via  # lazy: routing compiles numba kernels
@@ -121,3 +124,56 @@ def plan_routes(twin, start, end, objective: str = "inverse-signal", *, mode: st
                   max_detour=max_detour, **opts)
     r.twin_version = twin.version
     return [r]
+
+
+ALT_END_M = 15.0  # grid alternatives may share the first and last metres with earlier routes
+
+
+def grid_alternatives(twin, start, end, objective: str, k: int, *, via=(), avoid=(), snap=False, max_detour=None,
+                      **opts) -> list:
+    """Up to ``k`` distinct grid routes (see the module docstring); the first is the optimum."""
+    from scipy import ndimage
+
+    from ..routing.netroute import ALT_MAX_OVERLAP, ALT_TRIES_PER_ROUTE
+    from ..routing.via import route_via  # lazy: routing compiles numba kernels
+
+    grid = twin.grid()
+    base = avoid_cells(twin, avoid)
+    blocked = np.zeros(grid.walkable.shape, bool) if base is None else base.copy()
+    kept = [route_via(grid, start, end, objective, via=via, blocked=base, snap=snap, max_detour=max_detour, **opts)]
+    last = kept[0]
+    free = _near(grid, [start, *via, end])  # the ends and via points stay open to every alternative
+    for _ in range(ALT_TRIES_PER_ROUTE * k):
+        if len(kept) >= k:
+            break
+        used = np.zeros_like(blocked)
+        used[last.cells[:, 1], last.cells[:, 0]] = True
+        blocked |= ndimage.binary_dilation(used, np.ones((3, 3), bool)) & ~free
+        try:
+            cand = route_via(grid, start, end, objective, via=via, blocked=blocked, snap=snap, **opts)
+        except NoRoute:
+            break
+        last = cand
+        cells = {tuple(x) for x in cand.cells.tolist()}
+        if all(len(cells & {tuple(x) for x in r.cells.tolist()}) / len(cells) <= ALT_MAX_OVERLAP for r in kept):
+            kept.append(cand)
+    for r in kept:
+        r.twin_version = twin.version
+        r.info["alternatives_rule"] = {"blocked_widening_cells": 1, "free_ends_m": ALT_END_M,
+                                       "max_overlap": ALT_MAX_OVERLAP}
+    return kept
+
+
+def _near(grid, points) -> np.ndarray:
+    """Cells within :data:`ALT_END_M` of any of ``points`` (x, y metres)."""
+    c = grid.cell_size
+    near = np.zeros(grid.walkable.shape, bool)
+    r = int(np.ceil(ALT_END_M / c))
+    for x, y in points:
+        ix, iy = int(float(x) // c), int(float(y) // c)
+        i0, i1, j0, j1 = max(0, ix - r), min(grid.nx, ix + r + 1), max(0, iy - r), min(grid.ny, iy + r + 1)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        ys, xs = np.mgrid[j0:j1, i0:i1]
+        near[j0:j1, i0:i1] |= np.hypot((xs + 0.5) * c - float(x), (ys + 0.5) * c - float(y)) <= ALT_END_M
+    return near

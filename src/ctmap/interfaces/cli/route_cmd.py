@@ -67,7 +67,7 @@ def route(
     mode: str = typer.Option(None, "--mode", help=MODE_HELP),
     via: list[str] = typer.Option(None, "--via", help="pass through X,Y (metres; repeat for several, in order)"),
     avoid: Path = typer.Option(None, "--avoid", help="GeoJSON polygons never to enter (WGS84, or \"frame\": \"local\" metres)"),
-    alternatives: int = typer.Option(1, "--alternatives", help="up to K distinct routes (network mode)"),
+    alternatives: int = typer.Option(1, "--alternatives", help="up to K distinct routes (along the streets: a penalty rule; on the grid: each avoids the cells of the ones before)"),
     snap: bool = typer.Option(False, "--snap", help="grid mode: move a point outside the map or in a building to the nearest walkable cell"),
     snap_radius: float = typer.Option(25.0, "--snap-radius", help="largest snap distance, metres (network mode: onto a street)"),
     threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm (coverage objective, statistics)"),
