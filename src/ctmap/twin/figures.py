@@ -88,6 +88,18 @@ def _draw_layers(ax, twin) -> list:
     return handles
 
 
+def _draw_streets(ax, twin) -> None:
+    """The stored walking network (network mode), thin dark lines; nothing for twins without one."""
+    from matplotlib.collections import LineCollection  # lazy: matplotlib
+
+    if not twin.has_network:
+        return
+    xy, e = twin.extra_arrays["street_nodes"], twin.extra_arrays["street_edges"]
+    net = twin.manifest["network"]
+    ax.add_collection(LineCollection(xy[e], colors="0.15", linewidths=0.5, alpha=0.7, zorder=4,
+                                     label=f"walking network ({net['length_m'] / 1000:.1f} km)"))
+
+
 def _draw_bs(ax, twin):
     for bs in twin.base_stations:
         x, y, z = bs.position_m
@@ -119,6 +131,7 @@ def study_area(twin, path, buildings: dict | None = None) -> Path:
     W, H = twin.nx * twin.cell_size, twin.ny * twin.cell_size
     ax.plot([0, W, W, 0, 0], [0, 0, H, H, 0], color="tab:blue", lw=1.5, label="radio-map window")
     layer_handles = _draw_layers(ax, twin)
+    _draw_streets(ax, twin)
     _draw_bs(ax, twin)
     for lm in twin.landmarks[:40]:
         ax.plot(*lm.position_m, "k.", ms=2)
