@@ -74,7 +74,8 @@ def buildings(state: State):
     return json_response(state.twin.buildings_geojson())
 
 
-@router.get("/api/twin/streets", summary="The street network of network mode (GeoJSON, local metres; 422 NoNetwork when none)")
+@router.get("/api/twin/streets", summary="The street network of network mode (GeoJSON, local metres; 422 NoNetwork when none)",
+            responses={200: {"description": "GeoJSON FeatureCollection, one MultiLineString per OSM way"}, 422: ERR})
 def streets(state: State):
     t = state.twin
     if not t.has_network:
