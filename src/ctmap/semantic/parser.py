@@ -19,7 +19,8 @@ Whatever is left must be filler ("please find me the way"); any other word, numb
 the query says something the reader does not understand, and the answer is :class:`NotUnderstood`
 naming what was understood and what is missing or unclear. The reader never guesses.
 
-This module owns the passes (:func:`parse_query`); the phrase tables they apply are in
+This module owns the passes (:func:`parse_query`; passes 1 and 2, points and constraints, in
+:mod:`.quantities`); the phrase tables they apply are in
 :mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`.
 """
 
@@ -33,13 +34,9 @@ from .landmarks import ARTICLES, landmark_area, landmark_score, match_landmark, 
 from .meaning import read_clause
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
-    BARE_PAIR,
-    DETOUR_PATTERNS,
     END_KW,
     FILLER,
-    GEO_PATTERNS,
     HARD_STOP,
-    METRE_PATTERNS,
     NEG,
     NUM,
     OBJECTIVE_RES,
@@ -47,10 +44,10 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     PLACE_FILLER,
     START_KW,
     SUPPORTED_NOT,
-    THRESHOLD_PATTERNS,
     UNSUPPORTED,
     VIA_RE,
 )
+from .quantities import QuantityPasses
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM, RouteRequest
 
 
@@ -92,7 +89,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     return state.request()
 
 
-class _State:
+class _State(QuantityPasses):
     """Everything understood so far about one query (so errors can say what was understood)."""
 
     def __init__(self, twin):
@@ -124,86 +121,6 @@ class _State:
 
     def fail(self, problem: str):
         raise NotUnderstood(f"{problem} (understood so far: {self.understood()})", understood=self.understood())
-
-    # ------------------------------------------------------------ pass 1
-    def _add_point(self, x: float, y: float, label: str) -> str:
-        self.points.append((float(x), float(y), label))
-        return f" <p{len(self.points) - 1}> "
-
-    def extract_points(self, t: str) -> str:
-        for pat, kind in GEO_PATTERNS:
-            t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
-        for pat in METRE_PATTERNS:
-            t = pat.sub(self._pair, t)
-        return t
-
-    def extract_points_bare(self, t: str) -> str:
-        return BARE_PAIR.sub(self._pair, t)
-
-    def _pair(self, m: re.Match) -> str:
-        """A pair of numbers: metres, or a latitude/longitude when both carry 4+ decimals (60.168441, 24.939486)."""
-        a, b = m.group(1), m.group(2)
-        if all("." in v and len(v.split(".")[1]) >= 4 for v in (a, b)):
-            crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
-            if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-                self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but this twin is not georeferenced; "
-                          "give the point in local metres, e.g. (40, 60)")
-            for lat, lon in ((float(a), float(b)), (float(b), float(a))):
-                if -90 <= lat <= 90 and -180 <= lon <= 180:
-                    x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
-                    if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
-                        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
-            self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
-                      "say 'lat ..., lon ...' or give local metres")
-        return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
-
-    def _geo(self, m: re.Match, kind: str) -> str:
-        if kind == "latlon":
-            lat, lon = float(m.group(1)), float(m.group(2))
-        elif kind == "lonlat":
-            lon, lat = float(m.group(1)), float(m.group(2))
-        elif kind == "hemi_ne":
-            lat = float(m.group(1)) * (-1 if m.group(2) == "s" else 1)
-            lon = float(m.group(3)) * (-1 if m.group(4) == "w" else 1)
-        else:  # hemi_en
-            lon = float(m.group(1)) * (-1 if m.group(2) == "w" else 1)
-            lat = float(m.group(3)) * (-1 if m.group(4) == "s" else 1)
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            self.fail(f"'{m.group(0).strip()}' is not a valid latitude/longitude")
-        crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            self.fail(f"'{m.group(0).strip()}' is a latitude/longitude but this twin is not georeferenced; "
-                      "give the point in local metres, e.g. (40, 60)")
-        x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
-        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
-
-    # ------------------------------------------------------------ pass 2
-    def extract_constraints(self, t: str) -> str:
-        for pat in THRESHOLD_PATTERNS:
-            t = pat.sub(self._threshold, t)
-        for pat, kind in DETOUR_PATTERNS:
-            t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
-        return t
-
-    def _threshold(self, m: re.Match) -> str:
-        v = float(m.group(1))
-        if v > 0:
-            self.fail(f"'{m.group(0).strip()}': a received power of +{v:g} dBm is not plausible here; "
-                      f"did you mean -{v:g} dBm?")
-        if self.threshold is not None and self.threshold != v:
-            self.fail(f"two different signal floors ({self.threshold:g} and {v:g} dBm)")
-        self.threshold = v
-        return " | "
-
-    def _detour(self, m: re.Match, kind: str) -> str:
-        v = float(m.group(1))
-        d = v / 100.0 if kind == "pct" else v - 1.0
-        if d < 0:
-            self.fail(f"'{m.group(0).strip()}': a route cannot be shorter than the shortest route")
-        if self.detour is not None and abs(self.detour - d) > 1e-12:
-            self.fail("two different detour limits")
-        self.detour = d
-        return " | "
 
     # ------------------------------------------------------------ pass 3
     def extract_objectives(self, t: str) -> str:
@@ -487,8 +404,3 @@ def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
             i += 1
     out = [(r, w) for r, w in segs if w or r is not None]
     return out
-
-
-def _fmt(s: str) -> str:
-    v = float(s)
-    return f"{v:g}"

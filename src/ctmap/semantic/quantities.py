@@ -1,0 +1,103 @@
+"""Passes 1 and 2 of the offline reader (:mod:`.parser`): points and numeric constraints.
+
+:class:`QuantityPasses` is the part of the reader's state that turns numbers into meaning:
+latitude/longitude and metre forms become point placeholders (``<p0>``), signal floors (dBm) and
+detour limits (percent, or a factor of the shortest route) are read and removed. Every number it
+cannot read as one of these stays in the text, so the later passes refuse it by name. It relies on
+the reader state's ``twin``, ``points``, ``threshold``, ``detour`` and ``fail``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from .phrases import BARE_PAIR, DETOUR_PATTERNS, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_PATTERNS
+
+
+class QuantityPasses:
+    """Mixin of the reader state: pass 1 (points) and pass 2 (constraints)."""
+
+    # ------------------------------------------------------------ pass 1
+    def _add_point(self, x: float, y: float, label: str) -> str:
+        self.points.append((float(x), float(y), label))
+        return f" <p{len(self.points) - 1}> "
+
+    def extract_points(self, t: str) -> str:
+        for pat, kind in GEO_PATTERNS:
+            t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
+        for pat in METRE_PATTERNS:
+            t = pat.sub(self._pair, t)
+        return t
+
+    def extract_points_bare(self, t: str) -> str:
+        return BARE_PAIR.sub(self._pair, t)
+
+    def _pair(self, m: re.Match) -> str:
+        """A pair of numbers: metres, or a latitude/longitude when both carry 4+ decimals (60.168441, 24.939486)."""
+        a, b = m.group(1), m.group(2)
+        if all("." in v and len(v.split(".")[1]) >= 4 for v in (a, b)):
+            crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
+            if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+                self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but this twin is not georeferenced; "
+                          "give the point in local metres, e.g. (40, 60)")
+            for lat, lon in ((float(a), float(b)), (float(b), float(a))):
+                if -90 <= lat <= 90 and -180 <= lon <= 180:
+                    x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+                    if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
+                        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
+            self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
+                      "say 'lat ..., lon ...' or give local metres")
+        return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
+
+    def _geo(self, m: re.Match, kind: str) -> str:
+        if kind == "latlon":
+            lat, lon = float(m.group(1)), float(m.group(2))
+        elif kind == "lonlat":
+            lon, lat = float(m.group(1)), float(m.group(2))
+        elif kind == "hemi_ne":
+            lat = float(m.group(1)) * (-1 if m.group(2) == "s" else 1)
+            lon = float(m.group(3)) * (-1 if m.group(4) == "w" else 1)
+        else:  # hemi_en
+            lon = float(m.group(1)) * (-1 if m.group(2) == "w" else 1)
+            lat = float(m.group(3)) * (-1 if m.group(4) == "s" else 1)
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            self.fail(f"'{m.group(0).strip()}' is not a valid latitude/longitude")
+        crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
+        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+            self.fail(f"'{m.group(0).strip()}' is a latitude/longitude but this twin is not georeferenced; "
+                      "give the point in local metres, e.g. (40, 60)")
+        x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
+
+    # ------------------------------------------------------------ pass 2
+    def extract_constraints(self, t: str) -> str:
+        for pat in THRESHOLD_PATTERNS:
+            t = pat.sub(self._threshold, t)
+        for pat, kind in DETOUR_PATTERNS:
+            t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
+        return t
+
+    def _threshold(self, m: re.Match) -> str:
+        v = float(m.group(1))
+        if v > 0:
+            self.fail(f"'{m.group(0).strip()}': a received power of +{v:g} dBm is not plausible here; "
+                      f"did you mean -{v:g} dBm?")
+        if self.threshold is not None and self.threshold != v:
+            self.fail(f"two different signal floors ({self.threshold:g} and {v:g} dBm)")
+        self.threshold = v
+        return " | "
+
+    def _detour(self, m: re.Match, kind: str) -> str:
+        v = float(m.group(1))
+        d = v / 100.0 if kind == "pct" else v - 1.0
+        if d < 0:
+            self.fail(f"'{m.group(0).strip()}': a route cannot be shorter than the shortest route")
+        if self.detour is not None and abs(self.detour - d) > 1e-12:
+            self.fail("two different detour limits")
+        self.detour = d
+        return " | "
+
+
+def _fmt(s: str) -> str:
+    v = float(s)
+    return f"{v:g}"
