@@ -31,8 +31,13 @@ HELSINKI_CRS = {"epsg": "EPSG:32635", "origin_utm_m": [385586.46494747966, 66718
                 "window_size_m": [700.0, 600.0]}
 
 
-def helsinki_reader_twin(merge: bool = True):
+def helsinki_reader_twin(merge: bool = True, areas: bool = True):
     """A twin carrying the landmarks of the default Helsinki twin (as built, 346 entries) and its CRS.
+
+    ``areas``: with the named areas of its window (parks, squares, the railway yard:
+    ``tests/data/helsinki_areas.json``, read from the bundled extract by :mod:`ctmap.twin.areas`, as a
+    build adds them; tests/test_areas.py checks the file against a fresh read). False: without them,
+    as a twin built before areas were read.
 
     ``merge``: merge the entries that are one place, as :meth:`Twin.load` does (False: the list as
     saved, as a reader before the merge saw it). Its radio map is empty: it is for reading queries only (landmark names, lat/lon), not routing.
@@ -44,6 +49,10 @@ def helsinki_reader_twin(merge: bool = True):
     if merge:  # as Twin.load does (one place, one landmark)
         lms = merge_landmarks(lms)
     walk = np.ones((600, 700), bool)
+    if merge and areas:
+        from ctmap.twin.areas import with_areas
+
+        lms = with_areas(lms, json.loads((DATA / "helsinki_areas.json").read_text()), walk, 1.0)
     pg = np.zeros((1, 600, 700), np.float32)
     bs = BaseStation("BS1", (350.0, 300.0, 25.0), power_dbm=40.0)
     return Twin(pg, walk, [bs], cell_size=1.0, frequency_hz=3.9e9, landmarks=lms,
@@ -108,7 +117,8 @@ def compare(twin, case: dict, req) -> list[str]:
     want = [_place(twin, v) for v in case.get("via", [])]
     if len(via) != len(want) or not all(_same_point(g, p, tol) for g, (p, _, tol) in zip(via, want)):
         bad.append("via")
-    avoid = [a["name"] if isinstance(a, dict) else a.name for a in (getattr(req, "avoid", []) or [])]
+    # an area of several parts (a pedestrian street cut by a crossing) is one avoid entry per part, same name
+    avoid = list(dict.fromkeys(a["name"] if isinstance(a, dict) else a.name for a in (getattr(req, "avoid", []) or [])))
     if avoid != [find_landmark(twin, n).name for n in case.get("avoid", [])]:
         bad.append("avoid")
     return sorted(set(bad))

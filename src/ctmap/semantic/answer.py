@@ -60,7 +60,7 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
     if via:
         parts.append("via " + ", ".join(_place(twin, p).removeprefix("near ") for p in via) + " as asked")
     if avoid:
-        parts.append("avoids " + " and ".join(a["name"] for a in avoid) + " as asked")
+        parts.append("avoids " + " and ".join(dict.fromkeys(a["name"] for a in avoid)) + " as asked")
     mean, mn = st.get("mean_rss_dbm"), st.get("min_rss_dbm")
     if mean is not None and mn is not None:
         if same:

@@ -84,18 +84,26 @@ def landmark_score(query: str, lm) -> float:
     return best
 
 
+#: how close (points) a rival may score to a best match of only part of a name (< 91) before the name is ambiguous
+FUZZY_WINDOW = 8.0
+
+
 def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguous=None):
     """The landmark that ``query`` names, or None.
 
     Scores every landmark with :func:`landmark_score`; returns the best when it reaches
-    ``threshold`` and no other landmark scores within 3 points of it. When several do, calls
+    ``threshold`` and no other landmark scores within 3 points of it (within :data:`FUZZY_WINDOW`
+    when the best matches only part of a name, below 91). When several do, calls
     ``on_ambiguous(message)`` (which should raise) or returns None.
     """
     scored = sorted(((landmark_score(query, lm), i) for i, lm in enumerate(landmarks)), reverse=True)
     if not scored or scored[0][0] < threshold:
         return None
     top, i0 = scored[0]
-    rivals = [landmarks[i] for s, i in scored[1:] if s >= threshold and s > top - 3 and landmarks[i].name != landmarks[i0].name]
+    # a typo-level best (a part of a name, below a whole-name typo's 91) cannot tell close rivals apart: "the Esplanade" is as
+    # much Esplanadi (the park) as Cafe Esplanad, so a rival within FUZZY_WINDOW of it makes the name ambiguous
+    window = 3 if top >= 91 else FUZZY_WINDOW
+    rivals = [landmarks[i] for s, i in scored[1:] if s >= threshold and s > top - window and landmarks[i].name != landmarks[i0].name]
     if rivals:
         names = ", ".join([landmarks[i0].name] + [lm.name for lm in rivals[:5]])
         msg = f"'{query}' could mean several places ({names}); say which one"
@@ -105,14 +113,26 @@ def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguo
     return landmarks[i0]
 
 
-#: an area to avoid named by a landmark: its building footprint grown by AVOID_BUFFER_M when the twin
-#: holds the footprint around the landmark's point, else a disc of AVOID_RADIUS_M around that point
+#: an area to avoid named by a landmark: its own outline when it is an area (a park, a square:
+#: ``Landmark.area_m``, :mod:`ctmap.twin.areas`); else its building footprint grown by AVOID_BUFFER_M when
+#: the twin holds the footprint around the landmark's point, else a disc of AVOID_RADIUS_M around that point
 AVOID_BUFFER_M = 10.0
 AVOID_RADIUS_M = 30.0
 
 
+def landmark_areas(twin, lm) -> list[list[tuple[float, float]]]:
+    """The polygons (x, y vertices in metres) that "avoid <landmark>" keeps the route out of (one or more)."""
+    rings = getattr(lm, "area_m", None)
+    if rings:
+        return [[(round(float(x), 2), round(float(y), 2)) for x, y in r] for r in rings if len(r) >= 3]
+    return [landmark_area(twin, lm)]
+
+
 def landmark_area(twin, lm) -> list[tuple[float, float]]:
-    """The polygon (x, y vertices in metres) that "avoid <landmark>" keeps the route out of."""
+    """The polygon (x, y vertices in metres) that "avoid <landmark>" keeps out of (an area's largest part)."""
+    rings = getattr(lm, "area_m", None)
+    if rings:
+        return landmark_areas(twin, lm)[0]
     p = Point(float(lm.position_m[0]), float(lm.position_m[1]))
     area = None
     try:

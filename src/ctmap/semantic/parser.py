@@ -30,8 +30,8 @@ import re
 from dataclasses import dataclass
 
 from ..errors import NotUnderstood
-from .landmarks import ARTICLES, landmark_area, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
-from .meaning import read_clause
+from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
+from .meaning import PLACE_NOUNS, read_clause
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
     END_KW,
@@ -110,7 +110,7 @@ class _State(QuantityPasses):
         parts = []
         for p in self.places:
             parts.append(f"{p.role or 'a place'} {p.label}")
-        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n, _ in self.avoid]
+        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n in dict.fromkeys(n for n, _ in self.avoid)]
         if self.objectives:
             parts.append("objective " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives))
         if self.threshold is not None:
@@ -195,10 +195,17 @@ class _State(QuantityPasses):
                 self.fail(f"the {what} is missing or not a known place or point")
             self.fail(f"the {what} '{self._show(words)}' is not a point or a known place "
                       f"({self._landmark_hint()})")
+        self._no_other_place(place, rest, what)
         place.role = role
         self.places.append(place)
         if any(w not in FILLER for w in rest):
             self.clauses.append((rest, True))
+
+    def _no_other_place(self, place: _Place, rest: list[str], what: str) -> None:
+        """A place noun right after a name ("Kaisaniemi park" read as 'Scandic Kaisaniemi' + "park") is another place."""
+        if place.landmark and rest and rest[0] in PLACE_NOUNS:
+            self.fail(f"the {what} '{place.label.strip(chr(39))} {rest[0]}' is not a known place (the nearest name is "
+                      f"{place.label}; {self._landmark_hint()})")
 
     def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
@@ -234,13 +241,14 @@ class _State(QuantityPasses):
                 if not part or all(w in FILLER for w in part):
                     self.fail(f"'{role}' must be followed by a known place (the {what} is missing)")
                 self.fail(f"the {what} '{self._show(part)}' is not a point or a known place ({self._landmark_hint()})")
+            self._no_other_place(place, rest, what)
             if role == "via":
                 self.via.append(place)
             else:
                 lm = next((x for x in self.twin.landmarks if x.name == place.landmark), None) if place.landmark else None
                 if lm is None:
                     self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
-                self.avoid.append((lm.name, landmark_area(self.twin, lm)))
+                self.avoid += [(lm.name, poly) for poly in landmark_areas(self.twin, lm)]  # an area: one per part
             if any(w not in FILLER for w in rest):
                 self.clauses.append((rest, True))
 

@@ -34,6 +34,7 @@ from ..errors import ClusterUnavailable, InvalidInput
 from ..raster import cell_centres, largest_component, rasterize_heights
 from . import osm as osmmod
 from . import scene as scenemod
+from .areas import add_source_areas
 from .distbuild import trace_on_dask
 from .figures import write_figures
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
@@ -392,6 +393,8 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
               + (f", noise {conv['noise'].get('mean_abs_db', float('nan')):.2f} dB mean |diff| ({conv['noise_served'].get('mean_abs_db', float('nan')):.2f} dB where it serves) vs {settings.convergence_factor}x rays"
                  if "noise" in conv else ""))
     landmarks = make_landmarks(buildings, pois, _win_or_none(crs), walkable, cell_size, pois_xy) if buildings else []
+    if buildings and crs:  # parks, squares, the railway yard (ctmap.twin.areas)
+        landmarks = add_source_areas(landmarks, src, osm, _win_or_none(crs), walkable, cell_size)
     manifest = {
         "name": src.get("scenario") or src.get("name") or Path(str(src.get("file", "twin"))).stem,
         "version": 1,

@@ -76,22 +76,30 @@ class BaseStation:
 
 @dataclass
 class Landmark:
-    """A named place: a building or amenity, with its nearest walkable cell centre (metres)."""
+    """A named place: a building, amenity or area, with its nearest walkable cell centre (metres).
+
+    ``area_m``: for a named area (a park, a square, the railway yard: :mod:`ctmap.twin.areas`) its
+    outline, a list of polygons each a list of ``[x, y]`` vertices in metres; None for a point place.
+    """
 
     name: str
     kind: str
     position_m: tuple[float, float]  # representative point of the feature
     cell_m: tuple[float, float]  # centre of the nearest walkable cell
     aliases: list[str] = field(default_factory=list)
+    area_m: list | None = None
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "name": self.name,
             "kind": self.kind,
             "position_m": [float(v) for v in self.position_m],
             "cell_m": [float(v) for v in self.cell_m],
             "aliases": list(self.aliases),
         }
+        if self.area_m:
+            d["area_m"] = [[[float(x), float(y)] for x, y in ring] for ring in self.area_m]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Landmark":
@@ -101,6 +109,7 @@ class Landmark:
             position_m=tuple(d["position_m"]),
             cell_m=tuple(d["cell_m"]),
             aliases=list(d.get("aliases", [])),
+            area_m=[[(float(x), float(y)) for x, y in ring] for ring in d["area_m"]] if d.get("area_m") else None,
         )
 
 

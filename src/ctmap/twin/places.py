@@ -7,7 +7,8 @@ case-, accent- and space-insensitively; generic kind phrases such as "the statio
 and their representative points lie within :data:`MERGE_RADIUS_M` of each other, or one's point
 lies inside the other's footprint (when footprints are given). Same places are merged into the
 first entry of the group (named buildings come first in a build): its name, kind, position and
-walkable cell, with every other name and alias of the group kept as aliases. A name is then
+walkable cell, with every other name and alias of the group kept as aliases (and the first outline
+of an area in the group, ``area_m``, when the first entry has none). A name is then
 ambiguous only when two different places carry it (two cafés of a chain far apart stay two).
 
 :func:`merge_landmarks` is applied when a twin is built and when a twin's landmarks are loaded,
@@ -103,5 +104,6 @@ def merge_landmarks(landmarks, *, radius_m: float = MERGE_RADIUS_M, footprints=N
             if k and k not in seen:
                 seen.add(k)
                 keep.append(a)
-        out.append(replace(head, aliases=keep))
+        area = getattr(head, "area_m", None) or next((lms[j].area_m for j in g[1:] if getattr(lms[j], "area_m", None)), None)
+        out.append(replace(head, aliases=keep, area_m=area) if area is not None else replace(head, aliases=keep))
     return out
