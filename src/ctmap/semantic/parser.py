@@ -43,6 +43,7 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     OBJECTIVE_WORDS,
     PLACE_FILLER,
     START_KW,
+    STREETS_RE,
     SUPPORTED_NOT,
     UNSUPPORTED,
     VIA_RE,
@@ -85,6 +86,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
     t = state.extract_objectives(t)
+    t = state.extract_streets(t)
     state.assign_endpoints(t)
     return state.request()
 
@@ -138,6 +140,12 @@ class _State(QuantityPasses):
             self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
                       "shortest route, a signal floor (e.g. 'stay above -90 dBm') or a balance")
         return t
+
+    def extract_streets(self, t: str) -> str:
+        """"along the streets" and the like: the route follows walkable streets anyway (a note, no change)."""
+        for m in list(STREETS_RE.finditer(t)):
+            self.notes.append(f"'{m.group(0)}': routes follow the walkable streets already")
+        return STREETS_RE.sub(" | ", t)
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
@@ -201,6 +209,13 @@ class _State(QuantityPasses):
         if any(w not in FILLER for w in rest):
             self.clauses.append((rest, True))
 
+    def _no_plural_kind(self, role: str, words: list[str]) -> None:
+        """"avoid parks", "via any squares": every place of a kind is not something the reader plans for."""
+        core = [w for w in words if w not in ("the", "any", "all", "every", "of", "a", "an")]
+        if len(core) == 1 and core[0].endswith("s") and core[0][:-1] in PLACE_NOUNS:
+            self.fail(f"'{role} {' '.join(words)}': every {core[0][:-1]} at once is not supported; name one "
+                      f"(e.g. '{role} <its name>')")
+
     def _no_other_place(self, place: _Place, rest: list[str], what: str) -> None:
         """A place noun right after a name ("Kaisaniemi park" read as 'Scandic Kaisaniemi' + "park") is another place."""
         if place.landmark and rest and rest[0] in PLACE_NOUNS:
@@ -236,6 +251,7 @@ class _State(QuantityPasses):
                 cur.append(w)
         parts.append(cur)
         for part in parts:
+            self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
                 if not part or all(w in FILLER for w in part):

@@ -94,14 +94,19 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
-AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without)\s+(?:go(?:ing)?\s+|pass(?:ing)?\s+|walk(?:ing)?\s+)?"
-                      r"(?:through|via|past|by|near|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
-                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of)"
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
+                      r"(?:through|via|past|by|near|across|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
+                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|pass|going|go|walking|walk)\s+(?:by|through|past|via)|"
                     r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
                     r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past)\b")
+# "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
+STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)?\s+to|keep(?:ing)?\s+to|stay(?:ing)?\s+on|"
+                        r"follow(?:ing)?|only\s+on|only\s+use)\s+(?:the\s+)?(?:public\s+|city\s+)?"
+                        r"(?:streets|roads|sidewalks|pavements|footpaths|street\s+network|road\s+network|street\s+grid)"
+                        r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
                  "an", "at", "my", "our", "metres", "meters", "m", "local"}
