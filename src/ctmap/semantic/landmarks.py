@@ -59,6 +59,33 @@ def _token_score(cand: list[str], name: list[str]) -> float:
     return total / len(cand)
 
 
+#: Finnish (and Swedish) generic words of place names and their English forms: "Hotelli Torni" is also
+#: "Hotel Torni", "Kaupungin kirjasto" also "Kaupungin library" (whole words only)
+ENGLISH_WORDS = {"hotelli": "hotel", "hotell": "hotel", "ravintola": "restaurant", "kahvila": "cafe", "museo": "museum",
+                 "kirkko": "church", "kirjasto": "library", "teatteri": "theatre", "asema": "station", "puisto": "park",
+                 "aukio": "square", "tori": "square", "katu": "street", "yliopisto": "university",
+                 "tuomiokirkko": "cathedral", "kauppahalli": "market hall", "tavaratalo": "department store"}
+
+
+@lru_cache(maxsize=16384)
+def _english(name: str) -> str | None:
+    words = name.split()
+    if not any(w.lower() in ENGLISH_WORDS for w in words):
+        return None
+    return " ".join(ENGLISH_WORDS.get(w.lower(), w) for w in words)
+
+
+def _with_english(name: str, aliases) -> list[str]:
+    """A landmark's names and aliases, each followed by its English form when it has Finnish generic words."""
+    out = []
+    for n in [name, *aliases]:
+        out.append(n)
+        e = _english(n)
+        if e is not None:
+            out.append(e)
+    return out
+
+
 def landmark_score(query: str, lm) -> float:
     """How well ``query`` names landmark ``lm`` (0..100): its name, aliases, or its kind."""
     q = _tokens(query)
@@ -67,7 +94,7 @@ def landmark_score(query: str, lm) -> float:
     if not q:
         return 0.0
     best = 0.0
-    for name in [lm.name, *lm.aliases]:
+    for name in _with_english(lm.name, lm.aliases):
         n = _tokens(name)
         while n and n[0] in ARTICLES:
             n = n[1:]

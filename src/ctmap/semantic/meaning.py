@@ -72,6 +72,8 @@ GENERIC = set("signal signals reception coverage connection connectivity network
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers""".split())
+#: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
+NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = sorted(set(VOTE) | GENERIC)
 #: saying that signal matters ("reception is key", "5G matters to me") asks for the strongest signal;
 #: these words vote only next to a word about signal
@@ -87,6 +89,8 @@ SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up)\b")
+EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
+SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
 UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "
             "second seconds sec secs hour hours h hr hrs step steps block blocks db dbm percent %".split())
@@ -96,6 +100,8 @@ stop plaza mall centre center gate shop store school hospital zoo aquarium beach
 stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
 house palace embassy cinema casino pharmacy clinic streets roads squares parks stations buildings museums shops
 stores cafes pubs restaurants hotels bridges""".split())
+#: the ways a walk takes in general ("take the best-covered streets"): no place of their own in a clause
+WAYS = {"streets", "roads", "sidewalks", "pavements"}
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
@@ -142,7 +148,7 @@ def similarities(text: str) -> dict[str, float] | None:
 
 def correct(word: str) -> str:
     """``word`` or the cue word it is a small typo of (rapidfuzz ratio >= 85, words of 4+ letters)."""
-    if len(word) < 4 or word in VOTE or word in GENERIC or not word.isalpha():
+    if len(word) < 4 or word in VOTE or word in GENERIC or word in NOT_TYPOS or not word.isalpha():
         return word
     hit = process.extractOne(word, CUE_VOCAB, scorer=fuzz.ratio, score_cutoff=85)
     return hit[0] if hit else word
@@ -159,22 +165,30 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ``after_place``: the clause follows a place in the same phrase, so without a cue and without a
     connector first (:data:`CONNECTORS`) it may be the rest of the place's name: unread.
     """
+    joined = " ".join(words)
+    if EVERY_STEP.search(joined):  # "coverage at every step": all the way (not a unit)
+        words = EVERY_STEP.sub("all the way", joined).split()
     core = [w for w in words if w not in filler]
     for w in core:
         if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w):
             return "unread", None, "a number or point"
         if w in UNITS:
             return "unread", None, f"the unit '{w}'"
-        if w in PLACE_NOUNS:
+        if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
         if w in CONSTRAINTS:
             return "unread", None, f"'{w}' is not something CTMap plans for"
     fixed = [correct(w) for w in words]
     cues = [w for w in fixed if w in VOTE or w in GENERIC]
+    about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for w in core:
+        if about_me:
+            break
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
+    if not cues and not short and any(w in WAYS for w in core) and any(w not in WAYS for w in core):  # "the busy streets"
+        return "unread", None, "it describes the streets in a way CTMap does not plan for"
     if not cues and not short:
         if any(w in OPTIMISE for w in fixed):
             return "unread", None, "it asks to optimise something CTMap does not know"
@@ -182,10 +196,15 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, "it may be part of a place's name"
         return "filler", None, ""
     votes = {VOTE[w] for w in cues if w in VOTE} | ({"shortest"} if short else set())
-    if CONTINUITY.search(" ".join(fixed)):
+    continuity = bool(CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words)))
+    if continuity:
         votes.add("coverage")
     if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):
         votes.add("inverse-signal")
+    if "balanced" in votes:  # "a mix of short and well covered": the balance of what it mixes
+        votes = {"balanced"}
+    elif votes == {"inverse-signal", "coverage"} and continuity:
+        votes = {"coverage"}  # "solid bars the whole walk": signal without a break is the coverage objective
     negated = any(w in NEGATORS for w in fixed)
     sims = similarities(" ".join(fixed))
     sure = None
@@ -197,7 +216,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             sure = top
     if len(votes) == 1:
         best = next(iter(votes))
-        if sure is not None and sure != best:
+        # an explicit "all the way" decides between the two signal objectives, which the model confuses
+        if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
     elif sure is not None and (not votes or sure in votes):

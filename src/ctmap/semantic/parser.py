@@ -42,6 +42,8 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     OBJECTIVE_RES,
     OBJECTIVE_WORDS,
     PLACE_FILLER,
+    PREFER_OVER,
+    SOFT_LENGTH,
     START_KW,
     STREETS_RE,
     SUPPORTED_NOT,
@@ -85,6 +87,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     t = state.extract_points(t)
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
+    t = state.extract_preferences(t)
     t = state.extract_objectives(t)
     t = state.extract_streets(t)
     state.assign_endpoints(t)
@@ -106,6 +109,8 @@ class _State(QuantityPasses):
         self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
         self.notes: list[str] = []
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
+        self.soft_length: str | None = None  # "not too long": length matters too
+        self.both = False  # "both short and with good signal"
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
@@ -140,6 +145,17 @@ class _State(QuantityPasses):
             self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
                       "shortest route, a signal floor (e.g. 'stay above -90 dBm') or a balance")
         return t
+
+    def extract_preferences(self, t: str) -> str:
+        """"prefer X over speed" (speed given up), "not too long" (length matters too), "both A and B"."""
+        def over(m):
+            self.notes.append(f"'{m.group(0)}': read as {m.group(1)!r}, the rest given up")
+            return f" {m.group(1)} "
+        t = PREFER_OVER.sub(over, t)
+        for m in list(SOFT_LENGTH.finditer(t)):
+            self.soft_length = m.group(0)
+        self.both = bool(re.search(r"\bboth\b", t))
+        return SOFT_LENGTH.sub(" | ", t)
 
     def extract_streets(self, t: str) -> str:
         """"along the streets" and the like: the route follows walkable streets anyway (a note, no change)."""
@@ -380,6 +396,20 @@ class _State(QuantityPasses):
     def _objective(self) -> tuple[str, list[str]]:
         objs = set(self.objectives)
         assumed: list[str] = []
+        if objs == {"widest", "inverse-signal"}:  # "the bottleneck signal as high as possible": its signal words
+            objs, self.objectives = {"widest"}, ["widest"]
+        if "balanced" in objs and objs <= {"balanced", "inverse-signal", "shortest"}:  # "a mix of short and well covered"
+            objs, self.objectives = {"balanced"}, ["balanced"]
+        signal = objs and objs <= {"inverse-signal", "coverage"}
+        if self.threshold is None and self.detour is None and (
+                (self.soft_length and signal) or (self.both and objs == {"shortest", "inverse-signal"})):
+            why = f"'{self.soft_length}'" if self.soft_length and signal else "'both' short and strong signal"
+            return "balanced", [f"{why} with {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
+                                "read as a balance of length and signal"]
+        if self.soft_length and not objs - {"shortest"} and self.detour is None:
+            if not objs:
+                self.fail(f"'{self.soft_length}': say how much longer is acceptable (e.g. 'at most 20% longer') "
+                          "or what to optimise (e.g. 'balanced')")
         if self.threshold is not None:
             if objs - {"coverage", "inverse-signal", "shortest"}:
                 self.fail("a signal floor together with " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives)

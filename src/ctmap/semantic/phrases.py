@@ -63,6 +63,8 @@ _OBJECTIVE_PATTERNS = [
     ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
     ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
                r"|bottleneck|widest"
+               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:signal\s+|point\s+|spot\s+|link\s+|stretch\s+|part\s+)?"
+               r"(?:should|must|has to|needs to|to)?\s*(?:be|stay|remain)\s+as\s+(?:strong|high|good)\s+as\s+possible"
                r"|(?:keep|make|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,3}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
@@ -71,12 +73,20 @@ _OBJECTIVE_PATTERNS = [
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
-                       r"|best[- ]connected|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
+                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
     ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception))?"
                  r"|best of both"),
 ]
 OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
+# "I prefer good signal over speed": the objective after "over" is the one given up (removed, with a note)
+PREFER_OVER = re.compile(r"\b(prefer(?:s|red|ring)?\b.{1,60}?)\s+(?:over|to|rather than|instead of|more than)\s+"
+                         r"(?:the\s+)?(?:speed|distance|length|time|shortness|being (?:fast|quick|short)|"
+                         r"(?:a\s+)?short(?:er|est)?\s+(?:routes?|paths?|walks?|ways?|one)|fast(?:er|est)?\s+(?:routes?|paths?|one))\b")
+# "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
+SOFT_LENGTH = re.compile(r"\b(?:not (?:too|overly|very|that|excessively) (?:long|far|roundabout)|"
+                         r"without (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detour|"
+                         r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?)\b")
 UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",

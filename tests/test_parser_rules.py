@@ -1,0 +1,73 @@
+"""The reader's rules for objectives in other words, preferences and streets (issue #20), on the
+Helsinki landmarks: each rule read right, and its near misses refused rather than guessed."""
+
+import pytest
+
+from ctmap.errors import NotUnderstood
+from ctmap.semantic.parser import parse_query
+from parser_eval import helsinki_reader_twin
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return helsinki_reader_twin()
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("from Kappeli to Sokos, strongest signal but not too long", "balanced"),
+    ("from Kappeli to Sokos, without a big detour, strong reception", "balanced"),
+    ("from Kappeli to Sokos, shortest but not too long", "shortest"),
+    ("from Kappeli to Sokos, both short and with good signal", "balanced"),
+    ("from Kappeli to Sokos, a mix of short and well covered", "balanced"),
+    ("from Kappeli to Sokos, I prefer good signal over speed", "inverse-signal"),
+    ("from Kappeli to Sokos, the bottleneck signal should be as high as possible", "widest"),
+    ("from Kappeli to Sokos, the weakest point should be as strong as possible", "widest"),
+    ("from Kappeli to Sokos, I need solid bars the whole walk", "coverage"),
+    ("from Kappeli to Sokos, there must be coverage at every step", "coverage"),
+    ("take the best-covered streets from Kappeli to Sokos", "inverse-signal"),
+])
+def test_objectives_in_other_words(twin, text, objective):
+    assert parse_query(text, twin).objective == objective
+
+
+def test_a_detour_limit_given_with_a_soft_length_is_the_limit(twin):
+    r = parse_query("from Kappeli to Sokos with good signal, a small detour of at most 10% is fine", twin)
+    assert r.objective == "inverse-signal" and r.max_detour == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("text,names", [
+    ("from Kappeli to Sokos, not too long please", "not too long"),
+    ("from Kappeli to Sokos, take the busy streets", "busy streets"),
+    ("from Kappeli to Sokos along quiet streets", "quiet"),
+    ("from Kappeli to Sokos, I prefer the shortest route over good signal", "at once"),  # only speed-like words are given up
+])
+def test_near_misses_are_refused_naming_them(twin, text, names):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query(text, twin)
+    assert names in e.value.message
+
+
+@pytest.mark.parametrize("text", ["walk from Kappeli to Sokos along the streets", "from Kappeli to Sokos, stick to the streets",
+                                  "from Kappeli to Sokos on the street network", "from Kappeli to Sokos, using the roads"])
+def test_along_the_streets_is_a_no_op_with_a_note(twin, text):
+    r = parse_query(text, twin)
+    plain = parse_query("from Kappeli to Sokos", twin)
+    assert r == plain and any("walkable streets" in n for n in r.assumed)
+
+
+def test_self_description_is_filler_but_a_place_in_it_is_not(twin):
+    assert parse_query("from (12, 34) to (560, 78), I'm a tourist, thanks", twin).start == (12.0, 34.0)
+    with pytest.raises(NotUnderstood):
+        parse_query("from Kappeli to Sokos, I am a visitor from Tampere", twin)
+
+
+@pytest.mark.parametrize("text", ["from Kappeli to Sokos, don't cut through the park",
+                                  "from Kappeli to Sokos, never go straight through Esplanadi",
+                                  "from Kappeli to Sokos, no shortcuts through the park"])
+def test_a_negated_through_is_an_area_to_avoid_never_a_via_point(twin, text):
+    r = parse_query(text, twin)
+    assert r.via == [] and [a["name"] for a in r.avoid] == ["Esplanadinpuisto"]
+
+
+def test_finnish_generic_words_match_their_english_form(twin):
+    assert parse_query("from the Hotel Torni to Kappeli", twin).landmarks["start"] == "Hotelli Torni"
