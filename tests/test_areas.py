@@ -147,3 +147,26 @@ def test_with_areas_adds_a_new_area_at_a_walkable_cell():
     (lm,) = with_areas([], [area], walk, 1.0)
     ix, iy = int(lm.cell_m[0]), int(lm.cell_m[1])
     assert walk[iy, ix] and lm.area_m and lm.aliases == ["Block"]
+
+
+def test_a_saved_twin_keeps_its_areas_and_the_reader_uses_them_after_loading(tmp_path):
+    north = [(15.0, 20.0), (25.0, 20.0), (25.0, 25.0), (15.0, 25.0)]
+    _park_twin([("North Park", north)]).save(tmp_path / "t")
+    twin = Twin.load(tmp_path / "t")
+    park = next(lm for lm in twin.landmarks if lm.name == "North Park")
+    assert park.area_m == [north]
+    req = parse_query("from West Gate to East Gate, avoid the park", twin)
+    assert Polygon(req.avoid[0]["polygon"]).equals(Polygon(north))
+
+
+def test_areas_for_a_twin_built_before_areas(tmp_path):
+    from ctmap.twin.areas import areas_for_twin
+
+    twin = helsinki_reader_twin(areas=False)
+    assert not any(lm.area_m for lm in twin.landmarks)
+    twin.manifest["source"] = {"kind": "scenario", "scenario": "helsinki"}
+    lms = areas_for_twin(twin)
+    assert {"Esplanadinpuisto", "railway yard"} <= {lm.name for lm in lms if lm.area_m}
+    assert twin.manifest["source"].get("areas") is None  # the twin itself is not changed
+    plain = _park_twin([])
+    assert areas_for_twin(plain) == plain.landmarks  # no georeference: no areas

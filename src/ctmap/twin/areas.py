@@ -223,10 +223,26 @@ def add_source_areas(landmarks, src: dict, osm, window: Window, walkable: np.nda
     return with_areas(landmarks, areas, walkable, cell)
 
 
+def areas_for_twin(twin) -> list[Landmark]:
+    """The landmarks of a built ``twin`` with the areas of its OSM source (for twins built before areas).
+
+    The source and window come from its manifest (``source``, ``crs``); a twin whose source has no
+    areas (GeoJSON, a scene, a bbox) keeps its landmarks. The caller saves them (``twin.save``).
+    """
+    m = twin.manifest or {}
+    crs, src = m.get("crs") or {}, dict(m.get("source") or {})
+    if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+        return list(twin.landmarks)
+    w, h = crs.get("window_size_m") or (twin.nx * twin.cell_size, twin.ny * twin.cell_size)
+    window = Window(crs["epsg"], *crs["origin_utm_m"], float(w), float(h))
+    osm = src.get("file") if src.get("kind") == "osm_file" else None
+    return add_source_areas([lm for lm in twin.landmarks], src, osm, window, twin.walkable, twin.cell_size)
+
+
 def total_area_m2(area_m) -> float:
     """The area (m²) of a landmark's outline."""
     return float(sum(abs(Polygon(r).area) for r in area_m if len(r) >= 3)) if area_m else 0.0
 
 
 __all__ = ["AREA_TAGS", "area_kind", "read_area_features", "areas_in_window", "with_areas", "outline",
-           "area_source", "add_source_areas", "total_area_m2"]
+           "area_source", "add_source_areas", "areas_for_twin", "total_area_m2"]
