@@ -25,6 +25,12 @@ def twin():
     ("from Kappeli to Sokos, I need solid bars the whole walk", "coverage"),
     ("from Kappeli to Sokos, there must be coverage at every step", "coverage"),
     ("take the best-covered streets from Kappeli to Sokos", "inverse-signal"),
+    ("from Kappeli to Sokos, I want to stream video the whole way", "coverage"),
+    ("from Kappeli to Sokos, avoid areas without coverage", "coverage"),
+    ("from Kappeli to Sokos, strongest average signal", "inverse-signal"),
+    ("from Kappeli to Sokos, compromise between speed and coverage", "balanced"),
+    ("from Kappeli to Sokos, a balance of signal and distance", "balanced"),
+    ("from Kappeli to Sokos, don't enter the park, best signal", "inverse-signal"),
 ])
 def test_objectives_in_other_words(twin, text, objective):
     assert parse_query(text, twin).objective == objective
@@ -40,6 +46,7 @@ def test_a_detour_limit_given_with_a_soft_length_is_the_limit(twin):
     ("from Kappeli to Sokos, take the busy streets", "busy streets"),
     ("from Kappeli to Sokos along quiet streets", "quiet"),
     ("from Kappeli to Sokos, I prefer the shortest route over good signal", "at once"),  # only speed-like words are given up
+    ("from Kappeli to Sokos, quick but with decent signal", "quick but with decent signal"),  # two asks: not the shortest
 ])
 def test_near_misses_are_refused_naming_them(twin, text, names):
     with pytest.raises(NotUnderstood) as e:

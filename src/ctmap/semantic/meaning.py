@@ -100,6 +100,11 @@ stop plaza mall centre center gate shop store school hospital zoo aquarium beach
 stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
 house palace embassy cinema casino pharmacy clinic streets roads squares parks stations buildings museums shops
 stores cafes pubs restaurants hotels bridges""".split())
+#: what one does with a connection ("stream video the whole way": connected all the way is coverage)
+ACTIVITY = set("stream streaming video videos call calls calling zoom facetime meeting meetings download downloading "
+               "upload uploading browsing gaming livestream livestreaming podcast music".split())
+#: words of quality next to a signal word ("decent signal"): a wish for signal
+QUALITY = set("good great decent solid strong reliable excellent ok okay fine reasonable acceptable best better high".split())
 #: the ways a walk takes in general ("take the best-covered streets"): no place of their own in a clause
 WAYS = {"streets", "roads", "sidewalks", "pavements"}
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
@@ -187,6 +192,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
+    if not cues and not short and any(w in ACTIVITY for w in fixed) and (
+            CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words))):
+        return "objective", "coverage", "read as coverage from its words (connected all the way)"  # "stream video the whole way"
     if not cues and not short and any(w in WAYS for w in core) and any(w not in WAYS for w in core):  # "the busy streets"
         return "unread", None, "it describes the streets in a way CTMap does not plan for"
     if not cues and not short:
@@ -201,6 +209,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         votes.add("coverage")
     if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):
         votes.add("inverse-signal")
+    if votes == {"shortest"} and any(w in GENERIC for w in cues) and any(w in QUALITY for w in fixed):
+        votes.add("inverse-signal")  # "quick but with decent signal": two asks, not the shortest route alone
     if "balanced" in votes:  # "a mix of short and well covered": the balance of what it mixes
         votes = {"balanced"}
     elif votes == {"inverse-signal", "coverage"} and continuity:

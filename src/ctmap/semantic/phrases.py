@@ -69,13 +69,15 @@ _OBJECTIVE_PATTERNS = [
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
-                 r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage))"
+                 r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|(?:metres|meters|time|distance) (?:without|below|out of) (?:signal|coverage)|"
+                 r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
-    ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception))?"
+    ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length|speed|time|walking)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception)"
+                 r"|\s+(?:between|of)\s+(?:the\s+)?(?:signal|coverage|connectivity|reception)\s+and\s+(?:the\s+)?(?:distance|length|speed|time|walking))?"
                  r"|best of both"),
 ]
 OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
@@ -105,7 +107,7 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
 AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
-                      r"(?:through|via|past|by|near|across|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
+                      r"(?:through|via|past|by|near|across|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
                       r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
