@@ -170,3 +170,14 @@ def test_areas_for_a_twin_built_before_areas(tmp_path):
     assert twin.manifest["source"].get("areas") is None  # the twin itself is not changed
     plain = _park_twin([])
     assert areas_for_twin(plain) == plain.landmarks  # no georeference: no areas
+
+
+def test_an_endpoint_inside_the_area_or_an_area_that_cuts_the_way_is_refused_naming_it():
+    from ctmap.errors import InvalidQuery, NoRoute
+
+    twin = _park_twin([("Gate Park", [(0.0, 10.0), (6.0, 10.0), (6.0, 20.0), (0.0, 20.0)]),
+                       ("Gap Park", [(15.0, 20.0), (25.0, 20.0), (25.0, 30.0), (15.0, 30.0)])])
+    with pytest.raises(InvalidQuery, match="the start \\(West Gate\\) lies inside an area to avoid \\(Gate Park\\)"):
+        ask(twin, "from West Gate to East Gate avoiding Gate Park")
+    with pytest.raises(NoRoute, match="no route avoids Gap Park"):
+        ask(twin, "from West Gate to East Gate avoiding Gap Park")

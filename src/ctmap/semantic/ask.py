@@ -12,9 +12,9 @@ from dataclasses import replace
 
 import numpy as np
 from scipy import ndimage
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
-from ..errors import CTMapError, InvalidQuery
+from ..errors import CTMapError, InvalidQuery, NoRoute
 from ..raster import largest_component, rasterize_heights, walkable_components
 from ..routing import Route, path_cost, validate_cells
 from ..routing.via import route_via
@@ -89,14 +89,36 @@ def avoid_mask(twin, request: RouteRequest) -> np.ndarray | None:
     return rasterize_heights(polys, [1.0] * len(polys), twin.nx, twin.ny, twin.cell_size) > 0
 
 
+def _endpoints_outside_avoid(request: RouteRequest) -> None:
+    """Refuse a request whose start, destination or a via point lies inside one of its areas to avoid."""
+    points = [("the start", request.start, request.landmarks.get("start")),
+              ("the destination", request.end, request.landmarks.get("end"))]
+    points += [(f"via point {k + 1}", p, None) for k, p in enumerate(request.via)]
+    for a in request.avoid:
+        poly = Polygon(a["polygon"])
+        for what, p, name in points:
+            if poly.covers(Point(float(p[0]), float(p[1]))):
+                label = f"{what} ({name})" if name else f"{what} ({float(p[0]):g}, {float(p[1]):g})"
+                raise InvalidQuery(f"{label} lies inside an area to avoid ({a['name']}): a route there must enter it; "
+                                   "avoid another area or choose a point outside it")
+
+
 def planned_route(twin, request: RouteRequest, *, snap: bool = False):
     """The planner's route for ``request``: through its via points, out of its avoid areas."""
     opts = request.route_options()
     if not request.via and not request.avoid:
         return twin.route(request.start, request.end, objective=request.objective, snap=snap, **opts)
+    _endpoints_outside_avoid(request)
     blocked = avoid_mask(twin, request)
-    route = route_via(twin.grid(), request.start, request.end, request.objective, via=request.via,
-                      blocked=blocked, snap=snap, **opts)
+    try:
+        route = route_via(twin.grid(), request.start, request.end, request.objective, via=request.via,
+                          blocked=blocked, snap=snap, **opts)
+    except NoRoute as e:
+        if blocked is None:
+            raise
+        names = " and ".join(dict.fromkeys(a["name"] for a in request.avoid))
+        raise NoRoute(f"no route avoids {names}: without it the points are cut off from each other ({e.message}); "
+                      "avoid a smaller area or choose other points") from None
     route.twin_version = twin.version
     if blocked is not None and blocked[route.cells[:, 1], route.cells[:, 0]].any():  # never, by construction
         raise CTMapError("internal error: the route enters an area to avoid")

@@ -9,6 +9,7 @@ the reader state's ``twin``, ``points``, ``threshold``, ``detour`` and ``fail``.
 
 from __future__ import annotations
 
+import math
 import re
 
 from .phrases import BARE_PAIR, DETOUR_PATTERNS, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_PATTERNS
@@ -67,6 +68,11 @@ class QuantityPasses:
             self.fail(f"'{m.group(0).strip()}' is a latitude/longitude but this twin is not georeferenced; "
                       "give the point in local metres, e.g. (40, 60)")
         x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+        W, H = self.twin.nx * self.twin.cell_size, self.twin.ny * self.twin.cell_size
+        off = math.hypot(max(0.0, -x, x - W), max(0.0, -y, y - H))
+        if off > 0:
+            self.fail(f"'{m.group(0).strip()}' (lat {lat:g}, lon {lon:g}) lies {_distance(off)} outside this map "
+                      f"({W:.0f} x {H:.0f} m); give a point on the map")
         return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
 
     # ------------------------------------------------------------ pass 2
@@ -101,3 +107,7 @@ class QuantityPasses:
 def _fmt(s: str) -> str:
     v = float(s)
     return f"{v:g}"
+
+
+def _distance(m: float) -> str:
+    return f"{m / 1000:.1f} km" if m >= 1000 else f"{m:.0f} m"
