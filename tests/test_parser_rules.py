@@ -78,3 +78,9 @@ def test_a_negated_through_is_an_area_to_avoid_never_a_via_point(twin, text):
 
 def test_finnish_generic_words_match_their_english_form(twin):
     assert parse_query("from the Hotel Torni to Kappeli", twin).landmarks["start"] == "Hotelli Torni"
+
+
+def test_a_latitude_longitude_off_the_map_is_refused_saying_how_far(twin):
+    with pytest.raises(NotUnderstood, match=r"lat 61\.5 lon 23\.7.*lies 16\d\.\d km outside this map"):
+        parse_query("from lat 61.5 lon 23.7 to Sokos", twin)
+    assert parse_query("from lat 60.1685, lon 24.9415 to Sokos", twin).landmarks == {"end": "Sokos"}
