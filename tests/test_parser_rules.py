@@ -84,3 +84,10 @@ def test_a_latitude_longitude_off_the_map_is_refused_saying_how_far(twin):
     with pytest.raises(NotUnderstood, match=r"lat 61\.5 lon 23\.7.*lies 16\d\.\d km outside this map"):
         parse_query("from lat 61.5 lon 23.7 to Sokos", twin)
     assert parse_query("from lat 60.1685, lon 24.9415 to Sokos", twin).landmarks == {"end": "Sokos"}
+
+
+@pytest.mark.parametrize("text,via", [("from Kaivotalo to Sokos, via the Kaivopiha courtyard", "Kaivopiha"),
+                                      ("from Kaivotalo to Sokos, via the Esplanadi gardens", "Esplanadinpuisto")])
+def test_an_area_named_with_a_word_of_its_kind(twin, text, via):
+    lm = next(x for x in twin.landmarks if x.name == via)
+    assert parse_query(text, twin).via == [lm.cell_m]

@@ -59,7 +59,9 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
                  "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
                  "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
                  "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
-                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",)}
+                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",),
+                 "square": ("plaza", "courtyard", "piazza"), "park": ("garden", "gardens"), "garden": ("gardens", "park"),
+                 "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
