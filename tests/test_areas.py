@@ -181,3 +181,35 @@ def test_an_endpoint_inside_the_area_or_an_area_that_cuts_the_way_is_refused_nam
         ask(twin, "from West Gate to East Gate avoiding Gate Park")
     with pytest.raises(NoRoute, match="no route avoids Gap Park"):
         ask(twin, "from West Gate to East Gate avoiding Gap Park")
+
+
+OSM_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="ctmap-test">
+  <node id="1" lat="60.1700" lon="24.9400"/><node id="2" lat="60.1700" lon="24.9410"/>
+  <node id="3" lat="60.1705" lon="24.9410"/><node id="4" lat="60.1705" lon="24.9400"/>
+  <node id="5" lat="60.1706" lon="24.9400"/><node id="6" lat="60.1706" lon="24.9403"/>
+  <node id="7" lat="60.1708" lon="24.9403"/><node id="8" lat="60.1708" lon="24.9400"/>
+  <way id="10"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/>
+    <tag k="leisure" v="park"/><tag k="name" v="Testinpuisto"/><tag k="name:sv" v="Testparken"/></way>
+  <way id="11"><nd ref="5"/><nd ref="6"/><nd ref="7"/><nd ref="8"/><nd ref="5"/>
+    <tag k="leisure" v="park"/></way>
+</osm>
+"""
+
+
+def test_areas_from_osm_xml(tmp_path):
+    from pyproj import Transformer
+
+    from ctmap.twin.areas import read_area_features
+
+    p = tmp_path / "a.osm"
+    p.write_text(OSM_XML)
+    tr = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
+    x0, y0 = tr.transform(24.9395, 60.1698)
+    areas = areas_in_window(read_area_features(p), Window("EPSG:32635", x0, y0, 200.0, 200.0))
+    assert [(a["name"], a["kind"]) for a in areas] == [("Testinpuisto", "park")]  # the unnamed park is left out
+    assert {"Testparken", "Testi", "Testi park"} <= set(areas[0]["aliases"])
+    # independent: the park's corners projected by hand
+    xs, ys = tr.transform([24.9400, 24.9410, 24.9410, 24.9400], [60.1700, 60.1700, 60.1705, 60.1705])
+    ref = Polygon([(x - x0, y - y0) for x, y in zip(xs, ys)])
+    assert outline(areas[0]["polygons"]).symmetric_difference(ref).area < 0.01 * ref.area
