@@ -147,7 +147,10 @@ def score(twin, cases: list[dict], parse=None) -> dict:
             if c.get("refuse"):
                 outcome, detail = "wrong", "answered a malformed query"
             else:
-                bad = compare(twin, c, req)
+                try:
+                    bad = compare(twin, c, req)
+                except KeyError as e:  # the set names a place this twin lacks: counted, not a crash of the harness
+                    bad = [f"expected place unknown to the twin ({e})"]
                 outcome, detail = ("wrong", ",".join(bad)) if bad else ("right", "")
         counts[outcome] += 1
         rows.append((c["id"], outcome, detail))
