@@ -76,8 +76,13 @@ def test_a_negated_through_is_an_area_to_avoid_never_a_via_point(twin, text):
     assert r.via == [] and [a["name"] for a in r.avoid] == ["Esplanadinpuisto"]
 
 
-def test_finnish_generic_words_match_their_english_form(twin):
-    assert parse_query("from the Hotel Torni to Kappeli", twin).landmarks["start"] == "Hotelli Torni"
+@pytest.mark.parametrize("text,name", [("from the Hotel Torni to Kappeli", "Hotelli Torni"),
+                                       ("from the Old Student House to Kappeli", "Vanha ylioppilastalo"),
+                                       ("from the New Student House to Kappeli", "Uusi ylioppilastalo")])
+def test_finnish_generic_words_match_their_english_form(twin, text, name):
+    assert parse_query(text, twin).landmarks["start"] == name
+    with pytest.raises(NotUnderstood, match="several places"):  # both student houses: ambiguous, named
+        parse_query("from the student house to Kappeli", twin)
 
 
 def test_a_latitude_longitude_off_the_map_is_refused_saying_how_far(twin):

@@ -64,7 +64,10 @@ def _token_score(cand: list[str], name: list[str]) -> float:
 ENGLISH_WORDS = {"hotelli": "hotel", "hotell": "hotel", "ravintola": "restaurant", "kahvila": "cafe", "museo": "museum",
                  "kirkko": "church", "kirjasto": "library", "teatteri": "theatre", "asema": "station", "puisto": "park",
                  "aukio": "square", "tori": "square", "katu": "street", "yliopisto": "university",
-                 "tuomiokirkko": "cathedral", "kauppahalli": "market hall", "tavaratalo": "department store"}
+                 "tuomiokirkko": "cathedral", "kauppahalli": "market hall", "tavaratalo": "department store",
+                 "vanha": "old", "uusi": "new", "ylioppilastalo": "student house", "kauppakeskus": "shopping centre",
+                 "rautatieasema": "railway station", "pääkirjasto": "main library", "paakirjasto": "main library",
+                 "kansallisteatteri": "national theatre", "kansallismuseo": "national museum"}
 
 
 @lru_cache(maxsize=16384)
