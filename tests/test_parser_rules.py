@@ -96,3 +96,23 @@ def test_a_latitude_longitude_off_the_map_is_refused_saying_how_far(twin):
 def test_an_area_named_with_a_word_of_its_kind(twin, text, via):
     lm = next(x for x in twin.landmarks if x.name == via)
     assert parse_query(text, twin).via == [lm.cell_m]
+
+
+@pytest.mark.parametrize("text,threshold,detour", [
+    ("from Kappeli to Sokos, signal must stay above -92 dBm", -92.0, None),
+    ("from Kappeli to Sokos, RSS >= -90 dBm", -90.0, None),
+    ("from Kappeli to Sokos, RSS \u2265 -90 dBm", -90.0, None),
+    ("from Kappeli to Sokos, nothing under -95 dBm", -95.0, None),
+    ("from Kappeli to Sokos, no more than 1.25 times as long as the shortest", None, 0.25),
+    ("from Kappeli to Sokos, at most twice the shortest distance", None, 1.0),
+    ("from Kappeli to Sokos, I can walk 20% more", None, 0.2),
+    ("from Kappeli to Sokos, detour <= 15%", None, 0.15),
+])
+def test_constraints_in_other_words(twin, text, threshold, detour):
+    r = parse_query(text, twin)
+    assert r.threshold_dbm == threshold and (r.max_detour == pytest.approx(detour) if detour else r.max_detour is None)
+
+
+def test_a_signal_floor_without_its_unit_is_refused_naming_it(twin):
+    with pytest.raises(NotUnderstood, match="above -85"):
+        parse_query("from Kappeli to Sokos, above -85", twin)

@@ -39,8 +39,10 @@ BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_
 
 # ---------------------------------------------------------------- pass 2: constraints
 THRESHOLD_PATTERNS = [
-    re.compile(rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
-               rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|"
+    re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
+               rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
+               rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
+               rf"nothing under|never less than|no lower than|not lower than|"
                rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
@@ -53,8 +55,12 @@ DETOUR_PATTERNS = [
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
     (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking))"), "pct"),
-    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
+    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
+    (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
+                rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
+    (re.compile(rf"(?:walk|walking|go|going|accept|accepting)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
+                rf"(?:\s+(?:walking|distance))?"), "pct"),
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives

@@ -94,7 +94,7 @@ class QuantityPasses:
         return " | "
 
     def _detour(self, m: re.Match, kind: str) -> str:
-        v = float(m.group(1))
+        v = 2.0 if kind == "twice" else float(m.group(1))
         d = v / 100.0 if kind == "pct" else v - 1.0
         if d < 0:
             self.fail(f"'{m.group(0).strip()}': a route cannot be shorter than the shortest route")
