@@ -116,3 +116,11 @@ def test_constraints_in_other_words(twin, text, threshold, detour):
 def test_a_signal_floor_without_its_unit_is_refused_naming_it(twin):
     with pytest.raises(NotUnderstood, match="above -85"):
         parse_query("from Kappeli to Sokos, above -85", twin)
+
+
+def test_a_pair_that_may_be_metres_or_a_latitude_longitude_on_the_map_is_refused(twin):
+    with pytest.raises(NotUnderstood, match="could be metres or a latitude/longitude"):
+        parse_query("from 60.169 24.944 to Kappeli", twin)
+    assert parse_query("from (40.25, 60.50) to Kappeli", twin).start == (40.25, 60.5)  # not on the map as lat/lon
+    lat = parse_query("from 60.1690,24.9440 to Kappeli", twin).start  # 4 decimals: a latitude/longitude
+    assert lat == pytest.approx(tuple(float(v) for v in twin.wgs84_to_local([24.9440, 60.1690])))

@@ -48,7 +48,22 @@ class QuantityPasses:
                         return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
             self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
                       "say 'lat ..., lon ...' or give local metres")
+        if all("." in v and len(v.split(".")[1]) >= 2 for v in (a, b)) and self._on_map_as_latlon(float(a), float(b)):
+            # "60.169 24.944": metres with 3 decimals, or a latitude/longitude on this map? never guess
+            self.fail(f"'{m.group(0).strip()}' could be metres or a latitude/longitude on this map; say "
+                      f"'lat {a}, lon {b}' or give metres as whole numbers, e.g. ({float(a):.0f}, {float(b):.0f})")
         return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
+
+    def _on_map_as_latlon(self, a: float, b: float) -> bool:
+        crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
+        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+            return False
+        for lat, lon in ((a, b), (b, a)):
+            if -90 <= lat <= 90 and -180 <= lon <= 180:
+                x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
+                if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
+                    return True
+        return False
 
     def _geo(self, m: re.Match, kind: str) -> str:
         if kind == "latlon":
