@@ -124,3 +124,15 @@ def test_a_pair_that_may_be_metres_or_a_latitude_longitude_on_the_map_is_refused
     assert parse_query("from (40.25, 60.50) to Kappeli", twin).start == (40.25, 60.5)  # not on the map as lat/lon
     lat = parse_query("from 60.1690,24.9440 to Kappeli", twin).start  # 4 decimals: a latitude/longitude
     assert lat == pytest.approx(tuple(float(v) for v in twin.wgs84_to_local([24.9440, 60.1690])))
+
+
+@pytest.mark.parametrize("text,via,avoid", [
+    ("from Kappeli to Sokos going past Forum and then Stockmann", ["Forum", "Stockmann"], []),
+    ("from Kappeli to Sokos via Stockmann and avoid Forum", ["Stockmann"], ["Forum"]),
+    ("from Kappeli to Sokos but go via Forum first", ["Forum"], []),
+    ("from Kappeli to Sokos, stop by Stockmann on the way", ["Stockmann"], []),
+])
+def test_via_points_in_other_words(twin, text, via, avoid):
+    r = parse_query(text, twin)
+    cells = {lm.name: lm.cell_m for lm in twin.landmarks}
+    assert r.via == [cells[n] for n in via] and [a["name"] for a in r.avoid] == avoid

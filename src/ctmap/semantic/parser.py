@@ -62,6 +62,8 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
                  "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",),
                  "square": ("plaza", "courtyard", "piazza"), "park": ("garden", "gardens"), "garden": ("gardens", "park"),
                  "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
+#: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
+VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
@@ -263,9 +265,13 @@ class _State(QuantityPasses):
         """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
         what = "via point" if role == "via" else "area to avoid"
         parts, cur = [], []
+        seps = ("and", "then", "&", "also")
+        while len(words) > 1 and words[-1] in seps + ("but",):  # "via Stockmann and | avoid Forum"
+            words = words[:-1]
         for w in words:
-            if w in ("and", "then", "&"):
-                parts.append(cur)
+            if w in seps:
+                if cur or not parts:  # "and then": one separator
+                    parts.append(cur)
                 cur = []
             else:
                 cur.append(w)
@@ -278,6 +284,8 @@ class _State(QuantityPasses):
                     self.fail(f"'{role}' must be followed by a known place (the {what} is missing)")
                 self.fail(f"the {what} '{self._show(part)}' is not a point or a known place ({self._landmark_hint()})")
             self._no_other_place(place, rest, what)
+            if role == "via" and " ".join(rest) in VIA_TAILS:  # "via Forum first", "stop by Stockmann on the way"
+                rest = []
             if role == "via":
                 self.via.append(place)
             else:
