@@ -1,0 +1,118 @@
+"""Pass 3 of the offline reader (:mod:`.parser`) and the objective it settles on.
+
+:class:`ObjectivePasses` is the part of the reader's state that reads what the route should
+optimise: preferences ("prefer good signal over speed", "not too long", "both short and ..."), the
+objective phrase tables (:data:`.phrases.OBJECTIVE_RES`, negations refused), "along the streets"
+(a no-op with a note), the leftover clauses (:func:`.meaning.read_clause`: an objective in other
+words, filler, or a refusal naming the clause), and finally one objective from all of it
+(:meth:`ObjectivePasses._objective`: a signal floor means ``coverage``; contradictions refused).
+It relies on the reader state's ``objectives``, ``threshold``, ``detour``, ``clauses``, ``notes``,
+``negated``, ``soft_length``, ``both``, ``fail`` and ``_show`` / ``_landmark_words``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from .meaning import read_clause
+from .phrases import FILLER, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
+
+
+class ObjectivePasses:
+    """Mixin of the reader state: preferences, objectives, leftover clauses and the objective chosen."""
+
+    # ------------------------------------------------------------ pass 3
+    def extract_objectives(self, t: str) -> str:
+        for name, pat in OBJECTIVE_RES:
+            for m in list(pat.finditer(t)):
+                before = t[max(0, m.start() - 30):m.start()]
+                if re.search(rf"\b{NEG}$", before):
+                    self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
+                              "say what the route should optimise")
+                if name not in self.objectives:
+                    self.objectives.append(name)
+            t = pat.sub(" | ", t)
+        bad = UNSUPPORTED.search(t)
+        if bad:
+            self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
+                      "shortest route, a signal floor (e.g. 'stay above -90 dBm') or a balance")
+        return t
+
+    def extract_preferences(self, t: str) -> str:
+        """"prefer X over speed" (speed given up), "not too long" (length matters too), "both A and B"."""
+        def over(m):
+            self.notes.append(f"'{m.group(0)}': read as {m.group(1)!r}, the rest given up")
+            return f" {m.group(1)} "
+        t = PREFER_OVER.sub(over, t)
+        for m in list(SOFT_LENGTH.finditer(t)):
+            self.soft_length = m.group(0)
+        self.both = bool(re.search(r"\bboth\b", t))
+        return SOFT_LENGTH.sub(" | ", t)
+
+    def extract_streets(self, t: str) -> str:
+        """"along the streets" and the like: the route follows walkable streets anyway (a note, no change)."""
+        for m in list(STREETS_RE.finditer(t)):
+            self.notes.append(f"'{m.group(0)}': routes follow the walkable streets already")
+        return STREETS_RE.sub(" | ", t)
+
+    def read_clauses(self) -> None:
+        """Each clause no phrase table placed: an objective in other words, filler, or a refusal naming it."""
+        words_of_places = self._landmark_words()
+        for words, after_place in self.clauses:
+            shown = self._show(words)
+            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
+            if kind == "unread":
+                self.fail(f"did not understand '{shown}' ({why})")
+            elif kind == "objective":
+                if obj not in self.objectives:
+                    self.objectives.append(obj)
+                self.notes.append(f"'{shown}' {why}")
+            elif kind == "negated":
+                self.negated.append((shown, obj))
+            else:
+                self.notes.append(f"ignored '{shown}' (it names no place, number, objective or constraint)")
+        for shown, obj in self.negated:
+            if not self.objectives or obj in self.objectives:
+                self.fail(f"'{shown}' says what the route should not be; say what it should optimise "
+                          "(e.g. 'strongest signal' or 'shortest')")
+            self.notes.append(f"'{shown}' (not {OBJECTIVE_WORDS[obj]}) agrees with the objective asked for")
+
+    def _objective(self) -> tuple[str, list[str]]:
+        objs = set(self.objectives)
+        assumed: list[str] = []
+        if objs == {"widest", "inverse-signal"}:  # "the bottleneck signal as high as possible": its signal words
+            objs, self.objectives = {"widest"}, ["widest"]
+        if "balanced" in objs and objs <= {"balanced", "inverse-signal", "shortest"}:  # "a mix of short and well covered"
+            objs, self.objectives = {"balanced"}, ["balanced"]
+        signal = objs and objs <= {"inverse-signal", "coverage"}
+        if self.threshold is None and self.detour is None and (
+                (self.soft_length and signal) or (self.both and objs == {"shortest", "inverse-signal"})):
+            why = f"'{self.soft_length}'" if self.soft_length and signal else "'both' short and strong signal"
+            return "balanced", [f"{why} with {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
+                                "read as a balance of length and signal"]
+        if self.soft_length and not objs - {"shortest"} and self.detour is None:
+            if not objs:
+                self.fail(f"'{self.soft_length}': say how much longer is acceptable (e.g. 'at most 20% longer') "
+                          "or what to optimise (e.g. 'balanced')")
+        if self.threshold is not None:
+            if objs - {"coverage", "inverse-signal", "shortest"}:
+                self.fail("a signal floor together with " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives)
+                          + " is contradictory; ask for one")
+            if self.detour is not None and "shortest" in objs:
+                self.fail("'shortest' and a detour limit together are contradictory")
+            return "coverage", assumed
+        if len(objs) > 1:
+            if objs == {"coverage", "inverse-signal"}:
+                return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]
+            self.fail("asked for " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives) + " at once; say "
+                      "'balanced', or the strongest signal with a detour limit such as 'no more than 20% longer'")
+        obj = next(iter(objs), None)
+        if self.detour is not None and obj == "shortest":
+            self.fail("a detour limit together with the shortest route is contradictory")
+        if obj is None:
+            assumed.append(f"no objective named; used the default ({DEFAULT_OBJECTIVE}: strongest signal)")
+            return DEFAULT_OBJECTIVE, assumed
+        if obj == "coverage":
+            assumed.append(f"used the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm")
+        return obj, assumed
