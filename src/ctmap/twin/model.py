@@ -76,30 +76,23 @@ class BaseStation:
 
 @dataclass
 class Landmark:
-    """A named place: a building, amenity or area, with its nearest walkable cell centre (metres).
-
-    ``area_m``: for a named area (a park, a square, the railway yard: :mod:`ctmap.twin.areas`) its
-    outline, a list of polygons each a list of ``[x, y]`` vertices in metres; None for a point place.
-    """
+    """A named place: a building, amenity or area (``area_m``), with its nearest walkable cell centre (metres)."""
 
     name: str
     kind: str
     position_m: tuple[float, float]  # representative point of the feature
     cell_m: tuple[float, float]  # centre of the nearest walkable cell
     aliases: list[str] = field(default_factory=list)
-    area_m: list | None = None
+    area_m: list | None = None  # an area's outline: polygons of (x, y) metres (ctmap.twin.areas); None: a point place
 
     def to_dict(self) -> dict:
-        d = {
+        return {
             "name": self.name,
             "kind": self.kind,
             "position_m": [float(v) for v in self.position_m],
             "cell_m": [float(v) for v in self.cell_m],
             "aliases": list(self.aliases),
-        }
-        if self.area_m:
-            d["area_m"] = [[[float(x), float(y)] for x, y in ring] for ring in self.area_m]
-        return d
+        } | ({"area_m": [[[float(x), float(y)] for x, y in ring] for ring in self.area_m]} if self.area_m else {})
 
     @classmethod
     def from_dict(cls, d: dict) -> "Landmark":
