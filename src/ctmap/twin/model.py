@@ -23,9 +23,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from pyproj import Transformer
 
-from ..errors import InvalidQuery
+from ..errors import InvalidQuery, NoNetwork
+from . import streets
 from .places import merge_landmarks
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
@@ -292,6 +294,17 @@ class Twin:
         return self._cache["sinr_db"]
 
     @property
+    def walkable_layers(self) -> dict[str, int]:
+        """Blocked cells per walkability layer, ``{layer: cells}`` (layers may share cells), from the
+        manifest's ``walkable_layers`` (:mod:`ctmap.twin.layers`); a twin built before the layers
+        has buildings only, counted from its height map (else from its mask)."""
+        rec = self.manifest.get("walkable_layers")
+        if rec:
+            return {k: int(v["cells"]) for k, v in rec.items()}
+        h = self.extra_arrays.get("building_height_m")
+        return {"buildings": int((h > 0).sum()) if h is not None else int((~self.walkable).sum())}
+
+    @property
     def walkable_fraction(self) -> float:
         return float(self.walkable.mean())
 
@@ -330,8 +343,28 @@ class Twin:
         version of this twin (:meth:`ctmap.routing.Grid.inherit`); ``None`` forgets it."""
         self._prev_grid = grid
 
+    @property
+    def has_network(self) -> bool:
+        """Whether the twin stores a street network (:mod:`ctmap.twin.streets`)."""
+        return bool(self.manifest.get("network")) and all(k in self.extra_arrays for k in streets.ARRAYS)
+
+    def network(self):
+        """The street :class:`ctmap.routing.network.Network` over :meth:`grid` (cached like it);
+        :class:`ctmap.errors.NoNetwork` when the twin has none."""
+        if "network" not in self._cache:
+            if not self.has_network:
+                raise NoNetwork("this twin has no street network (it was built from a scene, GeoJSON footprints "
+                                "or before networks were stored); use --mode grid, or rebuild it from an OSM file")
+            from ..routing.network import Network  # lazy: routing compiles numba kernels
+
+            closed = [shapely.Polygon(o["polygon_m"]) for o in self.manifest.get("obstacles", [])]
+            self._cache["network"] = Network.from_arrays(self.extra_arrays, self.manifest["network"], self.grid(),
+                                                         version=self.version, closed=closed)
+        return self._cache["network"]
+
     def route(self, start, end, objective: str = "inverse-signal", **options):
-        """Plan a route (metres, local frame); see :meth:`ctmap.routing.Grid.route`."""
+        """Plan a route over any walkable cell (metres, local frame); see :meth:`ctmap.routing.Grid.route`.
+        Along the streets, or either way by a request's ``mode``: :func:`ctmap.twin.planner.plan_routes`."""
         r = self.grid().route(start, end, objective=objective, **options)
         r.twin_version = self.version
         return r
@@ -357,6 +390,7 @@ class Twin:
                 for bs in self.base_stations
             ],
             "walkable_fraction": self.walkable_fraction,
+            "walkable_layers": self.walkable_layers,
             "coverage_fraction": self.coverage_fraction,
             "rss_floor_dbm": self.rss_floor_dbm,
             "crs": self.crs,
@@ -368,6 +402,8 @@ class Twin:
             "landmarks": len(self.landmarks),
             "obstacles": [o["name"] for o in m.get("obstacles", [])],
             "events": len(m.get("events", [])),
+            "network": ({k: m["network"][k] for k in ("nodes", "edges", "length_m", "source")}
+                        if self.has_network else None),
         }
 
     def buildings_geojson(self) -> dict:
@@ -391,25 +427,11 @@ class Twin:
 
     def local_to_wgs84(self, xy_m) -> np.ndarray:
         """Convert local-frame metres ``[..., 2]`` to ``[..., 2]`` (lon, lat) in WGS84."""
-        crs = self.manifest.get("crs") or {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        tr = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True)
-        xy = np.asarray(xy_m, dtype=float)
-        ox, oy = crs["origin_utm_m"]
-        lon, lat = tr.transform(xy[..., 0] + ox, xy[..., 1] + oy)
-        return np.stack([lon, lat], axis=-1)
+        return _transform(self.manifest, xy_m, to_wgs84=True)
 
     def wgs84_to_local(self, lonlat) -> np.ndarray:
         """Convert (lon, lat) ``[..., 2]`` to local-frame metres."""
-        crs = self.manifest.get("crs") or {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
-        tr = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True)
-        ll = np.asarray(lonlat, dtype=float)
-        x, y = tr.transform(ll[..., 0], ll[..., 1])
-        ox, oy = crs["origin_utm_m"]
-        return np.stack([x - ox, y - oy], axis=-1)
+        return _transform(self.manifest, lonlat, to_wgs84=False)
 
     # ----------------------------------------------------------------- storage
     @classmethod
@@ -457,3 +479,16 @@ class Twin:
             f"{self.n_bs} BS at {self.frequency_hz/1e9:.2f} GHz, version {self.version})"
         )
 
+
+def _transform(manifest: dict, pts, *, to_wgs84: bool) -> np.ndarray:
+    """Local metres <-> WGS84 (lon, lat) through the twin's recorded UTM zone and origin."""
+    crs = manifest.get("crs") or {}
+    if not crs.get("epsg") or crs.get("origin_utm_m") is None:
+        raise InvalidQuery("this twin is not georeferenced (no CRS recorded); use local metres")
+    a = np.asarray(pts, dtype=float)
+    ox, oy = crs["origin_utm_m"]
+    if to_wgs84:
+        u, v = Transformer.from_crs(crs["epsg"], "EPSG:4326", always_xy=True).transform(a[..., 0] + ox, a[..., 1] + oy)
+        return np.stack([u, v], axis=-1)
+    x, y = Transformer.from_crs("EPSG:4326", crs["epsg"], always_xy=True).transform(a[..., 0], a[..., 1])
+    return np.stack([x - ox, y - oy], axis=-1)
