@@ -57,7 +57,7 @@ def test_esplanadi_park_is_read_and_matches_an_independent_projection(helsinki_a
 def test_kinds_and_what_is_left_out(helsinki_areas):
     kinds = {a["name"]: a["kind"] for a in helsinki_areas}
     assert kinds["Rautatientori"] == "square" and kinds["Ylioppilasaukio"] == "square"
-    assert kinds["railway yard"] == "railway" and kinds["Aleksanterinkatu"] == "pedestrian_street"
+    assert kinds["the railway yard"] == "railway" and kinds["Aleksanterinkatu"] == "pedestrian_street"
     assert "Kompassitaso" not in kinds  # an underground level of the station (layer -2)
     assert area_kind({"highway": "pedestrian", "name": "Kolmensepänaukio"}) == "square"
     assert area_kind({"building": "yes"}) is None
@@ -91,7 +91,7 @@ def test_via_a_park_and_avoiding_the_railway_yard(reader_twin):
     req = parse_query("from Kaivotalo to Kappeli via Esplanadi park, keep away from the railway yard", reader_twin)
     park = next(lm for lm in reader_twin.landmarks if lm.name == "Esplanadinpuisto")
     assert req.via == [park.cell_m] and outline(park.area_m).contains(Point(park.cell_m))
-    assert [a["name"] for a in req.avoid] == ["railway yard"]
+    assert [a["name"] for a in req.avoid] == ["the railway yard"]
 
 
 @pytest.mark.parametrize("text,names", [
@@ -166,7 +166,7 @@ def test_areas_for_a_twin_built_before_areas(tmp_path):
     assert not any(lm.area_m for lm in twin.landmarks)
     twin.manifest["source"] = {"kind": "scenario", "scenario": "helsinki"}
     lms = areas_for_twin(twin)
-    assert {"Esplanadinpuisto", "railway yard"} <= {lm.name for lm in lms if lm.area_m}
+    assert {"Esplanadinpuisto", "the railway yard"} <= {lm.name for lm in lms if lm.area_m}
     assert twin.manifest["source"].get("areas") is None  # the twin itself is not changed
     plain = _park_twin([])
     assert areas_for_twin(plain) == plain.landmarks  # no georeference: no areas

@@ -16,7 +16,7 @@ Kinds (:func:`area_kind`): ``park`` (leisure=park), ``garden``, ``playground``, 
 ``railway`` (landuse=railway, railway=station polygons), ``water`` (natural=water), ``cemetery``.
 
 Names: an area needs a name, except the railway land: unnamed ``landuse=railway`` polygons are one
-area named :data:`RAILWAY_NAME` ("railway yard", with aliases "the tracks", ...). Unnamed parks and
+area named :data:`RAILWAY_NAME` ("the railway yard", with aliases "the tracks", ...). Unnamed parks and
 squares are left out, so "the park" names the one named park of the window (and is refused as
 ambiguous, naming them, when there are several). Parts with the same name are one area (several
 polygons). Aliases: the ``name:en/fi/sv``, ``alt_name``, ``loc_name``, ``short_name`` tags, and for a
@@ -51,8 +51,8 @@ AREA_TAGS = {"leisure": ["park", "garden", "playground"], "place": ["square"], "
              "amenity": ["grave_yard"]}
 MIN_AREA_M2 = 50.0
 ATTACH_RADIUS_M = 300.0
-RAILWAY_NAME = "railway yard"
-RAILWAY_ALIASES = ["the railway yard", "rail yard", "railyard", "the tracks", "railway tracks", "the railway tracks",
+RAILWAY_NAME = "the railway yard"
+RAILWAY_ALIASES = ["railway yard", "rail yard", "railyard", "the tracks", "railway tracks", "the railway tracks",
                    "train tracks", "the train tracks", "railway area", "the railway area", "railway land"]
 _ALIAS_TAGS = ("name:en", "name:fi", "name:sv", "alt_name", "official_name", "loc_name", "short_name")
 
