@@ -19,7 +19,8 @@ Whatever is left must be filler ("please find me the way"); any other word, numb
 the query says something the reader does not understand, and the answer is :class:`NotUnderstood`
 naming what was understood and what is missing or unclear. The reader never guesses.
 
-This module owns the passes (:func:`parse_query`); the phrase tables they apply are in
+This module owns the passes (:func:`parse_query`; passes 1 and 2, points and constraints, in
+:mod:`.quantities`; pass 3, objectives, in :mod:`.goals`); the phrase tables they apply are in
 :mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`.
 """
 
@@ -29,29 +30,23 @@ import re
 from dataclasses import dataclass
 
 from ..errors import NotUnderstood
-from .landmarks import ARTICLES, landmark_area, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
-from .meaning import read_clause
+from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
+from .meaning import PLACE_NOUNS
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
-    BARE_PAIR,
-    DETOUR_PATTERNS,
     END_KW,
     FILLER,
-    GEO_PATTERNS,
     HARD_STOP,
-    METRE_PATTERNS,
-    NEG,
     NUM,
-    OBJECTIVE_RES,
     OBJECTIVE_WORDS,
     PLACE_FILLER,
     START_KW,
     SUPPORTED_NOT,
-    THRESHOLD_PATTERNS,
-    UNSUPPORTED,
     VIA_RE,
 )
-from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM, RouteRequest
+from .goals import ObjectivePasses
+from .quantities import QuantityPasses
+from .request import RouteRequest
 
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
@@ -59,7 +54,11 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
                  "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
                  "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
                  "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
-                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",)}
+                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",),
+                 "square": ("plaza", "courtyard", "piazza"), "park": ("garden", "gardens"), "garden": ("gardens", "park"),
+                 "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
+#: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
+VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
@@ -83,16 +82,20 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = normalize(re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text))  # "A -> B"
+    t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text)  # "A -> B"
+    t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
+    t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
     t = state.extract_points(t)
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
+    t = state.extract_preferences(t)
     t = state.extract_objectives(t)
+    t = state.extract_streets(t)
     state.assign_endpoints(t)
     return state.request()
 
 
-class _State:
+class _State(QuantityPasses, ObjectivePasses):
     """Everything understood so far about one query (so errors can say what was understood)."""
 
     def __init__(self, twin):
@@ -107,13 +110,15 @@ class _State:
         self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
         self.notes: list[str] = []
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
+        self.soft_length: str | None = None  # "not too long": length matters too
+        self.both = False  # "both short and with good signal"
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
         parts = []
         for p in self.places:
             parts.append(f"{p.role or 'a place'} {p.label}")
-        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n, _ in self.avoid]
+        parts += [f"via {p.label}" for p in self.via] + [f"avoid '{n}'" for n in dict.fromkeys(n for n, _ in self.avoid)]
         if self.objectives:
             parts.append("objective " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives))
         if self.threshold is not None:
@@ -124,103 +129,6 @@ class _State:
 
     def fail(self, problem: str):
         raise NotUnderstood(f"{problem} (understood so far: {self.understood()})", understood=self.understood())
-
-    # ------------------------------------------------------------ pass 1
-    def _add_point(self, x: float, y: float, label: str) -> str:
-        self.points.append((float(x), float(y), label))
-        return f" <p{len(self.points) - 1}> "
-
-    def extract_points(self, t: str) -> str:
-        for pat, kind in GEO_PATTERNS:
-            t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
-        for pat in METRE_PATTERNS:
-            t = pat.sub(self._pair, t)
-        return t
-
-    def extract_points_bare(self, t: str) -> str:
-        return BARE_PAIR.sub(self._pair, t)
-
-    def _pair(self, m: re.Match) -> str:
-        """A pair of numbers: metres, or a latitude/longitude when both carry 4+ decimals (60.168441, 24.939486)."""
-        a, b = m.group(1), m.group(2)
-        if all("." in v and len(v.split(".")[1]) >= 4 for v in (a, b)):
-            crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
-            if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-                self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but this twin is not georeferenced; "
-                          "give the point in local metres, e.g. (40, 60)")
-            for lat, lon in ((float(a), float(b)), (float(b), float(a))):
-                if -90 <= lat <= 90 and -180 <= lon <= 180:
-                    x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
-                    if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
-                        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
-            self.fail(f"'{m.group(0).strip()}' looks like a latitude/longitude but is not on this map; "
-                      "say 'lat ..., lon ...' or give local metres")
-        return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
-
-    def _geo(self, m: re.Match, kind: str) -> str:
-        if kind == "latlon":
-            lat, lon = float(m.group(1)), float(m.group(2))
-        elif kind == "lonlat":
-            lon, lat = float(m.group(1)), float(m.group(2))
-        elif kind == "hemi_ne":
-            lat = float(m.group(1)) * (-1 if m.group(2) == "s" else 1)
-            lon = float(m.group(3)) * (-1 if m.group(4) == "w" else 1)
-        else:  # hemi_en
-            lon = float(m.group(1)) * (-1 if m.group(2) == "w" else 1)
-            lat = float(m.group(3)) * (-1 if m.group(4) == "s" else 1)
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            self.fail(f"'{m.group(0).strip()}' is not a valid latitude/longitude")
-        crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
-        if not crs.get("epsg") or crs.get("origin_utm_m") is None:
-            self.fail(f"'{m.group(0).strip()}' is a latitude/longitude but this twin is not georeferenced; "
-                      "give the point in local metres, e.g. (40, 60)")
-        x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
-        return self._add_point(x, y, f"lat {lat:g}, lon {lon:g} = ({x:.0f}, {y:.0f}) m")
-
-    # ------------------------------------------------------------ pass 2
-    def extract_constraints(self, t: str) -> str:
-        for pat in THRESHOLD_PATTERNS:
-            t = pat.sub(self._threshold, t)
-        for pat, kind in DETOUR_PATTERNS:
-            t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
-        return t
-
-    def _threshold(self, m: re.Match) -> str:
-        v = float(m.group(1))
-        if v > 0:
-            self.fail(f"'{m.group(0).strip()}': a received power of +{v:g} dBm is not plausible here; "
-                      f"did you mean -{v:g} dBm?")
-        if self.threshold is not None and self.threshold != v:
-            self.fail(f"two different signal floors ({self.threshold:g} and {v:g} dBm)")
-        self.threshold = v
-        return " | "
-
-    def _detour(self, m: re.Match, kind: str) -> str:
-        v = float(m.group(1))
-        d = v / 100.0 if kind == "pct" else v - 1.0
-        if d < 0:
-            self.fail(f"'{m.group(0).strip()}': a route cannot be shorter than the shortest route")
-        if self.detour is not None and abs(self.detour - d) > 1e-12:
-            self.fail("two different detour limits")
-        self.detour = d
-        return " | "
-
-    # ------------------------------------------------------------ pass 3
-    def extract_objectives(self, t: str) -> str:
-        for name, pat in OBJECTIVE_RES:
-            for m in list(pat.finditer(t)):
-                before = t[max(0, m.start() - 30):m.start()]
-                if re.search(rf"\b{NEG}$", before):
-                    self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
-                              "say what the route should optimise")
-                if name not in self.objectives:
-                    self.objectives.append(name)
-            t = pat.sub(" | ", t)
-        bad = UNSUPPORTED.search(t)
-        if bad:
-            self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
-                      "shortest route, a signal floor (e.g. 'stay above -90 dBm') or a balance")
-        return t
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
@@ -278,10 +186,24 @@ class _State:
                 self.fail(f"the {what} is missing or not a known place or point")
             self.fail(f"the {what} '{self._show(words)}' is not a point or a known place "
                       f"({self._landmark_hint()})")
+        self._no_other_place(place, rest, what)
         place.role = role
         self.places.append(place)
         if any(w not in FILLER for w in rest):
             self.clauses.append((rest, True))
+
+    def _no_plural_kind(self, role: str, words: list[str]) -> None:
+        """"avoid parks", "via any squares": every place of a kind is not something the reader plans for."""
+        core = [w for w in words if w not in ("the", "any", "all", "every", "of", "a", "an")]
+        if len(core) == 1 and core[0].endswith("s") and core[0][:-1] in PLACE_NOUNS:
+            self.fail(f"'{role} {' '.join(words)}': every {core[0][:-1]} at once is not supported; name one "
+                      f"(e.g. '{role} <its name>')")
+
+    def _no_other_place(self, place: _Place, rest: list[str], what: str) -> None:
+        """A place noun right after a name ("Kaisaniemi park" read as 'Scandic Kaisaniemi' + "park") is another place."""
+        if place.landmark and rest and rest[0] in PLACE_NOUNS:
+            self.fail(f"the {what} '{place.label.strip(chr(39))} {rest[0]}' is not a known place (the nearest name is "
+                      f"{place.label}; {self._landmark_hint()})")
 
     def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
@@ -304,50 +226,36 @@ class _State:
         """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
         what = "via point" if role == "via" else "area to avoid"
         parts, cur = [], []
+        seps = ("and", "then", "&", "also")
+        while len(words) > 1 and words[-1] in seps + ("but",):  # "via Stockmann and | avoid Forum"
+            words = words[:-1]
         for w in words:
-            if w in ("and", "then", "&"):
-                parts.append(cur)
+            if w in seps:
+                if cur or not parts:  # "and then": one separator
+                    parts.append(cur)
                 cur = []
             else:
                 cur.append(w)
         parts.append(cur)
         for part in parts:
+            self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
                 if not part or all(w in FILLER for w in part):
                     self.fail(f"'{role}' must be followed by a known place (the {what} is missing)")
                 self.fail(f"the {what} '{self._show(part)}' is not a point or a known place ({self._landmark_hint()})")
+            self._no_other_place(place, rest, what)
+            if role == "via" and " ".join(rest) in VIA_TAILS:  # "via Forum first", "stop by Stockmann on the way"
+                rest = []
             if role == "via":
                 self.via.append(place)
             else:
                 lm = next((x for x in self.twin.landmarks if x.name == place.landmark), None) if place.landmark else None
                 if lm is None:
                     self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
-                self.avoid.append((lm.name, landmark_area(self.twin, lm)))
+                self.avoid += [(lm.name, poly) for poly in landmark_areas(self.twin, lm)]  # an area: one per part
             if any(w not in FILLER for w in rest):
                 self.clauses.append((rest, True))
-
-    def read_clauses(self) -> None:
-        """Each clause no phrase table placed: an objective in other words, filler, or a refusal naming it."""
-        words_of_places = self._landmark_words()
-        for words, after_place in self.clauses:
-            shown = self._show(words)
-            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
-            if kind == "unread":
-                self.fail(f"did not understand '{shown}' ({why})")
-            elif kind == "objective":
-                if obj not in self.objectives:
-                    self.objectives.append(obj)
-                self.notes.append(f"'{shown}' {why}")
-            elif kind == "negated":
-                self.negated.append((shown, obj))
-            else:
-                self.notes.append(f"ignored '{shown}' (it names no place, number, objective or constraint)")
-        for shown, obj in self.negated:
-            if not self.objectives or obj in self.objectives:
-                self.fail(f"'{shown}' says what the route should not be; say what it should optimise "
-                          "(e.g. 'strongest signal' or 'shortest')")
-            self.notes.append(f"'{shown}' (not {OBJECTIVE_WORDS[obj]}) agrees with the objective asked for")
 
     def _landmark_words(self) -> set[str]:
         cache = getattr(self.twin, "_cache", None)
@@ -436,32 +344,6 @@ class _State:
                             avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
                             assumed=assumed + self.notes)
 
-    def _objective(self) -> tuple[str, list[str]]:
-        objs = set(self.objectives)
-        assumed: list[str] = []
-        if self.threshold is not None:
-            if objs - {"coverage", "inverse-signal", "shortest"}:
-                self.fail("a signal floor together with " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives)
-                          + " is contradictory; ask for one")
-            if self.detour is not None and "shortest" in objs:
-                self.fail("'shortest' and a detour limit together are contradictory")
-            return "coverage", assumed
-        if len(objs) > 1:
-            if objs == {"coverage", "inverse-signal"}:
-                return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]
-            self.fail("asked for " + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives) + " at once; say "
-                      "'balanced', or the strongest signal with a detour limit such as 'no more than 20% longer'")
-        obj = next(iter(objs), None)
-        if self.detour is not None and obj == "shortest":
-            self.fail("a detour limit together with the shortest route is contradictory")
-        if obj is None:
-            assumed.append(f"no objective named; used the default ({DEFAULT_OBJECTIVE}: strongest signal)")
-            return DEFAULT_OBJECTIVE, assumed
-        if obj == "coverage":
-            assumed.append(f"used the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm")
-        return obj, assumed
-
-
 def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     """Split tokens into (role, words) segments at role keywords and hard stops."""
     kws = sorted([(k.split(), "start") for k in START_KW] + [(k.split(), "end") for k in END_KW]
@@ -487,8 +369,3 @@ def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
             i += 1
     out = [(r, w) for r, w in segs if w or r is not None]
     return out
-
-
-def _fmt(s: str) -> str:
-    v = float(s)
-    return f"{v:g}"

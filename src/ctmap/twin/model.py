@@ -78,13 +78,14 @@ class BaseStation:
 
 @dataclass
 class Landmark:
-    """A named place: a building or amenity, with its nearest walkable cell centre (metres)."""
+    """A named place: a building, amenity or area (``area_m``), with its nearest walkable cell centre (metres)."""
 
     name: str
     kind: str
     position_m: tuple[float, float]  # representative point of the feature
     cell_m: tuple[float, float]  # centre of the nearest walkable cell
     aliases: list[str] = field(default_factory=list)
+    area_m: list | None = None  # an area's outline: polygons of (x, y) metres (ctmap.twin.areas); None: a point place
 
     def to_dict(self) -> dict:
         return {
@@ -93,7 +94,7 @@ class Landmark:
             "position_m": [float(v) for v in self.position_m],
             "cell_m": [float(v) for v in self.cell_m],
             "aliases": list(self.aliases),
-        }
+        } | ({"area_m": [[[float(x), float(y)] for x, y in ring] for ring in self.area_m]} if self.area_m else {})
 
     @classmethod
     def from_dict(cls, d: dict) -> "Landmark":
@@ -103,6 +104,7 @@ class Landmark:
             position_m=tuple(d["position_m"]),
             cell_m=tuple(d["cell_m"]),
             aliases=list(d.get("aliases", [])),
+            area_m=[[(float(x), float(y)) for x, y in ring] for ring in d["area_m"]] if d.get("area_m") else None,
         )
 
 
