@@ -351,3 +351,19 @@ def test_grid_alternatives_distinct_by_the_documented_rule(synthetic):
         for q in routes[:i]:
             assert len(cells & {tuple(c) for c in q.cells.tolist()}) / len(cells) <= ALT_MAX_OVERLAP
         assert r.cost >= routes[0].cost - 1e-9
+
+
+def test_ask_along_the_streets(small_twin):
+    from ctmap.semantic.ask import ask
+
+    net = small_twin.network()
+    a, b = net.xy[0], net.xy[int(np.argmax(np.hypot(*(net.xy - net.xy[0]).T)))]
+    q = f"from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) along the streets with the best signal"
+    res = ask(small_twin, q)
+    d = res.to_dict() if hasattr(res, "to_dict") else res
+    assert d["request"]["mode"] == "network"
+    assert d["route"]["mode"] == "network" and d["route"]["instructions"]
+    assert "along the streets" in d["answer"]
+    plain = ask(small_twin, q.replace(" along the streets", ""), snap=True)
+    pd = plain.to_dict() if hasattr(plain, "to_dict") else plain
+    assert pd["request"]["mode"] is None and "instructions" not in pd["route"]

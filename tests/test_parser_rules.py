@@ -56,10 +56,14 @@ def test_near_misses_are_refused_naming_them(twin, text, names):
 
 @pytest.mark.parametrize("text", ["walk from Kappeli to Sokos along the streets", "from Kappeli to Sokos, stick to the streets",
                                   "from Kappeli to Sokos on the street network", "from Kappeli to Sokos, using the roads"])
-def test_along_the_streets_is_a_no_op_with_a_note(twin, text):
+def test_along_the_streets_keeps_to_the_network_or_says_there_is_none(twin, text):
     r = parse_query(text, twin)
     plain = parse_query("from Kappeli to Sokos", twin)
-    assert r == plain and any("walkable streets" in n for n in r.assumed)
+    assert plain.mode is None
+    if getattr(twin, "has_network", False):
+        assert r.mode == "network"
+    else:  # a twin without streets: the same request, and a note that says so
+        assert r == plain and any("no street network" in n for n in r.assumed)
 
 
 def test_self_description_is_filler_but_a_place_in_it_is_not(twin):

@@ -47,7 +47,7 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
     head = f"From {_endpoint(request, 'start')} to {_endpoint(request, 'end')}"
     if source:
         head += f" ({source})"
-    same = len(route.cells) == len(shortest.cells) and np.array_equal(route.cells, shortest.cells)
+    same = np.array_equal(np.asarray(route.path_m), np.asarray(shortest.path_m))  # grid or street routes alike
     if same:
         parts = [f"{L:.0f} m; this is also the shortest route"]
     else:
@@ -57,6 +57,8 @@ def grounded_answer(twin, route, shortest, request, *, source: str = "") -> str:
         else:
             parts = [f"{L:.0f} m, {pct:.0f}% longer than the shortest route ({L0:.0f} m)"]
     via, avoid = list(getattr(request, "via", []) or []), list(getattr(request, "avoid", []) or [])
+    if getattr(route, "mode", "grid") == "network":
+        parts.append(f"along the streets, {len(route.instructions) - 1} steps")
     if via:
         parts.append("via " + ", ".join(_place(twin, p).removeprefix("near ") for p in via) + " as asked")
     if avoid:

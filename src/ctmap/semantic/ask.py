@@ -18,6 +18,7 @@ from ..errors import CTMapError, InvalidQuery, NoRoute
 from ..raster import largest_component, rasterize_heights, walkable_components
 from ..routing import Route, path_cost, validate_cells
 from ..routing.via import route_via
+from ..twin.planner import plan_routes
 from .answer import grounded_answer
 from .llm import LLMConfig, llm_request, load_config, phrase_answer
 from .parser import parse_query
@@ -106,6 +107,10 @@ def _endpoints_outside_avoid(request: RouteRequest) -> None:
 def planned_route(twin, request: RouteRequest, *, snap: bool = False):
     """The planner's route for ``request``: through its via points, out of its avoid areas."""
     opts = request.route_options()
+    if request.mode == "network":  # "along the streets": the street network's route, via and avoid included
+        _endpoints_outside_avoid(request)
+        return plan_routes(twin, request.start, request.end, request.objective, mode="network", via=request.via,
+                           avoid=request.avoid, **opts)[0]
     if not request.via and not request.avoid:
         return twin.route(request.start, request.end, objective=request.objective, snap=snap, **opts)
     _endpoints_outside_avoid(request)
@@ -198,13 +203,17 @@ def ask(twin, text: str, provider: str = "parser", *, snap: bool = False, llm=No
     for role in ("start", "end"):
         moved = float(route.snap.get(f"{role}_m", 0.0))
         if moved > 0:
-            warnings.append(f"the {role} was inside a building or off the map; moved {moved:.1f} m to the nearest walkable cell")
+            warnings.append(f"the {role} moved {moved:.1f} m onto the nearest street" if request.mode == "network" else
+                            f"the {role} was inside a building or off the map; moved {moved:.1f} m to the nearest walkable cell")
     legs = route.info.get("legs") or []
     if route.objective != request.objective or any(leg["objective"] != request.objective for leg in legs):
         warnings.append(f"the {request.objective} route was more than {100 * (request.max_detour or 0):.0f}% longer "
                         f"than the shortest; used the balanced route that fits (lambda {route.info.get('lam', 0):.3g})")
     threshold = {"threshold_dbm": request.threshold_dbm} if request.threshold_dbm is not None else {}
-    shortest = twin.route(request.start, request.end, objective="shortest", snap=snap, **threshold)
+    if request.mode == "network":
+        shortest = plan_routes(twin, request.start, request.end, "shortest", mode="network", **threshold)[0]
+    else:
+        shortest = twin.route(request.start, request.end, objective="shortest", snap=snap, **threshold)
     source = "route model" if route.info.get("source") == "routelm" else ""
     answer = grounded_answer(twin, route, shortest, request, source=source)
     if phrase and provider == "openai":

@@ -51,9 +51,13 @@ class ObjectivePasses:
         return SOFT_LENGTH.sub(" | ", t)
 
     def extract_streets(self, t: str) -> str:
-        """"along the streets" and the like: the route follows walkable streets anyway (a note, no change)."""
+        """"along the streets" and the like: the route keeps to the street network (network mode) when the
+        twin has one; on a twin without one, a note says the grid's walkable cells are used."""
         for m in list(STREETS_RE.finditer(t)):
-            self.notes.append(f"'{m.group(0)}': routes follow the walkable streets already")
+            if getattr(self.twin, "has_network", False):
+                self.mode = "network"
+            else:
+                self.notes.append(f"'{m.group(0)}': this map has no street network; the route uses its walkable cells")
         return STREETS_RE.sub(" | ", t)
 
     def read_clauses(self) -> None:

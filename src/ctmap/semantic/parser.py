@@ -109,6 +109,7 @@ class _State(QuantityPasses, ObjectivePasses):
         self.avoid: list[tuple[str, list]] = []  # (landmark name, polygon)
         self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
         self.notes: list[str] = []
+        self.mode: str | None = None  # "network" when the words keep to the streets
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
         self.soft_length: str | None = None  # "not too long": length matters too
         self.both = False  # "both short and with good signal"
@@ -342,7 +343,7 @@ class _State(QuantityPasses, ObjectivePasses):
         return RouteRequest(start=s.point, end=e.point, objective=objective, threshold_dbm=self.threshold,
                             max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
                             avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
-                            assumed=assumed + self.notes)
+                            mode=self.mode, assumed=assumed + self.notes)
 
 def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     """Split tokens into (role, words) segments at role keywords and hard stops."""

@@ -28,6 +28,9 @@ class RouteRequest:
     - ``via``: points (x, y) in metres the route must pass through, in order (empty: none).
     - ``avoid``: areas the route must not enter, each ``{"name", "polygon"}`` with the polygon a list
       of (x, y) vertices in metres (empty: none).
+    - ``mode``: ``"network"`` when the words ask to keep to the streets ("along the streets"),
+      ``"grid"`` for any walkable cell, None: the planner's default for ``ask`` (the grid, the
+      paper's setting).
     - ``assumed``: notes about defaults the reader filled in (not part of equality or the JSON).
     """
 
@@ -39,6 +42,7 @@ class RouteRequest:
     landmarks: dict[str, str] = field(default_factory=dict)
     via: list = field(default_factory=list)
     avoid: list = field(default_factory=list)
+    mode: str | None = None
     assumed: list[str] = field(default_factory=list, compare=False, repr=False)
 
     def __post_init__(self):
@@ -68,6 +72,8 @@ class RouteRequest:
             raise InvalidQuery(f"at most {MAX_VIA} via points and {MAX_AVOID} avoid areas")
         self.via = [_point(p, f"via point {k + 1}") for k, p in enumerate(self.via)]
         self.avoid = [_area(a, k) for k, a in enumerate(self.avoid)]
+        if self.mode not in (None, "grid", "network"):
+            raise InvalidQuery(f"mode must be 'network' (along the streets) or 'grid', not {self.mode!r}")
 
     def to_dict(self) -> dict:
         """The ``request`` object of ``ctmap ask --json``."""
@@ -80,6 +86,7 @@ class RouteRequest:
             "landmarks": dict(self.landmarks),
             "via": [[float(x), float(y)] for x, y in self.via],
             "avoid": [{"name": a["name"], "polygon": [[float(x), float(y)] for x, y in a["polygon"]]} for a in self.avoid],
+            "mode": self.mode,
         }
 
     @classmethod
@@ -87,14 +94,16 @@ class RouteRequest:
         """Build (and validate) a request from its JSON form; raise InvalidQuery on bad input."""
         if not isinstance(d, dict):
             raise InvalidQuery("a route request must be a JSON object")
-        unknown = set(d) - {"start", "end", "objective", "threshold_dbm", "max_detour", "landmarks", "via", "avoid"}
+        unknown = set(d) - {"start", "end", "objective", "threshold_dbm", "max_detour", "landmarks", "via", "avoid",
+                          "mode"}
         if unknown:
             raise InvalidQuery(f"unknown route request fields {sorted(unknown)}")
         if "start" not in d or "end" not in d:
             raise InvalidQuery("a route request needs 'start' and 'end' as [x, y] in metres")
         return cls(start=d["start"], end=d["end"], objective=d.get("objective") or DEFAULT_OBJECTIVE,
                    threshold_dbm=d.get("threshold_dbm"), max_detour=d.get("max_detour"),
-                   landmarks=d.get("landmarks") or {}, via=d.get("via") or [], avoid=d.get("avoid") or [])
+                   landmarks=d.get("landmarks") or {}, via=d.get("via") or [], avoid=d.get("avoid") or [],
+                   mode=d.get("mode"))
 
     def route_options(self) -> dict:
         """Keyword options for :meth:`ctmap.routing.Grid.route` implied by this request."""
