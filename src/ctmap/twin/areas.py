@@ -42,7 +42,7 @@ from shapely.geometry import MultiPolygon, Polygon, box
 
 from ..raster import largest_component
 from .model import Landmark
-from .osm import Feature, Window, _frame_features, project
+from .osm import Feature, Window, _frame_features, map_file, pbf_features, project
 from .places import _key, merge_landmarks
 
 #: the OSM tags read as areas (key -> values)
@@ -83,11 +83,7 @@ def read_area_features(path) -> list[Feature]:
     """The area features (WGS84) of an OSM file: ``.pbf`` via pyrosm, ``.osm``/``.xml`` via osmnx; else none."""
     name = Path(path).name.lower()
     if name.endswith(".pbf"):
-        import pyrosm  # lazy: only this reader needs it
-
-        gdf = pyrosm.OSM(str(path)).get_data_by_custom_criteria(
-            custom_filter=AREA_TAGS, filter_type="keep", keep_nodes=False, keep_ways=True, keep_relations=True)
-        return _frame_features(gdf)
+        return pbf_features(path, AREA_TAGS, filter_type="keep", keep_nodes=False, keep_ways=True, keep_relations=True)
     if name.endswith((".osm", ".xml")):
         import osmnx as ox  # lazy: pulls geopandas and networkx
 
@@ -196,13 +192,9 @@ def with_areas(landmarks, areas: list[dict], walkable: np.ndarray, cell: float) 
 
 def area_source(src: dict, osm=None):
     """The OSM file a build's areas are read from (its ``--osm`` file or the scenario's extract), or None."""
-    if osm is not None and Path(osm).name.lower().endswith((".pbf", ".osm", ".xml")):
-        return Path(osm)
-    if src.get("kind") == "scenario":
-        import pyrosm  # lazy: the OSM reader is only needed for this source
-
-        return Path(pyrosm.get_data("helsinki_pbf"))
-    return None
+    if osm is not None:
+        return map_file(None, osm)
+    return map_file(src.get("scenario")) if src.get("kind") == "scenario" else None
 
 
 def add_source_areas(landmarks, src: dict, osm, window: Window, walkable: np.ndarray, cell: float) -> list[Landmark]:

@@ -21,6 +21,7 @@ manifest's ``network`` record, so that it follows the twin through every version
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,14 @@ def _text(v) -> str:
 
 
 def read_segments_pbf(path):
-    """``(u_ids, v_ids, lonlat_u, lonlat_v, names, kinds, way_ids)`` of a PBF's walking segments."""
+    """``(u_ids, v_ids, lonlat_u, lonlat_v, names, kinds, way_ids)`` of a PBF's walking segments
+    (read once per file and modification time in a process: builds of several windows share it)."""
+    p = Path(path)
+    return _segments_pbf(str(p.resolve()), p.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=4)
+def _segments_pbf(path: str, mtime_ns: int):
     import pyrosm  # lazy: only this reader needs it
 
     try:
