@@ -27,6 +27,7 @@ from ..fileio import write_atomic
 from . import radio
 from . import scene as scenemod
 from .model import BaseStation
+from .sites import window_cells
 
 _WORKER_SCENES: dict = {}  # on each worker: (scene xml, frequency) -> the loaded, configured Sionna scene
 
@@ -51,7 +52,8 @@ def task_key(digest: str, bs: BaseStation, i: int, size_m, cell_size: float, set
 
 def trace_task(xml: str, frequency_hz: float, bs: dict, i: int, size_m, cell_size: float, settings: dict,
                offset_m, out: str) -> dict:
-    """Run on a worker: trace BS ``i`` and write its raw array to ``out`` atomically."""
+    """Run on a worker: trace BS ``i`` and write its raw array to ``out`` atomically (the BS's window
+    only, :func:`ctmap.twin.radio.trace_bs_window`: a file grows with the BS's range, not the area)."""
     key = (xml, float(frequency_hz))
     if key not in _WORKER_SCENES:
         _WORKER_SCENES.clear()
@@ -60,8 +62,8 @@ def trace_task(xml: str, frequency_hz: float, bs: dict, i: int, size_m, cell_siz
         _WORKER_SCENES[key] = sc
     st = radio.RTSettings.from_dict(settings)
     t = time.perf_counter()
-    raw = radio.trace_bs(_WORKER_SCENES[key], BaseStation.from_dict(bs), size_m=tuple(size_m), cell_size=cell_size,
-                         settings=st, seed=st.seed + i, offset_m=tuple(offset_m))
+    _, _, raw = radio.trace_bs_window(_WORKER_SCENES[key], BaseStation.from_dict(bs), size_m=tuple(size_m),
+                                      cell_size=cell_size, settings=st, seed=st.seed + i, offset_m=tuple(offset_m))
     buf = io.BytesIO()
     np.save(buf, raw)
     write_atomic(out, buf.getvalue())
@@ -100,7 +102,11 @@ def trace_on_dask(xml, frequency_hz: float, bss: list[BaseStation], *, size_m, c
                     el = time.perf_counter() - t0
                     progress(f"traced {bss[i].name} ({k}/{len(todo)} tasks, {reused} reused): "
                              f"{times[bss[i].name]:.1f} s; ETA {el / k * (len(todo) - k):.0f} s")
-    raw = np.stack([np.load(p) for p in paths])
+    ny, nx = int(round(size_m[1] / cell_size)), int(round(size_m[0] / cell_size))
+    raw = np.zeros((len(bss), ny, nx))
+    for i, (b, p) in enumerate(zip(bss, paths)):
+        iy0, ix0, _, _ = window_cells(b, nx, ny, cell_size)
+        radio.paste((iy0, ix0, np.load(p)), ny, nx, out=raw[i])
     return raw, times, facts
 
 

@@ -53,9 +53,12 @@ class BaseStation:
     look_at_m: tuple[float, float, float] | None = None
     enabled: bool = True
     mount: str = ""  # documentation: "rooftop of ...", "mast at ..."
+    trace_radius_m: float | None = None  # traced only within this distance (a window; ctmap.twin.sites); None = whole area
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
+        if self.trace_radius_m is None:
+            d.pop("trace_radius_m")  # manifests of whole-area BS stay as before
         d["position_m"] = [float(v) for v in self.position_m]
         if self.orientation_deg is not None:
             d["orientation_deg"] = [float(v) for v in self.orientation_deg]

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .model import BaseStation
+from .sites import window_cells
 
 RX_CAVEAT = ("Sionna's RadioMapSolver treats the receiver as isotropic: the dipole / cross-polarised receiver "
              "array is recorded but does not shape the maps")
@@ -94,9 +95,12 @@ def _transmitter(bs: BaseStation, offset_m, name: str = "tx"):
     return Transmitter(name, position=pos, orientation=mi.Point3f(*[float(v) for v in ori]), power_dbm=0.0)
 
 
-def trace_bs(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: float, settings: RTSettings,
-             seed: int, offset_m=(0.0, 0.0, 0.0), samples: int | None = None) -> np.ndarray:
-    """Raw traced path gain ``[ny, nx]`` (linear, 0 = no ray) of one BS over the window.
+def trace_bs_window(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: float, settings: RTSettings,
+                    seed: int, offset_m=(0.0, 0.0, 0.0), samples: int | None = None) -> tuple[int, int, np.ndarray]:
+    """``(iy0, ix0, raw)``: one BS traced over its own window (:func:`ctmap.twin.sites.window_cells`:
+    the cells within ``bs.trace_radius_m``, or the whole ``size_m`` area without a radius), with the
+    radio-map solver's centre and size set to that window. ``raw`` is ``[wy, wx]`` linear path gain
+    (0 = no ray), cell ``(iy0, ix0)`` of the area at its origin.
 
     ``offset_m`` converts local coordinates into scene coordinates (scene = local + offset).
     The transmitter is added, traced with transmit power 0 dBm (path gain does not depend on
@@ -108,14 +112,17 @@ def trace_bs(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: 
 
     if settings.threads:
         dr.set_thread_count(int(settings.threads))
+    ny, nx = int(round(size_m[1] / cell_size)), int(round(size_m[0] / cell_size))
+    iy0, ix0, wy, wx = window_cells(bs, nx, ny, cell_size)
+    w, h = wx * cell_size, wy * cell_size
+    cx, cy = ix0 * cell_size + w / 2, iy0 * cell_size + h / 2
     for name in list(scene.transmitters):
         scene.remove(name)
     scene.add(_transmitter(bs, offset_m))
-    w, h = size_m
     try:
         rm = RadioMapSolver()(
             scene,
-            center=mi.Point3f(w / 2 + offset_m[0], h / 2 + offset_m[1], settings.rx_height_m + offset_m[2]),
+            center=mi.Point3f(cx + offset_m[0], cy + offset_m[1], settings.rx_height_m + offset_m[2]),
             orientation=mi.Point3f(0, 0, 0), size=mi.Point2f(w, h), cell_size=mi.Point2f(cell_size, cell_size),
             samples_per_tx=int(samples or settings.samples_per_tx), max_depth=settings.max_depth,
             los=True, specular_reflection=settings.specular_reflection,
@@ -125,10 +132,26 @@ def trace_bs(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: 
         pg = np.asarray(rm.path_gain.numpy(), dtype=np.float64)[0]
     finally:
         scene.remove("tx")
-    ny, nx = int(round(h / cell_size)), int(round(w / cell_size))
-    if pg.shape != (ny, nx):
-        raise RuntimeError(f"radio map shape {pg.shape} does not match the grid {(ny, nx)}")
-    return pg
+    if pg.shape != (wy, wx):
+        raise RuntimeError(f"radio map shape {pg.shape} does not match the window {(wy, wx)}")
+    return iy0, ix0, pg
+
+
+def paste(window: tuple[int, int, np.ndarray], ny: int, nx: int, out: np.ndarray | None = None) -> np.ndarray:
+    """A BS's window ``(iy0, ix0, raw)`` on the whole ``[ny, nx]`` area, 0 (no ray) outside it."""
+    iy0, ix0, a = window
+    out = np.zeros((ny, nx)) if out is None else out
+    out[iy0:iy0 + a.shape[0], ix0:ix0 + a.shape[1]] = a
+    return out
+
+
+def trace_bs(scene, bs: BaseStation, *, size_m: tuple[float, float], cell_size: float, settings: RTSettings,
+             seed: int, offset_m=(0.0, 0.0, 0.0), samples: int | None = None) -> np.ndarray:
+    """Raw traced path gain ``[ny, nx]`` (linear, 0 = no ray) of one BS over the area: its window
+    (:func:`trace_bs_window`; the whole area when it has no trace radius), 0 outside it."""
+    ny, nx = int(round(size_m[1] / cell_size)), int(round(size_m[0] / cell_size))
+    return paste(trace_bs_window(scene, bs, size_m=size_m, cell_size=cell_size, settings=settings, seed=seed,
+                                 offset_m=offset_m, samples=samples), ny, nx)
 
 
 def local_mean(raw: np.ndarray, walkable: np.ndarray, radius: int) -> np.ndarray:
@@ -185,6 +208,36 @@ def post_process(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16), min
     return (out, used) if return_radius else out
 
 
+def post_process_stack(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16), min_hits: int = 32, *,
+                       bss: list[BaseStation] | None = None, cell_size: float = 1.0, return_radius: bool = False):
+    """:func:`post_process` of ``raw [n, ny, nx]``, each windowed BS (``trace_radius_m``) on its window
+    grown by twice the widest smoothing radius only: outside that crop its layer is 0 (no ray within
+    any averaging window) and inside it every cell sees the same neighbourhood as on the whole area,
+    so the result equals the whole-area one (to float round-off) at a fraction of the cost."""
+    raw = np.asarray(raw, dtype=np.float64)
+    n, ny, nx = raw.shape
+    if bss is None or all(b.trace_radius_m is None for b in bss):
+        return post_process(raw, walkable, radii, min_hits, return_radius=return_radius)
+    pad = 2 * max(radii, default=0) + 1
+    out = np.zeros_like(raw)
+    used = np.where(walkable, 0, -1).astype(np.int8)[None].repeat(n, axis=0) if return_radius else None
+    for k, b in enumerate(bss):
+        iy0, ix0, wy, wx = window_cells(b, nx, ny, cell_size)
+        if b.trace_radius_m is None:
+            y0, x0, y1, x1 = 0, 0, ny, nx
+        else:
+            y0, x0, y1, x1 = max(0, iy0 - pad), max(0, ix0 - pad), min(ny, iy0 + wy + pad), min(nx, ix0 + wx + pad)
+        o, u = post_process(raw[k, y0:y1, x0:x1], walkable[y0:y1, x0:x1], radii, min_hits, return_radius=True)
+        out[k, y0:y1, x0:x1] = o
+        if used is not None:
+            used[k, y0:y1, x0:x1] = u
+            if radii and b.trace_radius_m is not None:  # outside the crop: the widest window, as post_process
+                m = np.ones((ny, nx), bool)
+                m[y0:y1, x0:x1] = False
+                used[k][m & walkable] = radii[-1]
+    return (out, used) if return_radius else out
+
+
 def noise_stats(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
     """Differences in dB between two path-gain maps over ``mask`` cells where both are > 0."""
     m = mask & (a > 0) & (b > 0)
@@ -204,7 +257,7 @@ def coverage_share(pg: np.ndarray, walkable: np.ndarray) -> float:
 
 
 def convergence_report(raw: np.ndarray, walkable: np.ndarray, settings: RTSettings, dense_raw: np.ndarray | None,
-                       bs_index: int, power_mw: np.ndarray | None = None) -> dict:
+                       bs_index: int, power_mw: np.ndarray | None = None, post_used=None) -> dict:
     """The twin's convergence report (coverage and noise against a denser run), for the manifest.
 
     - ``coverage_raw``: walkable cells crossed by at least one traced ray (any BS; goal >= 0.95);
@@ -214,9 +267,11 @@ def convergence_report(raw: np.ndarray, walkable: np.ndarray, settings: RTSettin
       over all walkable cells where both have signal; ``noise_served``: the same over the cells
       that BS serves (best server by RSS, the cells where its layer sets the twin's signal S);
       ``noise_raw``: before post-processing. Goal: ``noise.mean_abs_db`` <= 3 dB.
+
+    ``post_used``: ``post_process(raw, ..., return_radius=True)`` when the caller has it already.
     """
-    post, used = post_process(raw, walkable, settings.smoothing_radii, settings.smoothing_min_hits,
-                              return_radius=True)
+    post, used = post_used if post_used is not None else post_process(
+        raw, walkable, settings.smoothing_radii, settings.smoothing_min_hits, return_radius=True)
     nw = max(1, int(walkable.sum()))
     windows = {f"{2 * r + 1}x{2 * r + 1}": float(((used == r) & walkable).sum() / (nw * len(raw)))
                for r in settings.smoothing_radii}
