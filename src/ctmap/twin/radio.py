@@ -213,7 +213,8 @@ def post_process_stack(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16
     """:func:`post_process` of ``raw [n, ny, nx]``, each windowed BS (``trace_radius_m``) on its window
     grown by twice the widest smoothing radius only: outside that crop its layer is 0 (no ray within
     any averaging window) and inside it every cell sees the same neighbourhood as on the whole area,
-    so the result equals the whole-area one (to float round-off) at a fraction of the cost."""
+    so the result equals the whole-area one (to float round-off; cells beyond the widest window from
+    the traced cells are exact zeros) at a fraction of the cost."""
     raw = np.asarray(raw, dtype=np.float64)
     n, ny, nx = raw.shape
     if bss is None or all(b.trace_radius_m is None for b in bss):
@@ -228,6 +229,11 @@ def post_process_stack(raw: np.ndarray, walkable: np.ndarray, radii=(2, 4, 8, 16
         else:
             y0, x0, y1, x1 = max(0, iy0 - pad), max(0, ix0 - pad), min(ny, iy0 + wy + pad), min(nx, ix0 + wx + pad)
         o, u = post_process(raw[k, y0:y1, x0:x1], walkable[y0:y1, x0:x1], radii, min_hits, return_radius=True)
+        if b.trace_radius_m is not None:  # beyond the widest window from the traced cells no ray can reach:
+            r = max(radii, default=0)     # exact zeros there, not the filter's running-sum round-off
+            keep = np.zeros(o.shape, bool)
+            keep[max(0, iy0 - r - y0):iy0 + wy + r - y0, max(0, ix0 - r - x0):ix0 + wx + r - x0] = True
+            o[~keep] = 0.0
         out[k, y0:y1, x0:x1] = o
         if used is not None:
             used[k, y0:y1, x0:x1] = u
