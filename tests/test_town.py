@@ -248,3 +248,12 @@ def test_windowed_trace_equals_whole_plane_inside(tiny_town):
     both = hit_a & hit_f
     diff = np.abs(10 * np.log10(a[both] / f[both]))
     assert np.percentile(diff, 99) <= 0.01 and np.median(diff) <= 1e-3
+
+
+def test_obstacle_retraces_only_the_bs_whose_window_it_meets():
+    bss = [BaseStation("A", (50.0, 50.0, 10.0), trace_radius_m=60.0), BaseStation("B", (400.0, 50.0, 10.0), trace_radius_m=60.0),
+           BaseStation("C", (900.0, 900.0, 10.0))]  # C: whole area, always re-traced
+    corner = [[105.0, 105.0], [108.0, 105.0], [108.0, 108.0], [105.0, 108.0]]  # in A's square, beyond its radius
+    assert sites.affected_by(bss, corner) == [0, 2]
+    near_b = [[455.0, 112.0], [458.0, 112.0], [458.0, 115.0], [455.0, 115.0]]  # 2 m outside B's window
+    assert sites.affected_by(bss, near_b) == [2] and sites.affected_by(bss, near_b, margin_m=3.0) == [1, 2]

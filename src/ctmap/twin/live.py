@@ -33,7 +33,8 @@ from .events import base_walkable, obstacle_mask, prevalidate, timed_validation,
 from .figures import write_figures
 from .model import BaseStation, Twin
 from .replan import replan as replan_routes
-from .retrace import load_scene, obstacle_object, retrace_bs
+from .retrace import load_scene, obstacle_object, retrace_bs, rt_settings
+from .sites import affected_by
 from .store import save_twin
 
 _RESCALE = ("set_power", "disable_bs", "enable_bs")  # events that trace no ray
@@ -217,15 +218,21 @@ class LiveTwin:
                 sc.edit(remove=[f"obs-{ev['name']}"])
             timings["scene_edit_s"] = time.perf_counter() - t
             new.walkable = walk
+            poly = ob["polygon_m"] if kind == "add_obstacle" else next(
+                o["polygon_m"] for o in twin.manifest.get("obstacles", []) if o["name"] == ev["name"])
+            reach = (max(rt_settings(twin).smoothing_radii, default=0) + 1) * twin.cell_size
+            idx = affected_by(new.base_stations, poly, margin_m=reach)  # all, unless BS are windowed (sites)
             try:
-                tr, pp = self._retrace(new, list(range(new.n_bs)), walk)
+                tr, pp = self._retrace(new, idx, walk)
             except BaseException:
                 self.drop_scene()  # the cached scene no longer matches the twin: reload on next use
                 raise
             timings.update({"trace_s": sum(tr.values()), "trace_per_bs_s": tr, **pp})
             changed = int((walk != twin.walkable).sum())
-            rec = {"traced_bs": [b.name for b in new.base_stations], "rescaled": [], "mask": True,
-                   "mask_cells_changed": changed, "what": "scene edited, all BS re-traced, walkable mask updated"}
+            rec = {"traced_bs": [new.base_stations[i].name for i in idx], "rescaled": [], "mask": True,
+                   "mask_cells_changed": changed, "what": "scene edited, all BS re-traced, walkable mask updated"
+                   if len(idx) == new.n_bs else f"scene edited, the {len(idx)} BS whose trace window meets the "
+                   f"obstacle re-traced ({new.n_bs - len(idx)} kept), walkable mask updated"}
         new.invalidate()
         return new, before, rec, timings
 

@@ -231,6 +231,25 @@ def window_record(bss: list[BaseStation], nx: int, ny: int, cell: float) -> dict
     return out
 
 
+def affected_by(bss: list[BaseStation], polygon_m, margin_m: float = 0.0) -> list[int]:
+    """Indices of the BS whose layer an obstacle ``polygon_m`` ([[x, y], ...] metres) can change:
+    every BS without a trace radius, and each windowed BS whose window (the square of half-width
+    ``trace_radius_m`` around it, grown by ``margin_m``, the smoothing reach) meets the obstacle. A
+    windowed BS farther away keeps its layer: it is 0 around the obstacle, and the obstacle could reach
+    its window only by rays that leave the window and are scattered back, which the trace radius rule
+    already neglects."""
+    from shapely.geometry import Polygon, box
+
+    poly = Polygon(polygon_m)
+    out = []
+    for k, b in enumerate(bss):
+        r = b.trace_radius_m
+        if r is None or poly.intersects(box(b.position_m[0] - r - margin_m, b.position_m[1] - r - margin_m,
+                                            b.position_m[0] + r + margin_m, b.position_m[1] + r + margin_m)):
+            out.append(k)
+    return out
+
+
 def edge_best_share(serving: np.ndarray, bss: list[BaseStation], cell: float) -> dict:
     """Per windowed BS: the share of its window's border cells (inside the area, not on the area's
     edge) where it is the best server (``serving`` = index per cell, -1 none)."""
