@@ -130,7 +130,7 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
             z = FREE_MAST_HEIGHT_M
             mount = f"free-standing {FREE_MAST_HEIGHT_M:g} m mast"
         pos = (float((i + 0.5) * cell), float((j + 0.5) * cell), z)
-        out.append(BaseStation(f"BS{k + 1}", pos, power_dbm=power_dbm, look_at_m=_look_at(pos, centre), mount=mount))
+        out.append(BaseStation(f"BS{k + 1}", pos, power_dbm=power_dbm, look_at_m=look_at(pos, centre), mount=mount))
     return out
 
 
