@@ -232,15 +232,25 @@ class Twin:
     def _best(self) -> tuple[np.ndarray, np.ndarray]:
         """Best-server power (mW, float32 ``[ny, nx]``) and its BS index (-1 where none), one pass."""
         if "best_mw" not in self._cache:
-            mw = self.rss_bs_mw
-            best = np.zeros(mw.shape[1:], np.float32)
-            idx = np.full(mw.shape[1:], -1, np.int16)
-            for k in range(mw.shape[0]):  # a loop over the few BS beats argmax over axis 0
-                better = mw[k] > best
+            best = np.zeros(self.walkable.shape, np.float32)
+            idx = np.full(self.walkable.shape, -1, np.int16)
+            for k, mw in enumerate(self._layers_mw()):  # a loop over the few BS beats argmax over axis 0
+                better = mw > best
                 idx[better] = k
-                np.maximum(best, mw[k], out=best)
+                np.maximum(best, mw, out=best)
             self._cache["best_mw"], self._cache["serving_bs"] = best, idx
         return self._cache["best_mw"], self._cache["serving_bs"]
+
+    def _layers_mw(self):
+        """Each BS's received power (mW, float32 ``[ny, nx]``) in turn: the cached ``rss_bs_mw`` when it
+        exists, else one layer at a time, so the best-server and SINR layers of a twin with many BS
+        need no second ``[n_bs, ny, nx]`` array (the same float32 products, so the same values)."""
+        if "rss_bs_mw" in self._cache:
+            yield from self._cache["rss_bs_mw"]
+            return
+        p = self._enabled_power_mw().astype(np.float32)
+        for k in range(self.n_bs):
+            yield self.path_gain[k] * p[k]
 
     @property
     def rss_bs_dbm(self) -> np.ndarray:
@@ -277,9 +287,10 @@ class Twin:
     def sinr_db(self) -> np.ndarray:
         """SINR of the best server against all other enabled BS plus thermal noise, dB."""
         if "sinr_db" not in self._cache:
-            mw = self.rss_bs_mw
             best, _ = self._best()
-            interf = mw.sum(axis=0)  # the same float32 operations as the expression
+            interf = np.zeros(self.walkable.shape, np.float32)
+            for mw in self._layers_mw():  # the sum over BS in order, as rss_bs_mw.sum(axis=0) adds them
+                interf += mw
             interf -= best           # 10 log10(max(best, 1e-38) / (max(sum - best, 0) + noise)),
             np.maximum(interf, 0, out=interf)  # in place (no temporaries of the map's size)
             interf += np.float32(dbm_to_mw(self.noise_dbm))
