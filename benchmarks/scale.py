@@ -75,6 +75,10 @@ def part_build(a) -> dict:
     n = len(m["base_stations"])
     tw = m.get("trace_windows", {})
     line("town build (2 workers)", f"{total:.0f} s ({n} BS)", f"trace stage {tm['trace_s']:.0f} s", "<= 900 s", total <= 900)
+    per = tm.get("trace_per_bs_s") or {}
+    if per and tm.get("trace_s"):
+        line("BS stage parallelism", f"{sum(per.values()) / tm['trace_s']:.2f}x", "sum of task seconds / stage wall",
+             "(the 'speedup' part measures 1 vs 2 workers)", None)
     line("walkable cells traced", f"{cov:.1%}", f"after post-processing {m['convergence']['coverage']:.1%}", ">= 95 %", cov >= 0.95)
     line("LOS check median", f"{los:+.2f} dB", "FSPL + TR 38.901 gain", "|x| <= 3 dB", abs(los) <= 3)
     if tw:

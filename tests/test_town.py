@@ -257,3 +257,21 @@ def test_obstacle_retraces_only_the_bs_whose_window_it_meets():
     assert sites.affected_by(bss, corner) == [0, 2]
     near_b = [[455.0, 112.0], [458.0, 112.0], [458.0, 115.0], [455.0, 115.0]]  # 2 m outside B's window
     assert sites.affected_by(bss, near_b) == [2] and sites.affected_by(bss, near_b, margin_m=3.0) == [1, 2]
+
+
+def test_town_scenario_window_is_the_whole_extract():
+    pyrosm = pytest.importorskip("pyrosm")
+    import shapely
+
+    from ctmap.twin import osm as osmmod
+    from ctmap.twin.build import SCENARIOS, _extent_window
+
+    assert SCENARIOS["town"]["data"] == "test_pbf" and SCENARIOS["town"]["site_spacing_m"] == 450.0
+    feats, _ = osmmod.read_pbf(pyrosm.get_data("test_pbf"))
+    win = _extent_window(feats)
+    assert 2100 < win.width_m < 2300 and 2100 < win.height_m < 2300 and len(feats) > 2000
+    polys = osmmod.project(feats, win.epsg)
+    x0, y0, x1, y1 = shapely.union_all([p.envelope for p in polys]).bounds
+    assert win.x0 <= x0 and win.y0 <= y0 and x1 <= win.x0 + win.width_m and y1 <= win.y0 + win.height_m
+    assert len(osmmod.buildings_in_window(feats, win)) >= 0.99 * len(feats)
+    assert len(sites.grid_points(win.width_m, win.height_m, 450.0)) == 25
