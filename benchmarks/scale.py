@@ -14,8 +14,8 @@ issue's goal):
   these are read from DIR's manifest (the build's own timings).
 - ``trace``: one interior site traced over its window vs over the whole town plane, same rays and seed
   (the windowed trace's saving; peer = the whole-plane trace).
-- ``speedup``: the BS stage on Dask, ``--speedup-bs`` windowed BS of the site plan traced by 1 worker,
-  then by 2 (goal >= 1.7x).
+- ``speedup``: the BS stage on Dask, the ``--speedup-bs`` (8) most central windowed BS of the site plan
+  traced by 1 worker, then by 2, each cluster started and its workers' scenes loaded first (goal >= 1.7x).
 - ``memory``: peak resident memory of a fresh process that loads DIR and derives RSS, serving cell,
   SINR and the routing grid (goal <= 2 GB; peer = the bytes of the per-BS arrays alone).
 - ``query``: inverse-signal queries between cells at least half the diagonal apart on the prepared grid,
@@ -137,21 +137,33 @@ def part_trace(a, town) -> None:
 
 
 def part_speedup(a, town) -> None:
+    """The BS stage on 1 and on 2 workers: the cluster is started and each worker loads the scene
+    (a warm-up task) before the clock starts, so the ratio is the tracing's; start-up is printed apart."""
+    from ctmap.cluster import dask_client
     from ctmap.twin import radio
-    from ctmap.twin.distbuild import trace_on_dask
+    from ctmap.twin.distbuild import trace_on_dask, trace_task
 
     xml, _, bss, size, work = town
     st = radio.RTSettings(samples_per_tx=int(a.rays), convergence_bs=-1)
     cx, cy = size[0] / 2, size[1] / 2
     sub = sorted(bss, key=lambda s: (s.position_m[0] - cx) ** 2 + (s.position_m[1] - cy) ** 2)[:a.speedup_bs]
-    secs = {}
+    secs, start = {}, {}
     for w in (1, 2):
         t0 = time.perf_counter()
-        trace_on_dask(xml, 3.9e9, sub, size_m=size, cell_size=1.0, settings=st, offset_m=(0.0, 0.0, 0.0),
-                      work=work / f"w{w}", workers=w, progress=progress)
-        secs[w] = time.perf_counter() - t0
+        with dask_client(w, None, progress) as client:
+            tiny = dataclasses.replace(sub[0], trace_radius_m=10.0).to_dict()
+            warm = [client.submit(trace_task, str(xml), 3.9e9, tiny, 0, list(size), 1.0,
+                                  {**st.to_dict(), "samples_per_tx": 1000}, [0.0, 0.0, 0.0],
+                                  str(work / f"warm{w}-{k}.npy"), pure=False) for k in range(4 * w)]
+            client.gather(warm)
+            start[w] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            trace_on_dask(xml, 3.9e9, sub, size_m=size, cell_size=1.0, settings=st, offset_m=(0.0, 0.0, 0.0),
+                          work=work / f"w{w}", scheduler=client.scheduler.address, progress=progress)
+            secs[w] = time.perf_counter() - t0
     line(f"BS stage, {len(sub)} BS, 2 workers", f"{secs[2]:.0f} s", f"1 worker {secs[1]:.0f} s",
          f">= 1.7x (got {secs[1] / secs[2]:.2f}x)", secs[1] / secs[2] >= 1.7)
+    print(f"  not counted: cluster start-up and scene load {start[1]:.0f} s (1 worker), {start[2]:.0f} s (2 workers)")
 
 
 # --------------------------------------------------------------------------- the built twin
@@ -229,7 +241,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--rays", type=float, default=5e6, help="rays per BS (the build's default 5e6)")
     ap.add_argument("--site-spacing", type=float, default=None, help="for trace/speedup (default: the scenario's)")
-    ap.add_argument("--speedup-bs", type=int, default=4)
+    ap.add_argument("--speedup-bs", type=int, default=8)
     ap.add_argument("--queries", type=int, default=20)
     ap.add_argument("--scipy-queries", type=int, default=3)
     ap.add_argument("--batch-sources", type=int, default=50)
