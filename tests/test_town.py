@@ -275,3 +275,16 @@ def test_town_scenario_window_is_the_whole_extract():
     assert win.x0 <= x0 and win.y0 <= y0 and x1 <= win.x0 + win.width_m and y1 <= win.y0 + win.height_m
     assert len(osmmod.buildings_in_window(feats, win)) >= 0.99 * len(feats)
     assert len(sites.grid_points(win.width_m, win.height_m, 450.0)) == 25
+
+
+def test_bs_file_may_give_a_trace_radius(tmp_path):
+    from ctmap.twin.sites import read_bs_toml
+
+    f = tmp_path / "bs.toml"
+    f.write_text('[[bs]]\nname = "A"\nposition_m = [10, 20, 15]\ntrace_radius_m = 300\n'
+                 '[[bs]]\nname = "B"\nposition_m = [30, 40, 15]\n')
+    a, b = read_bs_toml(f)
+    assert a.trace_radius_m == 300.0 and b.trace_radius_m is None
+    f.write_text('[[bs]]\nname = "A"\nposition_m = [10, 20, 15]\ntrace_radius_m = -5\n')
+    with pytest.raises(InvalidInput, match="trace_radius_m"):
+        read_bs_toml(f)

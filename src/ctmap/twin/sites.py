@@ -137,7 +137,8 @@ def default_base_stations(height_m: np.ndarray, cell: float, n: int = 4, power_d
 def read_bs_toml(path) -> list[BaseStation]:
     """Base stations from a TOML file: ``[[bs]]`` tables with ``name``, ``position_m = [x, y, z]``
     (local metres; or ``[x, y]`` plus ``height_m``), optional ``power_dbm``, ``look_at_m`` or
-    ``orientation_deg = [yaw, pitch, roll]``, ``enabled``, ``mount``."""
+    ``orientation_deg = [yaw, pitch, roll]``, ``enabled``, ``mount``, ``trace_radius_m`` (traced over
+    the window within that many metres only, :func:`window_cells`; default the whole area)."""
     p = Path(path)
     if not p.is_file():
         raise InvalidInput(f"base-station file '{path}' does not exist")
@@ -159,7 +160,10 @@ def read_bs_toml(path) -> list[BaseStation]:
             bs = BaseStation(str(d.get("name", f"BS{k + 1}")), tuple(pos), power_dbm=float(d.get("power_dbm", DEFAULT_POWER_DBM)),
                              orientation_deg=tuple(float(v) for v in d["orientation_deg"]) if "orientation_deg" in d else None,
                              look_at_m=tuple(float(v) for v in d["look_at_m"]) if "look_at_m" in d else None,
-                             enabled=bool(d.get("enabled", True)), mount=str(d.get("mount", "")))
+                             enabled=bool(d.get("enabled", True)), mount=str(d.get("mount", "")),
+                             trace_radius_m=float(d["trace_radius_m"]) if "trace_radius_m" in d else None)
+            if bs.trace_radius_m is not None and not bs.trace_radius_m > 0:
+                raise ValueError(f"trace_radius_m {bs.trace_radius_m:g} must be positive")
         except (KeyError, TypeError, ValueError) as e:
             raise InvalidInput(f"base station #{k + 1} in '{path}' is malformed ({e})") from None
         out.append(bs)
