@@ -173,8 +173,10 @@ from ctmap.twin.model import Twin
 t0 = time.perf_counter()
 t = Twin.load(sys.argv[1])
 _ = t.rss_dbm, t.serving_bs, t.sinr_db, t.grid().route_cells
-print(t.path_gain.nbytes, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, time.perf_counter() - t0)
-"""
+hwm = [int(x.split()[1]) * 1024 for x in open("/proc/self/status") if x.startswith("VmHWM:")]
+peak = hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(t.path_gain.nbytes, peak, time.perf_counter() - t0)
+"""  # VmHWM: this process's own peak (ru_maxrss keeps the forking parent's peak across exec)
 
 
 def part_memory(a) -> None:
