@@ -31,6 +31,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -261,10 +262,13 @@ def main(argv=None) -> int:
         build_s = part_build(a)["total_s"]
     if {"trace", "speedup"} & set(parts):
         town = town_scene(a)
-        if "trace" in parts:
-            part_trace(a, town)
-        if "speedup" in parts:
-            part_speedup(a, town)
+        try:
+            if "trace" in parts:
+                part_trace(a, town)
+            if "speedup" in parts:
+                part_speedup(a, town)
+        finally:
+            shutil.rmtree(town[4], ignore_errors=True)
     if "memory" in parts:
         part_memory(a)
     if {"query", "batch", "update"} & set(parts):
