@@ -28,6 +28,7 @@ from pyproj import Transformer
 
 from ..errors import InvalidQuery, NoNetwork
 from . import streets
+from .facts import twin_info
 from .places import merge_landmarks
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
@@ -55,9 +56,12 @@ class BaseStation:
     look_at_m: tuple[float, float, float] | None = None
     enabled: bool = True
     mount: str = ""  # documentation: "rooftop of ...", "mast at ..."
+    trace_radius_m: float | None = None  # traced only within this distance (a window; ctmap.twin.sites); None = whole area
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
+        if self.trace_radius_m is None:
+            d.pop("trace_radius_m")  # manifests of whole-area BS stay as before
         d["position_m"] = [float(v) for v in self.position_m]
         if self.orientation_deg is not None:
             d["orientation_deg"] = [float(v) for v in self.orientation_deg]
@@ -233,15 +237,25 @@ class Twin:
     def _best(self) -> tuple[np.ndarray, np.ndarray]:
         """Best-server power (mW, float32 ``[ny, nx]``) and its BS index (-1 where none), one pass."""
         if "best_mw" not in self._cache:
-            mw = self.rss_bs_mw
-            best = np.zeros(mw.shape[1:], np.float32)
-            idx = np.full(mw.shape[1:], -1, np.int16)
-            for k in range(mw.shape[0]):  # a loop over the few BS beats argmax over axis 0
-                better = mw[k] > best
+            best = np.zeros(self.walkable.shape, np.float32)
+            idx = np.full(self.walkable.shape, -1, np.int16)
+            for k, mw in enumerate(self._layers_mw()):  # a loop over the few BS beats argmax over axis 0
+                better = mw > best
                 idx[better] = k
-                np.maximum(best, mw[k], out=best)
+                np.maximum(best, mw, out=best)
             self._cache["best_mw"], self._cache["serving_bs"] = best, idx
         return self._cache["best_mw"], self._cache["serving_bs"]
+
+    def _layers_mw(self):
+        """Each BS's received power (mW, float32 ``[ny, nx]``) in turn: the cached ``rss_bs_mw`` when it
+        exists, else one layer at a time, so the best-server and SINR layers of a twin with many BS
+        need no second ``[n_bs, ny, nx]`` array (the same float32 products, so the same values)."""
+        if "rss_bs_mw" in self._cache:
+            yield from self._cache["rss_bs_mw"]
+            return
+        p = self._enabled_power_mw().astype(np.float32)
+        for k in range(self.n_bs):
+            yield self.path_gain[k] * p[k]
 
     @property
     def rss_bs_dbm(self) -> np.ndarray:
@@ -278,9 +292,10 @@ class Twin:
     def sinr_db(self) -> np.ndarray:
         """SINR of the best server against all other enabled BS plus thermal noise, dB."""
         if "sinr_db" not in self._cache:
-            mw = self.rss_bs_mw
             best, _ = self._best()
-            interf = mw.sum(axis=0)  # the same float32 operations as the expression
+            interf = np.zeros(self.walkable.shape, np.float32)
+            for mw in self._layers_mw():  # the sum over BS in order, as rss_bs_mw.sum(axis=0) adds them
+                interf += mw
             interf -= best           # 10 log10(max(best, 1e-38) / (max(sum - best, 0) + noise)),
             np.maximum(interf, 0, out=interf)  # in place (no temporaries of the map's size)
             interf += np.float32(dbm_to_mw(self.noise_dbm))
@@ -371,40 +386,9 @@ class Twin:
 
     # ----------------------------------------------------------------- facts
     def info(self) -> dict:
-        """The facts printed by ``ctmap twin info --json`` and served at ``GET /api/twin``."""
-        m = self.manifest
-        return {
-            "name": m.get("name", ""),
-            "version": self.version,
-            "format_version": m.get("format_version", FORMAT_VERSION),
-            "grid": {"nx": self.nx, "ny": self.ny, "cell_size_m": self.cell_size},
-            "frequency_hz": self.frequency_hz,
-            "base_stations": [
-                {
-                    "name": bs.name,
-                    "position_m": [float(v) for v in bs.position_m],
-                    "power_dbm": float(bs.power_dbm),
-                    "enabled": bool(bs.enabled),
-                    "mount": bs.mount,
-                }
-                for bs in self.base_stations
-            ],
-            "walkable_fraction": self.walkable_fraction,
-            "walkable_layers": self.walkable_layers,
-            "coverage_fraction": self.coverage_fraction,
-            "rss_floor_dbm": self.rss_floor_dbm,
-            "crs": self.crs,
-            "origin_utm_m": m.get("crs", {}).get("origin_utm_m"),
-            "source": m.get("source", {}),
-            "raytracing": m.get("raytracing", {}),
-            "convergence": m.get("convergence", {}),
-            "timings_s": m.get("timings_s", {}),
-            "landmarks": len(self.landmarks),
-            "obstacles": [o["name"] for o in m.get("obstacles", [])],
-            "events": len(m.get("events", [])),
-            "network": ({k: m["network"][k] for k in ("nodes", "edges", "length_m", "source")}
-                        if self.has_network else None),
-        }
+        """The facts printed by ``ctmap twin info --json`` and served at ``GET /api/twin``
+        (:func:`ctmap.twin.facts.twin_info`)."""
+        return twin_info(self)
 
     def buildings_geojson(self) -> dict:
         """GeoJSON FeatureCollection of building footprints in the local frame (metres).
