@@ -59,12 +59,18 @@ def test_checker_catches_a_typed_in_number():
     assert not set(report_numbers("value 1.7 dB")) <= numbers_in(results)
 
 
-@pytest.mark.raytrace
-def test_quick_reproduction(tmp_path, small_twin_dir):
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory, small_twin_dir):
+    """One quick reproduction on the small twin: (output directory, returned results)."""
     from ctmap.reproduce import reproduce
 
-    out = tmp_path / "R"
-    results = reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir)
+    out = tmp_path_factory.mktemp("quick") / "R"
+    return out, reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir)
+
+
+@pytest.mark.raytrace
+def test_quick_reproduction(quick_run):
+    out, results = quick_run
     text = (out / "report.md").read_text()
     saved = json.loads((out / "results.json").read_text())
     for heading in ("## 1. The digital twin", "## 2. Three named routes", "## 3. Connectivity-aware vs shortest",
@@ -83,14 +89,26 @@ def test_quick_reproduction(tmp_path, small_twin_dir):
     assert len(files) == len(saved["model"]["predict_time_s"]) and any("_A_" in f.name for f in files)
     ids = [[json.loads(line)["id"] for line in f.read_text().splitlines()] for f in files]
     assert len(ids[0]) == saved["model"]["n_test"] and all(i == ids[0] for i in ids)
-    # same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters)
-    # the rerun predicts the route-model rows in two processes: same rows as the serial first run
+    assert not any(json.loads((out / "models" / v / "run.json").read_text())["stopped_on_time"]
+                   for v in saved["model"]["training"])
+
+
+@pytest.mark.slow
+@pytest.mark.raytrace
+def test_quick_reproduction_reruns_the_same_on_two_workers(quick_run, tmp_path, small_twin_dir):
+    """Same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters); the rerun
+    predicts the route-model rows in two processes: the same rows as the serial first run. (Slow: a
+    second training of the quick models, about 2.5 minutes; ``make test-slow`` runs it.)"""
+    from ctmap.reproduce import reproduce
+
+    out, _ = quick_run
+    saved = json.loads((out / "results.json").read_text())
+    g = saved["gains"]
     again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains", "model"],
                       workers=2)
     assert again["pairs"] == saved["pairs"]
     assert np.isclose(again["gains"]["cum_power_ratio"]["median"], g["cum_power_ratio"]["median"])
     m0, m1 = saved["model"], again["model"]
-    assert not any(json.loads((out / "models" / v / "run.json").read_text())["stopped_on_time"] for v in m0["training"])
     assert [r["model"] for r in m1["table1"]] == [r["model"] for r in m0["table1"]]
     # constrained decoding stops on a wall-clock cap per query (an A* row then answers with its last
     # greedy pass), so on a busy machine such a row may differ between runs; a row that took less than
