@@ -214,6 +214,8 @@ class Network:
     # ------------------------------------------------------------------ snapping
     def allowed_edges(self, avoid=None) -> np.ndarray:
         """Boolean per edge: False for an edge that meets any avoid polygon (shapely geometries)."""
+        if not avoid:
+            return self._all  # shared, read-only: no copy per query
         ok = self._all.copy()
         if avoid:
             segs = self._segments()
