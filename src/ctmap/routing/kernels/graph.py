@@ -22,6 +22,12 @@ from numba import njit
 from .heap import _less2, _pop2, _push2
 
 
+@njit(cache=True, inline="always")
+def _new_heap(cap):
+    """Empty arrays of a lexicographic heap with room for ``cap`` entries: keys ``hk1, hk2``, items ``hi``."""
+    return np.empty(cap, np.float64), np.zeros(cap, np.float64), np.empty(cap, np.int64)
+
+
 @njit(cache=True, nogil=True)
 def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, tgt2,
                  d1, d2, pnode, pedge):
@@ -37,10 +43,7 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
         pnode[i] = -1
         pedge[i] = -1
     done = np.zeros(n, np.bool_)
-    cap = len(nbr) + len(src) + 1
-    hk1 = np.empty(cap, np.float64)
-    hk2 = np.empty(cap, np.float64)
-    hi = np.empty(cap, np.int64)
+    hk1, hk2, hi = _new_heap(len(nbr) + len(src) + 1)
     size = 0
     for k in range(len(src)):
         s = src[k]
@@ -98,10 +101,7 @@ def best_first(indptr, nbr, eid, allowed, node_s, src, tgt, pnode, pedge):
         pnode[i] = -1
         pedge[i] = -1
     seen = np.zeros(n, np.bool_)
-    cap = n + len(src) + 1
-    hk1 = np.empty(cap, np.float64)
-    hk2 = np.empty(cap, np.float64)
-    hi = np.empty(cap, np.int64)
+    hk1, hk2, hi = _new_heap(n + len(src) + 1)
     size = 0
     order = 0.0
     for k in range(len(src)):
@@ -137,10 +137,7 @@ def maximin(indptr, nbr, eid, bw, allowed, src, srcb, tgt, tgtb):
     n = len(indptr) - 1
     b = np.full(n, -np.inf)
     done = np.zeros(n, np.bool_)
-    cap = len(nbr) + len(src) + 1
-    hk1 = np.empty(cap, np.float64)
-    hk2 = np.zeros(cap, np.float64)
-    hi = np.empty(cap, np.int64)
+    hk1, hk2, hi = _new_heap(len(nbr) + len(src) + 1)
     size = 0
     for k in range(len(src)):
         s = src[k]
