@@ -90,6 +90,57 @@ def test_other_additive_objectives_equal_networkx(street_grid, objective):
         assert r.cost == pytest.approx(nx.dijkstra_path_length(G, "s", "d", weight="w"), rel=1e-9, abs=1e-9)
 
 
+@pytest.mark.parametrize("objective", ["shortest", "inverse-signal", "balanced", "coverage"])
+def test_astar_answers_exactly_what_plain_dijkstra_answers(street_grid, objective):
+    """The compiled query's A* (landmark and straight-line potentials) gives the cost and, on ties of
+    the objective, the length of plain lexicographic Dijkstra (potentials off), with and without
+    avoid areas and closed streets, and settles fewer nodes."""
+    opts = {"threshold_dbm": -62.0, "lam": 3.0}
+    rng = np.random.default_rng(11)
+    closed = Network(street_grid.xy, street_grid.edges, street_grid.grid, closed=[box(50, 30, 62, 52)])
+    settled = {"astar": 0, "dijkstra": 0}
+    for net in (street_grid, closed):
+        for i, (a, b) in enumerate(random_pairs(net, rng, 150)):
+            avoid = [box(20, 20, 40, 35)] if i % 3 == 0 else None
+            allowed = net.allowed_edges(avoid)
+            got = net.leg_additive(a, b, objective, allowed=allowed, snap_radius=50.0, **opts)
+            s, d = net.snap(a, "s", 50.0, allowed), net.snap(b, "d", 50.0, allowed)
+            try:
+                parts, info = net.search(s, d, objective, allowed=allowed, **opts)
+            except NoRoute:
+                assert got is None
+                continue
+            assert got is not None
+            length = sum(abs(t1 - t0) * net.length[e] for e, t0, t1 in got[0])
+            ref_len = sum(abs(t1 - t0) * net.length[e] for e, t0, t1 in parts)
+            assert got[3]["cost"] == pytest.approx(net.parts_value(parts, objective, **opts), rel=1e-9, abs=1e-9)
+            assert length == pytest.approx(ref_len, rel=1e-9, abs=1e-6)
+            settled["astar"] += got[3]["settled"]
+            settled["dijkstra"] += info["settled"]
+    assert settled["astar"] < settled["dijkstra"]
+
+
+def test_astar_potentials_are_consistent(street_grid):
+    """Every arc's reduced cost is non-negative: h(u) <= w(u, v) + h(v) for the landmark bound of
+    every additive objective and for the straight-line bound of the length."""
+    from ctmap.routing.kernels.graph import _potential
+
+    net = street_grid
+    rng = np.random.default_rng(2)
+    for objective in ("shortest", "inverse-signal", "balanced", "coverage"):
+        vals, P, w1, LD, e1 = net._query_pack(objective, -62.0, 3.0)
+        for _ in range(5):
+            dest = int(rng.integers(len(net.xy)))
+            ldt = LD[dest] + rng.uniform(0, 5)  # a destination point a little past a node
+            hx, hy = net.xy[dest] + rng.uniform(-2, 2, 2)
+            h = np.array([_potential.py_func(v, LD, ldt, e1, net._xs, net._ys, hx, hy, 1.0 - 1e-9)
+                          for v in range(len(net.xy))])
+            for e, (u, v) in enumerate(net.edges):
+                for x, y in ((u, v), (v, u)):
+                    assert h[x, 0] <= w1[e] + h[y, 0] + 1e-9 * max(1.0, w1[e])
+                    assert h[x, 1] <= net.length[e] + h[y, 1] + 1e-9
+
+
 def test_widest_equals_the_maximum_spanning_tree_bottleneck(street_grid):
     net = street_grid
     rng = np.random.default_rng(7)

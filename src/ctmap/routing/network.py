@@ -40,6 +40,9 @@ from . import kernels as K
 from .objectives import INVERSE_EPS, OBJECTIVES, check_objective, check_options, signal_span
 
 BUCKET_M = 25.0  # side of the snapping index's buckets, metres
+N_LANDMARKS = 16  # landmark nodes of the A* bounds (farthest-point choice by length)
+HSCALE = 1.0 - 1e-9  # A* potentials scaled just below 1: a margin against rounding
+_NO_LD = np.zeros((1, 0))
 ADDITIVE = ("shortest", "inverse-signal", "balanced", "coverage")
 
 
@@ -78,6 +81,12 @@ class Network:
         self._sample()
         self._buckets()
         self._cache: dict = {}
+        self._local = threading.local()  # per-thread search scratch (:meth:`_work`)
+        self._xs, self._ys = np.ascontiguousarray(self.xy[:, 0]), np.ascontiguousarray(self.xy[:, 1])
+        self._xy_list, self._edge_list = self.xy.tolist(), self.edges.tolist()
+        self._snap_index = (self.bptr, self.bitems, self.b0x, self.b0y, self.bsize, self.nbx, self.nby,
+                            self.edges, self.length, self.off, self.npieces)
+        self._no_bounds = (_NO_LD, np.zeros(0), 0.0, self._xs, self._ys, 0.0, 0.0, 0.0)
         self._all = np.ones(len(self.edges), bool)
         self._all = self.allowed_edges(closed)  # the edges open to every query, shared read-only
 
@@ -293,7 +302,7 @@ class Network:
             p1, q1 = s1, t1
             w2, p2, q2 = self.length, sl, tl
         bt, c1, c2, settled = K.lex_dijkstra(self.indptr, self.nbr, self.eid, w1, w2, allowed, src, p1, p2,
-                                             tgt, q1, q2, d1, d2, pn, pe)
+                                             tgt, q1, q2, d1, d2, pn, pe, *self._no_bounds)
         info["settled"] = int(settled)
         if direct is not None and not bottleneck:
             dl = abs(d.t - s.t) * self.length[s.edge]
@@ -305,38 +314,79 @@ class Network:
 
     def leg_additive(self, a, b, objective: str, *, threshold_dbm=-100.0, lam=1.0, allowed=None, weights=None,
                      snap_radius: float = 25.0):
-        """One leg of an additive objective in one compiled call (snap both points, search): returns
+        """One leg of an additive objective in one compiled call (snap both points, A* search): returns
         ``(parts, snap_a, snap_b, info)`` (``info["cost"]``: the leg's cost under ``weights`` if given),
         or ``None`` when a point is beyond the radius or no route exists (the caller's general path
-        then raises the error that says so)."""
-        allowed = self._all if allowed is None else allowed
-        vals = self.piece_values(objective, threshold_dbm, lam)
-        w1 = self.edge_values(objective, threshold_dbm, lam) if weights is None else weights
-        ax, ay, bx, by = (float(v) for v in (a[0], a[1], b[0], b[1]))
-        if not all(map(math.isfinite, (ax, ay, bx, by))):
+        then raises the error that says so). Given ``weights`` (alternatives), the primary potential
+        is off and only the length's straight-line bound guides the search."""
+        vals, P, w1, LD, e1 = self._query_pack(objective, float(threshold_dbm), float(lam))
+        if weights is not None:
+            w1, LD, e1 = weights, _NO_LD, 0.0
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+        if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(bx) and math.isfinite(by)):
             return None
         ws = self._work()
-        st, es, ts, ds, ed, td, dd, last, settled, cost = K.query_additive(
-            ax, ay, bx, by, float(snap_radius), *self._seg, allowed, self.bptr, self.bitems,
-            self.b0x, self.b0y, self.bsize, self.nbx, self.nby, self.edges, self.length, self.off,
-            self.npieces, vals, self._prefix(vals), w1, self.length, self.indptr, self.nbr, self.eid, *ws)
+        st, es, ts, ds, ed, td, dd, last, settled, cost, chain, fw, first = K.query_additive(
+            ax, ay, bx, by, float(snap_radius), *self._seg, self._all if allowed is None else allowed,
+            *self._snap_index, vals, P, w1, self.length, self.indptr, self.nbr, self.eid, *ws,
+            LD, e1, self._xs, self._ys, HSCALE)
         if st in (1, 2, 4):
             return None
         sa, sb = self._snap_at(es, ts, ds), self._snap_at(ed, td, dd)
-        parts = [(sa.edge, sa.t, sb.t)] if st == 3 else self._parts(sa, sb, int(last), ws[2], ws[3])
+        parts = [(sa.edge, sa.t, sb.t)] if st == 3 else self._chain(sa, sb, int(last), chain, fw, int(first))
         return parts, sa, sb, {"settled": int(settled), "cost": float(cost)}
 
+    def _query_pack(self, objective: str, threshold_dbm: float, lam: float) -> tuple:
+        """What a compiled query of an additive objective needs, cached: piece values, their prefix
+        sums, edge weights, landmark distances ``[N, K]`` and the least cost per metre of a piece."""
+        key = ("pack", objective, threshold_dbm, lam)
+        pack = self._cache.get(key)
+        if pack is None:
+            vals = self.piece_values(objective, threshold_dbm, lam)
+            w1 = self.edge_values(objective, threshold_dbm, lam)
+            LD = np.ascontiguousarray(np.stack([self._tree(w1, [m]) for m in self._landmark_nodes()], 1))
+            e1 = float(np.min(vals / self.plen)) if len(vals) else 0.0
+            pack = self._cache[key] = (vals, self._prefix(vals), w1, LD, max(e1, 0.0))
+        return pack
+
+    def _tree(self, w1: np.ndarray, sources) -> np.ndarray:
+        """Costs under ``w1`` from the nearest of ``sources`` to every node over the open edges (inf
+        where unreachable): a full Dijkstra tree."""
+        n = len(self.xy)
+        d1, d2, pn, pe = np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)
+        src = np.asarray(sources, np.int64)
+        zero, none = np.zeros(len(src)), np.zeros(0, np.int64)
+        K.lex_dijkstra(self.indptr, self.nbr, self.eid, w1, self.length, self._all, src, zero, zero,
+                       none, np.zeros(0), np.zeros(0), d1, d2, pn, pe, *self._no_bounds)
+        return d1
+
+    def _landmark_nodes(self) -> list[int]:
+        """``N_LANDMARKS`` nodes spread by farthest-point choice over walking distance (the first: the
+        node farthest from node 0), shared by every objective's bounds."""
+        if "landmarks" not in self._cache:
+            picks: list[int] = []
+            d = self._tree(self.length, [0])
+            for _ in range(min(N_LANDMARKS, len(self.xy))):
+                far = np.where(np.isfinite(d), d, -1.0)
+                m = int(np.argmax(far))
+                if far[m] <= 0.0:
+                    break
+                picks.append(m)
+                d = self._tree(self.length, picks)
+            self._cache["landmarks"] = picks or [0]
+        return self._cache["landmarks"]
+
     def _snap_at(self, e: int, t: float, d: float) -> Snap:
-        u, v = self.edges[e]
-        return Snap(e, t, self.xy[u] + t * (self.xy[v] - self.xy[u]), d)
+        u, v = self._edge_list[e]
+        (xu, yu), (xv, yv) = self._xy_list[u], self._xy_list[v]
+        return Snap(e, t, np.array([xu + t * (xv - xu), yu + t * (yv - yu)]), d)
 
     def _work(self):
         """Scratch arrays of a search (costs, predecessors), one set per thread."""
-        key = ("work", threading.get_ident())
-        ws = self._cache.get(key)
+        ws = getattr(self._local, "work", None)
         if ws is None:
             n = len(self.xy)
-            ws = self._cache[key] = (np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64))
+            ws = self._local.work = (np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64))
         return ws
 
     def _paper(self, s: Snap, d: Snap, allowed, pn, pe):
@@ -354,11 +404,14 @@ class Network:
         return self._parts(s, d, int(tgt[bt]), pn, pe), {"expanded": int(expanded)}
 
     def _parts(self, s: Snap, d: Snap, last: int, pn, pe) -> list:
-        es, fw, first = K.chain_parts(pn, pe, last, self.edges)
-        t_first = 0.0 if self.edges[s.edge, 0] == first else 1.0
-        t_last = 0.0 if self.edges[d.edge, 0] == last else 1.0
-        fwd, back = (0.0, 1.0), (1.0, 0.0)
-        mid = [(e, *(fwd if f else back)) for e, f in zip(es.tolist(), fw.tolist())]
+        return self._chain(s, d, last, *K.chain_parts(pn, pe, last, self.edges))
+
+    def _chain(self, s: Snap, d: Snap, last: int, es, fw, first: int) -> list:
+        """Parts from snap ``s`` to snap ``d`` through the edges ``es`` (walked forward where ``fw``)
+        that join node ``first`` (an end of ``s``'s edge) to node ``last`` (an end of ``d``'s)."""
+        t_first = 0.0 if self._edge_list[s.edge][0] == first else 1.0
+        t_last = 0.0 if self._edge_list[d.edge][0] == last else 1.0
+        mid = [(e, 0.0, 1.0) if f else (e, 1.0, 0.0) for e, f in zip(es.tolist(), fw.tolist())]
         return [(s.edge, s.t, t_first), *mid, (d.edge, t_last, d.t)]
 
     # ------------------------------------------------------------------ values of a route

@@ -30,6 +30,8 @@ builds for it; :class:`ctmap.routing.Grid` dispatches every query through it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import InvalidQuery, NoRoute
@@ -56,7 +58,7 @@ def check_options(lam: float = 1.0, threshold_dbm: float = -100.0, snap_radius: 
                   max_detour: float | None = None) -> None:
     """Raise InvalidQuery unless the numeric route options are finite and in range."""
     for name, val in (("lam", lam), ("threshold_dbm", threshold_dbm), ("snap_radius", snap_radius)):
-        if not isinstance(val, (int, float, np.integer, np.floating)) or not np.isfinite(val):
+        if not isinstance(val, (int, float, np.integer, np.floating)) or not math.isfinite(val):
             raise InvalidQuery(f"{name} must be a finite number, got {val!r}")
     if lam < 0:
         raise InvalidQuery(f"lam must be >= 0, got {lam}")

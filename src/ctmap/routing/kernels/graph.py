@@ -12,6 +12,16 @@ point snapped to, each at its partial cost along that edge) and end at several t
 final cost each (the ends of the destination's edge): the answer is the target minimising cost to it
 plus its final cost. The search stops when the popped key is no smaller than the best answer, which
 is exact because all weights and final costs are non-negative.
+
+Point-to-point queries are A* searches with a consistent potential per node (:func:`_potential`):
+for the primary key the larger of the landmark (ALT) bound ``max_k |LD[v, k] - LD_dest[k]|`` (``LD`` ``[N, K]``:
+exact distances from a few landmark nodes on a supergraph of the query's, so triangle inequalities
+bound every remaining cost) and ``e1`` times the straight-line distance to the destination point
+(``e1``: the least primary cost per metre of any piece); for the length, the straight-line distance.
+Both are scaled by ``hscale`` (1 - 1e-9, a margin against rounding; 0 switches the potentials off).
+The key of a node is ``(g1 + h1, g2 + h2)``: every arc's reduced cost is non-negative in both parts,
+so this is Dijkstra on reduced costs, which shifts every route's cost between the same points by the
+same amount, and its answer is exactly Dijkstra's (lexicographic tie-breaks included).
 """
 
 from __future__ import annotations
@@ -28,13 +38,34 @@ def _new_heap(cap):
     return np.empty(cap, np.float64), np.zeros(cap, np.float64), np.empty(cap, np.int64)
 
 
+@njit(cache=True, inline="always")
+def _potential(v, LD, ldt, e1, xs, ys, hx, hy, hscale):
+    """Lower bounds ``(h1, h2)`` of the primary cost and the length from node ``v`` to the destination."""
+    if hscale == 0.0:
+        return 0.0, 0.0
+    dx = xs[v] - hx
+    dy = ys[v] - hy
+    h2 = np.sqrt(dx * dx + dy * dy)
+    h1 = e1 * h2
+    for k in range(LD.shape[1]):
+        a = LD[v, k]
+        b = ldt[k]
+        if a < np.inf and b < np.inf:
+            h = abs(a - b)
+            if h > h1:
+                h1 = h
+    return h1 * hscale, h2 * hscale
+
+
 @njit(cache=True, nogil=True)
 def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, tgt2,
-                 d1, d2, pnode, pedge):
-    """Lexicographic multi-source Dijkstra; returns ``(best target index or -1, cost1, cost2, settled)``.
+                 d1, d2, pnode, pedge, LD, ldt, e1, xs, ys, hx, hy, hscale):
+    """Lexicographic multi-source Dijkstra (A* with the potentials of :func:`_potential` when
+    ``hscale > 0``); returns ``(best target index or -1, cost1, cost2, settled)``.
 
     ``d1, d2`` (float64 ``[n]``), ``pnode, pedge`` (int64 ``[n]``) are outputs: the costs of settled
-    nodes and their predecessor node and edge (-1 for a source reached at its initial cost).
+    nodes and their predecessor node and edge (-1 for a source reached at its initial cost). With no
+    targets and ``hscale = 0`` it is a full shortest-path tree.
     """
     n = len(indptr) - 1
     for i in range(n):
@@ -43,14 +74,18 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
         pnode[i] = -1
         pedge[i] = -1
     done = np.zeros(n, np.bool_)
+    p1 = np.empty(n)
+    p2 = np.empty(n)
     hk1, hk2, hi = _new_heap(len(nbr) + len(src) + 1)
     size = 0
     for k in range(len(src)):
         s = src[k]
         if _less2(src1[k], src2[k], d1[s], d2[s]):
+            if d1[s] == np.inf:
+                p1[s], p2[s] = _potential(s, LD, ldt, e1, xs, ys, hx, hy, hscale)
             d1[s] = src1[k]
             d2[s] = src2[k]
-            size = _push2(hk1, hk2, hi, size, src1[k], src2[k], s)
+            size = _push2(hk1, hk2, hi, size, src1[k] + p1[s], src2[k] + p2[s], s)
     b1 = np.inf
     b2 = np.inf
     bt = -1
@@ -59,16 +94,18 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
         k1 = hk1[0]
         k2 = hk2[0]
         u, size = _pop2(hk1, hk2, hi, size)
-        if done[u] or _less2(d1[u], d2[u], k1, k2):
+        if done[u] or _less2(d1[u] + p1[u], d2[u] + p2[u], k1, k2):
             continue
         if not _less2(k1, k2, b1, b2):
             break
         done[u] = True
         settled += 1
+        g1 = d1[u]
+        g2 = d2[u]
         for t in range(len(tgt)):
-            if tgt[t] == u and _less2(k1 + tgt1[t], k2 + tgt2[t], b1, b2):
-                b1 = k1 + tgt1[t]
-                b2 = k2 + tgt2[t]
+            if tgt[t] == u and _less2(g1 + tgt1[t], g2 + tgt2[t], b1, b2):
+                b1 = g1 + tgt1[t]
+                b2 = g2 + tgt2[t]
                 bt = t
         for j in range(indptr[u], indptr[u + 1]):
             e = eid[j]
@@ -77,14 +114,16 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
             v = nbr[j]
             if done[v]:
                 continue
-            n1 = k1 + w1[e]
-            n2 = k2 + w2[e]
+            n1 = g1 + w1[e]
+            n2 = g2 + w2[e]
             if _less2(n1, n2, d1[v], d2[v]):
+                if d1[v] == np.inf:
+                    p1[v], p2[v] = _potential(v, LD, ldt, e1, xs, ys, hx, hy, hscale)
                 d1[v] = n1
                 d2[v] = n2
                 pnode[v] = u
                 pedge[v] = e
-                size = _push2(hk1, hk2, hi, size, n1, n2, v)
+                size = _push2(hk1, hk2, hi, size, n1 + p1[v], n2 + p2[v], v)
     return bt, b1, b2, settled
 
 
@@ -236,19 +275,25 @@ def _cum(P, vals, o, n, t):
 
 @njit(cache=True, nogil=True)
 def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby,
-                   edges, length, off, npieces, vals, P, w1, w2, indptr, nbr, eid, d1, d2, pnode, pedge):
-    """One additive query end to end: snap both points, search, and say how it ends.
+                   edges, length, off, npieces, vals, P, w1, w2, indptr, nbr, eid, d1, d2, pnode, pedge,
+                   LD, e1, xs, ys, hscale):
+    """One additive query end to end: snap both points, search (A* towards the destination point with
+    landmark distances ``LD`` and per-metre bound ``e1``, see :func:`lex_dijkstra`), say how it ends.
 
-    Returns ``(status, es, ts, ds, ed, td, dd, last, settled, cost)``: status 0 routed through the graph
-    (``last`` the target node), 3 the direct stretch along the shared edge is best, 1/2 the start/end
-    is beyond the radius, 4 no route; ``e*, t*, d*`` the snaps (edge, fraction, distance).
+    Returns ``(status, es, ts, ds, ed, td, dd, last, settled, cost, chain, forward, first)``: status 0
+    routed through the graph (``last`` the target node; ``chain, forward, first`` its edges from the
+    start's edge as :func:`chain_parts` gives them), 3 the direct stretch along the shared edge is
+    best, 1/2 the start/end is beyond the radius, 4 no route; ``e*, t*, d*`` the snaps (edge,
+    fraction, distance).
     """
+    none_e = np.zeros(0, np.int64)
+    none_f = np.zeros(0, np.bool_)
     es, ts, ds = snap_point(sx, sy, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby)
     if es < 0:
-        return 1, es, ts, ds, -1, 0.0, 0.0, -1, 0, np.inf
+        return 1, es, ts, ds, -1, 0.0, 0.0, -1, 0, np.inf, none_e, none_f, -1
     ed, td, dd = snap_point(tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby)
     if ed < 0:
-        return 2, es, ts, ds, ed, td, dd, -1, 0, np.inf
+        return 2, es, ts, ds, ed, td, dd, -1, 0, np.inf, none_e, none_f, -1
     src = np.empty(2, np.int64)
     tgt = np.empty(2, np.int64)
     s1 = np.empty(2)
@@ -265,14 +310,20 @@ def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems
     tgt[0], tgt[1] = edges[ed, 0], edges[ed, 1]
     q1[0], q1[1] = c, _cum(P, vals, o, n, 1.0) - c
     q2[0], q2[1] = length[ed] * td, length[ed] * (1.0 - td)
+    ldt = np.empty(LD.shape[1])  # landmark distances to the destination point
+    for k in range(LD.shape[1]):
+        ldt[k] = min(LD[tgt[0], k] + q1[0], LD[tgt[1], k] + q1[1])
+    hx = ax[ed] + td * (bx[ed] - ax[ed])
+    hy = ay[ed] + td * (by[ed] - ay[ed])
     bt, c1, c2, settled = lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, s1, s2, tgt, q1, q2,
-                                       d1, d2, pnode, pedge)
+                                       d1, d2, pnode, pedge, LD, ldt, e1, xs, ys, hx, hy, hscale)
     if es == ed:
         o, n = off[es], npieces[es]
         direct = abs(_cum(P, vals, o, n, td) - _cum(P, vals, o, n, ts))
         dl = abs(td - ts) * length[es]
         if bt < 0 or direct < c1 or (direct == c1 and dl <= c2):
-            return 3, es, ts, ds, ed, td, dd, -1, settled, direct
+            return 3, es, ts, ds, ed, td, dd, -1, settled, direct, none_e, none_f, -1
     if bt < 0:
-        return 4, es, ts, ds, ed, td, dd, -1, settled, np.inf
-    return 0, es, ts, ds, ed, td, dd, tgt[bt], settled, c1
+        return 4, es, ts, ds, ed, td, dd, -1, settled, np.inf, none_e, none_f, -1
+    chain, forward, first = chain_parts(pnode, pedge, tgt[bt], edges)
+    return 0, es, ts, ds, ed, td, dd, tgt[bt], settled, c1, chain, forward, first
