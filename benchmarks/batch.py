@@ -39,17 +39,17 @@ def draw(twin, sources: int, per_source: int, seed: int = 0) -> np.ndarray:
                      for a, row in zip(s, d) for b in row])
 
 
-def on_dask(twin_dir, ids, xy, objective, workers) -> tuple[float, float, list]:
+def on_dask(twin_dir, ids, xy, objective, workers, mode: str = "grid") -> tuple[float, float, list]:
     """(start-up s, routing s, rows) on a LocalCluster of ``workers``; a warm-up partition first so the
     timed part excludes loading the twin and the compiled kernels on each worker."""
     t0 = time.perf_counter()
     with dask_client(workers) as client:
-        warm = [client.submit(batch.route_partition, str(twin_dir), objective, {}, ids[:2], xy[:2], pure=False)
+        warm = [client.submit(batch.route_partition, str(twin_dir), objective, {}, ids[:2], xy[:2], mode, pure=False)
                 for _ in range(workers)]
         client.gather(warm)
         start = time.perf_counter() - t0
         t1 = time.perf_counter()
-        rows = batch.route_batch(twin_dir, ids, xy, objective, scheduler=client.scheduler.address)
+        rows = batch.route_batch(twin_dir, ids, xy, objective, scheduler=client.scheduler.address, mode=mode)
         return start, time.perf_counter() - t1, rows
 
 

@@ -242,3 +242,46 @@ def test_dataset_on_dask_gives_the_same_records(dask_processes, tmp_path, synthe
     assert serial["records"] == on_dask["records"]
     with pytest.raises(CTMapError, match="needs a saved twin"):
         build_dataset(synthetic_twin(nx=40, ny=30, n_buildings=2, n_bs=1, seed=1), pairs=5, seed=0, workers=1)
+
+
+def test_route_batch_along_the_streets_equals_the_planner_per_pair(small_twin_dir, twin_dir, tmp_path):
+    """A twin with a street network batches along it by default (as ``ctmap route`` does): every row
+    equals :func:`plan_routes` in network mode, a point far from every street is a NoSegment row, and
+    ``--mode grid`` gives the grid's rows; a twin without streets refuses ``--mode network``."""
+    from ctmap.twin.planner import plan_routes
+
+    twin = Twin.load(small_twin_dir)
+    assert twin.has_network
+    net = twin.network()
+    rng = np.random.default_rng(8)
+    ends = net.xy[rng.integers(len(net.xy), size=(12, 2))] + rng.uniform(-3, 3, (12, 2, 2))
+    lines = ["id,start_x,start_y,end_x,end_y"] + [f"n{i},{a[0]},{a[1]},{b[0]},{b[1]}" for i, (a, b) in enumerate(ends)]
+    lines.append("nowhere,-400,-400,10,10")
+    p = tmp_path / "pairs.csv"
+    p.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "net.parquet"
+    res = run("route-batch", small_twin_dir, "--pairs", p, "--out", out, "--workers", "1", "--objective", "shortest")
+    assert res.exit_code == 0, res.output
+    rows = pq.read_table(out).to_pylist()
+    ids, xy = batch.read_pairs(p, twin)
+    assert [r["id"] for r in rows] == ids
+    for r, (a, b, c, d) in zip(rows, xy):
+        try:
+            ref = plan_routes(twin, (a, b), (c, d), "shortest", mode="network")[0]
+        except CTMapError as e:
+            assert r["error_code"] == e.code and r["cost"] is None
+            continue
+        assert r["error_code"] == "" and r["cost"] == pytest.approx(ref.cost, rel=1e-9, abs=1e-12)
+        assert r["length_m"] == pytest.approx(ref.length_m, rel=1e-9)
+    assert rows[-1]["error_code"] == "NoSegment"
+    grid_rows = batch.route_batch(small_twin_dir, ids[:3], xy[:3], "shortest", workers=1, mode="grid")
+    for r, (a, b, c, d) in zip(grid_rows, xy[:3]):
+        try:
+            ref = twin.route((a, b), (c, d), objective="shortest")
+        except CTMapError as e:
+            assert r["error_code"] == e.code
+            continue
+        assert r["cost"] == pytest.approx(ref.cost, rel=1e-9)
+    res = run("route-batch", twin_dir, "--pairs", p, "--out", tmp_path / "x.parquet", "--workers", "1", "--mode", "network")
+    assert res.exit_code != 0 and "no street network" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "x.parquet").exists()

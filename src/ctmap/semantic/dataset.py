@@ -254,7 +254,7 @@ def _dask_paths(twin, metres, objective: str, workers, scheduler, progress) -> l
                            "directory): save it first, or leave out --workers/--scheduler")
     xy = np.array([[a[0], a[1], b[0], b[1]] for a, b in metres], np.float64)
     rows = route_batch(twin.path, [str(i) for i in range(len(metres))], xy, objective, workers=workers,
-                       scheduler=scheduler, progress=progress)
+                       scheduler=scheduler, progress=progress, mode="grid")
     bad = next((r for r in rows if r["error_code"]), None)
     if bad is not None:  # sampled pairs are connected walkable cells: only a twin changed meanwhile gets here
         raise InvalidQuery(f"pair {bad['id']}: {bad['error_code']}: {bad['error_message']}")

@@ -13,7 +13,10 @@ rows atomically with the route as WKB ``geometry`` in the twin's local frame, wh
 south-west corner, so GIS tools place the routes correctly.
 
 Costs equal :meth:`Twin.route`'s for every pair (both searches are exact); where several routes tie
-on cost, the shared tree may return a different one of them.
+on cost, the shared tree may return a different one of them. ``mode="network"`` (the default when the
+twin stores a street network, as for ``ctmap route``) routes each pair along the streets instead
+(:func:`ctmap.twin.planner.plan_routes`: one compiled A* query per pair), with the same columns; a
+point beyond ``snap_radius`` of every street is an error row (``no_segment``).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cluster import dask_client
-from ..errors import CTMapError, InvalidInput, InvalidQuery
+from ..errors import CTMapError, InvalidInput, InvalidQuery, NoNetwork
 from ..fileio import write_atomic
 from .model import Twin
 from .store import read_manifest
@@ -119,15 +122,29 @@ def partitions(xy: np.ndarray, cell_size: float, n_parts: int) -> list[np.ndarra
     return [p for p in np.split(order, cuts) if len(p)]
 
 
-def route_partition(twin_dir: str, objective: str, options: dict, ids: list, xy: np.ndarray) -> list[dict]:
+def route_partition(twin_dir: str, objective: str, options: dict, ids: list, xy: np.ndarray,
+                    mode: str = "grid") -> list[dict]:
     """Run on a worker: route one partition's pairs; one row dict per pair (errors as rows)."""
     twin = _worker_twin(twin_dir)
     pairs = [((float(a), float(b)), (float(c), float(d))) for a, b, c, d in xy]
+    if mode == "network":
+        routes = [_network_route(twin, a, b, objective, options) for a, b in pairs]
+        return [row(i, objective, r, twin.version) for i, r in zip(ids, routes)]
     try:
         routes = twin.grid().route_many(pairs, objective=objective, errors="return", **options)
     except CTMapError as exc:  # a bad option: every pair gets it
         routes = [exc] * len(pairs)
     return [row(i, objective, r, twin.version) for i, r in zip(ids, routes)]
+
+
+def _network_route(twin, a, b, objective: str, options: dict):
+    from .planner import plan_routes
+
+    opts = {k: v for k, v in options.items() if k != "snap"}
+    try:
+        return plan_routes(twin, a, b, objective, mode="network", **opts)[0]
+    except CTMapError as exc:
+        return exc
 
 
 def _worker_twin(twin_dir: str):
@@ -155,14 +172,23 @@ def row(pair_id, objective: str, r, version) -> dict:
 
 
 def route_batch(twin_dir, ids, xy, objective: str = "inverse-signal", *, workers: int | None = None,
-                scheduler: str | None = None, options: dict | None = None, progress=None) -> list[dict]:
-    """Route every pair on a Dask cluster (:func:`ctmap.cluster.dask_client`); rows in input order."""
+                scheduler: str | None = None, options: dict | None = None, progress=None,
+                mode: str | None = None) -> list[dict]:
+    """Route every pair on a Dask cluster (:func:`ctmap.cluster.dask_client`); rows in input order.
+    ``mode``: ``network``, ``grid``, or None/``auto`` (network when the twin stores one)."""
     from ..routing.objectives import OBJECTIVES  # lazy: routing compiles numba kernels; read_pairs stays cheap
 
     if objective not in OBJECTIVES:
         raise InvalidQuery(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
     twin_dir = str(Path(twin_dir).resolve())
-    cell = float(read_manifest(Path(twin_dir))["grid"]["cell_size_m"])  # the workers load the arrays, not the client
+    manifest = read_manifest(Path(twin_dir))  # the workers load the arrays, not the client
+    cell = float(manifest["grid"]["cell_size_m"])
+    if mode in (None, "auto"):
+        mode = "network" if manifest.get("network") else "grid"
+    elif mode not in ("network", "grid"):
+        raise InvalidQuery(f"unknown mode '{mode}'; choose network (along the streets) or grid (any walkable cell)")
+    elif mode == "network" and not manifest.get("network"):
+        raise NoNetwork("this twin stores no street network; use --mode grid (or rebuild it from OSM)")
     out: list = [None] * len(ids)
     t0 = time.perf_counter()
     with dask_client(workers, scheduler, progress) as client:
@@ -171,7 +197,7 @@ def route_batch(twin_dir, ids, xy, objective: str = "inverse-signal", *, workers
         n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
         parts = partitions(xy, cell, n_workers * PARTITIONS_PER_WORKER)
         futures = {client.submit(route_partition, twin_dir, objective, dict(options or {}),
-                                 [ids[i] for i in p], xy[p], pure=False): p for p in parts}
+                                 [ids[i] for i in p], xy[p], mode, pure=False): p for p in parts}
         done_pairs = 0
         for k, fut in enumerate(as_completed(futures), start=1):
             p = futures[fut]

@@ -159,6 +159,8 @@ def route_batch(
     snap: bool = typer.Option(False, "--snap", help="move points outside the map or in a building to the nearest walkable cell"),
     threshold: float = typer.Option(-100.0, "--threshold", help="outage threshold in dBm (coverage objective, statistics)"),
     lam: float = typer.Option(1.0, "--lam", help="weight of signal weakness in the balanced objective"),
+    mode: str = typer.Option(None, "--mode", help=MODE_HELP),
+    snap_radius: float = typer.Option(25.0, "--snap-radius", help="network mode: largest snap distance onto a street, metres"),
 ) -> None:
     """Route every pair of a file on Dask into GeoParquet; a pair with no route is a row with its error code."""
     if out.suffix.lower() not in (".parquet", ".geoparquet"):
@@ -167,7 +169,8 @@ def route_batch(
     ids, xy = batch.read_pairs(pairs, twin)
     progress = lambda m: typer.echo(m, err=True)  # noqa: E731
     rows = batch.route_batch(twin_dir, ids, xy, objective, workers=workers, scheduler=scheduler,
-                             options={"snap": snap, "threshold_dbm": threshold, "lam": lam}, progress=progress)
+                             options={"snap": snap, "threshold_dbm": threshold, "lam": lam, "snap_radius": snap_radius},
+                             progress=progress, mode=mode)
     batch.write_geoparquet(rows, out, twin)
     failed = sum(1 for r in rows if r["error_code"])
     typer.echo(f"routed {len(rows) - failed} of {len(rows)} pairs ({failed} with no route: see error_code) -> {out}")
