@@ -213,9 +213,23 @@ def part_batch(a, twin) -> None:
     t0 = time.perf_counter()
     twin.grid().route_many([((r[0], r[1]), (r[2], r[3])) for r in xy], objective="inverse-signal")
     peer = time.perf_counter() - t0
-    _, secs, _ = bb.on_dask(a.twin, ids, xy, "inverse-signal", 2)
-    line("route-batch, 2 workers", f"{len(xy) / secs:.0f} pairs/s", f"in-process route_many {len(xy) / peer:.0f} pairs/s",
+    _, secs, _ = bb.on_dask(a.twin, ids, xy, "inverse-signal", 2, mode="grid")
+    line("route-batch grid, 2 workers", f"{len(xy) / secs:.0f} pairs/s", f"in-process route_many {len(xy) / peer:.0f} pairs/s",
          ">= 100 pairs/s", len(xy) / secs >= 100)
+    if twin.has_network:  # the default mode of a twin with streets: one A* query per pair along them
+        from ctmap.twin.planner import plan_routes
+
+        t0 = time.perf_counter()
+        for r in xy[:200]:
+            try:
+                plan_routes(twin, (r[0], r[1]), (r[2], r[3]), "inverse-signal", mode="network")[0].stats
+            except Exception:  # noqa: BLE001  (a point far from every street: an error row in the batch)
+                pass
+        peer = min(200, len(xy)) / (time.perf_counter() - t0)
+        _, secs, rows = bb.on_dask(a.twin, ids, xy, "inverse-signal", 2, mode="network")
+        ok = sum(1 for r in rows if not r["error_code"])
+        line("route-batch network, 2 w.", f"{len(xy) / secs:.0f} pairs/s ({ok}/{len(xy)} routed)",
+             f"in-process plan_routes {peer:.0f} pairs/s", ">= 100 pairs/s", len(xy) / secs >= 100)
 
 
 def part_update(a, twin, build_s: float | None) -> None:
