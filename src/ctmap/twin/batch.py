@@ -34,6 +34,7 @@ from ..cluster import dask_client
 from ..errors import CTMapError, InvalidInput, InvalidQuery, NoNetwork
 from ..fileio import write_atomic
 from .model import Twin
+from .planner import plan_routes
 from .store import read_manifest
 
 LOCAL_COLUMNS = ("start_x", "start_y", "end_x", "end_y")
@@ -138,8 +139,6 @@ def route_partition(twin_dir: str, objective: str, options: dict, ids: list, xy:
 
 
 def _network_route(twin, a, b, objective: str, options: dict):
-    from .planner import plan_routes
-
     opts = {k: v for k, v in options.items() if k != "snap"}
     try:
         return plan_routes(twin, a, b, objective, mode="network", **opts)[0]
