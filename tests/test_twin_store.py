@@ -87,12 +87,64 @@ def test_load_errors(tmp_path):
     with pytest.raises(InvalidTwin, match="newer"):
         Twin.load(tmp_path / "tw")
     mf.write_text(json.dumps(m))
-    (tmp_path / "tw" / "arrays" / "path_gain.npy").write_bytes(b"\x93NUMPY garbage")
+    data = tmp_path / "tw" / "arrays" / "path_gain_data.npy"
+    good = data.read_bytes()
+    np.save(data, np.zeros(7, np.float32))  # fewer values than the window table says
     with pytest.raises(InvalidTwin, match="corrupt"):
         Twin.load(tmp_path / "tw")
+    data.write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(InvalidTwin, match="corrupt"):
+        Twin.load(tmp_path / "tw")
+    data.write_bytes(good)
     mf.write_text("{ truncated")
     with pytest.raises(InvalidTwin, match="corrupt"):
         Twin.load(tmp_path / "tw")
+
+
+def test_layer_stack_holds_each_bs_as_its_window(tmp_path):
+    """Path gain per BS is stored as offset + array: exact round trip, values at cells, the derived
+    layers equal to a dense computation, bytes that grow with the windows, and twins written before
+    windows (a dense path_gain.npy) still load."""
+    from ctmap.twin.stack import LayerStack
+
+    rng = np.random.default_rng(0)
+    dense = np.zeros((3, 40, 60), np.float32)
+    dense[0, 5:12, 7:30] = rng.uniform(1e-9, 1e-6, (7, 23))
+    dense[1] = rng.uniform(0, 1e-7, (40, 60)) * (rng.random((40, 60)) > 0.3)
+    st = LayerStack.from_dense(dense)  # layer 2 is empty
+    assert st.shape == (3, 40, 60) and [st.window(k)[2].shape for k in range(3)][::2] == [(7, 23), (0, 0)]
+    assert np.array_equal(np.asarray(st), dense) and st.equal(dense) and (st == dense).all()
+    assert st.nbytes < dense.nbytes / 2
+    iy, ix = rng.integers(0, 40, 200), rng.integers(0, 60, 200)
+    for k in range(3):
+        assert np.array_equal(st[k], dense[k]) and np.array_equal(st[k, iy, ix], dense[k, iy, ix])
+    table, flat = st.to_flat()
+    assert np.array_equal(np.asarray(LayerStack.from_flat(st.shape, table, flat)), dense)
+    with pytest.raises(ValueError, match="does not match"):
+        LayerStack.from_flat(st.shape, table, flat[:-1])
+    other = st.copy()
+    other[1] = dense[0]
+    assert not other.equal(st) and st.equal(dense)  # copies are independent
+    # a twin: derived layers from the windows equal the dense arithmetic
+    t = _twin()
+    pg = np.asarray(t.path_gain).copy()
+    pg[0, :, 30:] = 0  # BS 0 reaches only the west half
+    t2 = Twin(pg, t.walkable, t.base_stations, manifest=t.manifest)
+    p = np.array([10 ** (b.power_dbm / 10) for b in t2.base_stations], np.float32)[:, None, None]
+    mw = pg * p
+    best = mw.max(axis=0)
+    assert np.array_equal(t2._best()[0], best) and np.array_equal(t2.serving_bs, np.where(best > 0, mw.argmax(0), -1))
+    assert np.array_equal(t2.rss_bs_mw, mw) and t2.bs_rss_at(3, 40)[0] == t2.rss_floor_dbm
+    # an old directory with a dense path_gain.npy
+    save_twin(t2, tmp_path / "tw")
+    arrays = tmp_path / "tw" / "arrays"
+    assert (arrays / "path_gain_windows.npy").is_file() and not (arrays / "path_gain.npy").exists()
+    assert np.array_equal(np.asarray(Twin.load(tmp_path / "tw").path_gain), pg)
+    for f in ("path_gain_windows.npy", "path_gain_data.npy"):
+        (arrays / f).unlink()
+    np.save(arrays / "path_gain.npy", pg)
+    old = Twin.load(tmp_path / "tw")
+    assert np.array_equal(np.asarray(old.path_gain), pg) and np.array_equal(old.rss_dbm, t2.rss_dbm)
 
 
 def test_geotiff_export(tmp_path):

@@ -43,6 +43,7 @@ from .areas import add_source_areas
 from .distbuild import trace_on_dask
 from .figures import write_figures
 from .model import DEFAULT_RSS_FLOOR_DBM, BaseStation, Landmark, Twin
+from .stack import LayerStack
 from .places import merge_landmarks
 from . import sites as sitesmod
 from .radio import RTSettings, antenna_record, configure_arrays, convergence_report, post_process_stack, trace_all, trace_bs
@@ -347,7 +348,7 @@ def build_twin(out=None, *, scenario: str = "helsinki", osm=None, bbox=None, sce
                                    cell_size=cell_size, return_radius=True)
     conv = convergence_report(raw, walkable, settings, dense, k, np.array([10 ** (b.power_dbm / 10) for b in bss]),
                               post_used=post_used)
-    pg = post_used[0].astype(np.float32)
+    pg = LayerStack.from_dense(post_used[0])  # each BS kept as the window where it has signal
     del post_used
     timings["post_process_s"] = time.perf_counter() - t
     _progress(progress, f"coverage {conv['coverage']:.1%} of walkable cells (raw rays {conv['coverage_raw']:.1%})"

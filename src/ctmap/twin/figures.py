@@ -184,6 +184,6 @@ def write_figures(twin, directory, *, per_bs: bool = False, buildings: dict | No
     out = [study_area(twin, d / "study_area.png", buildings), rss_map(twin, d / "rss_best.png", buildings=buildings)]
     if per_bs:
         for i, bs in enumerate(twin.base_stations):
-            out.append(rss_map(twin, d / f"rss_{bs.name}.png", twin.rss_bs_dbm[i],
+            out.append(rss_map(twin, d / f"rss_{bs.name}.png", twin.bs_layer(i)[1],
                                f"RSS of {bs.name} (dBm), {bs.power_dbm:g} dBm transmit", buildings))
     return out

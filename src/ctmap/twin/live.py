@@ -35,6 +35,7 @@ from .model import BaseStation, Twin
 from .replan import replan as replan_routes
 from .retrace import load_scene, obstacle_object, retrace_bs, rt_settings
 from .sites import affected_by
+from .stack import LayerStack
 from .store import save_twin
 
 _RESCALE = ("set_power", "disable_bs", "enable_bs")  # events that trace no ray
@@ -308,7 +309,7 @@ class LiveTwin:
             rec, arr = recs[v]
             for k, val in _arrays(arr).items():
                 if k == "path_gain":
-                    t.path_gain = val.astype(np.float32)
+                    t.path_gain = LayerStack.from_dense(val)
                 elif k.startswith("path_gain_"):
                     t.path_gain[int(k.rsplit("_", 1)[1])] = val
                 elif k == "walkable":
@@ -329,7 +330,7 @@ class LiveTwin:
         twin = self._twin
         old = self.state_at(version)
         changed = {}
-        if not np.array_equal(old.path_gain, twin.path_gain):
+        if not old.path_gain.equal(twin.path_gain):
             changed["path_gain"] = twin.path_gain.copy()
         if not np.array_equal(old.walkable, twin.walkable):
             changed["walkable"] = np.packbits(twin.walkable)

@@ -30,6 +30,7 @@ from ..errors import InvalidQuery, NoNetwork
 from . import streets
 from .facts import twin_info
 from .places import merge_landmarks
+from .stack import LayerStack
 from .store import (  # noqa: F401  (FORMAT_VERSION, manifest_json: also importable from here, as before)
     FORMAT_VERSION,
     check_grid,
@@ -127,7 +128,9 @@ class Twin:
     Build one with ``ctmap twin build`` (:func:`ctmap.twin.build.build_twin`) and load it with
     :meth:`Twin.load`. Attributes:
 
-    - ``path_gain``: float32 ``[n_bs, ny, nx]`` linear path gain per BS (post-processed; 0 = no ray)
+    - ``path_gain``: linear path gain per BS (post-processed; 0 = no ray), a
+      :class:`ctmap.twin.stack.LayerStack` that reads like float32 ``[n_bs, ny, nx]`` and holds each
+      layer as the window where it is non-zero (a BS traced over its own range)
     - ``walkable``: bool ``[ny, nx]``
     - ``cell_size``: metres; ``frequency_hz``; ``base_stations``: list of :class:`BaseStation`
     - ``landmarks``: list of :class:`Landmark`; ``manifest``: the parsed ``twin.json``
@@ -152,7 +155,7 @@ class Twin:
         extra_arrays: dict[str, np.ndarray] | None = None,
         path: str | Path | None = None,
     ):
-        self.path_gain = np.asarray(path_gain, dtype=np.float32)
+        self.path_gain = path_gain if isinstance(path_gain, LayerStack) else LayerStack.from_dense(path_gain)
         self.walkable = np.asarray(walkable, dtype=bool)
         if self.path_gain.ndim != 3 or self.path_gain.shape[1:] != self.walkable.shape:
             raise ValueError(
@@ -228,40 +231,51 @@ class Twin:
 
     @property
     def rss_bs_mw(self) -> np.ndarray:
-        """Per-BS received power in mW, float32 ``[n_bs, ny, nx]`` (0 for disabled BS or no ray)."""
-        if "rss_bs_mw" not in self._cache:
-            p = self._enabled_power_mw().astype(np.float32)[:, None, None]
-            self._cache["rss_bs_mw"] = self.path_gain * p
-        return self._cache["rss_bs_mw"]
+        """Per-BS received power in mW, dense float32 ``[n_bs, ny, nx]`` (0 for disabled BS or no ray);
+        :meth:`bs_layer` gives one BS's without the whole stack."""
+        return np.stack([self.bs_layer(k)[0] for k in range(self.n_bs)]) if self.n_bs else \
+            np.zeros((0, *self.walkable.shape), np.float32)
+
+    def bs_layer(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """BS ``k``'s received power (mW, float32 ``[ny, nx]``) and RSS (dBm, the floor where it gives no signal)."""
+        mw = self.path_gain.layer(k) * np.float32(self._enabled_power_mw()[k])
+        return mw, np.where(mw > 0, mw_to_dbm(np.where(mw > 0, mw, 1.0)), self.rss_floor_dbm).astype(np.float32)
+
+    def bs_rss_at(self, iy: int, ix: int) -> list[float]:
+        """Each BS's RSS (dBm) at cell ``(iy, ix)``, the floor where it gives no signal."""
+        p = self._enabled_power_mw().astype(np.float32)
+        mw = [float(self.path_gain.at(k, iy, ix) * p[k]) for k in range(self.n_bs)]
+        return [float(mw_to_dbm(v)) if v > 0 else self.rss_floor_dbm for v in mw]
 
     def _best(self) -> tuple[np.ndarray, np.ndarray]:
-        """Best-server power (mW, float32 ``[ny, nx]``) and its BS index (-1 where none), one pass."""
+        """Best-server power (mW, float32 ``[ny, nx]``) and its BS index (-1 where none), one pass over
+        the BS windows (:meth:`_windows_mw`)."""
         if "best_mw" not in self._cache:
             best = np.zeros(self.walkable.shape, np.float32)
             idx = np.full(self.walkable.shape, -1, np.int16)
-            for k, mw in enumerate(self._layers_mw()):  # a loop over the few BS beats argmax over axis 0
-                better = mw > best
-                idx[better] = k
-                np.maximum(best, mw, out=best)
+            for k, (sl, mw) in enumerate(self._windows_mw()):  # a loop over the BS beats argmax over axis 0
+                sub = best[sl]
+                better = mw > sub
+                idx[sl][better] = k
+                np.maximum(sub, mw, out=sub)
             self._cache["best_mw"], self._cache["serving_bs"] = best, idx
         return self._cache["best_mw"], self._cache["serving_bs"]
 
-    def _layers_mw(self):
-        """Each BS's received power (mW, float32 ``[ny, nx]``) in turn: the cached ``rss_bs_mw`` when it
-        exists, else one layer at a time, so the best-server and SINR layers of a twin with many BS
-        need no second ``[n_bs, ny, nx]`` array (the same float32 products, so the same values)."""
-        if "rss_bs_mw" in self._cache:
-            yield from self._cache["rss_bs_mw"]
-            return
+    def _windows_mw(self):
+        """Each BS's received power (mW, float32) on its window in turn, ``(slices, array)``: the
+        best-server and SINR layers of a twin with many BS need no ``[n_bs, ny, nx]`` array, and each
+        BS costs its window only (outside it the power is 0, which changes no maximum and no sum)."""
         p = self._enabled_power_mw().astype(np.float32)
         for k in range(self.n_bs):
-            yield self.path_gain[k] * p[k]
+            y, x, a = self.path_gain.window(k)
+            yield (slice(y, y + a.shape[0]), slice(x, x + a.shape[1])), a * p[k]
 
     @property
     def rss_bs_dbm(self) -> np.ndarray:
-        """Per-BS RSS in dBm, floor where that BS gives no signal."""
-        mw = self.rss_bs_mw
-        return np.where(mw > 0, mw_to_dbm(np.where(mw > 0, mw, 1.0)), self.rss_floor_dbm).astype(np.float32)
+        """Per-BS RSS in dBm, dense ``[n_bs, ny, nx]``, floor where that BS gives no signal (one BS:
+        :meth:`bs_layer`; one cell: :meth:`bs_rss_at`)."""
+        return np.stack([self.bs_layer(k)[1] for k in range(self.n_bs)]) if self.n_bs else \
+            np.zeros((0, *self.walkable.shape), np.float32)
 
     @property
     def rss_dbm(self) -> np.ndarray:
@@ -294,8 +308,8 @@ class Twin:
         if "sinr_db" not in self._cache:
             best, _ = self._best()
             interf = np.zeros(self.walkable.shape, np.float32)
-            for mw in self._layers_mw():  # the sum over BS in order, as rss_bs_mw.sum(axis=0) adds them
-                interf += mw
+            for sl, mw in self._windows_mw():  # the sum over BS in order, as rss_bs_mw.sum(axis=0) adds them
+                interf[sl] += mw
             interf -= best           # 10 log10(max(best, 1e-38) / (max(sum - best, 0) + noise)),
             np.maximum(interf, 0, out=interf)  # in place (no temporaries of the map's size)
             interf += np.float32(dbm_to_mw(self.noise_dbm))
@@ -441,7 +455,7 @@ class Twin:
     def copy(self, *, share_arrays: bool = False) -> "Twin":
         """An independent copy: base stations, landmarks and manifest are always copied; the arrays too,
         unless ``share_arrays`` (a successor version that leaves them unchanged shares them, read-only)."""
-        arr = (lambda a: a) if share_arrays else np.copy
+        arr = (lambda a: a) if share_arrays else (lambda a: a.copy())
         t = Twin(
             arr(self.path_gain),
             arr(self.walkable),

@@ -3,7 +3,10 @@
 Layout of a twin directory::
 
     twin.json            manifest (format version, provenance, CRS, grid, BS, settings, timings, ...)
-    arrays/<name>.npy    path_gain [n_bs, ny, nx] float32, walkable [ny, nx] bool, extra layers
+    arrays/<name>.npy    walkable [ny, nx] bool, extra layers; path gain per BS as windows
+                         (:mod:`ctmap.twin.stack`): path_gain_windows.npy [n_bs, 4] int64 (iy0, ix0,
+                         wy, wx) and path_gain_data.npy (the windows' float32 values, flat, in
+                         order); twins written before windows have a dense path_gain.npy
     landmarks.json       named places
     scene/               generated Mitsuba scene (XML + PLY meshes), when built from footprints
     figures/             PNG figures written with every build
@@ -42,6 +45,7 @@ import numpy as np
 from ..errors import InvalidTwin
 from ..fileio import crash_point
 from ..jsonutil import json_default
+from .stack import LayerStack
 
 FORMAT_VERSION = 1
 MANIFEST = "twin.json"
@@ -56,7 +60,10 @@ def write_twin_files(twin, directory: Path) -> None:
     """Write the twin's manifest and arrays into an existing, empty ``directory``."""
     arrays = directory / "arrays"
     arrays.mkdir(parents=True, exist_ok=True)
-    np.save(arrays / "path_gain.npy", twin.path_gain.astype(np.float32))
+    table, flat = LayerStack.from_dense(twin.path_gain).to_flat() if not isinstance(twin.path_gain, LayerStack) \
+        else twin.path_gain.to_flat()
+    np.save(arrays / "path_gain_windows.npy", table)
+    np.save(arrays / "path_gain_data.npy", flat)
     np.save(arrays / "walkable.npy", twin.walkable.astype(bool))
     for name, arr in twin.extra_arrays.items():
         np.save(arrays / f"{name}.npy", arr)
@@ -262,8 +269,13 @@ def corrupt_as_invalid(path):
 def read_arrays(path, manifest: dict) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """``(path_gain, walkable, extra_arrays)`` of twin directory ``path`` (no pickles)."""
     path = Path(path)
-    pg = np.load(path / "arrays" / "path_gain.npy", allow_pickle=False)
     wk = np.load(path / "arrays" / "walkable.npy", allow_pickle=False)
+    if (path / "arrays" / "path_gain_windows.npy").is_file():
+        n, g = len(manifest.get("base_stations", [])), manifest["grid"]
+        pg = LayerStack.from_flat((n, g["ny"], g["nx"]), np.load(path / "arrays" / "path_gain_windows.npy", allow_pickle=False),
+                                  np.load(path / "arrays" / "path_gain_data.npy", allow_pickle=False))
+    else:  # written before windows: one dense [n_bs, ny, nx] array
+        pg = LayerStack.from_dense(np.load(path / "arrays" / "path_gain.npy", allow_pickle=False))
     extra = {}
     for name in manifest.get("arrays", []):
         if name not in ("path_gain", "walkable"):

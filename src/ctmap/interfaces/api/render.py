@@ -184,7 +184,7 @@ def rss_at(twin: Twin, x: float, y: float) -> dict:
         "covered": bool(twin.covered[iy, ix]),
         "serving_bs": twin.base_stations[serving].name if serving >= 0 else None,
         "sinr_db": float(twin.sinr_db[iy, ix]),
-        "per_bs_dbm": {bs.name: float(twin.rss_bs_dbm[i, iy, ix]) for i, bs in enumerate(twin.base_stations)},
+        "per_bs_dbm": dict(zip((bs.name for bs in twin.base_stations), twin.bs_rss_at(iy, ix))),
         "twin_version": twin.version,
     }
 
@@ -214,7 +214,8 @@ def layer_rgba(twin: Twin, layer: str, scale: dict, threshold_dbm: float = -100.
         rss, covered = twin.rss_dbm, twin.covered
     else:
         i = twin.bs_index(layer, InvalidQuery)  # a 422 naming the known stations
-        rss, covered = twin.rss_bs_dbm[i], twin.rss_bs_mw[i] > 0
+        mw, rss = twin.bs_layer(i)
+        covered = mw > 0
     if layer == "coverage":
         rgba = np.empty(rss.shape + (4,), np.uint8)
         rgba[...] = BELOW_T_RGBA

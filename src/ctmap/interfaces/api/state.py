@@ -206,7 +206,8 @@ class ServerState:
                 png = render_heatmap_png(twin.rss_dbm, twin.walkable, twin.covered, self.scale, twin)
             else:
                 i = twin.bs_index(bs, InvalidQuery)  # a 422 naming the known stations
-                png = render_heatmap_png(twin.rss_bs_dbm[i], twin.walkable, twin.rss_bs_mw[i] > 0, self.scale, twin)
+                mw, rss = twin.bs_layer(i)
+                png = render_heatmap_png(rss, twin.walkable, mw > 0, self.scale, twin)
             if len(self._png) > 64 or any(v < twin.version - 1 for v, _ in self._png):
                 # keep the maps of this version and the one before (requests in flight); older ones
                 # are never asked for again, so memory stays flat however many updates come
