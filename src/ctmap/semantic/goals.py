@@ -65,7 +65,8 @@ class ObjectivePasses:
         words_of_places = self._landmark_words()
         for words, after_place in self.clauses:
             shown = self._show(words)
-            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
+            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place,
+                                         asked=frozenset(self.objectives))
             if kind == "unread":
                 self.fail(f"did not understand '{shown}' ({why})")
             elif kind == "objective":

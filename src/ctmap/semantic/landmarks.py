@@ -59,6 +59,14 @@ def _token_score(cand: list[str], name: list[str]) -> float:
     return total / len(cand)
 
 
+def _in_order(cand: list[str], name: list[str]) -> bool:
+    """Whether the words of ``cand`` occur in ``name`` one after another, in order (each word its best match)."""
+    if len(cand) <= 1:
+        return True
+    pos = [max(range(len(name)), key=lambda j: fuzz.ratio(w, name[j])) for w in cand]
+    return all(b == a + 1 for a, b in zip(pos, pos[1:]))
+
+
 #: Finnish (and Swedish) generic words of place names and their English forms: "Hotelli Torni" is also
 #: "Hotel Torni", "Kaupungin kirjasto" also "Kaupungin library" (whole words only)
 ENGLISH_WORDS = {"hotelli": "hotel", "hotell": "hotel", "ravintola": "restaurant", "kahvila": "cafe", "museo": "museum",
@@ -107,7 +115,9 @@ def landmark_score(query: str, lm) -> float:
         if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)
             best = max(best, whole * 0.99)
         if not (len(q) == 1 and q[0] in PLACE_NOUNS):  # "the park" is no name for "Kids Park" (its kind may be)
-            best = max(best, _token_score(q, n) * 0.95)  # words of the name ("the station")
+            # words of the name ("the station"); in the name's order, one after another ("university main building"
+            # in "Helsinki University main building") a little ahead of the same words in another order
+            best = max(best, _token_score(q, n) * (0.95 if _in_order(q, n) else 0.92))
     kind = _tokens(lm.kind or "")
     if kind and _token_score(q, kind) > 0:
         best = max(best, _token_score(q, kind) * 0.9)

@@ -7,7 +7,7 @@ are handed here clause by clause. :func:`read_clause` decides, in this order:
    CTMap does not plan for ("stairs", "traffic lights") or a word close to a landmark's name: the
    query says something the reader cannot honour, so it refuses, naming the clause;
 2. **objective**: the clause carries a cue of an objective (signal, reception, connection, speed,
-   dead spots ...; small typos corrected against that vocabulary with rapidfuzz). Its meaning is
+   dead spots ...; one-edit typos corrected against that vocabulary, :mod:`.typos`). Its meaning is
    read by the sentence-embedding model (:func:`embedder`) as the objective whose prototype
    phrases are nearest (cosine >= :data:`THRESHOLD`, ahead of the runner-up by :data:`MARGIN`);
    when the cue words themselves vote for one objective and the model names another, or the model is
@@ -28,7 +28,9 @@ import re
 from functools import lru_cache
 
 import numpy as np
-from rapidfuzz import fuzz, process
+
+from .phrases import FILLER, PLACE_FILLER
+from .typos import correct_word
 
 #: calibrated on the development set (tests/data/parser_dev.jsonl): the model's pick counts when its
 #: cosine is >= THRESHOLD and ahead of the runner-up by MARGIN (every accepted dev pick was right; the
@@ -39,6 +41,7 @@ THRESHOLD = 0.45
 MARGIN = 0.08
 MARGIN_SIGNAL = 0.25
 SIGNAL_PAIR = {"inverse-signal", "coverage"}
+SIGNAL_OBJECTIVES = {"inverse-signal", "coverage", "widest"}
 
 PROTOTYPES = {
     "inverse-signal": ["strongest signal", "best reception", "maximize received signal strength", "good coverage",
@@ -60,13 +63,17 @@ VOTES = {
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
-                      "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better",
+                      "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better "
+                      "buffering buffer lagging lag throughput bandwidth powerful",
     "balanced": "balance balanced trade tradeoff trade-off compromise mix",
     "widest": "weakest worst worst-case bottleneck",
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
-GENERIC = set("signal signals reception coverage connection connectivity network phone mobile cellular data internet "
-              "wifi 5g 4g lte received strength rss radio bars covered".split())
+GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
+              "wifi 5g 4g lte strength rss rssi radio bars covered".split())
+#: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
+DEVICES = set("""phone phones mobile cellphone smartphone iphone android smartwatch watch tablet ipad laptop headset
+glasses hotspot tracker device devices receive received""".split())
 #: words that may open a clause of its own after a place ("to Kappeli for my headset"); any other word
 #: right after a place may be the rest of its name ("to the Kaisa talo"), so such a clause is not filler
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
@@ -74,24 +81,32 @@ using keeping staying stay keep that which where since cause to by via if when j
 however ok okay thx cheers""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
-CUE_VOCAB = sorted(set(VOTE) | GENERIC)
+CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
 #: saying that signal matters ("reception is key", "5G matters to me") asks for the strongest signal;
 #: these words vote only next to a word about signal
 IMPORTANCE = set("""matters matter important importance key priority prioritise prioritize first care lots plenty
-more quality decent solid rely essential crucial vital focus""".split())
+more quality decent solid rely essential crucial vital focus need needs needed require requires want wants prefer
+prefers preferred preferring favour favor optimise optimize optimising optimizing optimised optimized""".split())
 #: a clause asking to optimise something ("minimum travel time") is never filler: if its words name no
 #: objective the reader knows, it refuses rather than fall back to the default objective
 OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise minimize minimising minimizing maximise
 maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
 #: phrases voting for the shortest route
 SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
-                           r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b")
+                           r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b"
+                           r"(?!\s+(?:offline|without|with no|out of|below|under|disconnected|in dead|on weak|with weak))")
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
-                        r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up)\b")
+                        r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
+                        r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
+                        r"reception|network|data|internet|coverage)\s+up)\b")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
+#: what a negated clause may say and still ask nothing ("I don't mind", "no worries")
+NEGATED_HARMLESS = set("mind care worries worry problem problems rush idea sure bother".split())
+#: words after which a landmark-like word describes, never names ("a friend", "my network")
+DESCRIBERS = {"a", "an", "my", "our", "your", "his", "her", "their"}
 UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "
             "second seconds sec secs hour hours h hr hrs step steps block blocks db dbm percent %".split())
 PLACE_NOUNS = set("""station museum park square street road avenue lane library church cathedral chapel hall hotel
@@ -111,6 +126,10 @@ CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing cross
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps""".split())
+
+#: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
+KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS
+                        | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
 
 
 def _enabled() -> bool:
@@ -152,15 +171,12 @@ def similarities(text: str) -> dict[str, float] | None:
 
 
 def correct(word: str) -> str:
-    """``word`` or the cue word it is a small typo of (rapidfuzz ratio >= 85, words of 4+ letters)."""
-    if len(word) < 4 or word in VOTE or word in GENERIC or word in NOT_TYPOS or not word.isalpha():
-        return word
-    hit = process.extractOne(word, CUE_VOCAB, scorer=fuzz.ratio, score_cutoff=85)
-    return hit[0] if hit else word
+    """``word`` or the cue word it is a one-edit typo of (:func:`.typos.correct_word`)."""
+    return correct_word(word, known=NOT_TYPOS, targets=CUE_VOCAB)
 
 
 def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
-                after_place: bool = False) -> tuple[str, str | None, str]:
+                after_place: bool = False, asked=frozenset()) -> tuple[str, str | None, str]:
     """What a clause (its normalised words) means: ``(kind, objective, why)``.
 
     ``kind`` is ``"unread"`` (refuse; ``why`` names the problem), ``"objective"`` (``objective`` set;
@@ -169,6 +185,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     words of the twin's landmark names (a clause close to one may be an unread place).
     ``after_place``: the clause follows a place in the same phrase, so without a cue and without a
     connector first (:data:`CONNECTORS`) it may be the rest of the place's name: unread.
+    ``asked``: the objectives the query's phrases named already; a clause that only mentions signal
+    ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
     if EVERY_STEP.search(joined):  # "coverage at every step": all the way (not a unit)
@@ -186,9 +204,11 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     fixed = [correct(w) for w in words]
     cues = [w for w in fixed if w in VOTE or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
-    for w in core:
+    for k, w in enumerate(words):
         if about_me:
             break
+        if w in filler or (k and words[k - 1] in DESCRIBERS):  # "meeting a friend": a describer, no name
+            continue
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
@@ -202,6 +222,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, "it asks to optimise something CTMap does not know"
         if after_place and words[0] not in CONNECTORS:
             return "unread", None, "it may be part of a place's name"
+        if any(w in NEGATORS for w in words) and any(w not in NEGATED_HARMLESS | DEVICES | NEGATORS for w in core):
+            return "unread", None, "it says what to leave out in words CTMap does not know"  # "no ded zones"
         return "filler", None, ""
     votes = {VOTE[w] for w in cues if w in VOTE} | ({"shortest"} if short else set())
     continuity = bool(CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words)))
@@ -216,6 +238,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     elif votes == {"inverse-signal", "coverage"} and continuity:
         votes = {"coverage"}  # "solid bars the whole walk": signal without a break is the coverage objective
     negated = any(w in NEGATORS for w in fixed)
+    if not votes and not negated and asked and set(asked) <= SIGNAL_OBJECTIVES and all(w in GENERIC for w in cues):
+        return "filler", None, "restates the signal objective"
     sims = similarities(" ".join(fixed))
     sure = None
     if sims is not None:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from ..errors import NotUnderstood
 from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
-from .meaning import PLACE_NOUNS
+from .meaning import KNOWN_WORDS, PLACE_NOUNS
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
     END_KW,
@@ -45,6 +45,7 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     VIA_RE,
 )
 from .goals import ObjectivePasses
+from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
 
@@ -59,6 +60,11 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
                  "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
 #: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
 VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
+#: asides about the asking, not the route ("can you real quick find me ...")
+ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
+                    r"figure|work|look|compute|calculate|suggest))|quick question)\b")
+#: a word in the names of this many different places names none of them alone ("helsinki")
+COMMON_IN_NAMES = 3
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
@@ -85,6 +91,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text)  # "A -> B"
     t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
     t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
+    t = state.read_words(t)
     t = state.extract_points(t)
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
@@ -130,6 +137,19 @@ class _State(QuantityPasses, ObjectivePasses):
 
     def fail(self, problem: str):
         raise NotUnderstood(f"{problem} (understood so far: {self.understood()})", understood=self.understood())
+
+    # ------------------------------------------------------------ pass 0
+    def read_words(self, t: str) -> str:
+        """Shorthand ("w/", "thru") and typos of the reader's vocabulary ("stongest singal") read as their
+        words (:mod:`.typos`), asides that ask nothing of the route ("real quick") dropped, and "from"
+        before a verb ("keep my stream from buffering") kept from reading as the start."""
+        t = expand_shorthand(t)
+        t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
+        self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
+        t = ASIDES.sub(" ", t)
+        t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
+        places = self._landmark_tokens()
+        return re.sub(r"\bfrom\s+([a-z]+ing)\b", lambda m: m.group(0) if m.group(1) in places else f" | {m.group(1)}", t)
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
@@ -259,14 +279,29 @@ class _State(QuantityPasses, ObjectivePasses):
                 self.clauses.append((rest, True))
 
     def _landmark_words(self) -> set[str]:
+        """Distinctive words (5+ letters) of the landmarks' names: a clause holding one may name a place.
+        A word in the names of :data:`COMMON_IN_NAMES` or more places ("helsinki") names none alone."""
+        return self._name_words()[1]
+
+    def _landmark_tokens(self) -> frozenset[str]:
+        """Every word of the landmarks' names and aliases (never corrected as a typo)."""
+        return self._name_words()[0]
+
+    def _name_words(self) -> tuple[frozenset, set]:
         cache = getattr(self.twin, "_cache", None)
         key = ("reader-landmark-words", len(self.twin.landmarks) if self.twin is not None else 0)
         if isinstance(cache, dict) and key in cache:
             return cache[key]
-        out = set()
+        seen: dict[str, set] = {}
+        whole = set()  # one-word names ("Ateneum"): a place whatever other names hold the word
         for lm in (self.twin.landmarks if self.twin is not None else []):
             for n in [lm.name, *lm.aliases]:
-                out.update(w for w in re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n)) if len(w) >= 5)
+                ws = re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n))
+                whole.update(ws[1:] if ws[:1] == ["the"] and len(ws) == 2 else ws if len(ws) == 1 else ())
+                for w in ws:
+                    seen.setdefault(w, set()).add(normalize(lm.name))
+        out = (frozenset(seen), {w for w, names in seen.items()
+                                 if len(w) >= 5 and (len(names) < COMMON_IN_NAMES or w in whole)})
         if isinstance(cache, dict):
             cache[key] = out
         return out

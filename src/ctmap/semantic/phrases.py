@@ -27,6 +27,8 @@ GEO_PATTERNS = [
     # 60.17°N 24.94°E (hemisphere letters), optionally in parentheses
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ns])\b\s*[,;]?\s*({NUM})\s*°?\s*([ew])\b\s*\)?"), "hemi_ne"),
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ew])\b\s*[,;]?\s*({NUM})\s*°?\s*([ns])\b\s*\)?"), "hemi_en"),
+    # 60.17°, 24.94° (degree signs say it is not metres; the order is read from the map)
+    (re.compile(rf"\(?\s*({NUM})\s*°\s*[,;]?\s*({NUM})\s*°\s*\)?"), "degrees"),
     # gps / lat,lon / lat/lon (60.17, 24.94)
     (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
     (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
@@ -49,6 +51,13 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
     re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:of|at|=|:)?\s*({NUM}){_DBM}"),
 ]
+#: a floor without its unit, where a signal word and a negative plausible value leave no doubt ("signal above -85")
+THRESHOLD_NO_UNIT = re.compile(
+    r"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|with)\s+)?(?:the\s+|my\s+)?(?:signal|rss|rssi|reception|coverage|power)"
+    r"(?:\s+(?:must|should|has to|needs to|to))?(?:\s+(?:stay|staying|stays|remain|remaining|be|is|being|at))?\s+"
+    r"(?:above|over|at least|no less than|not less than|not below|never below|never under|no lower than|not lower than|"
+    r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
+    r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 DETOUR_PATTERNS = [
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "pct"),
@@ -61,17 +70,26 @@ DETOUR_PATTERNS = [
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
     (re.compile(rf"(?:walk|walking|go|going|accept|accepting)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
                 rf"(?:\s+(?:walking|distance))?"), "pct"),
+    (re.compile(rf"(?:(?:i'm|i am|we're|we are|that's|it's)\s+)?(?:ok|okay|fine|happy|good|alright)\s+with\s+(?:up to\s+|at most\s+)?"
+                rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?"), "pct"),
+    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the|its|my)\s+"
+                rf"(?:distance|length|route length|walking distance)"), "factor"),
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives
+_LEN = r"(?:distance|length|speed|time|walking|shortness|travel time)"
+_SIG = r"(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
+_AND = r"(?:and|against|with|vs\.?|versus|or)"
+_PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
     ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
     ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
                r"|bottleneck|widest"
-               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:signal\s+|point\s+|spot\s+|link\s+|stretch\s+|part\s+)?"
-               r"(?:should|must|has to|needs to|to)?\s*(?:be|stay|remain)\s+as\s+(?:strong|high|good)\s+as\s+possible"
-               r"|(?:keep|make|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,3}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
+               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
+               r"reception|coverage|of|the|on|along|route|way)\s+){0,4}"
+               r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
+               r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ]signal (?:areas?|zones?|spots?)|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
@@ -82,8 +100,8 @@ _OBJECTIVE_PATTERNS = [
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)|least walking"),
-    ("balanced", r"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:between|of)\s+(?:the\s+)?(?:distance|length|speed|time|walking)\s+and\s+(?:the\s+)?(?:signal|coverage|connectivity|reception)"
-                 r"|\s+(?:between|of)\s+(?:the\s+)?(?:signal|coverage|connectivity|reception)\s+and\s+(?:the\s+)?(?:distance|length|speed|time|walking))?"
+    ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:(?:between|of|for|in)\s+)?{_PAIR})?"
+                 rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  r"|best of both"),
 ]
 OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
@@ -117,7 +135,8 @@ AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+
                       r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping)(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
-VIA_RE = re.compile(r"\b(?:by way of|(?:passing|pass|going|go|walking|walk)\s+(?:by|through|past|via)|"
+VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
+                    r"(?:by|through|past|via)|"
                     r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
                     r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past)\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op

@@ -1,7 +1,8 @@
 """Passes 1 and 2 of the offline reader (:mod:`.parser`): points and numeric constraints.
 
 :class:`QuantityPasses` is the part of the reader's state that turns numbers into meaning:
-latitude/longitude and metre forms become point placeholders (``<p0>``), signal floors (dBm) and
+latitude/longitude and metre forms become point placeholders (``<p0>``), signal floors (dBm, or a
+negative level next to a signal word with the unit left out) and
 detour limits (percent, or a factor of the shortest route) are read and removed. Every number it
 cannot read as one of these stays in the text, so the later passes refuse it by name. It relies on
 the reader state's ``twin``, ``points``, ``threshold``, ``detour`` and ``fail``.
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import BARE_PAIR, DETOUR_PATTERNS, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_PATTERNS
+from .phrases import BARE_PAIR, DETOUR_PATTERNS, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS
 
 
 class QuantityPasses:
@@ -54,11 +55,11 @@ class QuantityPasses:
                       f"'lat {a}, lon {b}' or give metres as whole numbers, e.g. ({float(a):.0f}, {float(b):.0f})")
         return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
 
-    def _on_map_as_latlon(self, a: float, b: float) -> bool:
+    def _on_map_as_latlon(self, a: float, b: float, swap: bool = True) -> bool:
         crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
         if not crs.get("epsg") or crs.get("origin_utm_m") is None:
             return False
-        for lat, lon in ((a, b), (b, a)):
+        for lat, lon in ((a, b), (b, a)) if swap else ((a, b),):
             if -90 <= lat <= 90 and -180 <= lon <= 180:
                 x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
                 if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
@@ -73,9 +74,13 @@ class QuantityPasses:
         elif kind == "hemi_ne":
             lat = float(m.group(1)) * (-1 if m.group(2) == "s" else 1)
             lon = float(m.group(3)) * (-1 if m.group(4) == "w" else 1)
-        else:  # hemi_en
+        elif kind == "hemi_en":
             lon = float(m.group(1)) * (-1 if m.group(2) == "w" else 1)
             lat = float(m.group(3)) * (-1 if m.group(4) == "s" else 1)
+        else:  # "degrees": latitude first, unless only the other order lies on this map
+            lat, lon = float(m.group(1)), float(m.group(2))
+            if not self._on_map_as_latlon(lat, lon, swap=False) and self._on_map_as_latlon(lon, lat, swap=False):
+                lat, lon = lon, lat
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             self.fail(f"'{m.group(0).strip()}' is not a valid latitude/longitude")
         crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
@@ -94,6 +99,7 @@ class QuantityPasses:
     def extract_constraints(self, t: str) -> str:
         for pat in THRESHOLD_PATTERNS:
             t = pat.sub(self._threshold, t)
+        t = THRESHOLD_NO_UNIT.sub(self._threshold_no_unit, t)
         for pat, kind in DETOUR_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
         return t
@@ -107,6 +113,14 @@ class QuantityPasses:
             self.fail(f"two different signal floors ({self.threshold:g} and {v:g} dBm)")
         self.threshold = v
         return " | "
+
+    def _threshold_no_unit(self, m: re.Match) -> str:
+        """"signal above -85": dBm is the only unit a negative signal level of -30 .. -150 can carry."""
+        v = float(m.group(1))
+        if not -150.0 <= v <= -30.0:
+            return m.group(0)  # left in the text: refused by name
+        self.notes.append(f"'{m.group(0).strip()}': read as {v:g} dBm")
+        return self._threshold(m)
 
     def _detour(self, m: re.Match, kind: str) -> str:
         v = 2.0 if kind == "twice" else float(m.group(1))
