@@ -58,7 +58,7 @@ PROTOTYPES = {
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
                 "shortest speed speedy rapid hurried walking distance",
-    "coverage": "dead drop drops dropping dropout dropouts lose losing lost offline online connected disconnect "
+    "coverage": "drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal",
@@ -78,7 +78,8 @@ glasses hotspot tracker device devices receive received""".split())
 #: right after a place may be the rest of its name ("to the Kaisa talo"), so such a clause is not filler
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
-however ok okay thx cheers""".split())
+however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
+throughout during""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
@@ -98,6 +99,7 @@ SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
+                        r"|(?:keep|keeps|keeping)\s+(?:going|running|working|playing|streaming)"
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
                         r"reception|network|data|internet|coverage)\s+up)\b")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
@@ -114,7 +116,18 @@ building market cafe café restaurant bar pub university theatre theater office 
 stop plaza mall centre center gate shop store school hospital zoo aquarium beach wheel monument statue memorial
 stadium airport terminal metro tram bus ferry island garden gardens corner entrance exit courtyard parking kiosk
 house palace embassy cinema casino pharmacy clinic streets roads squares parks stations buildings museums shops
-stores cafes pubs restaurants hotels bridges""".split())
+stores cafes pubs restaurants hotels bridges sea lake river waterfront shore seaside coast bay pier marina quay
+beachfront promenade fountain playground cemetery castle fortress lighthouse temple mosque synagogue opera arena
+gym pool supermarket grocery apartment home hostel motel parliament hall halls tunnel underpass crossroads
+junction roundabout district neighbourhood neighborhood suburb downtown water""".split())
+#: words ranking routes by what CTMap does not plan for ("the closest route", "a safer way"): refused by name
+RANKS = set("""closer nearer easier simpler safer quieter nicer prettier greener flatter cheaper calmer brighter
+wider narrower busier livelier shadier drier warmer cooler""".split())
+SUPERLATIVE = re.compile(r"[a-z]{3,}(?:est|iest)")
+#: words ending in -est that rank nothing
+NOT_SUPERLATIVE = set("""interest interested request requested forest honest modest contest suggest suggested protest
+harvest invest digest arrest attest manifest conquest earnest inquest midwest northwest southwest northeast southeast
+guest guests quest chest west east rest test nest pest vest zest crest lest jest celebest""".split())
 #: what one does with a connection ("stream video the whole way": connected all the way is coverage)
 ACTIVITY = set("stream streaming video videos call calls calling zoom facetime meeting meetings download downloading "
                "upload uploading browsing gaming livestream livestreaming podcast music".split())
@@ -199,8 +212,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
-        if w in CONSTRAINTS:
-            return "unread", None, f"'{w}' is not something CTMap plans for"
+        if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
+            return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
     fixed = [correct(w) for w in words]
     cues = [w for w in fixed if w in VOTE or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
@@ -231,7 +244,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         votes.add("coverage")
     if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):
         votes.add("inverse-signal")
-    if votes == {"shortest"} and any(w in GENERIC for w in cues) and any(w in QUALITY for w in fixed):
+    if votes == {"shortest"} and any(w in GENERIC for w in cues) and any(w in QUALITY | IMPORTANCE for w in fixed):
         votes.add("inverse-signal")  # "quick but with decent signal": two asks, not the shortest route alone
     if "balanced" in votes:  # "a mix of short and well covered": the balance of what it mixes
         votes = {"balanced"}
@@ -254,7 +267,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
-    elif sure is not None and (not votes or sure in votes):
+    elif sure is not None and (not votes or sure in votes and votes <= SIGNAL_PAIR):  # two asks are never picked between
         best = sure
         how = f"read as {best} by meaning (similarity {s1:.2f})"
     elif sims is not None:

@@ -156,11 +156,12 @@ class _State(QuantityPasses, ObjectivePasses):
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
+        t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last)\b)", " ", t)  # "the stream to keep going"
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
                           "(via points and areas to avoid are: 'via X', 'avoid Y')")
-        t = VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t))
+        t = _comma_lists(VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t)))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         leftovers: list[str] = []
@@ -379,6 +380,19 @@ class _State(QuantityPasses, ObjectivePasses):
                             max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
                             avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
                             mode=self.mode, assumed=assumed + self.notes)
+
+def _comma_lists(t: str) -> str:
+    """"avoid A, B and C" -> "avoid A and B and C": a list of short names after via/avoid, ended by "and"."""
+    def join(m: re.Match) -> str:
+        body = m.group(2).rstrip(" ,")
+        pieces = [p.strip() for p in body.split(",")]
+        role_words = set(START_KW + END_KW + ["via", "avoid", "between"])
+        if (len(pieces) < 2 or " and " not in f" {pieces[-1]} " or any(not p or len(p.split()) > 5 for p in pieces)
+                or any(w in role_words for p in pieces for w in p.split())):
+            return m.group(0)
+        return f"{m.group(1)} " + " and ".join(pieces) + m.group(2)[len(body):]
+    return re.sub(r"\b(via|avoid)\s+([^.;!?|]+)", join, t)
+
 
 def _segments(tokens: list[str]) -> list[tuple[str | None, list[str]]]:
     """Split tokens into (role, words) segments at role keywords and hard stops."""

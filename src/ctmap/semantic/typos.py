@@ -5,8 +5,9 @@ offline reader (:mod:`.parser`) run, :func:`correct_text` replaces each word tha
 (Damerau-Levenshtein: one letter dropped, added, changed, or two neighbours swapped) from exactly one
 word of :data:`TARGETS`, so the tables see "strongest signal". Rules that keep it from guessing:
 
-- only words of 4+ letters against targets of 5+ letters (:func:`correct_word`), so short words stay
-  as typed ("fest" is not "fast", "ded" is not "dead");
+- only words of 4+ letters against targets of 6+ letters, or of 5 letters when the typo left a letter
+  out or swapped two ("nevr", "aviod"; :func:`correct_word`), so short words stay as typed ("fest" is not "fast", "fever" is
+  not "never"); a 3-letter word only where the next word confirms a phrase ("ded zones", :data:`PAIRS`);
 - never a word the reader knows (the vocabulary passed in: filler, cue words, place nouns), never a
   word of a landmark's name (those are matched by :mod:`.landmarks` with their own tolerance), never
   a real English word listed in :data:`REAL_WORDS` that is one edit from a target ("though" is not
@@ -31,6 +32,7 @@ minimize minimum minimising minimizing weakest bottleneck outage outages dropout
 interruptions uninterrupted disconnection disconnections strength quality excellent highest lowest avoid avoiding
 avoids through passing bypass around above below least under never longer detour percent extra receive received
 hurry dropping dropped buffering lagging freezing losing reachable throughput possible stopping reliability great
+zones spots
 """.split())
 
 #: real English words one edit away from a target (found by generating every one-edit variant of each
@@ -40,7 +42,9 @@ stranger string strings strongly wrong throng master table stables staple stead 
 though ground round abound bounded lever newer sever logger receiver receivers suffering parsing logging closing
 throughout signs shorten fester foster dialect detours bellow belong passion massing pausing hurray curry furry
 harry higher slowest reached strange range polite robes trust steal steel extras extract relieve relieved deceive
-deceived strengths length outrage greet treat
+deceived strengths length outrage greet treat trough fasten easter taster caster raster waster quicken cowered
+hovered posing nosing hosing dosing cropped propped dropper drooped drooping cropping dripping shopping stooping
+bagging tagging nagging sagging lugging breezing outrages longed linger deception strung
 """.split()) - TARGETS
 
 #: shorthand people type, read as its word (whole tokens only)
@@ -50,29 +54,40 @@ SHORTHAND = {"w/": "with", "w/o": "without", "thru": "through", "plz": "please",
 PAIRS = {"zones": "dead", "zone": "dead", "spots": "dead", "spot": "dead"}
 
 
-def distance1(a: str, b: str) -> bool:
-    """True when ``a`` and ``b`` differ by exactly one edit (drop, add, change a letter, or swap two neighbours)."""
+def edit1(a: str, b: str) -> str | None:
+    """The one edit that turns ``a`` into ``b``: "drop" (``a`` lacks a letter of ``b``), "add" (``a`` has
+    one more), "change" (one letter), "swap" (two neighbours), or None when they differ otherwise (or not)."""
     if a == b:
-        return False
+        return None
     la, lb = len(a), len(b)
     if abs(la - lb) > 1:
-        return False
+        return None
     if la == lb:
         diff = [i for i in range(la) if a[i] != b[i]]
         if len(diff) == 1:
-            return True
-        return len(diff) == 2 and diff[1] == diff[0] + 1 and a[diff[0]] == b[diff[1]] and a[diff[1]] == b[diff[0]]
-    if la > lb:
-        a, b = b, a  # a is the shorter
+            return "change"
+        ok = len(diff) == 2 and diff[1] == diff[0] + 1 and a[diff[0]] == b[diff[1]] and a[diff[1]] == b[diff[0]]
+        return "swap" if ok else None
+    short, long_ = (a, b) if la < lb else (b, a)
     i = 0
-    while i < len(a) and a[i] == b[i]:
+    while i < len(short) and short[i] == long_[i]:
         i += 1
-    return a[i:] == b[i + 1:]
+    if short[i:] != long_[i + 1:]:
+        return None
+    return "drop" if la < lb else "add"
+
+
+def distance1(a: str, b: str) -> bool:
+    """True when ``a`` and ``b`` differ by exactly one edit (drop, add, change a letter, or swap two neighbours)."""
+    return edit1(a, b) is not None
 
 
 @lru_cache(maxsize=16384)
 def _nearest(word: str, targets: frozenset) -> str | None:
-    hits = sorted((t for t in targets if len(t) >= 5 and distance1(word, t)), key=lambda t: (-len(t), t))
+    # a 5-letter target only for a letter left out or two swapped ("nevr", "aviod"): "fever" is a word of its
+    # own, not "never"
+    hits = sorted((t for t in targets if len(t) >= 5 and edit1(word, t) in (("drop", "add", "change", "swap")
+                   if len(t) >= 6 else ("drop", "swap"))), key=lambda t: (-len(t), t))
     if len(hits) > 1 and len({t[:4] for t in hits}) == 1:  # one word family ("fastes": fastest or faster)
         return hits[0]
     return hits[0] if len(hits) == 1 else None
