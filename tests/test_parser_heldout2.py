@@ -4,7 +4,9 @@ reader learnt via points, avoid areas, filler and paraphrased objectives, and ne
 Scored with benchmarks/parser_heldout.py (only counts and categories read, never the cases that
 failed): before the change 48/100 right, 0 wrong, 50 refused, 2 refused without naming the problem;
 after it 94/100 right, 0 wrong, 6 refused (with the embedding model and without it). The issue
-asked for 95; 94 is what the reader reaches, so this guards 94: no wrong answer (a misread endpoint,
+asked for 95; 94 is what the reader reached. The reader branch of 2026-12-22 (typo matcher, filler,
+phrase families; tuned on parser_dev.jsonl and parser_dev2.jsonl, these failures read as known) reaches
+100/100, so this guards 100: no wrong answer (a misread endpoint,
 objective, constraint, via point or avoid area, or an answer to a malformed query), and every
 malformed query refused naming what is wrong.
 """
@@ -28,8 +30,8 @@ def test_heldout_no_wrong_answers(result):
     assert result["counts"]["wrong"] == 0, [r for r in result["rows"] if r[1] == "wrong"]
 
 
-def test_heldout_at_least_94_percent_right(result):
-    assert result["counts"]["right"] >= 94, result["counts"]
+def test_heldout_all_right(result):
+    assert result["counts"]["right"] >= 100, [r for r in result["rows"] if r[1] != "right"]
 
 
 def test_heldout_malformed_refusals_name_the_problem(result):

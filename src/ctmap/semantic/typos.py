@@ -36,7 +36,8 @@ zones spots
 """.split())
 
 #: real English words one edit away from a target (found by generating every one-edit variant of each
-#: target and keeping the dictionary words among them); they are never read as typos
+#: target, and of each cue word of :mod:`.meaning`, and keeping the dictionary words among them, checked by
+#: hand); they are never read as typos ("ever" is not "never", "last" not "least", "talking" not "walking")
 REAL_WORDS = frozenset("""
 stranger string strings strongly wrong throng master table stables staple stead ready inline equality thorough
 though ground round abound bounded lever newer sever logger receiver receivers suffering parsing logging closing
@@ -44,7 +45,9 @@ throughout signs shorten fester foster dialect detours bellow belong passion mas
 harry higher slowest reached strange range polite robes trust steal steel extras extract relieve relieved deceive
 deceived strengths length outrage greet treat trough fasten easter taster caster raster waster quicken cowered
 hovered posing nosing hosing dosing cropped propped dropper drooped drooping cropping dripping shopping stooping
-bagging tagging nagging sagging lugging breezing outrages longed linger deception strung
+bagging tagging nagging sagging lugging breezing outrages longed linger deception strung blow east ever last lest
+ones void avid retour batter bitter letter live pushing putting seed shot sort suffer talking work sorter loner
+topping freeing sable aster pots
 """.split()) - TARGETS
 
 #: shorthand people type, read as its word (whole tokens only)
