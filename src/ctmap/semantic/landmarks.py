@@ -117,7 +117,9 @@ def landmark_score(query: str, lm) -> float:
         if not (len(q) == 1 and q[0] in PLACE_NOUNS):  # "the park" is no name for "Kids Park" (its kind may be)
             # words of the name ("the station"); in the name's order, one after another ("university main building"
             # in "Helsinki University main building") a little ahead of the same words in another order
-            best = max(best, _token_score(q, n) * (0.95 if _in_order(q, n) else 0.92))
+            ts = _token_score(q, n)
+            if ts > best:
+                best = max(best, ts * (0.95 if _in_order(q, n) else 0.92))
     kind = _tokens(lm.kind or "")
     if kind and _token_score(q, kind) > 0:
         best = max(best, _token_score(q, kind) * 0.9)
