@@ -82,3 +82,13 @@ def test_words_in_the_names_order_win_over_the_same_words_reordered(twin):
     # "Helsinki University main building" (the building) vs "Main Building Helsinki University" (its restaurant)
     r = parse_query("from the University main building to Forum", twin)
     assert r.landmarks["start"] == "Helsingin yliopiston päärakennus"
+
+
+def test_a_hyphenated_name_is_found_by_its_first_word(twin):
+    # "Kaisa-talo" holds the word "kaisa": not the pub Kaisla one letter away
+    assert parse_query("from the Kaisa building to Forum", twin).landmarks["start"] == "Kaisa-talo"
+
+
+@pytest.mark.parametrize("text", ["Forum > Carlton", "I'm standing at Forum, take me to Carlton"])
+def test_more_endpoint_forms(twin, text):
+    assert parse_query(text, twin).landmarks == {"start": "Forum", "end": "Carlton"}

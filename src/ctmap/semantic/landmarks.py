@@ -36,7 +36,7 @@ def _tokens(s: str) -> list[str]:
 
 @lru_cache(maxsize=16384)
 def _tokens_cached(s: str) -> tuple[str, ...]:
-    return tuple(re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(s).replace("_", " ")))
+    return tuple(re.findall(r"[a-z0-9][a-z0-9']*", normalize(s).replace("_", " ")))  # "Kaisa-talo": kaisa, talo
 
 
 def _token_score(cand: list[str], name: list[str]) -> float:

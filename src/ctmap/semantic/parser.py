@@ -88,7 +88,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*", " to ", text)  # "A -> B"
+    t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*|\s+>{1,2}\s+(?![-+]?\d)", " to ", text)  # "A -> B", "A > B" (not "> -90")
     t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
     t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
     t = state.read_words(t)

@@ -124,6 +124,7 @@ OBJECTIVE_WORDS = {
 # ---------------------------------------------------------------- pass 4: endpoints
 START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
+             "standing at", "waiting at", "sitting at", "located at",
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
