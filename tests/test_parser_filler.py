@@ -92,3 +92,27 @@ def test_a_hyphenated_name_is_found_by_its_first_word(twin):
 @pytest.mark.parametrize("text", ["Forum > Carlton", "I'm standing at Forum, take me to Carlton"])
 def test_more_endpoint_forms(twin, text):
     assert parse_query(text, twin).landmarks == {"start": "Forum", "end": "Carlton"}
+
+
+def test_one_number_in_brackets_is_no_point(twin):
+    # "(100)" was read as the point (10, 0): the two numbers of a point must be apart
+    with pytest.raises(NotUnderstood):
+        parse_query("from (100) to (200, 200)", twin)
+    assert parse_query("from (x=1,y=2) to (3;4)", twin).start == (1.0, 2.0)
+
+
+@pytest.mark.parametrize("text,detour", [("from Forum to Carlton, a detour of 20% at most", 0.2),
+                                         ("from Forum to Carlton, 20% max detour", 0.2),
+                                         ("from Forum to Carlton, don't go more than 20% out of the way", 0.2),
+                                         ("from Forum to Carlton, within 20% of the shortest", 0.2)])
+def test_detour_forms(twin, text, detour):
+    assert parse_query(text, twin).max_detour == pytest.approx(detour)
+
+
+@pytest.mark.parametrize("text,names", [("from Forum to Carlton, within 120% of the shortest", "120%"),
+                                        ("from Forum to Carlton, I hate good signal", "hate"),
+                                        ("from Forum to Carlton, under cover", "cover")])
+def test_ambiguous_limits_and_dislikes_refuse(twin, text, names):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query(text, twin)
+    assert names in e.value.message

@@ -138,7 +138,7 @@ WAYS = {"streets", "roads", "sidewalks", "pavements"}
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
-scenic view views cheap toll tolls elevator lift escalator ramp ramps""".split())
+scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
 #: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
 KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS

@@ -34,7 +34,8 @@ GEO_PATTERNS = [
     (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
 ]
 METRE_PATTERNS = [
-    re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[,;]?\s*(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
+    # the two numbers apart ("(100)" is no point "(10, 0)")
+    re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
     re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
 ]
 BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
@@ -53,14 +54,17 @@ THRESHOLD_PATTERNS = [
 ]
 #: a floor without its unit, where a signal word and a negative plausible value leave no doubt ("signal above -85")
 THRESHOLD_NO_UNIT = re.compile(
-    r"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|with)\s+)?(?:the\s+|my\s+)?(?:signal|rss|rssi|reception|coverage|power)"
+    r"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|with)\s+)?(?:the\s+|my\s+)?(?:signal|rss|rssi|rsrp|reception|coverage|power)"
     r"(?:\s+(?:must|should|has to|needs to|to))?(?:\s+(?:stay|staying|stays|remain|remaining|be|is|being|at))?\s+"
     r"(?:above|over|at least|no less than|not less than|not below|never below|never under|no lower than|not lower than|"
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 DETOUR_PATTERNS = [
-    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"), "pct"),
-    (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "pct"),
+    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"
+                rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
+    (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
+    (re.compile(rf"{_PCT}\s*(?:max(?:imum)?|at most)\s+(?:detour|extra distance|extra walking|longer)"), "pct"),
+    (re.compile(rf"(?:(?:not|never|don'?t|do not)\s+(?:go\s+|walk\s+)?more than|{_QUANT})\s*{_PCT}\s*out of (?:the|my|our) way"), "pct"),
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
     (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking))"), "pct"),
@@ -81,7 +85,7 @@ _LEN = r"(?:distance|length|speed|time|walking|shortness|travel time)"
 _SIG = r"(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
-NEG = r"(?:not|no|never|avoid|avoiding|without|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
+NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
     ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"),
     ("widest", r"(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"

@@ -124,7 +124,10 @@ class QuantityPasses:
 
     def _detour(self, m: re.Match, kind: str) -> str:
         v = 2.0 if kind == "twice" else float(m.group(1))
-        d = v / 100.0 if kind == "pct" else v - 1.0
+        if kind == "within" and v >= 100:  # "within 120% of the shortest": 20 % longer, or 120 % longer? never guess
+            self.fail(f"'{m.group(0).strip()}': say how much longer, e.g. 'at most {v - 100:g}% longer' or "
+                      f"'at most {v / 100:g} times the shortest'")
+        d = v / 100.0 if kind in ("pct", "within") else v - 1.0
         if d < 0:
             self.fail(f"'{m.group(0).strip()}': a route cannot be shorter than the shortest route")
         if self.detour is not None and abs(self.detour - d) > 1e-12:
