@@ -116,3 +116,43 @@ def test_ambiguous_limits_and_dislikes_refuse(twin, text, names):
     with pytest.raises(NotUnderstood) as e:
         parse_query(text, twin)
     assert names in e.value.message
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("from Forum to Carlton, equally weight distance and coverage", "balanced"),  # never the shortest by "distance"
+    ("from Forum to Carlton, balanced route between length and signal", "balanced"),
+    ("from Forum to Carlton, good signal without going too far out of the way", "balanced"),
+    ("from Forum to Carlton, maximin signal", "widest"),
+    ("from Forum to Carlton, consistent signal", "coverage"),
+    ("from Forum to Carlton, avoid black spots", "coverage"),
+    ("from Forum to Carlton, avoid no-coverage zones", "coverage"),
+    ("from Forum to Carlton, good 4G", "inverse-signal"),
+    ("from Forum to Carlton using the method from the paper", "paper"),
+])
+def test_more_objective_families(twin, text, objective):
+    r = parse_query(text, twin)
+    assert r.objective == objective and r.landmarks == {"start": "Forum", "end": "Carlton"}
+
+
+@pytest.mark.parametrize("text,via,avoid", [
+    ("from Forum to Carlton, visit Stockmann on the way", 1, []),
+    ("from Forum to Carlton including Stockmann", 1, []),
+    ("from Forum to Carlton, I need to pass Stockmann", 1, []),
+    ("from Forum to Carlton, exclude Stockmann", 0, ["Stockmann"]),
+    ("from Forum to Carlton, circumvent Stockmann", 0, ["Stockmann"]),
+    ("I'm visiting Helsinki for the first time, from Forum to Carlton", None, None),  # context, no via point: refused
+])
+def test_more_via_and_avoid_words(twin, text, via, avoid):
+    if via is None:
+        with pytest.raises(NotUnderstood):
+            parse_query(text, twin)
+        return
+    r = parse_query(text, twin)
+    assert len(r.via) == via and [a["name"] for a in r.avoid] == avoid
+
+
+def test_both_of_nothing_refuses_and_a_swapped_one_word_name_is_found(twin):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query("from Forum to Carlton, a bit of both", twin)
+    assert "both" in e.value.message
+    assert parse_query("from Porthaina to Forum", twin).landmarks["start"] == "Porthania"

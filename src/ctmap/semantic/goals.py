@@ -115,6 +115,8 @@ class ObjectivePasses:
         obj = next(iter(objs), None)
         if self.detour is not None and obj == "shortest":
             self.fail("a detour limit together with the shortest route is contradictory")
+        if obj is None and self.both:  # "a bit of both": of what, is not said
+            self.fail("'both' names no objectives; say which, e.g. 'both short and with good signal' or 'balanced'")
         if obj is None:
             assumed.append(f"no objective named; used the default ({DEFAULT_OBJECTIVE}: strongest signal)")
             return DEFAULT_OBJECTIVE, assumed

@@ -16,6 +16,7 @@ from rapidfuzz import fuzz
 from shapely.geometry import Point, shape
 
 from .meaning import PLACE_NOUNS
+from .typos import edit1
 
 ARTICLES = {"the", "a", "an", "my", "our"}
 
@@ -114,6 +115,8 @@ def landmark_score(query: str, lm) -> float:
         whole = fuzz.ratio(" ".join(q), " ".join(n)) if len(" ".join(q)) >= 5 else 0.0
         if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)
             best = max(best, whole * 0.99)
+        elif len(q) == 1 == len(n) and len(q[0]) >= 6 and q[0].isalpha() and edit1(q[0], n[0]):
+            best = max(best, 92.0)  # one edit of a one-word name, two letters swapped too ("porthaina")
         if not (len(q) == 1 and q[0] in PLACE_NOUNS):  # "the park" is no name for "Kids Park" (its kind may be)
             # words of the name ("the station"); in the name's order, one after another ("university main building"
             # in "Helsinki University main building") a little ahead of the same words in another order

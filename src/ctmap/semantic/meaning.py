@@ -61,16 +61,16 @@ VOTES = {
     "coverage": "drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
-                "unreachable reachability service loss losses no-signal",
+                "unreachable reachability service loss losses no-signal consistent consistently seamless unbroken",
     "inverse-signal": "strong stronger strongest best good great excellent high higher highest max maximum maximize "
                       "maximise maximizing maximising maximized maximised top top-notch reliable robust bars power full better "
                       "buffering buffer lagging lag throughput bandwidth powerful",
-    "balanced": "balance balanced trade tradeoff trade-off compromise mix",
+    "balanced": "balance balanced trade tradeoff trade-off compromise mix weigh weight weighted weighting equally evenly half",
     "widest": "weakest worst worst-case bottleneck",
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
-              "wifi 5g 4g lte strength rss rssi radio bars covered".split())
+              "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
 DEVICES = set("""phone phones mobile cellphone smartphone iphone android smartwatch watch tablet ipad laptop headset
 glasses hotspot tracker device devices receive received""".split())
@@ -206,7 +206,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         words = EVERY_STEP.sub("all the way", joined).split()
     core = [w for w in words if w not in filler]
     for w in core:
-        if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w):
+        if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w) and w not in GENERIC:  # "4g" is a word
             return "unread", None, "a number or point"
         if w in UNITS:
             return "unread", None, f"the unit '{w}'"
@@ -244,8 +244,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         votes.add("coverage")
     if not votes and any(w in GENERIC for w in cues) and any(w in IMPORTANCE for w in fixed):
         votes.add("inverse-signal")
-    if votes == {"shortest"} and any(w in GENERIC for w in cues) and any(w in QUALITY | IMPORTANCE for w in fixed):
-        votes.add("inverse-signal")  # "quick but with decent signal": two asks, not the shortest route alone
+    if votes == {"shortest"} and any(w in GENERIC for w in cues) and not any(w in NEGATORS for w in fixed):
+        votes.add("inverse-signal")  # "quick but with decent signal", "distance and coverage": two asks, not the shortest alone
     if "balanced" in votes:  # "a mix of short and well covered": the balance of what it mixes
         votes = {"balanced"}
     elif votes == {"inverse-signal", "coverage"} and continuity:
