@@ -8,6 +8,9 @@ objectives); one label was changed after the first score, e022 "keep my stream f
 inverse-signal as heldout2's h058 reads the same phrase. After: 160/161 right, 0 wrong, 1 refused
 ("I'm visiting Helsinki ...": "Helsinki" is an alias of the railway station, so a place in a clause).
 heldout3 (already scored once, so no longer held out): 55/60 with 1 wrong before, 60/60 after.
+dev3 (tests/data/parser_dev3.jsonl, 60: 48 well-formed, 12 malformed) was written later, against the
+changed reader, to hunt what it still misread: first score 56/60, 2 wrong ("keeping 5G the whole way"
+read as the default objective; "a flat route" answered), 2 refused; 60/60 after the fixes.
 These guard those numbers: no wrong answer, the right count, every malformed query refused by name.
 """
 
@@ -21,7 +24,8 @@ def twin():
     return helsinki_reader_twin()
 
 
-@pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60)])
+@pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
+                                           ("parser_dev3.jsonl", 60, 60)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

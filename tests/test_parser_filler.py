@@ -156,3 +156,17 @@ def test_both_of_nothing_refuses_and_a_swapped_one_word_name_is_found(twin):
         parse_query("from Forum to Carlton, a bit of both", twin)
     assert "both" in e.value.message
     assert parse_query("from Porthaina to Forum", twin).landmarks["start"] == "Porthania"
+
+
+def test_filler_words_that_together_ask_for_signal_all_the_way_are_read(twin):
+    # each word of "keeping 5G the whole way" is filler; together they ask for coverage
+    assert parse_query("Can I walk from Hotel Finn to Forum keeping 5G the whole way?", twin).objective == "coverage"
+    assert parse_query("from Hotel Finn to Forum, with signal", twin).objective == "inverse-signal"  # the default, as before
+
+
+@pytest.mark.parametrize("text,names", [("from Forum to Hotel Finn, flat route please", "flat route"),
+                                        ("from Forum to Hotel Finn, the green way", "green way")])
+def test_an_unknown_kind_of_route_refuses(twin, text, names):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query(text, twin)
+    assert names in e.value.message

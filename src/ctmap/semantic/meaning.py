@@ -140,6 +140,7 @@ downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor
 wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
+ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
 #: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
 KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS
                         | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
@@ -188,6 +189,15 @@ def correct(word: str) -> str:
     return correct_word(word, known=NOT_TYPOS, targets=CUE_VOCAB)
 
 
+def says_something(words: list[str], filler: set[str]) -> bool:
+    """Whether a run of words needs reading: a word that is not filler, or filler words that together ask
+    for signal all the way ("keeping 5G the whole way": each word filler, the clause the coverage objective)."""
+    if any(w not in filler for w in words):
+        return True
+    joined = " ".join(words)
+    return any(w in GENERIC for w in words) and bool(CONTINUITY.search(joined) or EVERY_STEP.search(joined))
+
+
 def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
                 after_place: bool = False, asked=frozenset()) -> tuple[str, str | None, str]:
     """What a clause (its normalised words) means: ``(kind, objective, why)``.
@@ -214,6 +224,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"'{w}' looks like a place"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
+    for w, nxt in zip(words, words[1:]):  # "a flat route", "the green way": a kind of route CTMap does not plan
+        if nxt in ROUTE_NOUNS and w not in filler and w not in KNOWN_WORDS and correct(w) == w and w.isalpha():
+            return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
     cues = [w for w in fixed if w in VOTE or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from ..errors import NotUnderstood
 from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
-from .meaning import KNOWN_WORDS, PLACE_NOUNS
+from .meaning import KNOWN_WORDS, PLACE_NOUNS, says_something
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
     END_KW,
@@ -211,7 +211,7 @@ class _State(QuantityPasses, ObjectivePasses):
         self._no_other_place(place, rest, what)
         place.role = role
         self.places.append(place)
-        if any(w not in FILLER for w in rest):
+        if says_something(rest, FILLER):
             self.clauses.append((rest, True))
 
     def _no_plural_kind(self, role: str, words: list[str]) -> None:
@@ -238,10 +238,10 @@ class _State(QuantityPasses, ObjectivePasses):
             if place is not None:
                 place.role = role
                 self.places.append(place)
-                if any(w not in FILLER for w in words[:i]):
+                if says_something(words[:i], FILLER):
                     leftovers.append((words[:i], False))
                 return
-        if any(w not in FILLER for w in words):
+        if says_something(words, FILLER):
             leftovers.append((words, False))
 
     def _waypoints(self, role: str, words: list[str]) -> None:
@@ -276,7 +276,7 @@ class _State(QuantityPasses, ObjectivePasses):
                 if lm is None:
                     self.fail(f"'avoid {place.label}': name a place to avoid (a building, square or park), not a point")
                 self.avoid += [(lm.name, poly) for poly in landmark_areas(self.twin, lm)]  # an area: one per part
-            if any(w not in FILLER for w in rest):
+            if says_something(rest, FILLER):
                 self.clauses.append((rest, True))
 
     def _landmark_words(self) -> set[str]:
@@ -382,12 +382,14 @@ class _State(QuantityPasses, ObjectivePasses):
                             mode=self.mode, assumed=assumed + self.notes)
 
 def _comma_lists(t: str) -> str:
-    """"avoid A, B and C" -> "avoid A and B and C": a list of short names after via/avoid, ended by "and"."""
+    """"avoid A, B and C" -> "avoid A and B and C": a list of short names after via/avoid, ended by "and"
+    (or "via A, then B")."""
     def join(m: re.Match) -> str:
         body = m.group(2).rstrip(" ,")
         pieces = [p.strip() for p in body.split(",")]
         role_words = set(START_KW + END_KW + ["via", "avoid", "between"])
-        if (len(pieces) < 2 or " and " not in f" {pieces[-1]} " or any(not p or len(p.split()) > 5 for p in pieces)
+        last = f" {pieces[-1]} " if len(pieces) > 1 else ""
+        if (" and " not in last and not last.startswith(" then ") or any(not p or len(p.split()) > 5 for p in pieces)
                 or any(w in role_words for p in pieces for w in p.split())):
             return m.group(0)
         return f"{m.group(1)} " + " and ".join(pieces) + m.group(2)[len(body):]

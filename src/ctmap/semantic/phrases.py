@@ -134,7 +134,7 @@ START_KW = ["starting from", "starting at", "start from", "start at", "start in"
              "standing at", "waiting at", "sitting at", "located at",
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "arriving at", "arrive at", "heading to", "headed to", "heading for",
-           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "to", "end"]
+           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
