@@ -170,3 +170,17 @@ def test_an_unknown_kind_of_route_refuses(twin, text, names):
     with pytest.raises(NotUnderstood) as e:
         parse_query(text, twin)
     assert names in e.value.message
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("Route: Forum -> Carlton, objective: coverage", "coverage"),  # an objective by its own name
+    ("from Forum to Carlton, mode=widest", "widest"),
+    ("Starting point Forum, end point Carlton", "inverse-signal"),
+    ("Hi, quick one: Forum to Carlton, good signal", "inverse-signal"),  # an aside, not speed
+    ("from Forum to Carlton, time is of the essence", "shortest"),
+    ("from Forum to Carlton this afternoon", "inverse-signal"),
+    ("I don't know the way, from Forum to Carlton please", "inverse-signal"),
+])
+def test_named_objectives_endpoints_and_asides(twin, text, objective):
+    r = parse_query(text, twin)
+    assert r.objective == objective and r.landmarks == {"start": "Forum", "end": "Carlton"}

@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 
 from .meaning import read_clause
-from .phrases import FILLER, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .phrases import FILLER, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
 
@@ -24,6 +24,12 @@ class ObjectivePasses:
 
     # ------------------------------------------------------------ pass 3
     def extract_objectives(self, t: str) -> str:
+        def named(m: re.Match) -> str:
+            name = m.group(1).replace(" ", "-")
+            if name not in self.objectives:
+                self.objectives.append(name)
+            return " | "
+        t = NAMED_OBJECTIVE.sub(named, t)
         for name, pat in OBJECTIVE_RES:
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]

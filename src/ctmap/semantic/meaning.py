@@ -79,7 +79,7 @@ glasses hotspot tracker device devices receive received""".split())
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
-throughout during""".split())
+throughout during this around noon midnight""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
@@ -106,7 +106,8 @@ EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+o
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
 #: what a negated clause may say and still ask nothing ("I don't mind", "no worries")
-NEGATED_HARMLESS = set("mind care worries worry problem problems rush idea sure bother".split())
+NEGATED_HARMLESS = set("""mind care worries worry problem problems rush idea sure bother know knowing understand
+remember familiar pressure""".split())
 #: words after which a landmark-like word describes, never names ("a friend", "my network")
 DESCRIBERS = {"a", "an", "my", "our", "your", "his", "her", "their"}
 UNITS = set("m metre metres meter meters km kilometre kilometres mile miles feet ft yard yards minute minutes min mins "

@@ -62,7 +62,7 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
 VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 #: asides about the asking, not the route ("can you real quick find me ...")
 ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
-                    r"figure|work|look|compute|calculate|suggest))|quick question)\b")
+                    r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
 #: a word in the names of this many different places names none of them alone ("helsinki")
 COMMON_IN_NAMES = 3
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
