@@ -184,3 +184,9 @@ def test_an_unknown_kind_of_route_refuses(twin, text, names):
 def test_named_objectives_endpoints_and_asides(twin, text, objective):
     r = parse_query(text, twin)
     assert r.objective == objective and r.landmarks == {"start": "Forum", "end": "Carlton"}
+
+
+def test_losing_is_about_a_connection_only_with_one(twin):
+    assert parse_query("from Forum to Carlton, I'm lost", twin).objective == "inverse-signal"  # the default: no cue
+    assert parse_query("from Forum to Carlton, don't lose my connection", twin).objective == "coverage"
+    assert parse_query("from Forum to Carlton, I'm on a zoom call, don't drop me", twin).objective == "coverage"

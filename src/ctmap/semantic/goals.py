@@ -72,7 +72,7 @@ class ObjectivePasses:
         for words, after_place in self.clauses:
             shown = self._show(words)
             kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place,
-                                         asked=frozenset(self.objectives))
+                                         asked=frozenset(self.objectives) | ({"coverage"} if self.threshold is not None else set()))
             if kind == "unread":
                 self.fail(f"did not understand '{shown}' ({why})")
             elif kind == "objective":

@@ -69,6 +69,8 @@ VOTES = {
     "widest": "weakest worst worst-case bottleneck",
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
+#: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
+NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting".split())
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -229,7 +231,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if nxt in ROUTE_NOUNS and w not in filler and w not in KNOWN_WORDS and correct(w) == w and w.isalpha():
             return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
-    cues = [w for w in fixed if w in VOTE or w in GENERIC]
+    # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
+    objects = any(w in GENERIC or w in ACTIVITY or w in ("me", "us", "out") for w in fixed)
+    cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects) or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for k, w in enumerate(words):
         if about_me:

@@ -149,7 +149,7 @@ class _State(QuantityPasses, ObjectivePasses):
         t = ASIDES.sub(" ", t)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
         places = self._landmark_tokens()
-        return re.sub(r"\bfrom\s+([a-z]+ing)\b", lambda m: m.group(0) if m.group(1) in places else f" | {m.group(1)}", t)
+        return re.sub(r"\bfrom\s+([a-z]+ing)\b", lambda m: m.group(0) if m.group(1) in places else f" against {m.group(1)}", t)
 
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
