@@ -92,3 +92,20 @@ def test_a_real_word_near_a_target_changes_nothing(twin):
     # "shopping" is not "stopping" (a via point), "talking" not "walking", "ever" not "never"
     r = parse_query("from Forum to Kappeli, I'm talking on the phone, best signal ever", twin)
     assert r.objective == "inverse-signal" and r.via == []
+
+
+@pytest.mark.parametrize("text,threshold,detour", [
+    ("from Forum to Carlton, never bellow -90 dBm", -90.0, None),  # "bellow" is a word, but not before a number
+    ("from Forum to Carlton, stay above -90 dmb", -90.0, None),
+    ("from Forum to Carlton, signal atleast -90 dBm", -90.0, None),
+    ("from Forum to Carlton, no more then 20% longer", None, 0.2),
+    ("from Forum to Carlton, at most 20 precent longer", None, 0.2),
+])
+def test_typos_in_floors_and_limits(twin, text, threshold, detour):
+    r = parse_query(text, twin)
+    assert (r.threshold_dbm, r.max_detour) == (threshold, pytest.approx(detour) if detour else None)
+
+
+def test_before_a_number_only_comparators_are_read():
+    assert correct_text("bellow -90")[0] == "below -90"
+    assert correct_text("bellow loudly")[0] == "bellow loudly"

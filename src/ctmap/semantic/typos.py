@@ -53,6 +53,9 @@ topping freeing sable aster pots
 #: shorthand people type, read as its word (whole tokens only)
 SHORTHAND = {"w/": "with", "w/o": "without", "thru": "through", "plz": "please", "pls": "please", "thx": "thanks",
              "frm": "from"}
+#: the words that may stand right before a number in a floor or a limit; a word one edit from one of them, in
+#: that place, is read as it whatever the edit ("bellow -90 dBm" is "below", though "bellow" is a word)
+COMPARATORS = ("above", "below", "under", "least", "over", "most", "within", "minimum", "maximum")
 #: two-word phrases whose second word confirms a short first word typed one edit off ("ded zones")
 PAIRS = {"zones": "dead", "zone": "dead", "spots": "dead", "spot": "dead"}
 
@@ -113,6 +116,9 @@ def correct_text(text: str, known=frozenset(), protected=frozenset()) -> tuple[s
     def fix(m: re.Match) -> str:
         w = m.group(0)
         c = correct_word(w, known, protected)
+        if c == w and w not in known and w not in protected and re.match(r"\s*[-+]?\d", text[m.end():]):
+            hits = [t for t in COMPARATORS if edit1(w, t)]  # right before a number: "bellow -90", "abve -85"
+            c = hits[0] if len(hits) == 1 and len(w) >= 4 else w
         if c == w and len(w) >= 3 and w not in known and w not in protected:  # "ded zones": the next word confirms
             nxt = re.match(r"\s+([a-z]+)", text[m.end():])
             want = PAIRS.get(nxt.group(1)) if nxt else None
@@ -125,8 +131,12 @@ def correct_text(text: str, known=frozenset(), protected=frozenset()) -> tuple[s
 
 
 def expand_shorthand(text: str) -> str:
-    """"w/ best signal" -> "with best signal", "thru" -> "through" (whole tokens of a normalised text)."""
+    """"w/ best signal" -> "with best signal", "thru" -> "through", "atleast" -> "at least", "more then" ->
+    "more than", "-90 dmb" -> "-90 dbm" (whole tokens of a normalised text)."""
     def rep(m: re.Match) -> str:
         w = m.group(0)
         return SHORTHAND.get(w) or w
-    return re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm)(?![\w/])", rep, text)
+    text = re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm)(?![\w/])", rep, text)
+    text = re.sub(r"\batleast\b", "at least", re.sub(r"\batmost\b", "at most", text))
+    text = re.sub(r"\b(more|less|longer|shorter|better|worse|higher|lower|stronger|weaker)\s+then\b", r"\1 than", text)
+    return re.sub(r"(\d)\s*(?:dmb|dbn|dbms)\b", r"\1 dbm", text)
