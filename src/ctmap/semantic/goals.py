@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 
 from .meaning import read_clause
-from .phrases import FILLER, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .phrases import FILLER, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
 
@@ -24,6 +24,12 @@ class ObjectivePasses:
 
     # ------------------------------------------------------------ pass 3
     def extract_objectives(self, t: str) -> str:
+        def named(m: re.Match) -> str:
+            name = m.group(1).replace(" ", "-")
+            if name not in self.objectives:
+                self.objectives.append(name)
+            return " | "
+        t = NAMED_OBJECTIVE.sub(named, t)
         for name, pat in OBJECTIVE_RES:
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
@@ -65,7 +71,8 @@ class ObjectivePasses:
         words_of_places = self._landmark_words()
         for words, after_place in self.clauses:
             shown = self._show(words)
-            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place)
+            kind, obj, why = read_clause(words, FILLER, words_of_places, after_place=after_place,
+                                         asked=frozenset(self.objectives) | ({"coverage"} if self.threshold is not None else set()))
             if kind == "unread":
                 self.fail(f"did not understand '{shown}' ({why})")
             elif kind == "objective":
@@ -114,6 +121,8 @@ class ObjectivePasses:
         obj = next(iter(objs), None)
         if self.detour is not None and obj == "shortest":
             self.fail("a detour limit together with the shortest route is contradictory")
+        if obj is None and self.both:  # "a bit of both": of what, is not said
+            self.fail("'both' names no objectives; say which, e.g. 'both short and with good signal' or 'balanced'")
         if obj is None:
             assumed.append(f"no objective named; used the default ({DEFAULT_OBJECTIVE}: strongest signal)")
             return DEFAULT_OBJECTIVE, assumed

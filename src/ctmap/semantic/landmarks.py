@@ -16,6 +16,7 @@ from rapidfuzz import fuzz
 from shapely.geometry import Point, shape
 
 from .meaning import PLACE_NOUNS
+from .typos import edit1
 
 ARTICLES = {"the", "a", "an", "my", "our"}
 
@@ -36,7 +37,7 @@ def _tokens(s: str) -> list[str]:
 
 @lru_cache(maxsize=16384)
 def _tokens_cached(s: str) -> tuple[str, ...]:
-    return tuple(re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(s).replace("_", " ")))
+    return tuple(re.findall(r"[a-z0-9][a-z0-9']*", normalize(s).replace("_", " ")))  # "Kaisa-talo": kaisa, talo
 
 
 def _token_score(cand: list[str], name: list[str]) -> float:
@@ -57,6 +58,14 @@ def _token_score(cand: list[str], name: list[str]) -> float:
             return 0.0
         total += best
     return total / len(cand)
+
+
+def _in_order(cand: list[str], name: list[str]) -> bool:
+    """Whether the words of ``cand`` occur in ``name`` one after another, in order (each word its best match)."""
+    if len(cand) <= 1:
+        return True
+    pos = [max(range(len(name)), key=lambda j: fuzz.ratio(w, name[j])) for w in cand]
+    return all(b == a + 1 for a, b in zip(pos, pos[1:]))
 
 
 #: Finnish (and Swedish) generic words of place names and their English forms: "Hotelli Torni" is also
@@ -106,8 +115,14 @@ def landmark_score(query: str, lm) -> float:
         whole = fuzz.ratio(" ".join(q), " ".join(n)) if len(" ".join(q)) >= 5 else 0.0
         if whole >= 92:  # a typo across the whole name ("centralstation"); "building a/b" stay apart (90)
             best = max(best, whole * 0.99)
+        elif len(q) == 1 == len(n) and len(q[0]) >= 6 and q[0].isalpha() and edit1(q[0], n[0]):
+            best = max(best, 92.0)  # one edit of a one-word name, two letters swapped too ("porthaina")
         if not (len(q) == 1 and q[0] in PLACE_NOUNS):  # "the park" is no name for "Kids Park" (its kind may be)
-            best = max(best, _token_score(q, n) * 0.95)  # words of the name ("the station")
+            # words of the name ("the station"); in the name's order, one after another ("university main building"
+            # in "Helsinki University main building") a little ahead of the same words in another order
+            ts = _token_score(q, n)
+            if ts > best:
+                best = max(best, ts * (0.95 if _in_order(q, n) else 0.92))
     kind = _tokens(lm.kind or "")
     if kind and _token_score(q, kind) > 0:
         best = max(best, _token_score(q, kind) * 0.9)
