@@ -217,14 +217,14 @@ def part_batch(a, twin) -> None:
     line("route-batch grid, 2 workers", f"{len(xy) / secs:.0f} pairs/s", f"in-process route_many {len(xy) / peer:.0f} pairs/s",
          ">= 100 pairs/s", len(xy) / secs >= 100)
     if twin.has_network:  # the default mode of a twin with streets: one A* query per pair along them
+        from network import query_points  # benchmarks/network.py: points within 5 m of random streets
+
         from ctmap.twin.planner import plan_routes
 
+        xy = np.array([[*a, *b] for a, b in query_points(twin.network(), len(xy), 0)])
         t0 = time.perf_counter()
         for r in xy[:200]:
-            try:
-                plan_routes(twin, (r[0], r[1]), (r[2], r[3]), "inverse-signal", mode="network")[0].stats
-            except Exception:  # noqa: BLE001  (a point far from every street: an error row in the batch)
-                pass
+            plan_routes(twin, (r[0], r[1]), (r[2], r[3]), "inverse-signal", mode="network")[0].stats
         peer = min(200, len(xy)) / (time.perf_counter() - t0)
         _, secs, rows = bb.on_dask(a.twin, ids, xy, "inverse-signal", 2, mode="network")
         ok = sum(1 for r in rows if not r["error_code"])

@@ -266,7 +266,7 @@ def test_town_scenario_window_is_the_whole_extract():
     from ctmap.twin import osm as osmmod
     from ctmap.twin.build import SCENARIOS, _extent_window
 
-    assert osmmod.SCENARIO_DATA["town"] == "test_pbf" and SCENARIOS["town"]["site_spacing_m"] == 450.0
+    assert osmmod.SCENARIO_DATA["town"] == "test_pbf" and SCENARIOS["town"]["site_spacing_m"] == 300.0
     feats, _ = osmmod.read_pbf(pyrosm.get_data("test_pbf"))
     win = _extent_window(feats)
     assert 2100 < win.width_m < 2300 and 2100 < win.height_m < 2300 and len(feats) > 2000
@@ -274,7 +274,7 @@ def test_town_scenario_window_is_the_whole_extract():
     x0, y0, x1, y1 = shapely.union_all([p.envelope for p in polys]).bounds
     assert win.x0 <= x0 and win.y0 <= y0 and x1 <= win.x0 + win.width_m and y1 <= win.y0 + win.height_m
     assert len(osmmod.buildings_in_window(feats, win)) >= 0.99 * len(feats)
-    assert len(sites.grid_points(win.width_m, win.height_m, 450.0)) == 25
+    assert len(sites.grid_points(win.width_m, win.height_m, 300.0)) == 49
 
 
 def test_bs_file_may_give_a_trace_radius(tmp_path):

@@ -7,7 +7,7 @@
   size) with the largest built-up area (:func:`ctmap.twin.osm.densest_window`);
 - ``scenario="town"``: Karhula (Kotka, south-east Finland), the whole extract pyrosm ships as
   ``test.osm.pbf`` (``get_data("test_pbf")``, 2,208 buildings, about 2.2 km x 2.2 km), with rooftop
-  sites every 450 m (:mod:`ctmap.twin.sites`);
+  sites every 300 m (:mod:`ctmap.twin.sites`);
 - ``osm=FILE`` (``.osm.pbf``, ``.osm`` XML, GeoJSON) with ``window=(W, S, E, N)`` degrees or the
   densest ``size_m`` window; ``bbox=(S, W, N, E)`` fetched online through OSMnx;
 - ``scene_xml=FILE`` (a Mitsuba XML scene, e.g. exported from Blender) or ``sionna_scene=NAME``
@@ -70,7 +70,7 @@ SCENARIOS = {
     "town": {
         "description": "Karhula (Kotka, south-east Finland): the whole OSM extract pyrosm ships as test.osm.pbf, "
                        "about 2.2 km x 2.2 km, 2,208 buildings; rooftop sites on a grid (ctmap.twin.sites)",
-        "size_m": None, "site_spacing_m": 450.0,
+        "size_m": None, "site_spacing_m": 300.0,
     },
 }
 DEFAULT_FREQUENCY_HZ = 3.9e9
