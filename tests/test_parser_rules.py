@@ -140,3 +140,24 @@ def test_via_points_in_other_words(twin, text, via, avoid):
     r = parse_query(text, twin)
     cells = {lm.name: lm.cell_m for lm in twin.landmarks}
     assert r.via == [cells[n] for n in via] and [a["name"] for a in r.avoid] == avoid
+
+
+@pytest.mark.parametrize("text,names", [
+    ("route from Forum to Stockmann keeping the signal above -90 kg", "kg"),
+    ("from Forum to Stockmann, signal above -85 mph", "mph"),
+    ("from Forum to Stockmann keeping the signal above -90 xyz", "xyz"),
+    ("from (800, 200) to Ateneum", "outside the map"),
+    ("from Forum to (350, -40)", "outside the map"),
+])
+def test_a_unit_after_a_floor_or_a_point_off_the_map_is_refused(twin, text, names):
+    with pytest.raises(NotUnderstood, match=names):
+        parse_query(text, twin)
+
+
+def test_a_unitless_floor_before_ordinary_words_is_read(twin):
+    for text in ("from Forum to Stockmann keeping the signal above -90 the whole way",
+                 "from Forum to Stockmann, signal above -85 please", "from Forum to Stockmann, signal above -85, thanks"):
+        r = parse_query(text, twin)
+        assert r.objective == "coverage" and r.threshold_dbm in (-90.0, -85.0)
+    r = parse_query("from (0, 0) to (700, 600)", twin)  # the map's corners are on it
+    assert r.start == (0.0, 0.0) and r.end == (700.0, 600.0)

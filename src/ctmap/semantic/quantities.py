@@ -21,6 +21,11 @@ class QuantityPasses:
 
     # ------------------------------------------------------------ pass 1
     def _add_point(self, x: float, y: float, label: str) -> str:
+        if self.twin is not None:  # a point off the map is refused here, naming it, not read as an endpoint
+            W, H = self.twin.nx * self.twin.cell_size, self.twin.ny * self.twin.cell_size
+            if not (0.0 <= x <= W and 0.0 <= y <= H):
+                self.fail(f"the point {label} is outside the map, which spans 0-{W:g} m east and 0-{H:g} m north; "
+                          "give a point on the map")
         self.points.append((float(x), float(y), label))
         return f" <p{len(self.points) - 1}> "
 
@@ -117,8 +122,8 @@ class QuantityPasses:
     def _threshold_no_unit(self, m: re.Match) -> str:
         """"signal above -85": dBm is the only unit a negative signal level of -30 .. -150 can carry."""
         v = float(m.group(1))
-        if not -150.0 <= v <= -30.0:
-            return m.group(0)  # left in the text: refused by name
+        if not -150.0 <= v <= -30.0 or _unit_follows(m.string[m.end():]):
+            return m.group(0)  # left in the text: refused by name ("above -90 kg" names no floor)
         self.notes.append(f"'{m.group(0).strip()}': read as {v:g} dBm")
         return self._threshold(m)
 
@@ -134,6 +139,27 @@ class QuantityPasses:
             self.fail("two different detour limits")
         self.detour = d
         return " | "
+
+
+#: words after a number that make it something other than a signal level (the reader refuses them by name)
+UNIT_WORDS = frozenset("kg g gr gram grams kilo kilos kilogram kilograms lb lbs pound pounds oz ton tons tonnes "
+                       "w watt watts kw mw mwatt dbw db dbi dbd v volt volts a amp amps hz khz mhz ghz "
+                       "m meter meters metre metres km kms mi mile miles ft feet foot yd yards in inch inches "
+                       "s sec secs second seconds min mins minute minutes h hr hrs hour hours kmh kph mph "
+                       "percent pct c f k degree degrees deg bar bars".split())
+#: short words that may follow a unitless floor ("above -90 the whole way", "above -90 or so")
+_SHORT_OK = frozenset("and or the on all for to at in if so as by is be it i my me we way pls plz ok "
+                      "but then too now".split())
+
+
+def _unit_follows(rest: str) -> bool:
+    """Whether the text right after a unitless number starts with a unit, or with a short word that
+    may be one (so the number is not read as dBm)."""
+    m = re.match(r"\s*([^\W\d_]+)", rest)
+    if not m:
+        return False
+    w = m.group(1).lower()
+    return w in UNIT_WORDS or (len(w) <= 3 and w not in _SHORT_OK)
 
 
 def _fmt(s: str) -> str:
