@@ -37,7 +37,7 @@ class NetworkRoute:
         self.network = network
         self.grid = network.grid
         self.objective = objective
-        self.parts = list(parts)
+        self._parts = parts if callable(parts) else list(parts)  # a callable: built on first use
         self.cost = float(cost)
         self.snap = dict(snap)
         self.options = dict(options or {})
@@ -48,6 +48,13 @@ class NetworkRoute:
         self.reference = None  # a callable giving the shortest route between the same points (stats)
         self._stats = None
         self._steps = None
+
+    @property
+    def parts(self) -> list:
+        """``[(edge, t_from, t_to), ...]`` in walking order."""
+        if callable(self._parts):
+            self._parts = self._parts()
+        return self._parts
 
     @property
     def path_m(self) -> np.ndarray:
@@ -160,15 +167,14 @@ class NetworkRoute:
 def _legs(network: Network, points, objective, opts, allowed, snap_radius, weights=None):
     """Search every leg between consecutive points; returns (parts, snaps, info)."""
     if objective in ADDITIVE:  # the compiled path; None where the general one must say what is wrong
-        got = [network.leg_additive(a, b, objective, allowed=allowed, weights=weights, snap_radius=snap_radius, **opts)
+        got = [network.leg_raw(a, b, objective, allowed=allowed, weights=weights, snap_radius=snap_radius, **opts)
                for (a, _), (b, _) in zip(points[:-1], points[1:])]
-        if all(g is not None for g in got):
-            parts = [p for g in got for p in g[0]]
-            snaps = [got[0][1]] + [g[2] for g in got]
-            info = {"settled": sum(g[3]["settled"] for g in got)}
+        if None not in got:
+            snaps = [got[0][0]] + [g[1] for g in got]
+            info = {"settled": int(sum(g[2]["settled"] for g in got))}
             if weights is None:  # the search's own sum: the route's cost (the same pieces, added in walking order)
-                info["cost"] = sum(g[3]["cost"] for g in got)
-            return parts, snaps, info
+                info["cost"] = float(sum(g[2]["cost"] for g in got))
+            return (lambda: [p for g in got for p in network.leg_parts(g)]), snaps, info
     snaps = [network.snap(p, w, snap_radius, allowed) for p, w in points]
     parts, info = [], {"settled": 0}
     for a, b in zip(snaps[:-1], snaps[1:]):
@@ -213,6 +219,7 @@ def plan(network: Network, start, end, objective: str = "inverse-signal", *, sna
 def _finish(network, objective, parts, snaps, opts, info, snap_radius, allowed) -> NetworkRoute:
     cost = info.pop("cost", None)
     if cost is None:
+        parts = parts() if callable(parts) else parts
         cost = network.parts_value(parts, objective, **opts)
     route = NetworkRoute(network, objective, parts, cost, snap={"start_m": snaps[0].dist_m, "end_m": snaps[-1].dist_m},
                          options={**opts, "snap_radius": snap_radius}, info=info)
@@ -254,7 +261,7 @@ def alternatives(network: Network, start, end, k: int, objective: str = "inverse
         last_used = cand.edges_used()
         length = max(cand.length_m, 1e-9)
         if all(sum(m for e, m in last_used.items() if e in r.edges_used()) / length <= ALT_MAX_OVERLAP for r in kept):
-            kept.append(_finish(network, objective, parts, snaps, opts, info, snap_radius, allowed))
+            kept.append(_finish(network, objective, cand.parts, snaps, opts, info, snap_radius, allowed))
     for r in kept:
         r.info["alternatives_rule"] = {"penalty": ALT_PENALTY, "max_overlap": ALT_MAX_OVERLAP}
     return kept

@@ -47,7 +47,8 @@ ADDITIVE = ("shortest", "inverse-signal", "balanced", "coverage")
 
 
 class Snap:
-    """A point on edge ``edge`` at fraction ``t`` from its first node (0..1), ``dist_m`` from the query."""
+    """A point on edge ``edge`` at fraction ``t`` from its first node (0..1), ``dist_m`` from the query;
+    ``xy`` the point (x, y metres)."""
 
     __slots__ = ("edge", "t", "xy", "dist_m")
 
@@ -247,8 +248,7 @@ class Network:
         e, t, d = K.snap_point(float(p[0]), float(p[1]), float(snap_radius), *self._seg, ok, self.bptr, self.bitems,
                                float(self.b0[0]), float(self.b0[1]), self.bsize, self.nbx, self.nby)
         if e >= 0:
-            a, b = self.xy[self.edges[e, 0]], self.xy[self.edges[e, 1]]
-            return Snap(int(e), float(t), a + t * (b - a), float(d))
+            return self._snap_at(int(e), float(t), float(d))
         if not ok.any():
             raise NoRoute("every street of the network meets an avoid area; give smaller avoid areas")
         far = shapely.distance(shapely.points(p), self._segments()[ok]).min()  # the message's distance
@@ -319,6 +319,15 @@ class Network:
         or ``None`` when a point is beyond the radius or no route exists (the caller's general path
         then raises the error that says so). Given ``weights`` (alternatives), the primary potential
         is off and only the length's straight-line bound guides the search."""
+        leg = self.leg_raw(a, b, objective, threshold_dbm=threshold_dbm, lam=lam, allowed=allowed, weights=weights,
+                           snap_radius=snap_radius)
+        return None if leg is None else (self.leg_parts(leg), leg[0], leg[1], leg[2])
+
+    def leg_raw(self, a, b, objective: str, *, threshold_dbm=-100.0, lam=1.0, allowed=None, weights=None,
+                snap_radius: float = 25.0):
+        """:meth:`leg_additive` with the route still compact: ``(snap_a, snap_b, info, chain)`` where
+        ``chain`` is None for a stretch of one edge, else ``(edges, forward flags, first, last)`` for
+        :meth:`leg_parts` (so a caller that may never need the parts pays nothing for them)."""
         vals, P, w1, LD, e1 = self._query_pack(objective, float(threshold_dbm), float(lam))
         if weights is not None:
             w1, LD, e1 = weights, _NO_LD, 0.0
@@ -332,9 +341,14 @@ class Network:
             LD, e1, self._xs, self._ys, HSCALE)
         if st in (1, 2, 4):
             return None
-        sa, sb = self._snap_at(es, ts, ds), self._snap_at(ed, td, dd)
-        parts = [(sa.edge, sa.t, sb.t)] if st == 3 else self._chain(sa, sb, int(last), chain, fw, int(first))
-        return parts, sa, sb, {"settled": int(settled), "cost": float(cost)}
+        return (self._snap_at(es, ts, ds), self._snap_at(ed, td, dd), {"settled": settled, "cost": cost},
+                None if st == 3 else (chain, fw, first, last))
+
+    def leg_parts(self, leg) -> list:
+        """The parts of a leg from :meth:`leg_raw`."""
+        sa, sb, _, chain = leg
+        return [(sa.edge, sa.t, sb.t)] if chain is None else self._chain(sa, sb, int(chain[3]), chain[0], chain[1],
+                                                                          int(chain[2]))
 
     def _query_pack(self, objective: str, threshold_dbm: float, lam: float) -> tuple:
         """What a compiled query of an additive objective needs, cached: piece values, their prefix
@@ -379,7 +393,7 @@ class Network:
     def _snap_at(self, e: int, t: float, d: float) -> Snap:
         u, v = self._edge_list[e]
         (xu, yu), (xv, yv) = self._xy_list[u], self._xy_list[v]
-        return Snap(e, t, np.array([xu + t * (xv - xu), yu + t * (yv - yu)]), d)
+        return Snap(e, t, (xu + t * (xv - xu), yu + t * (yv - yu)), d)
 
     def _work(self):
         """Scratch arrays of a search (costs, predecessors), one set per thread."""

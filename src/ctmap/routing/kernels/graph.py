@@ -35,7 +35,7 @@ from .heap import _less2, _pop2, _push2
 @njit(cache=True, inline="always")
 def _new_heap(cap):
     """Empty arrays of a lexicographic heap with room for ``cap`` entries: keys ``hk1, hk2``, items ``hi``."""
-    return np.empty(cap, np.float64), np.zeros(cap, np.float64), np.empty(cap, np.int64)
+    return np.empty(cap, np.float64), np.empty(cap, np.float64), np.empty(cap, np.int64)
 
 
 @njit(cache=True, inline="always")
