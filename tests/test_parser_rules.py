@@ -148,6 +148,8 @@ def test_via_points_in_other_words(twin, text, via, avoid):
     ("from Forum to Stockmann keeping the signal above -90 xyz", "xyz"),
     ("from (800, 200) to Ateneum", "outside the map"),
     ("from Forum to (350, -40)", "outside the map"),
+    ("Porthania to Hotel Finn on an e-scooter", "e-scooter"),
+    ("from Forum to Stockmann by bicycle, strongest signal", "bicycle"),
 ])
 def test_a_unit_after_a_floor_or_a_point_off_the_map_is_refused(twin, text, names):
     with pytest.raises(NotUnderstood, match=names):

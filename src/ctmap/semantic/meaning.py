@@ -140,7 +140,8 @@ QUALITY = set("good great decent solid strong reliable excellent ok okay fine re
 WAYS = {"streets", "roads", "sidewalks", "pavements"}
 CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing crossings hills hill slope slopes uphill
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
-wheelchair accessible accessibility stroller pram bike cycling cycle scooter car drive driving noise quiet quietest
+wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycling cycle ebike e-bike scooter e-scooter escooter
+moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
 ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
