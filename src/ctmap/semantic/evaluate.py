@@ -294,13 +294,28 @@ def _n_capped(preds) -> int:
     return 0 if isinstance(preds, dict) else sum(1 for p in preds if isinstance(p, dict) and p.get("capped"))
 
 
+def _astar_answers(preds, ids: set) -> dict | None:
+    """``{exact, greedy, unfinished}`` counts of the A* pass that answered each scored query (the
+    predictions' ``astar_pass``, written by ``search="astar"``); None when no prediction says (not an
+    A* row). A query without a prediction counts as unfinished."""
+    if isinstance(preds, dict) or not any(isinstance(p, dict) and "astar_pass" in p for p in preds):
+        return None
+    got = {str(p.get("id")): p.get("astar_pass") for p in preds if isinstance(p, dict)}
+    out = {"exact": 0, "greedy": 0, "unfinished": 0}
+    for i in ids:
+        out[got.get(str(i)) if got.get(str(i)) in out else "unfinished"] += 1
+    return out
+
+
 def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_segment_m: float | None = None,
              details: bool = False) -> dict:
     """Score route models on dataset ``records`` over ``twin``.
 
     ``predictions``: one model's outputs (a list of ``{"id", "text"}`` or ``{id: text}``; row name
     ``model``), or ``{model_name: outputs}`` for several. ``builtin``: names from :data:`BUILTINS`
-    (True = all) for reference rows computed here. Returns ``{"rows": [...], "failures": {model:
+    (True = all) for reference rows computed here. A row whose predictions say which A* pass answered
+    (``astar_pass``) carries ``exact_share`` (share of its queries, 0..1, answered by the exact pass:
+    the model's most likely route; a greedy pass is not admissible) and ``astar_answers`` (the counts). Returns ``{"rows": [...], "failures": {model:
     {reason: count}}, "warnings": [...]}`` (plus ``"queries"`` per-query entries when ``details``).
     """
     if not records:
@@ -315,14 +330,16 @@ def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_seg
     for name in names:
         models[name] = builtin_texts(twin, records, name, stars)
     capped: dict[str, int] = {}  # predictions whose query stopped at the decoder's time cap, per model
+    passes: dict[str, dict | None] = {}  # the A* pass that answered each query, per A* row
     if predictions is not None:
         if isinstance(predictions, dict) and predictions and all(isinstance(v, (list, dict)) for v in predictions.values()):
-            for name, preds in predictions.items():
-                models[name] = _as_texts(preds)
-                capped[name] = _n_capped(preds)
+            named = predictions
         else:
-            models["model"] = _as_texts(predictions)
-            capped["model"] = _n_capped(predictions)
+            named = {"model": predictions}
+        for name, preds in named.items():
+            models[name] = _as_texts(preds)
+            capped[name] = _n_capped(preds)
+            passes[name] = _astar_answers(preds, ids)
     if not models:
         raise InvalidInput("nothing to evaluate: give predictions or built-in rows")
     rows, failures, queries = [], {}, []
@@ -335,6 +352,9 @@ def evaluate(twin, records: list[dict], predictions=None, *, builtin=(), max_seg
                            details=queries if details else None)
         if capped.get(name):
             fails["capped"] = row["capped"] = capped[name]  # beside the reasons: how many ran out of time
+        if passes.get(name) is not None:  # an A* row: the share of its queries the exact pass answered
+            row["astar_answers"] = passes[name]
+            row["exact_share"] = passes[name]["exact"] / len(records)
         rows.append(row)
         failures[name] = fails
     out = {"rows": rows, "failures": failures, "warnings": warnings}
@@ -357,6 +377,8 @@ def markdown_table(result: dict) -> str:
     for row in result["rows"]:
         fails = result["failures"].get(row["model"], {})
         ftxt = ", ".join(f"{k} {v}" for k, v in fails.items() if v) or "none"
+        if row.get("astar_answers"):  # an A* row: which pass answered
+            ftxt += "; A* answered by " + ", ".join(f"{k} {v}" for k, v in row["astar_answers"].items() if v)
         lines.append(f"| {row['model']} | {f(row['success'])} | {f(row['coverage'])} | {f(row['optimality'])} | "
                      f"{f(row['edit_distance'], 3)} | {f(row['frechet_m'], 1)} | {row['n']} | {ftxt} | "
                      f"{ci(row.get('success_ci95'))} / {ci(row.get('coverage_ci95'))} |")

@@ -76,13 +76,14 @@ points, dispatching on the table :data:`STRATEGIES`). Every name is importable f
 
 from ...errors import NoRoute
 from .astar import astar_texts, decode_most_likely, read_cells
-from .beam import _greedy_backtracking, beam_texts, decode_constrained, draw_texts, sample_constrained
+from .beam import _greedy_backtracking, beam_texts, decode_constrained, draw_texts, draws_only_texts, sample_constrained
 from .constraints import RouteConstraints, RouteState, _move_table
 from .free import _free_stepwise, _hf_generate, decode_free, free_text, free_texts
 from .loading import RouteModel, TrainingRun, load_model, untuned_copy
 from .options import (ASTAR_PASSES, CONTEXTS, DECODINGS, SEARCHES, DecodeOptions, Query, _check_temperature,
                       _need_twin)
-from .entry import STRATEGIES, _prompt_from, cheapest_route, decode_record, generate_route, predict, predict_record
+from .entry import (STRATEGIES, _prompt_from, cheapest_route, decode_record, decode_record_notes, generate_route, predict,
+                    predict_record)
 from .reader import _logsoftmax, _Reader, _Stepper
 from .search import (BUDGET_FACTOR, _answer_budget, _constrained_start, _expand, _grow, _Hyp, _legal_moves, _Search,
                      _search_root, _walk_distance, _waypoint_budget, _waypoint_ids)
@@ -92,5 +93,6 @@ __all__ = ["DECODINGS", "SEARCHES", "CONTEXTS", "ASTAR_PASSES", "BUDGET_FACTOR",
            "RouteModel", "TrainingRun", "load_model", "untuned_copy", "RouteConstraints", "RouteState",
            "decode_free", "decode_constrained", "sample_constrained", "decode_most_likely", "read_cells",
            "join_waypoints", "remove_loops", "free_text", "free_texts", "beam_texts", "draw_texts", "astar_texts",
-           "waypoint_texts", "predict_record", "decode_record", "predict", "generate_route", "cheapest_route",
+           "waypoint_texts", "draws_only_texts", "predict_record", "decode_record", "decode_record_notes", "predict",
+           "generate_route", "cheapest_route",
            "NoRoute"]

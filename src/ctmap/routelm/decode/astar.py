@@ -25,7 +25,8 @@ from .waypoints import remove_loops
 
 def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, rss_dbm: np.ndarray, start, end,
                        deadline: float | None = None, prompt_at=None, walk_cells: float | None = None,
-                       passes: tuple[float, ...] = ASTAR_PASSES, batch: int = 32) -> tuple[list[int], bool]:
+                       passes: tuple[float, ...] = ASTAR_PASSES, batch: int = 32,
+                       answered: dict | None = None) -> tuple[list[int], bool]:
     """The route the model finds most likely, by A* search over waypoints (``search="astar"``).
 
     Needs a model read in context ``step`` with Markov attention: its move distribution at a
@@ -44,7 +45,9 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     A waypoint is never visited twice, but a segment may cross an earlier one; such loops are cut
     (:func:`remove_loops`) and the cells written as waypoints again (:func:`simplify_route`, within
     ``max_segment``), so the answer is valid by construction as in the beam. Returns ``(answer ids,
-    reached the end)``; when no pass reached it, the route to the settled cell nearest the destination."""
+    reached the end)``; when no pass reached it, the route to the settled cell nearest the destination.
+    ``answered`` (a dict), when given, receives which pass answered (:func:`_answered`): only the
+    exact pass (weight 0) is the most likely route; a greedy one (weight > 0) is not admissible."""
     if not (rm.markov and prompt_at is not None):
         raise InvalidQuery("the A* search needs a model trained with Markov attention, read in context "
                            "step (preset 'markov'); use the beam search")
@@ -98,14 +101,16 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
                 heapq.heappush(heap, (c + h(qx_, qy_), qx_, qy_))
         return parent, nearest[1], False
 
-    best = None
+    best, weight = None, None
     for kappa in passes:
         got = search(kappa)
         if got[2] or best is None:
-            best = got
+            best, weight = got, kappa
         if not got[2]:
             break  # out of time
     parent, tip, reached = best
+    if answered is not None:
+        answered.update(_answered(weight, reached))
     wps = [tip]
     while wps[-1] != tuple(start):
         px, py = parent[wps[-1][1], wps[-1][0]]
@@ -120,6 +125,16 @@ def decode_most_likely(rm: RouteModel, prompt: list[int], walkable: np.ndarray, 
     return ids + [tok.eos_id], reached
 
 
+def _answered(weight: float | None, reached: bool) -> dict:
+    """What a prediction record says of the A* pass that answered: ``astar_pass`` is ``exact`` (weight
+    0: the most likely route), ``greedy`` (a pass with a positive straight-line weight, not admissible:
+    the exact pass did not finish within the cap) or ``unfinished`` (no pass reached the destination);
+    ``astar_weight`` is that pass's weight, nats per cell (None when unfinished)."""
+    if not reached:
+        return {"astar_pass": "unfinished", "astar_weight": None}
+    return {"astar_pass": "exact" if weight == 0 else "greedy", "astar_weight": float(weight)}
+
+
 def read_cells(rm: RouteModel, sr: _Search, cells: list, rss_dbm: np.ndarray) -> list[np.ndarray]:
     """The move log-probabilities (one row over ``tok.moves`` per cell) of a Markov model read at
     each of ``cells`` alone, in one batched call: the edge costs ``-log p(move | waypoint)`` of
@@ -131,7 +146,9 @@ def read_cells(rm: RouteModel, sr: _Search, cells: list, rss_dbm: np.ndarray) ->
 
 
 def astar_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
-    """The strategy of ``search="astar"``: the model's most likely route (passes ``opts.passes``), then the draws."""
+    """The strategy of ``search="astar"``: the model's most likely route (passes ``opts.passes``), then the
+    draws; which pass answered goes to ``q.notes`` (:func:`_answered`)."""
     args, deadline, walk = _constrained_start(rm, q, opts)
-    ids, _ = decode_most_likely(*args, deadline=deadline, prompt_at=q.prompt_at, walk_cells=walk, passes=opts.passes)
+    ids, _ = decode_most_likely(*args, deadline=deadline, prompt_at=q.prompt_at, walk_cells=walk, passes=opts.passes,
+                                answered=q.notes)
     return [rm.tok.decode_route(ids)] + draw_texts(rm, q, opts, args, deadline, walk)

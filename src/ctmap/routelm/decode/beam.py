@@ -2,7 +2,8 @@
 
 :func:`decode_constrained` (a beam of width ``beam``; ``beam == 1`` is :func:`_greedy_backtracking`)
 and :func:`sample_constrained` (``samples`` draws from the model restricted to the valid moves);
-:func:`beam_texts` is the strategy, :func:`draw_texts` the draws every constrained strategy adds.
+:func:`beam_texts` is the strategy, :func:`draw_texts` the draws every constrained strategy adds,
+:func:`draws_only_texts` the draws alone (``search="draws"``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import time
 
 import numpy as np
 
+from ...semantic.routetext import format_route_text
 from .constraints import RouteState
 from .loading import RouteModel
 from .options import DecodeOptions, Query, _check_temperature
@@ -147,3 +149,12 @@ def beam_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
     args, deadline, walk = _constrained_start(rm, q, opts)
     ids, _ = decode_constrained(*args, beam=opts.beam, deadline=deadline, prompt_at=q.prompt_at, walk_cells=walk)
     return [rm.tok.decode_route(ids)] + draw_texts(rm, q, opts, args, deadline, walk)
+
+
+def draws_only_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
+    """The strategy of ``search="draws"``: the ``opts.samples`` draws alone, no search's route (the
+    cheapest of them under the query's objective answers, as in a search + draws row, which holds the
+    same draws when neither runs into the cap). When no draw finishes, the start alone (unfinished)."""
+    args, deadline, walk = _constrained_start(rm, q, opts)
+    texts = draw_texts(rm, q, opts, args, deadline, walk)
+    return texts or [format_route_text(np.array([q.start], dtype=np.int64))]

@@ -19,7 +19,7 @@ from ...errors import InvalidQuery
 from ...semantic.routetext import SYSTEM_PROMPT, check_route_text, record_cost, route_text_cells, user_query
 from ...twin.model import Twin
 from .astar import astar_texts
-from .beam import beam_texts
+from .beam import beam_texts, draws_only_texts
 from .free import free_texts
 from .loading import RouteModel, load_model
 from .options import DecodeOptions, Query, _need_twin
@@ -27,7 +27,8 @@ from .waypoints import waypoint_texts
 
 # the strategies, by DecodeOptions.strategy: (rm, query, options) -> route texts (the first the strategy's own)
 STRATEGIES: dict[str, Callable[[RouteModel, Query, DecodeOptions], list[str]]] = {
-    "free": free_texts, "waypoints": waypoint_texts, "beam": beam_texts, "astar": astar_texts}
+    "free": free_texts, "waypoints": waypoint_texts, "beam": beam_texts, "astar": astar_texts,
+    "draws": draws_only_texts}
 
 
 def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", twin=None, **options) -> str:
@@ -48,9 +49,20 @@ def predict_record(rm: RouteModel, record: dict, decoding: str = "constrained", 
 
 def decode_record(rm: RouteModel, record: dict, twin, options: DecodeOptions) -> str:
     """:func:`predict_record` with its options made: the route text of the strategy of ``options``."""
+    return decode_record_notes(rm, record, twin, options)[0]
+
+
+def decode_record_notes(rm: RouteModel, record: dict, twin, options: DecodeOptions) -> tuple[str, dict]:
+    """:func:`decode_record` and what the strategy noted of its answer (:attr:`Query.notes`): for
+    ``search="astar"`` the pass that answered (``astar_pass``, ``astar_weight``); when the strategy
+    drew routes (``samples``), ``answer``: ``search`` when its search's own route won the choice by
+    the objective (or no draw finished), else ``draw`` (always ``draw`` for ``search="draws"``)."""
     q = _query(rm, record, twin, options)
     texts = STRATEGIES[options.strategy](rm, q, options)
-    return cheapest_route(twin.grid(), texts, q.start, q.end, record) if len(texts) > 1 else texts[0]
+    best = cheapest_route(twin.grid(), texts, q.start, q.end, record) if len(texts) > 1 else texts[0]
+    if options.samples:
+        q.notes["answer"] = "draw" if options.strategy == "draws" or best is not texts[0] else "search"
+    return best, q.notes
 
 
 def _query(rm: RouteModel, record: dict, twin, opts: DecodeOptions) -> Query:
@@ -104,10 +116,12 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     :class:`~ctmap.routelm.decode.options.DecodeOptions`, as for :func:`predict_record`:
     ``system=False`` drops the system prompt at inference; ``beam`` is the constrained beam width;
     ``context`` is what the model reads before each move (``step`` or ``route``, package docstring);
-    ``samples``, ``temperature``, ``seed``: draws of constrained decoding; ``search``: ``beam`` or
-    ``astar``; ``time_limit_s``: the cap of constrained decoding per query (default
-    :data:`~ctmap.routelm.decode.options.DEFAULT_TIME_LIMIT_S`). A prediction whose query ran until the
-    cap carries ``"capped": true``.
+    ``samples``, ``temperature``, ``seed``: draws of constrained decoding; ``search``: ``beam``,
+    ``astar`` or ``draws`` (the draws alone); ``time_limit_s``: the cap of constrained decoding per query
+    (default :data:`~ctmap.routelm.decode.options.DEFAULT_TIME_LIMIT_S`). A prediction whose query ran
+    until the cap carries ``"capped": true``; one of ``search="astar"`` says which pass answered
+    (``astar_pass``: exact, greedy or unfinished; ``astar_weight``), one with draws whether its search's
+    route or a draw won (``answer``: search or draw; :func:`decode_record_notes`).
     """
     rm = model or load_model(model_dir)
     if isinstance(twin, (str, Path)) or (twin is None and (decoding != "free" or rm.observes) and rm.run.twin_dir):
@@ -121,7 +135,8 @@ def predict(records: list[dict], model_dir, decoding: str = "constrained", twin=
     t0 = last = time.time()
     for n, rec in enumerate(records, 1):
         q0 = time.perf_counter()
-        row = {"id": rec.get("id"), "text": decode_record(rm, rec, twin, opts)}
+        text, notes = decode_record_notes(rm, rec, twin, opts)
+        row = {"id": rec.get("id"), "text": text, **notes}
         if cap is not None and time.perf_counter() - q0 >= cap:  # the search ran until its deadline
             row["capped"] = True
             capped += 1

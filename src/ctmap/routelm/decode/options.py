@@ -7,13 +7,15 @@ strategy's own route; more only when constrained decoding also draws routes), re
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 from ...errors import InvalidQuery
 
 DECODINGS = ("free", "constrained", "waypoints")
-SEARCHES = ("beam", "astar")  # how constrained decoding chooses among valid moves
+# how constrained decoding chooses among valid moves; "draws": no search, only the ``samples`` draws
+# (the cheapest by the query's objective answers: the peer of a search + draws row)
+SEARCHES = ("beam", "astar", "draws")
 CONTEXTS = ("step", "route")
 
 # greediness of the successive A* passes (nats per cell of straight-line distance to the destination):
@@ -71,6 +73,9 @@ class DecodeOptions:
                                "decoding only")
         if self.samples:
             _check_temperature(self.temperature)
+        if self.search == "draws" and not (self.decoding == "constrained" and self.samples >= 1):
+            raise InvalidQuery("search 'draws' answers with the cheapest of the draws alone: it needs constrained "
+                               "decoding and samples of 1 or more")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             raise InvalidQuery(f"the time limit per query must be a positive number of seconds, got {self.time_limit_s}")
 
@@ -88,6 +93,8 @@ class Query:
     needed). start, end : its end cells ``(ix, iy)`` (``meta``, else the user message's).
     prompt : its prompt ids (None for a pretrained model's text prompt). prompt_at : ``pos ->
     prompt ids`` of the query asked from ``pos`` (context ``step``; None in context ``route``).
+    notes : what the strategy says about how it answered, copied into the prediction line (the A*
+    pass that answered, whether a draw won; :func:`ctmap.routelm.decode.entry.predict`).
     """
 
     record: dict
@@ -96,6 +103,7 @@ class Query:
     end: object
     prompt: list[int] | None = None
     prompt_at: Callable | None = None
+    notes: dict = field(default_factory=dict)
 
     @property
     def messages(self) -> list[dict]:
