@@ -29,7 +29,6 @@ import json
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -285,9 +284,9 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="default")
-    ap.add_argument("--max-minutes", type=float, default=None, help="override the preset's training time cap")
+    ap.add_argument("--max-minutes", type=float, default=None, help="the training safety cap, minutes (default: 4x the preset's budget; a run stopped on it is recorded as capped)")
     ap.add_argument("--ablation-minutes", type=float, default=None,
-                    help="training cap of the two ablation models (default: same as the main model)")
+                    help="safety cap of the two ablation models (default: same as the main model)")
     ap.add_argument("--beam", type=int, default=1, help="constrained beam width (1 = greedy)")
     ap.add_argument("--limit", type=int, default=None, help="score only the first N test queries")
     ap.add_argument("--untuned-limit", type=int, default=20, help="queries for the untuned constrained row")
@@ -322,16 +321,17 @@ def main() -> None:
     say(f"{len(test)} test queries")
 
     base = get_preset(args.preset)
-    main_p = replace(base, max_minutes=args.max_minutes) if args.max_minutes else base
-    abl_p = replace(main_p, max_minutes=args.ablation_minutes) if args.ablation_minutes else main_p
+    main_cap = args.max_minutes or "preset"  # the safety net (a capped model is recorded as such)
+    abl_cap = args.ablation_minutes or main_cap
     models = {}
-    for key, variant, preset in (("main", "full", main_p), ("no_instruction", "no_system", abl_p),
-                                 ("shortest_targets", "shortest_targets", abl_p)):
+    for key, variant, cap in (("main", "full", main_cap), ("no_instruction", "no_system", abl_cap),
+                              ("shortest_targets", "shortest_targets", abl_cap)):
         m = out / "models" / key
         say(f"training {key} on {data[variant]}")
-        run = train(tdir, data[variant], m, preset=preset, seed=args.seed, progress=say)
-        results["training"][key] = {k: run[k] for k in ("train_seconds", "first_loss", "final_loss", "val_loss",
-                                                        "n_params", "steps", "epochs_done", "stopped_on_time")}
+        run = train(tdir, data[variant], m, preset=base, seed=args.seed, progress=say, cap_minutes=cap)
+        results["training"][key] = {k: run.get(k) for k in ("train_seconds", "first_loss", "final_loss", "val_loss",
+                                                            "n_params", "steps", "steps_planned", "epochs_done",
+                                                            "capped")}
         models[key] = m
 
     def rows_for(variant_records):

@@ -115,6 +115,48 @@ def test_training_again_is_a_no_op_and_other_config_is_refused(model, synthetic,
         train(synthetic, data, m, preset="tiny", seed=1, progress=lambda s: None)
 
 
+def test_training_is_defined_by_steps_not_by_the_clock(model, synthetic, data, tmp_path, monkeypatch):
+    """A preset trains all its steps whatever the machine's speed: on a clock that makes the run last
+    twice the preset's budget (past the former 3-minute cap) the same steps give the same losses and
+    the same configuration hash; the safety cap, when it fires, is recorded (capped, steps done of
+    planned) and ``ctmap reproduce`` refuses such a model unless --allow-capped."""
+    import importlib
+    import types
+
+    from ctmap.routelm import train
+    from ctmap.routelm.model import get_preset
+    from ctmap.reproduce.steps_model import check_complete
+
+    m, run = model
+    assert run["steps"] == run["steps_planned"] and not run["capped"] and not run["stopped_on_time"]
+    assert "max_minutes" in get_preset("tiny").to_dict()  # the presets' hashes are what they were
+    budget_s = get_preset("tiny").max_minutes * 60
+    clock = {"t": 1e6, "dt": 2 * budget_s / run["steps"]}  # about one clock reading per step
+
+    def slow_clock():
+        clock["t"] += clock["dt"]
+        return clock["t"]
+
+    T = importlib.import_module("ctmap.routelm.train")  # the module (ctmap.routelm.train is also the function)
+    monkeypatch.setattr(T, "time", types.SimpleNamespace(time=slow_clock))
+    slow = train(synthetic, data, tmp_path / "slow", preset="tiny", progress=lambda s: None)
+    monkeypatch.undo()
+    assert slow["train_seconds"] > budget_s and not slow["capped"]
+    assert slow["steps"] == slow["steps_planned"] == run["steps"] and slow["config_hash"] == run["config_hash"]
+    assert (tmp_path / "slow" / "loss.csv").read_text() == (m / "loss.csv").read_text()
+    capped = train(synthetic, data, tmp_path / "capped", preset="tiny", cap_minutes=1e-6, progress=lambda s: None)
+    assert capped["capped"] and capped["steps"] < capped["steps_planned"] == run["steps_planned"]
+    assert capped["config_hash"] == run["config_hash"]  # the cap is an execution setting
+    assert json.loads((tmp_path / "capped" / "run.json").read_text())["capped"]
+    with pytest.raises(InvalidInput, match="--allow-capped") as err:
+        check_complete({"full": run, "no_system": capped}, allow_capped=False)
+    assert f"stopped at step {capped['steps']} of {capped['steps_planned']}" in str(err.value)
+    assert check_complete({"full": run, "no_system": capped}, allow_capped=True) == ["no_system"]
+    assert check_complete({"full": run, "old": {"stopped_on_time": False}}, allow_capped=False) == []
+    with pytest.raises(InvalidInput, match="time cap"):
+        train(synthetic, data, tmp_path / "bad", preset="tiny", cap_minutes=0.0)
+
+
 @pytest.mark.parametrize("context", ["step", "route"])
 def test_constrained_routes_are_valid_by_construction(model, synthetic, test_records, context):
     """Every constrained output is a legal cell path from the start; those that end at the end score valid."""
@@ -676,6 +718,66 @@ def test_astar_search_through_predict(model, synthetic, test_records):
         predict(test_records[:1], m, "constrained", twin=synthetic, search="astar", context="route")
 
 
+def test_astar_predictions_say_which_pass_answered_and_rows_their_exact_share(model, synthetic, test_records):
+    """Each A* prediction names the pass that answered (the exact pass, weight 0, is the model's most
+    likely route; a greedy pass with a straight-line weight is not admissible) and the harness gives
+    the row its exact share: 1.0 with the greedy passes disabled, 0.0 when only a greedy pass runs,
+    0.0 (all unfinished) when the cap leaves no time; a beam row has none."""
+    from ctmap.routelm import predict
+    from ctmap.routelm.decode.astar import _answered
+    from ctmap.semantic.evaluate import evaluate
+
+    m, _ = model
+    recs = test_records[:3]
+    exact = predict(recs, m, "constrained", twin=synthetic, search="astar", passes=(0.0,), time_limit_s=None)
+    assert [(p["astar_pass"], p["astar_weight"]) for p in exact] == [("exact", 0.0)] * 3
+    greedy = predict(recs, m, "constrained", twin=synthetic, search="astar", passes=(0.2,), time_limit_s=None)
+    assert [(p["astar_pass"], p["astar_weight"]) for p in greedy] == [("greedy", 0.2)] * 3
+    late = predict(recs, m, "constrained", twin=synthetic, search="astar", time_limit_s=1e-9)
+    assert [(p["astar_pass"], p["astar_weight"]) for p in late] == [("unfinished", None)] * 3
+    beam = predict(recs, m, "constrained", twin=synthetic, beam=2)
+    res = evaluate(synthetic, recs, {"exact": exact, "greedy": greedy, "late": late, "beam": beam})
+    rows = {r["model"]: r for r in res["rows"]}
+    assert rows["exact"]["exact_share"] == 1.0 and rows["exact"]["astar_answers"] == {"exact": 3, "greedy": 0, "unfinished": 0}
+    assert rows["greedy"]["exact_share"] == 0.0 and rows["greedy"]["astar_answers"]["greedy"] == 3
+    assert rows["greedy"]["success"] == 100.0  # a greedy pass still reaches the destination
+    assert rows["late"]["exact_share"] == 0.0 and rows["late"]["astar_answers"]["unfinished"] == 3
+    assert "exact_share" not in rows["beam"] and "astar_pass" not in beam[0]
+    # default passes (greedy first): the exact pass answers whenever it finishes, as it does here uncapped
+    default = predict(recs, m, "constrained", twin=synthetic, search="astar", time_limit_s=None)
+    assert [p["text"] for p in default] == [p["text"] for p in exact]
+    assert all(p["astar_pass"] == "exact" for p in default)
+    assert _answered(0.05, True) == {"astar_pass": "greedy", "astar_weight": 0.05}
+    assert _answered(0.0, False)["astar_pass"] == "unfinished"
+
+
+def test_draws_only_row_is_never_better_than_the_search_and_the_same_draws(model, synthetic, test_records):
+    """``search="draws"`` answers with the cheapest of the draws alone (the peer row of 'A* + draws',
+    both chosen by the scoring objective J): uncapped, both rows hold the same draws, so per query
+    the row with the A* route too never costs more; every draws-only answer is a draw."""
+    from ctmap.routelm import predict
+    from ctmap.semantic.evaluate import evaluate
+    from ctmap.semantic.routetext import check_route_text, record_cost
+
+    m, _ = model
+    grid = synthetic.grid()
+    both = predict(test_records, m, "constrained", twin=synthetic, search="astar", samples=4, time_limit_s=None)
+    draws = predict(test_records, m, "constrained", twin=synthetic, search="draws", samples=4, time_limit_s=None)
+    assert all(p["answer"] == "draw" and "astar_pass" not in p for p in draws)
+    assert all(p["answer"] in ("search", "draw") and p["astar_pass"] == "exact" for p in both)
+
+    def cost(rec, text):
+        cells, _ = check_route_text(grid, text, rec["meta"]["start"], rec["meta"]["end"],
+                                    max_segment_m=rec["meta"].get("waypoint_spacing_m"))
+        return np.inf if cells is None else record_cost(grid, cells, rec)
+
+    for rec, a, d in zip(test_records, both, draws):
+        assert cost(rec, a["text"]) <= cost(rec, d["text"]) + 1e-9, rec["id"]
+    rows = {r["model"]: r for r in evaluate(synthetic, test_records, {"both": both, "draws": draws})["rows"]}
+    assert rows["draws"]["coverage"] <= rows["both"]["coverage"] + 1e-9
+    assert "exact_share" not in rows["draws"] and rows["both"]["exact_share"] == 1.0
+
+
 def test_queries_that_reach_the_time_cap_are_flagged_and_counted(model, synthetic, test_records):
     """Every decoder has a default per-query cap; a query that runs until it is flagged in its
     prediction and counted by the harness beside the failure reasons."""
@@ -711,13 +813,14 @@ def test_decode_options_are_checked_when_made_and_frozen():
         "constrained", 4, "beam", "step", ASTAR_PASSES, "beam")
     assert DecodeOptions("constrained", search="astar").strategy == "astar"
     assert DecodeOptions("waypoints").strategy == "waypoints" and DecodeOptions("free").strategy == "free"
-    assert set(STRATEGIES) == {"free", "waypoints", "beam", "astar"}
+    assert set(STRATEGIES) == {"free", "waypoints", "beam", "astar", "draws"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         o.beam = 2
     for kw, msg in (({"decoding": "x"}, "unknown decoding"), ({"context": "y"}, "unknown context"),
                     ({"search": "z"}, "unknown search"), ({"samples": -1}, "draws are a count"),
                     ({"decoding": "free", "samples": 2}, "constrained decoding only"),
-                    ({"samples": 1, "temperature": 0}, "temperature must be positive")):
+                    ({"samples": 1, "temperature": 0}, "temperature must be positive"),
+                    ({"search": "draws"}, "samples of 1 or more")):
         with pytest.raises(InvalidQuery, match=msg):
             DecodeOptions(**kw)
     run = TrainingRun.from_dict({"preset": {"markov": True}, "max_segment": 7.5, "n_params": 10})

@@ -33,7 +33,11 @@ class Preset:
     n_layer, n_head, n_embd : transformer depth, heads and width.
     epochs : passes over the training records; batch_size : records per step; lr : peak AdamW
     learning rate (linear warm-up over ``warmup`` of the steps, cosine decay to 10%).
-    max_minutes : wall-clock cap of training (the run records whether it stopped on it).
+    max_minutes : the preset's time budget on this project's 2-core machine, minutes. Training is
+        defined by its steps and does not stop on it: the wall-clock safety net is
+        :data:`ctmap.routelm.train.CAP_FACTOR` times it (``train(cap_minutes=)`` overrides; a run
+        stopped by it is recorded as ``capped``). Kept in :meth:`to_dict` as before, so the
+        configuration hash of a preset is what it was (its steps are the same).
     augment : sub-routes added per training route (with its reversal; :mod:`ctmap.routelm.targets`),
         0 for none; recover : expert routes from cells off each training route (recovery examples,
         :func:`ctmap.routelm.targets.recovery_routes`), 0 for none; compact_tol : allowed relative
@@ -73,9 +77,8 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    # tiny trains in under half a minute on the tests' small twin; its cap is a safety stop far
-    # above that, so that the step schedule alone sets its learning rate (a run near its cap
-    # anneals by time: load would change the weights)
+    # tiny trains in under half a minute on the tests' small twin, default in about 10 minutes; the
+    # safety net is CAP_FACTOR x max_minutes (12 and 48 minutes) and the schedule follows the steps alone
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True, threads=2),
@@ -172,16 +175,13 @@ def set_threads(n: int = 2) -> None:
     torch.set_num_threads(max(1, min(2, int(n))))
 
 
-def cosine_lr(step: int, total: int, warmup: float, time_frac: float = 0.0) -> float:
-    """Learning-rate multiplier: linear warm-up over ``warmup`` of the steps, cosine to 0.1.
-
-    The schedule's progress is the larger of ``step / total`` and ``time_frac`` (the share of the
-    preset's time cap used), so a run that stops on its time cap has still annealed.
-    """
+def cosine_lr(step: int, total: int, warmup: float) -> float:
+    """Learning-rate multiplier: linear warm-up over ``warmup`` of the steps, cosine to 0.1; by the
+    step count alone, so the schedule (and the model) does not depend on the machine's speed."""
     w = max(1, int(warmup * total))
     if step < w:
         return (step + 1) / w
-    t = max((step - w) / max(1, total - w), float(time_frac))
+    t = (step - w) / max(1, total - w)
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
 
 

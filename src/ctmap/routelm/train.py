@@ -44,6 +44,12 @@ from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_ro
 from .tokenizer import RouteTokenizer
 
 CHECKPOINT_EVERY_S = 60.0
+# Training is defined by its steps: a preset trains all its epochs whatever the machine's speed. The
+# wall-clock cap is only a safety net, by default this many times the preset's time budget
+# (Preset.max_minutes); when it fires, run.json says so ("capped", steps done of planned) and
+# ``ctmap reproduce`` refuses to score the model unless asked (--allow-capped).
+CAP_FACTOR = 4.0
+PRESET_CAP = "preset"  # cap_minutes default: CAP_FACTOR x the preset's budget
 
 
 # ---------------------------------------------------------------------- data
@@ -152,7 +158,8 @@ def _features(grid, p) -> np.ndarray | None:
 
 # ---------------------------------------------------------------------- training
 def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=None, seed: int = 0,
-          threads: int | None = None, progress: Callable[[str], None] | None = None) -> dict:
+          threads: int | None = None, progress: Callable[[str], None] | None = None,
+          cap_minutes: float | None | str = PRESET_CAP) -> dict:
     """Train a route model on ``dataset_dir/train.jsonl`` and write it to ``out_dir``.
 
     Parameters
@@ -165,15 +172,23 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     seed : seed of initialisation, batching and the validation split.
     threads : PyTorch CPU threads, at most 2 (``None``: the preset's, :class:`~ctmap.routelm.model.Preset`).
     progress : callable receiving progress lines (default: stderr).
+    cap_minutes : the wall-clock safety net, minutes (default :data:`CAP_FACTOR` x the preset's
+        ``max_minutes``; None: none). An execution setting like ``threads``, so not part of the run's
+        configuration hash: the preset's steps define the model, and a run that stops on the cap is
+        an unfinished model, recorded as such (``capped``).
 
     Returns the run record (also ``out_dir/run.json``): ``preset``, ``data_sha256``, ``n_train``,
     ``n_val``, ``n_params``, ``train_seconds``, ``first_loss``, ``final_loss``, ``val_loss`` (per
-    epoch), ``stopped_on_time``, ...
+    epoch), ``steps`` (done) and ``steps_planned``, ``capped`` (stopped on the safety net before its
+    last step; ``stopped_on_time`` is the former name), ``cap_minutes``, ...
     """
     import torch  # lazy: pulls torch
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     p = get_preset(preset)
+    cap = p.max_minutes * CAP_FACTOR if cap_minutes == PRESET_CAP else cap_minutes
+    if cap is not None and not float(cap) > 0:
+        raise InvalidInput(f"the training time cap must be a positive number of minutes (or none), got {cap}")
     threads = p.threads if threads is None else int(threads)
     set_threads(threads)
     ds = Path(dataset_dir)
@@ -199,6 +214,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         done = json.loads(run_file.read_text())
         if done.get("config_hash") == config_hash:
             say(f"{out}: already trained with this configuration (run.json); nothing to do")
+            done.setdefault("capped", bool(done.get("stopped_on_time")))  # a run.json of before the name
             return done
         raise InvalidInput(f"{out} holds a model trained with another configuration; choose a new --out")
     out.mkdir(parents=True, exist_ok=True)
@@ -258,15 +274,15 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
 
     t0 = time.time() - state["elapsed"]
     last_say = last_ckpt = time.time()
-    stopped_on_time = False
+    capped = False
     lengths = [len(s) for s, _ in tr]
-    while state["epoch"] < p.epochs and not stopped_on_time:
+    while state["epoch"] < p.epochs and not capped:
         brng = np.random.default_rng(seed * 1000 + state["epoch"])
         batches = _batches(lengths, p.batch_size, brng)
         done_in_epoch = state["step"] - state["epoch"] * steps_per_epoch
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
-                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup, _time_frac(state, total, p.max_minutes))
+                g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)  # by steps alone: no clock
             loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -284,9 +300,10 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
             if now - last_ckpt > CHECKPOINT_EVERY_S:
                 save_ckpt()
                 last_ckpt = now
-            if state["elapsed"] > p.max_minutes * 60:
-                stopped_on_time = True
-                say(f"stopping on the preset's time cap ({p.max_minutes} min)")
+            if cap is not None and state["elapsed"] > cap * 60 and state["step"] < total:
+                capped = True
+                say(f"stopping on the safety cap ({cap:g} min) at step {state['step']} of {total}: an unfinished "
+                    "model (run.json says capped; ctmap reproduce refuses it unless --allow-capped)")
                 break
         else:
             state["epoch"] += 1
@@ -313,8 +330,9 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     run = {"kind": "ctmap-routelm", "config_hash": config_hash, **config,
            "twin_dir": twin_dir, "n_train": len(tr_recs), "n_examples": len(tr), "n_val": n_val, "n_params": n_parameters(model),
            "max_tokens": max_len, "n_positions": int(getattr(model.config, "n_positions", max_len * 3)),
-           "answer_rss": bool(answer_rss), "observe": bool(p.observe and tok is not None), "max_segment": max_segment, "detour": detour, "steps": state["step"], "epochs_done": state["epoch"],
-           "train_seconds": round(train_seconds, 1), "stopped_on_time": stopped_on_time,
+           "answer_rss": bool(answer_rss), "observe": bool(p.observe and tok is not None), "max_segment": max_segment, "detour": detour, "steps": state["step"], "steps_planned": total, "epochs_done": state["epoch"],
+           "train_seconds": round(train_seconds, 1), "capped": capped, "stopped_on_time": capped,
+           "cap_minutes": cap,
            "first_loss": float(np.mean(losses[:k])), "final_loss": float(np.mean(losses[-k:])),
            "val_loss": state["val_loss"], "threads": threads}
     _write_loss_files(out, losses, state["val_loss"], steps_per_epoch)
@@ -323,18 +341,6 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     ckpt.unlink(missing_ok=True)
     say(f"trained in {train_seconds:.0f}s: loss {run['first_loss']:.3f} -> {run['final_loss']:.3f}; wrote {out}")
     return run
-
-
-def _time_frac(state: dict, total: int, max_minutes: float) -> float:
-    """Share of the time cap used, when the run is on course to hit the cap (else 0).
-
-    A run that fits its cap follows the step schedule alone, so it is deterministic; one that will
-    stop on the cap anneals by time instead, so it still ends at the low learning rate."""
-    cap = max_minutes * 60.0
-    elapsed, step = state["elapsed"], state["step"]
-    if step < 10 or elapsed / step * total <= cap:
-        return 0.0
-    return elapsed / cap
 
 
 def _write_loss_files(out: Path, losses: list[float], val_loss: list[float], steps_per_epoch: int) -> None:

@@ -20,17 +20,26 @@ def train_cmd(
     base_model: Path = typer.Option(None, "--base-model", help="local pretrained checkpoint to fine-tune with "
                                     "LoRA instead of training a small model from scratch (nothing is downloaded)"),
     seed: int = typer.Option(0, "--seed"),
+    cap_minutes: float = typer.Option(None, "--cap-minutes",
+                                      help="wall-clock safety net, minutes (default 4x the preset's budget; 0: "
+                                           "none); the preset's steps define the model, and a run stopped on the "
+                                           "cap is recorded as capped in run.json"),
     as_json: bool = typer.Option(False, "--json", help="print the run record (run.json) as JSON"),
 ) -> None:
     """Train a route model on D/train.jsonl; writes M/ (model, tokenizer, run.json, loss.png)."""
     from ...routelm import train  # lazy: scipy.ndimage and numba at import (seconds); torch on use
 
-    run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed)
+    if cap_minutes is not None and cap_minutes < 0:
+        raise InvalidQuery(f"--cap-minutes must be 0 (no cap) or positive, got {cap_minutes}")
+    cap = "preset" if cap_minutes is None else (cap_minutes or None)
+    run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed, cap_minutes=cap)
     if as_json:
         typer.echo(json.dumps(run, indent=1))
     else:
         typer.echo(f"trained {run['n_params']:,} parameters in {run['train_seconds']:.0f} s: loss "
-                   f"{run['first_loss']:.3f} -> {run['final_loss']:.3f}; model in {out}")
+                   f"{run['first_loss']:.3f} -> {run['final_loss']:.3f}; model in {out}"
+                   + (f"; STOPPED ON THE SAFETY CAP at step {run.get('steps')} of {run.get('steps_planned')} "
+                      "(capped: ctmap reproduce will not score it)" if run.get("capped") else ""))
 
 
 def predict_cmd(
@@ -42,8 +51,10 @@ def predict_cmd(
     no_system_prompt: bool = typer.Option(False, "--no-system-prompt", help="drop the system message at inference"),
     beam: int = typer.Option(4, "--beam", help="beam width of constrained decoding (1 = greedy)"),
     search: str = typer.Option("beam", "--search",
-                               help="how constrained decoding chooses: beam (beam search of width --beam) or astar "
-                                    "(the model's most likely route, A* over waypoints; Markov-attention models)"),
+                               help="how constrained decoding chooses: beam (beam search of width --beam), astar "
+                                    "(the model's most likely route, A* over waypoints; Markov-attention models; "
+                                    "each prediction says which pass answered, astar_pass exact or greedy) or draws "
+                                    "(no search: the cheapest of the --samples draws)"),
     samples: int = typer.Option(0, "--samples",
                                 help="constrained decoding also draws N routes from the model and answers with the "
                                      "cheapest of the search's route and the draws under the query's objective"),
