@@ -2,6 +2,7 @@
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,21 +92,59 @@ def test_quick_reproduction(quick_run):
     assert len(ids[0]) == saved["model"]["n_test"] and all(i == ids[0] for i in ids)
     assert not any(json.loads((out / "models" / v / "run.json").read_text())["stopped_on_time"]
                    for v in saved["model"]["training"])
+    m = saved["model"]
+    assert m["capped_models"] == [] and all(t["steps"] == t["steps_planned"] and not t["capped"]
+                                            for t in m["training"].values())
+    assert {t["chosen_on"] for t in m["tuning"]} <= {"test", "validation", "none"}
+    _check_model_rows(saved, out)
+
+
+def _check_model_rows(saved, out):
+    """The contract of results.json's ``model_rows`` (issue 21), the A* rows' exact share from their
+    predictions, and the draws-only row beside A* + draws (both chosen by J; never better uncapped)."""
+    m, rows = saved["model"], saved["model_rows"]
+    keys = {"model", "decoding", "split", "area", "seed", "n", "coverage", "coverage_ci95", "success", "success_ci95",
+            "optimality", "edit_distance", "exact_share"}
+    assert rows and all(keys <= set(r) for r in rows)
+    area = json.loads((Path(saved["twin"]["dir"]) / "twin.json").read_text())["name"]
+    labels = [r["model"] for r in m["table1"]] + [r["model"] for r in m["ablations"]
+                                                  if not r["model"].startswith("full model")]  # a Table I row again
+    assert {r["label"] for r in rows} == set(labels)
+    for r in rows:
+        assert r["split"] == m["split"]["rule"] and r["seed"] == 0 and r["n"] == m["n_test"]
+        assert r["area"] == area
+        lo, hi = r["coverage_ci95"]
+        assert lo - 1e-9 <= r["coverage"] <= hi + 1e-9 and r["success_ci95"][0] <= r["success"] <= r["success_ci95"][1]
+        assert (r["exact_share"] is not None) == ("A*" in r["decoding"])
+    by_label = {r["label"]: r for r in rows}
+    n_draws = m["samples"]
+    both = by_label[f"route model, constrained, A* + {n_draws} draws, best by J"]
+    alone = by_label[f"route model, constrained, {n_draws} draws only, best by J"]
+    astar = by_label["route model, constrained, A* (most likely route)"]
+    assert both["decoding"] == f"constrained A* + {n_draws} draws, best by J" and alone["exact_share"] is None
+    assert astar["model"] == "full" and by_label["shortest route"]["decoding"] == "builtin"
+    preds = {f.stem: [json.loads(line) for line in f.read_text().splitlines()] for f in (out / "predictions").glob("*.jsonl")}
+    a_preds = next(p for k, p in preds.items() if k.endswith("A___most_likely_route"))
+    assert astar["exact_share"] == sum(p["astar_pass"] == "exact" for p in a_preds) / len(a_preds)
+    capped = [k for k, p in preds.items() if "draws" in k and any(x.get("capped") for x in p)]
+    if not capped:  # the same draws in both rows: the one that also holds the A* route never covers less
+        assert alone["coverage"] <= both["coverage"] + 1e-9
 
 
 @pytest.mark.slow
 @pytest.mark.raytrace
-def test_quick_reproduction_reruns_the_same_on_two_workers(quick_run, tmp_path, small_twin_dir):
+def test_quick_reproduction_reruns_the_same_in_one_process(quick_run, tmp_path, small_twin_dir):
     """Same seeds, same numbers (the twin is cached, so no ray-tracing tolerance enters); the rerun
-    predicts the route-model rows in two processes: the same rows as the serial first run. (Slow: a
-    second training of the quick models, about 2.5 minutes; ``make test-slow`` runs it.)"""
+    predicts the route-model rows in this process: the same rows as the first run's two worker
+    processes. (Slow: a second training of the quick models, about 2.5 minutes; ``make test-slow``
+    runs it.)"""
     from ctmap.reproduce import reproduce
 
     out, _ = quick_run
     saved = json.loads((out / "results.json").read_text())
     g = saved["gains"]
     again = reproduce(tmp_path / "R2", quick=True, seed=0, twin_dir=small_twin_dir, steps=["pairs", "gains", "model"],
-                      workers=2)
+                      workers=1)
     assert again["pairs"] == saved["pairs"]
     assert np.isclose(again["gains"]["cum_power_ratio"]["median"], g["cum_power_ratio"]["median"])
     m0, m1 = saved["model"], again["model"]
@@ -125,4 +164,4 @@ def test_quick_reproduction_reruns_the_same_on_two_workers(quick_run, tmp_path, 
             assert a == pytest.approx(b, nan_ok=True), a["model"]
             compared += 1
     assert compared >= len(m0["table1"]) + len(m0["ablations"]) - 3  # at most the three constrained rows skipped
-    assert "--workers 2" in again["run"]["command"]
+    assert "--workers 1" in again["run"]["command"]

@@ -60,14 +60,19 @@ class ReproduceConfig:
     # prompt dropped at inference): such a policy wanders until its cap or its length budget
     unfamiliar_limit_s: float = 6.0
     workers: int = 2  # processes predicting the route-model rows in parallel (1: in this process)
+    # processes training the three route models side by side (1: one after the other, here); the
+    # default preset trains on 2 threads, so only the quick mode's one-thread tiny models go side by side
+    train_workers: int = 1
+    # score a route model whose training stopped on its wall-clock safety cap (refused by default)
+    allow_capped: bool = False
 
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
-                       dataset_pairs=300, model_preset="tiny", latency_queries=30, model_queries=3,
+                       dataset_pairs=200, model_preset="tiny", latency_queries=30, model_queries=3,
                        ablation_constrained=False, beam=1, samples=4, untuned_constrained=False,
-                       decode_time_limit_s=10.0, workers=1)
+                       decode_time_limit_s=10.0, workers=2, train_workers=2)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 

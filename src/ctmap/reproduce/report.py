@@ -166,6 +166,18 @@ def _report_timing(r: Report, results: dict) -> None:
     r.add()
 
 
+def _words(value) -> str:
+    """A tuning value as text: numbers with ``:g``, lists joined by commas, words as they are."""
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_words(v) for v in value)
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
+def _ci(r: Report, path: str, digits: int = 1) -> str:
+    """A ``[lo, hi]`` interval of ``results`` as text ("n/a" when undefined)."""
+    return "n/a" if lookup(r.results, path) is None else f"[{r.v(path + '.0', digits)}, {r.v(path + '.1', digits)}]"
+
+
 def _report_model(r: Report, results: dict) -> None:
     m = results["model"]
     r.add("## 4. Route language model: Table I and ablations")
@@ -194,37 +206,56 @@ def _report_model(r: Report, results: dict) -> None:
               f"{greedy} nats per cell to go: a route within seconds) and then an exact one (Dijkstra) within the "
               "same cap; the answer is the exact route when it finishes in time, else the last greedy pass's. The "
               "model's probabilities alone choose; no planner cost enters.")
+    if m.get("astar"):
+        r.add()
+        r.add("Each A* prediction records which pass answered (`astar_pass`: exact, greedy with its weight, or "
+              "unfinished); the column 'exact share' is the share of a row's queries answered by the exact pass, "
+              "the only one that returns the model's most likely route (a greedy pass's straight-line weight is "
+              "not admissible). For the row with draws it is the share of its A* candidates that were exact.")
     if m.get("samples"):
         r.add()
         first = "A*" if m.get("astar") else "beam"
-        r.add(f"The row 'least J of {first} + {r.v('model.samples', 0)} draws' answers each query with the cheapest, "
-              f"under the query's objective, of the {first} route and "
-              f"{r.v('model.samples', 0)} routes drawn from the model (temperature 1, the same constraints, within "
-              "the same cap per query): the model writes every candidate; the objective, which the harness "
-              "scores, only chooses among them. No planner enters.")
+        r.add(f"Two rows are selected by the scoring objective J itself: '{first} + {r.v('model.samples', 0)} draws, "
+              f"best by J' answers each query with the cheapest, under the query's objective, of the {first} route "
+              f"and {r.v('model.samples', 0)} routes drawn from the model (temperature 1, the same constraints, within "
+              f"the same cap per query), and '{r.v('model.samples', 0)} draws only, best by J' with the cheapest of "
+              f"the same draws alone: what the draws add, and what the {first} route adds to them. The model writes "
+              "every candidate and no planner enters, but J is the metric the harness scores, so these rows are an "
+              "oracle choice among the model's routes, not the model's own answer.")
     if m.get("unfamiliar_limit_s"):
         r.add()
         r.add(f"Rows that read a model off its training (the untuned model; the system prompt dropped at "
               f"inference) were capped at {r.v('model.unfamiliar_limit_s', 0)} s per query: such a policy wanders "
               "until its cap or its length budget.")
     r.add()
+    if m.get("capped_models"):
+        r.add()
+        r.add("**Scored with --allow-capped**: the training of " + ", ".join(f"'{v}'" for v in m["capped_models"])
+              + " stopped on its wall-clock safety cap before the preset's last step, so those rows are not the "
+              "preset's model.")
+    r.add()
+    r.add(f"CI: {r.v('model.ci.level_pct', 0)} % percentile-bootstrap intervals over the n scored queries "
+          f"({r.v('model.ci.resamples', 0)} resamples). Exact share: see above (A* rows only).")
+    r.add()
     rows = []
     for i, row in enumerate(m["table1"]):
         k = f"model.table1.{i}"
-        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
-                     r.v(k + ".edit_distance", 2), r.v(k + ".frechet_m", 1)])
+        rows.append([row["model"], r.v(k + ".coverage"), _ci(r, k + ".coverage_ci95"), r.v(k + ".optimality"),
+                     r.v(k + ".success"), _ci(r, k + ".success_ci95"), r.v(k + ".edit_distance", 2),
+                     r.v(k + ".frechet_m", 1), r.v(k + ".n", 0), r.v(k + ".exact_share", 2)])
     for i, row in enumerate(PAPER["table1"]):
         k = f"paper.table1.{i}"
-        rows.append([row["model"], r.v(k + ".coverage"), r.v(k + ".optimality"), r.v(k + ".success"),
-                     r.v(k + ".edit_distance", 2), "-"])
-    r.table(["model", "coverage (%)", "optimality (%)", "success (%)", "edit distance", "Fréchet (m)"], rows)
+        rows.append([row["model"], r.v(k + ".coverage"), "-", r.v(k + ".optimality"), r.v(k + ".success"), "-",
+                     r.v(k + ".edit_distance", 2), "-", "-", "-"])
+    r.table(["model", "coverage (%)", "CI", "optimality (%)", "success (%)", "CI", "edit distance",
+             "Fréchet (m)", "n", "exact share"], rows)
     if m.get("ablations"):
         rows = []
         for i, row in enumerate(m["ablations"]):
             k = f"model.ablations.{i}"
-            rows.append([row["study"], row["model"], r.v(k + ".coverage"), r.v(k + ".success"),
-                         r.v(k + ".edit_distance", 2)])
-        r.table(["ablation", "variant", "coverage (%)", "success (%)", "edit distance"], rows)
+            rows.append([row["study"], row["model"], r.v(k + ".coverage"), _ci(r, k + ".coverage_ci95"),
+                         r.v(k + ".success"), r.v(k + ".edit_distance", 2), r.v(k + ".n", 0)])
+        r.table(["ablation", "variant", "coverage (%)", "CI", "success (%)", "edit distance", "n"], rows)
         r.add(f"Paper: instruction tuning with/without {r.v('paper.table2_instruction.with.coverage')} / "
               f"{r.v('paper.table2_instruction.without.coverage')} coverage, {r.v('paper.table2_instruction.with.success')} / "
               f"{r.v('paper.table2_instruction.without.success')} % success; signal encoding vs shortest only "
@@ -232,6 +263,13 @@ def _report_model(r: Report, results: dict) -> None:
               f"system prompt full / none {r.v('paper.table4_prompt.full.success')} / "
               f"{r.v('paper.table4_prompt.no_system_prompt.success')} % success.")
         r.add()
+    if m.get("tuning"):
+        r.add("What each decoding constant, cap and preset was chosen on (`model.tuning`; 'test': chosen "
+              "before the validation split existed, on test queries of the former split by pair, so the rows "
+              "above are not free of it; 'none': set by hand, not from scores):")
+        r.add()
+        r.table(["constant", "value", "chosen on", "how"],
+                [[t["constant"], _words(t["value"]), t["chosen_on"], t["how"]] for t in m["tuning"]])
     for fig in m.get("figures", []):
         r.add(f"![{fig}]({fig})")
         r.add()

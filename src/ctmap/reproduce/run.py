@@ -22,14 +22,15 @@ from .steps_model import step_model
 
 def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
               beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None,
-              samples: int | None = None) -> dict:
+              samples: int | None = None, allow_capped: bool = False) -> dict:
     """Run the reproduction into directory ``out``; return the results dict.
 
     ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
     the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
     ``samples`` override the mode's route-model settings (test queries scored, constrained beam
-    width, decoding cap per query in seconds, prediction processes, draws of the least-J row; 0: no
-    such row).
+    width, decoding cap per query in seconds, prediction processes, draws of the best-by-J rows; 0: no
+    such rows). ``allow_capped`` scores route models whose training stopped on its wall-clock safety
+    cap (refused by default: InvalidInput naming them, before any row is predicted).
     """
     cfg = ReproduceConfig.make(out, quick, seed, twin_dir)
     extra = ""
@@ -45,6 +46,9 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
             raise InvalidQuery(f"--samples must be 0 or more, got {samples}")
         cfg.samples = int(samples)
         extra += f" --samples {samples}"
+    if allow_capped:
+        cfg.allow_capped = True
+        extra += " --allow-capped"
     cfg.out.mkdir(parents=True, exist_ok=True)
     steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
     unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}
@@ -56,28 +60,39 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     results["run"] = {"command": cmd, "seed": seed, "quick": quick,
                       "machine": f"{platform.machine()} with {os.cpu_count()} cores"}
     rng = np.random.default_rng(seed)
-    twin = step_twin(cfg, results)
+    step_s = results["run"]["step_s"] = {}  # wall time of each step, printed at the end
+
+    def timed(name, fn, *args):
+        t = time.perf_counter()
+        got = fn(*args)
+        step_s[name] = time.perf_counter() - t
+        return got
+
+    twin = timed("twin", step_twin, cfg, results)
     t0 = time.perf_counter()
     twin.grid().prepare()  # landmark bounds and bottleneck tree, once per twin (as the server does)
-    results["twin"]["routing_prepare_s"] = time.perf_counter() - t0
+    results["twin"]["routing_prepare_s"] = step_s["routing_prepare"] = time.perf_counter() - t0
     routes = None
     if "pairs" in steps or "update" in steps:
         _progress("step 2: three named pairs")
-        routes = step_pairs(cfg, twin, results, rng)
+        routes = timed("pairs", step_pairs, cfg, twin, results, rng)
     if "gains" in steps:
         _progress("step 3: gains over random pairs")
-        step_gains(cfg, twin, results, np.random.default_rng(seed + 1))
+        timed("gains", step_gains, cfg, twin, results, np.random.default_rng(seed + 1))
     if "model" in steps:
         _progress("step 4: dataset, route model, Table I and ablations")
-        step_model(cfg, twin, results)
+        timed("model", step_model, cfg, twin, results)
     if "update" in steps:
         _progress("step 5: live update")
-        step_update(cfg, twin, routes, results)
+        timed("update", step_update, cfg, twin, routes, results)
     if "timing" in steps:
         _progress("step 6: timing")
-        step_timing(cfg, twin, results, np.random.default_rng(seed + 2))
+        timed("timing", step_timing, cfg, twin, results, np.random.default_rng(seed + 2))
     results["run"]["total_s"] = time.perf_counter() - t_start
     write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
     write_atomic(cfg.out / "report.md", write_report(cfg, results))
+    _progress("seconds per step: " + ", ".join(f"{k} {v:.0f}" for k, v in step_s.items())
+              + (", of which in step 4: " + ", ".join(f"{k} {v:.0f}" for k, v in results["model"]["step_s"].items())
+                 if "model" in results else ""))
     _progress(f"report: {cfg.out / 'report.md'}")
     return results

@@ -14,10 +14,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from .. import routelm
+from ..errors import InvalidInput
 from ..fileio import read_jsonl, write_atomic
 from ..routelm.model import set_threads
+from ..routelm.train import CAP_FACTOR
 from ..semantic.dataset import build_dataset
-from ..semantic.evaluate import evaluate, table_figure
+from ..semantic.evaluate import BOOTSTRAP_RESAMPLES, evaluate, table_figure
 from ..twin.model import Twin
 from .config import _progress
 from .figures import _plot_loss
@@ -25,10 +27,62 @@ from .figures import _plot_loss
 TABLE1_BUILTINS = ("oracle", "shortest", "paper", "greedy")
 
 
+ROW_KEYS = ("coverage", "optimality", "success", "edit_distance", "frechet_m", "n", "coverage_ci95", "success_ci95",
+            "optimality_ci95", "edit_distance_ci95", "exact_share", "capped")
+
+
 def _row(row: dict, name: str, study: str | None = None) -> dict:
-    out = {"model": name, **{k: row.get(k) for k in ("coverage", "optimality", "success", "edit_distance", "frechet_m", "n")}}
+    out = {"model": name, **{k: row.get(k) for k in ROW_KEYS}}
     if study:
         out["study"] = study
+    return out
+
+
+def check_complete(runs: dict, allow_capped: bool) -> list[str]:
+    """The variants whose training stopped on the wall-clock safety net (``capped`` in run.json:
+    fewer steps than the preset plans); InvalidInput naming them unless ``allow_capped``, since such
+    a model is not the preset's and its scores would depend on the machine's speed."""
+    capped = [v for v, r in runs.items() if r.get("capped", r.get("stopped_on_time"))]
+    if capped and not allow_capped:
+        parts = [f"'{v}' stopped at step {runs[v].get('steps')} of {runs[v].get('steps_planned') or 'its plan'} "
+                 f"({runs[v].get('cap_minutes') or 'the'} min cap)" for v in capped]
+        raise InvalidInput("the route model " + "; ".join(parts) + " on the training safety cap, so it is not "
+                           "the preset's model and will not be scored; train it again on a less busy machine "
+                           "(a new --out, or delete its models/ directory), or pass --allow-capped to score it "
+                           "anyway (the report then says so)")
+    return capped
+
+
+def _decoding(kw: dict, beam: int) -> str:
+    """How a row decodes, in words (``model_rows``): free, waypoints + planner, or the constrained
+    search (beam B, A*, draws alone) with its draws; the draws rows answer with the least ``J`` of their
+    candidates (the scoring objective selects)."""
+    dec = kw["decoding"]
+    if dec == "constrained":
+        search, n = kw.get("search", "beam"), kw.get("samples", 0)
+        text = {"beam": f"constrained beam {beam}", "astar": "constrained A*", "draws": "constrained"}[search]
+        if n:
+            text += (f" {n} draws only" if search == "draws" else f" + {n} draws") + ", best by J"
+    else:
+        text = {"waypoints": "waypoints + planner"}.get(dec, dec)
+    return text + (", no system prompt" if kw.get("system") is False else "")
+
+
+def model_rows(cfg, twin, labels: list[tuple[str, dict]], by_name: dict, split: str) -> list[dict]:
+    """The ``model_rows`` of results.json (one per scored row, the issue's contract): ``{model,
+    decoding, split, area, seed, n, coverage, coverage_ci95, success, success_ci95, optimality,
+    edit_distance, exact_share}`` plus ``label`` (the row's name in Table I / the ablations). ``model``:
+    the trained variant (full, no_system, shortest_targets), ``untuned``, or a built-in row's name
+    (decoding ``builtin``); ``area``: the twin's name; ``exact_share``: A* rows only, else None."""
+    out = []
+    for label, kw in labels:
+        row = by_name[label]
+        out.append({"model": kw.get("model", "builtin"), "decoding": _decoding(kw, cfg.beam) if "decoding" in kw
+                    else "builtin", "split": split, "area": twin.manifest.get("name", "twin"), "seed": cfg.seed,
+                    "n": row["n"], "coverage": row["coverage"], "coverage_ci95": row.get("coverage_ci95"),
+                    "success": row["success"], "success_ci95": row.get("success_ci95"),
+                    "optimality": row["optimality"], "edit_distance": row["edit_distance"],
+                    "exact_share": row.get("exact_share"), "label": label})
     return out
 
 
@@ -39,7 +93,9 @@ def _split_pct(data_dir: Path) -> list[float]:
 
 
 def step_model(cfg, twin, results):
-    """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations."""
+    """Dataset, three trainings (full, no instruction, shortest-only targets), Table I, ablations.
+    A model stopped on its training safety cap is refused (:func:`check_complete`) unless
+    ``cfg.allow_capped``."""
     t0 = time.perf_counter()
     data = cfg.out / "dataset"
     build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=data)
@@ -49,12 +105,12 @@ def step_model(cfg, twin, results):
     for variant in ("no_system", "shortest_targets"):
         variants[variant] = cfg.out / f"dataset-{variant}"
         build_dataset(twin, pairs=cfg.dataset_pairs, seed=cfg.seed, out=variants[variant], variant=variant)
-    runs, models = {}, {}
-    for variant, ddir in variants.items():
-        models[variant] = cfg.out / "models" / variant
-        _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset)")
-        runs[variant] = routelm.train(twin, ddir, models[variant], preset=cfg.model_preset, seed=cfg.seed,
-                                      progress=_progress)
+    t_data_all = time.perf_counter() - t0
+    t_train = time.perf_counter()
+    models = {variant: cfg.out / "models" / variant for variant in variants}
+    runs = _train_all(cfg, twin, variants, models)
+    t_train = time.perf_counter() - t_train
+    capped = check_complete(runs, cfg.allow_capped)
     full = models["full"]
     # (row label, predict options); Table I rows first, then the ablation variants
     decodings = ("free", "constrained") if cfg.ablation_constrained else ("free",)
@@ -65,10 +121,12 @@ def step_model(cfg, twin, results):
     if cfg.astar:
         runs_to_score.append(("route model, constrained, A* (most likely route)",
                               dict(model_dir=full, decoding="constrained", search="astar")))
-    if cfg.samples:  # the draws join the best route of the search the run uses
+    if cfg.samples:  # the draws join the best route of the search the run uses; beside it, the draws alone
         first, search = ("A*", "astar") if cfg.astar else ("beam", "beam")
-        runs_to_score.append((f"route model, constrained, least J of {first} + {cfg.samples} draws",
+        runs_to_score.append((f"route model, constrained, {first} + {cfg.samples} draws, best by J",
                               dict(model_dir=full, decoding="constrained", samples=cfg.samples, search=search)))
+        runs_to_score.append((f"route model, constrained, {cfg.samples} draws only, best by J",
+                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search="draws")))
     runs_to_score += [
         ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
         ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
@@ -89,11 +147,15 @@ def step_model(cfg, twin, results):
              dict(model_dir=full, decoding=dec, system=False, unfamiliar=True)),
         ]
     runs_to_score += [(label, kw) for _, _, label, kw in studies]
+    t_pred = time.perf_counter()
     preds, timings = _predict_rows(cfg, twin, test, runs_to_score)
+    t_pred = time.perf_counter() - t_pred
     for label, pred in preds.items():  # per query, so that a failure can be named and rerun
         slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_")
         write_atomic(cfg.out / "predictions" / f"{slug}.jsonl", "".join(json.dumps(p) + "\n" for p in pred))
+    t_eval = time.perf_counter()
     ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
+    t_eval = time.perf_counter() - t_eval
     by_name = {row["model"]: row for row in ev["rows"]}
     names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
              "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}
@@ -103,6 +165,11 @@ def step_model(cfg, twin, results):
     for study, ref, label, _ in sorted(studies, key=lambda t: t[0]):
         ablations.append(_row(by_name[ref], f"full model ({ref.split(', ')[1]})", study))
         ablations.append(_row(by_name[label], label, study))
+    variant_of = {str(d): v for v, d in models.items()}
+    scored = [(b, {"model": b}) for b in TABLE1_BUILTINS] + [
+        (label, {**kw, "model": "untuned" if kw.get("untuned") else variant_of[str(kw["model_dir"])]})
+        for label, kw in runs_to_score]
+    split = json.loads((data / "metadata.json").read_text())["split"]
     _plot_loss(models, cfg.out / "training_loss.png")
     table_figure(table1, cfg.out / "table1.png")
     results["model"] = {
@@ -111,11 +178,17 @@ def step_model(cfg, twin, results):
         "n_test": len(test),
         "n_test_split": len(read_jsonl(data / "test.jsonl")),
         "split_pct": _split_pct(data),
-        "split": json.loads((data / "metadata.json").read_text())["split"],
+        "split": split,
+        "capped_models": capped,
+        "ci": {"level_pct": 95, "resamples": BOOTSTRAP_RESAMPLES},
+        "tuning": tuning_record(cfg),
         "preset": cfg.model_preset,
         "training": {v: {"seconds": r.get("train_seconds"), "first_loss": r.get("first_loss"),
-                         "final_loss": r.get("final_loss"), "n_params": r.get("n_params")} for v, r in runs.items()},
+                         "final_loss": r.get("final_loss"), "n_params": r.get("n_params"), "steps": r.get("steps"),
+                         "steps_planned": r.get("steps_planned"), "capped": bool(r.get("capped"))}
+                     for v, r in runs.items()},
         "predict_time_s": timings,
+        "step_s": {"datasets": t_data_all, "training": t_train, "predicting": t_pred, "scoring": t_eval},
         "beam": cfg.beam,
         "samples": cfg.samples,
         "astar": cfg.astar,
@@ -127,6 +200,61 @@ def step_model(cfg, twin, results):
         "failures": ev["failures"],
         "figures": ["table1.png", "training_loss.png"],
     }
+    rename = {b: names[b] for b in TABLE1_BUILTINS}
+    results["model_rows"] = model_rows(cfg, twin, [(rename.get(label, label), kw) for label, kw in scored],
+                                       {rename.get(r["model"], r["model"]): r for r in ev["rows"]}, split.get("rule"))
+
+
+def tuning_record(cfg) -> list[dict]:
+    """What each decoding constant, cap and preset of the route-model rows was chosen on (results.json
+    ``model.tuning``, the report's table), as recorded in the project's history: ``constant``,
+    ``value`` (a number, a list of numbers, or words), ``chosen_on`` (``test``, ``validation`` or
+    ``none``: set by hand, not from scores) and ``how`` (in words, no digits: the report's numbers all
+    come from results). The constants marked ``test`` were chosen before the validation split
+    existed, on test queries of the former split by pair; ``benchmarks/tune_decoding.py`` picks them
+    on ``val.jsonl`` instead."""
+    pair_test = "the first {} test queries of the former split by pair (default twin, full model)"
+    recheck = "; re-check on val.jsonl with benchmarks/tune_decoding.py"
+    full = not cfg.quick
+    return [
+        {"constant": "A* passes (nats per cell to go)", "value": list(routelm.decode.ASTAR_PASSES),
+         "chosen_on": "test", "how": pair_test.format("twenty") + recheck},
+        {"constant": "length budget factor (x the largest training detour)", "value": routelm.decode.BUDGET_FACTOR,
+         "chosen_on": "test", "how": pair_test.format("forty") + recheck},
+        {"constant": "decoding cap per query (s)", "value": cfg.decode_time_limit_s or "none",
+         "chosen_on": "test" if full else "none",
+         "how": "the time per query measured on a full run over the test split by pair" if full
+         else "quick mode: by hand, for the run's length"},
+        {"constant": "cap of the rows read off their training (s)", "value": cfg.unfamiliar_limit_s,
+         "chosen_on": "none", "how": "by hand, for run time (those rows score near zero at any cap)"},
+        {"constant": "beam width", "value": cfg.beam, "chosen_on": "test" if full else "none",
+         "how": "raised from four to eight between full runs scored on the test split by pair" if full
+         else "quick mode: greedy with back-up, for run time"},
+        {"constant": "draws, temperature", "value": [cfg.samples, 1.0], "chosen_on": "none",
+         "how": "by hand (run time); temperature one is the model's own distribution"},
+        {"constant": "training preset (architecture, epochs, augmentation)", "value": cfg.model_preset,
+         "chosen_on": "test", "how": "by hand across earlier trainings whose rows were scored on the test split "
+         "by pair; no selection on validation recorded"},
+        {"constant": "training safety cap (x the preset's time budget)", "value": CAP_FACTOR, "chosen_on": "none",
+         "how": "a safety net, not a setting: a run it stops is refused (ctmap reproduce --allow-capped)"},
+    ]
+
+
+def _train_one(twin, variant: str, ddir, mdir, cfg) -> tuple[str, dict]:
+    _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset)")
+    return variant, routelm.train(twin, ddir, mdir, preset=cfg.model_preset, seed=cfg.seed, progress=_progress)
+
+
+def _train_all(cfg, twin, variants: dict, models: dict) -> dict:
+    """The run records of the variants' trainings, in ``cfg.train_workers`` processes (each trains one
+    model at a time with its preset's threads; the same models as in this process, since training
+    follows its steps alone) when the twin is on disk, else one after the other here."""
+    jobs = [(variant, variants[variant], models[variant]) for variant in variants]
+    if cfg.train_workers <= 1 or twin.path is None:
+        return dict(_train_one(twin, v, d, m, cfg) for v, d, m in jobs)
+    with ProcessPoolExecutor(cfg.train_workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_train_one, str(twin.path), v, d, m, cfg) for v, d, m in jobs]
+        return dict(f.result() for f in futures)
 
 
 @functools.lru_cache(maxsize=2)

@@ -23,12 +23,14 @@ def register(app: typer.Typer) -> None:
         beam: Optional[int] = typer.Option(None, "--beam", help="Constrained-decoding beam width (1 = greedy with back-up)."),
         decode_limit: Optional[float] = typer.Option(None, "--decode-limit", help="Cap of constrained decoding per query, seconds (an unfinished route counts as a failure)."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Processes predicting the route-model rows in parallel."),
-        samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the row that answers with the cheapest of the A* route and the draws (0: no such row)."),
+        samples: Optional[int] = typer.Option(None, "--samples", help="Routes drawn from the model for the rows that answer with the cheapest by J of the A* route and the draws, and of the draws alone (0: no such rows)."),
+        allow_capped: bool = typer.Option(False, "--allow-capped", help="Score route models whose training stopped on its wall-clock safety cap (refused by default)."),
     ) -> None:
         """Reproduce the paper: twin, named routes, gains, dataset + route model (Table I, ablations), live update, timing."""
         from ...reproduce import reproduce  # lazy: every stage, numba included (seconds at import)
 
         reproduce(out, quick=quick, seed=seed, twin_dir=twin,
                   steps=[s.strip() for s in steps.split(",")] if steps else None, model_queries=model_queries,
-                  beam=beam, decode_limit_s=decode_limit, workers=workers, samples=samples)
+                  beam=beam, decode_limit_s=decode_limit, workers=workers, samples=samples,
+                  allow_capped=allow_capped)
         typer.echo(f"Report written to {out / 'report.md'} (numbers in {out / 'results.json'})")
