@@ -229,11 +229,10 @@ def _report_model(r: Report, results: dict) -> None:
               "until its cap or its length budget.")
     r.add()
     if m.get("capped_models"):
-        r.add()
         r.add("**Scored with --allow-capped**: the training of " + ", ".join(f"'{v}'" for v in m["capped_models"])
               + " stopped on its wall-clock safety cap before the preset's last step, so those rows are not the "
               "preset's model.")
-    r.add()
+        r.add()
     r.add(f"CI: {r.v('model.ci.level_pct', 0)} % percentile-bootstrap intervals over the n scored queries "
           f"({r.v('model.ci.resamples', 0)} resamples). Exact share: see above (A* rows only).")
     r.add()
@@ -249,6 +248,12 @@ def _report_model(r: Report, results: dict) -> None:
                      r.v(k + ".edit_distance", 2), "-", "-", "-"])
     r.table(["model", "coverage (%)", "CI", "optimality (%)", "success (%)", "CI", "edit distance",
              "Fréchet (m)", "n", "exact share"], rows)
+    r.add("The paper's rows are not like for like: its model writes free text without seeing the map (our "
+          "'free decoding' row is that setting; the constrained rows see the twin and cannot leave it), and its "
+          f"coverage is not ours: its ablations reach {r.v('paper.table2_instruction.without.coverage')} and "
+          f"{r.v('paper.table3_signal.signal.coverage')} %, so it is not a mean of per-query ratios J*/J capped at "
+          "one, as here (a route cheaper than the oracle's counts as one, never more).")
+    r.add()
     if m.get("ablations"):
         rows = []
         for i, row in enumerate(m["ablations"]):
