@@ -44,8 +44,9 @@ def check_complete(runs: dict, allow_capped: bool) -> list[str]:
     a model is not the preset's and its scores would depend on the machine's speed."""
     capped = [v for v, r in runs.items() if r.get("capped", r.get("stopped_on_time"))]
     if capped and not allow_capped:
-        parts = [f"'{v}' stopped at step {runs[v].get('steps')} of {runs[v].get('steps_planned') or 'its plan'} "
-                 f"({runs[v].get('cap_minutes') or 'the'} min cap)" for v in capped]
+        parts = [f"'{v}' stopped at step {runs[v].get('steps')} of {runs[v].get('steps_planned') or 'its plan'} ("
+                 + (f"{runs[v]['cap_minutes']:g} min cap)" if runs[v].get("cap_minutes") else "its time cap)")
+                 for v in capped]
         raise InvalidInput("the route model " + "; ".join(parts) + " on the training safety cap, so it is not "
                            "the preset's model and will not be scored; train it again on a less busy machine "
                            "(a new --out, or delete its models/ directory), or pass --allow-capped to score it "
