@@ -36,8 +36,10 @@ STRONG = "inverse-signal"
 
 @dataclass
 class ReproduceConfig:
-    """Sizes of one reproduction run. ``quick`` fits the whole run in about 8 minutes on 2 cores
-    (measured 500 s with another job beside it; its three tiny models train in 1-2 minutes each)."""
+    """Sizes of one reproduction run. ``quick`` is the same pipeline, smaller (160 dataset pairs, three
+    tiny models trained side by side on the 2 cores, 3 scored queries, rows predicted on 2 workers, a
+    5 s decoding cap), meant to finish within 5 minutes on this 2-core machine from a fresh twin build
+    (docs/RESULTS.md has the measurement)."""
 
     out: Path
     quick: bool = False
@@ -70,9 +72,9 @@ class ReproduceConfig:
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
-                       dataset_pairs=200, model_preset="tiny", latency_queries=30, model_queries=3,
+                       dataset_pairs=160, model_preset="tiny", latency_queries=30, model_queries=3,
                        ablation_constrained=False, beam=1, samples=4, untuned_constrained=False,
-                       decode_time_limit_s=10.0, workers=2, train_workers=2)
+                       decode_time_limit_s=5.0, workers=2, train_workers=2)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 
