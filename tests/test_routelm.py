@@ -262,6 +262,9 @@ def test_cli_errors_are_one_line(tmp_path, data):
                                  "--out", str(tmp_path / "P.jsonl")])
     assert r.exit_code == 2 and "InvalidInput" in r.output
     assert not (tmp_path / "P.jsonl").exists()
+    r = CliRunner().invoke(app, ["train", str(tmp_path / "nowhere"), str(data), "--out", str(tmp_path / "M"),
+                                 "--cap-minutes", "-1"])
+    assert r.exit_code == 2 and "--cap-minutes" in r.output and len(r.output.strip().splitlines()) == 1
 
 
 def test_base_model_without_weights_is_a_clear_error(tmp_path, synthetic, data):
