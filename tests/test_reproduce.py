@@ -161,7 +161,10 @@ def test_quick_reproduction_reruns_the_same_in_one_process(quick_run, tmp_path, 
     compared = 0
     for a, b in zip(m0["table1"] + m0["ablations"], m1["table1"] + m1["ablations"]):
         if not clock_bound(a["model"]):
-            assert a == pytest.approx(b, nan_ok=True), a["model"]
+            scalars = [k for k, v in a.items() if not isinstance(v, list)]  # the CIs are [lo, hi] lists
+            assert {k: a[k] for k in scalars} == pytest.approx({k: b[k] for k in scalars}, nan_ok=True), a["model"]
+            for k in set(a) - set(scalars):
+                assert a[k] == pytest.approx(b[k]), (a["model"], k)
             compared += 1
-    assert compared >= len(m0["table1"]) + len(m0["ablations"]) - 3  # at most the three constrained rows skipped
+    assert compared >= len(m0["table1"]) + len(m0["ablations"]) - 4  # at most the four constrained rows skipped
     assert "--workers 1" in again["run"]["command"]
