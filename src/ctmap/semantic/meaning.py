@@ -57,8 +57,8 @@ PROTOTYPES = {
 
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
-                "shortest speed speedy rapid hurried walking distance",
-    "coverage": "drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
+                "shortest speed speedy rapid hurried distance",
+    "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal consistent consistently seamless unbroken",
@@ -72,7 +72,7 @@ VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
 NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting".split())
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
-              "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered".split())
+              "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
 DEVICES = set("""phone phones mobile cellphone smartphone iphone android smartwatch watch tablet ipad laptop headset
 glasses hotspot tracker device devices receive received""".split())
@@ -95,7 +95,8 @@ prefers preferred preferring favour favor optimise optimize optimising optimizin
 OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise minimize minimising minimizing maximise
 maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
 #: phrases voting for the shortest route
-SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
+SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut down on|not much)\s+(?:the\s+)?(?:walking|distance)|"
+                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
                            r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b"
                            r"(?!\s+(?:offline|without|with no|out of|below|under|disconnected|in dead|on weak|with weak))")
 #: asking for signal without a break along the whole way is the coverage objective
@@ -145,6 +146,9 @@ moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
 ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
+#: "a connected cane", "my networked watch": an adjective of the device, not a wish for the route
+DEVICE_ADJ = re.compile(r"\b(a|an|my|our|his|her|their)\s+(?:internet[- ]|network[- ]|always[- ])?(?:connected|networked|online|smart)\s+"
+                        r"(?!(?:route|routes|path|paths|way|walk|option|itinerary|all|the|whole|trip|journey)\b)(?=[a-z])")
 #: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
 KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS
                         | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
@@ -216,6 +220,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
+    if DEVICE_ADJ.search(joined):  # "a connected cane": what the device is, not how the route should be
+        words = DEVICE_ADJ.sub(r"\1 ", joined).split()
+        joined = " ".join(words)
     if EVERY_STEP.search(joined):  # "coverage at every step": all the way (not a unit)
         words = EVERY_STEP.sub("all the way", joined).split()
     core = [w for w in words if w not in filler]

@@ -48,6 +48,7 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
+from .roles import arrows, role_cues
 
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
@@ -88,11 +89,12 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*|\s+>{1,2}\s+(?![-+]?\d)", " to ", text)  # "A -> B", "A > B" (not "> -90")
+    t, state.chain = arrows(text)  # "A -> B", "A ➡️ B", "A – B" (:mod:`.roles`)
+    t = re.sub(r"\s+>{1,2}\s+(?![-+]?\d)", " to ", t)  # "A > B" (not "> -90")
     t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
     t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
     t = state.read_words(t)
-    t = state.extract_points(t)
+    t = role_cues(state.extract_points(t))  # points first: a role cue never splits one
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
     t = state.extract_preferences(t)
@@ -120,6 +122,7 @@ class _State(QuantityPasses, ObjectivePasses):
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
         self.soft_length: str | None = None  # "not too long": length matters too
         self.both = False  # "both short and with good signal"
+        self.chain = False  # "A -> B -> C": the places between the first and the last are via points
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
@@ -156,7 +159,8 @@ class _State(QuantityPasses, ObjectivePasses):
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
-        t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last)\b)", " ", t)  # "the stream to keep going"
+        t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
+                   r"buffer|freeze|disconnect|stall|glitch)\b)", " ", t)  # "the stream to keep going"
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
@@ -164,6 +168,10 @@ class _State(QuantityPasses, ObjectivePasses):
         t = _comma_lists(VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t)))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
+        # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
+        # same role is given a place elsewhere says nothing
+        segments = [(r, w) for r, w in segments if w or r not in ("start", "end")
+                    or not any(r2 == r and any(x not in FILLER for x in w2) for r2, w2 in segments)]
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
             if role == "between":
@@ -186,7 +194,7 @@ class _State(QuantityPasses, ObjectivePasses):
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
         ends = [p for p in self.places if p.role == "end"]
-        if len(ends) > 1 and re.search(r"\bthen\b", t):  # "from A to B and then to C": B is a via point
+        if len(ends) > 1 and (re.search(r"\bthen\b", t) or self.chain):  # "from A to B and then to C": B is a via point
             for p in ends[:-1]:
                 p.role = None
                 self.places.remove(p)
@@ -259,6 +267,8 @@ class _State(QuantityPasses, ObjectivePasses):
             else:
                 cur.append(w)
         parts.append(cur)
+        if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
+            parts[0] = parts[0][1:]
         for part in parts:
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)

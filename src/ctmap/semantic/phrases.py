@@ -15,7 +15,7 @@ NUM = r"[-+]?\d+(?:\.\d+)?"
 _UNIT_M = r"(?:\s*(?:m|meters?|metres?)\b)?"
 _DBM = r"\s*(?:dbm|db)\b"
 _PCT = rf"({NUM})\s*(?:%|percent\b|per cent\b|pct\b)"
-_SHORTEST_REF = r"(?:\s*(?:than|of)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
+_SHORTEST_REF = r"(?:\s*(?:than|of|compared to|over)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
 _LONGER = rf"(?:\s*(?:longer|more distance|more walking|extra(?:\s*(?:distance|length|walking))?|detour|additional distance){_SHORTEST_REF}?)"
 _QUANT = r"(?:no more than|not more than|at most|up to|max(?:imum)?|less than|under|no longer than|not longer than|only)"
 
@@ -27,6 +27,9 @@ GEO_PATTERNS = [
     # 60.17°N 24.94°E (hemisphere letters), optionally in parentheses
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ns])\b\s*[,;]?\s*({NUM})\s*°?\s*([ew])\b\s*\)?"), "hemi_ne"),
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ew])\b\s*[,;]?\s*({NUM})\s*°?\s*([ns])\b\s*\)?"), "hemi_en"),
+    # N60.17 E24.94 (hemisphere letters first)
+    (re.compile(rf"\b([ns])\s*(\d+(?:\.\d+)?)\s*°?\s*[,;]?\s*([ew])\s*(\d+(?:\.\d+)?)\s*°?(?![\w.])"), "pre_ne"),
+    (re.compile(rf"\b([ew])\s*(\d+(?:\.\d+)?)\s*°?\s*[,;]?\s*([ns])\s*(\d+(?:\.\d+)?)\s*°?(?![\w.])"), "pre_en"),
     # 60.17°, 24.94° (degree signs say it is not metres; the order is read from the map)
     (re.compile(rf"\(?\s*({NUM})\s*°\s*[,;]?\s*({NUM})\s*°\s*\)?"), "degrees"),
     # gps / lat,lon / lat/lon (60.17, 24.94)
@@ -37,6 +40,11 @@ METRE_PATTERNS = [
     # the two numbers apart ("(100)" is no point "(10, 0)")
     re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
     re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
+]
+#: "140 m east, 220 m north" (and north first): metres from the map's origin
+EAST_NORTH = [
+    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b"), False),
+    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b"), True),
 ]
 BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
 
@@ -59,7 +67,10 @@ THRESHOLD_NO_UNIT = re.compile(
     r"(?:above|over|at least|no less than|not less than|not below|never below|never under|no lower than|not lower than|"
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
+#: "detour limit 40%", "detour cap of 1.5x": the limit word says nothing more
+DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max)\b")
 DETOUR_PATTERNS = [
+    (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])"), "factor"),
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
@@ -73,9 +84,9 @@ DETOUR_PATTERNS = [
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
     (re.compile(rf"(?:walk|walking|go|going|accept|accepting)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
-                rf"(?:\s+(?:walking|distance))?"), "pct"),
+                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:(?:i'm|i am|we're|we are|that's|it's)\s+)?(?:ok|okay|fine|happy|good|alright)\s+with\s+(?:up to\s+|at most\s+)?"
-                rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?"), "pct"),
+                rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the|its|my)\s+"
                 rf"(?:distance|length|route length|walking distance)"), "factor"),
 ]
@@ -87,14 +98,17 @@ _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
-    ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
+    ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
+              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
-    ("widest", r"maximin|max[- ]min|(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
+    ("widest", r"maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
+               r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
+               r"(?:is|be|being|stays?|remains?)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|as (?:high|strong|good) as possible)"
                r"|bottleneck|widest"
                r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
-               r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
+               r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
@@ -144,13 +158,14 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 # "by way of X", "stopping at X" -> via X)
 AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
                       r"(?:through|via|past|by|near|across|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
-                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
+                      r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping|exclude|excluding|except|circumvent|circumventing)"
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
                     r"(?:by|through|past|via)|"
-                    r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
+                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
+                    r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
                     r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
@@ -160,7 +175,7 @@ STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)
                         r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
-                 "an", "at", "my", "our", "metres", "meters", "m", "local"}
+                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord"}
 FILLER = set("""
 find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
 directions direction please pls can could would will you i we want wants need needs like what whats is are be s

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import BARE_PAIR, DETOUR_PATTERNS, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS
+from .phrases import BARE_PAIR, DETOUR_LIMIT, DETOUR_PATTERNS, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS
 
 
 class QuantityPasses:
@@ -34,7 +34,11 @@ class QuantityPasses:
             t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
         for pat in METRE_PATTERNS:
             t = pat.sub(self._pair, t)
-        return t
+        for pat, north_first in EAST_NORTH:  # "140 m east, 220 m north"
+            t = pat.sub(lambda m, nf=north_first: self._add_point(
+                float(m.group(2 if nf else 1)), float(m.group(1 if nf else 2)),
+                f"({_fmt(m.group(2 if nf else 1))}, {_fmt(m.group(1 if nf else 2))})"), t)
+        return re.sub(r"[\(\[]\s*(<p\d+>)\s*[\)\]]", r"\1", t)  # "(lon 24.94, lat 60.17)": the brackets are the point's
 
     def extract_points_bare(self, t: str) -> str:
         return BARE_PAIR.sub(self._pair, t)
@@ -79,6 +83,10 @@ class QuantityPasses:
         elif kind == "hemi_ne":
             lat = float(m.group(1)) * (-1 if m.group(2) == "s" else 1)
             lon = float(m.group(3)) * (-1 if m.group(4) == "w" else 1)
+        elif kind in ("pre_ne", "pre_en"):  # "N60.17 E24.94"
+            (h1, v1), (h2, v2) = (m.group(1), m.group(2)), (m.group(3), m.group(4))
+            sgn = {"n": 1, "e": 1, "s": -1, "w": -1}
+            lat, lon = (float(v1) * sgn[h1], float(v2) * sgn[h2]) if kind == "pre_ne" else (float(v2) * sgn[h2], float(v1) * sgn[h1])
         elif kind == "hemi_en":
             lon = float(m.group(1)) * (-1 if m.group(2) == "w" else 1)
             lat = float(m.group(3)) * (-1 if m.group(4) == "s" else 1)
@@ -105,6 +113,7 @@ class QuantityPasses:
         for pat in THRESHOLD_PATTERNS:
             t = pat.sub(self._threshold, t)
         t = THRESHOLD_NO_UNIT.sub(self._threshold_no_unit, t)
+        t = DETOUR_LIMIT.sub(r"\1", t)  # "detour limit 1.5x": a detour of 1.5x
         for pat, kind in DETOUR_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
         return t

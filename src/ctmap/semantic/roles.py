@@ -1,0 +1,104 @@
+"""Endpoint roles said in free sentences, rewritten to the reader's role words before its passes.
+
+The offline reader (:mod:`.parser`) assigns places to the start and the destination by role words
+("from", "to", "via", "avoid"). People also say where they are and where they go in other ways; this
+module rewrites those cues, in general forms, to the role words:
+
+- **destination**: "X is where I'm headed / going", "X is my destination", "my friends are at X",
+  "landing at X", "(and then) before finishing / ending at X", "want to see / visit X";
+- **start**: "X is where I am / I'm starting", "I'm outside / in front of X", "launch point X";
+- **field words**: "my start is X", "destination is X" read as "start X", "destination X";
+- **arrows**: "A ➡️ B", "A → B", "A -> B" read as "A to B"; two or more arrows are a chain
+  ("A -> B -> C": B is a via point, :func:`arrows`); a single spaced dash between two names
+  ("Makkaratalo – Milliklubi") is "to" only when the query has no other role word;
+- **asides** that ask nothing of the route ("sorry to bother you", "battery at 4%", "a short break
+  between lectures", "no idea where anything is") are dropped.
+
+Nothing here decides a place: a rewritten cue still needs a known place or point after it, and an
+unread word still refuses (:mod:`.meaning`).
+"""
+
+from __future__ import annotations
+
+import re
+
+#: arrows between two places ("A ➡️ B", "A → B", "A -> B", "A => B")
+ARROW = re.compile(r"\s*(?:-+>|=>|[\u2192\u2794\u279c\u279d\u279e\u27a1\u27f6\u21d2\u2799\u27a4]\ufe0f?)\s*")
+#: one spaced dash between two words ("Makkaratalo – Milliklubi"), not a minus ("- 90")
+DASH = re.compile(r"(?<=[^\W\d_]|[.')])\s+[\u2013\u2014-]\s+(?=[^\W\d_]|\()")
+_ROLE_WORD = re.compile(r"\b(?:from|to|towards?|via|between|start(?:ing)?|destination|origin|heading|headed)\b", re.I)
+
+_I = r"(?:i|we)(?:'m|'re|\s+am|\s+are)?"
+_PEOPLE = (r"(?:friends?|mates?|colleagues?|coworkers?|co-workers?|family|parents?|kids?|wife|husband|partner|"
+           r"girlfriend|boyfriend|team|group|class|classmates?|mum|mom|dad|brother|sister|date|boss|client|"
+           r"guests?|others|people|buddy|buddies|pals?)")
+_CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
+
+REWRITES = [
+    # "X is where I'm headed", "X is my destination": X is the destination
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
+                r"(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
+    # "X is where I am", "X is my starting point": X is the start
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
+                r"start(?:ing)? from)|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+    # "my phone shows X", "GPS says X": where I am
+    (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
+                r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*<p\d+>)"), " from "),
+    # "my friends are at X", "the team is waiting at X": where they are is where I go
+    (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
+                r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
+    # "I'm outside X", "standing in front of X": X is the start
+    (re.compile(r"\b(?:" + _I + r"\s+|standing\s+|waiting\s+)(?:right\s+)?(?:outside|in front of|next to|by)\b"
+                r"(?=\s+(?:the\s+)?[a-z])"), " from "),
+    # "launch point X", "take off from X", "landing at X"
+    (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
+    (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
+     " to "),
+    # "(and then) before finishing at X", "ending up at X"
+    (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
+                r"\s+(?:at|in)\b"), " to "),
+    # "my start is X", "the destination is X", "target: X"
+    (re.compile(r"\b(?:my\s+|our\s+|the\s+)?(start(?:ing)? point|start|origin|destination|target|end point|endpoint)"
+                r"\s+(?:is|=|will be)\b"), r" \1 "),
+    (re.compile(r"\btarget\b"), " destination "),
+    # "the quickest way to get from X to Y": "to get" is no destination
+    (re.compile(r"\bto\s+(?:get|go|walk|travel|head|make it|find my way)\s+(?=from\b)"), " "),
+    # "I want to see Ateneum", "we'd like to visit Kappeli": the destination
+    (re.compile(r"\b(?:want|wants|like|need|needs|hope|hoping|plan|planning|wish|going)\s+to\s+(?:go\s+and\s+)?"
+                r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
+     " to "),
+    # "run it through Algorithm 1": the method, not a via point
+    (re.compile(r"\b(?:run|put|feed|pass|push)\s+(?:it|this|that|the route)\s+through\b"), " using "),
+    # "go around X rather than across it": the avoid says it all
+    (re.compile(r"\b(?:rather than|instead of)\s+(?:going\s+|walking\s+|cutting\s+)?(?:across|through|over|into)\s+it\b"), " "),
+    # "minus 95 dBm": a negative number
+    (re.compile(r"\bminus\s+(?=\d)"), "-"),
+]
+#: asides about the asker or the asking: dropped
+ASIDES = re.compile(
+    r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
+    r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
+    r"|no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
+    r"|first\s+time\s+(?:in|visiting)\s+(?:town|the\s+city|this\s+city)|new\s+(?:here|in\s+town|to\s+(?:the|this)\s+city)"
+    r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
+    r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
+    r"sessions|talks|lessons|exams|trains|flights)"
+    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams))")
+
+
+def arrows(text: str) -> tuple[str, bool]:
+    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places."""
+    n = len(ARROW.findall(text))
+    if n:
+        text = ARROW.sub(" to ", text)
+    elif len(DASH.findall(text)) == 1 and not _ROLE_WORD.search(text):
+        text = DASH.sub(" to ", text)
+    return text, n >= 2
+
+
+def role_cues(t: str) -> str:
+    """Role cues of free sentences rewritten to role words, and asides dropped (on the normalised text)."""
+    t = ASIDES.sub(" ", t)
+    for pat, rep in REWRITES:
+        t = pat.sub(rep, t)
+    return re.sub(r"\s+", " ", t).strip()
