@@ -145,13 +145,15 @@ wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycl
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
+#: words naming a method: a clause holding one is never filler
+METHOD_WORDS = {"paper", "papers", "algorithm", "algorithms", "dijkstra", "a*", "astar"}
 ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
 #: "a connected cane", "my networked watch": an adjective of the device, not a wish for the route
 DEVICE_ADJ = re.compile(r"\b(a|an|my|our|his|her|their)\s+(?:internet[- ]|network[- ]|always[- ])?(?:connected|networked|online|smart)\s+"
                         r"(?!(?:route|routes|path|paths|way|walk|option|itinerary|all|the|whole|trip|journey)\b)(?=[a-z])")
 #: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
 KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS
-                        | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
+                        | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | METHOD_WORDS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
 
 
 def _enabled() -> bool:
@@ -233,6 +235,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
+        if w in METHOD_WORDS and "paper" not in asked:  # "the paper is great": the paper's method named in a way the tables do not read
+            return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
     for w, nxt in zip(words, words[1:]):  # "a flat route", "the green way": a kind of route CTMap does not plan

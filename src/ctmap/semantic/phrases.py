@@ -105,7 +105,7 @@ _OBJECTIVE_PATTERNS = [
                r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
                r"(?:is|be|being|stays?|remains?)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|as (?:high|strong|good) as possible)"
                r"|bottleneck|widest"
-               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
+               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)(?:-case)?\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
                r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
@@ -151,7 +151,7 @@ START_KW = ["starting from", "starting at", "start from", "start at", "start in"
              "standing at", "waiting at", "sitting at", "located at",
              "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
-           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
+           "destination", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",

@@ -48,12 +48,14 @@ REWRITES = [
     (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
                 r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
     # "I'm outside X", "standing in front of X": X is the start
-    (re.compile(r"\b(?:" + _I + r"\s+|standing\s+|waiting\s+)(?:right\s+)?(?:outside|in front of|next to|by)\b"
+    (re.compile(r"\b(?:" + _I + r"\s+|standing\s+|waiting\s+)(?:right\s+)?(?:outside|in front of|next to)\b"
                 r"(?=\s+(?:the\s+)?[a-z])"), " from "),
     # "launch point X", "take off from X", "landing at X"
     (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
     (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
      " to "),
+    # "coming from X", "setting off from X": the start
+    (re.compile(r"\b(?:coming|walking|starting out|setting off|setting out|heading out|leaving)\s+from\b"), " from "),
     # "(and then) before finishing at X", "ending up at X"
     (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
                 r"\s+(?:at|in)\b"), " to "),

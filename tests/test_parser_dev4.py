@@ -1,0 +1,26 @@
+"""Development set 4 of issue #20 (tests/data/parser_dev4.jsonl): 77 phrasings written on 2026-12-22 for
+the failure families of held-out set 6 (endpoint roles in free sentences, arrows and dashes, "the paper",
+the worst-case signal, hemisphere-first and bracketed lat/lon, "minus 95 dBm", detour factors, via chains,
+"stays off" / "both", asides, "N m east, M m north"), each a phrasing of its own, and 8 malformed ones.
+
+Scored before the reader learned them: the first 51 at 17 right, 1 wrong, 31 refused, 2 refusals not
+naming the problem (reader2 797869a); the next 26, written after the first rules, at 23 right, 0 wrong,
+3 refused. After: 77/77. This guards it: every case right, and no wrong answer.
+"""
+
+import pytest
+
+from parser_eval import DATA, helsinki_reader_twin, read_set, score
+
+
+@pytest.fixture(scope="module")
+def result():
+    return score(helsinki_reader_twin(), read_set(DATA / "parser_dev4.jsonl"))
+
+
+def test_dev4_no_wrong_answers(result):
+    assert result["counts"]["wrong"] == 0, [r for r in result["rows"] if r[1] == "wrong"]
+
+
+def test_dev4_all_right(result):
+    assert result["counts"]["right"] == result["n"], [r for r in result["rows"] if r[1] != "right"]
