@@ -9,7 +9,7 @@ that day's reader branch was merged; scored once before and once after it, count
 
 Its two wrong answers were then read and fixed by general rules (a unit after a unitless floor
 refuses; a point off the map refuses, naming it), so from here it is development data: 89/100, 0
-wrong (92/100 after the endpoint-role rules of development set 4). The issue's goal (>= 95 % on a set the reader has not seen, 0 wrong) is not met; this guards
+wrong (99/100 after the endpoint-role and phrasing rules of development set 4). The issue's goal (>= 95 % on a set the reader has not seen, 0 wrong) is not met; this guards
 what the reader reaches.
 """
 
@@ -28,7 +28,7 @@ def test_heldout5_no_wrong_answers(result):
 
 
 def test_heldout5_right_at_least_as_measured(result):
-    assert result["counts"]["right"] >= 92, result["counts"]
+    assert result["counts"]["right"] >= 99, result["counts"]
 
 
 def test_heldout5_malformed_refusals_name_the_problem(result):

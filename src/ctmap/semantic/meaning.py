@@ -81,7 +81,7 @@ glasses hotspot tracker device devices receive received""".split())
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
-throughout during this around noon midnight""".split())
+throughout during this around noon midnight along whose""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
@@ -145,6 +145,10 @@ wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycl
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
+POSSESSIVE = {"my", "our", "his", "her", "their"}
+#: words before a number that make it a quantity or a place, not a device's model ("my route 5")
+NOT_DEVICE = PLACE_NOUNS | CONSTRAINTS | UNITS | set("route routes path way walk bus tram line platform gate exit "
+                                                     "floor level room stop number no bar bars battery percent".split())
 #: words naming a method: a clause holding one is never filler
 METHOD_WORDS = {"paper", "papers", "algorithm", "algorithms", "dijkstra", "a*", "astar"}
 ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
@@ -227,6 +231,10 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         joined = " ".join(words)
     if EVERY_STEP.search(joined):  # "coverage at every step": all the way (not a unit)
         words = EVERY_STEP.sub("all the way", joined).split()
+    # "my Pixel 8", "with my Quest 3 on": a model number of the asker's device names no quantity
+    words = [w for k, w in enumerate(words) if not (k >= 2 and re.fullmatch(r"\d{1,2}", w) and words[k - 2] in POSSESSIVE
+                                                     and words[k - 1].isalpha() and words[k - 1] not in NOT_DEVICE
+                                                     and (k + 1 == len(words) or words[k + 1] not in UNITS))]
     core = [w for w in words if w not in filler]
     for w in core:
         if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w) and w not in GENERIC:  # "4g" is a word

@@ -68,7 +68,8 @@ THRESHOLD_NO_UNIT = re.compile(
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 #: "detour limit 40%", "detour cap of 1.5x": the limit word says nothing more
-DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max)\b")
+DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
+                          r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
     (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])"), "factor"),
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"
@@ -92,24 +93,26 @@ DETOUR_PATTERNS = [
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives
-_LEN = r"(?:distance|length|speed|time|walking|shortness|travel time)"
-_SIG = r"(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
+_LEN = r"(?:distance|length|speed|time|walking|shortness|travel time|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
+_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
-    ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
+    ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
               r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
     ("widest", r"maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
                r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
-               r"(?:is|be|being|stays?|remains?)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|as (?:high|strong|good) as possible)"
+               r"(?:is|be|being|stays?|remains?|has|gets|with)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|most signal|"
+               r"as (?:high|strong|good) as possible)"
                r"|bottleneck|widest"
                r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)(?:-case)?\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
                r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+                 r"(?:least|lowest|smallest|minimal|minimum)\s+(?:chance|risk|likelihood|probability|number)\s+of\s+(?:a\s+|any\s+|hitting\s+(?:a\s+)?)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
@@ -117,13 +120,13 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
-                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor))|least walking"),
     ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:(?:route|path|way|option)\s+)?"
                  rf"(?:(?:between|of|for|in)\s+)?{_PAIR})?"
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  r"|best of both"),
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
+                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
+    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor))|least walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
 NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
