@@ -152,9 +152,9 @@ OBJECTIVE_WORDS = {
 START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "standing at", "waiting at", "sitting at", "located at",
-             "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
+             "we are at", "currently at", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
-           "destination", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
+           "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
@@ -188,5 +188,5 @@ having and also keeping keep staying stay signal coverage mmwave data connection
 wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
 now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
 preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some
-any kindly pick choose footpath sidewalk foot
+any kindly pick choose footpath sidewalk foot then finally
 """.split())

@@ -80,7 +80,8 @@ REWRITES = [
 ASIDES = re.compile(
     r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
-    r"|no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
+    r"|(?:(?:i'm\s+|i\s+am\s+)?(?:a|an|just\s+a)\s+)?(?:tourist|visitor|stranger|newcomer)\s+here(?:\s+with)?"
+    r"|(?:with\s+)?no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
     r"|first\s+time\s+(?:in|visiting)\s+(?:town|the\s+city|this\s+city)|new\s+(?:here|in\s+town|to\s+(?:the|this)\s+city)"
     r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
