@@ -43,13 +43,17 @@ REWRITES = [
                 r"start(?:ing)? from)|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
-                r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*<p\d+>)"), " from "),
+                r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
     # "my friends are at X", "the team is waiting at X": where they are is where I go
     (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
                 r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
     # "I'm outside X", "standing in front of X": X is the start
-    (re.compile(r"\b(?:" + _I + r"\s+|standing\s+|waiting\s+)(?:right\s+)?(?:outside|in front of|next to)\b"
-                r"(?=\s+(?:the\s+)?[a-z])"), " from "),
+    (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
+                r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
+    (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    # "... and Porthania my starting point": the "is" left out after "and"
+    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
+    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" and to \1 "),
     # "launch point X", "take off from X", "landing at X"
     (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
     (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
