@@ -1,12 +1,13 @@
-"""Development set 4 of issue #20 (tests/data/parser_dev4.jsonl): 129 phrasings written on 2026-12-22 for
+"""Development set 4 of issue #20 (tests/data/parser_dev4.jsonl): 155 phrasings written on 2026-12-22 for
 the failure families of held-out set 6 (endpoint roles in free sentences, arrows and dashes, "the paper",
 the worst-case signal, hemisphere-first and bracketed lat/lon, "minus 95 dBm", detour factors, via chains,
-"stays off" / "both", asides, "N m east, M m north"), each a phrasing of its own, 16 of them malformed.
+"stays off" / "both", asides, "N m east, M m north"), each a phrasing of its own, 26 of them malformed.
 
 Scored before the reader learned them: the first 51 at 17 right, 1 wrong, 31 refused, 2 refusals not
 naming the problem (reader2 797869a); the next 26, written after the first rules, at 23 right, 0 wrong,
-3 refused; a third 26 at 23 right, 0 wrong, 3 refused; a fourth 26 at 22 right, 0 wrong, 4 refused (each
-batch written after the rules for the one before). After: 129/129. This guards it: every case right, and no wrong answer.
+3 refused; a third 26 at 23 right, 0 wrong, 3 refused; a fourth 26 at 22 right, 0 wrong, 4 refused; a fifth 26
+(10 malformed, on the new cues) at 23 right, 0 wrong, 3 refused (each batch written after the rules for the
+one before). After: 155/155. This guards it: every case right, and no wrong answer.
 """
 
 import pytest

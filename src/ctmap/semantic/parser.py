@@ -178,9 +178,13 @@ class _State(QuantityPasses, ObjectivePasses):
                 self._between(words)
             elif role in ("via", "avoid"):
                 self._waypoints(role, words)
+            elif role is None and words[:1] == ["then"] and len(words) > 1 and k and segments[k - 1][0] == "via":
+                self._waypoints("via", words[1:])  # "stop at Stockmann, then Sokos, finishing at Forum"
             elif role is None:
-                # a place right before "to" ("the station to the library") is the start
+                # a place right before "to" ("the station to the library") is the start (unless one is given)
                 next_role = segments[k + 1][0] if k + 1 < len(segments) else None
+                if next_role == "end" and any(r == "start" for r, _ in segments):
+                    next_role = None
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
                 no_end = all(r != "end" for r, _ in segments)
                 role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
@@ -360,6 +364,12 @@ class _State(QuantityPasses, ObjectivePasses):
             words = words[1:]
         if not words:
             return None
+        if words[0] in KIND_MODIFIERS and len(words) > 1:  # "the main railway station": the name without "main"
+            amb: list = []
+            lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
+                                threshold=99.0 if strict else 75.0, on_ambiguous=amb.append)
+            if lm is None and not amb:
+                return self._resolve(words[1:], strict)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                             threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
         if lm is None:

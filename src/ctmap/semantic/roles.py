@@ -73,6 +73,8 @@ REWRITES = [
     (re.compile(r"\b(?:want|wants|like|need|needs|hope|hoping|plan|planning|wish|going)\s+to\s+(?:go\s+and\s+)?"
                 r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
      " to "),
+    # "pop over to X", "nip to X": a verb of going, then the destination
+    (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
     # "run it through Algorithm 1": the method, not a via point
     (re.compile(r"\b(?:run|put|feed|pass|push)\s+(?:it|this|that|the route)\s+through\b"), " using "),
     # "go around X rather than across it": the avoid says it all
