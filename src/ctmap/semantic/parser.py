@@ -90,7 +90,8 @@ def parse_query(text: str, twin) -> RouteRequest:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
     t, state.chain = arrows(text)  # "A -> B", "A ➡️ B", "A – B" (:mod:`.roles`)
-    t = re.sub(r"\s+>{1,2}\s+(?![-+]?\d)", " to ", t)  # "A > B" (not "> -90")
+    t, n_gt = re.subn(r"\s+>{1,2}\s+(?![-+]?\d)", " to ", t)  # "A > B" (not "> -90")
+    state.chain = state.chain or n_gt >= 2  # "A > B > C"
     t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
     t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
     t = state.read_words(t)
@@ -157,7 +158,8 @@ class _State(QuantityPasses, ObjectivePasses):
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
-                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
+                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
+                   r"prepared|glad|fine|okay|ok|allowed)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
                    r"buffer|freeze|disconnect|stall|glitch)\b)", " ", t)  # "the stream to keep going"
@@ -350,7 +352,7 @@ class _State(QuantityPasses, ObjectivePasses):
     def _kind_words(self, name: str) -> set[str]:
         lm = next((x for x in self.twin.landmarks if x.name == name), None)
         kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
-        return {"building", "place"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
+        return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
 
     def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""

@@ -71,7 +71,8 @@ THRESHOLD_NO_UNIT = re.compile(
 DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
                           r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
-    (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])"), "factor"),
+    (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
+                rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
@@ -93,7 +94,7 @@ DETOUR_PATTERNS = [
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives
-_LEN = r"(?:distance|length|speed|time|walking|shortness|travel time|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
+_LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
 _SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"

@@ -51,6 +51,7 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"\b(?:currently\s+|now\s+)?(?:standing|waiting|sitting|stood|sat)\s+(?:right\s+)?by\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     # "... and Porthania my starting point": the "is" left out after "and"
     (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
     (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" and to \1 "),
@@ -86,10 +87,12 @@ REWRITES = [
 ASIDES = re.compile(
     r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
+    r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
     r"|(?:(?:i'm\s+|i\s+am\s+)?(?:a|an|just\s+a)\s+)?(?:tourist|visitor|stranger|newcomer)\s+here(?:\s+with)?"
     r"|(?:with\s+)?no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
     r"|first\s+time\s+(?:in|visiting)\s+(?:town|the\s+city|this\s+city)|new\s+(?:here|in\s+town|to\s+(?:the|this)\s+city)"
     r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
+    r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
     r"sessions|talks|lessons|exams|trains|flights)"
     r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams))")
