@@ -7,8 +7,8 @@ Scored before the reader learned them: the first 51 at 17 right, 1 wrong, 31 ref
 naming the problem (reader2 797869a); the next 26, written after the first rules, at 23 right, 0 wrong,
 3 refused; a third 26 at 23 right, 0 wrong, 3 refused; a fourth 26 at 22 right, 0 wrong, 4 refused; a fifth 26
 (10 malformed, on the new cues) at 23 right, 0 wrong, 3 refused; a sixth 26 at 19 right, 0 wrong, 7 refused
-(each batch written after the rules for the one before). After: 180/181, 0 wrong ("I'm in Sokos right now"
-still refuses: "I'm in" also says "I'm in a hurry", so it is no start cue). This guards it: every case right, and no wrong answer.
+(each batch written after the rules for the one before). After: 181/181, 0 wrong ("I'm in X" is a
+start cue unless a state follows: "I'm in a hurry", "in no rush"). This guards it: every case right, and no wrong answer.
 """
 
 import pytest
@@ -26,4 +26,4 @@ def test_dev4_no_wrong_answers(result):
 
 
 def test_dev4_right_at_least_as_measured(result):
-    assert result["counts"]["right"] >= 180, [r for r in result["rows"] if r[1] != "right"]
+    assert result["counts"]["right"] >= 181, [r for r in result["rows"] if r[1] != "right"]

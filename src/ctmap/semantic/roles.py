@@ -51,6 +51,9 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    # "I'm in Sokos right now" (not "I'm in a hurry", "in no rush", "in the middle of a call")
+    (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?in\s+(?!(?:a|an|no|my|our|your|front|the middle|the mood|"
+                r"trouble|love|pain|town|luck|time|charge|need|hurry|rush|helsinki|a rush|the city|the area)\b)(?=[a-z<])"), " from "),
     (re.compile(r"\b(?:currently\s+|now\s+)?(?:standing|waiting|sitting|stood|sat)\s+(?:right\s+)?by\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     # "... and Porthania my starting point": the "is" left out after "and"
     (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
@@ -74,6 +77,9 @@ REWRITES = [
     (re.compile(r"\b(?:want|wants|like|need|needs|hope|hoping|plan|planning|wish|going)\s+to\s+(?:go\s+and\s+)?"
                 r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
      " to "),
+    # "... and going to Kinopalatsi", "I'm walking to X": motion to a place (not "going to need", "going to keep")
+    (re.compile(r"\b(and|i'm|we're|am|are|now)\s+(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
+                r"get|make|try|use|go|do|see|visit|lose|drop|run|miss|arrive|head|start|stream|call|check|meet|find|plan|ask)\b)"), r"\1 to "),
     # "pop over to X", "nip to X": a verb of going, then the destination
     (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
     # "run it through Algorithm 1": the method, not a via point
