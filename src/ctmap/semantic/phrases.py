@@ -85,7 +85,7 @@ DETOUR_PATTERNS = [
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
-    (re.compile(rf"(?:walk|walking|go|going|accept|accepting)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
+    (re.compile(rf"(?:walk|walking|go|going|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
                 rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:(?:i'm|i am|we're|we are|that's|it's)\s+)?(?:ok|okay|fine|happy|good|alright)\s+with\s+(?:up to\s+|at most\s+)?"
                 rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?{_SHORTEST_REF}?"), "pct"),

@@ -37,7 +37,8 @@ _CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
 REWRITES = [
     # "X is where I'm headed", "X is my destination": X is the destination
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
-                r"(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
+                r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
+                r"(?:be|go|get)(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
                 r"start(?:ing)? from)|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
@@ -93,6 +94,7 @@ REWRITES = [
 ASIDES = re.compile(
     r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
+    r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
     r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
     r"|(?:(?:i'm\s+|i\s+am\s+)?(?:a|an|just\s+a)\s+)?(?:tourist|visitor|stranger|newcomer)\s+here(?:\s+with)?"
     r"|(?:with\s+)?no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
