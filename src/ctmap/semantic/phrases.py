@@ -22,8 +22,8 @@ _QUANT = r"(?:no more than|not more than|at most|up to|max(?:imum)?|less than|un
 # ---------------------------------------------------------------- pass 1: points
 GEO_PATTERNS = [
     # lat 60.17, lon 24.94   /  latitude 60.17 longitude 24.94  /  lat=60.17 lng=24.94
-    (re.compile(rf"\blat(?:itude)?\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?"), "latlon"),
-    (re.compile(rf"\b(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?lat(?:itude)?\s*[=:]?\s*({NUM})\s*°?"), "lonlat"),
+    (re.compile(rf"\blat(?:itude)?\s*[=:]?\s*({NUM})\s*°?\s*[,;/]?\s*(?:and\s+)?(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?"), "latlon"),
+    (re.compile(rf"\b(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?\s*[,;/]?\s*(?:and\s+)?lat(?:itude)?\s*[=:]?\s*({NUM})\s*°?"), "lonlat"),
     # 60.17°N 24.94°E (hemisphere letters), optionally in parentheses
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ns])\b\s*[,;]?\s*({NUM})\s*°?\s*([ew])\b\s*\)?"), "hemi_ne"),
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ew])\b\s*[,;]?\s*({NUM})\s*°?\s*([ns])\b\s*\)?"), "hemi_en"),
@@ -117,7 +117,7 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
-                 r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
+                 r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
                  r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),

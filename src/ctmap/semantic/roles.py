@@ -41,7 +41,10 @@ REWRITES = [
                 r"(?:be|go|get)(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
-                r"start(?:ing)? from)|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+    # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
+    (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
+                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?:at\s+|in\s+)?"), " to "),
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
                 r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
