@@ -153,7 +153,8 @@ OBJECTIVE_WORDS = {
 START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "standing at", "waiting at", "sitting at", "located at",
-             "we are at", "currently at", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
+             "we are at", "currently at", "my current location", "my location", "current location", "my position",
+             "current position", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]

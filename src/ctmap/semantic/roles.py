@@ -55,6 +55,10 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),
+    # "going to meet friends at X": where they are is where I go
+    (re.compile(r"\b(?:(?:going|off|want|need|have|heading)\s+to\s+)?meet(?:ing)?\s+(?:up\s+with\s+)?(?:my\s+|our\s+|some\s+|a\s+)?"
+                + _PEOPLE + r"\s+(?:at|in)\b"), " to "),
     # "I'm in Sokos right now" (not "I'm in a hurry", "in no rush", "in the middle of a call")
     (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?in\s+(?!(?:a|an|no|my|our|your|front|the middle|the mood|"
                 r"trouble|love|pain|town|luck|time|charge|need|hurry|rush|helsinki|a rush|the city|the area)\b)(?=[a-z<])"), " from "),
