@@ -184,7 +184,9 @@ class _State(QuantityPasses, ObjectivePasses):
                 self._waypoints("via", words[1:])  # "stop at Stockmann, then Sokos, finishing at Forum"
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start (unless one is given)
-                next_role = segments[k + 1][0] if k + 1 < len(segments) else None
+                # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
+                nxt = [r for r, w in segments[k + 1:] if r is not None or any(x not in FILLER for x in w)]
+                next_role = nxt[0] if nxt else None
                 if next_role == "end" and any(r == "start" for r, _ in segments):
                     next_role = None
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
