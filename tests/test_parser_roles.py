@@ -54,3 +54,10 @@ def test_detour_factor_and_minus_floor(twin):
     assert req.objective == "inverse-signal" and req.max_detour == pytest.approx(0.5)
     req = parse_query("from Forum to Sokos staying above minus 95 dBm", twin)
     assert req.threshold_dbm == -95.0
+
+
+def test_floor_below_any_receiver_refuses(twin):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query("Forum to Kappeli, signal above -200 dBm", twin)
+    assert "-200" in str(e.value)
+    assert parse_query("Forum to Kappeli, signal above -150 dBm", twin).threshold_dbm == -150.0

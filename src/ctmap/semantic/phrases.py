@@ -53,7 +53,7 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
                rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
-               rf"nothing under|never less than|no lower than|not lower than|"
+               rf"nothing under|never less than|no lower than|not lower than|never lower than|never weaker than|never worse than|"
                rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
@@ -181,7 +181,7 @@ STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)
                         r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
-                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord"}
+                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid"}
 FILLER = set("""
 find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
 directions direction please pls can could would will you i we want wants need needs like what whats is are be s

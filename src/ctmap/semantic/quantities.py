@@ -123,6 +123,9 @@ class QuantityPasses:
         if v > 0:
             self.fail(f"'{m.group(0).strip()}': a received power of +{v:g} dBm is not plausible here; "
                       f"did you mean -{v:g} dBm?")
+        if v < -150:  # below any receiver's sensitivity: a slip (-20.0 for -200?), never guessed
+            self.fail(f"'{m.group(0).strip()}': a signal floor of {v:g} dBm is below any receiver's sensitivity; "
+                      "give a floor between -150 and -30 dBm (e.g. -90 dBm)")
         if self.threshold is not None and self.threshold != v:
             self.fail(f"two different signal floors ({self.threshold:g} and {v:g} dBm)")
         self.threshold = v
