@@ -57,8 +57,8 @@ PROTOTYPES = {
 
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
-                "shortest speed speedy rapid hurried walking distance",
-    "coverage": "drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
+                "shortest speed speedy rapid hurried distance",
+    "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal consistent consistently seamless unbroken",
@@ -72,7 +72,7 @@ VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
 NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting".split())
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
-              "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered".split())
+              "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
 DEVICES = set("""phone phones mobile cellphone smartphone iphone android smartwatch watch tablet ipad laptop headset
 glasses hotspot tracker device devices receive received""".split())
@@ -81,7 +81,7 @@ glasses hotspot tracker device devices receive received""".split())
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
-throughout during this around noon midnight""".split())
+throughout during this around noon midnight along whose""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
@@ -95,7 +95,8 @@ prefers preferred preferring favour favor optimise optimize optimising optimizin
 OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise minimize minimising minimizing maximise
 maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
 #: phrases voting for the shortest route
-SHORT_PHRASES = re.compile(r"\b(?:(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
+SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut down on|not much)\s+(?:the\s+)?(?:walking|distance)|"
+                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
                            r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b"
                            r"(?!\s+(?:offline|without|with no|out of|below|under|disconnected|in dead|on weak|with weak))")
 #: asking for signal without a break along the whole way is the coverage objective
@@ -144,10 +145,19 @@ wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycl
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
 scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
 
+POSSESSIVE = {"my", "our", "his", "her", "their"}
+#: words before a number that make it a quantity or a place, not a device's model ("my route 5")
+NOT_DEVICE = PLACE_NOUNS | CONSTRAINTS | UNITS | set("route routes path way walk bus tram line platform gate exit "
+                                                     "floor level room stop number no bar bars battery percent".split())
+#: words naming a method: a clause holding one is never filler
+METHOD_WORDS = {"paper", "papers", "algorithm", "algorithms", "dijkstra", "a*", "astar"}
 ROUTE_NOUNS = {"route", "routes", "path", "paths", "way", "walk", "option", "itinerary"}
+#: "a connected cane", "my networked watch": an adjective of the device, not a wish for the route
+DEVICE_ADJ = re.compile(r"\b(a|an|my|our|his|her|their)\s+(?:internet[- ]|network[- ]|always[- ])?(?:connected|networked|online|smart)\s+"
+                        r"(?!(?:route|routes|path|paths|way|walk|option|itinerary|all|the|whole|trip|journey)\b)(?=[a-z])")
 #: every word the reader has a use for (never read as a typo of another: :mod:`.typos`)
 KNOWN_WORDS = frozenset(set(VOTE) | GENERIC | DEVICES | CONNECTORS | NOT_TYPOS | IMPORTANCE | OPTIMISE | UNITS | PLACE_NOUNS
-                        | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
+                        | ACTIVITY | QUALITY | WAYS | CONSTRAINTS | METHOD_WORDS | NEGATORS | NEGATED_HARMLESS | FILLER | PLACE_FILLER)
 
 
 def _enabled() -> bool:
@@ -216,8 +226,15 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
+    if DEVICE_ADJ.search(joined):  # "a connected cane": what the device is, not how the route should be
+        words = DEVICE_ADJ.sub(r"\1 ", joined).split()
+        joined = " ".join(words)
     if EVERY_STEP.search(joined):  # "coverage at every step": all the way (not a unit)
         words = EVERY_STEP.sub("all the way", joined).split()
+    # "my Pixel 8", "with my Quest 3 on": a model number of the asker's device names no quantity
+    words = [w for k, w in enumerate(words) if not (k >= 2 and re.fullmatch(r"\d{1,2}", w) and words[k - 2] in POSSESSIVE
+                                                     and words[k - 1].isalpha() and words[k - 1] not in NOT_DEVICE
+                                                     and (k + 1 == len(words) or words[k + 1] not in UNITS))]
     core = [w for w in words if w not in filler]
     for w in core:
         if re.fullmatch(r"<p\d+>|[-+]?\d+(?:\.\d+)?|.*\d.*", w) and w not in GENERIC:  # "4g" is a word
@@ -226,6 +243,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
+        if w in METHOD_WORDS and "paper" not in asked:  # "the paper is great": the paper's method named in a way the tables do not read
+            return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
     for w, nxt in zip(words, words[1:]):  # "a flat route", "the green way": a kind of route CTMap does not plan

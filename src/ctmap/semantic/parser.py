@@ -48,6 +48,7 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
+from .roles import arrows, role_cues
 
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
@@ -88,11 +89,13 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
-    t = re.sub(r"\s*(?:-+>|\u2192|=>)\s*|\s+>{1,2}\s+(?![-+]?\d)", " to ", text)  # "A -> B", "A > B" (not "> -90")
+    t, state.chain = arrows(text)  # "A -> B", "A ➡️ B", "A – B" (:mod:`.roles`)
+    t, n_gt = re.subn(r"\s+>{1,2}\s+(?![-+]?\d)", " to ", t)  # "A > B" (not "> -90")
+    state.chain = state.chain or n_gt >= 2  # "A > B > C"
     t = re.sub(r"\s*(?:>=|\u2265)\s*", " at least ", re.sub(r"\s*(?:<=|\u2264)\s*", " at most ", t))  # "RSS >= -90 dBm"
     t = normalize(re.sub(r">\s*(?=[-+]?\d)", " above ", re.sub(r"<\s*(?=[-+]?\d)", " under ", t)))
     t = state.read_words(t)
-    t = state.extract_points(t)
+    t = role_cues(state.extract_points(t))  # points first: a role cue never splits one
     t = state.extract_constraints(t)
     t = state.extract_points_bare(t)
     t = state.extract_preferences(t)
@@ -120,6 +123,7 @@ class _State(QuantityPasses, ObjectivePasses):
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
         self.soft_length: str | None = None  # "not too long": length matters too
         self.both = False  # "both short and with good signal"
+        self.chain = False  # "A -> B -> C": the places between the first and the last are via points
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
@@ -154,9 +158,11 @@ class _State(QuantityPasses, ObjectivePasses):
     # ------------------------------------------------------------ pass 4
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
-                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got)\s+to\b", r"\1", t)
+                   r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
+                   r"prepared|glad|fine|okay|ok|allowed)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
-        t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last)\b)", " ", t)  # "the stream to keep going"
+        t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
+                   r"buffer|freeze|disconnect|stall|glitch)\b)", " ", t)  # "the stream to keep going"
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
@@ -164,15 +170,25 @@ class _State(QuantityPasses, ObjectivePasses):
         t = _comma_lists(VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t)))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
+        # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
+        # same role is given a place elsewhere says nothing
+        segments = [(r, w) for r, w in segments if w or r not in ("start", "end")
+                    or not any(r2 == r and any(x not in FILLER for x in w2) for r2, w2 in segments)]
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
             if role == "between":
                 self._between(words)
             elif role in ("via", "avoid"):
                 self._waypoints(role, words)
+            elif role is None and words[:1] == ["then"] and len(words) > 1 and k and segments[k - 1][0] == "via":
+                self._waypoints("via", words[1:])  # "stop at Stockmann, then Sokos, finishing at Forum"
             elif role is None:
-                # a place right before "to" ("the station to the library") is the start
-                next_role = segments[k + 1][0] if k + 1 < len(segments) else None
+                # a place right before "to" ("the station to the library") is the start (unless one is given)
+                # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
+                nxt = [r for r, w in segments[k + 1:] if r is not None or any(x not in FILLER for x in w)]
+                next_role = nxt[0] if nxt else None
+                if next_role == "end" and any(r == "start" for r, _ in segments):
+                    next_role = None
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
                 no_end = all(r != "end" for r, _ in segments)
                 role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
@@ -186,7 +202,7 @@ class _State(QuantityPasses, ObjectivePasses):
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
         ends = [p for p in self.places if p.role == "end"]
-        if len(ends) > 1 and re.search(r"\bthen\b", t):  # "from A to B and then to C": B is a via point
+        if len(ends) > 1 and (re.search(r"\bthen\b", t) or self.chain):  # "from A to B and then to C": B is a via point
             for p in ends[:-1]:
                 p.role = None
                 self.places.remove(p)
@@ -259,6 +275,8 @@ class _State(QuantityPasses, ObjectivePasses):
             else:
                 cur.append(w)
         parts.append(cur)
+        if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
+            parts[0] = parts[0][1:]
         for part in parts:
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
@@ -336,7 +354,7 @@ class _State(QuantityPasses, ObjectivePasses):
     def _kind_words(self, name: str) -> set[str]:
         lm = next((x for x in self.twin.landmarks if x.name == name), None)
         kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
-        return {"building", "place"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
+        return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
 
     def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
@@ -350,6 +368,12 @@ class _State(QuantityPasses, ObjectivePasses):
             words = words[1:]
         if not words:
             return None
+        if words[0] in KIND_MODIFIERS and len(words) > 1:  # "the main railway station": the name without "main"
+            amb: list = []
+            lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
+                                threshold=99.0 if strict else 75.0, on_ambiguous=amb.append)
+            if lm is None and not amb:
+                return self._resolve(words[1:], strict)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                             threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
         if lm is None:

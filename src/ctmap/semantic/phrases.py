@@ -15,18 +15,21 @@ NUM = r"[-+]?\d+(?:\.\d+)?"
 _UNIT_M = r"(?:\s*(?:m|meters?|metres?)\b)?"
 _DBM = r"\s*(?:dbm|db)\b"
 _PCT = rf"({NUM})\s*(?:%|percent\b|per cent\b|pct\b)"
-_SHORTEST_REF = r"(?:\s*(?:than|of)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
+_SHORTEST_REF = r"(?:\s*(?:than|of|compared to|over)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
 _LONGER = rf"(?:\s*(?:longer|more distance|more walking|extra(?:\s*(?:distance|length|walking))?|detour|additional distance){_SHORTEST_REF}?)"
 _QUANT = r"(?:no more than|not more than|at most|up to|max(?:imum)?|less than|under|no longer than|not longer than|only)"
 
 # ---------------------------------------------------------------- pass 1: points
 GEO_PATTERNS = [
     # lat 60.17, lon 24.94   /  latitude 60.17 longitude 24.94  /  lat=60.17 lng=24.94
-    (re.compile(rf"\blat(?:itude)?\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?"), "latlon"),
-    (re.compile(rf"\b(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?\s*[,;]?\s*(?:and\s+)?lat(?:itude)?\s*[=:]?\s*({NUM})\s*°?"), "lonlat"),
+    (re.compile(rf"\blat(?:itude)?\s*[=:]?\s*({NUM})\s*°?\s*[,;/]?\s*(?:and\s+)?(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?"), "latlon"),
+    (re.compile(rf"\b(?:lon(?:gitude)?|lng|long)\s*[=:]?\s*({NUM})\s*°?\s*[,;/]?\s*(?:and\s+)?lat(?:itude)?\s*[=:]?\s*({NUM})\s*°?"), "lonlat"),
     # 60.17°N 24.94°E (hemisphere letters), optionally in parentheses
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ns])\b\s*[,;]?\s*({NUM})\s*°?\s*([ew])\b\s*\)?"), "hemi_ne"),
     (re.compile(rf"\(?\s*({NUM})\s*°?\s*([ew])\b\s*[,;]?\s*({NUM})\s*°?\s*([ns])\b\s*\)?"), "hemi_en"),
+    # N60.17 E24.94 (hemisphere letters first)
+    (re.compile(rf"\b([ns])\s*(\d+(?:\.\d+)?)\s*°?\s*[,;]?\s*([ew])\s*(\d+(?:\.\d+)?)\s*°?(?![\w.])"), "pre_ne"),
+    (re.compile(rf"\b([ew])\s*(\d+(?:\.\d+)?)\s*°?\s*[,;]?\s*([ns])\s*(\d+(?:\.\d+)?)\s*°?(?![\w.])"), "pre_en"),
     # 60.17°, 24.94° (degree signs say it is not metres; the order is read from the map)
     (re.compile(rf"\(?\s*({NUM})\s*°\s*[,;]?\s*({NUM})\s*°\s*\)?"), "degrees"),
     # gps / lat,lon / lat/lon (60.17, 24.94)
@@ -38,6 +41,11 @@ METRE_PATTERNS = [
     re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
     re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
 ]
+#: "140 m east, 220 m north" (and north first): metres from the map's origin
+EAST_NORTH = [
+    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b"), False),
+    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b"), True),
+]
 BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
 
 # ---------------------------------------------------------------- pass 2: constraints
@@ -45,7 +53,7 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
                rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
-               rf"nothing under|never less than|no lower than|not lower than|"
+               rf"nothing under|never less than|no lower than|not lower than|never lower than|never weaker than|never worse than|"
                rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
@@ -59,7 +67,12 @@ THRESHOLD_NO_UNIT = re.compile(
     r"(?:above|over|at least|no less than|not less than|not below|never below|never under|no lower than|not lower than|"
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
+#: "detour limit 40%", "detour cap of 1.5x": the limit word says nothing more
+DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
+                          r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
+    (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
+                rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
@@ -72,44 +85,49 @@ DETOUR_PATTERNS = [
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
-    (re.compile(rf"(?:walk|walking|go|going|accept|accepting)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
-                rf"(?:\s+(?:walking|distance))?"), "pct"),
+    (re.compile(rf"(?:walk|walking|go|going|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
+                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:(?:i'm|i am|we're|we are|that's|it's)\s+)?(?:ok|okay|fine|happy|good|alright)\s+with\s+(?:up to\s+|at most\s+)?"
-                rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?"), "pct"),
+                rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the|its|my)\s+"
                 rf"(?:distance|length|route length|walking distance)"), "factor"),
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives
-_LEN = r"(?:distance|length|speed|time|walking|shortness|travel time)"
-_SIG = r"(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
+_LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
+_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 _OBJECTIVE_PATTERNS = [
-    ("paper", r"algorithm\s*1(?:\s+(?:from|of|in)\s+the\s+paper)?|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
+    ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
+              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
-    ("widest", r"maximin|max[- ]min|(?:maximi[sz]e|maximi[sz]ing|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst[- ]case|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?"
+    ("widest", r"maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
+               r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
+               r"(?:is|be|being|stays?|remains?|has|gets|with)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|most signal|"
+               r"as (?:high|strong|good) as possible)"
                r"|bottleneck|widest"
-               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
+               r"|(?:the\s+)?(?:weakest|worst|lowest|minimum)(?:-case)?\s+(?:(?:signal|point|spot|link|stretch|part|segment|section|"
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
-               r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
+               r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+                 r"(?:least|lowest|smallest|minimal|minimum)\s+(?:chance|risk|likelihood|probability|number)\s+of\s+(?:a\s+|any\s+|hitting\s+(?:a\s+)?)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
-                 r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
+                 r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
                  r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
-                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor))|least walking"),
     ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:(?:route|path|way|option)\s+)?"
                  rf"(?:(?:between|of|for|in)\s+)?{_PAIR})?"
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  r"|best of both"),
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
+                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
+    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor))|least walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
 NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
@@ -135,22 +153,25 @@ OBJECTIVE_WORDS = {
 START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "standing at", "waiting at", "sitting at", "located at",
-             "we are at", "currently at", "origin", "from", "leaving", "departing", "start"]
+             "we are at", "currently at", "my current location", "my location", "current location", "my position",
+             "current position", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
-           "destination", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
+           "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
 AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
                       r"(?:through|via|past|by|near|across|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
-                      r"|(?:keep|keeping|stay|staying|steer|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
-                      r"|(?:go|going|walk|walking|route|routing|detour|detouring)\s+around"
+                      r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
+                      r"|(?:go|going|walk|walking|route|routing|detour|detouring|steer|steering|head|heading|loop|looping)\s+around"
+                      r"|(?:skirt|skirting|skirts)(?:\s+around)?"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping|exclude|excluding|except|circumvent|circumventing)"
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
                     r"(?:by|through|past|via)|"
-                    r"(?:stopping|stop|swinging|swing|dropping|drop|popping|pop)\s+(?:off\s+)?(?:at|by|in)|"
+                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
+                    r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
                     r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
@@ -160,7 +181,7 @@ STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)
                         r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
-                 "an", "at", "my", "our", "metres", "meters", "m", "local"}
+                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid"}
 FILLER = set("""
 find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
 directions direction please pls can could would will you i we want wants need needs like what whats is are be s
@@ -170,5 +191,5 @@ having and also keeping keep staying stay signal coverage mmwave data connection
 wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
 now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
 preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some
-any kindly pick choose footpath sidewalk foot
+any kindly pick choose footpath sidewalk foot then finally
 """.split())

@@ -1,0 +1,131 @@
+"""Endpoint roles said in free sentences, rewritten to the reader's role words before its passes.
+
+The offline reader (:mod:`.parser`) assigns places to the start and the destination by role words
+("from", "to", "via", "avoid"). People also say where they are and where they go in other ways; this
+module rewrites those cues, in general forms, to the role words:
+
+- **destination**: "X is where I'm headed / going", "X is my destination", "my friends are at X",
+  "landing at X", "(and then) before finishing / ending at X", "want to see / visit X";
+- **start**: "X is where I am / I'm starting", "I'm outside / in front of X", "launch point X";
+- **field words**: "my start is X", "destination is X" read as "start X", "destination X";
+- **arrows**: "A ➡️ B", "A → B", "A -> B" read as "A to B"; two or more arrows are a chain
+  ("A -> B -> C": B is a via point, :func:`arrows`); a single spaced dash between two names
+  ("Makkaratalo – Milliklubi") is "to" only when the query has no other role word;
+- **asides** that ask nothing of the route ("sorry to bother you", "battery at 4%", "a short break
+  between lectures", "no idea where anything is") are dropped.
+
+Nothing here decides a place: a rewritten cue still needs a known place or point after it, and an
+unread word still refuses (:mod:`.meaning`).
+"""
+
+from __future__ import annotations
+
+import re
+
+#: arrows between two places ("A ➡️ B", "A → B", "A -> B", "A => B")
+ARROW = re.compile(r"\s*(?:-+>|=>|[\u2192\u2794\u279c\u279d\u279e\u27a1\u27f6\u21d2\u2799\u27a4]\ufe0f?)\s*")
+#: one spaced dash between two words ("Makkaratalo – Milliklubi"), not a minus ("- 90")
+DASH = re.compile(r"(?<=[^\W\d_]|[.')])\s+[\u2013\u2014-]\s+(?=[^\W\d_]|\()")
+_ROLE_WORD = re.compile(r"\b(?:from|to|towards?|via|between|start(?:ing)?|destination|origin|heading|headed)\b", re.I)
+
+_I = r"(?:i|we)(?:'m|'re|\s+am|\s+are)?"
+_PEOPLE = (r"(?:friends?|mates?|colleagues?|coworkers?|co-workers?|family|parents?|kids?|wife|husband|partner|"
+           r"girlfriend|boyfriend|team|group|class|classmates?|mum|mom|dad|brother|sister|date|boss|client|"
+           r"guests?|others|people|buddy|buddies|pals?)")
+_CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
+
+REWRITES = [
+    # "X is where I'm headed", "X is my destination": X is the destination
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
+                r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
+                r"(?:be|go|get)(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
+    # "X is where I am", "X is my starting point": X is the start
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
+                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+    # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
+    (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
+                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?:at\s+|in\s+)?"), " to "),
+    # "my phone shows X", "GPS says X": where I am
+    (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
+                r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
+    # "my friends are at X", "the team is waiting at X": where they are is where I go
+    (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
+                r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
+    # "I'm outside X", "standing in front of X": X is the start
+    (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
+                r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
+    (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),
+    # "going to meet friends at X": where they are is where I go
+    (re.compile(r"\b(?:(?:going|off|want|need|have|heading)\s+to\s+)?meet(?:ing)?\s+(?:up\s+with\s+)?(?:my\s+|our\s+|some\s+|a\s+)?"
+                + _PEOPLE + r"\s+(?:at|in)\b"), " to "),
+    # "I'm in Sokos right now" (not "I'm in a hurry", "in no rush", "in the middle of a call")
+    (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?in\s+(?!(?:a|an|no|my|our|your|front|the middle|the mood|"
+                r"trouble|love|pain|town|luck|time|charge|need|hurry|rush|helsinki|a rush|the city|the area)\b)(?=[a-z<])"), " from "),
+    (re.compile(r"\b(?:currently\s+|now\s+)?(?:standing|waiting|sitting|stood|sat)\s+(?:right\s+)?by\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
+    # "... and Porthania my starting point": the "is" left out after "and"
+    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
+    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" and to \1 "),
+    # "launch point X", "take off from X", "landing at X"
+    (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
+    (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
+     " to "),
+    # "coming from X", "setting off from X": the start
+    (re.compile(r"\b(?:coming|walking|starting out|setting off|setting out|heading out|leaving)\s+from\b"), " from "),
+    # "(and then) before finishing at X", "ending up at X"
+    (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
+                r"\s+(?:at|in)\b"), " to "),
+    # "my start is X", "the destination is X", "target: X"
+    (re.compile(r"\b(?:my\s+|our\s+|the\s+)?(start(?:ing)? point|start|origin|destination|target|end point|endpoint)"
+                r"\s+(?:is|=|will be)\b"), r" \1 "),
+    (re.compile(r"\btarget\b"), " destination "),
+    # "the quickest way to get from X to Y": "to get" is no destination
+    (re.compile(r"\bto\s+(?:get|go|walk|travel|head|make it|find my way)\s+(?=from\b)"), " "),
+    # "I want to see Ateneum", "we'd like to visit Kappeli": the destination
+    (re.compile(r"\b(?:want|wants|like|need|needs|hope|hoping|plan|planning|wish|going)\s+to\s+(?:go\s+and\s+)?"
+                r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
+     " to "),
+    # "... and going to Kinopalatsi", "I'm walking to X": motion to a place (not "going to need", "going to keep")
+    (re.compile(r"\b(and|i'm|we're|am|are|now)\s+(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
+                r"get|make|try|use|go|do|see|visit|lose|drop|run|miss|arrive|head|start|stream|call|check|meet|find|plan|ask)\b)"), r"\1 to "),
+    # "pop over to X", "nip to X": a verb of going, then the destination
+    (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
+    # "run it through Algorithm 1": the method, not a via point
+    (re.compile(r"\b(?:run|put|feed|pass|push)\s+(?:it|this|that|the route)\s+through\b"), " using "),
+    # "go around X rather than across it": the avoid says it all
+    (re.compile(r"\b(?:rather than|instead of)\s+(?:going\s+|walking\s+|cutting\s+)?(?:across|through|over|into)\s+it\b"), " "),
+    # "minus 95 dBm": a negative number
+    (re.compile(r"\bminus\s+(?=\d)"), "-"),
+]
+#: asides about the asker or the asking: dropped
+ASIDES = re.compile(
+    r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
+    r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
+    r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
+    r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
+    r"|(?:(?:i'm\s+|i\s+am\s+)?(?:a|an|just\s+a)\s+)?(?:tourist|visitor|stranger|newcomer)\s+here(?:\s+with)?"
+    r"|(?:with\s+)?no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
+    r"|first\s+time\s+(?:in|visiting)\s+(?:town|the\s+city|this\s+city)|new\s+(?:here|in\s+town|to\s+(?:the|this)\s+city)"
+    r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
+    r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
+    r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
+    r"sessions|talks|lessons|exams|trains|flights)"
+    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams))")
+
+
+def arrows(text: str) -> tuple[str, bool]:
+    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places."""
+    n = len(ARROW.findall(text))
+    if n:
+        text = ARROW.sub(" to ", text)
+    elif len(DASH.findall(text)) == 1 and not _ROLE_WORD.search(text):
+        text = DASH.sub(" to ", text)
+    return text, n >= 2
+
+
+def role_cues(t: str) -> str:
+    """Role cues of free sentences rewritten to role words, and asides dropped (on the normalised text)."""
+    t = ASIDES.sub(" ", t)
+    for pat, rep in REWRITES:
+        t = pat.sub(rep, t)
+    return re.sub(r"\s+", " ", t).strip()
