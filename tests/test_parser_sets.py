@@ -1,0 +1,90 @@
+"""The reader's development sets and the held-out sets already read (issue #20), each guarded at what
+the reader reaches: no wrong answer, every malformed query refused by name, no fewer right.
+
+The second development set of issue #20 (tests/data/parser_dev2.jsonl, 161 phrasings: 136 well-formed,
+25 malformed) and the third held-out set (tests/data/parser_heldout3.jsonl, 60 phrasings).
+
+dev2 was written before the reader branch of 2026-12-22 changed the reader, and scored first
+(benchmarks/parser_heldout.py): 139/161 right, 3 wrong (objective), 19 refused. The reader was then
+made to generalise (a typo matcher for its vocabulary, filler that names nothing, phrase families for
+objectives); one label was changed after the first score, e022 "keep my stream from buffering" to
+inverse-signal as heldout2's h058 reads the same phrase. After: 160/161 right, 0 wrong, 1 refused
+("I'm visiting Helsinki ...": "Helsinki" is an alias of the railway station, so a place in a clause).
+heldout3 (already scored once, so no longer held out): 55/60 with 1 wrong before, 60/60 after.
+dev3 (tests/data/parser_dev3.jsonl, 60: 48 well-formed, 12 malformed) was written later, against the
+changed reader, to hunt what it still misread: first score 56/60, 2 wrong ("keeping 5G the whole way"
+read as the default objective; "a flat route" answered), 2 refused; 60/60 after the fixes.
+These guard those numbers: no wrong answer, the right count, every malformed query refused by name.
+
+Development set 4 of issue #20 (tests/data/parser_dev4.jsonl): 311 phrasings written on 2026-12-22 for
+the failure families of held-out set 6 (endpoint roles in free sentences, arrows and dashes, "the paper",
+the worst-case signal, hemisphere-first and bracketed lat/lon, "minus 95 dBm", detour factors, via chains,
+"stays off" / "both", asides, "N m east, M m north"), each a phrasing of its own, 63 of them malformed.
+
+Written in eleven batches, each scored before the rules for it were written (each after the rules for the
+one before): 17/51 right (1 wrong, 31 refused, 2 refusals not naming the problem; reader2 797869a), then
+23/26, 23/26, 22/26, 23/26, 19/26, 21/26, 20/26, 23/26, 24/26 and 22/26 right, 0 wrong in the first nine of
+those ten (the tenth answered "signal above -200 dBm", which now refuses: below any receiver's sensitivity) (in the seventh, one case
+labelled malformed, "Forum -> Kappeli -> Forum -> Sokos", passes Forum twice, which the reader reads
+right; it was relabelled). After: 310/311, 0 wrong; "Kappeli to Sokos and back is not needed" still
+refuses ("and back" reads as a round trip). This guards it: no wrong answer, and no fewer right.
+
+The fifth held-out set of issue #20 (tests/data/parser_heldout5.jsonl): 100 phrasings (91
+well-formed, 9 malformed) written on 2026-12-22 by a helper who never read or ran the reader, before
+that day's reader branch was merged; scored once before and once after it, counts only
+(benchmarks/parser_heldout.py):
+
+- before (main 2ccdc11): 82/100 right, 1 wrong (a point off the map answered), 17 refused;
+- after (reader branch 8afc18d): 87/100 right (87.0 %, Wilson 95 % CI 79.0-92.2), 2 wrong (a floor in
+  "-90 kg" read as dBm; a point off the map answered), 11 refused.
+
+Its two wrong answers were then read and fixed by general rules (a unit after a unitless floor
+refuses; a point off the map refuses, naming it), so from here it is development data: 89/100, 0
+wrong (99/100 after the endpoint-role and phrasing rules of development set 4). The issue's goal (>= 95 % on a set the reader has not seen, 0 wrong) is not met; this guards
+what the reader reaches.
+
+The sixth held-out set of issue #20 (tests/data/parser_heldout6.jsonl): 100 phrasings (91
+well-formed, 9 malformed) written blind to the reader on 2026-12-22, scored once on main 18c1b2c:
+66/100 right, 2 wrong, 32 refused (benchmarks/parser_heldout.py).
+
+Its failures were then read, so it is development data: its families were rephrased into
+tests/data/parser_dev4.jsonl first and general rules written for them (:mod:`ctmap.semantic.roles`
+and the phrase tables), after which it reads 100/100, 0 wrong. A set it has not seen is the measure
+of the issue's goal; this guards what it reaches.
+
+tests/data/parser_heldout7.jsonl (100, written blind on 2026-12-22) was scored once before and once
+after the second reader branch of that day: 72/100 right, 1 wrong, 27 refused -> 84/100 (Wilson 95 %
+CI 75.6-89.9), 1 wrong (h7-084: 'keeps the minimum signal highest' not read as widest), 15 refused.
+It is not guarded here (it holds a wrong answer); a new held-out set must be written before the
+reader changes again.
+"""
+
+import pytest
+
+from parser_eval import DATA, helsinki_reader_twin, read_set, score
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return helsinki_reader_twin()
+
+
+@pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
+                                           ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
+                                           ("parser_heldout5.jsonl", 100, 99), ("parser_heldout6.jsonl", 100, 100)])
+def test_set_scores(twin, name, n, right):
+    res = score(twin, read_set(DATA / name))
+    assert res["n"] == n
+    assert res["counts"]["wrong"] == 0, [r for r in res["rows"] if r[1] == "wrong"]
+    assert res["counts"]["unclear"] == 0, [r for r in res["rows"] if r[1] == "unclear"]
+    assert res["counts"]["right"] >= right, [r for r in res["rows"] if r[1] != "right"]
+
+
+def test_dev2_covers_what_people_write():
+    cases = read_set(DATA / "parser_dev2.jsonl")
+    assert len(cases) >= 120 and sum(bool(c.get("refuse")) for c in cases) >= 20
+    ok = [c for c in cases if not c.get("refuse")]
+    assert {c["objective"] for c in ok} == {"inverse-signal", "coverage", "shortest", "widest", "balanced", "paper"}
+    assert sum(bool(c["via"]) for c in ok) >= 5 and sum(bool(c["avoid"]) for c in ok) >= 5
+    assert sum(isinstance(c["start"], dict) for c in ok) >= 5  # lat/lon
+    assert sum(c["threshold_dbm"] is not None for c in ok) >= 5 and sum(c["max_detour"] is not None for c in ok) >= 5
