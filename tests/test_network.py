@@ -128,12 +128,13 @@ def test_astar_potentials_are_consistent(street_grid):
     net = street_grid
     rng = np.random.default_rng(2)
     for objective in ("shortest", "inverse-signal", "balanced", "coverage"):
-        vals, P, w1, LD, e1 = net._query_pack(objective, -62.0, 3.0)
+        vals, P, w1, LD, LD2, e1 = net._query_pack(objective, -62.0, 3.0)
         for _ in range(5):
             dest = int(rng.integers(len(net.xy)))
             ldt = LD[dest] + rng.uniform(0, 5)  # a destination point a little past a node
+            ldt2 = LD2[dest] + rng.uniform(0, 5) if LD2.shape[1] else np.zeros(0)  # none when length is the cost
             hx, hy = net.xy[dest] + rng.uniform(-2, 2, 2)
-            h = np.array([_potential.py_func(v, LD, ldt, e1, net._xs, net._ys, hx, hy, 1.0 - 1e-9)
+            h = np.array([_potential.py_func(v, LD, ldt, LD2, ldt2, e1, net._xs, net._ys, hx, hy, 1.0 - 1e-9)
                           for v in range(len(net.xy))])
             for e, (u, v) in enumerate(net.edges):
                 for x, y in ((u, v), (v, u)):

@@ -87,7 +87,7 @@ class Network:
         self._xy_list, self._edge_list = self.xy.tolist(), self.edges.tolist()
         self._snap_index = (self.bptr, self.bitems, self.b0x, self.b0y, self.bsize, self.nbx, self.nby,
                             self.edges, self.length, self.off, self.npieces)
-        self._no_bounds = (_NO_LD, np.zeros(0), 0.0, self._xs, self._ys, 0.0, 0.0, 0.0)
+        self._no_bounds = (_NO_LD, np.zeros(0), _NO_LD, np.zeros(0), 0.0, self._xs, self._ys, 0.0, 0.0, 0.0)
         self._all = np.ones(len(self.edges), bool)
         self._all = self.allowed_edges(closed)  # the edges open to every query, shared read-only
 
@@ -328,7 +328,7 @@ class Network:
         """:meth:`leg_additive` with the route still compact: ``(snap_a, snap_b, info, chain)`` where
         ``chain`` is None for a stretch of one edge, else ``(edges, forward flags, first, last)`` for
         :meth:`leg_parts` (so a caller that may never need the parts pays nothing for them)."""
-        vals, P, w1, LD, e1 = self._query_pack(objective, float(threshold_dbm), float(lam))
+        vals, P, w1, LD, LD2, e1 = self._query_pack(objective, float(threshold_dbm), float(lam))
         if weights is not None:
             w1, LD, e1 = weights, _NO_LD, 0.0
         ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
@@ -338,7 +338,7 @@ class Network:
         st, es, ts, ds, ed, td, dd, last, settled, cost, chain, fw, first = K.query_additive(
             ax, ay, bx, by, float(snap_radius), *self._seg, self._all if allowed is None else allowed,
             *self._snap_index, vals, P, w1, self.length, self.indptr, self.nbr, self.eid, *ws,
-            LD, e1, self._xs, self._ys, HSCALE)
+            LD, LD2, e1, self._xs, self._ys, HSCALE)
         if st in (1, 2, 4):
             return None
         return (self._snap_at(es, ts, ds), self._snap_at(ed, td, dd), {"settled": settled, "cost": cost},
@@ -352,15 +352,17 @@ class Network:
 
     def _query_pack(self, objective: str, threshold_dbm: float, lam: float) -> tuple:
         """What a compiled query of an additive objective needs, cached: piece values, their prefix
-        sums, edge weights, landmark distances ``[N, K]`` and the least cost per metre of a piece."""
+        sums, edge weights, landmark distances ``[N, K]`` of its cost and of the length (none when the
+        length is the cost) and the least cost per metre of a piece."""
         key = ("pack", objective, threshold_dbm, lam)
         pack = self._cache.get(key)
         if pack is None:
             vals = self.piece_values(objective, threshold_dbm, lam)
             w1 = self.edge_values(objective, threshold_dbm, lam)
             LD = np.ascontiguousarray(np.stack([self._tree(w1, [m]) for m in self._landmark_nodes()], 1))
+            LD2 = _NO_LD if objective == "shortest" else self._query_pack("shortest", -100.0, 1.0)[3]
             e1 = float(np.min(vals / self.plen)) if len(vals) else 0.0
-            pack = self._cache[key] = (vals, self._prefix(vals), w1, LD, max(e1, 0.0))
+            pack = self._cache[key] = (vals, self._prefix(vals), w1, LD, LD2, max(e1, 0.0))
         return pack
 
     def _tree(self, w1: np.ndarray, sources) -> np.ndarray:

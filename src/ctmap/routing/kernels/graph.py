@@ -17,7 +17,8 @@ Point-to-point queries are A* searches with a consistent potential per node (:fu
 for the primary key the larger of the landmark (ALT) bound ``max_k |LD[v, k] - LD_dest[k]|`` (``LD`` ``[N, K]``:
 exact distances from a few landmark nodes on a supergraph of the query's, so triangle inequalities
 bound every remaining cost) and ``e1`` times the straight-line distance to the destination point
-(``e1``: the least primary cost per metre of any piece); for the length, the straight-line distance.
+(``e1``: the least primary cost per metre of any piece); for the length, the larger of the straight-line
+distance and its own landmark bound (``LD2``, when the length is not the primary cost).
 Both are scaled by ``hscale`` (1 - 1e-9, a margin against rounding; 0 switches the potentials off).
 The key of a node is ``(g1 + h1, g2 + h2)``: every arc's reduced cost is non-negative in both parts,
 so this is Dijkstra on reduced costs, which shifts every route's cost between the same points by the
@@ -39,8 +40,9 @@ def _new_heap(cap):
 
 
 @njit(cache=True, inline="always")
-def _potential(v, LD, ldt, e1, xs, ys, hx, hy, hscale):
-    """Lower bounds ``(h1, h2)`` of the primary cost and the length from node ``v`` to the destination."""
+def _potential(v, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale):
+    """Lower bounds ``(h1, h2)`` of the primary cost and the length from node ``v`` to the destination
+    (``LD2, ldt2``: landmark bounds of the length, used when the length is not the primary cost)."""
     if hscale == 0.0:
         return 0.0, 0.0
     dx = xs[v] - hx
@@ -54,12 +56,19 @@ def _potential(v, LD, ldt, e1, xs, ys, hx, hy, hscale):
             h = abs(a - b)
             if h > h1:
                 h1 = h
+    for k in range(LD2.shape[1]):
+        a = LD2[v, k]
+        b = ldt2[k]
+        if a < np.inf and b < np.inf:
+            h = abs(a - b)
+            if h > h2:
+                h2 = h
     return h1 * hscale, h2 * hscale
 
 
 @njit(cache=True, nogil=True)
 def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, tgt2,
-                 d1, d2, pnode, pedge, LD, ldt, e1, xs, ys, hx, hy, hscale):
+                 d1, d2, pnode, pedge, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale):
     """Lexicographic multi-source Dijkstra (A* with the potentials of :func:`_potential` when
     ``hscale > 0``); returns ``(best target index or -1, cost1, cost2, settled)``.
 
@@ -82,7 +91,7 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
         s = src[k]
         if _less2(src1[k], src2[k], d1[s], d2[s]):
             if d1[s] == np.inf:
-                p1[s], p2[s] = _potential(s, LD, ldt, e1, xs, ys, hx, hy, hscale)
+                p1[s], p2[s] = _potential(s, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale)
             d1[s] = src1[k]
             d2[s] = src2[k]
             size = _push2(hk1, hk2, hi, size, src1[k] + p1[s], src2[k] + p2[s], s)
@@ -118,7 +127,7 @@ def lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, src1, src2, tgt, tgt1, 
             n2 = g2 + w2[e]
             if _less2(n1, n2, d1[v], d2[v]):
                 if d1[v] == np.inf:
-                    p1[v], p2[v] = _potential(v, LD, ldt, e1, xs, ys, hx, hy, hscale)
+                    p1[v], p2[v] = _potential(v, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale)
                 d1[v] = n1
                 d2[v] = n2
                 pnode[v] = u
@@ -276,7 +285,7 @@ def _cum(P, vals, o, n, t):
 @njit(cache=True, nogil=True)
 def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems, x0, y0, bsize, nbx, nby,
                    edges, length, off, npieces, vals, P, w1, w2, indptr, nbr, eid, d1, d2, pnode, pedge,
-                   LD, e1, xs, ys, hscale):
+                   LD, LD2, e1, xs, ys, hscale):
     """One additive query end to end: snap both points, search (A* towards the destination point with
     landmark distances ``LD`` and per-metre bound ``e1``, see :func:`lex_dijkstra`), say how it ends.
 
@@ -313,10 +322,13 @@ def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems
     ldt = np.empty(LD.shape[1])  # landmark distances to the destination point
     for k in range(LD.shape[1]):
         ldt[k] = min(LD[tgt[0], k] + q1[0], LD[tgt[1], k] + q1[1])
+    ldt2 = np.empty(LD2.shape[1])  # and of the length
+    for k in range(LD2.shape[1]):
+        ldt2[k] = min(LD2[tgt[0], k] + q2[0], LD2[tgt[1], k] + q2[1])
     hx = ax[ed] + td * (bx[ed] - ax[ed])
     hy = ay[ed] + td * (by[ed] - ay[ed])
     bt, c1, c2, settled = lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, s1, s2, tgt, q1, q2,
-                                       d1, d2, pnode, pedge, LD, ldt, e1, xs, ys, hx, hy, hscale)
+                                       d1, d2, pnode, pedge, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale)
     if es == ed:
         o, n = off[es], npieces[es]
         direct = abs(_cum(P, vals, o, n, td) - _cum(P, vals, o, n, ts))
