@@ -8,7 +8,7 @@ its non-zero cells (an empty layer keeps a 0 x 0 window), so storing and reading
 
 It reads like the dense float32 stack where the twin's code reads one (``stack[k]`` a dense layer,
 ``stack[k, iy, ix]`` values, ``shape``, ``np.asarray(stack)``, ``==``, ``copy()``, ``stack[k] = layer``,
-``stack[:] = 0``), while :meth:`LayerStack.layers` and :meth:`LayerStack.window` let the twin's
+``stack[:] = 0``), while :meth:`LayerStack.window` lets the twin's
 derived layers (best server, SINR, serving cell) combine the windows without a dense stack.
 On disk (:mod:`ctmap.twin.store`) the windows are one flat float32 array and a ``[n, 4]`` table of
 ``iy0, ix0, wy, wx``.
@@ -96,11 +96,6 @@ class LayerStack:
         out[y:y + a.shape[0], x:x + a.shape[1]] = a
         return out
 
-    def layers(self):
-        """The dense layers in order, one at a time."""
-        for k in range(self.shape[0]):
-            yield self.layer(k)
-
     def at(self, k: int, iy, ix) -> np.ndarray:
         """Values of layer ``k`` at cells ``(iy, ix)`` (ints or integer arrays), 0 outside its window."""
         y, x, a = self._w[k]
@@ -124,9 +119,6 @@ class LayerStack:
         for k, (y, x, a) in enumerate(self._w):
             out[k, y:y + a.shape[0], x:x + a.shape[1]] = a
         return out if dtype is None else out.astype(dtype, copy=False)
-
-    def astype(self, dtype, copy=True):
-        return np.asarray(self).astype(dtype, copy=False)
 
     def __eq__(self, other):
         if isinstance(other, LayerStack):

@@ -60,8 +60,8 @@ def write_twin_files(twin, directory: Path) -> None:
     """Write the twin's manifest and arrays into an existing, empty ``directory``."""
     arrays = directory / "arrays"
     arrays.mkdir(parents=True, exist_ok=True)
-    table, flat = LayerStack.from_dense(twin.path_gain).to_flat() if not isinstance(twin.path_gain, LayerStack) \
-        else twin.path_gain.to_flat()
+    pg = twin.path_gain
+    table, flat = (pg if isinstance(pg, LayerStack) else LayerStack.from_dense(pg)).to_flat()
     np.save(arrays / "path_gain_windows.npy", table)
     np.save(arrays / "path_gain_data.npy", flat)
     np.save(arrays / "walkable.npy", twin.walkable.astype(bool))

@@ -40,6 +40,26 @@ def _new_heap(cap):
 
 
 @njit(cache=True, inline="always")
+def _alt(v, LD, ldt, h):
+    """The larger of ``h`` and the landmark bound ``max_k |LD[v, k] - ldt[k]|`` (finite terms only)."""
+    for k in range(LD.shape[1]):
+        a = LD[v, k]
+        b = ldt[k]
+        if a < np.inf and b < np.inf and abs(a - b) > h:
+            h = abs(a - b)
+    return h
+
+
+@njit(cache=True, inline="always")
+def _to_dest(LD, tgt, q):
+    """Landmark distances to the destination point: through whichever end of its edge is nearer."""
+    out = np.empty(LD.shape[1])
+    for k in range(LD.shape[1]):
+        out[k] = min(LD[tgt[0], k] + q[0], LD[tgt[1], k] + q[1])
+    return out
+
+
+@njit(cache=True, inline="always")
 def _potential(v, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale):
     """Lower bounds ``(h1, h2)`` of the primary cost and the length from node ``v`` to the destination
     (``LD2, ldt2``: landmark bounds of the length, used when the length is not the primary cost)."""
@@ -48,22 +68,7 @@ def _potential(v, LD, ldt, LD2, ldt2, e1, xs, ys, hx, hy, hscale):
     dx = xs[v] - hx
     dy = ys[v] - hy
     h2 = np.sqrt(dx * dx + dy * dy)
-    h1 = e1 * h2
-    for k in range(LD.shape[1]):
-        a = LD[v, k]
-        b = ldt[k]
-        if a < np.inf and b < np.inf:
-            h = abs(a - b)
-            if h > h1:
-                h1 = h
-    for k in range(LD2.shape[1]):
-        a = LD2[v, k]
-        b = ldt2[k]
-        if a < np.inf and b < np.inf:
-            h = abs(a - b)
-            if h > h2:
-                h2 = h
-    return h1 * hscale, h2 * hscale
+    return _alt(v, LD, ldt, e1 * h2) * hscale, _alt(v, LD2, ldt2, h2) * hscale
 
 
 @njit(cache=True, nogil=True)
@@ -319,12 +324,7 @@ def query_additive(sx, sy, tx, ty, radius, ax, ay, bx, by, allowed, bptr, bitems
     tgt[0], tgt[1] = edges[ed, 0], edges[ed, 1]
     q1[0], q1[1] = c, _cum(P, vals, o, n, 1.0) - c
     q2[0], q2[1] = length[ed] * td, length[ed] * (1.0 - td)
-    ldt = np.empty(LD.shape[1])  # landmark distances to the destination point
-    for k in range(LD.shape[1]):
-        ldt[k] = min(LD[tgt[0], k] + q1[0], LD[tgt[1], k] + q1[1])
-    ldt2 = np.empty(LD2.shape[1])  # and of the length
-    for k in range(LD2.shape[1]):
-        ldt2[k] = min(LD2[tgt[0], k] + q2[0], LD2[tgt[1], k] + q2[1])
+    ldt, ldt2 = _to_dest(LD, tgt, q1), _to_dest(LD2, tgt, q2)
     hx = ax[ed] + td * (bx[ed] - ax[ed])
     hy = ay[ed] + td * (by[ed] - ay[ed])
     bt, c1, c2, settled = lex_dijkstra(indptr, nbr, eid, w1, w2, allowed, src, s1, s2, tgt, q1, q2,
