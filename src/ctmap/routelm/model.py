@@ -47,6 +47,10 @@ class Preset:
     markov : train each waypoint to read only the query and itself (:func:`markov_attention`): the
         model learns the policy "from this waypoint, this move" that decoding in context ``step``
         asks for, and cannot lean on the moves before it (not even the one that led there).
+    agnostic : the model's inputs say nothing of absolute position (one embedding for every ``X``
+        token, one for every ``Y``, offsets to the goal through smooth features; the tokenizer spans
+        :data:`ctmap.routelm.tokenizer.AGNOSTIC_SPAN` cells): it reads any twin up to that size,
+        not only the one it was trained on (:class:`ctmap.routelm.observe.ObservingLM`). Needs ``observe``.
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -68,11 +72,14 @@ class Preset:
     compact_tol: float = 0.005
     observe: bool = True
     markov: bool = False
+    agnostic: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
         d = asdict(self)
         del d["threads"]
+        if not d["agnostic"]:  # as before the field: the configuration hash of such a preset is unchanged
+            del d["agnostic"]
         return d
 
 
@@ -152,7 +159,7 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
         return model
     from .observe import ObservingLM  # lazy: pulls torch
 
-    wrapped = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
+    wrapped = ObservingLM(model, tok, agnostic=p.agnostic)
     if features is not None:
         wrapped.set_features(features)
     return wrapped

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from ..errors import InvalidInput
 from ..routing.objectives import INVERSE_EPS, inverse_signal_costs
 
 DIRECTIONS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
@@ -102,6 +103,24 @@ def _block_features(cost: np.ndarray, walk: np.ndarray, feats: np.ndarray, k: in
     return k
 
 
+def offset_features(values: np.ndarray) -> np.ndarray:
+    """Features of signed offsets in cells (``len(values) x N_OFFSET``, float32): the offset over
+    128, its sign, ``log(1 + |d|)`` over ``log(1025)`` and sines/cosines over periods 8 .. 2048 cells.
+
+    A smooth function of the value, the same for every twin: an offset the training routes never
+    took (a twin wider than the training one) still reads as "far east", not as an untrained token.
+    """
+    d = np.asarray(values, np.float64)[:, None]
+    periods = np.geomspace(8.0, 2048.0, 8)[None, :]
+    ang = 2 * np.pi * d / periods
+    feats = np.concatenate([d / 128.0, np.sign(d), np.log1p(np.abs(d)) / np.log(1025.0), np.sin(ang), np.cos(ang)],
+                           axis=1)
+    return feats.astype(np.float32)
+
+
+N_OFFSET = 3 + 2 * 8
+
+
 class ObservingLM(torch.nn.Module):
     """A causal LM whose ``Y`` tokens carry the observation of their cell.
 
@@ -110,15 +129,36 @@ class ObservingLM(torch.nn.Module):
     is added to the ``Y`` token's embedding. The features are a buffer set from the twin
     (:meth:`set_features`), not weights: the model reads whichever twin it is given, so a live
     update of the twin changes what it sees. Forward arguments are those of the wrapped model.
+
+    ``agnostic``: the model's inputs say nothing of absolute position, so it reads any twin (of at
+    most the tokenizer's span): every ``X`` token has one learned embedding and every ``Y`` token
+    another (plus the observation of its cell), and the offsets to the goal (``DX``, ``DY``) are
+    embedded as learned linear maps of :func:`offset_features`, not one vector per value. The
+    coordinate tokens stay in the sequence only to say which cell is observed and where the moves
+    lead; the model learns no map of its training twin's coordinates.
     """
 
-    def __init__(self, lm, x0: int, y0: int, r0: int, nx: int, ny: int):
+    def __init__(self, lm, tok, agnostic: bool = False):
         super().__init__()
         self.lm = lm
-        self.x0, self.y0, self.r0 = int(x0), int(y0), int(r0)
-        self.proj = torch.nn.Linear(N_FEATURES, lm.config.n_embd, bias=False)
+        self.x0, self.y0, self.r0 = int(tok.x0), int(tok.y0), int(tok.r0)
+        self.dx0, self.dy0, self.m0 = int(tok.dx0), int(tok.dy0), int(tok.m0)
+        self.span = (int(tok.ny), int(tok.nx))
+        self.agnostic = bool(agnostic)
+        n = lm.config.n_embd
+        self.proj = torch.nn.Linear(N_FEATURES, n, bias=False)
         torch.nn.init.normal_(self.proj.weight, std=0.02)
-        self.shape = (int(ny), int(nx), N_FEATURES)
+        if self.agnostic:
+            self.place = torch.nn.Parameter(torch.randn(2, n) * 0.02)  # the X and the Y token
+            self.off_x = torch.nn.Linear(N_OFFSET, n)
+            self.off_y = torch.nn.Linear(N_OFFSET, n)
+            for lin in (self.off_x, self.off_y):
+                torch.nn.init.normal_(lin.weight, std=0.02)
+                torch.nn.init.zeros_(lin.bias)
+            self.register_buffer("off_dx", torch.from_numpy(offset_features(np.arange(1 - tok.nx, tok.nx))),
+                                 persistent=False)
+            self.register_buffer("off_dy", torch.from_numpy(offset_features(np.arange(1 - tok.ny, tok.ny))),
+                                 persistent=False)
         self.register_buffer("feats", None, persistent=False)
 
     @property
@@ -127,8 +167,17 @@ class ObservingLM(torch.nn.Module):
 
     def set_features(self, feats: np.ndarray) -> None:
         """Use ``feats`` (``ny x nx x N_FEATURES``, :func:`cell_features`) from now on."""
-        if tuple(feats.shape) != self.shape:
-            raise ValueError(f"features of shape {feats.shape}, the model reads {self.shape}")
+        ok = feats.ndim == 3 and feats.shape[2] == N_FEATURES
+        if self.agnostic:
+            ok = ok and feats.shape[0] <= self.span[0] and feats.shape[1] <= self.span[1]
+        else:
+            ok = ok and tuple(feats.shape[:2]) == self.span
+        if not ok:
+            want = (f"at most {self.span[0]} x {self.span[1]} cells" if self.agnostic
+                    else f"{self.span[0]} x {self.span[1]} cells, the size of the twin it was trained on")
+            raise InvalidInput(f"features of shape {tuple(feats.shape)}: the model reads twins of {want} "
+                               f"with {N_FEATURES} features per cell" + ("" if self.agnostic else
+                               "; a map-agnostic model (a preset with agnostic=True) reads any twin"))
         self.feats = torch.from_numpy(np.ascontiguousarray(feats, np.float32))
 
     def forward(self, input_ids, **kwargs):
@@ -137,6 +186,8 @@ class ObservingLM(torch.nn.Module):
         emb = self.lm.transformer.wte(input_ids)
         prev = torch.nn.functional.pad(input_ids[:, :-1], (1, 0), value=-1)
         is_y = (input_ids >= self.y0) & (input_ids < self.r0) & (prev >= self.x0) & (prev < self.y0)
+        if self.agnostic:
+            emb = self._relative(input_ids, emb)
         if bool(is_y.any()):
             seen = self.proj(self.feats[input_ids[is_y] - self.y0, prev[is_y] - self.x0])
             add = torch.zeros_like(emb)
@@ -144,10 +195,31 @@ class ObservingLM(torch.nn.Module):
             emb = emb + add
         return self.lm(inputs_embeds=emb, **kwargs)
 
+    def _relative(self, ids, emb):
+        """The map-agnostic embeddings: one vector per coordinate kind, offsets through their features."""
+        is_x = (ids >= self.x0) & (ids < self.y0)
+        is_y = (ids >= self.y0) & (ids < self.r0)
+        emb = torch.where(is_x[..., None], self.place[0].to(emb.dtype), emb)
+        emb = torch.where(is_y[..., None], self.place[1].to(emb.dtype), emb)
+        is_dx = (ids >= self.dx0) & (ids < self.dy0)
+        is_dy = (ids >= self.dy0) & (ids < self.m0)
+        if bool(is_dx.any()) or bool(is_dy.any()):
+            emb = emb.clone()
+            emb[is_dx] = self.off_x(self.off_dx[ids[is_dx] - self.dx0]).to(emb.dtype)
+            emb[is_dy] = self.off_y(self.off_dy[ids[is_dy] - self.dy0]).to(emb.dtype)
+        return emb
+
     def save_pretrained(self, path) -> None:
-        """The wrapped model's files plus ``observe.pt`` (the projection) in ``path``."""
+        """The wrapped model's files plus ``observe.pt`` (the projection, and the map-agnostic
+        embeddings of an agnostic model) in ``path``."""
         self.lm.save_pretrained(path)
-        torch.save(self.proj.state_dict(), Path(path) / "observe.pt")
+        torch.save({k: v for k, v in self.state_dict().items() if not k.startswith("lm.")}, Path(path) / "observe.pt")
 
     def load_projection(self, path) -> None:
-        self.proj.load_state_dict(torch.load(Path(path) / "observe.pt", weights_only=True))
+        sd = torch.load(Path(path) / "observe.pt", weights_only=True)
+        if set(sd) == {"weight"}:  # written before the map-agnostic inputs: the projection alone
+            sd = {"proj.weight": sd["weight"]}
+        own = {k for k in self.state_dict() if not k.startswith("lm.")}
+        if set(sd) != own:
+            raise InvalidInput(f"{path}/observe.pt holds {sorted(sd)}, the model needs {sorted(own)}")
+        self.load_state_dict(sd, strict=False)

@@ -47,6 +47,8 @@ from ..semantic.routetext import ROUTE_HEADER_XY, format_route_text
 
 SPECIAL = ["[PAD]", "[BOS]", "[EOS]", "[UNK]", "[SYS]", "[USR]", "[AST]", "[HDR_RSS]", "[HDR_XY]"]
 RSS_MIN_DBM, RSS_MAX_DBM = -150, 0
+#: coordinate span (cells) of a map-agnostic model's tokenizer (``Preset.agnostic``): it reads twins up to this size
+AGNOSTIC_SPAN = 1024
 
 # a coordinate group in a message: "(40, 60)" or "(40, 60, -78.1)"
 _NUM = r"[-+]?\d+(?:\.\d+)?"

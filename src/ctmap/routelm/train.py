@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import InvalidInput
+from ..errors import InvalidInput, InvalidQuery
 from ..fileio import read_jsonl
 from ..routing.geometry import validate_cells
 from ..semantic.routetext import (ROUTE_HEADER_RSS, assistant_text, chat_record_problem, format_route_text,
@@ -41,7 +41,7 @@ from .batches import _batch_loss, _batches, _mean_loss
 from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
 from .pretrained import _hf_encoder, _load_base, _lora
 from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_routes
-from .tokenizer import RouteTokenizer
+from .tokenizer import AGNOSTIC_SPAN, RouteTokenizer
 
 CHECKPOINT_EVERY_S = 60.0
 # Training is defined by its steps: a preset trains all its epochs whatever the machine's speed. The
@@ -186,6 +186,9 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     p = get_preset(preset)
+    if p.agnostic and not p.observe:
+        raise InvalidQuery("a map-agnostic preset (agnostic=True) must observe the twin (observe=True): "
+                           "without coordinates or observations the model would see nothing of the map")
     cap = p.max_minutes * CAP_FACTOR if cap_minutes == PRESET_CAP else cap_minutes
     if cap is not None and not float(cap) > 0:
         raise InvalidInput(f"the training time cap must be a positive number of minutes (or none), got {cap}")
@@ -231,7 +234,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
         pad_id, tok = hf_tok.pad_token_id, None
     else:
-        tok = RouteTokenizer.build(records, nx, ny, max_step=_max_step(records, grid.cell_size))
+        span = (max(AGNOSTIC_SPAN, nx, ny),) * 2 if p.agnostic else (nx, ny)
+        tok = RouteTokenizer.build(records, *span, max_step=_max_step(records, grid.cell_size))
         say(f"compacting {len(records)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
                                                           if p.augment else ""))
         ex_val = _task_examples(val_recs, grid, p, rng, augment=False)

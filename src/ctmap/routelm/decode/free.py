@@ -28,6 +28,7 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     waypoint budget of :func:`_waypoint_budget`.
     """
     tok = rm.tok
+    nx, ny = rm.bounds
     st = _Stepper(rm.model)
     cache, lp = st.start(prompt)
     t = int(np.argmax(lp))
@@ -45,7 +46,7 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
         if tok.kind(t) == "m":
             dx, dy = tok.move(t)
             nxt = (pos[0] + dx, pos[1] + dy)
-            if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny):
+            if not (0 <= nxt[0] < nx and 0 <= nxt[1] < ny):
                 break
             pos = nxt
             feed = tok.waypoint_ids(pos[0], pos[1], end, prev=(pos[0] - dx, pos[1] - dy))
@@ -59,6 +60,7 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
     """Free generation in context ``step``: at each waypoint, the model's argmax move, then (when it
     writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there."""
     tok = rm.tok
+    nx, ny = rm.bounds
     end = (int(end[0]), int(end[1]))
     rss = hdr == tok.hdr_rss_id
     head = [hdr] + tok.waypoint_ids(pos[0], pos[1], end)
@@ -73,7 +75,7 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
             break
         dx, dy = tok.move(t)
         nxt = (pos[0] + dx, pos[1] + dy)
-        if not (0 <= nxt[0] < tok.nx and 0 <= nxt[1] < tok.ny) or (dx, dy) == (0, 0):
+        if not (0 <= nxt[0] < nx and 0 <= nxt[1] < ny) or (dx, dy) == (0, 0):
             break
         ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
         if rss:

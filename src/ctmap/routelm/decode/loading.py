@@ -92,6 +92,13 @@ class RouteModel:
             self.seen = twin.rss_dbm
 
     @property
+    def bounds(self) -> tuple[int, int]:
+        """``(nx, ny)`` of the map the model reads now: the twin it was shown (:meth:`see`), else its tokenizer's grid."""
+        if self.seen is not None:
+            return int(self.seen.shape[1]), int(self.seen.shape[0])
+        return self.tok.nx, self.tok.ny
+
+    @property
     def markov(self) -> bool:
         """Trained with Markov attention (each waypoint reads the query and itself only)."""
         return self.tok is not None and bool(self.run.preset.get("markov"))
@@ -137,7 +144,7 @@ def _load_cached(path: str) -> RouteModel:
         if run.observe_version != VERSION:
             raise InvalidInput(f"{p} was trained on observations of version {run.observe_version}, "
                                f"this CTMap computes version {VERSION}: train the model again")
-        model = ObservingLM(model, tok.x0, tok.y0, tok.r0, tok.nx, tok.ny)
+        model = ObservingLM(model, tok, agnostic=bool(run.preset.get("agnostic")))
         model.load_projection(p / "model")
     model.eval()
     return RouteModel(model, tok, run, p)

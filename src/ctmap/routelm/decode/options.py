@@ -115,10 +115,18 @@ class Query:
 
 
 def _need_twin(twin, rm) -> None:
-    """InvalidQuery unless ``twin`` is given and has the grid the model ``rm`` was trained on."""
+    """InvalidQuery unless ``twin`` is given and is a grid the model ``rm`` reads: the one it was
+    trained on, or for a map-agnostic model any twin within its tokenizer's span."""
     if twin is None:
         raise InvalidQuery("constrained and waypoint decoding, and models that observe the twin, need the twin "
                            "(pass --twin DIR)")
-    if rm.tok is not None and (twin.nx, twin.ny) != (rm.tok.nx, rm.tok.ny):
+    if rm.tok is None:
+        return
+    if rm.run.preset.get("agnostic"):
+        if twin.nx > rm.tok.nx or twin.ny > rm.tok.ny:
+            raise InvalidQuery(f"the twin is {twin.nx} x {twin.ny} cells, larger than the {rm.tok.nx} x {rm.tok.ny} "
+                               "this map-agnostic model reads: use a smaller window (ctmap twin build --size)")
+    elif (twin.nx, twin.ny) != (rm.tok.nx, rm.tok.ny):
         raise InvalidQuery(f"the twin is {twin.nx} x {twin.ny} cells but the model was trained on "
-                           f"{rm.tok.nx} x {rm.tok.ny}: use the twin the model was trained on")
+                           f"{rm.tok.nx} x {rm.tok.ny}: use the twin the model was trained on, or train a "
+                           "map-agnostic model (a preset with agnostic=True) to read any twin")

@@ -1,0 +1,112 @@
+"""A map-agnostic route model (``Preset.agnostic``): no absolute coordinates in its inputs, any twin."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ctmap.errors import InvalidInput
+
+
+@pytest.fixture(scope="module")
+def agnostic(tmp_path_factory, synthetic):
+    from ctmap.routelm import PRESETS, train
+    from ctmap.semantic.dataset import build_dataset
+
+    d = tmp_path_factory.mktemp("agn") / "D"
+    build_dataset(synthetic, pairs=120, seed=0, out=d)
+    m = tmp_path_factory.mktemp("agn_m") / "M"
+    run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True), progress=lambda s: None)
+    return m, run
+
+
+@pytest.fixture(scope="module")
+def other_twin():
+    """A twin of another size and layout than the training one."""
+    from ctmap.twin.synthetic import synthetic_twin
+
+    return synthetic_twin(nx=150, ny=70, n_buildings=8, n_bs=2, seed=5)
+
+
+def _move_logits(rm, start, end, feats):
+    """The model's scores of the first move from ``start`` towards ``end`` with the observations ``feats``."""
+    import torch
+
+    from ctmap.semantic.routetext import SYSTEM_PROMPT, user_query
+
+    rm.model.set_features(feats)
+    msgs = [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": user_query(start, end)}]
+    ids = rm.tok.encode_prompt(msgs) + [rm.tok.hdr_rss_id] + rm.tok.waypoint_ids(*start, end)
+    with torch.no_grad():
+        return rm.model(input_ids=torch.tensor([ids])).logits[0, -1].numpy()
+
+
+def test_agnostic_tokenizer_spans_a_fixed_size_whatever_the_twin(agnostic, synthetic):
+    from ctmap.routelm import load_model
+    from ctmap.routelm.tokenizer import AGNOSTIC_SPAN
+
+    m, run = agnostic
+    rm = load_model(m)
+    assert run["preset"]["agnostic"] and rm.observes
+    assert (rm.tok.nx, rm.tok.ny) == (AGNOSTIC_SPAN, AGNOSTIC_SPAN) != synthetic.walkable.shape[::-1]
+
+
+def test_agnostic_model_sees_offsets_and_observations_not_positions(agnostic, synthetic):
+    """The same query moved across the map (the same offset to the goal, the same view) is scored
+    the same by the agnostic model; its observations and the offset still change the scores. A
+    model that reads coordinates (untrained copy of the default kind) scores the two differently."""
+    from ctmap.routelm import PRESETS, build_model, load_model
+    from ctmap.routelm.observe import N_FEATURES
+
+    m, _ = agnostic
+    rm = load_model(m)
+    flat = np.zeros((90, 120, N_FEATURES), np.float32)
+    a = _move_logits(rm, (10, 20), (40, 50), flat)
+    b = _move_logits(rm, (70, 30), (100, 60), flat)  # translated by (60, 10)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    c = _move_logits(rm, (70, 30), (100, 20), flat)  # another offset
+    assert not np.allclose(a, c, atol=1e-4)
+    view = flat.copy()
+    view[30, 70] = 1.0  # another observation at the start
+    assert not np.allclose(b, _move_logits(rm, (70, 30), (100, 60), view), atol=1e-4)
+    rm.model.set_features(flat)
+
+    coords = dataclasses.replace(rm, model=build_model(rm.tok, PRESETS["tiny"], n_positions=rm.n_positions))
+    coords.model.set_features(np.zeros((rm.tok.ny, rm.tok.nx, N_FEATURES), np.float32))
+    big = np.zeros((rm.tok.ny, rm.tok.nx, N_FEATURES), np.float32)
+    assert not np.allclose(_move_logits(coords, (10, 20), (40, 50), big),
+                           _move_logits(coords, (70, 30), (100, 60), big), atol=1e-5)
+
+
+def test_agnostic_model_routes_on_a_twin_it_never_saw(agnostic, other_twin, tmp_path):
+    """Trained on one twin, the agnostic model decodes legal routes on a twin of another size."""
+    from ctmap.fileio import read_jsonl
+    from ctmap.routelm import load_model, predict
+    from ctmap.routing import rasterize_polyline, validate_cells
+    from ctmap.semantic.dataset import build_dataset
+    from ctmap.semantic.routetext import parse_route_text
+
+    m, _ = agnostic
+    build_dataset(other_twin, pairs=30, seed=1, out=tmp_path / "D")
+    recs = read_jsonl(tmp_path / "D" / "test.jsonl")[:3]
+    assert recs
+    preds = predict(recs, m, "constrained", twin=other_twin, beam=1)
+    for rec, p in zip(recs, preds):
+        wp = parse_route_text(p["text"])
+        assert tuple(wp[0]) == tuple(rec["meta"]["start"])
+        assert validate_cells(other_twin.grid(), rasterize_polyline(wp)) is None
+    assert load_model(m).bounds == (150, 70)
+
+
+def test_a_model_of_one_twin_size_refuses_another_with_the_way_out(synthetic, other_twin):
+    from ctmap.routelm import PRESETS, RouteTokenizer, build_model
+    from ctmap.routelm.observe import cell_features
+
+    tok = RouteTokenizer(120, 90, ["route"])
+    model = build_model(tok, PRESETS["tiny"], n_positions=64)
+    model.set_features(cell_features(synthetic.walkable, synthetic.rss_dbm))  # its own size: fine
+    with pytest.raises(InvalidInput, match="120 x 90|90 x 120") as e:
+        model.set_features(cell_features(other_twin.walkable, other_twin.rss_dbm))
+    assert "agnostic" in str(e.value)
