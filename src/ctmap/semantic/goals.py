@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 
 from .meaning import read_clause
-from .phrases import FILLER, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
 
@@ -51,6 +51,11 @@ class ObjectivePasses:
             self.notes.append(f"'{m.group(0)}': read as {m.group(1)!r}, the rest given up")
             return f" {m.group(1)} "
         t = PREFER_OVER.sub(over, t)
+
+        def more(m):  # "speed matters more than signal": the first asked for, the second given up
+            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') else 'the strongest signal'}")
+            return " shortest " if m.group("len") else " strongest signal "
+        t = MATTERS_MORE.sub(more, t)
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)
         self.both = bool(re.search(r"\bboth\b", t))

@@ -66,6 +66,8 @@ ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|sho
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
 #: a word in the names of this many different places names none of them alone ("helsinki")
 COMMON_IN_NAMES = 3
+#: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
+PARTICLES = {"up", "down", "out", "off", "over", "back", "in", "on", "at", "by", "to", "go", "get", "away", "around", "about"}
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 
@@ -159,7 +161,7 @@ class _State(QuantityPasses, ObjectivePasses):
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
-                   r"prepared|glad|fine|okay|ok|allowed)\s+to\b", r"\1", t)
+                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
                    r"buffer|freeze|disconnect|stall|glitch)\b)", " ", t)  # "the stream to keep going"
@@ -167,7 +169,10 @@ class _State(QuantityPasses, ObjectivePasses):
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
                           "(via points and areas to avoid are: 'via X', 'avoid Y')")
-        t = _comma_lists(VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t)))
+        t = AVOID_RE.sub(" avoid ", t)
+        # "without going along A or through B": "or" keeps the avoid going (not a via point)
+        t = re.sub(r"\b(avoid\s+[^,.;!?|]*?\s+(?:or|nor))\s+(?:through|past|via|across|along|by|into|near)\b", r"\1 ", t)
+        t = _comma_lists(VIA_RE.sub(" via ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
@@ -264,7 +269,7 @@ class _State(QuantityPasses, ObjectivePasses):
         """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
         what = "via point" if role == "via" else "area to avoid"
         parts, cur = [], []
-        seps = ("and", "then", "&", "also")
+        seps = ("and", "then", "&", "also") + (("or", "nor") if role == "avoid" else ())  # "avoid A or B": neither
         while len(words) > 1 and words[-1] in seps + ("but",):  # "via Stockmann and | avoid Forum"
             words = words[:-1]
         for w in words:
@@ -278,6 +283,7 @@ class _State(QuantityPasses, ObjectivePasses):
         if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
             parts[0] = parts[0][1:]
         for part in parts:
+            part = _strip_leads(part)  # "stay off A and out of B", "avoid A or through B"
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
@@ -376,8 +382,9 @@ class _State(QuantityPasses, ObjectivePasses):
                 return self._resolve(words[1:], strict)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                             threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
-        if lm is None:
-            return None
+        if lm is None or (all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
+                          and landmark_score(" ".join(words), lm) < 99):
+            return None  # a part of a name typed as common words ("walk up" is not 'Wok Up')
         return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
 
     def _landmark_hint(self) -> str:
@@ -404,6 +411,18 @@ class _State(QuantityPasses, ObjectivePasses):
                             max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
                             avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
                             mode=self.mode, assumed=assumed + self.notes)
+
+#: words that may open a part of a via/avoid list after its first ("stay off A and out of B")
+LEADS = {"through", "past", "along", "across", "around", "near", "off", "via", "into", "going", "walking", "passing",
+         "crossing", "entering", "over", "down"}
+LEADS2 = {("out", "of"), ("away", "from"), ("clear", "of")}
+
+
+def _strip_leads(part: list[str]) -> list[str]:
+    while len(part) > 1 and (part[0] in LEADS or tuple(part[:2]) in LEADS2):
+        part = part[2:] if tuple(part[:2]) in LEADS2 else part[1:]
+    return part
+
 
 def _comma_lists(t: str) -> str:
     """"avoid A, B and C" -> "avoid A and B and C": a list of short names after via/avoid, ended by "and"

@@ -33,7 +33,7 @@ GEO_PATTERNS = [
     # 60.17°, 24.94° (degree signs say it is not metres; the order is read from the map)
     (re.compile(rf"\(?\s*({NUM})\s*°\s*[,;]?\s*({NUM})\s*°\s*\)?"), "degrees"),
     # gps / lat,lon / lat/lon (60.17, 24.94)
-    (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
+    (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?|position|location|fix|reading|point)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
     (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
 ]
 METRE_PATTERNS = [
@@ -67,6 +67,9 @@ THRESHOLD_NO_UNIT = re.compile(
     r"(?:above|over|at least|no less than|not less than|not below|never below|never under|no lower than|not lower than|"
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
+#: "a quarter longer", "half again as far": a fraction of the shortest route as a percentage (before the detour patterns)
+FRACTION = re.compile(r"\b(?:a\s+|one\s+)?(tenth|fifth|quarter|third|half)\b(?=\s+(?:(?:again\s+)?(?:longer|more|further|farther|extra)|(?:of\s+a\s+)?detour))")
+FRACTION_PCT = {"tenth": "10%", "fifth": "20%", "quarter": "25%", "third": "33.333333%", "half": "50%"}
 #: "detour limit 40%", "detour cap of 1.5x": the limit word says nothing more
 DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
                           r"capped at|capped to|limited to|of up to)\b")
@@ -87,6 +90,9 @@ DETOUR_PATTERNS = [
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
     (re.compile(rf"(?:walk|walking|go|going|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
                 rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
+    (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
+                rf"(?:walk|go|travel|accept|tolerate|do|add|take)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
+                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:(?:i'm|i am|we're|we are|that's|it's)\s+)?(?:ok|okay|fine|happy|good|alright)\s+with\s+(?:up to\s+|at most\s+)?"
                 rf"{_PCT}\s*(?:more|extra|further|farther|longer)(?:\s+(?:walking|distance|length|of a detour))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the|its|my)\s+"
@@ -99,11 +105,21 @@ _SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|cove
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
+#: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
+#: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
+#: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
+_MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck)(?:[- ]case)?"
+_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
+_MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
+         r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?)")
+WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
+                  rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
+                  rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
 _OBJECTIVE_PATTERNS = [
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
               r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
-    ("widest", r"maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
+    ("widest", WIDEST_GENERAL + r"|maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
                r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
                r"(?:is|be|being|stays?|remains?|has|gets|with)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|most signal|"
                r"as (?:high|strong|good) as possible)"
@@ -118,16 +134,20 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
                  r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
+                 r"(?:metres|meters|distance|stretches|time) (?:of|with) (?:weak|poor|bad|low|no|patchy|spotty) (?:signal|coverage|reception)|"
                  r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
-                 r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"),
+                 r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"
+                 r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+)?(?:with)?in\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
+                 r"|(?:never|not|don'?t|won'?t|without|no)\s+(?:ever\s+)?(?:be(?:ing)?\s+|go(?:ing)?\s+|get(?:ting)?\s+|fall(?:ing)?\s+|drift(?:ing)?\s+|end(?:ing)? up\s+)?"
+                 r"(?:out of|outside(?:\s+of)?)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal|reception)"),
     ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:(?:route|path|way|option)\s+)?"
                  rf"(?:(?:between|of|for|in)\s+)?{_PAIR})?"
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  r"|best of both"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor))|least walking"),
+    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
 NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
@@ -137,6 +157,11 @@ OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTI
 PREFER_OVER = re.compile(r"\b(prefer(?:s|red|ring)?\b.{1,60}?)\s+(?:over|to|rather than|instead of|more than)\s+"
                          r"(?:the\s+)?(?:speed|distance|length|time|shortness|being (?:fast|quick|short)|"
                          r"(?:a\s+)?short(?:er|est)?\s+(?:routes?|paths?|walks?|ways?|one)|fast(?:er|est)?\s+(?:routes?|paths?|one))\b")
+# "speed matters more than signal": the first is the objective, the second given up
+_LEN_W = r"(?:speed|time|distance|length|being (?:fast|quick)|getting there (?:fast|quickly)|a short(?:er)? (?:walk|route))"
+_SIG_W = r"(?:(?:the\s+|my\s+)?(?:signal|reception|coverage|connectivity|connection)(?:\s+(?:strength|quality))?)"
+MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matters|counts|is|are)\s+(?:much\s+|far\s+|way\s+|a lot\s+)?"
+                          rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
 SOFT_LENGTH = re.compile(r"\b(?:not (?:too|overly|very|that|excessively) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
@@ -161,8 +186,8 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
-AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
-                      r"(?:through|via|past|by|near|across|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past))?|cross(?:ing)?)"
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|shouldn'?t|should not|mustn'?t|must not|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
+                      r"(?:through|via|past|by|near|across|along|down|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past|along))?|cross(?:es|ing)?)"
                       r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring|steer|steering|head|heading|loop|looping)\s+around"
                       r"|(?:skirt|skirting|skirts)(?:\s+around)?"
@@ -172,7 +197,7 @@ VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go
                     r"(?:by|through|past|via)|"
                     r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
-                    r"(?:with|make|making)\s+a\s+stop\s+(?:at|by)|via|through|passing|past|including|pass|"
+                    r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?stops?\s+(?:at|by|in)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
 STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)?\s+to|keep(?:ing)?\s+to|stay(?:ing)?\s+on|"

@@ -44,7 +44,8 @@ REWRITES = [
                 r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
     # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
     (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
-                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?:at\s+|in\s+)?"), " to "),
+                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?!(?:about|going|leaving|late|delayed|cancell?ed|due|soon|"
+                r"early|full|closed|open|over|done|starting|not|in\s+\d|at\s+\d|waiting|ready|booked|leaving)\b)(?:at\s+|in\s+)?"), " to "),
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
                 r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
@@ -75,6 +76,24 @@ REWRITES = [
     # "(and then) before finishing at X", "ending up at X"
     (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
                 r"\s+(?:at|in)\b"), " to "),
+    # "where I'm going: X. Where I am: Y": field words
+    (re.compile(r"\bwhere\s+" + _I + r"\s+(?:going|headed|heading|walking)(?:\s+to)?\s*(?=[:=])"), " destination "),
+    (re.compile(r"\bwhere\s+" + _I + r"(?:\s+(?:now|currently|right now|starting(?:\s+from)?))?\s*(?=[:=])"), " start "),
+    # "goal (x, y)", "goal: (x, y)": a point after "goal" is the destination ("goal: shortest" names the objective)
+    (re.compile(r"\b(?:my\s+|our\s+|the\s+)?goal\s*(?:[:=]|is|is at)?\s*(?=<p\d+>)"), " destination "),
+    # "via the shortest route", "through the quickest path": how, not a via point
+    (re.compile(r"\b(?:via|through)\s+(?=(?:the|a)\s+(?:shortest|quickest|fastest|most direct|strongest|best|most covered|"
+                r"best[- ]covered|best[- ]connected)\b)"), " with "),
+    # "visit X, then Y, end at Z": the places visited before a destination named after them are via points
+    (re.compile(r"\b(?:visit|visiting|see|seeing|drop by|dropping by)\b(?=[^.;!?|]*?\b(?:end(?:ing)?\s+(?:up\s+)?at|finish(?:ing)?\s+at|"
+                r"destination|and then (?:to|on to)|before (?:going|heading|walking) (?:on\s+)?to)\b)"), " via "),
+    # "grab a coffee at X first", "pick up a parcel at X on the way": an errand on the way is a via point
+    (re.compile(r"\b(?:grab|grabbing|get|getting|pick up|picking up|buy|buying|collect|collecting|fetch|fetching|drop off|dropping off|"
+                r"post|posting|print|printing|withdraw|withdrawing|return|returning)\s+(?!me\b|us\b|there\b|to\b|from\b)(?:[a-z']+\s+){0,3}?at\s+"
+                r"(?=[^,.;!?|]*?\b(?:first|on the way|along the way|en route|on my way)\b)"), " via "),
+    # "tethered to my phone", "connected to my laptop": a device, not a destination
+    (re.compile(r"\bto\s+(?=(?:my|our|his|her|their|the)\s+(?:phone|phones|mobile|smartphone|laptop|tablet|headset|glasses|"
+                r"watch|hotspot|device|router|car|bike)\b)"), " with "),
     # "my start is X", "the destination is X", "target: X"
     (re.compile(r"\b(?:my\s+|our\s+|the\s+)?(start(?:ing)? point|start|origin|destination|target|end point|endpoint)"
                 r"\s+(?:is|=|will be)\b"), r" \1 "),
@@ -110,7 +129,10 @@ ASIDES = re.compile(
     r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
     r"sessions|talks|lessons|exams|trains|flights)"
-    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams))")
+    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams)"
+    # "a group of 5", "the four of us", "3 friends": how many ask, not a quantity of the route
+    r"|(?:a\s+|our\s+|the\s+)?(?:group|party|team|family|bunch|class)\s+of\s+\d{1,3}(?:\s+(?:people|persons|friends|students|kids|adults|tourists))?"
+    r"|(?:the\s+|all\s+)?\d{1,2}\s+of\s+us|(?<![\d.,\-])\d{1,2}\s+(?:people|persons|friends|students|kids|children|adults|tourists|colleagues)\b)")
 
 
 def arrows(text: str) -> tuple[str, bool]:
