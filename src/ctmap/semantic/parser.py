@@ -48,7 +48,7 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
-from .roles import arrows, role_cues
+from .roles import arrows, joined_names, role_cues
 
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
@@ -66,6 +66,8 @@ ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|sho
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
 #: a word in the names of this many different places names none of them alone ("helsinki")
 COMMON_IN_NAMES = 3
+#: verbs whose object is where one goes ("need Porthania")
+GOAL_VERBS = {"need", "needs", "want", "wants", "reach", "reaching"}
 #: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
 PARTICLES = {"up", "down", "out", "off", "over", "back", "in", "on", "at", "by", "to", "go", "get", "away", "around", "about"}
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
@@ -153,6 +155,8 @@ class _State(QuantityPasses, ObjectivePasses):
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
         t = ASIDES.sub(" ", t)
+        lms = self.twin.landmarks if self.twin is not None else []
+        t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
         places = self._landmark_tokens()
         return re.sub(r"\bfrom\s+([a-z]+ing)\b", lambda m: m.group(0) if m.group(1) in places else f" against {m.group(1)}", t)
@@ -197,7 +201,7 @@ class _State(QuantityPasses, ObjectivePasses):
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
                 no_end = all(r != "end" for r, _ in segments)
                 role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
-                self._unroled(words, leftovers, role)
+                self._unroled(words, leftovers, role, to_end=no_end)
             else:
                 self._roled(role, words)
         self.clauses += [c for c in leftovers if c]
@@ -248,7 +252,7 @@ class _State(QuantityPasses, ObjectivePasses):
             self.fail(f"the {what} '{place.label.strip(chr(39))} {rest[0]}' is not a known place (the nearest name is "
                       f"{place.label}; {self._landmark_hint()})")
 
-    def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
+    def _unroled(self, words: list[str], leftovers: list, role: str | None, to_end: bool = False) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
         for i in range(len(words)):
             suffix = words[i:]
@@ -257,7 +261,8 @@ class _State(QuantityPasses, ObjectivePasses):
             # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
             place = self._resolve(suffix, strict=role is None)
             if place is not None:
-                place.role = role
+                # "need Porthania", "want Kappeli": the place wanted is the destination (when none is named)
+                place.role = "end" if role is None and to_end and i and words[i - 1] in GOAL_VERBS else role
                 self.places.append(place)
                 if says_something(words[:i], FILLER):
                     leftovers.append((words[:i], False))

@@ -65,8 +65,8 @@ REWRITES = [
                 r"trouble|love|pain|town|luck|time|charge|need|hurry|rush|helsinki|a rush|the city|the area)\b)(?=[a-z<])"), " from "),
     (re.compile(r"\b(?:currently\s+|now\s+)?(?:standing|waiting|sitting|stood|sat)\s+(?:right\s+)?by\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     # "... and Porthania my starting point": the "is" left out after "and"
-    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
-    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" and to \1 "),
+    (re.compile(r"(\band|,)\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" \1 from \2 "),
+    (re.compile(r"(\band|,)\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" \1 to \2 "),
     # "launch point X", "take off from X", "landing at X"
     (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
     (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
@@ -143,6 +143,17 @@ def arrows(text: str) -> tuple[str, bool]:
     elif len(DASH.findall(text)) == 1 and not _ROLE_WORD.search(text):
         text = DASH.sub(" to ", text)
     return text, n >= 2
+
+
+def joined_names(t: str, tokens, is_name) -> str:
+    """"Kappeli-Forum": one word of two known names joined by a hyphen (the word itself in no name) read as
+    "Kappeli to Forum", only where the query has no role word and no other such pair (normalised text)."""
+    pairs = [m for m in re.finditer(r"(?<![\w-])([a-z]{3,})-([a-z]{3,})(?![\w-])", t)
+             if m.group(0) not in tokens and is_name(m.group(1)) and is_name(m.group(2))]
+    if len(pairs) != 1 or _ROLE_WORD.search(t):
+        return t
+    m = pairs[0]
+    return f"{t[:m.start()]}{m.group(1)} to {m.group(2)}{t[m.end():]}"
 
 
 def role_cues(t: str) -> str:

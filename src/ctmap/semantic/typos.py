@@ -52,7 +52,7 @@ topping freeing sable aster pots
 
 #: shorthand people type, read as its word (whole tokens only)
 SHORTHAND = {"w/": "with", "w/o": "without", "thru": "through", "plz": "please", "pls": "please", "thx": "thanks",
-             "frm": "from", "hw": "how", "u": "you", "ur": "your", "rn": "right now", "abt": "about", "b4": "before"}
+             "frm": "from", "hw": "how", "u": "you", "ur": "your", "rn": "right now", "abt": "about", "b4": "before", "gud": "good"}
 #: the words that may stand right before a number in a floor or a limit; a word one edit from one of them, in
 #: that place, is read as it whatever the edit ("bellow -90 dBm" is "below", though "bellow" is a word)
 COMPARATORS = ("above", "below", "under", "least", "over", "most", "within", "minimum", "maximum")
@@ -136,7 +136,7 @@ def expand_shorthand(text: str) -> str:
     def rep(m: re.Match) -> str:
         w = m.group(0)
         return SHORTHAND.get(w) or w
-    text = re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm|hw|u(?!\.)|ur|rn|abt|b4)(?![\w/])", rep, text)
+    text = re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm|hw|u(?!\.)|ur|rn|abt|b4|gud)(?![\w/])", rep, text)
     text = re.sub(r"\batleast\b", "at least", re.sub(r"\batmost\b", "at most", text))
     text = re.sub(r"\b(more|less|longer|shorter|better|worse|higher|lower|stronger|weaker)\s+then\b", r"\1 than", text)
     return re.sub(r"(\d)\s*(?:dmb|dbn|dbms)\b", r"\1 dbm", text)
