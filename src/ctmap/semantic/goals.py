@@ -33,6 +33,10 @@ class ObjectivePasses:
         for name, pat in OBJECTIVE_RES:
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
+                if re.search(rf"\b{NEG}$", before) and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
+                    # "I don't need the strongest signal, just quick": refused below unless another objective is asked
+                    self.negated.append((f"{before.split()[-1]} ... {m.group(0)}", name))
+                    continue
                 if re.search(rf"\b{NEG}$", before):
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")

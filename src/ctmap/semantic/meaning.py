@@ -96,7 +96,7 @@ OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise min
 maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
 #: phrases voting for the shortest route
 SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut down on|not much)\s+(?:the\s+)?(?:walking|distance)|"
-                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
+                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:(?:amount|amounts|bit)\s+of\s+)?(?:walking|distance|travel(?:\s+time)?|time|"
                            r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b"
                            r"(?!\s+(?:offline|without|with no|out of|below|under|disconnected|in dead|on weak|with weak))")
 #: asking for signal without a break along the whole way is the coverage objective
@@ -104,7 +104,10 @@ CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
                         r"|(?:keep|keeps|keeping)\s+(?:going|running|working|playing|streaming)"
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
-                        r"reception|network|data|internet|coverage)\s+up)\b")
+                        r"reception|network|data|internet|coverage)\s+up"
+                        # "keep my stream going", "keep the call up": what is kept is read by the words around it
+                        r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:(?:my|the|our|your|his|her|their|it|this|that)\s+)?(?:[a-z]+\s+){0,2}?"
+                        r"(?:up|going|running|working|alive|live|connected|stable|smooth|uninterrupted|flowing)(?:\s+all)?)\b")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}

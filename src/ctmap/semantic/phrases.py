@@ -150,7 +150,7 @@ _OBJECTIVE_PATTERNS = [
                  r"|best of both"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least walking"),
+    ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|minimum distance|least distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
 NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"

@@ -71,6 +71,11 @@ REWRITES = [
     (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
     (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
      " to "),
+    # "leaving X for Y", "setting off from X for Y": Y is the destination
+    (re.compile(r"\b(?:leaving|leave|departing|depart|setting off from|set off from|heading out of|head out of|setting out from)\s+"
+                r"([^,.;:!?|]+?)\s+for\s+(?!(?:a|an|the|my|our)\s+(?:walk|stroll|while|bit|minute|moment|change)\b|good\b|now\b)"), r" from \1 to "),
+    # "walking home to X", "going back home to X": X is the destination (and home)
+    (re.compile(r"\b(?:walk|walking|head|heading|go|going|get|getting|come|coming)\s+(?:back\s+)?home\s+to\b"), " to "),
     # "coming from X", "setting off from X": the start
     (re.compile(r"\b(?:coming|walking|starting out|setting off|setting out|heading out|leaving)\s+from\b"), " from "),
     # "(and then) before finishing at X", "ending up at X"
