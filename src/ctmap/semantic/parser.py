@@ -66,6 +66,11 @@ ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|sho
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
 #: a word in the names of this many different places names none of them alone ("helsinki")
 COMMON_IN_NAMES = 3
+#: a description in brackets after a place ("Ateneum (the art museum)"): no number, no role or objective word
+DESCRIPTION = re.compile(r"(?<=[a-z'])\s*\(\s*(?:the|a|an|my|our)\s+(?![^()]*(?:\d|\b(?:from|to|via|avoid|not|no|without|through|past|"
+                         r"start|end|destination|origin|shortest|fastest|quickest|strongest|best|signal|reception|coverage)\b))[a-z' -]+\)")
+#: a street's name in Finnish or Swedish ("Mannerheimintie", "Centralgatan")
+STREET_NAME = re.compile(r"[a-z]{3,}(?:katu|tie|kuja|polku|gatan|vagen|grand|vayla|raitti|bulevardi)$")
 #: verbs whose object is where one goes ("need Porthania")
 GOAL_VERBS = {"need", "needs", "want", "wants", "reach", "reaching"}
 #: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
@@ -155,6 +160,7 @@ class _State(QuantityPasses, ObjectivePasses):
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
         t = ASIDES.sub(" ", t)
+        t = DESCRIPTION.sub(" ", t)
         lms = self.twin.landmarks if self.twin is not None else []
         t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
@@ -261,6 +267,12 @@ class _State(QuantityPasses, ObjectivePasses):
                 break
             # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
             place = self._resolve(suffix, strict=role is None)
+            for n in range(len(suffix) - 1, 0, -1):  # "Stockmann department store": the name and its kind
+                if place is not None:
+                    break
+                p = self._resolve(suffix[:n], strict=role is None)
+                if p is not None and p.landmark and not self._strip_kind(p.landmark, suffix[n:]):
+                    place = p
             if place is not None:
                 # "need Porthania", "want Kappeli": the place wanted is the destination (when none is named)
                 place.role = "end" if role is None and to_end and i and words[i - 1] in GOAL_VERBS else role
@@ -353,15 +365,19 @@ class _State(QuantityPasses, ObjectivePasses):
         for n in range(len(words), 0, -1):
             place = self._resolve(words[:n])
             if place is not None:
-                rest = words[n:]
-                if place.landmark:  # "the Porthania building", "Kinopalatsi cinema", "the Ateneum art museum"
-                    kinds = self._kind_words(place.landmark)
-                    if rest[:1] and rest[0] in kinds:
-                        rest = rest[1:]
-                    elif len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
-                        rest = rest[2:]
+                rest = self._strip_kind(place.landmark, words[n:]) if place.landmark else words[n:]
                 return place, rest
         return None, words
+
+    def _strip_kind(self, name: str, rest: list[str]) -> list[str]:
+        """``rest`` without the landmark's kind word first ("the Porthania building", "Kinopalatsi cinema",
+        "the Ateneum art museum")."""
+        kinds = self._kind_words(name)
+        if rest[:1] and rest[0] in kinds:
+            return rest[1:]
+        if len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
+            return rest[2:]
+        return rest
 
     def _kind_words(self, name: str) -> set[str]:
         lm = next((x for x in self.twin.landmarks if x.name == name), None)
@@ -388,9 +404,12 @@ class _State(QuantityPasses, ObjectivePasses):
                 return self._resolve(words[1:], strict)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                             threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
-        if lm is None or (all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
-                          and landmark_score(" ".join(words), lm) < 99):
-            return None  # a part of a name typed as common words ("walk up" is not 'Wok Up')
+        if lm is None or landmark_score(" ".join(words), lm) < 99 and (
+                all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
+                or any(STREET_NAME.search(w) for w in words)):
+            # a part of a name typed as common words ("walk up" is not 'Wok Up'), or a street's name that only a
+            # longer name holds ("Mannerheimintie" is the street, not its city bike station)
+            return None
         return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
 
     def _landmark_hint(self) -> str:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import BARE_PAIR, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS
+from .phrases import BARE_PAIR, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
 
 
 class QuantityPasses:
@@ -113,6 +113,7 @@ class QuantityPasses:
         for pat in THRESHOLD_PATTERNS:
             t = pat.sub(self._threshold, t)
         t = THRESHOLD_NO_UNIT.sub(self._threshold_no_unit, t)
+        t = THRESHOLD_WORD_NO_UNIT.sub(self._threshold_no_unit, t)
         t = DETOUR_LIMIT.sub(r"\1", t)  # "detour limit 1.5x": a detour of 1.5x
         t = FRACTION.sub(lambda m: FRACTION_PCT[m.group(1)], t)  # "a quarter longer": 25% longer
         for pat, kind in DETOUR_PATTERNS:

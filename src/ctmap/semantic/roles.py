@@ -38,10 +38,10 @@ REWRITES = [
     # "X is where I'm headed", "X is my destination": X is the destination
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
                 r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
-                r"(?:be|go|get)(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
+                r"(?:be|go|get)(?:\s+to)?|(?:my|our|the)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
-                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our|the)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
     # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
     (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
                 r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?!(?:about|going|leaving|late|delayed|cancell?ed|due|soon|"
