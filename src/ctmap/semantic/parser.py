@@ -21,13 +21,14 @@ naming what was understood and what is missing or unclear. The reader never gues
 
 This module owns the passes (:func:`parse_query`; passes 1 and 2, points and constraints, in
 :mod:`.quantities`; pass 3, objectives, in :mod:`.goals`); the phrase tables they apply are in
-:mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`.
+:mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`, the resolution of
+words to places (points, landmarks and their kind words) in :mod:`.resolve`, and the role cues of free sentences
+("X is where I'm headed", arrows, "Kappeli-Forum") in :mod:`.roles`.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
 from ..errors import NotUnderstood
 from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
@@ -39,7 +40,6 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     HARD_STOP,
     NUM,
     OBJECTIVE_WORDS,
-    PLACE_FILLER,
     START_KW,
     SUPPORTED_NOT,
     VIA_RE,
@@ -49,43 +49,19 @@ from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
 from .roles import arrows, joined_names, role_cues
+from .resolve import Place as _Place, PlaceResolution
 
 
-#: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
-KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
-                 "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
-                 "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
-                 "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
-                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",),
-                 "square": ("plaza", "courtyard", "piazza"), "park": ("garden", "gardens"), "garden": ("gardens", "park"),
-                 "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
 #: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
 VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 #: asides about the asking, not the route ("can you real quick find me ...")
 ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
-#: a word in the names of this many different places names none of them alone ("helsinki")
-COMMON_IN_NAMES = 3
 #: a description in brackets after a place ("Ateneum (the art museum)"): no number, no role or objective word
 DESCRIPTION = re.compile(r"(?<=[a-z'])\s*\(\s*(?:the|a|an|my|our)\s+(?![^()]*(?:\d|\b(?:from|to|via|avoid|not|no|without|through|past|"
                          r"start|end|destination|origin|shortest|fastest|quickest|strongest|best|signal|reception|coverage)\b))[a-z' -]+\)")
-#: a street's name in Finnish or Swedish ("Mannerheimintie", "Centralgatan")
-STREET_NAME = re.compile(r"[a-z]{3,}(?:katu|tie|kuja|polku|gatan|vagen|grand|vayla|raitti|bulevardi)$")
 #: verbs whose object is where one goes ("need Porthania")
 GOAL_VERBS = {"need", "needs", "want", "wants", "reach", "reaching"}
-#: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
-PARTICLES = {"up", "down", "out", "off", "over", "back", "in", "on", "at", "by", "to", "go", "get", "away", "around", "about"}
-KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
-
-
-@dataclass
-class _Place:
-    role: str | None  # "start", "end" or None (not yet assigned)
-    point: tuple[float, float]
-    label: str  # how it reads in messages
-    landmark: str | None = None
-
-
 def parse_query(text: str, twin) -> RouteRequest:
     """Read a route query against ``twin`` (its landmarks, its georeference).
 
@@ -114,7 +90,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     return state.request()
 
 
-class _State(QuantityPasses, ObjectivePasses):
+class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     """Everything understood so far about one query (so errors can say what was understood)."""
 
     def __init__(self, twin):
@@ -321,34 +297,6 @@ class _State(QuantityPasses, ObjectivePasses):
             if says_something(rest, FILLER):
                 self.clauses.append((rest, True))
 
-    def _landmark_words(self) -> set[str]:
-        """Distinctive words (5+ letters) of the landmarks' names: a clause holding one may name a place.
-        A word in the names of :data:`COMMON_IN_NAMES` or more places ("helsinki") names none alone."""
-        return self._name_words()[1]
-
-    def _landmark_tokens(self) -> frozenset[str]:
-        """Every word of the landmarks' names and aliases (never corrected as a typo)."""
-        return self._name_words()[0]
-
-    def _name_words(self) -> tuple[frozenset, set]:
-        cache = getattr(self.twin, "_cache", None)
-        key = ("reader-landmark-words", len(self.twin.landmarks) if self.twin is not None else 0)
-        if isinstance(cache, dict) and key in cache:
-            return cache[key]
-        seen: dict[str, set] = {}
-        whole = set()  # one-word names ("Ateneum"): a place whatever other names hold the word
-        for lm in (self.twin.landmarks if self.twin is not None else []):
-            for n in [lm.name, *lm.aliases]:
-                ws = re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n))
-                whole.update(ws[1:] if ws[:1] == ["the"] and len(ws) == 2 else ws if len(ws) == 1 else ())
-                for w in ws:
-                    seen.setdefault(w, set()).add(normalize(lm.name))
-        out = (frozenset(seen), {w for w, names in seen.items()
-                                 if len(w) >= 5 and (len(names) < COMMON_IN_NAMES or w in whole)})
-        if isinstance(cache, dict):
-            cache[key] = out
-        return out
-
     def _between(self, words: list[str]) -> None:
         for i, w in enumerate(words):
             if w == "and":
@@ -359,66 +307,6 @@ class _State(QuantityPasses, ObjectivePasses):
                     self.places += [a, b]
                     return
         self.fail(f"'between {self._show(words)}': expected 'between <place> and <place>'")
-
-    def _resolve_prefix(self, words: list[str]):
-        """The longest prefix of ``words`` that is a place, and the remaining words."""
-        for n in range(len(words), 0, -1):
-            place = self._resolve(words[:n])
-            if place is not None:
-                rest = self._strip_kind(place.landmark, words[n:]) if place.landmark else words[n:]
-                return place, rest
-        return None, words
-
-    def _strip_kind(self, name: str, rest: list[str]) -> list[str]:
-        """``rest`` without the landmark's kind word first ("the Porthania building", "Kinopalatsi cinema",
-        "the Ateneum art museum")."""
-        kinds = self._kind_words(name)
-        if rest[:1] and rest[0] in kinds:
-            return rest[1:]
-        if len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
-            return rest[2:]
-        return rest
-
-    def _kind_words(self, name: str) -> set[str]:
-        lm = next((x for x in self.twin.landmarks if x.name == name), None)
-        kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
-        return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
-
-    def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
-        """A point placeholder (with place filler around it) or a landmark name, else None."""
-        core = [w for w in words if w not in PLACE_FILLER]
-        if len(core) == 1 and re.fullmatch(r"<p\d+>", core[0]):
-            x, y, label = self.points[int(core[0][2:-1])]
-            return _Place(None, (x, y), label)
-        if any(re.fullmatch(r"<p\d+>", w) for w in words):
-            return None
-        while words and words[0] in ARTICLES:
-            words = words[1:]
-        if not words:
-            return None
-        if words[0] in KIND_MODIFIERS and len(words) > 1:  # "the main railway station": the name without "main"
-            amb: list = []
-            lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                                threshold=99.0 if strict else 75.0, on_ambiguous=amb.append)
-            if lm is None and not amb:
-                return self._resolve(words[1:], strict)
-        lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                            threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
-        if lm is None or landmark_score(" ".join(words), lm) < 99 and (
-                all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
-                or any(STREET_NAME.search(w) for w in words)):
-            # a part of a name typed as common words ("walk up" is not 'Wok Up'), or a street's name that only a
-            # longer name holds ("Mannerheimintie" is the street, not its city bike station)
-            return None
-        return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
-
-    def _landmark_hint(self) -> str:
-        lms = self.twin.landmarks if self.twin is not None else []
-        if not lms:
-            return "this twin has no named places; give coordinates in metres, e.g. (40, 60)"
-        names = ", ".join(lm.name for lm in lms[:8])
-        more = f" and {len(lms) - 8} more" if len(lms) > 8 else ""
-        return f"known places include {names}{more}"
 
     # ------------------------------------------------------------ result
     def request(self) -> RouteRequest:
