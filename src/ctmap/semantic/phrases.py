@@ -36,6 +36,8 @@ GEO_PATTERNS = [
     (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?|position|location|fix|reading|point)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
     (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
 ]
+#: degrees, minutes (and seconds) with a hemisphere: 60°10'12"N (read as decimal degrees before the patterns above)
+DMS = re.compile(r"(?<![\d.])(\d{1,3})\s*°\s*(\d{1,2}(?:\.\d+)?)\s*['\u2032]\s*(?:(\d{1,2}(?:\.\d+)?)\s*(?:''|\u2032\u2032|\u2033)?\s*)?([nsew])\b")
 METRE_PATTERNS = [
     # the two numbers apart ("(100)" is no point "(10, 0)")
     re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
@@ -204,7 +206,7 @@ VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go
                     r"(?:by|through|past|via)|"
                     r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
-                    r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?stops?\s+(?:at|by|in)|via|through|passing|past|including|pass|"
+                    r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?stops?\s+(?:at|by|in)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
 STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)?\s+to|keep(?:ing)?\s+to|stay(?:ing)?\s+on|"

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import BARE_PAIR, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
+from .phrases import BARE_PAIR, DMS, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
 
 
 class QuantityPasses:
@@ -30,6 +30,7 @@ class QuantityPasses:
         return f" <p{len(self.points) - 1}> "
 
     def extract_points(self, t: str) -> str:
+        t = DMS.sub(lambda m: f"{float(m.group(1)) + float(m.group(2)) / 60 + float(m.group(3) or 0) / 3600:.7f}°{m.group(4)}", t)
         for pat, kind in GEO_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
         for pat in METRE_PATTERNS:

@@ -140,8 +140,15 @@ ASIDES = re.compile(
     r"|(?:the\s+|all\s+)?\d{1,2}\s+of\s+us|(?<![\d.,\-])\d{1,2}\s+(?:people|persons|friends|students|kids|children|adults|tourists|colleagues)\b)")
 
 
+#: an arrow pointing back ("Kappeli <- Sokos", "Kappeli ← Sokos"): the place after it is the start
+BACK_ARROW = re.compile(r"\s*(?:<-+|<=(?!\s*[-+]?\d)|\u2190\ufe0f?|\u2b05\ufe0f?)\s*")
+
+
 def arrows(text: str) -> tuple[str, bool]:
-    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places."""
+    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places. One arrow
+    pointing back, and none forward, reads as "from" ("Kappeli <- Sokos": Kappeli from Sokos)."""
+    if len(BACK_ARROW.findall(text)) == 1 and not ARROW.search(text):
+        text = BACK_ARROW.sub(" from ", text)
     n = len(ARROW.findall(text))
     if n:
         text = ARROW.sub(" to ", text)
