@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from .landmarks import ARTICLES, landmark_score, match_landmark, normalize
 from .meaning import KNOWN_WORDS, PLACE_NOUNS
-from .phrases import PLACE_FILLER
+from .phrases import FILLER, PLACE_FILLER
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
 KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
@@ -78,11 +78,19 @@ class PlaceResolution:
     def _resolve_prefix(self, words: list[str]):
         """The longest prefix of ``words`` that is a place, and the remaining words."""
         for n in range(len(words), 0, -1):
-            place = self._resolve(words[:n])
+            amb: list[str] = []
+            place = self._resolve(words[:n], ambiguous=amb.append)
+            if amb:  # a part that could name several places: refused as such only when the rest says nothing
+                if all(w in PLACE_FILLER or w in FILLER for w in self._strip_kind_any(words[n:])):
+                    self.fail(amb[0])
+                return None, words  # "Café Regatta": the whole is no known place (named so), not 'cafe' ambiguous
             if place is not None:
                 rest = self._strip_kind(place.landmark, words[n:]) if place.landmark else words[n:]
                 return place, rest
         return None, words
+
+    def _strip_kind_any(self, rest: list[str]) -> list[str]:
+        return [w for w in rest if w not in PLACE_NOUNS and w not in KIND_MODIFIERS]
 
     def _strip_kind(self, name: str, rest: list[str]) -> list[str]:
         """``rest`` without the landmark's kind word first ("the Porthania building", "Kinopalatsi cinema",
@@ -99,7 +107,7 @@ class PlaceResolution:
         kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
         return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
 
-    def _resolve(self, words: list[str], strict: bool = False) -> Place | None:
+    def _resolve(self, words: list[str], strict: bool = False, ambiguous=None) -> Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
         core = [w for w in words if w not in PLACE_FILLER]
         if len(core) == 1 and re.fullmatch(r"<p\d+>", core[0]):
@@ -116,9 +124,9 @@ class PlaceResolution:
             lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                                 threshold=99.0 if strict else 75.0, on_ambiguous=amb.append)
             if lm is None and not amb:
-                return self._resolve(words[1:], strict)
+                return self._resolve(words[1:], strict, ambiguous)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                            threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
+                            threshold=99.0 if strict else 75.0, on_ambiguous=ambiguous or self.fail)
         if lm is None or landmark_score(" ".join(words), lm) < 99 and (
                 all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
                 or any(STREET_NAME.search(w) for w in words)):
