@@ -31,17 +31,22 @@ class ObjectivePasses:
             return " | "
         t = NAMED_OBJECTIVE.sub(named, t)
         for name, pat in OBJECTIVE_RES:
+            given_up = []
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
-                if re.search(rf"\b{NEG}$", before) and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
+                neg = re.search(rf"\b{NEG}$", before)
+                if neg and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
                     # "I don't need the strongest signal, just quick": refused below unless another objective is asked
                     self.negated.append((f"{before.split()[-1]} ... {m.group(0)}", name))
+                    given_up.append((m.start() - len(before) + neg.start(), m.end()))  # "avoid the fastest": no area
                     continue
                 if re.search(rf"\b{NEG}$", before):
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
                 if name not in self.objectives:
                     self.objectives.append(name)
+            for a, b in reversed(given_up):
+                t = f"{t[:a]} | {t[b:]}"
             t = pat.sub(" | ", t)
         bad = UNSUPPORTED.search(t)
         if bad:

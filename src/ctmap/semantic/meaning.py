@@ -57,6 +57,7 @@ PROTOTYPES = {
 
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
+                "snappy pronto swift swiftly promptly brisk briskly rapidly "
                 "shortest speed speedy rapid hurried distance",
     "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
@@ -109,6 +110,8 @@ CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|
                         # "keep my stream going", "keep the call up": what is kept is read by the words around it
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:(?:my|the|our|your|his|her|their|it|this|that)\s+)?(?:[a-z]+\s+){0,2}?"
                         r"(?:up|going|running|working|alive|live|connected|stable|smooth|uninterrupted|flowing)(?:\s+all)?)\b")
+#: "make it pretty", "keep the walk interesting": a wish for the route (read only when its words are known)
+MAKE_IT = re.compile(r"\b(?:make|keep|keeps|making|keeping)\s+(?:it|the\s+(?:route|walk|path|trip|way))\s+(?!up\b|going\b|coming\b)[a-z]")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
@@ -277,6 +280,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, "it asks to optimise something CTMap does not know"
         if after_place and words[0] not in CONNECTORS:
             return "unread", None, "it may be part of a place's name"
+        if MAKE_IT.search(joined):  # "make it pretty": asks for the route to be something, in words CTMap does not know
+            return "unread", None, "it asks for the route to be something CTMap does not plan for"
         if any(w in NEGATORS for w in words) and any(w not in NEGATED_HARMLESS | DEVICES | NEGATORS for w in core):
             return "unread", None, "it says what to leave out in words CTMap does not know"  # "no ded zones"
         return "filler", None, ""

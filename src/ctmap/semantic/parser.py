@@ -244,11 +244,11 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 break
             # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
             place = self._resolve(suffix, strict=role is None)
-            for n in range(len(suffix) - 1, 0, -1):  # "Stockmann department store": the name and its kind
-                if place is not None:
+            for n in range(len(suffix) - 1, 0, -1):  # "Stockmann department store", "Kappeli please": the name
+                if place is not None:                   # and its kind, or words that say nothing
                     break
                 p = self._resolve(suffix[:n], strict=role is None)
-                if p is not None and p.landmark and not self._strip_kind(p.landmark, suffix[n:]):
+                if p is not None and p.landmark and all(w in FILLER for w in self._strip_kind(p.landmark, suffix[n:])):
                     place = p
             if place is not None:
                 # "need Porthania", "want Kappeli": the place wanted is the destination (when none is named)

@@ -18,6 +18,9 @@ from .landmarks import ARTICLES, landmark_score, match_landmark, normalize
 from .meaning import KNOWN_WORDS, PLACE_NOUNS
 from .phrases import FILLER, PLACE_FILLER
 
+#: words after a place that say nothing more of it ("via Fazer Café first", "Stockmann too")
+TAIL_WORDS = {"first", "too", "en", "route", "as", "well", "again", "there"}
+
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
 KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
                  "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
@@ -81,7 +84,7 @@ class PlaceResolution:
             amb: list[str] = []
             place = self._resolve(words[:n], ambiguous=amb.append)
             if amb:  # a part that could name several places: refused as such only when the rest says nothing
-                if all(w in PLACE_FILLER or w in FILLER for w in self._strip_kind_any(words[n:])):
+                if all(w in PLACE_FILLER or w in FILLER or w in TAIL_WORDS for w in self._strip_kind_any(words[n:])):
                     self.fail(amb[0])
                 return None, words  # "Café Regatta": the whole is no known place (named so), not 'cafe' ambiguous
             if place is not None:

@@ -78,6 +78,9 @@ REWRITES = [
     (re.compile(r"\b(?:walk|walking|head|heading|go|going|get|getting|come|coming)\s+(?:back\s+)?home\s+to\b"), " to "),
     # "coming from X", "setting off from X": the start
     (re.compile(r"\b(?:coming|walking|starting out|setting off|setting out|heading out|leaving)\s+from\b"), " from "),
+    # "visit X, then Y, end at Z": the places visited before a destination named after them are via points
+    (re.compile(r"\b(?:visit|visiting|see|seeing|drop by|dropping by)\b(?=[^.;!?|]*?\b(?:end(?:ing)?\s+(?:up\s+)?at|finish(?:ing)?\s+at|"
+                r"destination|and then (?:to|on to)|before (?:going|heading|walking) (?:on\s+)?to)\b)"), " via "),
     # "(and then) before finishing at X", "ending up at X"
     (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
                 r"\s+(?:at|in)\b"), " to "),
@@ -89,9 +92,6 @@ REWRITES = [
     # "via the shortest route", "through the quickest path": how, not a via point
     (re.compile(r"\b(?:via|through)\s+(?=(?:the|a)\s+(?:shortest|quickest|fastest|most direct|strongest|best|most covered|"
                 r"best[- ]covered|best[- ]connected)\b)"), " with "),
-    # "visit X, then Y, end at Z": the places visited before a destination named after them are via points
-    (re.compile(r"\b(?:visit|visiting|see|seeing|drop by|dropping by)\b(?=[^.;!?|]*?\b(?:end(?:ing)?\s+(?:up\s+)?at|finish(?:ing)?\s+at|"
-                r"destination|and then (?:to|on to)|before (?:going|heading|walking) (?:on\s+)?to)\b)"), " via "),
     # "grab a coffee at X first", "pick up a parcel at X on the way": an errand on the way is a via point
     (re.compile(r"\b(?:grab|grabbing|get|getting|pick up|picking up|buy|buying|collect|collecting|fetch|fetching|drop off|dropping off|"
                 r"post|posting|print|printing|withdraw|withdrawing|return|returning)\s+(?!me\b|us\b|there\b|to\b|from\b)(?:[a-z']+\s+){0,3}?at\s+"
@@ -141,7 +141,7 @@ ASIDES = re.compile(
 
 
 #: an arrow pointing back ("Kappeli <- Sokos", "Kappeli ← Sokos"): the place after it is the start
-BACK_ARROW = re.compile(r"\s*(?:<-+|<=(?!\s*[-+]?\d)|\u2190\ufe0f?|\u2b05\ufe0f?)\s*")
+BACK_ARROW = re.compile(r"\s*(?:<-+(?!\s*\d)|<=(?!\s*[-+]?\d)|\u2190\ufe0f?|\u2b05\ufe0f?)\s*")
 
 
 def arrows(text: str) -> tuple[str, bool]:
