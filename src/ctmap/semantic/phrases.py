@@ -71,7 +71,7 @@ THRESHOLD_NO_UNIT = re.compile(
     r"no worse than|not worse than|better than|stronger than|higher than|greater than)\s*(-\d{2,3}(?:\.\d+)?)(?![\w.%])"
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 #: "a quarter longer", "half again as far": a fraction of the shortest route as a percentage (before the detour patterns)
-FRACTION = re.compile(r"\b(?:a\s+|one\s+)?(tenth|fifth|quarter|third|half)\b(?=\s+(?:(?:again\s+)?(?:longer|more|further|farther|extra)|(?:of\s+a\s+)?detour))")
+FRACTION = re.compile(r"\b(?:a\s+|one\s+)?(tenth|fifth|quarter|third|half)(?:\s+again)?\b(?=\s+(?:(?:as\s+)?(?:longer|more|further|farther|extra)|(?:of\s+a\s+)?detour))")
 FRACTION_PCT = {"tenth": "10%", "fifth": "20%", "quarter": "25%", "third": f"{100 / 3!r}%", "half": "50%"}
 #: "signal threshold -95", "floor: -90": a floor word before a negative level, the unit left out
 THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsrp|reception|coverage|power)\s+)?(?:threshold|floor)\s*(?:of|at|=|:|is)?\s*"
