@@ -220,6 +220,12 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         self._no_other_place(place, rest, what)
         place.role = role
         self.places.append(place)
+        lead = next((k for k, w in enumerate(rest) if w not in ("and", "so", "i", "we", "but")), len(rest))
+        if role == "start" and rest[lead:lead + 1] and rest[lead] in GOAL_VERBS:  # "at X and need Y": Y is where I go
+            goal, tail = self._resolve_prefix(rest[lead + 1:])
+            if goal is not None and not says_something(tail, FILLER):
+                goal.role, rest = "end", []
+                self.places.append(goal)
         if says_something(rest, FILLER):
             self.clauses.append((rest, True))
 
