@@ -4,6 +4,8 @@ objective in general words, fractions and negated detour limits, degrees-minutes
 names joined by a hyphen, errands on the way, a negated objective beside one asked, and the two rules that
 keep a name from being guessed (a part of a name typed as common words, a street's name)."""
 
+import re
+
 import pytest
 
 from ctmap.errors import NotUnderstood
@@ -85,3 +87,14 @@ def test_the_whole_names_are_still_read(twin):
     assert parse_query("from Wok Up to Forum", twin).landmarks["start"] == "Wok Up"
     r = parse_query("from Mannerheimintie city bike station to Forum", twin)
     assert r.landmarks["start"] == "Mannerheimintie kaupunkipyöräasema"
+
+
+@pytest.mark.parametrize("text,named", [
+    ("from (100) to (200)", "(100)"),
+    ("from [250, 250, 10] to Forum", "[250, 250, 10]"),
+    ("from Forum to Kappeli avoiding Kappeli", "both the destination"),
+    ("from Forum to Kappeli via Stockmann, avoid Stockmann", "both the via point"),
+])
+def test_malformed_points_and_contradictory_avoids_refuse_by_name(twin, text, named):
+    with pytest.raises(NotUnderstood, match=re.escape(named)):
+        parse_query(text, twin)

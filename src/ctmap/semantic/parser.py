@@ -325,6 +325,11 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         s, e = start[0], end[0]
         if abs(s.point[0] - e.point[0]) < 1e-9 and abs(s.point[1] - e.point[1]) < 1e-9:
             self.fail("the start and the destination are the same place")
+        avoided = {n for n, _ in self.avoid}
+        for p in [s, e] + self.via:  # "from Forum to Kappeli avoiding Kappeli": never a guess at which was meant
+            if p.landmark in avoided:
+                what = "start" if p is s else "destination" if p is e else "via point"
+                self.fail(f"'{p.landmark}' is both the {what} and an area to avoid, which is contradictory")
         objective, assumed = self._objective()
         landmarks = {p.role: p.landmark for p in (s, e) if p.landmark}
         return RouteRequest(start=s.point, end=e.point, objective=objective, threshold_dbm=self.threshold,

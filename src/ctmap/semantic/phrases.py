@@ -48,6 +48,8 @@ EAST_NORTH = [
     (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b"), False),
     (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b"), True),
 ]
+#: brackets holding one number, or three or more, and nothing else ("(100)", "(1, 2, 3)"): no point
+NOT_A_PAIR = re.compile(rf"[\(\[]\s*{NUM}(?:\s*[,;]\s*{NUM}){{2,}}\s*[\)\]]|(?<![\w])[\(\[]\s*{NUM}\s*(?:m|meters?|metres?)?\s*[\)\]]")
 BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
 
 # ---------------------------------------------------------------- pass 2: constraints

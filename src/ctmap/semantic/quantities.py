@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import BARE_PAIR, DMS, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
+from .phrases import NUM, NOT_A_PAIR, BARE_PAIR, DMS, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
 
 
 class QuantityPasses:
@@ -35,6 +35,10 @@ class QuantityPasses:
             t = pat.sub(lambda m, kind=kind: self._geo(m, kind), t)
         for pat in METRE_PATTERNS:
             t = pat.sub(self._pair, t)
+        odd = NOT_A_PAIR.search(t)  # "(100)", "(100, 100, 100)": brackets of numbers that are no point
+        if odd:
+            n = len(re.findall(NUM, odd.group(0)))
+            self.fail(f"'{odd.group(0).strip()}' is not a point: give two numbers, x and y in metres (e.g. (40, 60)), not {n}")
         for pat, north_first in EAST_NORTH:  # "140 m east, 220 m north"
             t = pat.sub(lambda m, nf=north_first: self._add_point(
                 float(m.group(2 if nf else 1)), float(m.group(1 if nf else 2)),
