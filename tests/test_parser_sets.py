@@ -72,7 +72,9 @@ so they were relabelled as malformed; "Café Regatta" was refused as "'cafe' cou
 now as the unknown place it is), and a seventh of 39 written against the new rules' edges: 31/39, 0 wrong,
 8 refused ("Fazer Café" is also two places: relabelled; "a third more" labelled 1/3 exactly), and an eighth
 of 38 in the blind sets' manner (the twin's rarer names, Swedish and English aliases, chatty asides): 37/38,
-0 wrong, 1 refused ("at X and need Y"). After: 409/414, 0 wrong; "Shortest path Forum Kappeli" (two names and no role word)
+0 wrong, 1 refused ("at X and need Y"), and a ninth of 39 on colloquial objectives and constraints: 33/39,
+0 wrong, 6 refused (one of them would have avoided 'Pelastusarmeija' for "avoid places where the signal
+disappears": "place" matched its kind, place_of_worship). After: 448/453, 0 wrong; "Shortest path Forum Kappeli" (two names and no role word)
 "moderately short but well-connected" (two objectives), "the signal to never get weak" (the model unsure)
 and "the least risky route" still refuse. Degrees, minutes and seconds (60°10'12"N) are now read, so dev4's
 d4-228, labelled malformed when the reader refused them, is relabelled with its latitude/longitude. The same branch took held-out
@@ -92,7 +94,7 @@ def twin():
 @pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
-                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 414, 409)])
+                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 448)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

@@ -83,7 +83,7 @@ CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're ou
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
 throughout during this around noon midnight along whose whilst although though unless provided is was would will
-should can could must ideally preferably""".split())
+should can could must ideally preferably next afterwards after""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)

@@ -149,17 +149,20 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:metres|meters|distance|stretches|time) (?:of|with) (?:weak|poor|bad|low|no|patchy|spotty) (?:signal|coverage|reception)|"
                  r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
                  r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
+                 r"|(?:avoid(?:ing|s)?|skip(?:ping)?|no|without|not through|not via)\s+(?:the\s+|any\s+)?(?:places?|areas?|spots?|parts?|stretch(?:es)?|streets?|zones?|sections?)\s+"
+                 r"(?:where|with|in which)\s+(?:the\s+|my\s+)?(?:signal|coverage|reception|connection|network|5g|4g)\s+(?:disappears|drops|dies|fails|vanishes|"
+                 r"cuts out|goes|is (?:weak|poor|bad|low|gone|patchy|spotty|lost)|gets (?:weak|bad|lost)|is lost)"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"
                  r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+)?(?:with)?in\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
                  r"|(?:never|not|don'?t|won'?t|without|no)\s+(?:ever\s+)?(?:be(?:ing)?\s+|go(?:ing)?\s+|get(?:ting)?\s+|fall(?:ing)?\s+|drift(?:ing)?\s+|end(?:ing)? up\s+)?"
                  r"(?:out of|outside(?:\s+of)?)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal|reception)"),
-    ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground)(?:\s+(?:(?:route|path|way|option)\s+)?"
+    ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground|happy medium|sweet spot|middle way|golden mean)(?:\s+(?:(?:route|path|way|option)\s+)?"
                  rf"(?:(?:between|of|for|in)\s+)?{_PAIR})?"
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  rf"|(?:equal|even|same|fifty[- ]fifty)\s+(?:weight(?:ing)?|importance|priority|emphasis|attention)\s+(?:(?:on|to|for|between|of)\s+)?{_PAIR}"
                  rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
                  r"|best of both"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rss|network|5g|4g|lte|mmwave|bars)(?:\s+strength|\s+quality)?"
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality)?"
                        r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"time is (?:of the essence|tight|limited)|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
@@ -211,7 +214,7 @@ VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go
                     r"(?:by|through|past|via)|"
                     r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
-                    r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?stops?\s+(?:at|by|in)|via|through|passing|past|including|pass|"
+                    r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?(?:stops?|stopovers?|pit stops?|layovers?)\s+(?:at|by|in)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
 # "along the streets", "stick to the streets": routes follow the walkable streets already; read as a no-op
 STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)?\s+to|keep(?:ing)?\s+to|stay(?:ing)?\s+on|"

@@ -34,7 +34,9 @@ COMMON_IN_NAMES = 3
 #: a street's name in Finnish or Swedish ("Mannerheimintie", "Centralgatan")
 STREET_NAME = re.compile(r"[a-z]{3,}(?:katu|tie|kuja|polku|gatan|vagen|grand|vayla|raitti|bulevardi)$")
 #: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
-PARTICLES = {"up", "down", "out", "off", "over", "back", "in", "on", "at", "by", "to", "go", "get", "away", "around", "about"}
+PARTICLES = {"up", "down", "out", "off", "over", "back", "in", "on", "at", "by", "to", "go", "get", "away", "around", "about",
+             "places", "zone", "zones", "area", "areas", "spots", "parts", "part", "stretch", "stretches", "section",
+             "sections", "bits", "ways", "routes", "paths"}  # and words for parts of a walk ("avoid places where ...")
 KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
 
 

@@ -36,7 +36,7 @@ _CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
 
 REWRITES = [
     # "X is where I'm headed", "X is my destination": X is the destination
-    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+(?:is|(?:-\s+)?(?:that's|thats|that is|which is))\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
                 r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
                 r"(?:be|go|get)(?:\s+to)?|(?:my|our|the)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
@@ -56,6 +56,8 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?(?:sitting|standing|waiting|stuck|having\s+(?:a\s+)?(?:coffee|lunch|dinner|"
+                r"breakfast|drink|beer))\s+(?:in|at|inside)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),
     # "going to meet friends at X": where they are is where I go
     (re.compile(r"\b(?:(?:going|off|want|need|have|heading)\s+to\s+)?meet(?:ing)?\s+(?:up\s+with\s+)?(?:my\s+|our\s+|some\s+|a\s+)?"
