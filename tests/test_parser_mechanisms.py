@@ -73,6 +73,10 @@ def test_a_negated_objective_is_given_up_only_beside_one_asked(twin):
 @pytest.mark.parametrize("text,word", [
     ("Kappeli to Forum, then walk up to Sokos", "wok up"),  # "up": a part of 'Wok Up' typed as a common word
     ("from Forum to Kappeli avoiding Mannerheimintie", "mannerheimintie"),  # the street, not its bike station
+    ("from work to Forum, shortest", "wok up"),  # "work" is one edit from "wok"
+    ("from Forum to my friends, best signal", "friends & brgrs"),  # a word of a restaurant's name
+    ("from Forum to the arena", "tornin piha"),  # a kind of place read as a typo
+    ("Forum to Kappeli, avoid places where the signal disappears", "pelastusarmeija"),  # "place" of worship
 ])
 def test_common_words_and_street_names_are_not_guessed_as_places(twin, text, word):
     try:
@@ -85,6 +89,7 @@ def test_common_words_and_street_names_are_not_guessed_as_places(twin, text, wor
 
 def test_the_whole_names_are_still_read(twin):
     assert parse_query("from Wok Up to Forum", twin).landmarks["start"] == "Wok Up"
+    assert parse_query("from Friends & Brgrs to Forum", twin).landmarks["start"] == "Friends & Brgrs Helsinki"
     r = parse_query("from Mannerheimintie city bike station to Forum", twin)
     assert r.landmarks["start"] == "Mannerheimintie kaupunkipyöräasema"
 

@@ -31,6 +31,14 @@ KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "mu
                  "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
 #: a word in the names of this many different places names none of them alone ("helsinki")
 COMMON_IN_NAMES = 3
+#: everyday English words of a query that a landmark's name may hold or be one edit from ("work" / 'Wok Up',
+#: "friends" / 'Friends & Brgrs', "team" / 'Steam coffee', "east" / the east city bike station): alone they name
+#: no landmark unless they are its whole name or alias
+EVERYDAY = set("""work home office school class lecture lectures team friend friends family kids kid children people
+group visit visitor visitors center centre campus drone robot grand world east west north south art party game
+meeting lunch dinner breakfast brunch coffee juice burger pizza sushi food market garden trade think hi hello bye
+city town old new big small little main central national public local royal golden green blue red black white
+corner house place space spot point club steam mine yours ours there here""".split())
 #: a street's name in Finnish or Swedish ("Mannerheimintie", "Centralgatan")
 STREET_NAME = re.compile(r"[a-z]{3,}(?:katu|tie|kuja|polku|gatan|vagen|grand|vayla|raitti|bulevardi)$")
 #: short words of English that name no place alone, though a place's name may hold one ("Wok Up")
@@ -132,11 +140,16 @@ class PlaceResolution:
                 return self._resolve(words[1:], strict, ambiguous)
         lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
                             threshold=99.0 if strict else 75.0, on_ambiguous=ambiguous or self.fail)
-        if lm is None or landmark_score(" ".join(words), lm) < 99 and (
+        if lm is None:
+            return None
+        score = landmark_score(" ".join(words), lm)
+        if score < 99 and (
                 all(len(w) <= 2 or w in PARTICLES or w in KNOWN_WORDS and w not in PLACE_NOUNS for w in words)
-                or any(STREET_NAME.search(w) for w in words)):
-            # a part of a name typed as common words ("walk up" is not 'Wok Up'), or a street's name that only a
-            # longer name holds ("Mannerheimintie" is the street, not its city bike station)
+                or (len(words) == 1 and words[0] in EVERYDAY)
+                or any(STREET_NAME.search(w) for w in words) or (score < 90 and all(w in PLACE_NOUNS for w in words))):
+            # a part of a name typed as common words ("walk up" is not 'Wok Up', "to work" not 'Wok Up', "my friends"
+            # not 'Friends & Brgrs'), a street's name that only a longer name holds ("Mannerheimintie" is the street,
+            # not its city bike station), or a kind of place read as a typo of a name ("arena", "palace")
             return None
         return Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
 
