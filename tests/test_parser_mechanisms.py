@@ -103,3 +103,18 @@ def test_the_whole_names_are_still_read(twin):
 def test_malformed_points_and_contradictory_avoids_refuse_by_name(twin, text, named):
     with pytest.raises(NotUnderstood, match=re.escape(named)):
         parse_query(text, twin)
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("Forum to Kappeli, it's urgent", "shortest"),
+    ("Forum to Kappeli, the sooner the better", "shortest"),  # "better" is no wish for signal here
+    ("Forum to Kappeli, gotta run", "shortest"),
+    ("Forum to Kappeli, at no time should I lose signal", "coverage"),  # "no time": not a hurry
+])
+def test_urgency_in_other_words(twin, text, objective):
+    assert parse_query(text, twin).objective == objective
+
+
+def test_an_efficient_route_is_not_guessed(twin):
+    with pytest.raises(NotUnderstood, match="efficient"):
+        parse_query("Forum to Kappeli, the most efficient way", twin)

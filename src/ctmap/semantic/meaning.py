@@ -150,7 +150,8 @@ CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing cross
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycling cycle ebike e-bike scooter e-scooter escooter
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
-scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
+scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient
+efficiently economical""".split())
 
 POSSESSIVE = {"my", "our", "his", "her", "their"}
 #: words before a number that make it a quantity or a place, not a device's model ("my route 5")
