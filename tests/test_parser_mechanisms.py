@@ -118,3 +118,13 @@ def test_urgency_in_other_words(twin, text, objective):
 def test_an_efficient_route_is_not_guessed(twin):
     with pytest.raises(NotUnderstood, match="efficient"):
         parse_query("Forum to Kappeli, the most efficient way", twin)
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("Forum to Kappeli, decent signal the entire way", "coverage"),  # a good signal without a break
+    ("Forum to Kappeli, the strongest signal the entire way", "inverse-signal"),  # the most signal
+    ("Forum to Kappeli, avoid losing my connection", "coverage"),  # no area to avoid
+    ("Forum to Kappeli, as much signal as possible", "inverse-signal"),
+])
+def test_signal_without_a_break_is_coverage(twin, text, objective):
+    assert parse_query(text, twin).objective == objective

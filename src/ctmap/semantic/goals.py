@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import re
 
-from .meaning import read_clause
+from .meaning import CONTINUITY, read_clause
 from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
+
+
+#: a signal objective said as a superlative ("the strongest signal"): the most signal, even said "all the way"
+SUPERLATIVE_SIGNAL = re.compile(r"(?:strongest|best|highest|maximum|max|most|maximi[sz])")
 
 
 class ObjectivePasses:
@@ -43,8 +47,14 @@ class ObjectivePasses:
                 if re.search(rf"\b{NEG}$", before):
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
-                if name not in self.objectives:
-                    self.objectives.append(name)
+                got = name
+                if name == "inverse-signal" and not SUPERLATIVE_SIGNAL.match(m.group(0)):
+                    clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
+                    if CONTINUITY.search(clause):  # "strong signal all the way": a good signal without a break
+                        got = "coverage"
+                        self.notes.append(f"'{m.group(0)}' with '{CONTINUITY.search(clause).group(0)}': read as coverage")
+                if got not in self.objectives:
+                    self.objectives.append(got)
             for a, b in reversed(given_up):
                 t = f"{t[:a]} | {t[b:]}"
             t = pat.sub(" | ", t)

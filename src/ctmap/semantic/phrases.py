@@ -153,6 +153,8 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:where|with|in which)\s+(?:the\s+|my\s+)?(?:signal|coverage|reception|connection|network|5g|4g)\s+(?:disappears|drops|dies|fails|vanishes|"
                  r"cuts out|goes|is (?:weak|poor|bad|low|gone|patchy|spotty|lost)|gets (?:weak|bad|lost)|is lost)"
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"
+                 r"|(?:avoid(?:ing|s)?|without|no|never|not|don'?t|do not|won'?t)\s+(?:ever\s+)?los(?:e|ing|s)\s+(?:the\s+|my\s+|any\s+|our\s+)?"
+                 r"(?:signal|connection|connectivity|coverage|reception|network|5g|4g|lte|data|internet)"
                  r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+)?(?:with)?in\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
                  r"|(?:never|not|don'?t|won'?t|without|no)\s+(?:ever\s+)?(?:be(?:ing)?\s+|go(?:ing)?\s+|get(?:ting)?\s+|fall(?:ing)?\s+|drift(?:ing)?\s+|end(?:ing)? up\s+)?"
                  r"(?:out of|outside(?:\s+of)?)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal|reception)"),
@@ -163,7 +165,7 @@ _OBJECTIVE_PATTERNS = [
                  rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
                  r"|best of both"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality)?"
-                       r"|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
+                       r"|as much (?:signal|reception|coverage|signal strength) as (?:possible|you can|it can)|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"time is (?:of the essence|tight|limited|money)|right away|straight away|(?:got to|gotta|have to|need to) run|"
                  r"(?:i|we)\s+(?:have|'ve got|got)\s+no time|there'?s no time|the sooner the better|sooner rather than later|in a pinch|"
                  r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
