@@ -128,3 +128,19 @@ def test_an_efficient_route_is_not_guessed(twin):
 ])
 def test_signal_without_a_break_is_coverage(twin, text, objective):
     assert parse_query(text, twin).objective == objective
+
+
+@pytest.mark.parametrize("text", [
+    "Kappeli. Forum is where I start.",
+    "from here (Forum) to Kappeli",
+    "Kappeli via Ateneum from Forum",
+    "I'm leaving from Forum. Going to Kappeli.",
+    "Forum start, Kappeli end",
+])
+def test_endpoint_roles_in_other_shapes(twin, text):
+    r = parse_query(text, twin)
+    assert (r.landmarks["start"], r.landmarks["end"]) == ("Forum", "Kappeli")
+
+
+def test_from_start_to_finish_is_all_the_way(twin):
+    assert parse_query("Forum to Kappeli, keep the signal strong from start to finish", twin).objective == "coverage"

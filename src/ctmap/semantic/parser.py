@@ -178,7 +178,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start (unless one is given)
                 # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
-                nxt = [r for r, w in segments[k + 1:] if r is not None or any(x not in FILLER for x in w)]
+                nxt = [r for r, w in segments[k + 1:] if r not in (None, "via", "avoid") or r is None and any(x not in FILLER for x in w)]
                 next_role = nxt[0] if nxt else None
                 if next_role == "end" and any(r == "start" for r, _ in segments):
                     next_role = None

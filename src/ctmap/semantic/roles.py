@@ -35,13 +35,15 @@ _PEOPLE = (r"(?:friends?|mates?|colleagues?|coworkers?|co-workers?|family|parent
 _CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
 
 REWRITES = [
+    # "from start to finish": all the way (no start, no destination)
+    (re.compile(r"\bfrom\s+(?:the\s+)?(?:start|beginning)\s+(?:to|till|until)\s+(?:the\s+)?(?:finish|end)\b"), " all the way "),
     # "X is where I'm headed", "X is my destination": X is the destination
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+(?:is|(?:-\s+)?(?:that's|thats|that is|which is))\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
                 r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
                 r"(?:be|go|get)(?:\s+to)?|(?:my|our|the)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
-                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our|the)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+                r"start(?:ing)? from)|where\s+(?:i|we)\s+(?:start|begin|set off|set out)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our|the)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
     # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
     (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
                 r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?!(?:about|going|leaving|late|delayed|cancell?ed|due|soon|"
@@ -89,6 +91,13 @@ REWRITES = [
     # "where I'm going: X. Where I am: Y": field words
     (re.compile(r"\bwhere\s+" + _I + r"\s+(?:going|headed|heading|walking)(?:\s+to)?\s*(?=[:=])"), " destination "),
     (re.compile(r"\bwhere\s+" + _I + r"(?:\s+(?:now|currently|right now|starting(?:\s+from)?))?\s*(?=[:=])"), " start "),
+    # "from here (Forum)": the place in brackets is where "here" is
+    (re.compile(r"\b(?:here|there)\s*\(\s*([^()<>]+?)\s*\)"), r" \1 "),
+    # "Forum start, Kappeli end": a role word closing a clause after its place
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:start(?:ing)? point|start|origin)"
+                r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 from \2 "),
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:end(?:ing)? point|end|destination|finish)"
+                r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 to \2 "),
     # "goal (x, y)", "goal: (x, y)": a point after "goal" is the destination ("goal: shortest" names the objective)
     (re.compile(r"\b(?:my\s+|our\s+|the\s+)?goal\s*(?:[:=]|is|is at)?\s*(?=<p\d+>)"), " destination "),
     # "via the shortest route", "through the quickest path": how, not a via point
@@ -112,7 +121,7 @@ REWRITES = [
                 r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
      " to "),
     # "... and going to Kinopalatsi", "I'm walking to X": motion to a place (not "going to need", "going to keep")
-    (re.compile(r"\b(and|i'm|we're|am|are|now)\s+(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
+    (re.compile(r"(\band|\bi'm|\bwe're|\bam|\bare|\bnow|^|[.;:!?|])\s*(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
                 r"get|make|try|use|go|do|see|visit|lose|drop|run|miss|arrive|head|start|stream|call|check|meet|find|plan|ask)\b)"), r"\1 to "),
     # "pop over to X", "nip to X": a verb of going, then the destination
     (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
