@@ -144,3 +144,18 @@ def test_endpoint_roles_in_other_shapes(twin, text):
 
 def test_from_start_to_finish_is_all_the_way(twin):
     assert parse_query("Forum to Kappeli, keep the signal strong from start to finish", twin).objective == "coverage"
+
+
+@pytest.mark.parametrize("text,detour", [
+    ("Forum to Kappeli, best signal, max detour: 15%", 0.15),
+    ("Forum to Kappeli, best signal, no more than twice as long", 1.0),
+    ("Forum to Kappeli, best signal, within 1.2x of the shortest route", 0.2),
+    ("Forum to Kappeli, best signal, not more than 1.5x longer than the shortest", 0.5),
+])
+def test_detour_limits_in_more_forms(twin, text, detour):
+    assert parse_query(text, twin).max_detour == pytest.approx(detour)
+
+
+def test_avoiding_weak_signal_below_a_level_is_a_floor(twin):
+    r = parse_query("Forum to Kappeli, avoid anything below -90 dBm", twin)
+    assert (r.objective, r.threshold_dbm, r.avoid) == ("coverage", -90.0, [])

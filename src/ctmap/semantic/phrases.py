@@ -62,6 +62,8 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
+    re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+(?:areas?|spots?|places?|parts?))?|areas?|spots?|places?|parts?)\s+"
+               rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
                rf"(?:(?:be|stay|remain|is)\s+)?(?:of|at|=|:)?\s*(?:at least\s+)?({NUM}){_DBM}"),
 ]
@@ -85,7 +87,10 @@ DETOUR_PATTERNS = [
     (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
                 rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"{_QUANT}?\s*({NUM})\s*(?:x|times)\s+(?:the\s+)?(?:detour|route length)(?:\s+(?:at most|max(?:imum)?|tops|limit))?(?![\w.])"), "factor"),
-    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
+    (re.compile(rf"{_QUANT}\s*({NUM})\s*(?:x|times)\s+(?:longer|as long|as far|the length)(?:{_SHORTEST_REF}|\s+as\s+(?:the\s+)?"
+                rf"(?:shortest|direct|most direct)(?:\s*(?:route|path|one|way|distance|length|option))?)?(?![\w.])"), "factor"),
+    (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s+as\s+(?:long|far)\b"), "twice"),
+    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
     (re.compile(rf"{_PCT}\s*(?:max(?:imum)?|at most)\s+(?:detour|extra distance|extra walking|longer)"), "pct"),
@@ -93,7 +98,7 @@ DETOUR_PATTERNS = [
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
     (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
-    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
+    (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+|of\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
@@ -237,5 +242,5 @@ having and also keeping keep staying stay signal coverage mmwave data connection
 wireless radio rss level strength point location position coordinates coordinate cell place spot metres meters m
 now today hey hi ok okay thanks thank pedestrian possible as it this best good nice optimal optimised optimized ideal
 preferred quality so just what's where's but run keeps gives has offers let lets let's am i'd id i'm im some
-any kindly pick choose footpath sidewalk foot then finally
+any kindly pick choose footpath sidewalk foot then finally only
 """.split())
