@@ -49,11 +49,9 @@ from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
 from .roles import arrows, joined_names, role_cues
-from .resolve import Place as _Place, PlaceResolution
+from .resolve import VIA_TAILS, Place as _Place, PlaceResolution
 
 
-#: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
-VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 #: asides about the asking, not the route ("can you real quick find me ...")
 ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")

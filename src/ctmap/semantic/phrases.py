@@ -33,7 +33,7 @@ GEO_PATTERNS = [
     # 60.17°, 24.94° (degree signs say it is not metres; the order is read from the map)
     (re.compile(rf"\(?\s*({NUM})\s*°\s*[,;]?\s*({NUM})\s*°\s*\)?"), "degrees"),
     # gps / lat,lon / lat/lon (60.17, 24.94)
-    (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?|position|location|fix|reading|point)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
+    (re.compile(rf"\b(?:gps|wgs ?84|lat\s*[/,]\s*lon(?:g)?|latlon|lat-lon)\s*(?:coordinates?|position|location|fix|reading|point)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;/\s]\s*({NUM})\s*°?\s*[\)\]]?"), "latlon"),
     (re.compile(rf"\b(?:lon(?:g)?\s*[/,]\s*lat|lonlat|lon-lat)\s*(?:coordinates?)?\s*[=:]?\s*[\(\[]?\s*({NUM})\s*°?\s*[,;\s]\s*({NUM})\s*°?\s*[\)\]]?"), "lonlat"),
 ]
 #: degrees, minutes (and seconds) with a hemisphere: 60°10'12"N (read as decimal degrees before the patterns above)

@@ -18,8 +18,9 @@ from .landmarks import ARTICLES, landmark_score, match_landmark, normalize
 from .meaning import KNOWN_WORDS, PLACE_NOUNS
 from .phrases import FILLER, PLACE_FILLER
 
-#: words after a place that say nothing more of it ("via Fazer Café first", "Stockmann too")
-TAIL_WORDS = {"first", "too", "en", "route", "as", "well", "again", "there"}
+#: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
+VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
+TAIL_WORDS = {w for tail in VIA_TAILS for w in tail.split()}
 
 #: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
 KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
