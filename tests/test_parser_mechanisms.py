@@ -159,3 +159,13 @@ def test_detour_limits_in_more_forms(twin, text, detour):
 def test_avoiding_weak_signal_below_a_level_is_a_floor(twin):
     r = parse_query("Forum to Kappeli, avoid anything below -90 dBm", twin)
     assert (r.objective, r.threshold_dbm, r.avoid) == ("coverage", -90.0, [])
+
+
+@pytest.mark.parametrize("text,objective", [
+    ("Forum to Kappeli, whatever works", "inverse-signal"),  # the default: "works" is of nothing here
+    ("Forum to Kappeli, somewhere my phone works the whole way", "coverage"),
+    ("Forum to Kappeli, I'm listening to a podcast", "inverse-signal"),  # "to a podcast": no destination
+])
+def test_asides_that_look_like_asks(twin, text, objective):
+    r = parse_query(text, twin)
+    assert (r.objective, r.landmarks["end"]) == (objective, "Kappeli")

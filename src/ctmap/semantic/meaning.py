@@ -71,7 +71,7 @@ VOTES = {
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
-NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting".split())
+NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working".split())
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -260,7 +260,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
     # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
-    objects = any(w in GENERIC or w in ACTIVITY or w in ("me", "us", "out") for w in fixed)
+    objects = any(w in GENERIC or w in ACTIVITY or w in DEVICES or w in ("me", "us", "out") for w in fixed)  # "whatever works": no
     cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects) or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for k, w in enumerate(words):

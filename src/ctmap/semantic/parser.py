@@ -147,6 +147,8 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
                    r"prepared|glad|fine|okay|ok|allowed|about|used|due|able)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
+        t = re.sub(r"\b(listen(?:ing)?|talk(?:ing)?|speak(?:ing)?|chat(?:ting)?|connected|tethered|paired|hooked up|according|"
+                   r"thanks|compared|due|related|prior)\s+to\b", r"\1 with", t)  # "listening to a podcast": no destination
         t = re.sub(r"\bto\s+(?=(?:never|not|always|ever|still|also|really)\s+[a-z])", " ", t)  # "the signal to never get weak"
         t = re.sub(r"\bto\s+(?=(?:walk|go|get|head|travel|stroll|wander|come|navigate|move)\s+(?:to|from|towards?)\b)", " ", t)  # "the best way to walk to X"
         t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
