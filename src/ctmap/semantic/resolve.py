@@ -119,7 +119,7 @@ class PlaceResolution:
     def _kind_words(self, name: str) -> set[str]:
         lm = next((x for x in self.twin.landmarks if x.name == name), None)
         kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
-        return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
+        return {"building", "place", "entrance", "door", "doors", "area", "surroundings", "vicinity", "premises", "site", "block"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
 
     def _resolve(self, words: list[str], strict: bool = False, ambiguous=None) -> Place | None:
         """A point placeholder (with place filler around it) or a landmark name, else None."""
