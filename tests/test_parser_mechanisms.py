@@ -169,3 +169,12 @@ def test_avoiding_weak_signal_below_a_level_is_a_floor(twin):
 def test_asides_that_look_like_asks(twin, text, objective):
     r = parse_query(text, twin)
     assert (r.objective, r.landmarks["end"]) == (objective, "Kappeli")
+
+
+def test_a_typo_of_a_name_that_longer_names_hold_names_the_short_one(twin):
+    from ctmap.semantic.landmarks import match_landmark
+
+    assert match_landmark("stokman", twin.landmarks).name == "Stockmann"  # not 'Stockmann Roof' / 'Stockmann Q-Park'
+    assert match_landmark("stokman roof", twin.landmarks).name == "Stockmann Roof"
+    with pytest.raises(NotUnderstood, match="several places"):  # two places of one name stay ambiguous
+        parse_query("from Pupu to Forum", twin)

@@ -149,6 +149,13 @@ def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguo
     # much Esplanadi (the park) as Cafe Esplanad, so a rival within FUZZY_WINDOW of it makes the name ambiguous
     window = 3 if top >= 91 else FUZZY_WINDOW
     rivals = [landmarks[i] for s, i in scored[1:] if s >= threshold and s > top - window and landmarks[i].name != landmarks[i0].name]
+    if rivals:  # "stokman": 'Stockmann' and 'Stockmann Roof' alike; a query of one name's length names the one that is only it
+        group = [landmarks[i0]] + rivals
+        n_query = len(_tokens(normalize(query)))
+        short = [lm for lm in group if len(_tokens(normalize(lm.name))) == n_query]
+        if len(short) == 1 and all(set(_tokens(normalize(short[0].name))) < set(_tokens(normalize(lm.name)))
+                                   for lm in group if lm is not short[0]):
+            return short[0]
     if rivals:
         names = ", ".join([landmarks[i0].name] + [lm.name for lm in rivals[:5]])
         msg = f"'{query}' could mean several places ({names}); say which one"
