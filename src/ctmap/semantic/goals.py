@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import re
 
-from .meaning import read_clause
-from .phrases import FILLER, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .meaning import CONTINUITY, read_clause
+from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
+
+
+#: a signal objective said as a superlative ("the strongest signal"): the most signal, even said "all the way"
+SUPERLATIVE_SIGNAL = re.compile(r"(?:strongest|best|highest|maximum|max|most|maximi[sz])")
 
 
 class ObjectivePasses:
@@ -31,13 +35,28 @@ class ObjectivePasses:
             return " | "
         t = NAMED_OBJECTIVE.sub(named, t)
         for name, pat in OBJECTIVE_RES:
+            given_up = []
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
+                neg = re.search(rf"\b{NEG}$", before)
+                if neg and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
+                    # "I don't need the strongest signal, just quick": refused below unless another objective is asked
+                    self.negated.append((f"{before.split()[-1]} ... {m.group(0)}", name))
+                    given_up.append((m.start() - len(before) + neg.start(), m.end()))  # "avoid the fastest": no area
+                    continue
                 if re.search(rf"\b{NEG}$", before):
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
-                if name not in self.objectives:
-                    self.objectives.append(name)
+                got = name
+                if name == "inverse-signal" and not SUPERLATIVE_SIGNAL.match(m.group(0)):
+                    clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
+                    if CONTINUITY.search(clause):  # "strong signal all the way": a good signal without a break
+                        got = "coverage"
+                        self.notes.append(f"'{m.group(0)}' with '{CONTINUITY.search(clause).group(0)}': read as coverage")
+                if got not in self.objectives:
+                    self.objectives.append(got)
+            for a, b in reversed(given_up):
+                t = f"{t[:a]} | {t[b:]}"
             t = pat.sub(" | ", t)
         bad = UNSUPPORTED.search(t)
         if bad:
@@ -51,6 +70,11 @@ class ObjectivePasses:
             self.notes.append(f"'{m.group(0)}': read as {m.group(1)!r}, the rest given up")
             return f" {m.group(1)} "
         t = PREFER_OVER.sub(over, t)
+
+        def more(m):  # "speed matters more than signal": the first asked for, the second given up
+            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') else 'the strongest signal'}")
+            return " shortest " if m.group("len") else " strongest signal "
+        t = MATTERS_MORE.sub(more, t)
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)
         self.both = bool(re.search(r"\bboth\b", t))

@@ -57,6 +57,7 @@ PROTOTYPES = {
 
 VOTES = {
     "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
+                "snappy pronto swift swiftly promptly brisk briskly rapidly "
                 "shortest speed speedy rapid hurried distance",
     "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
@@ -70,7 +71,7 @@ VOTES = {
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
-NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting".split())
+NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working".split())
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -81,7 +82,8 @@ glasses hotspot tracker device devices receive received""".split())
 CONNECTORS = set("""for with while so because as and i i'm im i'd my we we're our please pls thanks thank but in on
 using keeping staying stay keep that which where since cause to by via if when just also asap whichever whatever
 however ok okay thx cheers now right today tonight tomorrow morning afternoon evening night later again at
-throughout during this around noon midnight along whose""".split())
+throughout during this around noon midnight along whose whilst although though unless provided is was would will
+should can could must ideally preferably next afterwards after""".split())
 #: common words one edit away from a cue word that are not its typos ("the whole walk" is not "hole")
 NOT_TYPOS = set("whole while walk hold holds told lose close loss lost cost dear deal bard bare".split()) - set(VOTE)
 CUE_VOCAB = frozenset(set(VOTE) | GENERIC)
@@ -96,7 +98,7 @@ OPTIMISE = set("""minimum minimal min maximum max fewest least most minimise min
 maximize maximising maximizing optimise optimize optimal prioritise prioritize reduce lowest highest""".split())
 #: phrases voting for the shortest route
 SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut down on|not much)\s+(?:the\s+)?(?:walking|distance)|"
-                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:walking|distance|travel(?:\s+time)?|time|"
+                           r"(?:minimal|minimum|min|least|less|little|short)\s+(?:(?:amount|amounts|bit)\s+of\s+)?(?:walking|distance|travel(?:\s+time)?|time|"
                            r"journey(?:\s+time)?|trip(?:\s+time)?)|(?:travel|walking|journey|trip)\s+time)\b"
                            r"(?!\s+(?:offline|without|with no|out of|below|under|disconnected|in dead|on weak|with weak))")
 #: asking for signal without a break along the whole way is the coverage objective
@@ -104,7 +106,12 @@ CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
                         r"|(?:keep|keeps|keeping)\s+(?:going|running|working|playing|streaming)"
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
-                        r"reception|network|data|internet|coverage)\s+up)\b")
+                        r"reception|network|data|internet|coverage)\s+up"
+                        # "keep my stream going", "keep the call up": what is kept is read by the words around it
+                        r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:(?:my|the|our|your|his|her|their|it|this|that)\s+)?(?:[a-z]+\s+){0,2}?"
+                        r"(?:up|going|running|working|alive|live|connected|stable|smooth|uninterrupted|flowing)(?:\s+all)?)\b")
+#: "make it pretty", "keep the walk interesting": a wish for the route (read only when its words are known)
+MAKE_IT = re.compile(r"\b(?:make|keep|keeps|making|keeping)\s+(?:it|the\s+(?:route|walk|path|trip|way))\s+(?!up\b|going\b|coming\b)[a-z]")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
 NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
@@ -143,7 +150,8 @@ CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing cross
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycling cycle ebike e-bike scooter e-scooter escooter
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
-scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover""".split())
+scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient
+efficiently economical""".split())
 
 POSSESSIVE = {"my", "our", "his", "her", "their"}
 #: words before a number that make it a quantity or a place, not a device's model ("my route 5")
@@ -252,7 +260,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
     # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
-    objects = any(w in GENERIC or w in ACTIVITY or w in ("me", "us", "out") for w in fixed)
+    objects = any(w in GENERIC or w in ACTIVITY or w in DEVICES or w in ("me", "us", "out") for w in fixed)  # "whatever works": no
     cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects) or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for k, w in enumerate(words):
@@ -273,6 +281,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, "it asks to optimise something CTMap does not know"
         if after_place and words[0] not in CONNECTORS:
             return "unread", None, "it may be part of a place's name"
+        if MAKE_IT.search(joined):  # "make it pretty": asks for the route to be something, in words CTMap does not know
+            return "unread", None, "it asks for the route to be something CTMap does not plan for"
         if any(w in NEGATORS for w in words) and any(w not in NEGATED_HARMLESS | DEVICES | NEGATORS for w in core):
             return "unread", None, "it says what to leave out in words CTMap does not know"  # "no ded zones"
         return "filler", None, ""

@@ -21,13 +21,14 @@ naming what was understood and what is missing or unclear. The reader never gues
 
 This module owns the passes (:func:`parse_query`; passes 1 and 2, points and constraints, in
 :mod:`.quantities`; pass 3, objectives, in :mod:`.goals`); the phrase tables they apply are in
-:mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`.
+:mod:`.phrases`, the landmark-name matching (and :func:`normalize`) in :mod:`.landmarks`, the resolution of
+words to places (points, landmarks and their kind words) in :mod:`.resolve`, and the role cues of free sentences
+("X is where I'm headed", arrows, "Kappeli-Forum") in :mod:`.roles`.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
 from ..errors import NotUnderstood
 from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
@@ -39,7 +40,6 @@ from .phrases import (  # noqa: F401  (NUM: re-export)
     HARD_STOP,
     NUM,
     OBJECTIVE_WORDS,
-    PLACE_FILLER,
     START_KW,
     SUPPORTED_NOT,
     VIA_RE,
@@ -48,35 +48,18 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
-from .roles import arrows, role_cues
+from .roles import arrows, joined_names, role_cues
+from .resolve import VIA_TAILS, Place as _Place, PlaceResolution
 
 
-#: words that may follow a landmark's name as its kind ("Kinopalatsi cinema", "the Three Smiths statue")
-KIND_SYNONYMS = {"artwork": ("statue", "sculpture", "monument", "memorial"), "museum": ("gallery",),
-                 "retail": ("store", "shop", "mall", "centre", "center"), "cinema": ("movies", "theatre", "theater"),
-                 "train_station": ("station",), "bus_station": ("station", "terminal"), "cafe": ("coffee", "cafe"),
-                 "university": ("campus",), "public": ("theatre", "theater", "library"), "theatre": ("theater",),
-                 "hotel": ("hotel",), "restaurant": ("restaurant",), "pub": ("bar",), "bar": ("pub",),
-                 "square": ("plaza", "courtyard", "piazza"), "park": ("garden", "gardens"), "garden": ("gardens", "park"),
-                 "pedestrian_street": ("street", "walkway"), "railway": ("area", "tracks"), "water": ("lake", "pond")}
-#: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
-VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
 #: asides about the asking, not the route ("can you real quick find me ...")
 ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
                     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
-#: a word in the names of this many different places names none of them alone ("helsinki")
-COMMON_IN_NAMES = 3
-KIND_MODIFIERS = {"art", "department", "shopping", "main", "central", "city", "national", "movie"}
-
-
-@dataclass
-class _Place:
-    role: str | None  # "start", "end" or None (not yet assigned)
-    point: tuple[float, float]
-    label: str  # how it reads in messages
-    landmark: str | None = None
-
-
+#: a description in brackets after a place ("Ateneum (the art museum)"): no number, no role or objective word
+DESCRIPTION = re.compile(r"(?<=[a-z'])\s*\(\s*(?:the|a|an|my|our)\s+(?![^()]*(?:\d|\b(?:from|to|via|avoid|not|no|without|through|past|"
+                         r"start|end|destination|origin|shortest|fastest|quickest|strongest|best|signal|reception|coverage)\b))[a-z' -]+\)")
+#: verbs whose object is where one goes ("need Porthania")
+GOAL_VERBS = {"need", "needs", "want", "wants", "reach", "reaching"}
 def parse_query(text: str, twin) -> RouteRequest:
     """Read a route query against ``twin`` (its landmarks, its georeference).
 
@@ -105,7 +88,7 @@ def parse_query(text: str, twin) -> RouteRequest:
     return state.request()
 
 
-class _State(QuantityPasses, ObjectivePasses):
+class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     """Everything understood so far about one query (so errors can say what was understood)."""
 
     def __init__(self, twin):
@@ -151,6 +134,9 @@ class _State(QuantityPasses, ObjectivePasses):
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
         t = ASIDES.sub(" ", t)
+        t = DESCRIPTION.sub(" ", t)
+        lms = self.twin.landmarks if self.twin is not None else []
+        t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
         places = self._landmark_tokens()
         return re.sub(r"\bfrom\s+([a-z]+ing)\b", lambda m: m.group(0) if m.group(1) in places else f" against {m.group(1)}", t)
@@ -159,15 +145,22 @@ class _State(QuantityPasses, ObjectivePasses):
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
-                   r"prepared|glad|fine|okay|ok|allowed)\s+to\b", r"\1", t)
+                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
+        t = re.sub(r"\b(listen(?:ing)?|talk(?:ing)?|speak(?:ing)?|chat(?:ting)?|connected|tethered|paired|hooked up|according|"
+                   r"thanks|compared|due|related|prior)\s+to\b", r"\1 with", t)  # "listening to a podcast": no destination
+        t = re.sub(r"\bto\s+(?=(?:never|not|always|ever|still|also|really)\s+[a-z])", " ", t)  # "the signal to never get weak"
+        t = re.sub(r"\bto\s+(?=(?:walk|go|get|head|travel|stroll|wander|come|navigate|move)\s+(?:to|from|towards?)\b)", " ", t)  # "the best way to walk to X"
         t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
                    r"buffer|freeze|disconnect|stall|glitch)\b)", " ", t)  # "the stream to keep going"
         for w in SUPPORTED_NOT:
             if re.search(rf"\b{re.escape(w)}\b", t):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
                           "(via points and areas to avoid are: 'via X', 'avoid Y')")
-        t = _comma_lists(VIA_RE.sub(" via ", AVOID_RE.sub(" avoid ", t)))
+        t = AVOID_RE.sub(" avoid ", t)
+        # "without going along A or through B": "or" keeps the avoid going (not a via point)
+        t = re.sub(r"\b(avoid\s+[^,.;!?|]*?\s+(?:or|nor))\s+(?:through|past|via|across|along|by|into|near)\b", r"\1 ", t)
+        t = _comma_lists(VIA_RE.sub(" via ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
         # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
@@ -185,14 +178,14 @@ class _State(QuantityPasses, ObjectivePasses):
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start (unless one is given)
                 # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
-                nxt = [r for r, w in segments[k + 1:] if r is not None or any(x not in FILLER for x in w)]
+                nxt = [r for r, w in segments[k + 1:] if r not in (None, "via", "avoid") or r is None and any(x not in FILLER for x in w)]
                 next_role = nxt[0] if nxt else None
                 if next_role == "end" and any(r == "start" for r, _ in segments):
                     next_role = None
                 # ... and a place opening the query right before "from" ("Carlton from Kaivotalo") the destination
                 no_end = all(r != "end" for r, _ in segments)
                 role = "start" if next_role == "end" else "end" if next_role == "start" and k == 0 and no_end else None
-                self._unroled(words, leftovers, role)
+                self._unroled(words, leftovers, role, to_end=no_end)
             else:
                 self._roled(role, words)
         self.clauses += [c for c in leftovers if c]
@@ -227,6 +220,12 @@ class _State(QuantityPasses, ObjectivePasses):
         self._no_other_place(place, rest, what)
         place.role = role
         self.places.append(place)
+        lead = next((k for k, w in enumerate(rest) if w not in ("and", "so", "i", "we", "but")), len(rest))
+        if role == "start" and rest[lead:lead + 1] and rest[lead] in GOAL_VERBS:  # "at X and need Y": Y is where I go
+            goal, tail = self._resolve_prefix(rest[lead + 1:])
+            if goal is not None and not says_something(tail, FILLER):
+                goal.role, rest = "end", []
+                self.places.append(goal)
         if says_something(rest, FILLER):
             self.clauses.append((rest, True))
 
@@ -243,7 +242,7 @@ class _State(QuantityPasses, ObjectivePasses):
             self.fail(f"the {what} '{place.label.strip(chr(39))} {rest[0]}' is not a known place (the nearest name is "
                       f"{place.label}; {self._landmark_hint()})")
 
-    def _unroled(self, words: list[str], leftovers: list, role: str | None) -> None:
+    def _unroled(self, words: list[str], leftovers: list, role: str | None, to_end: bool = False) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
         for i in range(len(words)):
             suffix = words[i:]
@@ -251,8 +250,15 @@ class _State(QuantityPasses, ObjectivePasses):
                 break
             # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
             place = self._resolve(suffix, strict=role is None)
+            for n in range(len(suffix) - 1, 0, -1):  # "Stockmann department store", "Kappeli please": the name
+                if place is not None:                   # and its kind, or words that say nothing
+                    break
+                p = self._resolve(suffix[:n], strict=role is None)
+                if p is not None and p.landmark and all(w in FILLER for w in self._strip_kind(p.landmark, suffix[n:])):
+                    place = p
             if place is not None:
-                place.role = role
+                # "need Porthania", "want Kappeli": the place wanted is the destination (when none is named)
+                place.role = "end" if role is None and to_end and i and words[i - 1] in GOAL_VERBS else role
                 self.places.append(place)
                 if says_something(words[:i], FILLER):
                     leftovers.append((words[:i], False))
@@ -264,7 +270,7 @@ class _State(QuantityPasses, ObjectivePasses):
         """'via A and B' / 'avoid A and B': places in order (via: points or landmarks; avoid: landmarks)."""
         what = "via point" if role == "via" else "area to avoid"
         parts, cur = [], []
-        seps = ("and", "then", "&", "also")
+        seps = ("and", "then", "&", "also") + (("or", "nor") if role == "avoid" else ())  # "avoid A or B": neither
         while len(words) > 1 and words[-1] in seps + ("but",):  # "via Stockmann and | avoid Forum"
             words = words[:-1]
         for w in words:
@@ -278,6 +284,7 @@ class _State(QuantityPasses, ObjectivePasses):
         if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
             parts[0] = parts[0][1:]
         for part in parts:
+            part = _strip_leads(part)  # "stay off A and out of B", "avoid A or through B"
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
@@ -297,34 +304,6 @@ class _State(QuantityPasses, ObjectivePasses):
             if says_something(rest, FILLER):
                 self.clauses.append((rest, True))
 
-    def _landmark_words(self) -> set[str]:
-        """Distinctive words (5+ letters) of the landmarks' names: a clause holding one may name a place.
-        A word in the names of :data:`COMMON_IN_NAMES` or more places ("helsinki") names none alone."""
-        return self._name_words()[1]
-
-    def _landmark_tokens(self) -> frozenset[str]:
-        """Every word of the landmarks' names and aliases (never corrected as a typo)."""
-        return self._name_words()[0]
-
-    def _name_words(self) -> tuple[frozenset, set]:
-        cache = getattr(self.twin, "_cache", None)
-        key = ("reader-landmark-words", len(self.twin.landmarks) if self.twin is not None else 0)
-        if isinstance(cache, dict) and key in cache:
-            return cache[key]
-        seen: dict[str, set] = {}
-        whole = set()  # one-word names ("Ateneum"): a place whatever other names hold the word
-        for lm in (self.twin.landmarks if self.twin is not None else []):
-            for n in [lm.name, *lm.aliases]:
-                ws = re.findall(r"[a-z0-9][a-z0-9'\-]*", normalize(n))
-                whole.update(ws[1:] if ws[:1] == ["the"] and len(ws) == 2 else ws if len(ws) == 1 else ())
-                for w in ws:
-                    seen.setdefault(w, set()).add(normalize(lm.name))
-        out = (frozenset(seen), {w for w, names in seen.items()
-                                 if len(w) >= 5 and (len(names) < COMMON_IN_NAMES or w in whole)})
-        if isinstance(cache, dict):
-            cache[key] = out
-        return out
-
     def _between(self, words: list[str]) -> None:
         for i, w in enumerate(words):
             if w == "and":
@@ -336,58 +315,6 @@ class _State(QuantityPasses, ObjectivePasses):
                     return
         self.fail(f"'between {self._show(words)}': expected 'between <place> and <place>'")
 
-    def _resolve_prefix(self, words: list[str]):
-        """The longest prefix of ``words`` that is a place, and the remaining words."""
-        for n in range(len(words), 0, -1):
-            place = self._resolve(words[:n])
-            if place is not None:
-                rest = words[n:]
-                if place.landmark:  # "the Porthania building", "Kinopalatsi cinema", "the Ateneum art museum"
-                    kinds = self._kind_words(place.landmark)
-                    if rest[:1] and rest[0] in kinds:
-                        rest = rest[1:]
-                    elif len(rest) >= 2 and rest[0] in KIND_MODIFIERS and rest[1] in kinds:
-                        rest = rest[2:]
-                return place, rest
-        return None, words
-
-    def _kind_words(self, name: str) -> set[str]:
-        lm = next((x for x in self.twin.landmarks if x.name == name), None)
-        kinds = set(re.split(r"[_;\s]+", lm.kind.lower())) if lm is not None and lm.kind else set()
-        return {"building", "place", "entrance", "door", "doors"} | kinds | {w for k in kinds for w in KIND_SYNONYMS.get(k, ())}
-
-    def _resolve(self, words: list[str], strict: bool = False) -> _Place | None:
-        """A point placeholder (with place filler around it) or a landmark name, else None."""
-        core = [w for w in words if w not in PLACE_FILLER]
-        if len(core) == 1 and re.fullmatch(r"<p\d+>", core[0]):
-            x, y, label = self.points[int(core[0][2:-1])]
-            return _Place(None, (x, y), label)
-        if any(re.fullmatch(r"<p\d+>", w) for w in words):
-            return None
-        while words and words[0] in ARTICLES:
-            words = words[1:]
-        if not words:
-            return None
-        if words[0] in KIND_MODIFIERS and len(words) > 1:  # "the main railway station": the name without "main"
-            amb: list = []
-            lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                                threshold=99.0 if strict else 75.0, on_ambiguous=amb.append)
-            if lm is None and not amb:
-                return self._resolve(words[1:], strict)
-        lm = match_landmark(" ".join(words), self.twin.landmarks if self.twin is not None else [],
-                            threshold=99.0 if strict else 75.0, on_ambiguous=self.fail)
-        if lm is None:
-            return None
-        return _Place(None, (float(lm.cell_m[0]), float(lm.cell_m[1])), f"'{lm.name}'", landmark=lm.name)
-
-    def _landmark_hint(self) -> str:
-        lms = self.twin.landmarks if self.twin is not None else []
-        if not lms:
-            return "this twin has no named places; give coordinates in metres, e.g. (40, 60)"
-        names = ", ".join(lm.name for lm in lms[:8])
-        more = f" and {len(lms) - 8} more" if len(lms) > 8 else ""
-        return f"known places include {names}{more}"
-
     # ------------------------------------------------------------ result
     def request(self) -> RouteRequest:
         start = [p for p in self.places if p.role == "start"]
@@ -398,12 +325,29 @@ class _State(QuantityPasses, ObjectivePasses):
         s, e = start[0], end[0]
         if abs(s.point[0] - e.point[0]) < 1e-9 and abs(s.point[1] - e.point[1]) < 1e-9:
             self.fail("the start and the destination are the same place")
+        avoided = {n for n, _ in self.avoid}
+        for p in [s, e] + self.via:  # "from Forum to Kappeli avoiding Kappeli": never a guess at which was meant
+            if p.landmark in avoided:
+                what = "start" if p is s else "destination" if p is e else "via point"
+                self.fail(f"'{p.landmark}' is both the {what} and an area to avoid, which is contradictory")
         objective, assumed = self._objective()
         landmarks = {p.role: p.landmark for p in (s, e) if p.landmark}
         return RouteRequest(start=s.point, end=e.point, objective=objective, threshold_dbm=self.threshold,
                             max_detour=self.detour, landmarks=landmarks, via=[p.point for p in self.via],
                             avoid=[{"name": n, "polygon": poly} for n, poly in self.avoid],
                             mode=self.mode, assumed=assumed + self.notes)
+
+#: words that may open a part of a via/avoid list after its first ("stay off A and out of B")
+LEADS = {"through", "past", "along", "across", "around", "near", "off", "via", "into", "going", "walking", "passing",
+         "crossing", "entering", "over", "down"}
+LEADS2 = {("out", "of"), ("away", "from"), ("clear", "of")}
+
+
+def _strip_leads(part: list[str]) -> list[str]:
+    while len(part) > 1 and (part[0] in LEADS or tuple(part[:2]) in LEADS2):
+        part = part[2:] if tuple(part[:2]) in LEADS2 else part[1:]
+    return part
+
 
 def _comma_lists(t: str) -> str:
     """"avoid A, B and C" -> "avoid A and B and C": a list of short names after via/avoid, ended by "and"

@@ -35,16 +35,19 @@ _PEOPLE = (r"(?:friends?|mates?|colleagues?|coworkers?|co-workers?|family|parent
 _CLAUSE_START = r"(^|[,.;:!?|]\s*|\band\s+)"
 
 REWRITES = [
+    # "from start to finish": all the way (no start, no destination)
+    (re.compile(r"\bfrom\s+(?:the\s+)?(?:start|beginning)\s+(?:to|till|until)\s+(?:the\s+)?(?:finish|end)\b"), " all the way "),
     # "X is where I'm headed", "X is my destination": X is the destination
-    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
+    (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+(?:is|(?:-\s+)?(?:that's|thats|that is|which is))\s+(?:where\s+" + _I + r"\s+(?:headed|heading|going|off to|walking)"
                 r"(?:\s+to)?|where\s+(?:i|we)\s+(?:need|have|want|ought|must|should|am supposed|are supposed)\s+(?:to\s+)?"
-                r"(?:be|go|get)(?:\s+to)?|(?:my|our)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
+                r"(?:be|go|get)(?:\s+to)?|(?:my|our|the)\s+(?:destination|goal|target|end point|endpoint))\b"), r"\1 to \2 "),
     # "X is where I am", "X is my starting point": X is the start
     (re.compile(_CLAUSE_START + r"([^,.;:!?|]+?)\s+is\s+(?:where\s+" + _I + r"\s+(?:now|currently|standing|starting|"
-                r"start(?:ing)? from)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
+                r"start(?:ing)? from)|where\s+(?:i|we)\s+(?:start|begin|set off|set out)|where\s+" + _I + r"(?:\s+right\s+now)?(?=\s*(?:[,.;:!?|]|$|and\b))|(?:my|our|the)\s+(?:start(?:ing)? point|start|origin|location))\b"), r"\1 from \2 "),
     # "my hotel is Hotel Kämp", "our meeting is at Kappeli": where I go
     (re.compile(r"\b(?:my|our)\s+(?:hotel|hostel|office|home|flat|apartment|meeting|appointment|class|lecture|dinner|lunch|"
-                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?:at\s+|in\s+)?"), " to "),
+                r"date|gym|workplace|work|school|train|bus|ride)\s+(?:is|will be)\s+(?!(?:about|going|leaving|late|delayed|cancell?ed|due|soon|"
+                r"early|full|closed|open|over|done|starting|not|in\s+\d|at\s+\d|waiting|ready|booked|leaving)\b)(?:at\s+|in\s+)?"), " to "),
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
                 r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
@@ -55,6 +58,8 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?(?:sitting|standing|waiting|stuck|having\s+(?:a\s+)?(?:coffee|lunch|dinner|"
+                r"breakfast|drink|beer))\s+(?:in|at|inside)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),
     # "going to meet friends at X": where they are is where I go
     (re.compile(r"\b(?:(?:going|off|want|need|have|heading)\s+to\s+)?meet(?:ing)?\s+(?:up\s+with\s+)?(?:my\s+|our\s+|some\s+|a\s+)?"
@@ -64,17 +69,47 @@ REWRITES = [
                 r"trouble|love|pain|town|luck|time|charge|need|hurry|rush|helsinki|a rush|the city|the area)\b)(?=[a-z<])"), " from "),
     (re.compile(r"\b(?:currently\s+|now\s+)?(?:standing|waiting|sitting|stood|sat)\s+(?:right\s+)?by\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     # "... and Porthania my starting point": the "is" left out after "and"
-    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" and from \1 "),
-    (re.compile(r"\band\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" and to \1 "),
+    (re.compile(r"(\band|,)\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:start(?:ing)? point|start|origin)\b"), r" \1 from \2 "),
+    (re.compile(r"(\band|,)\s+([^,.;:!?|]+?)\s+(?:my|our)\s+(?:destination|goal|end point|endpoint)\b"), r" \1 to \2 "),
     # "launch point X", "take off from X", "landing at X"
     (re.compile(r"\b(?:launch(?:ing)?\s+(?:point|site|spot|pad|from|at)|take[- ]?off\s+(?:from|at|point)|taking off from)\b"), " from "),
     (re.compile(r"\blanding\s+(?:(?:point|site|spot|zone|pad)\s+)?(?:at|in|on)?\b|\b(?:land|touch(?:ing)? down)\s+(?:at|in|on)\b"),
      " to "),
+    # "leaving X for Y", "setting off from X for Y": Y is the destination
+    (re.compile(r"\b(?:leaving|leave|departing|depart|setting off from|set off from|heading out of|head out of|setting out from)\s+"
+                r"([^,.;:!?|]+?)\s+for\s+(?!(?:a|an|the|my|our)\s+(?:walk|stroll|while|bit|minute|moment|change)\b|good\b|now\b)"), r" from \1 to "),
+    # "walking home to X", "going back home to X": X is the destination (and home)
+    (re.compile(r"\b(?:walk|walking|head|heading|go|going|get|getting|come|coming)\s+(?:back\s+)?home\s+to\b"), " to "),
     # "coming from X", "setting off from X": the start
     (re.compile(r"\b(?:coming|walking|starting out|setting off|setting out|heading out|leaving)\s+from\b"), " from "),
+    # "visit X, then Y, end at Z": the places visited before a destination named after them are via points
+    (re.compile(r"\b(?:visit|visiting|see|seeing|drop by|dropping by)\b(?=[^.;!?|]*?\b(?:end(?:ing)?\s+(?:up\s+)?at|finish(?:ing)?\s+at|"
+                r"destination|and then (?:to|on to)|before (?:going|heading|walking) (?:on\s+)?to)\b)"), " via "),
     # "(and then) before finishing at X", "ending up at X"
     (re.compile(r"\b(?:and\s+)?(?:then\s+)?(?:before\s+)?(?:finishing|finish|ending up|end up|winding up|wrapping up)"
                 r"\s+(?:at|in)\b"), " to "),
+    # "where I'm going: X. Where I am: Y": field words
+    (re.compile(r"\bwhere\s+" + _I + r"\s+(?:going|headed|heading|walking)(?:\s+to)?\s*(?=[:=])"), " destination "),
+    (re.compile(r"\bwhere\s+" + _I + r"(?:\s+(?:now|currently|right now|starting(?:\s+from)?))?\s*(?=[:=])"), " start "),
+    # "from here (Forum)": the place in brackets is where "here" is
+    (re.compile(r"\b(?:here|there)\s*\(\s*([^()<>]+?)\s*\)"), r" \1 "),
+    # "Forum start, Kappeli end": a role word closing a clause after its place
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:start(?:ing)? point|start|origin)"
+                r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 from \2 "),
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:end(?:ing)? point|end|destination|finish)"
+                r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 to \2 "),
+    # "goal (x, y)", "goal: (x, y)": a point after "goal" is the destination ("goal: shortest" names the objective)
+    (re.compile(r"\b(?:my\s+|our\s+|the\s+)?goal\s*(?:[:=]|is|is at)?\s*(?=<p\d+>)"), " destination "),
+    # "via the shortest route", "through the quickest path": how, not a via point
+    (re.compile(r"\b(?:via|through)\s+(?=(?:the|a)\s+(?:shortest|quickest|fastest|most direct|strongest|best|most covered|"
+                r"best[- ]covered|best[- ]connected)\b)"), " with "),
+    # "grab a coffee at X first", "pick up a parcel at X on the way": an errand on the way is a via point
+    (re.compile(r"\b(?:grab|grabbing|get|getting|pick up|picking up|buy|buying|collect|collecting|fetch|fetching|drop off|dropping off|"
+                r"post|posting|print|printing|withdraw|withdrawing|return|returning)\s+(?!me\b|us\b|there\b|to\b|from\b)(?:[a-z']+\s+){0,3}?at\s+"
+                r"(?=[^,.;!?|]*?\b(?:first|on the way|along the way|en route|on my way)\b)"), " via "),
+    # "tethered to my phone", "connected to my laptop": a device, not a destination
+    (re.compile(r"\bto\s+(?=(?:my|our|his|her|their|the)\s+(?:phone|phones|mobile|smartphone|laptop|tablet|headset|glasses|"
+                r"watch|hotspot|device|router|car|bike)\b)"), " with "),
     # "my start is X", "the destination is X", "target: X"
     (re.compile(r"\b(?:my\s+|our\s+|the\s+)?(start(?:ing)? point|start|origin|destination|target|end point|endpoint)"
                 r"\s+(?:is|=|will be)\b"), r" \1 "),
@@ -86,7 +121,7 @@ REWRITES = [
                 r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
      " to "),
     # "... and going to Kinopalatsi", "I'm walking to X": motion to a place (not "going to need", "going to keep")
-    (re.compile(r"\b(and|i'm|we're|am|are|now)\s+(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
+    (re.compile(r"(\band|\bi'm|\bwe're|\bam|\bare|\bnow|^|[.;:!?|])\s*(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
                 r"get|make|try|use|go|do|see|visit|lose|drop|run|miss|arrive|head|start|stream|call|check|meet|find|plan|ask)\b)"), r"\1 to "),
     # "pop over to X", "nip to X": a verb of going, then the destination
     (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
@@ -110,17 +145,38 @@ ASIDES = re.compile(
     r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
     r"sessions|talks|lessons|exams|trains|flights)"
-    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams))")
+    r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams)"
+    # "a group of 5", "the four of us", "3 friends": how many ask, not a quantity of the route
+    r"|(?:a\s+|our\s+|the\s+)?(?:group|party|team|family|bunch|class)\s+of\s+\d{1,3}(?:\s+(?:people|persons|friends|students|kids|adults|tourists))?"
+    r"|(?:the\s+|all\s+)?\d{1,2}\s+of\s+us|(?<![\d.,\-])\d{1,2}\s+(?:people|persons|friends|students|kids|children|adults|tourists|colleagues)\b)")
+
+
+#: an arrow pointing back ("Kappeli <- Sokos", "Kappeli ← Sokos"): the place after it is the start
+BACK_ARROW = re.compile(r"\s*(?:<-+(?!\s*\d)|<=(?!\s*[-+]?\d)|\u2190\ufe0f?|\u2b05\ufe0f?)\s*")
 
 
 def arrows(text: str) -> tuple[str, bool]:
-    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places."""
+    """Arrows (and a lone spaced dash) as "to", on the raw text; True when they chain 3+ places. One arrow
+    pointing back, and none forward, reads as "from" ("Kappeli <- Sokos": Kappeli from Sokos)."""
+    if len(BACK_ARROW.findall(text)) == 1 and not ARROW.search(text):
+        text = BACK_ARROW.sub(" from ", text)
     n = len(ARROW.findall(text))
     if n:
         text = ARROW.sub(" to ", text)
     elif len(DASH.findall(text)) == 1 and not _ROLE_WORD.search(text):
         text = DASH.sub(" to ", text)
     return text, n >= 2
+
+
+def joined_names(t: str, tokens, is_name) -> str:
+    """"Kappeli-Forum": one word of two known names joined by a hyphen (the word itself in no name) read as
+    "Kappeli to Forum", only where the query has no role word and no other such pair (normalised text)."""
+    pairs = [m for m in re.finditer(r"(?<![\w-])([a-z]{3,})-([a-z]{3,})(?![\w-])", t)
+             if m.group(0) not in tokens and is_name(m.group(1)) and is_name(m.group(2))]
+    if len(pairs) != 1 or _ROLE_WORD.search(t):
+        return t
+    m = pairs[0]
+    return f"{t[:m.start()]}{m.group(1)} to {m.group(2)}{t[m.end():]}"
 
 
 def role_cues(t: str) -> str:
