@@ -79,6 +79,13 @@ disappears": "place" matched its kind, place_of_worship). After: 448/453, 0 wron
 and "the least risky route" still refuse. Degrees, minutes and seconds (60°10'12"N) are now read, so dev4's
 d4-228, labelled malformed when the reader refused them, is relabelled with its latitude/longitude. The same branch took held-out
 set 5 from 99/100 to 100/100 ("need Porthania" as the destination).
+
+The eighth held-out set of issue #20 (tests/data/parser_heldout8.jsonl, 100 phrasings: 90 well-formed,
+10 malformed) was written blind on 2026-12-22 by a helper who read only DESIGN.md's objectives and the
+two landmark/area files, while reader5 was being written by another helper who never saw it. Scored
+once before (main 07679eb): 85/100 right, 0 wrong, 15 refused; and once after reader5 (5913239): 90/100
+(Wilson 95 % CI 82.6-94.5), 0 wrong, 10 refused (counts only; its failures have not been read). The goal
+(>= 95 % on a blind set) is not met; this guards what the reader reaches on it.
 """
 
 import pytest
@@ -94,7 +101,8 @@ def twin():
 @pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
-                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 448)])
+                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 448),
+                                           ("parser_heldout8.jsonl", 100, 90)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n
