@@ -11,12 +11,19 @@ from ctmap.errors import InvalidInput
 
 
 @pytest.fixture(scope="module")
-def agnostic(tmp_path_factory, synthetic):
-    from ctmap.routelm import PRESETS, train
+def agn_data(tmp_path_factory, synthetic):
     from ctmap.semantic.dataset import build_dataset
 
     d = tmp_path_factory.mktemp("agn") / "D"
     build_dataset(synthetic, pairs=120, seed=0, out=d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def agnostic(tmp_path_factory, synthetic, agn_data):
+    from ctmap.routelm import PRESETS, train
+
+    d = agn_data
     m = tmp_path_factory.mktemp("agn_m") / "M"
     run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True), progress=lambda s: None)
     return m, run
@@ -110,3 +117,62 @@ def test_a_model_of_one_twin_size_refuses_another_with_the_way_out(synthetic, ot
     with pytest.raises(InvalidInput, match="120 x 90|90 x 120") as e:
         model.set_features(cell_features(other_twin.walkable, other_twin.rss_dbm))
     assert "agnostic" in str(e.value)
+
+
+@pytest.fixture(scope="module")
+def other_data(tmp_path_factory, other_twin):
+    from ctmap.semantic.dataset import build_dataset
+
+    d = tmp_path_factory.mktemp("agn_other") / "D"
+    build_dataset(other_twin, pairs=60, seed=2, out=d)
+    return d
+
+
+def test_area_batches_keep_each_batch_in_one_area():
+    from ctmap.routelm.train import _area_batches
+
+    areas = [list(range(0, 37)), list(range(37, 50)), list(range(50, 51))]
+    lengths = list(np.random.default_rng(0).integers(5, 50, 51))
+    batches = _area_batches(areas, lengths, 8, np.random.default_rng(1))
+    assert sorted(i for b in batches for i in b) == list(range(51))
+    assert all(len({next(k for k, ix in enumerate(areas) if i in ix) for i in b}) == 1 for b in batches)
+    assert len(batches) == 5 + 2 + 1
+
+
+def test_training_on_two_areas_and_adapting_to_a_third(agnostic, agn_data, synthetic, other_twin, other_data,
+                                                       tmp_path):
+    """Two areas train one agnostic model (each read with its own twin); a trained agnostic model
+    adapted to an area starts from its weights: its first loss there is far below a fresh model's."""
+    from ctmap.routelm import PRESETS, load_model, train
+
+    tiny = dataclasses.replace(PRESETS["tiny"], agnostic=True, epochs=2)
+    m2, _ = agnostic
+    both = train(synthetic, agn_data, tmp_path / "M2", preset=tiny, also=[(other_twin, other_data)], progress=lambda s: None)
+    assert both["also"] and both["also"][0]["n_train"] > 0 and both["final_loss"] < both["first_loss"]
+    assert load_model(tmp_path / "M2").tok.nx == load_model(m2).tok.nx
+
+    fresh = train(other_twin, other_data, tmp_path / "F", preset=dataclasses.replace(tiny, epochs=1),
+                  progress=lambda s: None)
+    quick = dataclasses.replace(PRESETS["adapt"], epochs=1, threads=1)
+    adapted = train(other_twin, other_data, tmp_path / "A", preset=quick, init_model=m2, progress=lambda s: None)
+    assert adapted["init_model"] == str(m2.resolve())
+    assert adapted["preset"]["n_embd"] == PRESETS["tiny"].n_embd  # the architecture of the model it adapts
+    assert adapted["first_loss"] < 0.6 * fresh["first_loss"]
+    assert load_model(tmp_path / "A").tok.words == load_model(m2).tok.words
+
+
+def test_several_areas_or_adaptation_need_a_map_agnostic_model(agnostic, synthetic, other_twin, other_data, tmp_path):
+    import json
+    import shutil
+
+    from ctmap.errors import InvalidQuery
+    from ctmap.routelm import PRESETS, train
+
+    model_abs = tmp_path / "M_abs"  # the agnostic model's files, its run saying it reads coordinates
+    shutil.copytree(agnostic[0], model_abs)
+    run = json.loads((model_abs / "run.json").read_text())
+    (model_abs / "run.json").write_text(json.dumps({**run, "preset": {**run["preset"], "agnostic": False}}))
+    with pytest.raises(InvalidQuery, match="map-agnostic"):
+        train(synthetic, other_data, tmp_path / "X", preset="tiny", also=[(other_twin, other_data)])
+    with pytest.raises(InvalidQuery, match="map-agnostic"):
+        train(other_twin, other_data, tmp_path / "Y", preset=PRESETS["adapt"], init_model=model_abs)

@@ -20,6 +20,7 @@ when training ends, each written to a temporary name first and renamed.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -67,6 +68,39 @@ def _load_grid(twin):
     if isinstance(twin, (str, Path)):
         return Twin.load(twin).grid(), str(Path(twin).resolve())
     return twin.grid(), None
+
+
+def _read_area(twin, dataset_dir):
+    """``(grid, twin_dir, records, train_file)`` of one training area: a twin and its dataset."""
+    ds = Path(dataset_dir)
+    train_file = ds / "train.jsonl" if ds.is_dir() else ds
+    if not train_file.is_file():
+        raise InvalidInput(f"dataset file {train_file} does not exist (make one with `ctmap dataset DIR --out D`)")
+    records = read_jsonl(train_file, check=chat_record_problem)
+    if not records:
+        raise InvalidInput(f"{train_file} holds no records")
+    grid, twin_dir = _load_grid(twin)
+    return grid, twin_dir, records, train_file
+
+
+ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic")
+
+
+def _init_from(init_model, p):
+    """``(path, TrainingRun, tokenizer, preset)`` of the trained model an adaptation starts from; the
+    preset keeps its schedule and takes the architecture of that model (:data:`ARCHITECTURE`)."""
+    from .decode.loading import TrainingRun
+
+    path = Path(init_model)
+    if not (path / "run.json").is_file() or not (path / "tokenizer.json").is_file():
+        raise InvalidInput(f"{path} is not a trained route model of the task tokenizer (no run.json / "
+                           "tokenizer.json): train one with `ctmap train`")
+    run = TrainingRun.from_dict(json.loads((path / "run.json").read_text()))
+    if not run.preset.get("agnostic"):
+        raise InvalidQuery(f"{path} reads absolute coordinates of the twin it was trained on; only a map-agnostic "
+                           "model (a preset with agnostic=True) can be adapted to another area")
+    arch = {k: run.preset[k] for k in ARCHITECTURE if k in run.preset}
+    return path, run, RouteTokenizer.load(path / "tokenizer.json"), dataclasses.replace(p, **arch)
 
 
 # ---------------------------------------------------------------------- encoders
@@ -159,7 +193,7 @@ def _features(grid, p) -> np.ndarray | None:
 # ---------------------------------------------------------------------- training
 def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=None, seed: int = 0,
           threads: int | None = None, progress: Callable[[str], None] | None = None,
-          cap_minutes: float | None | str = PRESET_CAP) -> dict:
+          cap_minutes: float | None | str = PRESET_CAP, also=(), init_model=None) -> dict:
     """Train a route model on ``dataset_dir/train.jsonl`` and write it to ``out_dir``.
 
     Parameters
@@ -176,6 +210,12 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         ``max_minutes``; None: none). An execution setting like ``threads``, so not part of the run's
         configuration hash: the preset's steps define the model, and a run that stops on the cap is
         an unfinished model, recorded as such (``capped``).
+    also : more training areas, ``(twin, dataset_dir)`` pairs (map-agnostic presets only): their
+        training records join the first area's, every batch drawn from one area and read with that
+        area's observations; the held-out records come from the first area.
+    init_model : a trained map-agnostic model directory to start from (adaptation to the area of
+        ``twin``): its tokenizer and weights, its architecture; the preset gives the schedule
+        (``adapt``: a few minutes).
 
     Returns the run record (also ``out_dir/run.json``): ``preset``, ``data_sha256``, ``n_train``,
     ``n_val``, ``n_params``, ``train_seconds``, ``first_loss``, ``final_loss``, ``val_loss`` (per
@@ -194,19 +234,24 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         raise InvalidInput(f"the training time cap must be a positive number of minutes (or none), got {cap}")
     threads = p.threads if threads is None else int(threads)
     set_threads(threads)
-    ds = Path(dataset_dir)
-    train_file = ds / "train.jsonl" if ds.is_dir() else ds
-    if not train_file.is_file():
-        raise InvalidInput(f"dataset file {train_file} does not exist (make one with `ctmap dataset DIR --out D`)")
-    records = read_jsonl(train_file, check=chat_record_problem)
-    if not records:
-        raise InvalidInput(f"{train_file} holds no records")
-    grid, twin_dir = _load_grid(twin)
+    grid, twin_dir, records, train_file = _read_area(twin, dataset_dir)
+    more = [_read_area(t, d) for t, d in also]
+    init = _init_from(init_model, p) if init_model else None
+    if init:
+        p = init[3]
+    if (more or init) and base_model:
+        raise InvalidQuery("more training areas and adaptation are for the task model, not a --base-model")
+    if more and not p.agnostic:
+        raise InvalidQuery("training on several areas needs a map-agnostic preset (agnostic=True)")
     ny, nx = grid.shape
     out = Path(out_dir)
     config = {"preset_name": preset if isinstance(preset, str) else "custom", "preset": p.to_dict(),
               "seed": int(seed), "data_sha256": file_hash(train_file), "nx": nx, "ny": ny,
               "base_model": str(Path(base_model).resolve()) if base_model else None}
+    if more:
+        config["also"] = [{"data_sha256": file_hash(f), "nx": g.shape[1], "ny": g.shape[0]} for g, _, _, f in more]
+    if init:
+        config["init_model"] = init[1].raw.get("config_hash") or str(init[0].resolve())
     if p.observe and not base_model:
         from .observe import VERSION  # lazy: pulls torch
 
@@ -234,12 +279,23 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
         pad_id, tok = hf_tok.pad_token_id, None
     else:
-        span = (max(AGNOSTIC_SPAN, nx, ny),) * 2 if p.agnostic else (nx, ny)
-        tok = RouteTokenizer.build(records, *span, max_step=_max_step(records, grid.cell_size))
-        say(f"compacting {len(records)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
-                                                          if p.augment else ""))
+        every = records + [r for _, _, recs, _ in more for r in recs]
+        step = max(_max_step(recs, g.cell_size) for g, _, recs, _ in [(grid, None, records, None)] + more)
+        if init and init[2].max_step < step:
+            raise InvalidInput(f"the dataset's waypoint spacing ({step} cells) is longer than the longest move of "
+                               f"{init[0]} ({init[2].max_step} cells): build it with a spacing of at most that")
+        span = (max(AGNOSTIC_SPAN, nx, ny, *(g.shape[1] for g, *_ in more), *(g.shape[0] for g, *_ in more)),) * 2
+        tok = init[2] if init else RouteTokenizer.build(every, *(span if p.agnostic else (nx, ny)), max_step=step)
+        say(f"compacting {len(every)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
+                                                        if p.augment else "")
+            + (f" of {1 + len(more)} areas" if more else ""))
         ex_val = _task_examples(val_recs, grid, p, rng, augment=False)
         ex_tr = _task_examples(tr_recs, grid, p, rng, augment=True)
+        area_of = [0] * len(ex_tr)
+        for a, (g, _, recs, _) in enumerate(more, 1):
+            ex = _task_examples(recs, g, p, rng, augment=True)
+            ex_tr += ex
+            area_of += [a] * len(ex)
         enc = [_encode_example(tok, ex) for ex in ex_val + ex_tr]
         val, tr = enc[:len(ex_val)], enc[len(ex_val):]
         pad_id, model = tok.pad_id, None
@@ -249,12 +305,23 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
     no_loss = tok.derived_ranges if tok is not None else None
     waypoint_start = tok.waypoint_start if tok is not None and p.markov else None
-    if model is None:
-        model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed, features=_features(grid, p))
+    feats = [_features(grid, p)] + [_features(g, p) for g, *_ in more] if tok is not None else [None]
+    if model is None and init:
+        from .decode.loading import read_task_model
+
+        model = read_task_model(init[0], init[1], tok)
+        model.set_features(feats[0])
+        if max_len > model.config.n_positions:
+            raise InvalidInput(f"the longest training sequence has {max_len} tokens, more than the "
+                               f"{model.config.n_positions} that {init[0]} reads: use shorter routes")
+    elif model is None:
+        model = build_model(tok, p, n_positions=int(max_len * 3 + 64), seed=seed, features=feats[0])
     model.train()
     params = [q for q in model.parameters() if q.requires_grad]
     opt = torch.optim.AdamW(params, lr=p.lr, weight_decay=p.weight_decay, betas=(0.9, 0.98))
-    steps_per_epoch = -(-len(tr) // p.batch_size)
+    areas = [[i for i, a in enumerate(area_of) if a == k] for k in range(len(feats))] if more else None
+    steps_per_epoch = (sum(-(-len(ix) // p.batch_size) for ix in areas) if more
+                       else -(-len(tr) // p.batch_size))
     total = steps_per_epoch * p.epochs
     state = {"epoch": 0, "step": 0, "losses": [], "val_loss": [], "elapsed": 0.0}
     ckpt = out / "checkpoint.pt"
@@ -282,11 +349,13 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     lengths = [len(s) for s, _ in tr]
     while state["epoch"] < p.epochs and not capped:
         brng = np.random.default_rng(seed * 1000 + state["epoch"])
-        batches = _batches(lengths, p.batch_size, brng)
+        batches = _area_batches(areas, lengths, p.batch_size, brng) if more else _batches(lengths, p.batch_size, brng)
         done_in_epoch = state["step"] - state["epoch"] * steps_per_epoch
         for b in batches[done_in_epoch:]:
             for g in opt.param_groups:
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)  # by steps alone: no clock
+            if more:  # one area per batch, read with its own observations
+                model.set_features(feats[area_of[b[0]]])
             loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -311,6 +380,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
                 break
         else:
             state["epoch"] += 1
+            if more:
+                model.set_features(feats[0])
             if val:
                 state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss, waypoint_start))
             save_ckpt()
@@ -338,13 +409,24 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
            "train_seconds": round(train_seconds, 1), "capped": capped, "stopped_on_time": capped,
            "cap_minutes": cap,
            "first_loss": float(np.mean(losses[:k])), "final_loss": float(np.mean(losses[-k:])),
-           "val_loss": state["val_loss"], "threads": threads}
+           "val_loss": state["val_loss"], "threads": threads,
+           "also": [{"twin_dir": d, "n_train": len(recs)} for _, d, recs, _ in more],
+           "init_model": str(init[0].resolve()) if init else None}
     _write_loss_files(out, losses, state["val_loss"], steps_per_epoch)
     (out / "run.json.tmp").write_text(json.dumps(run, indent=1))
     os.replace(out / "run.json.tmp", run_file)
     ckpt.unlink(missing_ok=True)
     say(f"trained in {train_seconds:.0f}s: loss {run['first_loss']:.3f} -> {run['final_loss']:.3f}; wrote {out}")
     return run
+
+
+def _area_batches(areas: list[list[int]], lengths: list[int], batch_size: int, rng) -> list[list[int]]:
+    """Shuffled batches of several areas' examples (indices into ``lengths``), each from one area."""
+    out = []
+    for ix in areas:
+        out += [[ix[j] for j in b] for b in _batches([lengths[i] for i in ix], batch_size, rng)]
+    rng.shuffle(out)
+    return out
 
 
 def _write_loss_files(out: Path, losses: list[float], val_loss: list[float], steps_per_epoch: int) -> None:

@@ -16,7 +16,7 @@ def train_cmd(
     twin_dir: Path = typer.Argument(..., help="twin directory the dataset was made on"),
     dataset: Path = typer.Argument(..., help="dataset directory D (with train.jsonl)"),
     out: Path = typer.Option(..., "--out", help="model directory M to write (resumed if it holds a checkpoint)"),
-    preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min) or default (the benchmark model)"),
+    preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min), default (the benchmark model) or adapt (--init-model: a few minutes)"),
     base_model: Path = typer.Option(None, "--base-model", help="local pretrained checkpoint to fine-tune with "
                                     "LoRA instead of training a small model from scratch (nothing is downloaded)"),
     seed: int = typer.Option(0, "--seed"),
@@ -24,6 +24,10 @@ def train_cmd(
                                       help="wall-clock safety net, minutes (default 4x the preset's budget; 0: "
                                            "none); the preset's steps define the model, and a run stopped on the "
                                            "cap is recorded as capped in run.json"),
+    also: list[str] = typer.Option(None, "--also", help="another training area TWIN_DIR:DATASET_DIR (repeatable; "
+                                   "map-agnostic presets): its train.jsonl joins, read with its own twin"),
+    init_model: Path = typer.Option(None, "--init-model", help="adapt this trained map-agnostic model to the "
+                                    "twin's area (its weights and tokenizer; use --preset adapt)"),
     as_json: bool = typer.Option(False, "--json", help="print the run record (run.json) as JSON"),
 ) -> None:
     """Train a route model on D/train.jsonl; writes M/ (model, tokenizer, run.json, loss.png)."""
@@ -32,7 +36,14 @@ def train_cmd(
     if cap_minutes is not None and cap_minutes < 0:
         raise InvalidQuery(f"--cap-minutes must be 0 (no cap) or positive, got {cap_minutes}")
     cap = "preset" if cap_minutes is None else (cap_minutes or None)
-    run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed, cap_minutes=cap)
+    areas = []
+    for a in also or []:
+        t, sep, d = a.rpartition(":")
+        if not sep or not t or not d:
+            raise InvalidQuery(f"--also takes TWIN_DIR:DATASET_DIR, got {a!r}")
+        areas.append((Path(t), Path(d)))
+    run = train(twin_dir, dataset, out, preset=preset, base_model=base_model, seed=seed, cap_minutes=cap,
+                also=areas, init_model=init_model)
     if as_json:
         typer.echo(json.dumps(run, indent=1))
     else:

@@ -134,10 +134,18 @@ def _load_cached(path: str) -> RouteModel:
         hf_tok = AutoTokenizer.from_pretrained(str(p / "hf_tokenizer"), local_files_only=True)
         model.eval()
         return RouteModel(model, None, run, p, hf_tok)
+    tok = RouteTokenizer.load(p / "tokenizer.json")
+    model = read_task_model(p, run, tok)
+    model.eval()
+    return RouteModel(model, tok, run, p)
+
+
+def read_task_model(p: Path, run: TrainingRun, tok: RouteTokenizer):
+    """A fresh copy of the task model's weights in ``p/model`` (wrapped in its observation layer
+    when it observes): what loading and the adaptation of a trained model (``train(init_model=)``) read."""
     from transformers import GPT2LMHeadModel  # lazy: pulls torch
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
-    tok = RouteTokenizer.load(p / "tokenizer.json")
     if run.observe:
         from ..observe import VERSION, ObservingLM  # lazy: pulls torch
 
@@ -146,8 +154,7 @@ def _load_cached(path: str) -> RouteModel:
                                f"this CTMap computes version {VERSION}: train the model again")
         model = ObservingLM(model, tok, agnostic=bool(run.preset.get("agnostic")))
         model.load_projection(p / "model")
-    model.eval()
-    return RouteModel(model, tok, run, p)
+    return model
 
 
 def untuned_copy(rm: RouteModel, seed: int = 0) -> RouteModel:
