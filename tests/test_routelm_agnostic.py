@@ -25,7 +25,8 @@ def agnostic(tmp_path_factory, synthetic, agn_data):
 
     d = agn_data
     m = tmp_path_factory.mktemp("agn_m") / "M"
-    run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True), progress=lambda s: None)
+    run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True),
+                progress=lambda s: None)
     return m, run
 
 
@@ -43,7 +44,7 @@ def _move_logits(rm, start, end, feats):
 
     from ctmap.semantic.routetext import SYSTEM_PROMPT, user_query
 
-    rm.model.set_features(feats)
+    rm.model.set_features(feats, np.ones(feats.shape[:2], bool))
     msgs = [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": user_query(start, end)}]
     ids = rm.tok.encode_prompt(msgs) + [rm.tok.hdr_rss_id] + rm.tok.waypoint_ids(*start, end)
     with torch.no_grad():
@@ -56,7 +57,7 @@ def test_agnostic_tokenizer_spans_a_fixed_size_whatever_the_twin(agnostic, synth
 
     m, run = agnostic
     rm = load_model(m)
-    assert run["preset"]["agnostic"] and rm.observes
+    assert run["preset"]["agnostic"] and run["preset"]["sight"] and rm.observes
     assert (rm.tok.nx, rm.tok.ny) == (AGNOSTIC_SPAN, AGNOSTIC_SPAN) != synthetic.walkable.shape[::-1]
 
 
@@ -78,7 +79,7 @@ def test_agnostic_model_sees_offsets_and_observations_not_positions(agnostic, sy
     view = flat.copy()
     view[30, 70] = 1.0  # another observation at the start
     assert not np.allclose(b, _move_logits(rm, (70, 30), (100, 60), view), atol=1e-4)
-    rm.model.set_features(flat)
+    rm.model.set_features(flat, np.ones(flat.shape[:2], bool))
 
     coords = dataclasses.replace(rm, model=build_model(rm.tok, PRESETS["tiny"], n_positions=rm.n_positions))
     coords.model.set_features(np.zeros((rm.tok.ny, rm.tok.nx, N_FEATURES), np.float32))
@@ -176,3 +177,38 @@ def test_several_areas_or_adaptation_need_a_map_agnostic_model(agnostic, synthet
         train(synthetic, other_data, tmp_path / "X", preset="tiny", also=[(other_twin, other_data)])
     with pytest.raises(InvalidQuery, match="map-agnostic"):
         train(other_twin, other_data, tmp_path / "Y", preset=PRESETS["adapt"], init_model=model_abs)
+
+
+def test_sight_bits_are_the_harness_verdict_on_each_move(synthetic):
+    """A model with sight sees, for every move from a waypoint, whether the harness would accept that
+    one segment (validate_cells of its rasterised line): checked on every move from 60 cells, those
+    next to buildings and the map's edge among them."""
+    import torch
+
+    from ctmap.routelm import PRESETS, RouteTokenizer, build_model
+    from ctmap.routelm.observe import cell_features
+    from ctmap.routing import rasterize_polyline, validate_cells
+
+    tok = RouteTokenizer(1024, 1024, ["route"], max_step=10)
+    model = build_model(tok, dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True), n_positions=64)
+    walk = synthetic.walkable
+    model.set_features(cell_features(walk, synthetic.rss_dbm), walk)
+    grid = synthetic.grid()
+    rng = np.random.default_rng(3)
+    free = np.argwhere(walk)
+    edge = free[(free[:, 0] < 3) | (free[:, 1] < 3)][:10]
+    near = free[[i for i in rng.permutation(len(free)) if not walk[max(0, free[i][0] - 2):free[i][0] + 3,
+                                                                   max(0, free[i][1] - 2):free[i][1] + 3].all()][:25]]
+    cells = np.concatenate([edge, near, free[rng.choice(len(free), 25, replace=False)]])
+    seen = model.in_sight(torch.from_numpy(cells[:, 1]), torch.from_numpy(cells[:, 0])).numpy()
+    blocked = 0
+    for (iy, ix), row in zip(cells, seen):
+        for k, (dx, dy) in enumerate(tok.moves):
+            if (dx, dy) == (0, 0):
+                continue
+            ok = validate_cells(grid, rasterize_polyline([(ix, iy), (ix + dx, iy + dy)])) is None
+            assert bool(row[k]) == ok, ((ix, iy), (dx, dy))
+            blocked += not ok
+    assert blocked > 500  # the cells were chosen where many moves are blocked
+    with pytest.raises(InvalidInput, match="walkable mask"):
+        model.set_features(cell_features(walk, synthetic.rss_dbm))

@@ -51,6 +51,8 @@ class Preset:
         token, one for every ``Y``, offsets to the goal through smooth features; the tokenizer spans
         :data:`ctmap.routelm.tokenizer.AGNOSTIC_SPAN` cells): it reads any twin up to that size,
         not only the one it was trained on (:class:`ctmap.routelm.observe.ObservingLM`). Needs ``observe``.
+    sight : each waypoint also sees which of its moves are legal straight steps (one bit per move,
+        :func:`ctmap.routelm.observe.move_sight_offsets`); an observation, not a constraint. Needs ``observe``.
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -73,13 +75,15 @@ class Preset:
     observe: bool = True
     markov: bool = False
     agnostic: bool = False
+    sight: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
         d = asdict(self)
         del d["threads"]
-        if not d["agnostic"]:  # as before the field: the configuration hash of such a preset is unchanged
-            del d["agnostic"]
+        for k in ("agnostic", "sight"):  # as before these fields: the configuration hash of such a preset is unchanged
+            if not d[k]:
+                del d[k]
         return d
 
 
@@ -163,9 +167,9 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
         return model
     from .observe import ObservingLM  # lazy: pulls torch
 
-    wrapped = ObservingLM(model, tok, agnostic=p.agnostic)
-    if features is not None:
-        wrapped.set_features(features)
+    wrapped = ObservingLM(model, tok, agnostic=p.agnostic, sight=p.sight)
+    if features is not None:  # the cell features, or (cell features, walkable mask)
+        wrapped.set_features(*(features if isinstance(features, tuple) else (features,)))
     return wrapped
 
 

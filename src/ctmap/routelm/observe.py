@@ -121,6 +121,31 @@ def offset_features(values: np.ndarray) -> np.ndarray:
 N_OFFSET = 3 + 2 * 8
 
 
+def move_sight_offsets(moves: np.ndarray) -> np.ndarray:
+    """The cells a move must find walkable to be a legal step (``n_moves x L x 2`` offsets, int64).
+
+    For each move ``(dx, dy)`` of ``moves``: the cells of its :func:`~ctmap.routing.geometry.bresenham`
+    line and, for each diagonal step of it, the two side cells the corner rule checks (exactly what
+    :func:`~ctmap.routing.geometry.validate_cells` asks of one segment), padded with ``(0, 0)``, the
+    waypoint itself. A move is in sight when all its cells are walkable and on the map.
+    """
+    from ..routing.geometry import bresenham
+
+    rows = []
+    for dx, dy in np.asarray(moves):
+        line = bresenham(0, 0, int(dx), int(dy))
+        cells = [tuple(c) for c in line]
+        for a, b in zip(line[:-1], line[1:]):
+            if a[0] != b[0] and a[1] != b[1]:
+                cells += [(int(b[0]), int(a[1])), (int(a[0]), int(b[1]))]
+        rows.append(sorted(set(cells)))
+    width = max(len(r) for r in rows)
+    out = np.zeros((len(rows), width, 2), np.int64)
+    for k, r in enumerate(rows):
+        out[k, :len(r)] = r
+    return out
+
+
 class ObservingLM(torch.nn.Module):
     """A causal LM whose ``Y`` tokens carry the observation of their cell.
 
@@ -136,9 +161,14 @@ class ObservingLM(torch.nn.Module):
     embedded as learned linear maps of :func:`offset_features`, not one vector per value. The
     coordinate tokens stay in the sequence only to say which cell is observed and where the moves
     lead; the model learns no map of its training twin's coordinates.
+
+    ``sight``: each waypoint also sees which of its moves are legal straight steps (the walker's
+    line of sight to the cells around it, :func:`move_sight_offsets`: one bit per move, through a
+    learned linear map into the ``Y`` token's embedding). It is an observation, not a constraint:
+    nothing forbids the model a blocked move; it learns from the training routes what to make of it.
     """
 
-    def __init__(self, lm, tok, agnostic: bool = False):
+    def __init__(self, lm, tok, agnostic: bool = False, sight: bool = False):
         super().__init__()
         self.lm = lm
         self.x0, self.y0, self.r0 = int(tok.x0), int(tok.y0), int(tok.r0)
@@ -159,14 +189,22 @@ class ObservingLM(torch.nn.Module):
                                  persistent=False)
             self.register_buffer("off_dy", torch.from_numpy(offset_features(np.arange(1 - tok.ny, tok.ny))),
                                  persistent=False)
+        self.sight = bool(sight)
+        self.reach = int(tok.max_step)
+        if self.sight:
+            self.sight_proj = torch.nn.Linear(len(tok.moves), n, bias=False)
+            torch.nn.init.normal_(self.sight_proj.weight, std=0.02)
+            self.register_buffer("sight_off", torch.from_numpy(move_sight_offsets(tok.moves)), persistent=False)
+        self.register_buffer("walk_pad", None, persistent=False)
         self.register_buffer("feats", None, persistent=False)
 
     @property
     def config(self):
         return self.lm.config
 
-    def set_features(self, feats: np.ndarray) -> None:
-        """Use ``feats`` (``ny x nx x N_FEATURES``, :func:`cell_features`) from now on."""
+    def set_features(self, feats: np.ndarray, walkable: np.ndarray | None = None) -> None:
+        """Use ``feats`` (``ny x nx x N_FEATURES``, :func:`cell_features`) and, for a model with
+        ``sight``, the twin's ``walkable`` mask (``ny x nx``) from now on."""
         ok = feats.ndim == 3 and feats.shape[2] == N_FEATURES
         if self.agnostic:
             ok = ok and feats.shape[0] <= self.span[0] and feats.shape[1] <= self.span[1]
@@ -178,7 +216,21 @@ class ObservingLM(torch.nn.Module):
             raise InvalidInput(f"features of shape {tuple(feats.shape)}: the model reads twins of {want} "
                                f"with {N_FEATURES} features per cell" + ("" if self.agnostic else
                                "; a map-agnostic model (a preset with agnostic=True) reads any twin"))
+        if self.sight:
+            if walkable is None or tuple(np.shape(walkable)) != tuple(feats.shape[:2]):
+                raise InvalidInput("this model sees which moves are legal: give the twin's walkable mask "
+                                   "(the shape of the features) with the features")
+            r = self.reach
+            pad = np.zeros((feats.shape[0] + 2 * r, feats.shape[1] + 2 * r), np.float32)
+            pad[r:r + feats.shape[0], r:r + feats.shape[1]] = np.asarray(walkable, bool)
+            self.walk_pad = torch.from_numpy(pad)
         self.feats = torch.from_numpy(np.ascontiguousarray(feats, np.float32))
+
+    def in_sight(self, ix, iy):
+        """``[n, n_moves]`` (1.0 / 0.0): which moves from the cells ``(ix, iy)`` (integer tensors) are legal steps."""
+        off, r = self.sight_off, self.reach
+        cells = self.walk_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
+        return cells.amin(dim=2)
 
     def forward(self, input_ids, **kwargs):
         if self.feats is None:
@@ -189,7 +241,10 @@ class ObservingLM(torch.nn.Module):
         if self.agnostic:
             emb = self._relative(input_ids, emb)
         if bool(is_y.any()):
-            seen = self.proj(self.feats[input_ids[is_y] - self.y0, prev[is_y] - self.x0])
+            iy, ix = input_ids[is_y] - self.y0, prev[is_y] - self.x0
+            seen = self.proj(self.feats[iy, ix])
+            if self.sight:
+                seen = seen + self.sight_proj(self.in_sight(ix, iy))
             add = torch.zeros_like(emb)
             add[is_y] = seen.to(emb.dtype)
             emb = emb + add

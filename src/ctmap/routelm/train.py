@@ -83,7 +83,7 @@ def _read_area(twin, dataset_dir):
     return grid, twin_dir, records, train_file
 
 
-ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic")
+ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic", "sight")
 
 
 def _init_from(init_model, p):
@@ -178,8 +178,8 @@ def _segment_stats(waypoints: list[np.ndarray]) -> tuple[float, float]:
     return seg, float(ratio)
 
 
-def _features(grid, p) -> np.ndarray | None:
-    """The twin's cell observations for an observing preset (None otherwise)."""
+def _features(grid, p) -> tuple | None:
+    """The twin's observations for an observing preset, ``(cell features, walkable mask)`` (None otherwise)."""
     if not p.observe:
         return None
     if grid.rss_dbm is None:
@@ -187,7 +187,7 @@ def _features(grid, p) -> np.ndarray | None:
                            "ray-trace the twin first (ctmap build)")
     from .observe import cell_features  # lazy: pulls torch
 
-    return cell_features(grid.walkable, grid.rss_dbm)
+    return cell_features(grid.walkable, grid.rss_dbm), grid.walkable
 
 
 # ---------------------------------------------------------------------- training
@@ -226,9 +226,9 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     p = get_preset(preset)
-    if p.agnostic and not p.observe:
-        raise InvalidQuery("a map-agnostic preset (agnostic=True) must observe the twin (observe=True): "
-                           "without coordinates or observations the model would see nothing of the map")
+    if (p.agnostic or p.sight) and not p.observe:
+        raise InvalidQuery("a map-agnostic preset (agnostic=True) or one with sight must observe the twin "
+                           "(observe=True)")
     cap = p.max_minutes * CAP_FACTOR if cap_minutes == PRESET_CAP else cap_minutes
     if cap is not None and not float(cap) > 0:
         raise InvalidInput(f"the training time cap must be a positive number of minutes (or none), got {cap}")
@@ -310,7 +310,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         from .decode.loading import read_task_model
 
         model = read_task_model(init[0], init[1], tok)
-        model.set_features(feats[0])
+        model.set_features(*feats[0])
         if max_len > model.config.n_positions:
             raise InvalidInput(f"the longest training sequence has {max_len} tokens, more than the "
                                f"{model.config.n_positions} that {init[0]} reads: use shorter routes")
@@ -355,7 +355,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
             for g in opt.param_groups:
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)  # by steps alone: no clock
             if more:  # one area per batch, read with its own observations
-                model.set_features(feats[area_of[b[0]]])
+                model.set_features(*feats[area_of[b[0]]])
             loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -381,7 +381,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         else:
             state["epoch"] += 1
             if more:
-                model.set_features(feats[0])
+                model.set_features(*feats[0])
             if val:
                 state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss, waypoint_start))
             save_ckpt()

@@ -88,7 +88,7 @@ class RouteModel:
         if self.observes and self.seen is not twin.rss_dbm:
             from ..observe import cell_features  # lazy: pulls torch
 
-            self.model.set_features(cell_features(twin.walkable, twin.rss_dbm))
+            self.model.set_features(cell_features(twin.walkable, twin.rss_dbm), twin.walkable)
             self.seen = twin.rss_dbm
 
     @property
@@ -152,7 +152,7 @@ def read_task_model(p: Path, run: TrainingRun, tok: RouteTokenizer):
         if run.observe_version != VERSION:
             raise InvalidInput(f"{p} was trained on observations of version {run.observe_version}, "
                                f"this CTMap computes version {VERSION}: train the model again")
-        model = ObservingLM(model, tok, agnostic=bool(run.preset.get("agnostic")))
+        model = ObservingLM(model, tok, agnostic=bool(run.preset.get("agnostic")), sight=bool(run.preset.get("sight")))
         model.load_projection(p / "model")
     return model
 
