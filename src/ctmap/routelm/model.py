@@ -51,6 +51,8 @@ class Preset:
         token, one for every ``Y``, offsets to the goal through smooth features; the tokenizer spans
         :data:`ctmap.routelm.tokenizer.AGNOSTIC_SPAN` cells): it reads any twin up to that size,
         not only the one it was trained on (:class:`ctmap.routelm.observe.ObservingLM`). Needs ``observe``.
+    sight : each waypoint also sees which of its moves are legal straight steps (one bit per move,
+        :func:`ctmap.routelm.observe.move_sight_offsets`); an observation, not a constraint. Needs ``observe``.
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -73,13 +75,15 @@ class Preset:
     observe: bool = True
     markov: bool = False
     agnostic: bool = False
+    sight: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
         d = asdict(self)
         del d["threads"]
-        if not d["agnostic"]:  # as before the field: the configuration hash of such a preset is unchanged
-            del d["agnostic"]
+        for k in ("agnostic", "sight"):  # as before these fields: the configuration hash of such a preset is unchanged
+            if not d[k]:
+                del d[k]
         return d
 
 
@@ -89,11 +93,15 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True, threads=2),
+    # the schedule of adapting a trained map-agnostic model to a new area (train(init_model=M)): the
+    # architecture is the model's; at most 200 pairs in about 5 minutes on this machine
+    "adapt": Preset(n_layer=3, n_head=4, n_embd=96, epochs=2, batch_size=8, lr=1e-3, max_minutes=5.0, augment=2,
+                    recover=16, markov=True, agnostic=True, threads=2),
 }
 
 
 def get_preset(name: str | Preset) -> Preset:
-    """Look a preset up by name (``tiny`` or ``default``), or pass a :class:`Preset` through."""
+    """Look a preset up by name (``tiny``, ``default`` or ``adapt``), or pass a :class:`Preset` through."""
     if isinstance(name, Preset):
         return name
     if name not in PRESETS:
@@ -159,9 +167,9 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
         return model
     from .observe import ObservingLM  # lazy: pulls torch
 
-    wrapped = ObservingLM(model, tok, agnostic=p.agnostic)
-    if features is not None:
-        wrapped.set_features(features)
+    wrapped = ObservingLM(model, tok, agnostic=p.agnostic, sight=p.sight)
+    if features is not None:  # the cell features, or (cell features, walkable mask)
+        wrapped.set_features(*(features if isinstance(features, tuple) else (features,)))
     return wrapped
 
 
