@@ -93,6 +93,10 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True, threads=2),
+    # the default model, map-agnostic and with sight: it reads any twin up to 1024 x 1024 cells, so it
+    # can be trained on several areas (train(also=)) and adapted to a new one (preset adapt)
+    "agnostic": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
+                       max_minutes=12.0, augment=2, recover=16, markov=True, agnostic=True, sight=True, threads=2),
     # the schedule of adapting a trained map-agnostic model to a new area (train(init_model=M)): the
     # architecture is the model's; at most 200 pairs in about 5 minutes on this machine
     "adapt": Preset(n_layer=3, n_head=4, n_embd=96, epochs=2, batch_size=8, lr=1e-3, max_minutes=5.0, augment=2,
@@ -101,7 +105,7 @@ PRESETS: dict[str, Preset] = {
 
 
 def get_preset(name: str | Preset) -> Preset:
-    """Look a preset up by name (``tiny``, ``default`` or ``adapt``), or pass a :class:`Preset` through."""
+    """Look a preset up by name (``tiny``, ``default``, ``agnostic`` or ``adapt``), or pass a :class:`Preset` through."""
     if isinstance(name, Preset):
         return name
     if name not in PRESETS:

@@ -16,7 +16,8 @@ def train_cmd(
     twin_dir: Path = typer.Argument(..., help="twin directory the dataset was made on"),
     dataset: Path = typer.Argument(..., help="dataset directory D (with train.jsonl)"),
     out: Path = typer.Option(..., "--out", help="model directory M to write (resumed if it holds a checkpoint)"),
-    preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min), default (the benchmark model) or adapt (--init-model: a few minutes)"),
+    preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min), default (the benchmark model), agnostic (the same, map-agnostic "
+                                       "with sight: reads any twin, trains with --also) or adapt (--init-model: a few minutes)"),
     base_model: Path = typer.Option(None, "--base-model", help="local pretrained checkpoint to fine-tune with "
                                     "LoRA instead of training a small model from scratch (nothing is downloaded)"),
     seed: int = typer.Option(0, "--seed"),
