@@ -99,7 +99,7 @@ def _init_from(init_model, p):
     if not run.preset.get("agnostic"):
         raise InvalidQuery(f"{path} reads absolute coordinates of the twin it was trained on; only a map-agnostic "
                            "model (a preset with agnostic=True) can be adapted to another area")
-    arch = {k: run.preset[k] for k in ARCHITECTURE if k in run.preset}
+    arch = {k: run.preset.get(k, False) for k in ARCHITECTURE}  # a flag left out of a run's preset is off
     return path, run, RouteTokenizer.load(path / "tokenizer.json"), dataclasses.replace(p, **arch)
 
 
