@@ -52,9 +52,6 @@ from .roles import arrows, joined_names, role_cues
 from .resolve import VIA_TAILS, Place as _Place, PlaceResolution
 
 
-#: asides about the asking, not the route ("can you real quick find me ...")
-ASIDES = re.compile(r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
-                    r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q))\b")
 #: a description in brackets after a place ("Ateneum (the art museum)"): no number, no role or objective word
 DESCRIPTION = re.compile(r"(?<=[a-z'])\s*\(\s*(?:the|a|an|my|our)\s+(?![^()]*(?:\d|\b(?:from|to|via|avoid|not|no|without|through|past|"
                          r"start|end|destination|origin|shortest|fastest|quickest|strongest|best|signal|reception|coverage)\b))[a-z' -]+\)")
@@ -128,12 +125,11 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     # ------------------------------------------------------------ pass 0
     def read_words(self, t: str) -> str:
         """Shorthand ("w/", "thru") and typos of the reader's vocabulary ("stongest singal") read as their
-        words (:mod:`.typos`), asides that ask nothing of the route ("real quick") dropped, and "from"
+        words (:mod:`.typos`), a description in brackets after a place dropped, and "from"
         before a verb ("keep my stream from buffering") kept from reading as the start."""
         t = expand_shorthand(t)
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
-        t = ASIDES.sub(" ", t)
         t = DESCRIPTION.sub(" ", t)
         lms = self.twin.landmarks if self.twin is not None else []
         t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)

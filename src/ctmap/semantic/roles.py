@@ -132,9 +132,11 @@ REWRITES = [
     # "minus 95 dBm": a negative number
     (re.compile(r"\bminus\s+(?=\d)"), "-"),
 ]
-#: asides about the asker or the asking: dropped
+#: asides about the asker or the asking ("can you real quick find me ...", "sorry to bother you"): dropped
 ASIDES = re.compile(
-    r"\b(?:sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
+    r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
+    r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q)\b"
+    r"|sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
     r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
     r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
