@@ -236,6 +236,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     set_threads(threads)
     grid, twin_dir, records, train_file = _read_area(twin, dataset_dir)
     more = [_read_area(t, d) for t, d in also]
+    every_area = [(grid, twin_dir, records, train_file)] + more
     init = _init_from(init_model, p) if init_model else None
     if init:
         p = init[3]
@@ -279,13 +280,13 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
         val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
         pad_id, tok = hf_tok.pad_token_id, None
     else:
-        every = records + [r for _, _, recs, _ in more for r in recs]
-        step = max(_max_step(recs, g.cell_size) for g, _, recs, _ in [(grid, None, records, None)] + more)
+        every = [r for _, _, recs, _ in every_area for r in recs]
+        step = max(_max_step(recs, g.cell_size) for g, _, recs, _ in every_area)
         if init and init[2].max_step < step:
             raise InvalidInput(f"the dataset's waypoint spacing ({step} cells) is longer than the longest move of "
                                f"{init[0]} ({init[2].max_step} cells): build it with a spacing of at most that")
-        span = (max(AGNOSTIC_SPAN, nx, ny, *(g.shape[1] for g, *_ in more), *(g.shape[0] for g, *_ in more)),) * 2
-        tok = init[2] if init else RouteTokenizer.build(every, *(span if p.agnostic else (nx, ny)), max_step=step)
+        span = (max(AGNOSTIC_SPAN, *(n for g, *_ in every_area for n in g.shape)),) * 2 if p.agnostic else (nx, ny)
+        tok = init[2] if init else RouteTokenizer.build(every, *span, max_step=step)
         say(f"compacting {len(every)} target routes" + (f" (+{p.augment} sub-routes and the reversal of each)"
                                                         if p.augment else "")
             + (f" of {1 + len(more)} areas" if more else ""))
@@ -305,7 +306,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     answer_rss = tok is not None and 2 * sum(s[k] == tok.hdr_rss_id for s, k in seqs) > len(seqs)
     no_loss = tok.derived_ranges if tok is not None else None
     waypoint_start = tok.waypoint_start if tok is not None and p.markov else None
-    feats = [_features(grid, p)] + [_features(g, p) for g, *_ in more] if tok is not None else [None]
+    feats = [_features(g, p) for g, *_ in every_area] if tok is not None else [None]
     if model is None and init:
         from .decode.loading import read_task_model
 
