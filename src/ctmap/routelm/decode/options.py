@@ -53,7 +53,7 @@ class DecodeOptions:
     decoding: str = "constrained"
     system: bool = True
     beam: int = 4
-    time_limit_s: float | None = 60.0  # DEFAULT_TIME_LIMIT_S
+    time_limit_s: float | None = DEFAULT_TIME_LIMIT_S
     context: str = "step"
     samples: int = 0
     temperature: float = 1.0
