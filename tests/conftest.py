@@ -1,3 +1,4 @@
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -46,3 +47,32 @@ def small_twin(small_twin_dir):
     from ctmap.twin.model import Twin
 
     return Twin.load(small_twin_dir)
+
+
+# --------------------------------------------------------------------------- map-agnostic route models
+@pytest.fixture(scope="session")
+def agn_data(tmp_path_factory, synthetic):
+    from ctmap.semantic.dataset import build_dataset
+
+    d = tmp_path_factory.mktemp("agn") / "D"
+    build_dataset(synthetic, pairs=120, seed=0, out=d)
+    return d
+
+
+@pytest.fixture(scope="session")
+def agnostic(tmp_path_factory, synthetic, agn_data):
+    from ctmap.routelm import PRESETS, train
+
+    d = agn_data
+    m = tmp_path_factory.mktemp("agn_m") / "M"
+    run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True),
+                progress=lambda s: None)
+    return m, run
+
+
+@pytest.fixture(scope="session")
+def other_twin():
+    """A twin of another size and layout than the training one."""
+    from ctmap.twin.synthetic import synthetic_twin
+
+    return synthetic_twin(nx=150, ny=70, n_buildings=8, n_bs=2, seed=5)

@@ -462,7 +462,20 @@ def test_model_of_other_observations_is_refused(model, tmp_path):
         load_model(old)
 
 
-def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
+MOVE_FLAGS = {"sight": True, "move_features": True, "previous": True}
+
+
+def _wake_move_scores(model):
+    """An untrained model with move features starts without their term: give it one to compare."""
+    import torch
+
+    if getattr(model, "move_features", False):
+        with torch.no_grad():
+            model.move_query.weight.normal_(0.0, 0.5)
+
+
+@pytest.mark.parametrize("flags", [{}, MOVE_FLAGS], ids=["plain", "move-features"])
+def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data, flags):
     """Trained with Markov attention, the model's outputs at every waypoint of a whole answer are
     those of the query followed by that waypoint alone: what the decoder reads in context step."""
     import dataclasses
@@ -478,9 +491,10 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
-    preset = dataclasses.replace(PRESETS["tiny"], markov=True)
+    preset = dataclasses.replace(PRESETS["tiny"], markov=True, **flags)
     model = build_model(tok, preset, n_positions=2048, seed=1,
-                        features=cell_features(synthetic.walkable, synthetic.rss_dbm)).eval()
+                        features=(cell_features(synthetic.walkable, synthetic.rss_dbm), synthetic.walkable)).eval()
+    _wake_move_scores(model)
     seqs = [tok.encode_record(r) for r in recs[:3]]
     batch = _collate(seqs, tok.pad_id, tok.derived_ranges, tok.waypoint_start)
     with torch.no_grad():
@@ -505,7 +519,8 @@ def test_markov_attention_equals_reading_each_waypoint_alone(synthetic, data):
         assert not np.allclose(plain[0, m0[2] - 1], full[0, m0[2] - 1], atol=1e-4)
 
 
-def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
+@pytest.mark.parametrize("flags", [{}, MOVE_FLAGS], ids=["plain", "move-features"])
+def test_packed_markov_loss_equals_the_masked_answers(synthetic, data, flags):
     """Training packs Markov attention (shared part once, waypoints as a batch of short sequences):
     its loss and gradients are those of the whole answers read under the Markov mask, open answers
     (no [EOS]) and answers of different lengths in one batch included."""
@@ -521,9 +536,10 @@ def test_packed_markov_loss_equals_the_masked_answers(synthetic, data):
 
     recs = read_jsonl(data / "train.jsonl")
     tok = RouteTokenizer.build(recs, synthetic.nx, synthetic.ny)
-    preset = dataclasses.replace(PRESETS["tiny"], markov=True)
+    preset = dataclasses.replace(PRESETS["tiny"], markov=True, **flags)
     model = build_model(tok, preset, n_positions=2048, seed=3,
-                        features=cell_features(synthetic.walkable, synthetic.rss_dbm))
+                        features=(cell_features(synthetic.walkable, synthetic.rss_dbm), synthetic.walkable))
+    _wake_move_scores(model)
     seqs = [tok.encode_record(r) for r in recs[:4]]
     seqs[1] = (seqs[1][0][:-1], seqs[1][1])  # an open answer: cut before its [EOS]
     assert len({len(s) for s, _ in seqs}) > 1

@@ -66,12 +66,13 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     :func:`_collate`); ``groups`` / ``group_labels``: every group of the batch, right-padded;
     ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
     group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
-    whose next token carries a label. A label on a group's first token would be predicted across
+    whose next token carries a label; ``came_from``: the move token into each group's waypoint
+    (the last token of the group before it; -1 for an answer's start). A label on a group's first token would be predicted across
     groups, which Markov attention does not allow: it is refused (the tokenizer's ``X`` is derived).
     """
     import torch  # lazy: pulls torch
 
-    pre, groups, owner = [], [], []
+    pre, groups, owner, came_from = [], [], [], []
     for b, (s, k) in enumerate(seqs):
         ids = np.asarray(s)
         cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
@@ -81,6 +82,7 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
         for a, z in zip(cut, list(cut[1:]) + [len(s)]):
             groups.append(s[a:z])
             owner.append(b)
+            came_from.append(s[a - 1] if a > k + 1 else -1)  # the move that ended the group before
 
     def labelled(rows, first):
         n = max(len(r) for r in rows)
@@ -106,6 +108,7 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
             "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
             "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
+            "came_from": torch.tensor(came_from),
             "keep": torch.nonzero((group_labels[:, 1:] != -100).any(dim=0)).flatten()}
 
 

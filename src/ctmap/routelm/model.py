@@ -53,6 +53,11 @@ class Preset:
         not only the one it was trained on (:class:`ctmap.routelm.observe.ObservingLM`). Needs ``observe``.
     sight : each waypoint also sees which of its moves are legal straight steps (one bit per move,
         :func:`ctmap.routelm.observe.move_sight_offsets`); an observation, not a constraint. Needs ``observe``.
+    move_features : each move's logit also gets a term read from the move's own view (the cell it
+        leads to, whether it is a legal step, the cost it crosses, how it relates to the goal;
+        :meth:`ctmap.routelm.observe.ObservingLM.move_scores`). Needs ``observe``.
+    previous : with ``move_features``, each move also sees whether it leads back to the previous
+        waypoint (the walker remembers where it came from; a Markov policy otherwise cannot).
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -76,12 +81,14 @@ class Preset:
     markov: bool = False
     agnostic: bool = False
     sight: bool = False
+    move_features: bool = False
+    previous: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
         d = asdict(self)
         del d["threads"]
-        for k in ("agnostic", "sight"):  # as before these fields: the configuration hash of such a preset is unchanged
+        for k in ("agnostic", "sight", "move_features", "previous"):  # as before these fields: the configuration hash of such a preset is unchanged
             if not d[k]:
                 del d[k]
         return d
@@ -169,9 +176,9 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     model.tie_weights()
     if not p.observe:
         return model
-    from .observe import ObservingLM  # lazy: pulls torch
+    from .observe import FLAGS, ObservingLM  # lazy: pulls torch
 
-    wrapped = ObservingLM(model, tok, agnostic=p.agnostic, sight=p.sight)
+    wrapped = ObservingLM(model, tok, **{k: getattr(p, k) for k in FLAGS})
     if features is not None:  # the cell features, or (cell features, walkable mask)
         wrapped.set_features(*(features if isinstance(features, tuple) else (features,)))
     return wrapped
@@ -254,8 +261,9 @@ def markov_loss(model, batch: dict):
     cache = out.cache
     cache.reorder_cache(batch["owner"])  # each waypoint reads its own answer's shared part
     keep = batch["keep"]  # group columns whose next token has a label
+    extra = {"came_from": batch["came_from"]} if getattr(model, "previous", False) else {}
     g = model(input_ids=batch["groups"], attention_mask=batch["group_mask"], position_ids=batch["group_pos"],
-              cache=cache, use_cache=True, logits_to_keep=keep)
+              cache=cache, use_cache=True, logits_to_keep=keep, **extra)
     pl, gl = batch["prefix_labels"], batch["group_labels"]
     tot = ce(out.logits[:, :-1].flatten(0, 1).float(), pl[:, 1:].flatten(), ignore_index=-100, reduction="sum")
     tot = tot + ce(g.logits.flatten(0, 1).float(), gl[:, keep + 1].flatten(), ignore_index=-100, reduction="sum")

@@ -120,6 +120,11 @@ def offset_features(values: np.ndarray) -> np.ndarray:
 
 N_OFFSET = 3 + 2 * 8
 
+#: the flags of a preset that shape :class:`ObservingLM` (each off when a run's preset leaves it out)
+FLAGS = ("agnostic", "sight", "move_features", "previous")
+MOVE_WIDTH = 32  # width of a move's view (:meth:`ObservingLM.move_scores`)
+N_MOVE_SCALARS = 7
+
 
 def move_sight_offsets(moves: np.ndarray) -> np.ndarray:
     """The cells a move must find walkable to be a legal step (``n_moves x L x 2`` offsets, int64).
@@ -166,9 +171,26 @@ class ObservingLM(torch.nn.Module):
     line of sight to the cells around it, :func:`move_sight_offsets`: one bit per move, through a
     learned linear map into the ``Y`` token's embedding). It is an observation, not a constraint:
     nothing forbids the model a blocked move; it learns from the training routes what to make of it.
+
+    ``move_features``: each move is also scored from what lies along and at its end
+    (:meth:`move_scores`): wherever the model is about to choose a move (after a waypoint's ``DY``,
+    or its ``R``), a term is added to every move's logit, the product of a vector read from the
+    hidden state and the move's view: the observation of the cell the move leads to, whether the
+    move is a legal straight step, the mean cost of the cells it crosses, and how it relates to the
+    goal (progress, angle, length, arrival, distance left). The same features on every twin, so the
+    policy "take the legal, bright step towards the goal" transfers; still observations, not a
+    constraint or a search: nothing is looked up beyond the move's own cells.
+
+    ``previous`` (with ``move_features``): a move's view also says whether it leads back to the
+    previous waypoint (within half the longest move of it): the walker remembers where it came
+    from. The move into a waypoint is read from the sequence when it is there (``M X Y ..``);
+    where a row starts at its waypoint (training under Markov attention, the decoders' context
+    ``step``) it is the ``came_from`` argument of :meth:`forward` (the move token into each row's
+    waypoint, -1 for none).
     """
 
-    def __init__(self, lm, tok, agnostic: bool = False, sight: bool = False):
+    def __init__(self, lm, tok, agnostic: bool = False, sight: bool = False, move_features: bool = False,
+                 previous: bool = False):
         super().__init__()
         self.lm = lm
         self.x0, self.y0, self.r0 = int(tok.x0), int(tok.y0), int(tok.r0)
@@ -194,7 +216,25 @@ class ObservingLM(torch.nn.Module):
         if self.sight:
             self.sight_proj = torch.nn.Linear(len(tok.moves), n, bias=False)
             torch.nn.init.normal_(self.sight_proj.weight, std=0.02)
+        self.move_features = bool(move_features)
+        self.previous = bool(previous) and self.move_features
+        if self.sight or self.move_features:
             self.register_buffer("sight_off", torch.from_numpy(move_sight_offsets(tok.moves)), persistent=False)
+        self.register_buffer("cost_pad", None, persistent=False)
+        if self.move_features:
+            self.n_moves, self.ny_tok, self.nx_tok = len(tok.moves), int(tok.ny), int(tok.nx)
+            self.register_buffer("move_xy", torch.from_numpy(np.asarray(tok.moves, np.int64)), persistent=False)
+            off = move_sight_offsets(tok.moves)
+            crossed = ~(off == 0).all(axis=2)  # the move's cells but the waypoint (and the padding)
+            self.register_buffer("line_w", torch.from_numpy((crossed / np.maximum(1, crossed.sum(1, keepdims=True)))
+                                                            .astype(np.float32)), persistent=False)
+            self.move_obs = torch.nn.Linear(N_FEATURES, MOVE_WIDTH)
+            self.move_geo = torch.nn.Linear(N_MOVE_SCALARS + self.previous, MOVE_WIDTH, bias=False)
+            self.move_query = torch.nn.Linear(n, MOVE_WIDTH)
+            for lin in (self.move_obs, self.move_geo, self.move_query):
+                torch.nn.init.normal_(lin.weight, std=0.02)
+            torch.nn.init.zeros_(self.move_query.weight)  # starts as the model without it
+            torch.nn.init.normal_(self.move_query.bias, std=0.1)
         self.register_buffer("walk_pad", None, persistent=False)
         self.register_buffer("feats", None, persistent=False)
 
@@ -216,7 +256,7 @@ class ObservingLM(torch.nn.Module):
             raise InvalidInput(f"features of shape {tuple(feats.shape)}: the model reads twins of {want} "
                                f"with {N_FEATURES} features per cell" + ("" if self.agnostic else
                                "; a map-agnostic model (a preset with agnostic=True) reads any twin"))
-        if self.sight:
+        if self.sight or self.move_features:
             if walkable is None or tuple(np.shape(walkable)) != tuple(feats.shape[:2]):
                 raise InvalidInput("this model sees which moves are legal: give the twin's walkable mask "
                                    "(the shape of the features) with the features")
@@ -224,6 +264,10 @@ class ObservingLM(torch.nn.Module):
             pad = np.zeros((feats.shape[0] + 2 * r, feats.shape[1] + 2 * r), np.float32)
             pad[r:r + feats.shape[0], r:r + feats.shape[1]] = np.asarray(walkable, bool)
             self.walk_pad = torch.from_numpy(pad)
+            # the cells' own cost (the last feature, standardised); off the map as a dead cell (the highest)
+            cost = np.full(pad.shape, float(feats[..., -1].max()), np.float32)
+            cost[r:r + feats.shape[0], r:r + feats.shape[1]] = feats[..., -1]
+            self.cost_pad = torch.from_numpy(cost)
         self.feats = torch.from_numpy(np.ascontiguousarray(feats, np.float32))
 
     def in_sight(self, ix, iy):
@@ -232,7 +276,7 @@ class ObservingLM(torch.nn.Module):
         cells = self.walk_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
         return cells.amin(dim=2)
 
-    def forward(self, input_ids, **kwargs):
+    def forward(self, input_ids, came_from=None, **kwargs):
         if self.feats is None:
             raise RuntimeError("the observing model has no features yet: set_features(cell_features(twin))")
         emb = self.lm.transformer.wte(input_ids)
@@ -248,7 +292,102 @@ class ObservingLM(torch.nn.Module):
             add = torch.zeros_like(emb)
             add[is_y] = seen.to(emb.dtype)
             emb = emb + add
-        return self.lm(inputs_embeds=emb, **kwargs)
+        if not self.move_features:
+            return self.lm(inputs_embeds=emb, **kwargs)
+        labels = kwargs.pop("labels", None)  # the loss is taken after the move scores are added
+        out = self._add_move_scores(input_ids, self.lm(inputs_embeds=emb, output_hidden_states=True, **kwargs),
+                                    kwargs.get("logits_to_keep", 0), came_from)
+        if labels is not None:  # the wrapped model's loss: the next token's cross-entropy, -100 ignored
+            out.loss = torch.nn.functional.cross_entropy(out.logits[:, :-1].flatten(0, 1).float(),
+                                                         labels[:, 1:].flatten(), ignore_index=-100)
+        return out
+
+    def _add_move_scores(self, ids, out, keep, came_from=None):
+        """Add :meth:`move_scores` to the move logits of ``out`` wherever a move is chosen next:
+        at a waypoint's ``R`` (read after its ``X Y DX DY``), or at its ``DY`` (after ``X Y DX``)
+        unless an ``R`` follows it (the waypoint's signal, which the decoders write themselves)."""
+        n_tok = ids.shape[1]
+        cols = torch.arange(n_tok - keep if keep else 0, n_tok) if isinstance(keep, int) else keep.flatten()
+        pad = torch.nn.functional.pad(ids, (6, 1), value=-1)
+        back = [pad[:, cols + 6 - s] for s in range(7)]  # the token at each column, 1 .. 6 before it
+        then = pad[:, cols + 7]  # the token after it (-1: none given)
+
+        def kind(t, lo, hi):
+            return (t >= lo) & (t < hi)
+
+        x, y, dx, dy, r = (self.x0, self.y0), (self.y0, self.r0), (self.dx0, self.dy0), (self.dy0, self.m0), \
+            (self.r0, self.dx0)
+        at_dy = kind(back[0], *dy) & kind(back[1], *dx) & kind(back[2], *y) & kind(back[3], *x) & ~kind(then, *r)
+        at_r = kind(back[0], *r) & kind(back[1], *dy) & kind(back[2], *dx) & kind(back[3], *y) & kind(back[4], *x)
+        hidden = out.hidden_states[-1]
+        out.hidden_states = None
+        b, c = torch.nonzero(at_dy | at_r, as_tuple=True)
+        if len(b) == 0:
+            return out
+        k = at_r[b, c].long()  # the waypoint's tokens sit one further back after an R
+        pick = torch.stack(back)[:, b, c]  # [7, n]
+        n_sel = torch.arange(len(b))
+        ix = pick[3 + k, n_sel] - self.x0
+        iy = pick[2 + k, n_sel] - self.y0
+        gx = pick[1 + k, n_sel] - self.dx0 - (self.nx_tok - 1)
+        gy = pick[k, n_sel] - self.dy0 - (self.ny_tok - 1)
+        into = None
+        if self.previous:  # the move into the waypoint: in the sequence, else the row's came_from
+            into = pick[4 + k, n_sel]
+            if came_from is not None:
+                row = torch.as_tensor(came_from, dtype=torch.long).flatten()[b]
+                into = torch.where(kind(into, self.m0, self.m0 + self.n_moves), into, row)
+        scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into)
+        add = torch.zeros_like(out.logits)
+        add[b, c, self.m0:self.m0 + self.n_moves] = scores.to(add.dtype)
+        out.logits = out.logits + add
+        return out
+
+    def move_scalars(self, ix, iy, gx, gy, into=None):
+        """``[n, n_moves, N_MOVE_SCALARS]``: the scalars of each move from the waypoints ``(ix, iy)``
+        with the goal at offset ``(gx, gy)`` cells: in sight (1/0, :meth:`in_sight`), the mean cost
+        of the cells it crosses (their own standardised cost, the last feature of
+        :func:`cell_features`; off the map as a dead cell), progress towards the goal over the
+        longest move, the cosine of its angle to the goal, its length over the longest move,
+        arrival at the goal (1/0) and ``log(1 + distance left)`` over ``log(1025)``; with
+        ``previous``, last, whether it ends within half the longest move of the previous waypoint
+        (``into``: the move token that led to each waypoint; anything else, e.g. -1, for none)."""
+        mvf = mv = self.move_xy.float()
+        off, r = self.sight_off, self.reach
+        crossed = self.cost_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
+        goal = torch.stack([gx, gy], dim=1).float()
+        d0 = goal.norm(dim=1, keepdim=True)
+        left = (goal[:, None, :] - mv[None]).norm(dim=2)
+        length = mv.norm(dim=1)[None, :].expand_as(left)
+        cosine = (goal @ mv.T) / (d0 * length).clamp(min=1e-6)
+        cols = [self.in_sight(ix, iy), (crossed * self.line_w[None]).sum(2), (d0 - left) / r, cosine,
+                length / r, (left < 0.5).float(), torch.log1p(left) / float(np.log(1025.0))]
+        if self.previous:
+            into = torch.full_like(ix, -1) if into is None else into
+            known = (into >= self.m0) & (into < self.m0 + self.n_moves)
+            came = self.move_xy[(into - self.m0).clamp(0, self.n_moves - 1)].float()  # [n, 2]
+            gap = (mvf[None] + came[:, None, :]).norm(dim=2)  # from the move's end to the previous waypoint
+            cols.append(((gap <= r / 2) & known[:, None]).float())
+        return torch.stack(cols, dim=2)
+
+    def move_scores(self, ix, iy, gx, gy, hidden, into=None):
+        """``[n, n_moves]``: the term each move's logit gets at the waypoints ``(ix, iy)`` with the
+        goal at offset ``(gx, gy)`` cells, read with the hidden states ``hidden`` (``[n, n_embd]``).
+
+        A move's view (``MOVE_WIDTH`` wide, ReLU) is a learned linear map of the observation of the
+        cell it leads to (:func:`cell_features`, clamped to the map: a move off it is out of sight)
+        plus one of its :meth:`move_scalars`; the score is the view's dot product with a learned
+        linear map of the hidden state."""
+        mv = self.move_xy
+        ny, nx = self.feats.shape[:2]
+        tx = (ix[:, None] + mv[None, :, 0]).clamp(0, nx - 1)
+        ty = (iy[:, None] + mv[None, :, 1]).clamp(0, ny - 1)
+        if len(ix) * self.n_moves > ny * nx:  # many waypoints (training): map every cell once, then gather
+            view = self.move_obs(self.feats)[ty, tx]
+        else:
+            view = self.move_obs(self.feats[ty, tx])
+        view = torch.relu(view + self.move_geo(self.move_scalars(ix, iy, gx, gy, into)))
+        return (view * self.move_query(hidden)[:, None, :]).sum(2)
 
     def _relative(self, ids, emb):
         """The map-agnostic embeddings: one vector per coordinate kind, offsets through their features."""

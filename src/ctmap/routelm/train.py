@@ -83,7 +83,7 @@ def _read_area(twin, dataset_dir):
     return grid, twin_dir, records, train_file
 
 
-ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic", "sight")
+ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic", "sight", "move_features", "previous")
 
 
 def _init_from(init_model, p):
@@ -226,9 +226,11 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     p = get_preset(preset)
-    if (p.agnostic or p.sight) and not p.observe:
-        raise InvalidQuery("a map-agnostic preset (agnostic=True) or one with sight must observe the twin "
-                           "(observe=True)")
+    if (p.agnostic or p.sight or p.move_features) and not p.observe:
+        raise InvalidQuery("a map-agnostic preset (agnostic=True), or one with sight or move features, must "
+                           "observe the twin (observe=True)")
+    if p.previous and not p.move_features:
+        raise InvalidQuery("previous=True is a move feature: it needs move_features=True")
     cap = p.max_minutes * CAP_FACTOR if cap_minutes == PRESET_CAP else cap_minutes
     if cap is not None and not float(cap) > 0:
         raise InvalidInput(f"the training time cap must be a positive number of minutes (or none), got {cap}")

@@ -147,12 +147,12 @@ def read_task_model(p: Path, run: TrainingRun, tok: RouteTokenizer):
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
     if run.observe:
-        from ..observe import VERSION, ObservingLM  # lazy: pulls torch
+        from ..observe import FLAGS, VERSION, ObservingLM  # lazy: pulls torch
 
         if run.observe_version != VERSION:
             raise InvalidInput(f"{p} was trained on observations of version {run.observe_version}, "
                                f"this CTMap computes version {VERSION}: train the model again")
-        model = ObservingLM(model, tok, agnostic=bool(run.preset.get("agnostic")), sight=bool(run.preset.get("sight")))
+        model = ObservingLM(model, tok, **{k: bool(run.preset.get(k)) for k in FLAGS})
         model.load_projection(p / "model")
     return model
 

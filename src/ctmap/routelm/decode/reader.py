@@ -20,23 +20,34 @@ class _Stepper:
     def __init__(self, model):
         self.model = model
 
-    def start(self, ids: list[int]):
+    def start(self, ids: list[int], came_from: int | None = None):
         """Run the prompt; returns ``(cache, logprobs of the next token)``."""
         import torch  # lazy: torch and transformers only when decoding
         from transformers import DynamicCache
 
         cache = DynamicCache()
         with torch.no_grad():
-            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
+                             **self.into([came_from]))
         return cache, _logsoftmax(out.logits[0, -1])
 
-    def feed(self, cache, ids: list[int]):
+    def feed(self, cache, ids: list[int], came_from: int | None = None):
         """Append ``ids`` to ``cache`` (in place); returns the log-probabilities after the last one."""
         import torch  # lazy: pulls torch
 
         with torch.no_grad():
-            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1)
+            out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
+                             **self.into([came_from]))
         return _logsoftmax(out.logits[0, -1])
+
+    def into(self, moves: list) -> dict:
+        """The ``came_from`` argument (the move token into each row's waypoint) for a model that
+        remembers its previous waypoint (``Preset.previous``); nothing for any other model."""
+        import torch  # lazy: pulls torch
+
+        if not getattr(self.model, "previous", False) or all(m is None for m in moves):
+            return {}
+        return {"came_from": torch.tensor([-1 if m is None else int(m) for m in moves])}
 
 
 def _logsoftmax(logits) -> np.ndarray:
@@ -78,12 +89,12 @@ class _Reader:
     def after(self, cache, ids: list[int], pos):
         """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
         if self.markov:  # the waypoint alone: without the move into it (or the header)
-            lp = self.st.feed(self.base, ids[1:])
+            lp = self.st.feed(self.base, ids[1:], came_from=ids[0])
             self.base.crop(-(len(ids) - 1))  # back to the query and the header
             return lp
         if not self.stepwise:
             return self.st.feed(cache, ids)
-        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:])[1]
+        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:], came_from=ids[0])[1]
 
     def after_many(self, items: list[tuple]) -> list[np.ndarray]:
         """:meth:`after` for several ``(cache, ids, pos)`` (a beam's new waypoints). A Markov reader
@@ -98,5 +109,5 @@ class _Reader:
                                              for la in self.base.layers])
         with torch.no_grad():
             out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True,
-                                logits_to_keep=1)
+                                logits_to_keep=1, **self.st.into([ids[0] for _, ids, _ in items]))
         return [_logsoftmax(out.logits[i, -1]) for i in range(b)]
