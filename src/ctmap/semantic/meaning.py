@@ -114,7 +114,7 @@ CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|
 MAKE_IT = re.compile(r"\b(?:make|keep|keeps|making|keeping)\s+(?:it|the\s+(?:route|walk|path|trip|way))\s+(?!up\b|going\b|coming\b)[a-z]")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
-NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
+NEGATORS = {"no", "not", "never", "don't", "dont", "without", "isn't", "doesn't", "won't", "nothing"}
 #: what a negated clause may say and still ask nothing ("I don't mind", "no worries")
 NEGATED_HARMLESS = set("""mind care worries worry problem problems rush idea sure bother know knowing understand
 remember familiar pressure""".split())

@@ -159,9 +159,13 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t = _comma_lists(VIA_RE.sub(" via ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
-        # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
-        # same role is given a place elsewhere says nothing
-        segments = [(r, w) for r, w in segments if w or r not in ("start", "end")
+        # a role word with nothing but filler after it ("my connection to | drop", "my phone to get the | on the way"
+        # once the objective is read) where the same role is given a place elsewhere says nothing; one that ends
+        # the query ("Forum to Kappeli to") is a query cut short
+        if tokens and tokens[-1] in ("to", "from", "via", "towards", "toward") or tokens[-2:-1] in (["to"], ["from"], ["via"]) and tokens[-1] in ".!?":
+            self.fail(f"the query ends with '{[w for w in tokens if w not in '.!?'][-1]}' and nothing after it; the place it "
+                      "leads to is missing (destination or start not complete)")
+        segments = [(r, w) for r, w in segments if r not in ("start", "end") or any(x not in FILLER for x in w)
                     or not any(r2 == r and any(x not in FILLER for x in w2) for r2, w2 in segments)]
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):

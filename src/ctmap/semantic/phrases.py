@@ -43,17 +43,24 @@ METRE_PATTERNS = [
     re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
     re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
 ]
-#: "140 m east, 220 m north" (and north first): metres from the map's origin
+#: "140 m east, 220 m north" (and north first): metres from the map's origin ("... of the map origin" says so again)
+_OF_ORIGIN = r"(?:\s+(?:of|from)\s+(?:the\s+)?(?:map'?s?\s+|grid'?s?\s+|local\s+)?(?:origin|south[- ]?west corner|sw corner|corner))?"
 EAST_NORTH = [
-    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b"), False),
-    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b"), True),
+    (re.compile(rf"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b{_OF_ORIGIN}"), False),
+    (re.compile(rf"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b{_OF_ORIGIN}"), True),
 ]
 #: brackets holding one number, or three or more, and nothing else ("(100)", "(1, 2, 3)"): no point
 NOT_A_PAIR = re.compile(rf"[\(\[]\s*{NUM}(?:\s*[,;]\s*{NUM}){{2,}}\s*[\)\]]|(?<![\w])[\(\[]\s*{NUM}\s*(?:m|meters?|metres?)?\s*[\)\]]")
-BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
+BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w%>])(?!\.\d)(?!\s*(?:%|percent|dbm|db\b))")
 
 # ---------------------------------------------------------------- pass 2: constraints
+#: parts of a walk ("avoid any stretch weaker than -88 dBm")
+_STRETCH = r"(?:areas?|spots?|places?|parts?|stretch(?:es)?|sections?|segments?|bits?|zones?|patches|patch|legs?)"
 THRESHOLD_PATTERNS = [
+    # "minimise the distance spent below -100 dBm": the metres under a floor, minimised (the coverage objective)
+    re.compile(rf"(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|fewest|least|less|as little|as few)\s+(?:the\s+)?(?:total\s+)?"
+               rf"(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
+               rf"(?:below|under|beneath|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
                rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
@@ -62,7 +69,7 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
-    re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+(?:areas?|spots?|places?|parts?))?|areas?|spots?|places?|parts?)\s+"
+    re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+{_STRETCH})?|{_STRETCH})\s+"
                rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
                rf"(?:(?:be|stay|remain|is)\s+)?(?:of|at|=|:)?\s*(?:at least\s+)?({NUM}){_DBM}"),
@@ -84,6 +91,10 @@ THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsr
 DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
                           r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
+    # a negated limit first: "don't make it more than 25% longer" (before "25% longer" alone)
+    (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
+                rf"(?:walk|go|travel|accept|tolerate|do|add|take|make\s+(?:it|the\s+(?:route|walk|path|trip))(?:\s+be)?|let\s+(?:it|the\s+(?:route|walk|path|trip))\s+be|be)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
+                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
                 rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"{_QUANT}?\s*({NUM})\s*(?:x|times)\s+(?:the\s+)?(?:detour|route length)(?:\s+(?:at most|max(?:imum)?|tops|limit))?(?![\w.])"), "factor"),
@@ -97,15 +108,12 @@ DETOUR_PATTERNS = [
     (re.compile(rf"(?:(?:not|never|don'?t|do not)\s+(?:go\s+|walk\s+)?more than|{_QUANT})\s*{_PCT}\s*out of (?:the|my|our) way"), "pct"),
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
-    (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
+    (re.compile(rf"(?:\b(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+|of\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
     (re.compile(rf"(?:walk|walking|go|going|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
-                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
-    (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
-                rf"(?:walk|go|travel|accept|tolerate|do|add|take)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
                 rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"{_PCT}\s*(?:more|extra|longer|further|farther)(?:\s+(?:walking|distance|length|of a detour|detour))?\s+(?:is|would be|are|will be)\s+"
                 rf"(?:ok|okay|fine|acceptable|alright|all right|allowed|no problem)"), "pct"),
@@ -124,7 +132,7 @@ NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather th
 #: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
 #: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
-_MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck)(?:[- ]case)?"
+_MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
 _OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
          r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?)")
@@ -189,7 +197,7 @@ _SIG_W = r"(?:(?:the\s+|my\s+)?(?:signal|reception|coverage|connectivity|connect
 MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matters|counts|is|are)\s+(?:much\s+|far\s+|way\s+|a lot\s+)?"
                           rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
-SOFT_LENGTH = re.compile(r"\b(?:not (?:too|overly|very|that|excessively) (?:long|far|roundabout)|"
+SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
                          r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detour|"
                          r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?)\b")

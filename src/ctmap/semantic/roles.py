@@ -137,6 +137,9 @@ ASIDES = re.compile(
     r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q)\b"
     r"|sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
+    # "if it's not too much trouble", "if you don't mind": politeness, asking nothing of the route
+    r"|if\s+(?:it'?s|it\s+is|that'?s|that\s+is)\s+(?:not\s+(?:too\s+much\s+(?:trouble|bother|hassle|to\s+ask)|a\s+(?:problem|bother|hassle))|no\s+(?:trouble|problem|bother|hassle))"
+    r"|if\s+you\s+(?:don'?t|do\s+not)\s+mind|if\s+you\s+(?:would|could|can)\s+be\s+so\s+kind"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
     r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
     r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
