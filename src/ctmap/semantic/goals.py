@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import re
 
-from .meaning import CONTINUITY, read_clause
+from .meaning import CONTINUITY, HEDGE, read_clause
 from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
@@ -78,6 +78,7 @@ class ObjectivePasses:
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)
         self.both = bool(re.search(r"\bboth\b", t))
+        self.hedged = HEDGE.search(t).group(0) if HEDGE.search(t) else None
         return SOFT_LENGTH.sub(" | ", t)
 
     def extract_streets(self, t: str) -> str:
@@ -137,6 +138,11 @@ class ObjectivePasses:
             if self.detour is not None and "shortest" in objs:
                 self.fail("'shortest' and a detour limit together are contradictory")
             return "coverage", assumed
+        if len(objs) > 1 and "shortest" in objs and objs <= {"shortest", "inverse-signal", "coverage"} and self.detour is None \
+                and getattr(self, "hedged", None) and not self.negated:
+            # "reasonably short but well connected", "quick, with decent signal": a moderated ask beside another is a trade-off
+            return "balanced", [f"'{self.hedged}' beside {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
+                                "read as a balance of length and signal"]
         if len(objs) > 1:
             if objs == {"coverage", "inverse-signal"}:
                 return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]

@@ -48,7 +48,8 @@ PROTOTYPES = {
                        "high signal power", "full bars on my phone", "reliable strong connection"],
     "coverage": ["avoid dead zones", "fewest dead spots", "do not lose connection", "never drop the signal",
                  "stay connected the whole way", "no signal outages", "where my phone works",
-                 "never offline", "always online", "uninterrupted coverage", "keep the connection stable"],
+                 "never offline", "always online", "uninterrupted coverage", "keep the connection stable",
+                 "least risk of losing my connection", "the signal never gets weak"],
     "shortest": ["shortest route", "as fast as possible", "quickest way", "i am in a hurry", "least walking distance",
                  "asap"],
     "balanced": ["balance distance and signal", "trade off length against signal", "a compromise between distance and reception"],
@@ -60,6 +61,7 @@ VOTES = {
                 "snappy pronto swift swiftly promptly brisk briskly rapidly "
                 "shortest speed speedy rapid hurried distance",
     "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
+                "die dies dying died risk risky riskiest risks "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal consistent consistently seamless unbroken",
@@ -71,7 +73,25 @@ VOTES = {
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
-NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working".split())
+NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working die dies dying died".split())
+#: risk words are about the link only with one in the clause ("the least risky route for my call"; "a risky
+#: route" alone may mean traffic or crime, which CTMap does not plan for)
+NEEDS_OBJECT |= set("risk risky riskiest risks".split())
+#: words that close one part of a clause and open another ("I'm in a hurry so don't go crazy ..."): a
+#: negator negates the cues of its own part only
+CLAUSE_SPLIT = set("so but and though although yet because while whereas however".split())
+#: a moderated ask ("reasonably short", "fairly quick", "decent signal"): beside a second objective the
+#: query asks for a trade-off of the two (the balanced objective), not for either alone
+HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"
+                   r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
+                   r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
+                   r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
+                   r"[- ](?:connected|covered))\b")
+#: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
+LENGTH_OK = re.compile(r"\b(?:(?:don'?t|do not|doesn'?t|does not|won'?t|wouldn'?t|never)\s+(?:really\s+)?(?:care|mind)\s+(?:if|that|whether)?\s*|"
+                       r"even\s+if\s+|no matter\s+(?:if\s+)?)(?:it'?s|it is|it gets|it'?ll be|it takes|the (?:route|walk|path) is|i walk|we walk|"
+                       r"i have to walk|walking)?\s*(?:a\s+(?:bit|little|lot)\s+|much\s+|somewhat\s+|way\s+)?(?:longer|further|farther|"
+                       r"a detour|more|extra|how (?:long|far))\b")
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -270,6 +290,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             continue
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
+    if not cues and LENGTH_OK.search(" ".join(fixed)):  # "don't care if it's longer": the shortest route is not asked for
+        return "negated", "shortest", "length said not to matter"
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
     if not cues and not short and any(w in ACTIVITY for w in fixed) and (
             CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words))):
@@ -298,7 +320,18 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         votes = {"balanced"}
     elif votes == {"inverse-signal", "coverage"} and continuity:
         votes = {"coverage"}  # "solid bars the whole walk": signal without a break is the coverage objective
-    negated = any(w in NEGATORS for w in fixed)
+    # a negator negates the cues of its own part of the clause ("in a hurry so don't go crazy with it": not the hurry)
+    parts, cur = [], []
+    for w in fixed:
+        if w in CLAUSE_SPLIT:
+            parts.append(cur)
+            cur = []
+        else:
+            cur.append(w)
+    parts.append(cur)
+    negated = any(any(w in NEGATORS for w in p) and any(w in cues or w in VOTE for w in p) for p in parts)
+    if len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated and HEDGE.search(" ".join(fixed)):
+        return "objective", "balanced", "read as a balance: a moderated ask beside a second one"
     if not votes and not negated and asked and set(asked) <= SIGNAL_OBJECTIVES and all(w in GENERIC for w in cues):
         return "filler", None, "restates the signal objective"
     sims = similarities(" ".join(fixed))
@@ -315,6 +348,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
+    elif sure == "widest" and not votes:  # "the signal may get weak": the weakest point is asked for in words of its own
+        return "unread", None, f"not sure what it asks for (nearest: widest, similarity {s1:.2f}, with no word for the weakest point)"
     elif sure is not None and (not votes or sure in votes and votes <= SIGNAL_PAIR):  # two asks are never picked between
         best = sure
         how = f"read as {best} by meaning (similarity {s1:.2f})"

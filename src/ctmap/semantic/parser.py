@@ -48,7 +48,7 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
-from .roles import arrows, joined_names, role_cues
+from .roles import arrows, joined_names, positional, role_cues
 from .resolve import VIA_TAILS, Place as _Place, PlaceResolution
 
 
@@ -159,6 +159,11 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t = _comma_lists(VIA_RE.sub(" via ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
+        if all(r is None for r, _ in segments):  # no role word: two places in the order written (:func:`.roles.positional`)
+            tokens, pair = positional(tokens, self._exact_place)
+            if pair:
+                self.notes.append(f"no role word: read '{self._show(pair[0].split())}' as the start and '{self._show(pair[1].split())}' as the destination, in the order written")
+                segments = _segments(tokens)
         # a role word with nothing but filler after it ("my connection to | drop", "my phone to get the | on the way"
         # once the objective is read) where the same role is given a place elsewhere says nothing; one that ends
         # the query ("Forum to Kappeli to") is a query cut short
@@ -204,6 +209,15 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             n = sum(p.role == role for p in self.places)
             if n > 1:
                 self.fail(f"more than one {role} given ({', '.join(p.label for p in self.places if p.role == role)})")
+
+    def _exact_place(self, words: list[str]) -> str | None:
+        """"place" when ``words`` name one place exactly (a point, or a landmark's whole name or alias), "ambiguous"
+        when they could name several, else None."""
+        if words[0] in FILLER and not re.fullmatch(r"<p\d+>", words[0]) and words[0] not in ARTICLES:
+            return None
+        amb: list[str] = []
+        got = self._resolve(words, strict=True, ambiguous=amb.append)
+        return "ambiguous" if amb else "place" if got is not None else None
 
     def _show(self, words: list[str]) -> str:
         """Words as the user wrote them (placeholders shown as their points)."""

@@ -57,6 +57,10 @@ BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_
 #: parts of a walk ("avoid any stretch weaker than -88 dBm")
 _STRETCH = r"(?:areas?|spots?|places?|parts?|stretch(?:es)?|sections?|segments?|bits?|zones?|patches|patch|legs?)"
 THRESHOLD_PATTERNS = [
+    # "RSS < -100 dBm never allowed", "anything under -95 dBm is a no-go": a level below which the route may not go
+    re.compile(rf"(?:(?:the\s+)?(?:signal|rss|rssi|reception|coverage|power|anything|nothing|levels?)\s+)?(?:under|below|weaker than|lower than|worse than)\s*({NUM}){_DBM}"
+               rf"\s+(?:is\s+|are\s+)?(?:never\s+(?:allowed|ok|okay|acceptable|permitted|tolerated)|not\s+(?:allowed|ok|okay|acceptable|permitted|tolerated)|"
+               rf"forbidden|unacceptable|off[- ]limits|(?:a\s+)?no[- ]go|banned|prohibited)"),
     # "minimise the distance spent below -100 dBm": the metres under a floor, minimised (the coverage objective)
     re.compile(rf"(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|fewest|least|less|as little|as few)\s+(?:the\s+)?(?:total\s+)?"
                rf"(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
@@ -139,7 +143,16 @@ _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least 
 WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
+#: the signal said never to get weak ("I don't want the signal to ever get weak", "so my signal never goes bad",
+#: "without the reception ever getting poor"): signal without a weak stretch is the coverage objective; the
+#: negation is part of the phrase (so it is not read as a negated objective)
+_SIGW = r"(?:the\s+|my\s+|our\s+)?(?:signal|reception|coverage|connection|connectivity|network|bars|5g|4g|lte)"
+_WEAK = (r"(?:get|gets|getting|go|goes|going|become|becomes|becoming|turn|turns|turning|be|is|being|fall|falls|falling|grow|grows)\s+"
+         r"(?:too\s+|very\s+|really\s+|that\s+|super\s+)?(?:weak|bad|poor|low|patchy|spotty|shaky|unusable|terrible|awful|flaky|dodgy)")
+NEVER_WEAK = (rf"(?:(?:don'?t|do not|doesn'?t|does not|won'?t|never|wouldn'?t)\s+(?:want|like|let|allow|need)\s+|without\s+)(?:it\s+for\s+)?{_SIGW}\s+(?:to\s+)?(?:ever\s+)?{_WEAK}"
+              rf"|{_SIGW}\s+(?:(?:to|should|must|may|can|will|would|shall)\s+)?(?:never|not ever|shouldn'?t|mustn'?t|won'?t|can'?t|cannot|doesn'?t|does not|should not|must not|will not)\s+(?:ever\s+)?{_WEAK}")
 _OBJECTIVE_PATTERNS = [
+    ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
               r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),

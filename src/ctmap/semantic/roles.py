@@ -184,6 +184,39 @@ def joined_names(t: str, tokens, is_name) -> str:
     return f"{t[:m.start()]}{m.group(1)} to {m.group(2)}{t[m.end():]}"
 
 
+#: what may stand between two places read in the order written ("Forum Kappeli", "Forum, then Kappeli")
+IN_ORDER = ([], [","], ["then"], [",", "then"], ["and", "then"], ["next"], [",", "next"], ["and", "next"])
+
+
+def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | None]:
+    """Two places and no role word at all ("Stockmann Ateneum fastest", "Shortest path Forum Kappeli", "Forum,
+    then Kappeli"): the first written is the start, the second the destination, as a route planner's two fields
+    read. Only when the query holds exactly two places, each named exactly (``place(words)``: "place",
+    "ambiguous" or None), nothing but :data:`IN_ORDER` between them; a third place, a name that could mean
+    several places, or a role word anywhere leave ``tokens`` as they are (the reader then refuses or reads
+    the role words). Returns the tokens with "from" and "to" put in, and the two spans' words (or None)."""
+    spans, i = [], 0
+    while i < len(tokens):
+        for n in range(min(6, len(tokens) - i), 0, -1):
+            words = tokens[i:i + n]
+            if not all(re.fullmatch(r"<p\d+>|[a-z0-9][a-z0-9'\-]*", w) for w in words):
+                continue
+            got = place(words)
+            if got == "ambiguous":
+                return tokens, None
+            if got:
+                spans.append((i, i + n))
+                i += n
+                break
+        else:
+            i += 1
+    if len(spans) != 2 or tokens[spans[0][1]:spans[1][0]] not in IN_ORDER:
+        return tokens, None
+    (a0, a1), (b0, b1) = spans
+    return (tokens[:a0] + ["from"] + tokens[a0:a1] + ["to"] + tokens[b0:],
+            (" ".join(tokens[a0:a1]), " ".join(tokens[b0:b1])))
+
+
 def role_cues(t: str) -> str:
     """Role cues of free sentences rewritten to role words, and asides dropped (on the normalised text)."""
     t = ASIDES.sub(" ", t)
