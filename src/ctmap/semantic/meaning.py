@@ -86,7 +86,10 @@ HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|
                    r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
                    r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
-                   r"[- ](?:connected|covered))\b")
+                   r"[- ](?:connected|covered)|(?:signal|reception|coverage|connection|bars)\s+(?:is|stays|remains|being|still)\s+(?:still\s+)?"
+                   r"(?:decent|okay|ok|acceptable|adequate|reasonable|usable|fine|alright|passable))\b")
+#: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
+WEAKNESS = set("weak weaker patchy spotty poor bad flaky shaky dodgy terrible awful unusable crap rubbish".split())
 #: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
 LENGTH_OK = re.compile(r"\b(?:(?:don'?t|do not|doesn'?t|does not|won'?t|wouldn'?t|never)\s+(?:really\s+)?(?:care|mind)\s+(?:if|that|whether)?\s*|"
                        r"even\s+if\s+|no matter\s+(?:if\s+)?)(?:it'?s|it is|it gets|it'?ll be|it takes|the (?:route|walk|path) is|i walk|we walk|"
@@ -348,6 +351,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
+    elif not votes and not negated and any(w in WEAKNESS for w in fixed):  # "the reception might get patchy": a remark
+        return "unread", None, "it says the signal may be weak but not what the route should do about it"
     elif sure == "widest" and not votes:  # "the signal may get weak": the weakest point is asked for in words of its own
         return "unread", None, f"not sure what it asks for (nearest: widest, similarity {s1:.2f}, with no word for the weakest point)"
     elif sure is not None and (not votes or sure in votes and votes <= SIGNAL_PAIR):  # two asks are never picked between

@@ -214,7 +214,7 @@ SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|n't|doesn't|does not|isn't|is not|s
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
                          r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detour|"
                          r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?)\b")
-UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
+UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",
     "coverage": "the fewest metres below the signal threshold", "balanced": "a balance of length and signal",

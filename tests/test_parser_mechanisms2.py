@@ -1,0 +1,123 @@
+"""The reader's general mechanisms added on branch reader6 for held-out set 8 and development set 6 (issue #20),
+each on phrasings of its own (in no set), with a near miss that must refuse rather than guess: two places read
+in the order written, a moderated ask as a trade-off, the signal said never to get weak, risk to a link,
+negation scoped to its part of a clause, length said not to matter, and the quantity forms of set 8."""
+
+import pytest
+
+from ctmap.errors import NotUnderstood
+from ctmap.semantic.parser import parse_query
+from parser_eval import helsinki_reader_twin
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return helsinki_reader_twin()
+
+
+def _refuses(twin, text, word=None):
+    with pytest.raises(NotUnderstood) as e:
+        parse_query(text, twin)
+    if word:
+        assert word.lower() in str(e.value).lower()
+
+
+# ---------------------------------------------------------------- two places, no role word
+@pytest.mark.parametrize("text", ["Sokos Kinopalatsi quickest", "quickest walk Sokos Kinopalatsi", "Sokos, then Kinopalatsi, quickest"])
+def test_two_places_without_a_role_word_are_read_in_the_order_written(twin, text):
+    r, ref = parse_query(text, twin), parse_query("from Sokos to Kinopalatsi, quickest", twin)
+    assert (r.start, r.end, r.objective) == (ref.start, ref.end, ref.objective)
+    assert any("order written" in n for n in r.assumed)
+
+
+@pytest.mark.parametrize("text,word", [
+    ("Sokos Kinopalatsi Stockmann quickest", "sokos"),  # three places: which are the ends is not said
+    ("Sokos or Kinopalatsi, quickest", "sokos"),      # a word between them that is no order
+    ("Sokos near Kinopalatsi, quickest", "sokos"),
+    ("Pupu Sokos quickest", "several"),               # a name that could mean two places
+])
+def test_no_positional_reading_beyond_two_places_in_order(twin, text, word):
+    _refuses(twin, text, word)
+
+
+def test_a_role_word_anywhere_keeps_the_role_words_reading(twin):
+    r = parse_query("Sokos Kinopalatsi", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    _refuses(twin, "Sokos Kinopalatsi, from Stockmann", "sokos")  # a role said: never read by position
+
+
+# ---------------------------------------------------------------- a moderated ask beside another: a trade-off
+@pytest.mark.parametrize("text", ["Sokos to Kinopalatsi, fairly quick yet well covered",
+                                  "Sokos to Kinopalatsi: the quickest, as long as the reception is acceptable",
+                                  "Sokos to Kinopalatsi, pretty direct with okay coverage"])
+def test_a_moderated_ask_beside_a_second_one_is_balanced(twin, text):
+    assert parse_query(text, twin).objective == "balanced"
+
+
+def test_two_unmoderated_asks_still_refuse(twin):
+    _refuses(twin, "Sokos to Kinopalatsi, the quickest and the best covered", "at once")
+
+
+def test_a_moderated_ask_alone_is_that_objective(twin):
+    assert parse_query("Sokos to Kinopalatsi, fairly quick", twin).objective == "shortest"
+
+
+# ---------------------------------------------------------------- never weak, risk, dying
+@pytest.mark.parametrize("text", ["Sokos to Kinopalatsi; the reception shouldn't get patchy",
+                                  "Sokos to Kinopalatsi and I won't let my bars get low",
+                                  "Sokos to Kinopalatsi, lowest risk for my video stream",
+                                  "Sokos to Kinopalatsi without my call dying"])
+def test_signal_never_weak_risk_and_dying_links_are_coverage(twin, text):
+    assert parse_query(text, twin).objective == "coverage"
+
+
+@pytest.mark.parametrize("text", ["Sokos to Kinopalatsi, the reception might get patchy",  # a remark, no ask
+                                  "Sokos to Kinopalatsi, the least risky route"])         # risk of what: not said
+def test_near_misses_of_coverage_refuse(twin, text):
+    _refuses(twin, text)
+
+
+def test_a_dying_battery_is_no_link(twin):
+    r = parse_query("Sokos to Kinopalatsi, my battery is dying", twin)
+    assert r.objective == "inverse-signal" and any("no objective named" in n for n in r.assumed)
+
+
+# ---------------------------------------------------------------- negation scope, length not mattering
+def test_a_negator_negates_only_its_own_part_of_the_clause(twin):
+    r = parse_query("Sokos to Kinopalatsi, I'm late so don't bother with scenery", twin)
+    assert r.objective == "shortest"
+    _refuses(twin, "Sokos to Kinopalatsi, I'm not late", "should not be")  # negated, and nothing else asked
+
+
+def test_length_said_not_to_matter_agrees_with_a_signal_objective(twin):
+    assert parse_query("Sokos to Kinopalatsi, strongest signal, even if it's a lot longer", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, even if it's a lot longer", "should not be")  # what to optimise is not said
+
+
+# ---------------------------------------------------------------- set 8's quantity forms
+def test_set8_quantity_forms(twin):
+    r = parse_query("begin 40 m east and 70 m north from the grid origin, end at (300, 200)", twin)
+    assert r.start == (40.0, 70.0) and r.end == (300.0, 200.0)
+    r = parse_query("I'm at 300, 200. Take me to 40, 70.", twin)
+    assert r.start == (300.0, 200.0) and r.end == (40.0, 70.0)
+    r = parse_query("Sokos to Kinopalatsi, keep the least metres as possible under -97 dBm", twin)
+    assert (r.objective, r.threshold_dbm) == ("coverage", -97.0)
+    r = parse_query("Sokos to Kinopalatsi, skip any segment weaker than -93 dBm, and don't let it be more than 30% longer", twin)
+    assert (r.objective, r.threshold_dbm, r.max_detour) == ("coverage", -93.0, pytest.approx(0.3))
+    r = parse_query("Sokos to Kinopalatsi so the signal floor of the walk is as high as possible", twin)
+    assert r.objective == "widest"
+    r = parse_query("Sokos to Kinopalatsi, signal under -90 dBm is not acceptable", twin)
+    assert r.threshold_dbm == -90.0
+    r = parse_query("Sokos to Kinopalatsi with good reception, it shouldn't be too long", twin)
+    assert r.objective == "balanced"
+
+
+def test_a_query_cut_short_after_a_role_word_refuses(twin):
+    _refuses(twin, "Sokos to Kinopalatsi via", "nothing after it")
+    _refuses(twin, "from Sokos to", "destination")
+
+
+def test_politeness_is_ignored_but_a_negated_unknown_ask_refuses(twin):
+    r = parse_query("If you don't mind, Sokos to Kinopalatsi, shortest", twin)
+    assert r.objective == "shortest"
+    _refuses(twin, "Sokos to Kinopalatsi, shortest, not too much traffic", "traffic")
