@@ -121,3 +121,28 @@ def test_politeness_is_ignored_but_a_negated_unknown_ask_refuses(twin):
     r = parse_query("If you don't mind, Sokos to Kinopalatsi, shortest", twin)
     assert r.objective == "shortest"
     _refuses(twin, "Sokos to Kinopalatsi, shortest, not too much traffic", "traffic")
+
+
+# ---------------------------------------------------------------- batch 2 of development set 6
+def test_typos_of_role_words_are_corrected(twin):
+    r = parse_query("quickest betwen Sokos and Kinopalatsi", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    assert any("'betwen' as 'between'" in n for n in r.assumed)
+    _refuses(twin, "quickest betwen Sokos or Kinopalatsi")  # the typo read, the query still says no pair
+
+
+def test_a_chain_with_then_each_time_has_via_points(twin):
+    r = parse_query("Sokos then Forum then Kinopalatsi, quickest", twin)
+    ref = parse_query("from Sokos via Forum to Kinopalatsi, quickest", twin)
+    assert (r.start, r.via, r.end) == (ref.start, ref.via, ref.end)
+    _refuses(twin, "Sokos, Forum, then Kinopalatsi, quickest")  # the order of the first two is not said
+
+
+def test_works_best_is_the_strongest_signal_and_works_is_coverage(twin):
+    assert parse_query("Sokos to Kinopalatsi along where the network performs best", twin).objective == "inverse-signal"
+    assert parse_query("Sokos to Kinopalatsi where my phone works", twin).objective == "coverage"
+
+
+def test_the_weakest_point_with_decent_signal_is_widest(twin):
+    assert parse_query("Sokos to Kinopalatsi, the weakest stretch must still get good reception", twin).objective == "widest"
+    _refuses(twin, "Sokos to Kinopalatsi, the weakest stretch", "weakest")  # what of it, is not said

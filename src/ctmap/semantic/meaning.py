@@ -88,6 +88,8 @@ HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|
                    r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
                    r"[- ](?:connected|covered)|(?:signal|reception|coverage|connection|bars)\s+(?:is|stays|remains|being|still)\s+(?:still\s+)?"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|usable|fine|alright|passable))\b")
+#: "works best", "connects better": a degree of working (the strongest signal), not working at all (coverage)
+WORKS_BEST = re.compile(r"\b(?:works?|working|connects?|performs?)\s+(?:the\s+)?(best|better|strongest)\b")
 #: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
 WEAKNESS = set("weak weaker patchy spotty poor bad flaky shaky dodgy terrible awful unusable crap rubbish".split())
 #: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
@@ -257,6 +259,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
+    if WORKS_BEST.search(joined):  # "where my phone works best": how well it works is the signal's strength
+        words = WORKS_BEST.sub(r"\1 signal", joined).split()
+        joined = " ".join(words)
     if DEVICE_ADJ.search(joined):  # "a connected cane": what the device is, not how the route should be
         words = DEVICE_ADJ.sub(r"\1 ", joined).split()
         joined = " ".join(words)

@@ -129,7 +129,7 @@ DETOUR_PATTERNS = [
 
 # ---------------------------------------------------------------- pass 3: objectives
 _LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
-_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
+_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
@@ -139,7 +139,9 @@ NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather th
 _MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
 _OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
-         r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?)")
+         r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
+         # "the worst spot should still have decent signal": the weakest point's signal good enough
+         r"(?:still\s+)?(?:have|has|get|gets|with|keep|keeps)\s+(?:a\s+)?(?:decent|good|strong|ok|okay|usable|acceptable|solid)\s+(?:signal|reception|coverage|bars))")
 WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")

@@ -191,8 +191,9 @@ IN_ORDER = ([], [","], ["then"], [",", "then"], ["and", "then"], ["next"], [",",
 def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | None]:
     """Two places and no role word at all ("Stockmann Ateneum fastest", "Shortest path Forum Kappeli", "Forum,
     then Kappeli"): the first written is the start, the second the destination, as a route planner's two fields
-    read. Only when the query holds exactly two places, each named exactly (``place(words)``: "place",
-    "ambiguous" or None), nothing but :data:`IN_ORDER` between them; a third place, a name that could mean
+    read; three or more with "then" between each two ("A, then B, then C") are a chain, the places between
+    via points. Only when the query holds exactly two places (or such a chain), each named exactly
+    (``place(words)``: "place", "ambiguous" or None), nothing but :data:`IN_ORDER` between them; a third place, a name that could mean
     several places, or a role word anywhere leave ``tokens`` as they are (the reader then refuses or reads
     the role words). Returns the tokens with "from" and "to" put in, and the two spans' words (or None)."""
     spans, i = [], 0
@@ -210,10 +211,13 @@ def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | N
                 break
         else:
             i += 1
-    if len(spans) != 2 or tokens[spans[0][1]:spans[1][0]] not in IN_ORDER:
+    seps = [tokens[a[1]:b[0]] for a, b in zip(spans, spans[1:])]
+    if len(spans) < 2 or any(sep not in IN_ORDER for sep in seps) or len(spans) > 2 and any(
+            not {"then", "next"} & set(sep) for sep in seps):  # "A, then B, then C": a chain says its order each time
         return tokens, None
-    (a0, a1), (b0, b1) = spans
-    return (tokens[:a0] + ["from"] + tokens[a0:a1] + ["to"] + tokens[b0:],
+    (a0, a1), (b0, b1) = spans[0], spans[-1]
+    mid = [w for k, (c0, c1) in enumerate(spans[1:-1]) for w in (["and"] if k else []) + tokens[c0:c1]]
+    return (tokens[:a0] + ["from"] + tokens[a0:a1] + (["via"] + mid if mid else []) + ["to"] + tokens[b0:],
             (" ".join(tokens[a0:a1]), " ".join(tokens[b0:b1])))
 
 

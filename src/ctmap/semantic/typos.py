@@ -32,7 +32,7 @@ minimize minimum minimising minimizing weakest bottleneck outage outages dropout
 interruptions uninterrupted disconnection disconnections strength quality excellent highest lowest avoid avoiding
 avoids through passing bypass around above below least under never longer detour percent extra receive received
 hurry dropping dropped buffering lagging freezing losing reachable throughput possible stopping reliability great
-zones spots
+zones spots between towards starting destination
 """.split())
 
 #: real English words one edit away from a target (found by generating every one-edit variant of each
@@ -47,7 +47,7 @@ deceived strengths length outrage greet treat trough fasten easter taster caster
 hovered posing nosing hosing dosing cropped propped dropper drooped drooping cropping dripping shopping stooping
 bagging tagging nagging sagging lugging breezing outrages longed linger deception strung blow east ever last lest
 ones void avid retour batter bitter letter live pushing putting seed shot sort suffer talking work sorter loner
-topping freeing sable aster pots
+topping freeing sable aster pots staring starling startling
 """.split()) - TARGETS
 
 #: shorthand people type, read as its word (whole tokens only)
