@@ -41,8 +41,9 @@ def test_no_positional_reading_beyond_two_places_in_order(twin, text, word):
 
 
 def test_a_role_word_anywhere_keeps_the_role_words_reading(twin):
-    r = parse_query("Sokos Kinopalatsi", twin)
+    r = parse_query("Sokos Kinopalatsi please", twin)
     assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    _refuses(twin, "Sokos Kinopalatsi", "sokos")  # the two names alone ask for nothing
     _refuses(twin, "Sokos Kinopalatsi, from Stockmann", "sokos")  # a role said: never read by position
 
 
@@ -146,3 +147,35 @@ def test_works_best_is_the_strongest_signal_and_works_is_coverage(twin):
 def test_the_weakest_point_with_decent_signal_is_widest(twin):
     assert parse_query("Sokos to Kinopalatsi, the weakest stretch must still get good reception", twin).objective == "widest"
     _refuses(twin, "Sokos to Kinopalatsi, the weakest stretch", "weakest")  # what of it, is not said
+
+
+# ---------------------------------------------------------------- batch 3 of development set 6
+def test_how_long_asks_nothing_more_of_the_route(twin):
+    r = parse_query("how far is it to Kinopalatsi from Sokos? quickest", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"} and r.objective == "shortest"
+    _refuses(twin, "Sokos to Kinopalatsi, a long walk", "long walk")  # a kind of route, not a question
+
+
+def test_shortest_and_signal_with_a_detour_limit_is_the_signal_within_the_limit(twin):
+    r = parse_query("Sokos to Kinopalatsi, fastest, though I can live with 15% more for stronger signal", twin)
+    assert (r.objective, r.max_detour) == ("inverse-signal", pytest.approx(0.15))
+    _refuses(twin, "Sokos to Kinopalatsi, fastest, at most 15% longer", "contradictory")  # no signal asked: no reading
+
+
+def test_floors_said_with_never_be(twin):
+    r = parse_query("Sokos to Kinopalatsi, reception must not go below -94 dBm", twin)
+    assert (r.objective, r.threshold_dbm) == ("coverage", -94.0)
+    r = parse_query("Sokos to Kinopalatsi, floor -94 dBm, and reduce the metres under that level", twin)
+    assert (r.objective, r.threshold_dbm) == ("coverage", -94.0)
+    assert parse_query("Sokos to Kinopalatsi with as little distance without coverage as possible", twin).objective == "coverage"
+
+
+def test_length_not_mattering_beside_a_signal_ask_in_one_clause(twin):
+    r = parse_query("Sokos to Kinopalatsi, I don't care about a longer route if the reception is great", twin)
+    assert r.objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, I don't care about a longer route if there is shade")  # the rest unread
+
+
+def test_a_hurry_said_mildly_beside_signal_is_balanced(twin):
+    assert parse_query("Sokos to Kinopalatsi with good signal, I'm a bit rushed though", twin).objective == "balanced"
+    _refuses(twin, "Sokos to Kinopalatsi with the best signal, I'm in a hurry", "at once")

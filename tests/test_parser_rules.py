@@ -46,7 +46,9 @@ def test_a_detour_limit_given_with_a_soft_length_is_the_limit(twin):
     ("from Kappeli to Sokos, take the busy streets", "busy streets"),
     ("from Kappeli to Sokos along quiet streets", "quiet"),
     ("from Kappeli to Sokos, I prefer the shortest route over good signal", "at once"),  # only speed-like words are given up
-    ("from Kappeli to Sokos, quick but with decent signal", "quick but with decent signal"),  # two asks: not the shortest
+    # two unmoderated asks: not the shortest, not a guess ("quick but with decent signal", a moderated ask beside
+    # another, is the balanced trade-off: tests/test_parser_mechanisms2.py)
+    ("from Kappeli to Sokos, quick but with the strongest signal", "at once"),
 ])
 def test_near_misses_are_refused_naming_them(twin, text, names):
     with pytest.raises(NotUnderstood) as e:

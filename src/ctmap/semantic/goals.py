@@ -143,6 +143,11 @@ class ObjectivePasses:
             # "reasonably short but well connected", "quick, with decent signal": a moderated ask beside another is a trade-off
             return "balanced", [f"'{self.hedged}' beside {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
                                 "read as a balance of length and signal"]
+        if len(objs) == 2 and "shortest" in objs and objs & {"inverse-signal", "coverage"} and self.detour is not None and not self.negated:
+            # "quickest, but I can live with 10% more for better reception": the limit is how length is honoured
+            sig = next(iter(objs - {"shortest"}))
+            return sig, [f"the shortest route and {OBJECTIVE_WORDS[sig]} with a detour limit: read as {OBJECTIVE_WORDS[sig]} "
+                         f"at most {self.detour * 100:g}% longer than the shortest route"] + assumed
         if len(objs) > 1:
             if objs == {"coverage", "inverse-signal"}:
                 return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]

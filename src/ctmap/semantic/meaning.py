@@ -57,7 +57,7 @@ PROTOTYPES = {
 }
 
 VOTES = {
-    "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
+    "shortest": "fast faster fastest quick quicker quickest quickly hurry hurrying rush rushing rushed asap late soon direct short shorter "
                 "snappy pronto swift swiftly promptly brisk briskly rapidly "
                 "shortest speed speedy rapid hurried distance",
     "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
@@ -84,6 +84,7 @@ CLAUSE_SPLIT = set("so but and though although yet because while whereas however
 #: query asks for a trade-off of the two (the balanced objective), not for either alone
 HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"
                    r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
+                   r"(?:kind of|sort of|kinda|sorta|a bit|a little|somewhat|slightly)\s+(?:in\s+a\s+)?(?:rush|hurry|hurried|rushed|pressed for time)|"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
                    r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
                    r"[- ](?:connected|covered)|(?:signal|reception|coverage|connection|bars)\s+(?:is|stays|remains|being|still)\s+(?:still\s+)?"
@@ -93,10 +94,10 @@ WORKS_BEST = re.compile(r"\b(?:works?|working|connects?|performs?)\s+(?:the\s+)?
 #: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
 WEAKNESS = set("weak weaker patchy spotty poor bad flaky shaky dodgy terrible awful unusable crap rubbish".split())
 #: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
-LENGTH_OK = re.compile(r"\b(?:(?:don'?t|do not|doesn'?t|does not|won'?t|wouldn'?t|never)\s+(?:really\s+)?(?:care|mind)\s+(?:if|that|whether)?\s*|"
+LENGTH_OK = re.compile(r"\b(?:(?:don'?t|do not|doesn'?t|does not|won'?t|wouldn'?t|never)\s+(?:really\s+)?(?:care|mind)\s+(?:if|that|whether|about)?\s*|"
                        r"even\s+if\s+|no matter\s+(?:if\s+)?)(?:it'?s|it is|it gets|it'?ll be|it takes|the (?:route|walk|path) is|i walk|we walk|"
-                       r"i have to walk|walking)?\s*(?:a\s+(?:bit|little|lot)\s+|much\s+|somewhat\s+|way\s+)?(?:longer|further|farther|"
-                       r"a detour|more|extra|how (?:long|far))\b")
+                       r"i have to walk|walking)?\s*(?:a\s+)?(?:(?:bit|little|lot)\s+|much\s+|somewhat\s+|way\s+)?(?:longer|further|farther|"
+                       r"a detour|more|extra|how (?:long|far))\b(?:\s+(?:walk|route|path|way|detour|distance|walking))?")
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -259,6 +260,16 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
+    ok = LENGTH_OK.search(joined)
+    if ok and (ok.start() > 0 or ok.end() < len(joined)):
+        rest = (joined[:ok.start()] + " " + joined[ok.end():]).split()
+        if says_something(rest, filler):
+            kind, obj, why = read_clause(rest, filler, landmark_words, after_place=False, asked=asked)
+            if kind == "objective" and obj in SIGNAL_OBJECTIVES:  # the length given up for the signal asked
+                return kind, obj, f"{why}; '{ok.group(0)}': length does not matter"
+            if kind != "filler":
+                return "unread", None, f"'{ok.group(0)}' beside '{' '.join(rest)}'"
+        return "negated", "shortest", "length said not to matter"
     if WORKS_BEST.search(joined):  # "where my phone works best": how well it works is the signal's strength
         words = WORKS_BEST.sub(r"\1 signal", joined).split()
         joined = " ".join(words)
@@ -360,6 +371,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         return "unread", None, "it says the signal may be weak but not what the route should do about it"
     elif sure == "widest" and not votes:  # "the signal may get weak": the weakest point is asked for in words of its own
         return "unread", None, f"not sure what it asks for (nearest: widest, similarity {s1:.2f}, with no word for the weakest point)"
+    elif sure == "balanced" and len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated:
+        best = sure  # "mostly distance but reception counts too": two asks the model reads as their trade-off
+        how = f"read as balanced: length and signal asked together, a trade-off by meaning (similarity {s1:.2f})"
     elif sure is not None and (not votes or sure in votes and votes <= SIGNAL_PAIR):  # two asks are never picked between
         best = sure
         how = f"read as {best} by meaning (similarity {s1:.2f})"

@@ -139,6 +139,8 @@ ASIDES = re.compile(
     r"|sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
     # "if it's not too much trouble", "if you don't mind": politeness, asking nothing of the route
     r"|if\s+(?:it'?s|it\s+is|that'?s|that\s+is)\s+(?:not\s+(?:too\s+much\s+(?:trouble|bother|hassle|to\s+ask)|a\s+(?:problem|bother|hassle))|no\s+(?:trouble|problem|bother|hassle))"
+    # "how long to walk to X", "how far is it": the answer says how long; the words ask nothing more of the route
+    r"|how\s+(?:long|far)(?:\s+(?:is\s+it|does\s+it\s+take|will\s+it\s+take|would\s+it\s+take|would\s+it\s+be|it\s+takes|it\s+is))?(?=\s+to\s+(?:walk|get|go)\b|\s*[?,.]|\s+(?:from|to)\b)"
     r"|if\s+you\s+(?:don'?t|do\s+not)\s+mind|if\s+you\s+(?:would|could|can)\s+be\s+so\s+kind"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
     r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
@@ -195,7 +197,8 @@ def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | N
     via points. Only when the query holds exactly two places (or such a chain), each named exactly
     (``place(words)``: "place", "ambiguous" or None), nothing but :data:`IN_ORDER` between them; a third place, a name that could mean
     several places, or a role word anywhere leave ``tokens`` as they are (the reader then refuses or reads
-    the role words). Returns the tokens with "from" and "to" put in, and the two spans' words (or None)."""
+    the role words), and so do the places alone, with no other word ("Forum Kappeli": the query must ask
+    for a route, an objective or anything the reader then reads; "then" is such a word). Returns the tokens with "from" and "to" put in, and the two spans' words (or None)."""
     spans, i = [], 0
     while i < len(tokens):
         for n in range(min(6, len(tokens) - i), 0, -1):
@@ -212,6 +215,9 @@ def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | N
         else:
             i += 1
     seps = [tokens[a[1]:b[0]] for a, b in zip(spans, spans[1:])]
+    inside = {k for a, b in spans for k in range(a, b)}
+    if not any(re.fullmatch(r"[a-z][a-z'\-]*|\|", w) for k, w in enumerate(tokens) if k not in inside):  # "|": a phrase read
+        return tokens, None  # "(40, 60) (62, 41)", "Forum Kappeli": the places alone ask for nothing ("Forum, then Kappeli" does)
     if len(spans) < 2 or any(sep not in IN_ORDER for sep in seps) or len(spans) > 2 and any(
             not {"then", "next"} & set(sep) for sep in seps):  # "A, then B, then C": a chain says its order each time
         return tokens, None
