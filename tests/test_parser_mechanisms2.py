@@ -179,3 +179,26 @@ def test_length_not_mattering_beside_a_signal_ask_in_one_clause(twin):
 def test_a_hurry_said_mildly_beside_signal_is_balanced(twin):
     assert parse_query("Sokos to Kinopalatsi with good signal, I'm a bit rushed though", twin).objective == "balanced"
     _refuses(twin, "Sokos to Kinopalatsi with the best signal, I'm in a hurry", "at once")
+
+
+# ---------------------------------------------------------------- batch 4 of development set 6
+def test_ish_is_a_moderated_ask(twin):
+    assert parse_query("Sokos to Kinopalatsi, quick-ish with good reception", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, quickish", twin).objective == "shortest"
+    _refuses(twin, "Sokos to Kinopalatsi, quickest with the best reception", "at once")
+
+
+def test_near_the_shortest_with_signal_is_balanced(twin):
+    assert parse_query("Sokos to Kinopalatsi, slightly longer is ok for decent bars", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, not the very shortest but well covered", twin).objective == "balanced"
+    _refuses(twin, "Sokos to Kinopalatsi, not the very shortest")  # what else, is not said
+
+
+def test_messaging_all_the_way_is_coverage(twin):
+    assert parse_query("Sokos to Kinopalatsi, I need to keep chatting the whole walk", twin).objective == "coverage"
+
+
+def test_a_destination_said_again_after_then_is_one_destination(twin):
+    r = parse_query("Sokos to Kinopalatsi, call in at Forum first, then directly to Kinopalatsi", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"} and len(r.via) == 1
+    _refuses(twin, "Sokos to Kinopalatsi, to Forum", "more than one")  # another place, and no "then": never a guess

@@ -167,7 +167,8 @@ harvest invest digest arrest attest manifest conquest earnest inquest midwest no
 guest guests quest chest west east rest test nest pest vest zest crest lest jest celebest""".split())
 #: what one does with a connection ("stream video the whole way": connected all the way is coverage)
 ACTIVITY = set("stream streaming video videos call calls calling zoom facetime meeting meetings download downloading "
-               "upload uploading browsing gaming livestream livestreaming podcast music".split())
+               "upload uploading browsing gaming livestream livestreaming podcast music text texting message messages "
+               "messaging chat chatting whatsapp email emails emailing navigation navigating maps teams".split())
 #: words of quality next to a signal word ("decent signal"): a wish for signal
 QUALITY = set("good great decent solid strong reliable excellent ok okay fine reasonable acceptable best better high".split())
 #: the ways a walk takes in general ("take the best-covered streets"): no place of their own in a clause

@@ -178,8 +178,12 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 self._between(words)
             elif role in ("via", "avoid"):
                 self._waypoints(role, words)
-            elif role is None and words[:1] == ["then"] and len(words) > 1 and k and segments[k - 1][0] == "via":
-                self._waypoints("via", words[1:])  # "stop at Stockmann, then Sokos, finishing at Forum"
+            elif role is None and words[:1] == ["then"] and k and segments[k - 1][0] == "via":
+                rest = words[1:]  # "stop at Stockmann, then Sokos, finishing at Forum" ("then straight to Forum": no via)
+                while rest and rest[0] in ("straight", "directly", "right", "on", "onward", "onwards"):
+                    rest = rest[1:]
+                if rest:
+                    self._waypoints("via", rest)
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start (unless one is given)
                 # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
@@ -200,6 +204,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
         ends = [p for p in self.places if p.role == "end"]
+        for p in [p for i, p in enumerate(ends) if any(q.point == p.point for q in ends[:i])]:  # "... then on to Kappeli"
+            self.places.remove(p)  # the destination said again is one destination
+            ends.remove(p)
         if len(ends) > 1 and (re.search(r"\bthen\b", t) or self.chain):  # "from A to B and then to C": B is a via point
             for p in ends[:-1]:
                 p.role = None

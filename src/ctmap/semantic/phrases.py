@@ -175,7 +175,7 @@ _OBJECTIVE_PATTERNS = [
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
                  r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
                  r"(?:metres|meters|distance|stretches|time) (?:of|with) (?:weak|poor|bad|low|no|patchy|spotty) (?:signal|coverage|reception)|"
-                 r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
+                 r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity|bars|service|network|data))"
                  r"|(?:fewest|least|minimum|minimi[sz]e|minimi[sz]ing|reduce|reducing|as little|as few|less)\s+(?:the\s+)?(?:metres|meters|distance|time|walking)\s+(?:spent\s+|walked\s+)?"
                  r"(?:below|under|beneath)\s+(?:the\s+threshold|the\s+floor|it|that|this|that level|this level)|outage[- ]aware|coverage[- ]aware"
                  r"|(?:avoid(?:ing|s)?|skip(?:ping)?|no|without|not through|not via)\s+(?:the\s+|any\s+)?(?:places?|areas?|spots?|parts?|stretch(?:es)?|streets?|zones?|sections?)\s+"
@@ -216,7 +216,10 @@ MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matt
 SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
                          r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detours?|"
-                         r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?)\b")
+                         r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?|"
+                         # "a bit longer is fine", "not the absolute shortest": near the shortest, not it
+                         r"(?:a\s+(?:bit|little|tad)|slightly|somewhat)\s+(?:longer|further|farther)\s+(?:is|would be|'s)\s+(?:fine|ok|okay|acceptable|alright|no problem)|"
+                         r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest)\b")
 UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",

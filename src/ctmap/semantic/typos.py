@@ -132,11 +132,12 @@ def correct_text(text: str, known=frozenset(), protected=frozenset()) -> tuple[s
 
 def expand_shorthand(text: str) -> str:
     """"w/ best signal" -> "with best signal", "thru" -> "through", "atleast" -> "at least", "more then" ->
-    "more than", "-90 dmb" -> "-90 dbm" (whole tokens of a normalised text)."""
+    "more than", "-90 dmb" -> "-90 dbm", "short-ish" -> "fairly short" (whole tokens of a normalised text)."""
     def rep(m: re.Match) -> str:
         w = m.group(0)
         return SHORTHAND.get(w) or w
     text = re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm|hw|u(?!\.)|ur|rn|abt|b4|gud)(?![\w/])", rep, text)
     text = re.sub(r"\batleast\b", "at least", re.sub(r"\batmost\b", "at most", text))
     text = re.sub(r"\b(more|less|longer|shorter|better|worse|higher|lower|stronger|weaker)\s+then\b", r"\1 than", text)
+    text = re.sub(r"\b(short|quick|fast|direct|strong|good|decent)-?ish\b", r"fairly \1", text)  # "short-ish": a moderated ask
     return re.sub(r"(\d)\s*(?:dmb|dbn|dbms)\b", r"\1 dbm", text)
