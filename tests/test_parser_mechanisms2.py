@@ -202,3 +202,36 @@ def test_a_destination_said_again_after_then_is_one_destination(twin):
     r = parse_query("Sokos to Kinopalatsi, call in at Forum first, then directly to Kinopalatsi", twin)
     assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"} and len(r.via) == 1
     _refuses(twin, "Sokos to Kinopalatsi, to Forum", "more than one")  # another place, and no "then": never a guess
+
+
+# ---------------------------------------------------------------- batch 5 of development set 6
+def test_x_over_y_gives_y_up(twin):
+    assert parse_query("Sokos to Kinopalatsi, distance over reception", twin).objective == "shortest"
+    assert parse_query("Sokos to Kinopalatsi, coverage before speed", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, speed over the bridge", "bridge")  # "over" a place: no preference
+
+
+def test_detour_fractions_and_kept_detours(twin):
+    assert parse_query("Sokos to Kinopalatsi, best signal, extra distance of up to a quarter", twin).max_detour == pytest.approx(0.25)
+    assert parse_query("Sokos to Kinopalatsi, best signal, cap the detour at 35%", twin).max_detour == pytest.approx(0.35)
+
+
+def test_a_superlative_pair_with_a_limit_is_still_contradictory(twin):
+    _refuses(twin, "Sokos to Kinopalatsi, max reception and fastest, at most 10% longer", "contradictory")
+
+
+def test_roughly_the_shortest_beside_dead_zones_is_balanced(twin):
+    assert parse_query("Sokos to Kinopalatsi, nearly the quickest, dodging dead spots", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, dodging the worst dead zones", twin).objective == "coverage"
+
+
+def test_a_floor_restated_beside_shortest_is_no_new_ask(twin):
+    r = parse_query("Sokos to Kinopalatsi, quickest route that keeps the signal over -97 dBm", twin)
+    assert (r.objective, r.threshold_dbm) == ("coverage", -97.0)
+
+
+def test_a_meeting_at_a_place_is_the_destination_and_here_is_named(twin):
+    r = parse_query("we have a reservation at Kinopalatsi, coming from Sokos", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    _refuses(twin, "from there to Kinopalatsi", "there")
+    _refuses(twin, "we have a reservation at Kinopalatsi at 8pm, coming from Sokos", "8pm")  # a time: not planned for

@@ -72,13 +72,15 @@ class ObjectivePasses:
         t = PREFER_OVER.sub(over, t)
 
         def more(m):  # "speed matters more than signal": the first asked for, the second given up
-            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') else 'the strongest signal'}")
-            return " shortest " if m.group("len") else " strongest signal "
+            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') or m.group('len2') else 'the strongest signal'}")
+            return " shortest " if m.group("len") or m.group("len2") else " strongest signal "
         t = MATTERS_MORE.sub(more, t)
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)
         self.both = bool(re.search(r"\bboth\b", t))
         self.hedged = HEDGE.search(t).group(0) if HEDGE.search(t) else None
+        # "strongest signal ... and shortest": two superlatives, which a detour limit does not reconcile
+        self.superlative_signal = bool(re.search(r"\b(?:strongest|best|highest|maximum|max|maximi[sz]e)\s+(?:possible\s+)?(?:signal|reception|coverage|connection|bars)", t))
         return SOFT_LENGTH.sub(" | ", t)
 
     def extract_streets(self, t: str) -> str:
@@ -143,11 +145,15 @@ class ObjectivePasses:
             # "reasonably short but well connected", "quick, with decent signal": a moderated ask beside another is a trade-off
             return "balanced", [f"'{self.hedged}' beside {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
                                 "read as a balance of length and signal"]
-        if len(objs) == 2 and "shortest" in objs and objs & {"inverse-signal", "coverage"} and self.detour is not None and not self.negated:
+        if len(objs) == 2 and "shortest" in objs and objs & {"inverse-signal", "coverage"} and self.detour is not None and not self.negated \
+                and not self.superlative_signal:
             # "quickest, but I can live with 10% more for better reception": the limit is how length is honoured
             sig = next(iter(objs - {"shortest"}))
             return sig, [f"the shortest route and {OBJECTIVE_WORDS[sig]} with a detour limit: read as {OBJECTIVE_WORDS[sig]} "
                          f"at most {self.detour * 100:g}% longer than the shortest route"] + assumed
+        if len(objs) > 1 and "shortest" in objs and self.detour is not None:
+            self.fail("a detour limit together with the shortest route is contradictory (asked for "
+                      + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives) + " at once); say the strongest signal with the limit")
         if len(objs) > 1:
             if objs == {"coverage", "inverse-signal"}:
                 return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]

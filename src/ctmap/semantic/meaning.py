@@ -84,6 +84,7 @@ CLAUSE_SPLIT = set("so but and though although yet because while whereas however
 #: query asks for a trade-off of the two (the balanced objective), not for either alone
 HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"
                    r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
+                   r"(?:roughly|nearly|almost|approximately|close to|more or less)\s+(?:the\s+)?(?:shortest|quickest|fastest|most direct)|"
                    r"(?:kind of|sort of|kinda|sorta|a bit|a little|somewhat|slightly)\s+(?:in\s+a\s+)?(?:rush|hurry|hurried|rushed|pressed for time)|"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
                    r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
@@ -352,7 +353,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     negated = any(any(w in NEGATORS for w in p) and any(w in cues or w in VOTE for w in p) for p in parts)
     if len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated and HEDGE.search(" ".join(fixed)):
         return "objective", "balanced", "read as a balance: a moderated ask beside a second one"
-    if not votes and not negated and asked and set(asked) <= SIGNAL_OBJECTIVES and all(w in GENERIC for w in cues):
+    if not votes and not negated and asked and (set(asked) <= SIGNAL_OBJECTIVES or "coverage" in asked) and all(w in GENERIC for w in cues):
         return "filler", None, "restates the signal objective"
     sims = similarities(" ".join(fixed))
     sure = None

@@ -234,6 +234,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         place, rest = self._resolve_prefix(words)
         what = "start" if role == "start" else "destination"
         if place is None:
+            here = [w for w in words if w in ("here", "there", "somewhere", "anywhere")]
+            if here:  # "from here": where that is, the reader cannot know
+                self.fail(f"the {what} '{here[0]}' is not a place the reader can locate; name it (a known place or a point)")
             if not words or all(w in FILLER for w in words):
                 self.fail(f"the {what} is missing or not a known place or point")
             self.fail(f"the {what} '{self._show(words)}' is not a point or a known place "

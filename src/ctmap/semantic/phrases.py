@@ -87,6 +87,9 @@ THRESHOLD_NO_UNIT = re.compile(
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 #: "a quarter longer", "half again as far": a fraction of the shortest route as a percentage (before the detour patterns)
 FRACTION = re.compile(r"\b(?:a\s+|one\s+)?(tenth|fifth|quarter|third|half)(?:\s+again)?\b(?=\s+(?:(?:as\s+)?(?:longer|more|further|farther|extra)|(?:of\s+a\s+)?detour))")
+#: "detour at most a fifth", "extra distance of up to a quarter": the fraction after its detour word
+FRACTION_AFTER = re.compile(r"\b((?:detour|extra distance|extra walking|extra length)\s+(?:of\s+)?(?:at most|up to|max(?:imum)?|no more than|not more than|"
+                            r"under|within|of)?\s*)(?:a|one)\s+(tenth|fifth|quarter|third|half)\b")
 FRACTION_PCT = {"tenth": "10%", "fifth": "20%", "quarter": "25%", "third": f"{100 / 3!r}%", "half": "50%"}
 #: "signal threshold -95", "floor: -90": a floor word before a negative level, the unit left out
 THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsrp|reception|coverage|power)\s+)?(?:threshold|floor)\s*(?:of|at|=|:|is)?\s*"
@@ -95,6 +98,8 @@ THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsr
 DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
                           r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
+    (re.compile(rf"(?:keep|keeping|limit|limiting|cap|capping|hold|holding)\s+(?:the\s+|my\s+|any\s+)?(?:detour|extra distance|extra walking|extra length)\s+"
+                rf"(?:to|at|under|below|within)\s*(?:a\s+max(?:imum)?\s+of\s+)?{_PCT}"), "pct"),
     # a negated limit first: "don't make it more than 25% longer" (before "25% longer" alone)
     (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
                 rf"(?:walk|go|travel|accept|tolerate|do|add|take|make\s+(?:it|the\s+(?:route|walk|path|trip))(?:\s+be)?|let\s+(?:it|the\s+(?:route|walk|path|trip))\s+be|be)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
@@ -167,7 +172,7 @@ _OBJECTIVE_PATTERNS = [
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
                r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
-    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?|dodg(?:e|es|ing))\s+(?:the\s+)?(?:any\s+)?(?:(?:worst|biggest|major|main)\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:never|not|no) more than (?:a few|several|some|a couple of)\s+(?:metres|meters|steps|seconds|moments) (?:without|with no|with (?:poor|weak|bad|low)) (?:signal|coverage|reception|connection)|"
                  r"(?:least|lowest|smallest|minimal|minimum)\s+(?:chance|risk|likelihood|probability|number)\s+of\s+(?:a\s+|any\s+|hitting\s+(?:a\s+)?)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|as little|as few|little|less|minimal|reduce|reducing)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
@@ -211,7 +216,8 @@ PREFER_OVER = re.compile(r"\b((?:prefer(?:s|red|ring)?|prioriti[sz](?:e|es|ed|in
 _LEN_W = r"(?:speed|time|distance|length|being (?:fast|quick)|getting there (?:fast|quickly)|a short(?:er)? (?:walk|route))"
 _SIG_W = r"(?:(?:the\s+|my\s+)?(?:signal|reception|coverage|connectivity|connection)(?:\s+(?:strength|quality))?)"
 MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matters|counts|is|are)\s+(?:much\s+|far\s+|way\s+|a lot\s+)?"
-                          rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b")
+                          rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b"
+                          rf"|\b(?:(?P<len2>{_LEN_W})|{_SIG_W})\s+(?:over|before|ahead of|rather than|instead of)\s+(?:the\s+)?(?(len2){_SIG_W}|{_LEN_W})\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
 SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
@@ -243,7 +249,7 @@ AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|
                       r"(?:through|via|past|by|near|across|along|down|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past|along))?|cross(?:es|ing)?)"
                       r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring|steer|steering|head|heading|loop|looping)\s+around"
-                      r"|(?:skirt|skirting|skirts)(?:\s+around)?"
+                      r"|(?:skirt|skirting|skirts)(?:\s+around)?|(?:dodge|dodging|dodges)"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping|exclude|excluding|except|circumvent|circumventing)"
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"

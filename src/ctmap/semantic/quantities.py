@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 
-from .phrases import NUM, NOT_A_PAIR, BARE_PAIR, DMS, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
+from .phrases import NUM, NOT_A_PAIR, BARE_PAIR, DMS, DETOUR_LIMIT, DETOUR_PATTERNS, FRACTION, FRACTION_AFTER, FRACTION_PCT, EAST_NORTH, GEO_PATTERNS, METRE_PATTERNS, THRESHOLD_NO_UNIT, THRESHOLD_PATTERNS, THRESHOLD_WORD_NO_UNIT
 
 
 class QuantityPasses:
@@ -121,6 +121,7 @@ class QuantityPasses:
         t = THRESHOLD_WORD_NO_UNIT.sub(self._threshold_no_unit, t)
         t = DETOUR_LIMIT.sub(r"\1", t)  # "detour limit 1.5x": a detour of 1.5x
         t = FRACTION.sub(lambda m: FRACTION_PCT[m.group(1)], t)  # "a quarter longer": 25% longer
+        t = FRACTION_AFTER.sub(lambda m: m.group(1) + FRACTION_PCT[m.group(2)], t)  # "detour at most a fifth": 20%
         for pat, kind in DETOUR_PATTERNS:
             t = pat.sub(lambda m, kind=kind: self._detour(m, kind), t)
         return t

@@ -51,6 +51,9 @@ REWRITES = [
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
                 r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
+    # "I have a meeting at X", "we've got a table at X": where it is is where I go
+    (re.compile(r"\b(?:i|we)\s*(?:have|'ve got|have got|got)\s+(?:a|an|my|our)\s+(?:meeting|appointment|class|lecture|date|dinner|lunch|"
+                r"interview|reservation|booking|table|show|concert|gig|shift)\s+(?:at|in)\b"), " to "),
     # "my friends are at X", "the team is waiting at X": where they are is where I go
     (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
                 r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
