@@ -86,6 +86,21 @@ two landmark/area files, while reader5 was being written by another helper who n
 once before (main 07679eb): 85/100 right, 0 wrong, 15 refused; and once after reader5 (5913239): 90/100
 (Wilson 95 % CI 82.6-94.5), 0 wrong, 10 refused (counts only; its failures have not been read). The goal
 (>= 95 % on a blind set) is not met; this guards what the reader reaches on it.
+
+On branch reader6 set 8 became development data (scored at the start: 90/100, 0 wrong, 10 refused; its ten
+failures read and their families fixed by general rules): 100/100, 0 wrong. The same branch took dev5 from
+448/453 to 453/453 (two places with no role word, trade-off wording, "the signal never gets weak", "the least
+risky route for my connection", "RSS < -100 dBm never allowed").
+
+Development set 6 (tests/data/parser_dev6.jsonl, 200 phrasings: 161 well-formed, 39 malformed) was written on
+reader6 in five batches of 40, each scored before any rule for it was written (each after the rules for the
+batch before): 32/40 right (2 wrong, 6 refused; the reader of main d27663c), then 35/40 (1
+wrong, 4 refused), 30/40 (1 wrong, 9 refused), 31/40 (5 wrong, 4 refused) and 32/40 (1 wrong, 6 refused, 1
+refusal not naming the problem). Three labels were changed after the first score, each to the reader's
+documented policy: d6-113 "signal threshold -91" (a floor word before a negative level is read as dBm),
+d6-159 "signal above -90 dBm and the shortest route" (a floor with the shortest route is coverage, ties by
+length) and d6-161 "... at 3pm" (a time of day refuses, as dev2's e160). After: 198/200, 0 wrong; "so my
+navigation app doesn't freeze" and "I'm on a delivery bike... kidding, walking" still refuse.
 """
 
 import pytest
@@ -101,8 +116,8 @@ def twin():
 @pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
-                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 448),
-                                           ("parser_heldout8.jsonl", 100, 90)])
+                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
+                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 200, 198)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n
