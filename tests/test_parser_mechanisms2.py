@@ -235,3 +235,18 @@ def test_a_meeting_at_a_place_is_the_destination_and_here_is_named(twin):
     assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
     _refuses(twin, "from there to Kinopalatsi", "there")
     _refuses(twin, "we have a reservation at Kinopalatsi at 8pm, coming from Sokos", "8pm")  # a time: not planned for
+
+
+# ---------------------------------------------------------------- batch 6 of development set 6
+def test_pos_is_place_filler_and_smallest_is_a_minimum_word(twin):
+    r = parse_query("from pt 120,80 to loc 300,200, maximise the smallest signal", twin)
+    assert (r.start, r.end, r.objective) == ((120.0, 80.0), (300.0, 200.0), "widest")
+    _refuses(twin, "from Sokos to Kinopalatsi, the smallest route", "smallest")  # smallest of what: not said
+
+
+def test_a_call_at_the_same_time_is_no_via_point_and_it_dropping_is_the_link(twin):
+    r = parse_query("Sokos to Kinopalatsi, I'm on a call at the same time, don't let it drop", twin)
+    assert r.objective == "coverage" and r.via == []
+    assert parse_query("Sokos to Kinopalatsi, call in at Forum", twin).via  # calling in at a place is a stop
+    r = parse_query("Sokos to Kinopalatsi, whatever, if it works", twin)  # works of "it": no link named
+    assert r.objective == "inverse-signal" and any("no objective named" in n for n in r.assumed)

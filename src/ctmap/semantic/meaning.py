@@ -74,6 +74,7 @@ VOTES = {
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
 NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working die dies dying died".split())
+DROPS = set("drop drops dropping dropped cut cuts cutting die dies dying died".split())
 #: risk words are about the link only with one in the clause ("the least risky route for my call"; "a risky
 #: route" alone may mean traffic or crime, which CTMap does not plan for)
 NEEDS_OBJECT |= set("risk risky riskiest risks".split())
@@ -302,7 +303,9 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     fixed = [correct(w) for w in words]
     # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
     objects = any(w in GENERIC or w in ACTIVITY or w in DEVICES or w in ("me", "us", "out") for w in fixed)  # "whatever works": no
-    cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects) or w in GENERIC]
+    # "keep it from dropping", "don't let it cut out": what drops, cuts out or dies is the link spoken of ("if it works": no)
+    it_drops = "it" in fixed and any(w in DROPS for w in fixed)
+    cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects or it_drops and w in DROPS) or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for k, w in enumerate(words):
         if about_me:

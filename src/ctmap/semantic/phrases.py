@@ -141,7 +141,7 @@ NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather th
 #: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
 #: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
-_MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
+_MINW = r"(?:weakest|worst|lowest|smallest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
 _OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
          r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
@@ -254,7 +254,8 @@ AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
                     r"(?:by|through|past|via)|"
-                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
+                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)"
+                    r"(?!\s+(?:the\s+same\s+time|the\s+moment|the\s+time|once|all\b|night|noon|midnight|the\s+end|\d))|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
                     r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?(?:stops?|stopovers?|pit stops?|layovers?)\s+(?:at|by|in)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
@@ -265,7 +266,7 @@ STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)
                         r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
-                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid"}
+                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid", "pos", "pt", "loc"}
 FILLER = set("""
 find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
 directions direction please pls can could would will you i we want wants need needs like what whats is are be s
