@@ -250,3 +250,9 @@ def test_a_call_at_the_same_time_is_no_via_point_and_it_dropping_is_the_link(twi
     assert parse_query("Sokos to Kinopalatsi, call in at Forum", twin).via  # calling in at a place is a stop
     r = parse_query("Sokos to Kinopalatsi, whatever, if it works", twin)  # works of "it": no link named
     assert r.objective == "inverse-signal" and any("no objective named" in n for n in r.assumed)
+
+
+def test_an_okay_signal_is_a_signal_ask_and_beside_fastest_a_trade_off(twin):
+    assert parse_query("Sokos to Kinopalatsi, the fastest with ok reception", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, acceptable coverage", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, ok, fastest and strongest signal", "at once")  # "ok," alone is no ask
