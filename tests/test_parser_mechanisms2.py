@@ -256,3 +256,23 @@ def test_an_okay_signal_is_a_signal_ask_and_beside_fastest_a_trade_off(twin):
     assert parse_query("Sokos to Kinopalatsi, the fastest with ok reception", twin).objective == "balanced"
     assert parse_query("Sokos to Kinopalatsi, acceptable coverage", twin).objective == "inverse-signal"
     _refuses(twin, "Sokos to Kinopalatsi, ok, fastest and strongest signal", "at once")  # "ok," alone is no ask
+
+
+# ---------------------------------------------------------------- batch 7 of development set 6
+def test_a_doubled_letter_in_a_short_instruction_word_is_a_typo(twin):
+    r = parse_query("Sokos to Kinopalatsi, avoiid Forum", twin)
+    assert [a["name"] for a in r.avoid][:1] == ["Forum"]
+    assert parse_query("Sokos to Kinopalatsi, signal unnder -90 dBm never allowed", twin).threshold_dbm == -90.0
+
+
+def test_minimum_signal_beside_a_signal_ask_is_no_restatement(twin):
+    _refuses(twin, "Sokos to Kinopalatsi, best signal, lowest signal")
+
+
+def test_weakest_reading_anywhere_near_likely_to_and_nothing_too_long(twin):
+    assert parse_query("Sokos to Kinopalatsi, the weakest reading as high as possible", twin).objective == "widest"
+    r = parse_query("Sokos to Kinopalatsi, don't go anywhere near Forum", twin)
+    assert [a["name"] for a in r.avoid][:1] == ["Forum"]
+    assert parse_query("Sokos to Kinopalatsi where I'm unlikely to lose coverage", twin).objective == "coverage"
+    assert parse_query("Sokos to Kinopalatsi, good reception, nothing too far", twin).objective == "balanced"
+    _refuses(twin, "Sokos to Kinopalatsi, I'm likely to Forum")  # "likely to" a place reads nothing: no guess

@@ -356,7 +356,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     negated = any(any(w in NEGATORS for w in p) and any(w in cues or w in VOTE for w in p) for p in parts)
     if len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated and HEDGE.search(" ".join(fixed)):
         return "objective", "balanced", "read as a balance: a moderated ask beside a second one"
-    if not votes and not negated and asked and (set(asked) <= SIGNAL_OBJECTIVES or "coverage" in asked) and all(w in GENERIC for w in cues):
+    if not votes and not negated and asked and (set(asked) <= SIGNAL_OBJECTIVES or "coverage" in asked) and all(w in GENERIC for w in cues) \
+            and not any(w in OPTIMISE for w in fixed):  # "minimum signal" restates nothing ("the signal has been terrible" does)
         return "filler", None, "restates the signal objective"
     sims = similarities(" ".join(fixed))
     sure = None

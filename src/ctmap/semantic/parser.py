@@ -141,7 +141,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
-                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able)\s+to\b", r"\1", t)
+                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able|likely|unlikely|liable|apt|bound)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         t = re.sub(r"\b(listen(?:ing)?|talk(?:ing)?|speak(?:ing)?|chat(?:ting)?|connected|tethered|paired|hooked up|according|"
                    r"thanks|compared|due|related|prior)\s+to\b", r"\1 with", t)  # "listening to a podcast": no destination

@@ -142,7 +142,7 @@ NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather th
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
 #: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
 _MINW = r"(?:weakest|worst|lowest|smallest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
-_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
+_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars|readings?|values?)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
          r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
          # "the worst spot should still have decent signal": the weakest point's signal good enough
@@ -220,7 +220,7 @@ MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matt
                           rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b"
                           rf"|\b(?:(?P<len2>{_LEN_W})|{_SIG_W})\s+(?:over|before|ahead of|rather than|instead of)\s+(?:the\s+)?(?(len2){_SIG_W}|{_LEN_W})\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
-SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
+SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
                          r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detours?|"
                          r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?|"
@@ -246,7 +246,7 @@ SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there a
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
-AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|shouldn'?t|should not|mustn'?t|must not|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|shouldn'?t|should not|mustn'?t|must not|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?(?:anywhere\s+)?"
                       r"(?:through|via|past|by|near|across|along|down|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past|along))?|cross(?:es|ing)?)"
                       r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring|steer|steering|head|heading|loop|looping)\s+around"

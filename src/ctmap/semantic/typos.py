@@ -88,12 +88,18 @@ def distance1(a: str, b: str) -> bool:
     return edit1(a, b) is not None
 
 
+def _doubled(word: str, target: str) -> bool:
+    """``word`` is ``target`` with one of its letters typed twice ("avoiid", "unnder")."""
+    return len(word) == len(target) + 1 and any(word[:i] + word[i + 1:] == target and word[i] == word[i - 1]
+                                                for i in range(1, len(word)))
+
+
 @lru_cache(maxsize=16384)
 def _nearest(word: str, targets: frozenset) -> str | None:
-    # a 5-letter target only for a letter left out or two swapped ("nevr", "aviod"): "fever" is a word of its
-    # own, not "never"
-    hits = sorted((t for t in targets if len(t) >= 5 and edit1(word, t) in (("drop", "add", "change", "swap")
-                   if len(t) >= 6 else ("drop", "swap"))), key=lambda t: (-len(t), t))
+    # a 5-letter target only for a letter left out, two swapped or one doubled ("nevr", "aviod", "avoiid"):
+    # "fever" is a word of its own, not "never"
+    hits = sorted((t for t in targets if len(t) >= 5 and (edit1(word, t) in (("drop", "add", "change", "swap")
+                   if len(t) >= 6 else ("drop", "swap")) or _doubled(word, t))), key=lambda t: (-len(t), t))
     if len(hits) > 1 and len({t[:4] for t in hits}) == 1:  # one word family ("fastes": fastest or faster)
         return hits[0]
     return hits[0] if len(hits) == 1 else None
