@@ -276,3 +276,15 @@ def test_weakest_reading_anywhere_near_likely_to_and_nothing_too_long(twin):
     assert parse_query("Sokos to Kinopalatsi where I'm unlikely to lose coverage", twin).objective == "coverage"
     assert parse_query("Sokos to Kinopalatsi, good reception, nothing too far", twin).objective == "balanced"
     _refuses(twin, "Sokos to Kinopalatsi, I'm likely to Forum")  # "likely to" a place reads nothing: no guess
+
+
+# ---------------------------------------------------------------- batch 8 of development set 6
+def test_a_lone_via_point_at_an_end_refuses(twin):
+    _refuses(twin, "from Sokos to Kinopalatsi via Sokos", "itself")
+    assert parse_query("Sokos -> Forum -> Sokos -> Kinopalatsi", twin).via  # passing the start again in a chain is a route
+
+
+def test_staying_strong_is_continuity_and_the_dark_is_refused(twin):
+    assert parse_query("Sokos to Kinopalatsi, I need the reception to remain solid", twin).objective == "coverage"
+    assert parse_query("Sokos to Kinopalatsi, strong reception", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, avoid unlit streets", "unlit")

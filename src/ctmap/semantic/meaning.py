@@ -132,6 +132,7 @@ SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|c
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
+                        r"|(?:stay|stays|staying|remain|remains|remaining)\s+(?:strong|good|solid|high|decent|stable|usable|reliable)"
                         r"|(?:keep|keeps|keeping)\s+(?:going|running|working|playing|streaming)"
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
                         r"reception|network|data|internet|coverage)\s+up"
@@ -179,7 +180,7 @@ CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing cross
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycling cycle ebike e-bike scooter e-scooter escooter
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
-scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient
+scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient dark unlit well-lit
 efficiently economical""".split())
 
 POSSESSIVE = {"my", "our", "his", "her", "their"}

@@ -349,6 +349,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         s, e = start[0], end[0]
         if abs(s.point[0] - e.point[0]) < 1e-9 and abs(s.point[1] - e.point[1]) < 1e-9:
             self.fail("the start and the destination are the same place")
+        if len(self.via) == 1 and self.via[0].point in (s.point, e.point):  # "from Forum to Kappeli via Kappeli"
+            self.fail(f"the via point {self.via[0].label} is the {'start' if self.via[0].point == s.point else 'destination'} "
+                      "itself; name a place to pass on the way")
         avoided = {n for n, _ in self.avoid}
         for p in [s, e] + self.via:  # "from Forum to Kappeli avoiding Kappeli": never a guess at which was meant
             if p.landmark in avoided:
