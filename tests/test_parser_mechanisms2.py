@@ -288,3 +288,25 @@ def test_staying_strong_is_continuity_and_the_dark_is_refused(twin):
     assert parse_query("Sokos to Kinopalatsi, I need the reception to remain solid", twin).objective == "coverage"
     assert parse_query("Sokos to Kinopalatsi, strong reception", twin).objective == "inverse-signal"
     _refuses(twin, "Sokos to Kinopalatsi, avoid unlit streets", "unlit")
+
+
+# ---------------------------------------------------------------- batch 10 of development set 6
+def test_the_parts_of_a_clause_read_apart_when_one_is_negated(twin):
+    assert parse_query("Sokos to Kinopalatsi, coverage isn't a priority but distance is", twin).objective == "shortest"
+    assert parse_query("Sokos to Kinopalatsi, no rush and no dead zones", twin).objective == "coverage"
+    _refuses(twin, "Sokos to Kinopalatsi, not in a hurry and not bothered about signal")  # everything given up
+
+
+def test_indifference_to_signal_is_given_up_beside_another_ask(twin):
+    assert parse_query("Sokos to Kinopalatsi, not bothered about reception, fastest", twin).objective == "shortest"
+    _refuses(twin, "Sokos to Kinopalatsi, not bothered about reception", "should not be")
+
+
+def test_colloquial_forms_of_batch_10(twin):
+    assert parse_query("Sokos to Kinopalatsi, the most coverage-friendly route", twin).objective == "inverse-signal"
+    assert parse_query("Sokos to Kinopalatsi, no coverage blind spots", twin).objective == "coverage"
+    assert parse_query("Sokos to Kinopalatsi, best signal, detour permitted up to 15%", twin).max_detour == pytest.approx(0.15)
+    assert parse_query("Sokos to Kinopalatsi, good reception without walking for ages", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, mainly quick, a bit of signal", twin).objective == "balanced"
+    assert parse_query("Sokos to Kinopalatsi, some signal", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, then back again", "round trips")

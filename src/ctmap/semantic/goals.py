@@ -39,12 +39,14 @@ class ObjectivePasses:
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
                 neg = re.search(rf"\b{NEG}$", before)
+                if neg and re.search(r"\b(?:and|but|so|though|although|yet|while|because)\b", before[neg.start():]):
+                    neg = None  # "no rush and no dead zones": the negator belongs to a part of its own
                 if neg and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
                     # "I don't need the strongest signal, just quick": refused below unless another objective is asked
                     self.negated.append((f"{before.split()[-1]} ... {m.group(0)}", name))
                     given_up.append((m.start() - len(before) + neg.start(), m.end()))  # "avoid the fastest": no area
                     continue
-                if re.search(rf"\b{NEG}$", before):
+                if neg:
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
                 got = name

@@ -86,11 +86,15 @@ CLAUSE_SPLIT = set("so but and though although yet because while whereas however
 HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"
                    r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
                    r"(?:roughly|nearly|almost|approximately|close to|more or less)\s+(?:the\s+)?(?:shortest|quickest|fastest|most direct)|"
+                   r"(?:mostly|mainly|largely|primarily)\s+(?:short|quick|fast|direct)|(?:some|a bit of|a little|at least some)\s+"
+                   r"(?:signal|reception|coverage|connectivity|bars)|"
                    r"(?:kind of|sort of|kinda|sorta|a bit|a little|somewhat|slightly)\s+(?:in\s+a\s+)?(?:rush|hurry|hurried|rushed|pressed for time)|"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
                    r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
                    r"[- ](?:connected|covered)|(?:signal|reception|coverage|connection|bars)\s+(?:is|stays|remains|being|still)\s+(?:still\s+)?"
                    r"(?:decent|okay|ok|acceptable|adequate|reasonable|usable|fine|alright|passable))\b")
+#: words of indifference: negated beside a signal word ("not fussed about signal") they give the signal up
+INDIFFERENT = set("fussed bothered concerned worried fussy picky care caring important matter matters priority needed necessary essential".split())
 #: "works best", "connects better": a degree of working (the strongest signal), not working at all (coverage)
 WORKS_BEST = re.compile(r"\b(?:works?|working|connects?|performs?)\s+(?:the\s+)?(best|better|strongest)\b")
 #: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
@@ -355,6 +359,15 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             cur.append(w)
     parts.append(cur)
     negated = any(any(w in NEGATORS for w in p) and any(w in cues or w in VOTE for w in p) for p in parts)
+    cued = [p for p in parts if any(w in cues or w in VOTE for w in p)]
+    if negated and len(cued) >= 2 and len(parts) <= 4:
+        # "not in a hurry but signal matters": each part read on its own; one asked and the others given up
+        reads = [read_clause(p, filler, landmark_words, asked=asked) for p in cued]
+        pos = {o for k, o, _ in reads if k == "objective"}
+        neg = {o for k, o, _ in reads if k == "negated"}
+        if all(k in ("objective", "negated") for k, _, _ in reads) and len(pos) == 1 and not pos & neg:
+            best = next(iter(pos))
+            return "objective", best, f"read as {best}, its parts apart ({', '.join(sorted(neg))} given up)"
     if len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated and HEDGE.search(" ".join(fixed)):
         return "objective", "balanced", "read as a balance: a moderated ask beside a second one"
     if not votes and not negated and asked and (set(asked) <= SIGNAL_OBJECTIVES or "coverage" in asked) and all(w in GENERIC for w in cues) \
@@ -374,6 +387,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
+    elif not votes and negated and any(w in INDIFFERENT for w in fixed):  # "I'm not fussed about signal": signal given up
+        return "negated", "inverse-signal", "the signal said not to matter"
     elif not votes and not negated and any(w in WEAKNESS for w in fixed):  # "the reception might get patchy": a remark
         return "unread", None, "it says the signal may be weak but not what the route should do about it"
     elif sure == "widest" and not votes:  # "the signal may get weak": the weakest point is asked for in words of its own

@@ -110,7 +110,7 @@ DETOUR_PATTERNS = [
     (re.compile(rf"{_QUANT}\s*({NUM})\s*(?:x|times)\s+(?:longer|as long|as far|the length)(?:{_SHORTEST_REF}|\s+as\s+(?:the\s+)?"
                 rf"(?:shortest|direct|most direct)(?:\s*(?:route|path|one|way|distance|length|option))?)?(?![\w.])"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s+as\s+(?:long|far)\b"), "twice"),
-    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
+    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:allowed|permitted|accepted|acceptable|ok|okay)\s+)?(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
     (re.compile(rf"{_PCT}\s*(?:max(?:imum)?|at most)\s+(?:detour|extra distance|extra walking|longer)"), "pct"),
@@ -175,7 +175,8 @@ _OBJECTIVE_PATTERNS = [
     ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?|dodg(?:e|es|ing))\s+(?:the\s+)?(?:any\s+)?(?:(?:worst|biggest|major|main)\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:never|not|no) more than (?:a few|several|some|a couple of)\s+(?:metres|meters|steps|seconds|moments) (?:without|with no|with (?:poor|weak|bad|low)) (?:signal|coverage|reception|connection)|"
                  r"(?:least|lowest|smallest|minimal|minimum)\s+(?:chance|risk|likelihood|probability|number)\s+of\s+(?:a\s+|any\s+|hitting\s+(?:a\s+)?)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
-                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|as little|as few|little|less|minimal|reduce|reducing)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
+                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|as little|as few|little|less|minimal|reduce|reducing)\s+(?:the\s+)?(?:any\s+)?"
+                 r"(?:(?:signal|coverage|network|reception)\s+(?=(?:black|blind)[- ]?spots?))?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
                  r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
@@ -199,7 +200,8 @@ _OBJECTIVE_PATTERNS = [
                  rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
                  r"|best of both"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
-                       r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality)?"
+                       r"some|a bit of|a little|at least some|"
+                       r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality|[- ]friendly|[- ]rich)?"
                        r"|as much (?:signal|reception|coverage|signal strength) as (?:possible|you can|it can)|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
     ("shortest", r"time is (?:of the essence|tight|limited|money)|right away|straight away|(?:got to|gotta|have to|need to) run|"
                  r"(?:i|we)\s+(?:have|'ve got|got)\s+no time|there'?s no time|the sooner the better|sooner rather than later|in a pinch|"
@@ -226,7 +228,9 @@ SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|
                          r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?|"
                          # "a bit longer is fine", "not the absolute shortest": near the shortest, not it
                          r"(?:a\s+(?:bit|little|tad)|slightly|somewhat)\s+(?:longer|further|farther)\s+(?:is|would be|'s)\s+(?:fine|ok|okay|acceptable|alright|no problem)|"
-                         r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest)\b")
+                         r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest|"
+                         # "don't make me walk forever", "without walking for ages"
+                         r"(?:(?:don'?t|do not|not)\s+(?:make|have)\s+(?:me|us)|without\s+(?:me\s+)?)\s*walk(?:ing)?\s+(?:forever|for ages|for miles|miles|too far|too long))\b")
 UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",
@@ -242,7 +246,7 @@ START_KW = ["starting from", "starting at", "start from", "start at", "start in"
              "current position", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
 END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
-SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
+SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop", "then back", "back again"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
