@@ -310,3 +310,18 @@ def test_colloquial_forms_of_batch_10(twin):
     assert parse_query("Sokos to Kinopalatsi, mainly quick, a bit of signal", twin).objective == "balanced"
     assert parse_query("Sokos to Kinopalatsi, some signal", twin).objective == "inverse-signal"
     _refuses(twin, "Sokos to Kinopalatsi, then back again", "round trips")
+
+
+# ---------------------------------------------------------------- batch 11 of development set 6
+def test_a_pair_beside_a_latlon_that_would_be_one_off_the_map_refuses(twin):
+    _refuses(twin, "from 60.1700, 24.9400 to 60.9, 24.5", "not on this map")
+    r = parse_query("from 60.1700, 24.9400 to (61, 25)", twin)  # whole metres in brackets: a local point
+    assert r.end == (61.0, 25.0)
+    assert parse_query("from 61.5, 25.0 to (300, 200)", twin).start == (61.5, 25.0)  # no latitude/longitude beside it
+
+
+def test_urgency_idioms_and_a_little_out_of_the_way(twin):
+    assert parse_query("Sokos to Kinopalatsi, every minute matters", twin).objective == "shortest"
+    assert parse_query("Sokos to Kinopalatsi, I have a bus to catch", twin).objective == "shortest"
+    assert parse_query("Sokos to Kinopalatsi, fine going slightly out of my way for good reception", twin).objective == "balanced"
+    _refuses(twin, "Sokos to Kinopalatsi, every second street", "second")  # no idiom: a unit-like word

@@ -104,6 +104,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         self.soft_length: str | None = None  # "not too long": length matters too
         self.both = False  # "both short and with good signal"
         self.chain = False  # "A -> B -> C": the places between the first and the last are via points
+        self.latlon_like: list[str] = []  # pairs read as metres that would be a latitude/longitude near the map
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
@@ -347,6 +348,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         if missing:
             self.fail("missing " + " and ".join(missing))
         s, e = start[0], end[0]
+        if self.latlon_like and any(lbl.startswith("lat ") for _, _, lbl in self.points):  # "from 60.17, 24.94 to 61.0, 25.0"
+            self.fail(f"'{self.latlon_like[0]}' beside a latitude/longitude reads as one too, but it is not on this map; "
+                      "give a point on the map (local metres in brackets, or a latitude/longitude on it)")
         if abs(s.point[0] - e.point[0]) < 1e-9 and abs(s.point[1] - e.point[1]) < 1e-9:
             self.fail("the start and the destination are the same place")
         if len(self.via) == 1 and self.via[0].point in (s.point, e.point):  # "from Forum to Kappeli via Kappeli"

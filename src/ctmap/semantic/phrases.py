@@ -203,7 +203,8 @@ _OBJECTIVE_PATTERNS = [
                        r"some|a bit of|a little|at least some|"
                        r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality|[- ]friendly|[- ]rich)?"
                        r"|as much (?:signal|reception|coverage|signal strength) as (?:possible|you can|it can)|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited|money)|right away|straight away|(?:got to|gotta|have to|need to) run|"
+    ("shortest", r"time is (?:of the essence|tight|limited|money)|every (?:single\s+)?(?:second|minute|moment) (?:counts|matters)|"
+                 r"(?:a|my|the|our)\s+(?:train|bus|flight|tram|ferry|plane|boat|connection)\s+to\s+catch|right away|straight away|(?:got to|gotta|have to|need to) run|"
                  r"(?:i|we)\s+(?:have|'ve got|got)\s+no time|there'?s no time|the sooner the better|sooner rather than later|in a pinch|"
                  r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
@@ -229,6 +230,7 @@ SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|
                          # "a bit longer is fine", "not the absolute shortest": near the shortest, not it
                          r"(?:a\s+(?:bit|little|tad)|slightly|somewhat)\s+(?:longer|further|farther)\s+(?:is|would be|'s)\s+(?:fine|ok|okay|acceptable|alright|no problem)|"
                          r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest|"
+                         r"(?:a\s+(?:little|bit)|slightly|somewhat)\s+out\s+of\s+(?:my|the|our)\s+way|"
                          # "don't make me walk forever", "without walking for ages"
                          r"(?:(?:don'?t|do not|not)\s+(?:make|have)\s+(?:me|us)|without\s+(?:me\s+)?)\s*walk(?:ing)?\s+(?:forever|for ages|for miles|miles|too far|too long))\b")
 UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")

@@ -67,16 +67,19 @@ class QuantityPasses:
             # "60.169 24.944": metres with 3 decimals, or a latitude/longitude on this map? never guess
             self.fail(f"'{m.group(0).strip()}' could be metres or a latitude/longitude on this map; say "
                       f"'lat {a}, lon {b}' or give metres as whole numbers, e.g. ({float(a):.0f}, {float(b):.0f})")
+        if all("." in v for v in (a, b)) and self._on_map_as_latlon(float(a), float(b), margin_m=300_000.0):
+            self.latlon_like.append(m.group(0).strip())  # "61.0, 25.0": beside a latitude/longitude, one off the map
         return self._add_point(float(a), float(b), f"({_fmt(a)}, {_fmt(b)})")
 
-    def _on_map_as_latlon(self, a: float, b: float, swap: bool = True) -> bool:
+    def _on_map_as_latlon(self, a: float, b: float, swap: bool = True, margin_m: float = 0.0) -> bool:
         crs = (self.twin.manifest.get("crs") or {}) if self.twin is not None else {}
         if not crs.get("epsg") or crs.get("origin_utm_m") is None:
             return False
         for lat, lon in ((a, b), (b, a)) if swap else ((a, b),):
             if -90 <= lat <= 90 and -180 <= lon <= 180:
                 x, y = (float(v) for v in self.twin.wgs84_to_local([lon, lat]))
-                if 0 <= x <= self.twin.nx * self.twin.cell_size and 0 <= y <= self.twin.ny * self.twin.cell_size:
+                w, h, d = self.twin.nx * self.twin.cell_size, self.twin.ny * self.twin.cell_size, margin_m
+                if -d <= x <= w + d and -d <= y <= h + d:
                     return True
         return False
 
