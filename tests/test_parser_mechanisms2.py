@@ -325,3 +325,27 @@ def test_urgency_idioms_and_a_little_out_of_the_way(twin):
     assert parse_query("Sokos to Kinopalatsi, I have a bus to catch", twin).objective == "shortest"
     assert parse_query("Sokos to Kinopalatsi, fine going slightly out of my way for good reception", twin).objective == "balanced"
     _refuses(twin, "Sokos to Kinopalatsi, every second street", "second")  # no idiom: a unit-like word
+
+
+# ---------------------------------------------------------------- batch 12 of development set 6
+def test_technical_field_forms(twin):
+    r = parse_query("src: Sokos, dst: Kinopalatsi, obj: coverage, T = -93 dBm", twin)
+    assert (r.landmarks, r.objective, r.threshold_dbm) == ({"start": "Sokos", "end": "Kinopalatsi"}, "coverage", -93.0)
+    assert parse_query("A* on the inverse-signal cost, Sokos to Kinopalatsi", twin).objective == "inverse-signal"
+    assert parse_query("Sokos to Kinopalatsi, the widest objective", twin).objective == "widest"
+    _refuses(twin, "Sokos to Kinopalatsi, obj: prettiest", "prettiest")
+    _refuses(twin, "Sokos to Kinopalatsi using Dijkstra", "dijkstra")  # a method alone: which cost, is not said
+
+
+def test_non_native_forms(twin):
+    assert parse_query("Sokos to Kinopalatsi, signal never weaker as -91 dBm", twin).threshold_dbm == -91.0
+    assert parse_query("Sokos to Kinopalatsi, best signal, 15 percent more long at most", twin).max_detour == pytest.approx(0.15)
+    r = parse_query("me at Sokos, want to Kinopalatsi, fast", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    r = parse_query("sokos 2 kinopalatsi, fastest", twin)
+    assert r.landmarks == {"start": "Sokos", "end": "Kinopalatsi"}
+    _refuses(twin, "from Sokos to Kinopalatsi, I have 2 dogs")  # "2" before no place's word stays a number
+
+
+def test_reporting_all_the_way_is_coverage(twin):
+    assert parse_query("Sokos to Kinopalatsi, my tracker keeps syncing the whole walk", twin).objective == "coverage"

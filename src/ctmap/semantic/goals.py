@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 
 from .meaning import CONTINUITY, HEDGE, read_clause
-from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .phrases import FIELD_OBJECTIVE, FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
 
@@ -29,7 +29,7 @@ class ObjectivePasses:
     # ------------------------------------------------------------ pass 3
     def extract_objectives(self, t: str) -> str:
         def named(m: re.Match) -> str:
-            name = m.group(1).replace(" ", "-")
+            name = next(g for g in m.groups() if g).replace(" ", "-")
             if name not in self.objectives:
                 self.objectives.append(name)
             return " | "
@@ -60,6 +60,10 @@ class ObjectivePasses:
             for a, b in reversed(given_up):
                 t = f"{t[:a]} | {t[b:]}"
             t = pat.sub(" | ", t)
+        for m in FIELD_OBJECTIVE.finditer(t):  # "objective: fun": a field word whose value no table read
+            if m.group(1) not in FILLER and m.group(1) not in ("default", "walking", "walk", "foot", "pedestrian"):
+                self.fail(f"'{m.group(0)}': '{m.group(1)}' is not an objective CTMap knows; say shortest, inverse-signal "
+                          "(strongest signal), coverage, widest, balanced or paper")
         bad = UNSUPPORTED.search(t)
         if bad:
             self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "

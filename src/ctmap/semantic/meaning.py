@@ -175,7 +175,8 @@ guest guests quest chest west east rest test nest pest vest zest crest lest jest
 #: what one does with a connection ("stream video the whole way": connected all the way is coverage)
 ACTIVITY = set("stream streaming video videos call calls calling zoom facetime meeting meetings download downloading "
                "upload uploading browsing gaming livestream livestreaming podcast music text texting message messages "
-               "messaging chat chatting whatsapp email emails emailing navigation navigating maps teams".split())
+               "messaging chat chatting whatsapp email emails emailing navigation navigating maps teams reporting tracking "
+               "syncing sending transmitting logging recording broadcasting".split())
 #: words of quality next to a signal word ("decent signal"): a wish for signal
 QUALITY = set("good great decent solid strong reliable excellent ok okay fine reasonable acceptable best better high".split())
 #: the ways a walk takes in general ("take the best-covered streets"): no place of their own in a clause
@@ -298,7 +299,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
-        if w in METHOD_WORDS and "paper" not in asked:  # "the paper is great": the paper's method named in a way the tables do not read
+        if w in METHOD_WORDS and "paper" not in asked and not (asked and w in ("dijkstra", "a*", "astar")):  # "Dijkstra on the inverse-signal cost": the search  # "the paper is great": the paper's method named in a way the tables do not read
             return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"

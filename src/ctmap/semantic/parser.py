@@ -132,6 +132,8 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
         t = DESCRIPTION.sub(" ", t)
+        names = self._landmark_tokens()  # "kinopalatsi 2 porthania": a texting "2" between a word and a place's word
+        t = re.sub(r"(?<=[a-z]) 2 (?=([a-z][a-z'\-]*))", lambda m: " to " if m.group(1) in names else m.group(0), t)
         lms = self.twin.landmarks if self.twin is not None else []
         t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"

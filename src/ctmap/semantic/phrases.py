@@ -75,7 +75,7 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
     re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+{_STRETCH})?|{_STRETCH})\s+"
                rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
-    re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
+    re.compile(rf"(?:minimum|min|threshold|floor|\bt(?=\s*[=:]))\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
                rf"(?:(?:be|stay|remain|is)\s+)?(?:of|at|=|:)?\s*(?:at least\s+)?({NUM}){_DBM}"),
 ]
 #: a floor without its unit, where a signal word and a negative plausible value leave no doubt ("signal above -85")
@@ -209,8 +209,11 @@ _OBJECTIVE_PATTERNS = [
                  r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
-NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
-                             r"(shortest|coverage|widest|balanced|inverse[- ]signal|paper)\b")
+NAMED_OBJECTIVE = re.compile(r"\b(?:(?:objective|obj|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
+                             r"(shortest|coverage|widest|balanced|inverse[- ]signal|paper)|(inverse[- ]signal)(?:\s+(?:cost|objective|metric|mode))?"
+                             r"|(shortest|coverage|widest|balanced)\s+(?:objective|cost|metric|mode))\b")
+#: a field word for the objective with a value that names none ("objective: fun", "obj=cheapest"): refused by name
+FIELD_OBJECTIVE = re.compile(r"\b(?:objective|obj|criterion|metric|optimi[sz]e for)\s*[:=]\s*([a-z][a-z'\-]*)")
 OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
 # "I prefer good signal over speed": the objective after "over" is the one given up (removed, with a note)
 PREFER_OVER = re.compile(r"\b((?:prefer(?:s|red|ring)?|prioriti[sz](?:e|es|ed|ing)|favou?r(?:s|ed|ing)?|put(?:s|ting)?)\b.{1,60}?)\s+(?:over|to|rather than|instead of|more than|before|above|ahead of)\s+"
@@ -241,12 +244,12 @@ OBJECTIVE_WORDS = {
 }
 
 # ---------------------------------------------------------------- pass 4: endpoints
-START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
+START_KW = ["src", "starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "standing at", "waiting at", "sitting at", "located at",
              "we are at", "currently at", "my current location", "my location", "current location", "my position",
              "current position", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
-END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
+END_KW = ["dst", "dest", "ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
 SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop", "then back", "back again"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the

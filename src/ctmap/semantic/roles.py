@@ -61,6 +61,7 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"(?:^|(?<=[,.;:!?|]\s))(?:me|us)\s+(?:at|in)\b"), " from "),  # "me at Ateneum, want to Stockmann"
     (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?(?:sitting|standing|waiting|stuck|having\s+(?:a\s+)?(?:coffee|lunch|dinner|"
                 r"breakfast|drink|beer))\s+(?:in|at|inside)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),

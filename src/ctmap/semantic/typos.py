@@ -146,4 +146,6 @@ def expand_shorthand(text: str) -> str:
     text = re.sub(r"\batleast\b", "at least", re.sub(r"\batmost\b", "at most", text))
     text = re.sub(r"\b(more|less|longer|shorter|better|worse|higher|lower|stronger|weaker)\s+then\b", r"\1 than", text)
     text = re.sub(r"\b(short|quick|fast|direct|strong|good|decent)-?ish\b", r"fairly \1", text)  # "short-ish": a moderated ask
+    text = re.sub(r"\b(lower|weaker|worse|less|higher|stronger|better|more)\s+as\b(?=\s*[-+]?\d)", r"\1 than", text)  # "lower as -90"
+    text = re.sub(r"(\d\s*(?:%|percent))\s+more\s+long\b", r"\1 longer", text)  # "20 percent more long"
     return re.sub(r"(\d)\s*(?:dmb|dbn|dbms)\b", r"\1 dbm", text)
