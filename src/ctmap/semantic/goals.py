@@ -30,6 +30,8 @@ class ObjectivePasses:
     def extract_objectives(self, t: str) -> str:
         def named(m: re.Match) -> str:
             name = next(g for g in m.groups() if g).replace(" ", "-")
+            if re.search(rf"\b{NEG}$", t[max(0, m.start() - 30):m.start()]):  # "not the coverage objective"
+                self.fail(f"'{m.group(0)}' negated: say what the route should optimise")
             if name not in self.objectives:
                 self.objectives.append(name)
             return " | "
