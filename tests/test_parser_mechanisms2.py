@@ -349,3 +349,18 @@ def test_non_native_forms(twin):
 
 def test_reporting_all_the_way_is_coverage(twin):
     assert parse_query("Sokos to Kinopalatsi, my tracker keeps syncing the whole walk", twin).objective == "coverage"
+
+
+# ---------------------------------------------------------------- batch 14 of development set 6
+def test_signal_at_one_place_refuses_and_at_the_end_is_no_role(twin):
+    _refuses(twin, "from Sokos to Kinopalatsi, I need strong reception at the destination", "one place")
+    _refuses(twin, "from Sokos to Kinopalatsi, any route, good signal when I arrive", "one place")
+    r = parse_query("from Sokos to Kinopalatsi, in the end the strongest signal", twin)  # "in the end": no destination
+    assert r.landmarks["end"] == "Kinopalatsi" and r.objective == "inverse-signal"
+
+
+def test_priorities_in_order_and_maximal(twin):
+    assert parse_query("Sokos to Kinopalatsi, coverage first, speed second", twin).objective == "inverse-signal"
+    assert parse_query("Sokos to Kinopalatsi, distance first and reception next", twin).objective == "shortest"
+    assert parse_query("Sokos to Kinopalatsi, maximal reception", twin).objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, Forum first, speed second")  # a place first: no priority of two asks

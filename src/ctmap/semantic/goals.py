@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import re
 
-from .meaning import CONTINUITY, HEDGE, read_clause
+from .meaning import AT_ONE_PLACE, CONTINUITY, HEDGE, read_clause
 from .phrases import FIELD_OBJECTIVE, FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
@@ -52,6 +52,10 @@ class ObjectivePasses:
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
                 got = name
+                clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
+                if name in ("inverse-signal", "coverage", "widest") and AT_ONE_PLACE.search(clause):
+                    self.fail(f"'{m.group(0)} ... {AT_ONE_PLACE.search(clause).group(0)}': signal at one place is not "
+                              "something CTMap plans for; ask for the route's signal")
                 if name == "inverse-signal" and not SUPERLATIVE_SIGNAL.match(m.group(0)):
                     clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
                     if CONTINUITY.search(clause):  # "strong signal all the way": a good signal without a break
@@ -80,8 +84,8 @@ class ObjectivePasses:
         t = PREFER_OVER.sub(over, t)
 
         def more(m):  # "speed matters more than signal": the first asked for, the second given up
-            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') or m.group('len2') else 'the strongest signal'}")
-            return " shortest " if m.group("len") or m.group("len2") else " strongest signal "
+            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') or m.group('len2') or m.group('len3') else 'the strongest signal'}")
+            return " shortest " if m.group("len") or m.group("len2") or m.group("len3") else " strongest signal "
         t = MATTERS_MORE.sub(more, t)
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)

@@ -97,6 +97,8 @@ HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|
 INDIFFERENT = set("fussed bothered concerned worried fussy picky care caring important matter matters priority needed necessary essential".split())
 #: "works best", "connects better": a degree of working (the strongest signal), not working at all (coverage)
 WORKS_BEST = re.compile(r"\b(?:works?|working|connects?|performs?)\s+(?:the\s+)?(best|better|strongest)\b")
+#: signal asked for at one place of the walk only ("good coverage at the end", "when I arrive")
+AT_ONE_PLACE = re.compile(r"\b(?:at the (?:end|destination|start|finish|beginning)|when (?:i|we) (?:arrive|get there|get in)|on arrival|once (?:i'm|i am|we're) there)\b")
 #: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
 WEAKNESS = set("weak weaker patchy spotty poor bad flaky shaky dodgy terrible awful unusable crap rubbish".split())
 #: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
@@ -307,6 +309,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if nxt in ROUTE_NOUNS and w not in filler and w not in KNOWN_WORDS and correct(w) == w and w.isalpha():
             return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
+    if AT_ONE_PLACE.search(" ".join(fixed)) and any(w in GENERIC for w in fixed):  # "good coverage at the end": one place
+        return "unread", None, f"'{AT_ONE_PLACE.search(' '.join(fixed)).group(0)}': signal at one place is not something CTMap plans for; ask for the route's signal"
     # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
     objects = any(w in GENERIC or w in ACTIVITY or w in DEVICES or w in ("me", "us", "out") for w in fixed)  # "whatever works": no
     # "keep it from dropping", "don't let it cut out": what drops, cuts out or dies is the link spoken of ("if it works": no)

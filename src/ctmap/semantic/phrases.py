@@ -199,7 +199,7 @@ _OBJECTIVE_PATTERNS = [
                  rf"|(?:equal|even|same|fifty[- ]fifty)\s+(?:weight(?:ing)?|importance|priority|emphasis|attention)\s+(?:(?:on|to|for|between|of)\s+)?{_PAIR}"
                  rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
                  r"|best of both"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|maximal|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
                        r"some|a bit of|a little|at least some|"
                        r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality|[- ]friendly|[- ]rich)?"
                        r"|as much (?:signal|reception|coverage|signal strength) as (?:possible|you can|it can)|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
@@ -224,7 +224,8 @@ _LEN_W = r"(?:speed|time|distance|length|being (?:fast|quick)|getting there (?:f
 _SIG_W = r"(?:(?:the\s+|my\s+)?(?:signal|reception|coverage|connectivity|connection)(?:\s+(?:strength|quality))?)"
 MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matters|counts|is|are)\s+(?:much\s+|far\s+|way\s+|a lot\s+)?"
                           rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b"
-                          rf"|\b(?:(?P<len2>{_LEN_W})|{_SIG_W})\s+(?:over|before|ahead of|rather than|instead of)\s+(?:the\s+)?(?(len2){_SIG_W}|{_LEN_W})\b")
+                          rf"|\b(?:(?P<len2>{_LEN_W})|{_SIG_W})\s+(?:over|before|ahead of|rather than|instead of)\s+(?:the\s+)?(?(len2){_SIG_W}|{_LEN_W})\b"
+                          rf"|\b(?:(?P<len3>{_LEN_W})|{_SIG_W})\s+first\s*[,;]?\s*(?:and\s+|then\s+)?(?(len3){_SIG_W}|{_LEN_W})\s+(?:second|next|after|later)\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
 SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"

@@ -98,9 +98,9 @@ REWRITES = [
     # "from here (Forum)": the place in brackets is where "here" is
     (re.compile(r"\b(?:here|there)\s*\(\s*([^()<>]+?)\s*\)"), r" \1 "),
     # "Forum start, Kappeli end": a role word closing a clause after its place
-    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:start(?:ing)? point|start|origin)"
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)(?<!\bat the)(?<!\bin the)\s+(?:start(?:ing)? point|start|origin)"
                 r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 from \2 "),
-    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:end(?:ing)? point|end|destination|finish)"
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)(?<!\bat the)(?<!\bin the)\s+(?:end(?:ing)? point|end|destination|finish)"
                 r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 to \2 "),
     # "goal (x, y)", "goal: (x, y)": a point after "goal" is the destination ("goal: shortest" names the objective)
     (re.compile(r"\b(?:my\s+|our\s+|the\s+)?goal\s*(?:[:=]|is|is at)?\s*(?=<p\d+>)"), " destination "),
