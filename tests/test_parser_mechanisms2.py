@@ -364,3 +364,9 @@ def test_priorities_in_order_and_maximal(twin):
     assert parse_query("Sokos to Kinopalatsi, distance first and reception next", twin).objective == "shortest"
     assert parse_query("Sokos to Kinopalatsi, maximal reception", twin).objective == "inverse-signal"
     _refuses(twin, "Sokos to Kinopalatsi, Forum first, speed second")  # a place first: no priority of two asks
+
+
+def test_an_avoid_list_ends_at_a_clause_of_filler(twin):
+    r = parse_query("Sokos to Kinopalatsi, avoid Forum and keep good signal", twin)
+    assert [a["name"] for a in r.avoid][:1] == ["Forum"] and r.objective == "inverse-signal"
+    _refuses(twin, "Sokos to Kinopalatsi, avoid and keep good signal", "missing")  # no place at all after "avoid"

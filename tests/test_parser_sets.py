@@ -92,8 +92,8 @@ failures read and their families fixed by general rules): 100/100, 0 wrong. The 
 448/453 to 453/453 (two places with no role word, trade-off wording, "the signal never gets weak", "the least
 risky route for my connection", "RSS < -100 dBm never allowed").
 
-Development set 6 (tests/data/parser_dev6.jsonl, 560 phrasings) was written on
-reader6 in fourteen batches of 40, each scored before any rule for it was written (each after the rules for the
+Development set 6 (tests/data/parser_dev6.jsonl, 600 phrasings) was written on
+reader6 in fifteen batches of 40, each scored before any rule for it was written (each after the rules for the
 batch before): 32/40 right (2 wrong, 6 refused; the reader of main d27663c), then 35/40 (1
 wrong, 4 refused), 30/40 (1 wrong, 9 refused), 31/40 (5 wrong, 4 refused) and 32/40 (1 wrong, 6 refused, 1
 refusal not naming the problem), and a sixth in set 8's manner (coordinate forms, aliases, the paper,
@@ -113,10 +113,11 @@ thirteenth in the blind sets' everyday mix, scored after all the rules and given
 errors (the paper's method takes a detour limit; "Route: Forum. Destination: Kappeli."; "coverage but it's
 not critical"; a floor "where possible" is the coverage objective itself; "I'm visually impaired", a
 self-description, as set 7's h7-083 labels it), relabelled, and 1 real ("good coverage at the end" read as
-the strongest signal; "at the end" was read as a destination cue); 4 refused. Five labels were changed after the first score, each to the reader's documented policy: d6-113 "signal threshold -91" (a floor word before a negative level is read as dBm),
+the strongest signal; "at the end" was read as a destination cue); 4 refused; a fifteenth in the blind
+sets' everyday mix: 39/40, 0 wrong, 1 refused ("avoid Kaivopiha and keep good signal"). Five labels were changed after the first score, each to the reader's documented policy: d6-113 "signal threshold -91" (a floor word before a negative level is read as dBm),
 d6-159 "signal above -90 dBm and the shortest route" (a floor with the shortest route is coverage, ties by
 length), d6-161 "... at 3pm" (a time of day refuses, as dev2's e160) and d6-238 "Helsinki to Kappeli"
-("Helsinki" is the central station's merged alias in this twin), with d6-475 above. After: 554/560, 0 wrong; "so my navigation
+("Helsinki" is the central station's merged alias in this twin), with d6-475 above. After: 594/600, 0 wrong; "so my navigation
 app doesn't freeze", "I'm on a delivery bike... kidding, walking", "a maximum detour of 0.3x" and "keep it short
 but keep my bars up" (two unmoderated asks) still refuse.
 """
@@ -135,7 +136,7 @@ def twin():
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
-                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 560, 554)])
+                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

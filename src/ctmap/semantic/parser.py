@@ -310,8 +310,10 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         parts.append(cur)
         if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
             parts[0] = parts[0][1:]
-        for part in parts:
+        for k, part in enumerate(parts):
             part = _strip_leads(part)  # "stay off A and out of B", "avoid A or through B"
+            if k and all(w in FILLER for w in part):  # "avoid Kaivopiha and keep | ": the list ended at the first place
+                continue
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
