@@ -86,6 +86,40 @@ two landmark/area files, while reader5 was being written by another helper who n
 once before (main 07679eb): 85/100 right, 0 wrong, 15 refused; and once after reader5 (5913239): 90/100
 (Wilson 95 % CI 82.6-94.5), 0 wrong, 10 refused (counts only; its failures have not been read). The goal
 (>= 95 % on a blind set) is not met; this guards what the reader reaches on it.
+
+On branch reader6 set 8 became development data (scored at the start: 90/100, 0 wrong, 10 refused; its ten
+failures read and their families fixed by general rules): 100/100, 0 wrong. The same branch took dev5 from
+448/453 to 453/453 (two places with no role word, trade-off wording, "the signal never gets weak", "the least
+risky route for my connection", "RSS < -100 dBm never allowed").
+
+Development set 6 (tests/data/parser_dev6.jsonl, 600 phrasings) was written on
+reader6 in fifteen batches of 40, each scored before any rule for it was written (each after the rules for the
+batch before): 32/40 right (2 wrong, 6 refused; the reader of main d27663c), then 35/40 (1
+wrong, 4 refused), 30/40 (1 wrong, 9 refused), 31/40 (5 wrong, 4 refused) and 32/40 (1 wrong, 6 refused, 1
+refusal not naming the problem), and a sixth in set 8's manner (coordinate forms, aliases, the paper,
+constraints): 35/40 (1 wrong, 4 refused), and a seventh (typos of instruction words, questions, asides): 34/40
+(1 wrong, 5 refused), and an eighth of near misses that must refuse and edges of the new rules: 35/40 (3
+wrong: "via Kappeli" to Kappeli, "in the dark", "the signal to stay strong"; 1 refused, 1 refusal naming 'missing' where 'nothing after' was expected: d6-297's expected word corrected).
+A ninth, in the blind sets' everyday mix, was scored after all the rules and given none: 39/40, 0 wrong, 1
+refused ("the Danish embassy", a name the twin does not hold); a tenth (colloquial objectives and filler):
+33/40 (1 wrong: "mostly short, some signal" read as the shortest; 5 refused, 1 refusal not naming the
+problem); an eleventh (mixed): 34/40 (2 wrong: "to 61.0, 25.0" beside a latitude/longitude read as metres,
+"a little out of my way for better coverage" as the strongest signal; 2 refused, 2 refusals naming the
+problem in other words than expected, corrected); a twelfth (non-native English, technical field forms):
+30/40 (3 wrong: "objective: fun" answered, "keep my GPS tracker reporting all the way" not read as coverage,
+and "from Forum to to Kappeli", labelled malformed, read as meant: a label error, relabelled; 7 refused); a
+thirteenth in the blind sets' everyday mix, scored after all the rules and given none: 40/40; a fourteenth
+(combined constraints, name typos, priorities), labelled strictly: 29/40, 6 wrong, of which 5 were label
+errors (the paper's method takes a detour limit; "Route: Forum. Destination: Kappeli."; "coverage but it's
+not critical"; a floor "where possible" is the coverage objective itself; "I'm visually impaired", a
+self-description, as set 7's h7-083 labels it), relabelled, and 1 real ("good coverage at the end" read as
+the strongest signal; "at the end" was read as a destination cue); 4 refused; a fifteenth in the blind
+sets' everyday mix: 39/40, 0 wrong, 1 refused ("avoid Kaivopiha and keep good signal"). Five labels were changed after the first score, each to the reader's documented policy: d6-113 "signal threshold -91" (a floor word before a negative level is read as dBm),
+d6-159 "signal above -90 dBm and the shortest route" (a floor with the shortest route is coverage, ties by
+length), d6-161 "... at 3pm" (a time of day refuses, as dev2's e160) and d6-238 "Helsinki to Kappeli"
+("Helsinki" is the central station's merged alias in this twin), with d6-475 above. After: 594/600, 0 wrong; "so my navigation
+app doesn't freeze", "I'm on a delivery bike... kidding, walking", "a maximum detour of 0.3x" and "keep it short
+but keep my bars up" (two unmoderated asks) still refuse.
 """
 
 import pytest
@@ -101,8 +135,8 @@ def twin():
 @pytest.mark.parametrize("name,n,right", [("parser_dev2.jsonl", 161, 160), ("parser_heldout3.jsonl", 60, 60),
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
-                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 448),
-                                           ("parser_heldout8.jsonl", 100, 90)])
+                                           ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
+                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

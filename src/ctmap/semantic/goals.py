@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import re
 
-from .meaning import CONTINUITY, read_clause
-from .phrases import FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
+from .meaning import AT_ONE_PLACE, CONTINUITY, HEDGE, read_clause
+from .phrases import FIELD_OBJECTIVE, FILLER, MATTERS_MORE, NAMED_OBJECTIVE, NEG, OBJECTIVE_RES, OBJECTIVE_WORDS, PREFER_OVER, SOFT_LENGTH, STREETS_RE, UNSUPPORTED
 from .request import DEFAULT_OBJECTIVE, DEFAULT_THRESHOLD_DBM
 
 
@@ -29,7 +29,9 @@ class ObjectivePasses:
     # ------------------------------------------------------------ pass 3
     def extract_objectives(self, t: str) -> str:
         def named(m: re.Match) -> str:
-            name = m.group(1).replace(" ", "-")
+            name = next(g for g in m.groups() if g).replace(" ", "-")
+            if re.search(rf"\b{NEG}$", t[max(0, m.start() - 30):m.start()]):  # "not the coverage objective"
+                self.fail(f"'{m.group(0)}' negated: say what the route should optimise")
             if name not in self.objectives:
                 self.objectives.append(name)
             return " | "
@@ -39,15 +41,21 @@ class ObjectivePasses:
             for m in list(pat.finditer(t)):
                 before = t[max(0, m.start() - 30):m.start()]
                 neg = re.search(rf"\b{NEG}$", before)
+                if neg and re.search(r"\b(?:and|but|so|though|although|yet|while|because)\b", before[neg.start():]):
+                    neg = None  # "no rush and no dead zones": the negator belongs to a part of its own
                 if neg and not re.search(r"\b(?:not|never)\s+(?:only|just|merely|necessarily)\b", before):
                     # "I don't need the strongest signal, just quick": refused below unless another objective is asked
                     self.negated.append((f"{before.split()[-1]} ... {m.group(0)}", name))
                     given_up.append((m.start() - len(before) + neg.start(), m.end()))  # "avoid the fastest": no area
                     continue
-                if re.search(rf"\b{NEG}$", before):
+                if neg:
                     self.fail(f"'{before.split()[-1]} ... {m.group(0)}': negated objectives are not understood; "
                               "say what the route should optimise")
                 got = name
+                clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
+                if name in ("inverse-signal", "coverage", "widest") and AT_ONE_PLACE.search(clause):
+                    self.fail(f"'{m.group(0)} ... {AT_ONE_PLACE.search(clause).group(0)}': signal at one place is not "
+                              "something CTMap plans for; ask for the route's signal")
                 if name == "inverse-signal" and not SUPERLATIVE_SIGNAL.match(m.group(0)):
                     clause = re.split(r"[,.;!?|]", t[:m.start()])[-1] + " " + re.split(r"[,.;!?|]", t[m.end():])[0]
                     if CONTINUITY.search(clause):  # "strong signal all the way": a good signal without a break
@@ -58,6 +66,10 @@ class ObjectivePasses:
             for a, b in reversed(given_up):
                 t = f"{t[:a]} | {t[b:]}"
             t = pat.sub(" | ", t)
+        for m in FIELD_OBJECTIVE.finditer(t):  # "objective: fun": a field word whose value no table read
+            if m.group(1) not in FILLER and m.group(1) not in ("default", "walking", "walk", "foot", "pedestrian"):
+                self.fail(f"'{m.group(0)}': '{m.group(1)}' is not an objective CTMap knows; say shortest, inverse-signal "
+                          "(strongest signal), coverage, widest, balanced or paper")
         bad = UNSUPPORTED.search(t)
         if bad:
             self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
@@ -72,12 +84,15 @@ class ObjectivePasses:
         t = PREFER_OVER.sub(over, t)
 
         def more(m):  # "speed matters more than signal": the first asked for, the second given up
-            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') else 'the strongest signal'}")
-            return " shortest " if m.group("len") else " strongest signal "
+            self.notes.append(f"'{m.group(0)}': read as {'the shortest route' if m.group('len') or m.group('len2') or m.group('len3') else 'the strongest signal'}")
+            return " shortest " if m.group("len") or m.group("len2") or m.group("len3") else " strongest signal "
         t = MATTERS_MORE.sub(more, t)
         for m in list(SOFT_LENGTH.finditer(t)):
             self.soft_length = m.group(0)
         self.both = bool(re.search(r"\bboth\b", t))
+        self.hedged = HEDGE.search(t).group(0) if HEDGE.search(t) else None
+        # "strongest signal ... and shortest": two superlatives, which a detour limit does not reconcile
+        self.superlative_signal = bool(re.search(r"\b(?:strongest|best|highest|maximum|max|maximi[sz]e)\s+(?:possible\s+)?(?:signal|reception|coverage|connection|bars)", t))
         return SOFT_LENGTH.sub(" | ", t)
 
     def extract_streets(self, t: str) -> str:
@@ -137,6 +152,20 @@ class ObjectivePasses:
             if self.detour is not None and "shortest" in objs:
                 self.fail("'shortest' and a detour limit together are contradictory")
             return "coverage", assumed
+        if len(objs) > 1 and "shortest" in objs and objs <= {"shortest", "inverse-signal", "coverage"} and self.detour is None \
+                and getattr(self, "hedged", None) and not self.negated:
+            # "reasonably short but well connected", "quick, with decent signal": a moderated ask beside another is a trade-off
+            return "balanced", [f"'{self.hedged}' beside {' and '.join(OBJECTIVE_WORDS[o] for o in self.objectives)}: "
+                                "read as a balance of length and signal"]
+        if len(objs) == 2 and "shortest" in objs and objs & {"inverse-signal", "coverage"} and self.detour is not None and not self.negated \
+                and not self.superlative_signal:
+            # "quickest, but I can live with 10% more for better reception": the limit is how length is honoured
+            sig = next(iter(objs - {"shortest"}))
+            return sig, [f"the shortest route and {OBJECTIVE_WORDS[sig]} with a detour limit: read as {OBJECTIVE_WORDS[sig]} "
+                         f"at most {self.detour * 100:g}% longer than the shortest route"] + assumed
+        if len(objs) > 1 and "shortest" in objs and self.detour is not None:
+            self.fail("a detour limit together with the shortest route is contradictory (asked for "
+                      + " and ".join(OBJECTIVE_WORDS[o] for o in self.objectives) + " at once); say the strongest signal with the limit")
         if len(objs) > 1:
             if objs == {"coverage", "inverse-signal"}:
                 return "coverage", [f"'avoid dead zones' uses the default signal floor {DEFAULT_THRESHOLD_DBM:g} dBm"]

@@ -48,7 +48,8 @@ PROTOTYPES = {
                        "high signal power", "full bars on my phone", "reliable strong connection"],
     "coverage": ["avoid dead zones", "fewest dead spots", "do not lose connection", "never drop the signal",
                  "stay connected the whole way", "no signal outages", "where my phone works",
-                 "never offline", "always online", "uninterrupted coverage", "keep the connection stable"],
+                 "never offline", "always online", "uninterrupted coverage", "keep the connection stable",
+                 "least risk of losing my connection", "the signal never gets weak"],
     "shortest": ["shortest route", "as fast as possible", "quickest way", "i am in a hurry", "least walking distance",
                  "asap"],
     "balanced": ["balance distance and signal", "trade off length against signal", "a compromise between distance and reception"],
@@ -56,10 +57,11 @@ PROTOTYPES = {
 }
 
 VOTES = {
-    "shortest": "fast faster fastest quick quicker quickest quickly hurry rush rushing asap late soon direct short shorter "
+    "shortest": "fast faster fastest quick quicker quickest quickly hurry hurrying rush rushing rushed asap late soon direct short shorter "
                 "snappy pronto swift swiftly promptly brisk briskly rapidly "
                 "shortest speed speedy rapid hurried distance",
     "coverage": "dead no-go drop drops dropping dropout dropouts lose losing lost offline online connected disconnect cutting alive "
+                "die dies dying died risk risky riskiest risks "
                 "disconnected disconnection disconnections cut cuts outage outages gap gaps hole holes interruption "
                 "interruptions interrupted uninterrupted continuous works working dropped stable steady reachable "
                 "unreachable reachability service loss losses no-signal consistent consistently seamless unbroken",
@@ -71,7 +73,39 @@ VOTES = {
 }
 VOTE = {w: obj for obj, ws in VOTES.items() for w in ws.split()}
 #: coverage cues that are about a connection only with one in the clause ("lose my connection", not "I'm lost")
-NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working".split())
+NEEDS_OBJECT = set("lose losing lost drop drops dropping dropped cut cuts cutting works working die dies dying died".split())
+DROPS = set("drop drops dropping dropped cut cuts cutting die dies dying died".split())
+#: risk words are about the link only with one in the clause ("the least risky route for my call"; "a risky
+#: route" alone may mean traffic or crime, which CTMap does not plan for)
+NEEDS_OBJECT |= set("risk risky riskiest risks".split())
+#: words that close one part of a clause and open another ("I'm in a hurry so don't go crazy ..."): a
+#: negator negates the cues of its own part only
+CLAUSE_SPLIT = set("so but and though although yet because while whereas however".split())
+#: a moderated ask ("reasonably short", "fairly quick", "decent signal"): beside a second objective the
+#: query asks for a trade-off of the two (the balanced objective), not for either alone
+HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"
+                   r"sorta|more or less|not too)\s+(?:well[- ])?(?:short|quick|fast|direct|connected|covered|strong|good)|"
+                   r"(?:roughly|nearly|almost|approximately|close to|more or less)\s+(?:the\s+)?(?:shortest|quickest|fastest|most direct)|"
+                   r"(?:mostly|mainly|largely|primarily)\s+(?:short|quick|fast|direct)|(?:some|a bit of|a little|at least some)\s+"
+                   r"(?:signal|reception|coverage|connectivity|bars)|"
+                   r"(?:kind of|sort of|kinda|sorta|a bit|a little|somewhat|slightly)\s+(?:in\s+a\s+)?(?:rush|hurry|hurried|rushed|pressed for time)|"
+                   r"(?:decent|okay|ok|acceptable|adequate|reasonable|passable|fair|usable|half-decent)\s+(?:\w+\s+)?"
+                   r"(?:signal|reception|coverage|connection|connectivity|bars|network)|(?:decently|acceptably|adequately|reasonably)"
+                   r"[- ](?:connected|covered)|(?:signal|reception|coverage|connection|bars)\s+(?:is|stays|remains|being|still)\s+(?:still\s+)?"
+                   r"(?:decent|okay|ok|acceptable|adequate|reasonable|usable|fine|alright|passable))\b")
+#: words of indifference: negated beside a signal word ("not fussed about signal") they give the signal up
+INDIFFERENT = set("fussed bothered concerned worried fussy picky care caring important matter matters priority needed necessary essential".split())
+#: "works best", "connects better": a degree of working (the strongest signal), not working at all (coverage)
+WORKS_BEST = re.compile(r"\b(?:works?|working|connects?|performs?)\s+(?:the\s+)?(best|better|strongest)\b")
+#: signal asked for at one place of the walk only ("good coverage at the end", "when I arrive")
+AT_ONE_PLACE = re.compile(r"\b(?:at the (?:end|destination|start|finish|beginning)|when (?:i|we) (?:arrive|get there|get in)|on arrival|once (?:i'm|i am|we're) there)\b")
+#: words saying the signal is weak: a clause with one and no ask ("the reception might get patchy") remarks, it asks nothing
+WEAKNESS = set("weak weaker patchy spotty poor bad flaky shaky dodgy terrible awful unusable crap rubbish".split())
+#: length said not to matter ("don't care if it's longer", "even if it's a detour"): a negated ask for the shortest
+LENGTH_OK = re.compile(r"\b(?:(?:don'?t|do not|doesn'?t|does not|won'?t|wouldn'?t|never)\s+(?:really\s+)?(?:care|mind)\s+(?:if|that|whether|about)?\s*|"
+                       r"even\s+if\s+|no matter\s+(?:if\s+)?)(?:it'?s|it is|it gets|it'?ll be|it takes|the (?:route|walk|path) is|i walk|we walk|"
+                       r"i have to walk|walking)?\s*(?:a\s+)?(?:(?:bit|little|lot)\s+|much\s+|somewhat\s+|way\s+)?(?:longer|further|farther|"
+                       r"a detour|more|extra|how (?:long|far))\b(?:\s+(?:walk|route|path|way|detour|distance|walking))?")
 GENERIC = set("signal signals reception coverage connection connectivity network cellular data internet "
               "wifi 5g 4g 3g lte strength rss rssi rsrp radio bars covered link uplink downlink".split())
 #: what a connection is for ("my phone", "for my XR headset"): it says who asks, not what to optimise
@@ -104,6 +138,7 @@ SHORT_PHRASES = re.compile(r"\b(?:(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|c
 #: asking for signal without a break along the whole way is the coverage objective
 CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|time|route|trip|walk)|all along|everywhere|"
                         r"at all times|always|throughout|constantly|(?:stay|stays|staying|hold|holds|holding|keep|keeps) up"
+                        r"|(?:stay|stays|staying|remain|remains|remaining)\s+(?:strong|good|solid|high|decent|stable|usable|reliable)"
                         r"|(?:keep|keeps|keeping)\s+(?:going|running|working|playing|streaming)"
                         r"|(?:keep|keeps|keeping|hold|holds|holding)\s+(?:my|the|our|your)\s+(?:signal|bars|connection|"
                         r"reception|network|data|internet|coverage)\s+up"
@@ -114,7 +149,7 @@ CONTINUITY = re.compile(r"\b(?:(?:all|the whole|the entire)\s+(?:the\s+)?(?:way|
 MAKE_IT = re.compile(r"\b(?:make|keep|keeps|making|keeping)\s+(?:it|the\s+(?:route|walk|path|trip|way))\s+(?!up\b|going\b|coming\b)[a-z]")
 EVERY_STEP = re.compile(r"\b(?:at\s+)?(?:every|each)\s+(?:single\s+)?step(?:\s+of\s+the\s+way)?\b")
 SELF_DESCRIPTION = re.compile(r"(?:i'm|im|i am|we're|we are|as)\s+(?:a|an|just a|just an)\s+[a-z]+(?:\s+[a-z]+)?$")
-NEGATORS = {"no", "not", "never", "don't", "dont", "do", "without", "isn't", "doesn't", "won't", "nothing"}
+NEGATORS = {"no", "not", "never", "don't", "dont", "without", "isn't", "doesn't", "won't", "nothing"}
 #: what a negated clause may say and still ask nothing ("I don't mind", "no worries")
 NEGATED_HARMLESS = set("""mind care worries worry problem problems rush idea sure bother know knowing understand
 remember familiar pressure""".split())
@@ -141,7 +176,9 @@ harvest invest digest arrest attest manifest conquest earnest inquest midwest no
 guest guests quest chest west east rest test nest pest vest zest crest lest jest celebest""".split())
 #: what one does with a connection ("stream video the whole way": connected all the way is coverage)
 ACTIVITY = set("stream streaming video videos call calls calling zoom facetime meeting meetings download downloading "
-               "upload uploading browsing gaming livestream livestreaming podcast music".split())
+               "upload uploading browsing gaming livestream livestreaming podcast music text texting message messages "
+               "messaging chat chatting whatsapp email emails emailing navigation navigating maps teams reporting tracking "
+               "syncing sending transmitting logging recording broadcasting".split())
 #: words of quality next to a signal word ("decent signal"): a wish for signal
 QUALITY = set("good great decent solid strong reliable excellent ok okay fine reasonable acceptable best better high".split())
 #: the ways a walk takes in general ("take the best-covered streets"): no place of their own in a clause
@@ -150,7 +187,7 @@ CONSTRAINTS = set("""stairs steps turns turn traffic lights light crossing cross
 downhill crowd crowds crowded lit lighting safe safest safety shade shady indoor indoors outdoor rain dry
 wheelchair accessible accessibility stroller pram bike bikes biking bicycle cycling cycle ebike e-bike scooter e-scooter escooter
 moped motorbike motorcycle skateboard rollerblades segway car drive driving taxi noise quiet quietest
-scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient
+scenic view views cheap toll tolls elevator lift escalator ramp ramps sheltered shelter roofed cover efficient dark unlit well-lit
 efficiently economical""".split())
 
 POSSESSIVE = {"my", "our", "his", "her", "their"}
@@ -234,6 +271,19 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     ("where reception is", after "strongest") restates a signal objective among them (filler).
     """
     joined = " ".join(words)
+    ok = LENGTH_OK.search(joined)
+    if ok and (ok.start() > 0 or ok.end() < len(joined)):
+        rest = (joined[:ok.start()] + " " + joined[ok.end():]).split()
+        if says_something(rest, filler):
+            kind, obj, why = read_clause(rest, filler, landmark_words, after_place=False, asked=asked)
+            if kind == "objective" and obj in SIGNAL_OBJECTIVES:  # the length given up for the signal asked
+                return kind, obj, f"{why}; '{ok.group(0)}': length does not matter"
+            if kind != "filler":
+                return "unread", None, f"'{ok.group(0)}' beside '{' '.join(rest)}'"
+        return "negated", "shortest", "length said not to matter"
+    if WORKS_BEST.search(joined):  # "where my phone works best": how well it works is the signal's strength
+        words = WORKS_BEST.sub(r"\1 signal", joined).split()
+        joined = " ".join(words)
     if DEVICE_ADJ.search(joined):  # "a connected cane": what the device is, not how the route should be
         words = DEVICE_ADJ.sub(r"\1 ", joined).split()
         joined = " ".join(words)
@@ -251,7 +301,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
-        if w in METHOD_WORDS and "paper" not in asked:  # "the paper is great": the paper's method named in a way the tables do not read
+        if w in METHOD_WORDS and "paper" not in asked and not (asked and w in ("dijkstra", "a*", "astar")):  # "Dijkstra on the inverse-signal cost": the search  # "the paper is great": the paper's method named in a way the tables do not read
             return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
@@ -259,9 +309,13 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if nxt in ROUTE_NOUNS and w not in filler and w not in KNOWN_WORDS and correct(w) == w and w.isalpha():
             return "unread", None, f"'{w} {nxt}' describes the route in a way CTMap does not plan for"
     fixed = [correct(w) for w in words]
+    if AT_ONE_PLACE.search(" ".join(fixed)) and any(w in GENERIC for w in fixed):  # "good coverage at the end": one place
+        return "unread", None, f"'{AT_ONE_PLACE.search(' '.join(fixed)).group(0)}': signal at one place is not something CTMap plans for; ask for the route's signal"
     # losing, dropping, cutting out: of a connection, a call, a stream or the one who asks ("I'm lost" is not)
     objects = any(w in GENERIC or w in ACTIVITY or w in DEVICES or w in ("me", "us", "out") for w in fixed)  # "whatever works": no
-    cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects) or w in GENERIC]
+    # "keep it from dropping", "don't let it cut out": what drops, cuts out or dies is the link spoken of ("if it works": no)
+    it_drops = "it" in fixed and any(w in DROPS for w in fixed)
+    cues = [w for w in fixed if w in VOTE and (w not in NEEDS_OBJECT or objects or it_drops and w in DROPS) or w in GENERIC]
     about_me = bool(SELF_DESCRIPTION.match(" ".join(words)))  # "i'm a tourist": says who asks, not where
     for k, w in enumerate(words):
         if about_me:
@@ -270,6 +324,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             continue
         if w not in VOTE and w not in GENERIC and correct(w) == w and len(w) >= 5 and w in landmark_words:
             return "unread", None, f"'{w}' looks like a place name"
+    if not cues and LENGTH_OK.search(" ".join(fixed)):  # "don't care if it's longer": the shortest route is not asked for
+        return "negated", "shortest", "length said not to matter"
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
     if not cues and not short and any(w in ACTIVITY for w in fixed) and (
             CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words))):
@@ -298,8 +354,29 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         votes = {"balanced"}
     elif votes == {"inverse-signal", "coverage"} and continuity:
         votes = {"coverage"}  # "solid bars the whole walk": signal without a break is the coverage objective
-    negated = any(w in NEGATORS for w in fixed)
-    if not votes and not negated and asked and set(asked) <= SIGNAL_OBJECTIVES and all(w in GENERIC for w in cues):
+    # a negator negates the cues of its own part of the clause ("in a hurry so don't go crazy with it": not the hurry)
+    parts, cur = [], []
+    for w in fixed:
+        if w in CLAUSE_SPLIT:
+            parts.append(cur)
+            cur = []
+        else:
+            cur.append(w)
+    parts.append(cur)
+    negated = any(any(w in NEGATORS for w in p) and any(w in cues or w in VOTE for w in p) for p in parts)
+    cued = [p for p in parts if any(w in cues or w in VOTE for w in p)]
+    if negated and len(cued) >= 2 and len(parts) <= 4:
+        # "not in a hurry but signal matters": each part read on its own; one asked and the others given up
+        reads = [read_clause(p, filler, landmark_words, asked=asked) for p in cued]
+        pos = {o for k, o, _ in reads if k == "objective"}
+        neg = {o for k, o, _ in reads if k == "negated"}
+        if all(k in ("objective", "negated") for k, _, _ in reads) and len(pos) == 1 and not pos & neg:
+            best = next(iter(pos))
+            return "objective", best, f"read as {best}, its parts apart ({', '.join(sorted(neg))} given up)"
+    if len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated and HEDGE.search(" ".join(fixed)):
+        return "objective", "balanced", "read as a balance: a moderated ask beside a second one"
+    if not votes and not negated and asked and (set(asked) <= SIGNAL_OBJECTIVES or "coverage" in asked) and all(w in GENERIC for w in cues) \
+            and not any(w in OPTIMISE for w in fixed):  # "minimum signal" restates nothing ("the signal has been terrible" does)
         return "filler", None, "restates the signal objective"
     sims = similarities(" ".join(fixed))
     sure = None
@@ -315,6 +392,15 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
         if sure is not None and sure != best and not (continuity and {sure, best} == SIGNAL_PAIR):
             return "unread", None, f"its words and its meaning disagree ({best} vs {sure})"
         how = f"read as {best} from its words" + (f", and by meaning (similarity {s1:.2f})" if sure else "")
+    elif not votes and negated and any(w in INDIFFERENT for w in fixed):  # "I'm not fussed about signal": signal given up
+        return "negated", "inverse-signal", "the signal said not to matter"
+    elif not votes and not negated and any(w in WEAKNESS for w in fixed):  # "the reception might get patchy": a remark
+        return "unread", None, "it says the signal may be weak but not what the route should do about it"
+    elif sure == "widest" and not votes:  # "the signal may get weak": the weakest point is asked for in words of its own
+        return "unread", None, f"not sure what it asks for (nearest: widest, similarity {s1:.2f}, with no word for the weakest point)"
+    elif sure == "balanced" and len(votes) == 2 and "shortest" in votes and votes <= {"shortest"} | SIGNAL_PAIR and not negated:
+        best = sure  # "mostly distance but reception counts too": two asks the model reads as their trade-off
+        how = f"read as balanced: length and signal asked together, a trade-off by meaning (similarity {s1:.2f})"
     elif sure is not None and (not votes or sure in votes and votes <= SIGNAL_PAIR):  # two asks are never picked between
         best = sure
         how = f"read as {best} by meaning (similarity {s1:.2f})"

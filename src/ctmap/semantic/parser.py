@@ -48,7 +48,7 @@ from .goals import ObjectivePasses
 from .typos import correct_text, expand_shorthand
 from .quantities import QuantityPasses
 from .request import RouteRequest
-from .roles import arrows, joined_names, role_cues
+from .roles import arrows, joined_names, positional, role_cues
 from .resolve import VIA_TAILS, Place as _Place, PlaceResolution
 
 
@@ -104,6 +104,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         self.soft_length: str | None = None  # "not too long": length matters too
         self.both = False  # "both short and with good signal"
         self.chain = False  # "A -> B -> C": the places between the first and the last are via points
+        self.latlon_like: list[str] = []  # pairs read as metres that would be a latitude/longitude near the map
 
     # ------------------------------------------------------------ messages
     def understood(self) -> str:
@@ -131,6 +132,8 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t, fixes = correct_text(t, known=KNOWN_WORDS, protected=self._landmark_tokens())
         self.notes += [f"read '{a}' as '{b}'" for a, b in dict(fixes).items()]
         t = DESCRIPTION.sub(" ", t)
+        names = self._landmark_tokens()  # "kinopalatsi 2 porthania": a texting "2" between a word and a place's word
+        t = re.sub(r"(?<=[a-z]) 2 (?=([a-z][a-z'\-]*))", lambda m: " to " if m.group(1) in names else m.group(0), t)
         lms = self.twin.landmarks if self.twin is not None else []
         t = joined_names(t, self._landmark_tokens(), lambda w: match_landmark(w, lms, threshold=99.0) is not None)
         t = re.sub(r"\b(?:over|across|down|on|all the way|the rest of the way)\s+to\b", " to ", t)  # "over to the theatre"
@@ -141,7 +144,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     def assign_endpoints(self, t: str) -> None:
         t = re.sub(r"\b(want|wants|need|needs|like|have|has|how|trying|try|able|wish|plan|planning|afford|prefer|hope|"
                    r"hoping|love|going|got|ought|supposed|meant|mean|important|essential|nice|got|willing|happy|ready|"
-                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able)\s+to\b", r"\1", t)
+                   r"prepared|glad|fine|okay|ok|allowed|about|used|due|able|likely|unlikely|liable|apt|bound)\s+to\b", r"\1", t)
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         t = re.sub(r"\b(listen(?:ing)?|talk(?:ing)?|speak(?:ing)?|chat(?:ting)?|connected|tethered|paired|hooked up|according|"
                    r"thanks|compared|due|related|prior)\s+to\b", r"\1 with", t)  # "listening to a podcast": no destination
@@ -159,9 +162,18 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t = _comma_lists(VIA_RE.sub(" via ", t))
         tokens = re.findall(r"<p\d+>|[-+]?\d+(?:\.\d+)?(?![a-z0-9])|[a-z0-9][a-z0-9'\-]*|[,.;!?:|()%]", t)
         segments = _segments(tokens)
-        # a role word with nothing after it ("my connection to | drop" once the objective is read) where the
-        # same role is given a place elsewhere says nothing
-        segments = [(r, w) for r, w in segments if w or r not in ("start", "end")
+        if all(r is None for r, _ in segments):  # no role word: two places in the order written (:func:`.roles.positional`)
+            tokens, pair = positional(tokens, self._exact_place)
+            if pair:
+                self.notes.append(f"no role word: read '{self._show(pair[0].split())}' as the start and '{self._show(pair[1].split())}' as the destination, in the order written")
+                segments = _segments(tokens)
+        # a role word with nothing but filler after it ("my connection to | drop", "my phone to get the | on the way"
+        # once the objective is read) where the same role is given a place elsewhere says nothing; one that ends
+        # the query ("Forum to Kappeli to") is a query cut short
+        if tokens and tokens[-1] in ("to", "from", "via", "towards", "toward") or tokens[-2:-1] in (["to"], ["from"], ["via"]) and tokens[-1] in ".!?":
+            self.fail(f"the query ends with '{[w for w in tokens if w not in '.!?'][-1]}' and nothing after it; the place it "
+                      "leads to is missing (destination or start not complete)")
+        segments = [(r, w) for r, w in segments if r not in ("start", "end") or any(x not in FILLER for x in w)
                     or not any(r2 == r and any(x not in FILLER for x in w2) for r2, w2 in segments)]
         leftovers: list[str] = []
         for k, (role, words) in enumerate(segments):
@@ -169,8 +181,12 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 self._between(words)
             elif role in ("via", "avoid"):
                 self._waypoints(role, words)
-            elif role is None and words[:1] == ["then"] and len(words) > 1 and k and segments[k - 1][0] == "via":
-                self._waypoints("via", words[1:])  # "stop at Stockmann, then Sokos, finishing at Forum"
+            elif role is None and words[:1] == ["then"] and k and segments[k - 1][0] == "via":
+                rest = words[1:]  # "stop at Stockmann, then Sokos, finishing at Forum" ("then straight to Forum": no via)
+                while rest and rest[0] in ("straight", "directly", "right", "on", "onward", "onwards"):
+                    rest = rest[1:]
+                if rest:
+                    self._waypoints("via", rest)
             elif role is None:
                 # a place right before "to" ("the station to the library") is the start (unless one is given)
                 # (a clause of filler between them, "Kinopalatsi, please, from Forum", says nothing)
@@ -191,6 +207,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             self.fail(f"{', '.join(p.label for p in unassigned)}: not clear whether start or destination; "
                       "say 'from ... to ...'")
         ends = [p for p in self.places if p.role == "end"]
+        for p in [p for i, p in enumerate(ends) if any(q.point == p.point for q in ends[:i])]:  # "... then on to Kappeli"
+            self.places.remove(p)  # the destination said again is one destination
+            ends.remove(p)
         if len(ends) > 1 and (re.search(r"\bthen\b", t) or self.chain):  # "from A to B and then to C": B is a via point
             for p in ends[:-1]:
                 p.role = None
@@ -201,6 +220,15 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             if n > 1:
                 self.fail(f"more than one {role} given ({', '.join(p.label for p in self.places if p.role == role)})")
 
+    def _exact_place(self, words: list[str]) -> str | None:
+        """"place" when ``words`` name one place exactly (a point, or a landmark's whole name or alias), "ambiguous"
+        when they could name several, else None."""
+        if words[0] in FILLER and not re.fullmatch(r"<p\d+>", words[0]) and words[0] not in ARTICLES:
+            return None
+        amb: list[str] = []
+        got = self._resolve(words, strict=True, ambiguous=amb.append)
+        return "ambiguous" if amb else "place" if got is not None else None
+
     def _show(self, words: list[str]) -> str:
         """Words as the user wrote them (placeholders shown as their points)."""
         return " ".join(self.points[int(w[2:-1])][2] if re.fullmatch(r"<p\d+>", w) else w for w in words)
@@ -209,6 +237,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         place, rest = self._resolve_prefix(words)
         what = "start" if role == "start" else "destination"
         if place is None:
+            here = [w for w in words if w in ("here", "there", "somewhere", "anywhere")]
+            if here:  # "from here": where that is, the reader cannot know
+                self.fail(f"the {what} '{here[0]}' is not a place the reader can locate; name it (a known place or a point)")
             if not words or all(w in FILLER for w in words):
                 self.fail(f"the {what} is missing or not a known place or point")
             self.fail(f"the {what} '{self._show(words)}' is not a point or a known place "
@@ -279,8 +310,10 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         parts.append(cur)
         if parts and parts[0][:1] in (["both"], ["either"]):  # "avoiding both A and B"
             parts[0] = parts[0][1:]
-        for part in parts:
+        for k, part in enumerate(parts):
             part = _strip_leads(part)  # "stay off A and out of B", "avoid A or through B"
+            if k and all(w in FILLER for w in part):  # "avoid Kaivopiha and keep | ": the list ended at the first place
+                continue
             self._no_plural_kind(role, part)
             place, rest = self._resolve_prefix(part)
             if place is None:
@@ -319,8 +352,14 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         if missing:
             self.fail("missing " + " and ".join(missing))
         s, e = start[0], end[0]
+        if self.latlon_like and any(lbl.startswith("lat ") for _, _, lbl in self.points):  # "from 60.17, 24.94 to 61.0, 25.0"
+            self.fail(f"'{self.latlon_like[0]}' beside a latitude/longitude reads as one too, but it is not on this map; "
+                      "give a point on the map (local metres in brackets, or a latitude/longitude on it)")
         if abs(s.point[0] - e.point[0]) < 1e-9 and abs(s.point[1] - e.point[1]) < 1e-9:
             self.fail("the start and the destination are the same place")
+        if len(self.via) == 1 and self.via[0].point in (s.point, e.point):  # "from Forum to Kappeli via Kappeli"
+            self.fail(f"the via point {self.via[0].label} is the {'start' if self.via[0].point == s.point else 'destination'} "
+                      "itself; name a place to pass on the way")
         avoided = {n for n, _ in self.avoid}
         for p in [s, e] + self.via:  # "from Forum to Kappeli avoiding Kappeli": never a guess at which was meant
             if p.landmark in avoided:

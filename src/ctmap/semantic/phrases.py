@@ -43,28 +43,39 @@ METRE_PATTERNS = [
     re.compile(rf"[\(\[]\s*(?:x\s*[=:]\s*)?({NUM}){_UNIT_M}(?:\s*[,;]\s*|\s+)(?:y\s*[=:]\s*)?({NUM}){_UNIT_M}\s*[\)\]]"),
     re.compile(rf"\bx\s*[=:]?\s*({NUM}){_UNIT_M}\s*[,;]?\s*(?:and\s+)?y\s*[=:]?\s*({NUM}){_UNIT_M}"),
 ]
-#: "140 m east, 220 m north" (and north first): metres from the map's origin
+#: "140 m east, 220 m north" (and north first): metres from the map's origin ("... of the map origin" says so again)
+_OF_ORIGIN = r"(?:\s+(?:of|from)\s+(?:the\s+)?(?:map'?s?\s+|grid'?s?\s+|local\s+)?(?:origin|south[- ]?west corner|sw corner|corner))?"
 EAST_NORTH = [
-    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b"), False),
-    (re.compile(r"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b"), True),
+    (re.compile(rf"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\b{_OF_ORIGIN}"), False),
+    (re.compile(rf"\b(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+north\s*[,;]?\s*(?:and\s+)?(\d+(?:\.\d+)?)\s*(?:m|meters?|metres?)\s+east\b{_OF_ORIGIN}"), True),
 ]
 #: brackets holding one number, or three or more, and nothing else ("(100)", "(1, 2, 3)"): no point
 NOT_A_PAIR = re.compile(rf"[\(\[]\s*{NUM}(?:\s*[,;]\s*{NUM}){{2,}}\s*[\)\]]|(?<![\w])[\(\[]\s*{NUM}\s*(?:m|meters?|metres?)?\s*[\)\]]")
-BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w.%>])(?!\s*(?:%|percent|dbm|db\b))")
+BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_UNIT_M}(?![\w%>])(?!\.\d)(?!\s*(?:%|percent|dbm|db\b))")
 
 # ---------------------------------------------------------------- pass 2: constraints
+#: parts of a walk ("avoid any stretch weaker than -88 dBm")
+_STRETCH = r"(?:areas?|spots?|places?|parts?|stretch(?:es)?|sections?|segments?|bits?|zones?|patches|patch|legs?)"
 THRESHOLD_PATTERNS = [
+    # "RSS < -100 dBm never allowed", "anything under -95 dBm is a no-go": a level below which the route may not go
+    re.compile(rf"(?:(?:the\s+)?(?:signal|rss|rssi|reception|coverage|power|anything|nothing|levels?)\s+)?(?:under|below|weaker than|lower than|worse than)\s*({NUM}){_DBM}"
+               rf"\s+(?:is\s+|are\s+)?(?:never\s+(?:allowed|ok|okay|acceptable|permitted|tolerated)|not\s+(?:allowed|ok|okay|acceptable|permitted|tolerated)|"
+               rf"forbidden|unacceptable|off[- ]limits|(?:a\s+)?no[- ]go|banned|prohibited)"),
+    # "minimise the distance spent below -100 dBm": the metres under a floor, minimised (the coverage objective)
+    re.compile(rf"(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|fewest|least|less|as little|as few)\s+(?:the\s+)?(?:total\s+)?"
+               rf"(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
+               rf"(?:below|under|beneath|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
                rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
                rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
-               rf"nothing under|never less than|no lower than|not lower than|never lower than|never weaker than|never worse than|"
+               rf"nothing under|(?:never|not)\s+(?:be|go|get|fall|drop)\s+(?:worse|weaker|lower|less)\s+than|(?:never|not)\s+(?:be|go|get|fall|drop)\s+(?:below|under)|never less than|no lower than|not lower than|never lower than|never weaker than|never worse than|"
                rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
-    re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+(?:areas?|spots?|places?|parts?))?|areas?|spots?|places?|parts?)\s+"
+    re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+{_STRETCH})?|{_STRETCH})\s+"
                rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
-    re.compile(rf"(?:minimum|min|threshold|floor)\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
+    re.compile(rf"(?:minimum|min|threshold|floor|\bt(?=\s*[=:]))\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
                rf"(?:(?:be|stay|remain|is)\s+)?(?:of|at|=|:)?\s*(?:at least\s+)?({NUM}){_DBM}"),
 ]
 #: a floor without its unit, where a signal word and a negative plausible value leave no doubt ("signal above -85")
@@ -76,6 +87,9 @@ THRESHOLD_NO_UNIT = re.compile(
     r"(?!\s*(?:%|percent|m\b|meters?|metres?|km|dbw|mw|w\b))")
 #: "a quarter longer", "half again as far": a fraction of the shortest route as a percentage (before the detour patterns)
 FRACTION = re.compile(r"\b(?:a\s+|one\s+)?(tenth|fifth|quarter|third|half)(?:\s+again)?\b(?=\s+(?:(?:as\s+)?(?:longer|more|further|farther|extra)|(?:of\s+a\s+)?detour))")
+#: "detour at most a fifth", "extra distance of up to a quarter": the fraction after its detour word
+FRACTION_AFTER = re.compile(r"\b((?:detour|extra distance|extra walking|extra length)\s+(?:of\s+)?(?:at most|up to|max(?:imum)?|no more than|not more than|"
+                            r"under|within|of)?\s*)(?:a|one)\s+(tenth|fifth|quarter|third|half)\b")
 FRACTION_PCT = {"tenth": "10%", "fifth": "20%", "quarter": "25%", "third": f"{100 / 3!r}%", "half": "50%"}
 #: "signal threshold -95", "floor: -90": a floor word before a negative level, the unit left out
 THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsrp|reception|coverage|power)\s+)?(?:threshold|floor)\s*(?:of|at|=|:|is)?\s*"
@@ -84,28 +98,31 @@ THRESHOLD_WORD_NO_UNIT = re.compile(r"(?:(?:the\s+|my\s+)?(?:signal|rss|rssi|rsr
 DETOUR_LIMIT = re.compile(r"\b(detour|extra distance|extra length)\s+(?:limit|cap|budget|allowance|tolerance|factor|maximum|max|"
                           r"capped at|capped to|limited to|of up to)\b")
 DETOUR_PATTERNS = [
+    (re.compile(rf"(?:keep|keeping|limit|limiting|cap|capping|hold|holding)\s+(?:the\s+|my\s+|any\s+)?(?:detour|extra distance|extra walking|extra length)\s+"
+                rf"(?:to|at|under|below|within)\s*(?:a\s+max(?:imum)?\s+of\s+)?{_PCT}"), "pct"),
+    # a negated limit first: "don't make it more than 25% longer" (before "25% longer" alone)
+    (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
+                rf"(?:walk|go|travel|accept|tolerate|do|add|take|make\s+(?:it|the\s+(?:route|walk|path|trip))(?:\s+be)?|let\s+(?:it|the\s+(?:route|walk|path|trip))\s+be|be)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
+                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
                 rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"{_QUANT}?\s*({NUM})\s*(?:x|times)\s+(?:the\s+)?(?:detour|route length)(?:\s+(?:at most|max(?:imum)?|tops|limit))?(?![\w.])"), "factor"),
     (re.compile(rf"{_QUANT}\s*({NUM})\s*(?:x|times)\s+(?:longer|as long|as far|the length)(?:{_SHORTEST_REF}|\s+as\s+(?:the\s+)?"
                 rf"(?:shortest|direct|most direct)(?:\s*(?:route|path|one|way|distance|length|option))?)?(?![\w.])"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s+as\s+(?:long|far)\b"), "twice"),
-    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
+    (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:allowed|permitted|accepted|acceptable|ok|okay)\s+)?(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
     (re.compile(rf"{_PCT}\s*(?:max(?:imum)?|at most)\s+(?:detour|extra distance|extra walking|longer)"), "pct"),
     (re.compile(rf"(?:(?:not|never|don'?t|do not)\s+(?:go\s+|walk\s+)?more than|{_QUANT})\s*{_PCT}\s*out of (?:the|my|our) way"), "pct"),
     (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
-    (re.compile(rf"(?:(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
+    (re.compile(rf"(?:\b(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+|of\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "factor"),
     (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s*(?:as\s+long\s+as\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
                 rf"(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?"), "twice"),
-    (re.compile(rf"(?:walk|walking|go|going|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
-                rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
-    (re.compile(rf"(?:won'?t|will not|wouldn'?t|would not|don'?t|do not|can'?t|cannot|not|never|refuse to)\s+(?:want\s+to\s+|like\s+to\s+)?"
-                rf"(?:walk|go|travel|accept|tolerate|do|add|take)?\s*(?:more than|over|beyond)\s*{_PCT}\s*(?:more|further|farther|extra|longer)"
+    (re.compile(rf"(?:walk|walking|go|going|live with|living with|accept|accepting|tolerate|tolerating|allow|allowing|take|do)\s+(?:up to\s+|at most\s+)?{_PCT}\s*(?:more|further|farther|extra|longer)"
                 rf"(?:\s+(?:walking|distance))?{_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"{_PCT}\s*(?:more|extra|longer|further|farther)(?:\s+(?:walking|distance|length|of a detour|detour))?\s+(?:is|would be|are|will be)\s+"
                 rf"(?:ok|okay|fine|acceptable|alright|all right|allowed|no problem)"), "pct"),
@@ -117,21 +134,32 @@ DETOUR_PATTERNS = [
 
 # ---------------------------------------------------------------- pass 3: objectives
 _LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
-_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection)"
+_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 #: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
 #: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
-_MINW = r"(?:weakest|worst|lowest|minimum|min|poorest|bottleneck)(?:[- ]case)?"
-_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars)"
+_MINW = r"(?:weakest|worst|lowest|smallest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
+_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars|readings?|values?)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
-         r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?)")
+         r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
+         # "the worst spot should still have decent signal": the weakest point's signal good enough
+         r"(?:still\s+)?(?:have|has|get|gets|with|keep|keeps)\s+(?:a\s+)?(?:decent|good|strong|ok|okay|usable|acceptable|solid)\s+(?:signal|reception|coverage|bars))")
 WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
+#: the signal said never to get weak ("I don't want the signal to ever get weak", "so my signal never goes bad",
+#: "without the reception ever getting poor"): signal without a weak stretch is the coverage objective; the
+#: negation is part of the phrase (so it is not read as a negated objective)
+_SIGW = r"(?:the\s+|my\s+|our\s+)?(?:signal|reception|coverage|connection|connectivity|network|bars|5g|4g|lte)"
+_WEAK = (r"(?:get|gets|getting|go|goes|going|become|becomes|becoming|turn|turns|turning|be|is|being|fall|falls|falling|grow|grows)\s+"
+         r"(?:too\s+|very\s+|really\s+|that\s+|super\s+)?(?:weak|bad|poor|low|patchy|spotty|shaky|unusable|terrible|awful|flaky|dodgy)")
+NEVER_WEAK = (rf"(?:(?:don'?t|do not|doesn'?t|does not|won'?t|never|wouldn'?t)\s+(?:want|like|let|allow|need)\s+|without\s+)(?:it\s+for\s+)?{_SIGW}\s+(?:to\s+)?(?:ever\s+)?{_WEAK}"
+              rf"|{_SIGW}\s+(?:(?:to|should|must|may|can|will|would|shall)\s+)?(?:never|not ever|shouldn'?t|mustn'?t|won'?t|can'?t|cannot|doesn'?t|does not|should not|must not|will not)\s+(?:ever\s+)?{_WEAK}")
 _OBJECTIVE_PATTERNS = [
+    ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
               r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
@@ -144,16 +172,18 @@ _OBJECTIVE_PATTERNS = [
                r"reception|coverage|of|the|on|along|route|way|case)\s+){0,4}"
                r"(?:(?:should|must|has to|needs to|to)\s+)?(?:(?:be|stay|remain|is)\s+)?as\s+(?:strong|high|good)\s+as\s+possible"
                r"|(?:keep|keeps|make|makes|keeping|making)\s+(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest)\s+(?:[a-z]+\s+){0,4}(?:as\s+)?(?:strong|high|good)(?:\s+as\s+possible)?"),
-    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?)\s+(?:the\s+)?(?:any\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
+    ("coverage", r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|skip(?:ping)?|dodg(?:e|es|ing))\s+(?:the\s+)?(?:any\s+)?(?:(?:worst|biggest|major|main)\s+)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
                  r"(?:never|not|no) more than (?:a few|several|some|a couple of)\s+(?:metres|meters|steps|seconds|moments) (?:without|with no|with (?:poor|weak|bad|low)) (?:signal|coverage|reception|connection)|"
                  r"(?:least|lowest|smallest|minimal|minimum)\s+(?:chance|risk|likelihood|probability|number)\s+of\s+(?:a\s+|any\s+|hitting\s+(?:a\s+)?)?(?:signal\s+)?dead[- ]?(?:zones?|spots?|areas?)|"
-                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without)\s+(?:the\s+)?(?:any\s+)?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
+                 r"(?:avoid(?:ing|s)?|minimi[sz]e|minimi[sz]ing|fewest|least|no|without|as little|as few|little|less|minimal|reduce|reducing)\s+(?:the\s+)?(?:any\s+)?"
+                 r"(?:(?:signal|coverage|network|reception)\s+(?=(?:black|blind)[- ]?spots?))?(?:dead[- ]?zones?|outages?|coverage (?:holes?|gaps?)|signal (?:holes?|gaps?|loss)|no[- ](?:signal|coverage|reception) (?:areas?|zones?|spots?)|(?:black|blind)[- ]?spots?|"
                  r"(?:weak|poor|bad|low)[- ](?:signal|coverage|reception)(?: (?:areas?|zones?|spots?|patches))?|weak (?:spots?|areas?|zones?|patches)|"
                  r"(?:signal |radio )?shadows?|shadowed areas?|blockages?|drop[- ]?outs?|disconnections?|"
                  r"(?:metres|meters|time|distance)(?: spent| walked)? (?:without|below|out of|with no|in) (?:(?:weak|poor|bad|low) )?(?:signal|coverage|reception|dead[- ]?(?:zones?|spots?))|"
                  r"(?:metres|meters|distance|stretches|time) (?:of|with) (?:weak|poor|bad|low|no|patchy|spotty) (?:signal|coverage|reception)|"
-                 r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity))"
-                 r"|(?:fewest|least|minimum)\s+(?:metres|meters|distance)\s+(?:below|under)\s+(?:the\s+)?threshold|outage[- ]aware|coverage[- ]aware"
+                 r"(?:areas?|zones?|spots?|places?|parts?|stretches|stretch) (?:without|with no|with (?:poor|weak|bad|low)|lacking) (?:signal|coverage|reception|connectivity|bars|service|network|data))"
+                 r"|(?:fewest|least|minimum|minimi[sz]e|minimi[sz]ing|reduce|reducing|as little|as few|less)\s+(?:the\s+)?(?:metres|meters|distance|time|walking)\s+(?:spent\s+|walked\s+)?"
+                 r"(?:below|under|beneath)\s+(?:the\s+threshold|the\s+floor|it|that|this|that level|this level)|outage[- ]aware|coverage[- ]aware"
                  r"|(?:avoid(?:ing|s)?|skip(?:ping)?|no|without|not through|not via)\s+(?:the\s+|any\s+)?(?:places?|areas?|spots?|parts?|stretch(?:es)?|streets?|zones?|sections?)\s+"
                  r"(?:where|with|in which)\s+(?:the\s+|my\s+)?(?:signal|coverage|reception|connection|network|5g|4g)\s+(?:disappears|drops|dies|fails|vanishes|"
                  r"cuts out|goes|is (?:weak|poor|bad|low|gone|patchy|spotty|lost)|gets (?:weak|bad|lost)|is lost)"
@@ -169,15 +199,21 @@ _OBJECTIVE_PATTERNS = [
                  rf"|(?:equal|even|same|fifty[- ]fifty)\s+(?:weight(?:ing)?|importance|priority|emphasis|attention)\s+(?:(?:on|to|for|between|of)\s+)?{_PAIR}"
                  rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
                  r"|best of both"),
-    ("inverse-signal", r"(?:strongest|best|highest|maximum|max|strong|good|great|excellent|most|maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality)?"
+    ("inverse-signal", r"(?:strongest|best|highest|maximum|maximal|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
+                       r"some|a bit of|a little|at least some|"
+                       r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality|[- ]friendly|[- ]rich)?"
                        r"|as much (?:signal|reception|coverage|signal strength) as (?:possible|you can|it can)|best[- ]connected|(?:best|better|well)[- ]covered|most (?:reliable|stable|robust|connected)|well[- ]connected|strongest|signal[- ]aware|connectivity[- ]aware|signal[- ]optimi[sz]ed"),
-    ("shortest", r"time is (?:of the essence|tight|limited|money)|right away|straight away|(?:got to|gotta|have to|need to) run|"
+    ("shortest", r"time is (?:of the essence|tight|limited|money)|every (?:single\s+)?(?:second|minute|moment) (?:counts|matters)|"
+                 r"(?:a|my|the|our)\s+(?:train|bus|flight|tram|ferry|plane|boat|connection)\s+to\s+catch|right away|straight away|(?:got to|gotta|have to|need to) run|"
                  r"(?:i|we)\s+(?:have|'ve got|got)\s+no time|there'?s no time|the sooner the better|sooner rather than later|in a pinch|"
                  r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
-NAMED_OBJECTIVE = re.compile(r"\b(?:objective|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
-                             r"(shortest|coverage|widest|balanced|inverse[- ]signal|paper)\b")
+NAMED_OBJECTIVE = re.compile(r"\b(?:(?:objective|obj|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
+                             r"(shortest|coverage|widest|balanced|inverse[- ]signal|paper)|(inverse[- ]signal)(?:\s+(?:cost|objective|metric|mode))?"
+                             r"|(shortest|coverage|widest|balanced)\s+(?:objective|cost|metric|mode))\b")
+#: a field word for the objective with a value that names none ("objective: fun", "obj=cheapest"): refused by name
+FIELD_OBJECTIVE = re.compile(r"\b(?:objective|obj|criterion|metric|optimi[sz]e for)\s*[:=]\s*([a-z][a-z'\-]*)")
 OBJECTIVE_RES = [(name, re.compile(rf"\b(?:{pat})\b")) for name, pat in _OBJECTIVE_PATTERNS]
 # "I prefer good signal over speed": the objective after "over" is the one given up (removed, with a note)
 PREFER_OVER = re.compile(r"\b((?:prefer(?:s|red|ring)?|prioriti[sz](?:e|es|ed|ing)|favou?r(?:s|ed|ing)?|put(?:s|ting)?)\b.{1,60}?)\s+(?:over|to|rather than|instead of|more than|before|above|ahead of)\s+"
@@ -187,13 +223,21 @@ PREFER_OVER = re.compile(r"\b((?:prefer(?:s|red|ring)?|prioriti[sz](?:e|es|ed|in
 _LEN_W = r"(?:speed|time|distance|length|being (?:fast|quick)|getting there (?:fast|quickly)|a short(?:er)? (?:walk|route))"
 _SIG_W = r"(?:(?:the\s+|my\s+)?(?:signal|reception|coverage|connectivity|connection)(?:\s+(?:strength|quality))?)"
 MATTERS_MORE = re.compile(rf"\b(?:(?P<len>{_LEN_W})|(?P<sig>{_SIG_W}))\s+(?:matters|counts|is|are)\s+(?:much\s+|far\s+|way\s+|a lot\s+)?"
-                          rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b")
+                          rf"(?:more(?:\s+important)?|the priority)(?:\s+to\s+(?:me|us))?\s+(?:than|over)\s+(?:the\s+)?(?(len){_SIG_W}|{_LEN_W})\b"
+                          rf"|\b(?:(?P<len2>{_LEN_W})|{_SIG_W})\s+(?:over|before|ahead of|rather than|instead of)\s+(?:the\s+)?(?(len2){_SIG_W}|{_LEN_W})\b"
+                          rf"|\b(?:(?P<len3>{_LEN_W})|{_SIG_W})\s+first\s*[,;]?\s*(?:and\s+|then\s+)?(?(len3){_SIG_W}|{_LEN_W})\s+(?:second|next|after|later)\b")
 # "not too long", "without a big detour": length matters too; with a signal objective the reader plans a balance
-SOFT_LENGTH = re.compile(r"\b(?:not (?:too|overly|very|that|excessively) (?:long|far|roundabout)|"
+SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|is not|shouldn't|should not|won't|will not|don't|do not|mustn't)(?:\s+(?:get|be|become|end up|go|grow|turn out|make it|make the (?:route|walk|trip)))?(?:\s+being)? (?:too|overly|very|that|excessively|crazy) (?:long|far|roundabout)|"
                          r"(?:without going|not going|without|not)\s+(?:too\s+)?far\s+out of (?:the|my|our) way|"
-                         r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detour|"
-                         r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?)\b")
-UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
+                         r"(?:without|not|no) (?:a |too much of a |too big a |much of a )?(?:big |long |large |huge |major )?detours?|"
+                         r"(?:a |with |only )?(?:small|little|slight|short|minor|modest) detours?(?: only)?|"
+                         # "a bit longer is fine", "not the absolute shortest": near the shortest, not it
+                         r"(?:a\s+(?:bit|little|tad)|slightly|somewhat)\s+(?:longer|further|farther)\s+(?:is|would be|'s)\s+(?:fine|ok|okay|acceptable|alright|no problem)|"
+                         r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest|"
+                         r"(?:a\s+(?:little|bit)|slightly|somewhat)\s+out\s+of\s+(?:my|the|our)\s+way|"
+                         # "don't make me walk forever", "without walking for ages"
+                         r"(?:(?:don'?t|do not|not)\s+(?:make|have)\s+(?:me|us)|without\s+(?:me\s+)?)\s*walk(?:ing)?\s+(?:forever|for ages|for miles|miles|too far|too long))\b")
+UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",
     "coverage": "the fewest metres below the signal threshold", "balanced": "a balance of length and signal",
@@ -201,27 +245,28 @@ OBJECTIVE_WORDS = {
 }
 
 # ---------------------------------------------------------------- pass 4: endpoints
-START_KW = ["starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
+START_KW = ["src", "starting from", "starting at", "start from", "start at", "start in", "starting point", "start point", "beginning at",
              "begin at", "leaving from", "leave from", "departing from", "depart from", "i'm at", "i am at", "we're at",
              "standing at", "waiting at", "sitting at", "located at",
              "we are at", "currently at", "my current location", "my location", "current location", "my position",
              "current position", "origin", "departure point", "departure", "from", "leaving", "departing", "start"]
-END_KW = ["ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
+END_KW = ["dst", "dest", "ending at", "end at", "end up at", "end point", "endpoint", "ending point", "arriving at", "arrive at", "heading to", "headed to", "heading for",
            "destination", "arrival point", "arrival", "finish point", "finishing point", "finish", "towards", "toward", "into", "until", "till", "reaching", "reach", "be at", "to", "end"]
-SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop"]
+SUPPORTED_NOT = ["and back", "round trip", "return trip", "and return", "there and back", "loop", "then back", "back again"]
 # via points and areas to avoid: phrases rewritten to the role words "avoid" and "via" before the
 # endpoints pass ("not through X", "keep away from X", "without passing X" -> avoid X; "passing by X",
 # "by way of X", "stopping at X" -> via X)
-AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|shouldn'?t|should not|mustn'?t|must not|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?"
+AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|shouldn'?t|should not|mustn'?t|must not|never|not|without|no)\s+(?:[a-z']+\s+){0,2}?(?:anywhere\s+)?"
                       r"(?:through|via|past|by|near|across|along|down|into|inside|enter(?:ing)?|pass(?:ing)?(?:\s+(?:by|through|past|along))?|cross(?:es|ing)?)"
                       r"|(?:keep|keeps|keeping|stay|stays|staying|steer|steers|steering)\s+(?:well\s+)?(?:away\s+from|clear\s+of|out\s+of|off)"
                       r"|(?:go|going|walk|walking|route|routing|detour|detouring|steer|steering|head|heading|loop|looping)\s+around"
-                      r"|(?:skirt|skirting|skirts)(?:\s+around)?"
+                      r"|(?:skirt|skirting|skirts)(?:\s+around)?|(?:dodge|dodging|dodges)"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping|exclude|excluding|except|circumvent|circumventing)"
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
 VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
                     r"(?:by|through|past|via)|"
-                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)|"
+                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)"
+                    r"(?!\s+(?:the\s+same\s+time|the\s+moment|the\s+time|once|all\b|night|noon|midnight|the\s+end|\d))|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
                     r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?(?:stops?|stopovers?|pit stops?|layovers?)\s+(?:at|by|in)|via|through|passing|past|including|pass|"
                     r"visit(?:ing)?(?=\s[^,.;!?|]*?\b(?:on the way|along the way|en route|on my way)\b))\b")
@@ -232,7 +277,7 @@ STREETS_RE = re.compile(r"\b(?:(?:along|on|using|use|via|by|through|stick(?:ing)
                         r"|(?:street|road)[- ](?:network|level|routing|grid)\s+(?:mode|routing|only))\b")
 HARD_STOP = {",", ".", ";", "!", "?", ":", "|", "(", ")"}
 PLACE_FILLER = {"point", "location", "position", "coordinates", "coordinate", "cell", "spot", "place", "the", "a",
-                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid"}
+                 "an", "at", "my", "our", "metres", "meters", "m", "local", "coords", "coord", "grid", "pos", "pt", "loc"}
 FILLER = set("""
 find show give get me us a an the my our path paths route routes way walk walking go going navigate navigation
 directions direction please pls can could would will you i we want wants need needs like what whats is are be s

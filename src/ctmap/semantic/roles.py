@@ -51,6 +51,9 @@ REWRITES = [
     # "my phone shows X", "GPS says X": where I am
     (re.compile(r"\b(?:my\s+|the\s+)?(?:phone|gps|location|position|app|device|map)\s+(?:shows|says|reads|gives|puts me at|"
                 r"has me at|is)\b(?:\s+(?:me\s+)?(?:at|as)\b)?(?=\s*(?:<p\d+>|\d+\.\d+\s*,?\s*\d+\.\d+))"), " from "),
+    # "I have a meeting at X", "we've got a table at X": where it is is where I go
+    (re.compile(r"\b(?:i|we)\s*(?:have|'ve got|have got|got)\s+(?:a|an|my|our)\s+(?:meeting|appointment|class|lecture|date|dinner|lunch|"
+                r"interview|reservation|booking|table|show|concert|gig|shift)\s+(?:at|in)\b"), " to "),
     # "my friends are at X", "the team is waiting at X": where they are is where I go
     (re.compile(r"\b(?:my|our|the)\s+" + _PEOPLE + r"\s+(?:is|are|will be|'s|'re)\s+(?:already\s+|waiting\s+|"
                 r"sitting\s+|staying\s+)?(?:at|in)\b"), " to "),
@@ -58,6 +61,7 @@ REWRITES = [
     (re.compile(r"\b(?:" + _I + r"\s+(?:stood\s+|standing\s+|sat\s+|sitting\s+|waiting\s+)?|standing\s+|waiting\s+)(?:right\s+)?"
                 r"(?:outside|in front of|next to|near|close to)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:stood|sat|parked)\s+(?:at|in)\b"), " from "),
+    (re.compile(r"(?:^|(?<=[,.;:!?|]\s))(?:me|us)\s+(?:at|in)\b"), " from "),  # "me at Ateneum, want to Stockmann"
     (re.compile(r"\b(?:i'm|i am|we're|we are)\s+(?:currently\s+|now\s+)?(?:sitting|standing|waiting|stuck|having\s+(?:a\s+)?(?:coffee|lunch|dinner|"
                 r"breakfast|drink|beer))\s+(?:in|at|inside)\b(?=\s+(?:the\s+)?[a-z<])"), " from "),
     (re.compile(r"\b" + _I + r"\s+(?:over|here|now|already|still|just)\s+(?:at|by)\b"), " from "),
@@ -94,9 +98,9 @@ REWRITES = [
     # "from here (Forum)": the place in brackets is where "here" is
     (re.compile(r"\b(?:here|there)\s*\(\s*([^()<>]+?)\s*\)"), r" \1 "),
     # "Forum start, Kappeli end": a role word closing a clause after its place
-    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:start(?:ing)? point|start|origin)"
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)(?<!\bat the)(?<!\bin the)\s+(?:start(?:ing)? point|start|origin)"
                 r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 from \2 "),
-    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)\s+(?:end(?:ing)? point|end|destination|finish)"
+    (re.compile(_CLAUSE_START + r"(?!(?:the|a|an|my|our|at|in|to|and|then|from)\b)([^,.;:!?|]+?)(?<!\bat the)(?<!\bin the)\s+(?:end(?:ing)? point|end|destination|finish)"
                 r"(?=\s*(?:[,.;:!?|]|$))"), r"\1 to \2 "),
     # "goal (x, y)", "goal: (x, y)": a point after "goal" is the destination ("goal: shortest" names the objective)
     (re.compile(r"\b(?:my\s+|our\s+|the\s+)?goal\s*(?:[:=]|is|is at)?\s*(?=<p\d+>)"), " destination "),
@@ -137,6 +141,11 @@ ASIDES = re.compile(
     r"\b(?:(?:real|really|super)\s+quick(?:ly)?(?=\s+(?:find|show|give|get|plan|tell|route|help|check|make|"
     r"figure|work|look|compute|calculate|suggest))|quick (?:question|one|q)\b"
     r"|sorry\s+to\s+(?:bother|trouble|disturb|interrupt|ask|pester)\s+you"
+    # "if it's not too much trouble", "if you don't mind": politeness, asking nothing of the route
+    r"|if\s+(?:it'?s|it\s+is|that'?s|that\s+is)\s+(?:not\s+(?:too\s+much\s+(?:trouble|bother|hassle|to\s+ask)|a\s+(?:problem|bother|hassle))|no\s+(?:trouble|problem|bother|hassle))"
+    # "how long to walk to X", "how far is it": the answer says how long; the words ask nothing more of the route
+    r"|how\s+(?:long|far)(?:\s+(?:is\s+it|does\s+it\s+take|will\s+it\s+take|would\s+it\s+take|would\s+it\s+be|it\s+takes|it\s+is))?(?=\s+to\s+(?:walk|get|go)\b|\s*[?,.]|\s+(?:from|to)\b)"
+    r"|if\s+you\s+(?:don'?t|do\s+not)\s+mind|if\s+you\s+(?:would|could|can)\s+be\s+so\s+kind"
     r"|for\s+the\s+(?:navigation\s+|route\s+|routing\s+|map\s+)?(?:bot|assistant|app)"
     r"|(?:visiting\s+)?from\s+(?:abroad|overseas|out of town|far away|elsewhere|another (?:city|country))"
     r"|good\s+(?:morning|afternoon|evening|day|night)|have\s+a\s+(?:good|nice|great)\s+(?:day|one|evening)"
@@ -179,6 +188,47 @@ def joined_names(t: str, tokens, is_name) -> str:
         return t
     m = pairs[0]
     return f"{t[:m.start()]}{m.group(1)} to {m.group(2)}{t[m.end():]}"
+
+
+#: what may stand between two places read in the order written ("Forum Kappeli", "Forum, then Kappeli")
+IN_ORDER = ([], [","], ["then"], [",", "then"], ["and", "then"], ["next"], [",", "next"], ["and", "next"])
+
+
+def positional(tokens: list[str], place) -> tuple[list[str], tuple[str, str] | None]:
+    """Two places and no role word at all ("Stockmann Ateneum fastest", "Shortest path Forum Kappeli", "Forum,
+    then Kappeli"): the first written is the start, the second the destination, as a route planner's two fields
+    read; three or more with "then" between each two ("A, then B, then C") are a chain, the places between
+    via points. Only when the query holds exactly two places (or such a chain), each named exactly
+    (``place(words)``: "place", "ambiguous" or None), nothing but :data:`IN_ORDER` between them; a third place, a name that could mean
+    several places, or a role word anywhere leave ``tokens`` as they are (the reader then refuses or reads
+    the role words), and so do the places alone, with no other word ("Forum Kappeli": the query must ask
+    for a route, an objective or anything the reader then reads; "then" is such a word). Returns the tokens with "from" and "to" put in, and the two spans' words (or None)."""
+    spans, i = [], 0
+    while i < len(tokens):
+        for n in range(min(6, len(tokens) - i), 0, -1):
+            words = tokens[i:i + n]
+            if not all(re.fullmatch(r"<p\d+>|[a-z0-9][a-z0-9'\-]*", w) for w in words):
+                continue
+            got = place(words)
+            if got == "ambiguous":
+                return tokens, None
+            if got:
+                spans.append((i, i + n))
+                i += n
+                break
+        else:
+            i += 1
+    seps = [tokens[a[1]:b[0]] for a, b in zip(spans, spans[1:])]
+    inside = {k for a, b in spans for k in range(a, b)}
+    if not any(re.fullmatch(r"[a-z][a-z'\-]*|\|", w) for k, w in enumerate(tokens) if k not in inside):  # "|": a phrase read
+        return tokens, None  # "(40, 60) (62, 41)", "Forum Kappeli": the places alone ask for nothing ("Forum, then Kappeli" does)
+    if len(spans) < 2 or any(sep not in IN_ORDER for sep in seps) or len(spans) > 2 and any(
+            not {"then", "next"} & set(sep) for sep in seps):  # "A, then B, then C": a chain says its order each time
+        return tokens, None
+    (a0, a1), (b0, b1) = spans[0], spans[-1]
+    mid = [w for k, (c0, c1) in enumerate(spans[1:-1]) for w in (["and"] if k else []) + tokens[c0:c1]]
+    return (tokens[:a0] + ["from"] + tokens[a0:a1] + (["via"] + mid if mid else []) + ["to"] + tokens[b0:],
+            (" ".join(tokens[a0:a1]), " ".join(tokens[b0:b1])))
 
 
 def role_cues(t: str) -> str:

@@ -32,7 +32,7 @@ minimize minimum minimising minimizing weakest bottleneck outage outages dropout
 interruptions uninterrupted disconnection disconnections strength quality excellent highest lowest avoid avoiding
 avoids through passing bypass around above below least under never longer detour percent extra receive received
 hurry dropping dropped buffering lagging freezing losing reachable throughput possible stopping reliability great
-zones spots
+zones spots between towards starting destination
 """.split())
 
 #: real English words one edit away from a target (found by generating every one-edit variant of each
@@ -47,7 +47,7 @@ deceived strengths length outrage greet treat trough fasten easter taster caster
 hovered posing nosing hosing dosing cropped propped dropper drooped drooping cropping dripping shopping stooping
 bagging tagging nagging sagging lugging breezing outrages longed linger deception strung blow east ever last lest
 ones void avid retour batter bitter letter live pushing putting seed shot sort suffer talking work sorter loner
-topping freeing sable aster pots
+topping freeing sable aster pots staring starling startling
 """.split()) - TARGETS
 
 #: shorthand people type, read as its word (whole tokens only)
@@ -88,12 +88,18 @@ def distance1(a: str, b: str) -> bool:
     return edit1(a, b) is not None
 
 
+def _doubled(word: str, target: str) -> bool:
+    """``word`` is ``target`` with one of its letters typed twice ("avoiid", "unnder")."""
+    return len(word) == len(target) + 1 and any(word[:i] + word[i + 1:] == target and word[i] == word[i - 1]
+                                                for i in range(1, len(word)))
+
+
 @lru_cache(maxsize=16384)
 def _nearest(word: str, targets: frozenset) -> str | None:
-    # a 5-letter target only for a letter left out or two swapped ("nevr", "aviod"): "fever" is a word of its
-    # own, not "never"
-    hits = sorted((t for t in targets if len(t) >= 5 and edit1(word, t) in (("drop", "add", "change", "swap")
-                   if len(t) >= 6 else ("drop", "swap"))), key=lambda t: (-len(t), t))
+    # a 5-letter target only for a letter left out, two swapped or one doubled ("nevr", "aviod", "avoiid"):
+    # "fever" is a word of its own, not "never"
+    hits = sorted((t for t in targets if len(t) >= 5 and (edit1(word, t) in (("drop", "add", "change", "swap")
+                   if len(t) >= 6 else ("drop", "swap")) or _doubled(word, t))), key=lambda t: (-len(t), t))
     if len(hits) > 1 and len({t[:4] for t in hits}) == 1:  # one word family ("fastes": fastest or faster)
         return hits[0]
     return hits[0] if len(hits) == 1 else None
@@ -132,11 +138,14 @@ def correct_text(text: str, known=frozenset(), protected=frozenset()) -> tuple[s
 
 def expand_shorthand(text: str) -> str:
     """"w/ best signal" -> "with best signal", "thru" -> "through", "atleast" -> "at least", "more then" ->
-    "more than", "-90 dmb" -> "-90 dbm" (whole tokens of a normalised text)."""
+    "more than", "-90 dmb" -> "-90 dbm", "short-ish" -> "fairly short" (whole tokens of a normalised text)."""
     def rep(m: re.Match) -> str:
         w = m.group(0)
         return SHORTHAND.get(w) or w
     text = re.sub(r"(?<![\w/])(?:w/o|w/|thru|plz|pls|thx|frm|hw|u(?!\.)|ur|rn|abt|b4|gud)(?![\w/])", rep, text)
     text = re.sub(r"\batleast\b", "at least", re.sub(r"\batmost\b", "at most", text))
     text = re.sub(r"\b(more|less|longer|shorter|better|worse|higher|lower|stronger|weaker)\s+then\b", r"\1 than", text)
+    text = re.sub(r"\b(short|quick|fast|direct|strong|good|decent)-?ish\b", r"fairly \1", text)  # "short-ish": a moderated ask
+    text = re.sub(r"\b(lower|weaker|worse|less|higher|stronger|better|more)\s+as\b(?=\s*[-+]?\d)", r"\1 than", text)  # "lower as -90"
+    text = re.sub(r"(\d\s*(?:%|percent))\s+more\s+long\b", r"\1 longer", text)  # "20 percent more long"
     return re.sub(r"(\d)\s*(?:dmb|dbn|dbms)\b", r"\1 dbm", text)
