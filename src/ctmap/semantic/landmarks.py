@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import unicodedata
+from bisect import bisect_left, bisect_right
 from functools import lru_cache
 
 from rapidfuzz import fuzz
@@ -132,16 +133,108 @@ def landmark_score(query: str, lm) -> float:
 #: how close (points) a rival may score to a best match of only part of a name (< 91) before the name is ambiguous
 FUZZY_WINDOW = 8.0
 
+#: a run of words longer than the landmarks' longest name, alias or kind (in words) by more than this names no
+#: landmark (room for a name typed with a word split in two): so a long query is read in time linear in its length
+SPAN_SLACK = 2
+
+#: counts of :func:`match_landmark`'s work: runs of words matched ("spans") and landmarks scored against them
+STATS = {"spans": 0, "scored": 0}
+
+
+class _NameIndex:
+    """The landmarks' names by word, joined form and length: which landmarks a run of words could score above 0 for
+    in :func:`landmark_score` (every other scores 0), so a match scores a few candidates, not every landmark."""
+
+    def __init__(self, landmarks):
+        self.landmarks, self.n = landmarks, len(landmarks)
+        self.by_word: dict[str, set[int]] = {}
+        self.joined: dict[str, set[int]] = {}
+        self.lengths: list[tuple[int, int]] = []
+        self.one_word: dict[int, set[int]] = {}  # one-word names by their length
+        self.max_words = 1
+        self.near: dict[str, frozenset[int]] = {}
+        for i, lm in enumerate(landmarks):
+            for name in _with_english(lm.name, lm.aliases):
+                n = _tokens(name)
+                while n and n[0] in ARTICLES:
+                    n = n[1:]
+                for w in n:
+                    self.by_word.setdefault(w, set()).add(i)
+                self.joined.setdefault("".join(n).replace("-", ""), set()).add(i)
+                self.lengths.append((len(" ".join(n)), " ".join(n), i))
+                if len(n) == 1:
+                    self.one_word.setdefault(len(n[0]), set()).add(i)
+                self.max_words = max(self.max_words, len(n))
+            kind = _tokens(lm.kind or "")
+            for w in kind:
+                self.by_word.setdefault(w, set()).add(i)
+            self.max_words = max(self.max_words, len(kind))
+        self.lengths.sort()
+        self.length_keys = [lb for lb, _, _ in self.lengths]
+
+    def _matches(self, w: str) -> frozenset[int]:
+        """Landmarks with a word that ``w`` matches as :func:`_token_score` does (exactly when short, else ratio >= 80)."""
+        if w not in self.near:
+            if len(w) <= 3 or w.isdigit():
+                got = set(self.by_word.get(w, ()))
+            else:
+                got = set().union(*(ids for t, ids in self.by_word.items() if fuzz.ratio(w, t) >= 80))
+            self.near[w] = frozenset(got)
+        return self.near[w]
+
+    def candidates(self, q: list[str]) -> set[int]:
+        if not q or len(q) > self.max_words + SPAN_SLACK:
+            return set()
+        got = set(self.joined.get("".join(q).replace("-", ""), ()))
+        words = set.intersection(*(set(self._matches(w)) for w in q))
+        got |= words
+        qs = " ".join(q)
+        la = len(qs)
+        if la >= 5:  # a whole-name typo (ratio >= 92, which needs |la - lb| <= 0.08 (la + lb))
+            lo, hi = bisect_left(self.length_keys, la * 0.83), bisect_right(self.length_keys, la * 1.2 + 1)
+            got |= {i for _, ns, i in self.lengths[lo:hi] if fuzz.ratio(qs, ns, score_cutoff=91.5)}
+        if len(q) == 1 and len(q[0]) >= 6:  # one edit of a one-word name: a length one apart at most
+            for k in (len(q[0]) - 1, len(q[0]), len(q[0]) + 1):
+                got |= self.one_word.get(k, set())
+        return got
+
+
+_INDEXES: list[tuple[object, _NameIndex]] = []
+
+
+def _index(landmarks) -> _NameIndex:
+    for lms, idx in _INDEXES:
+        if lms is landmarks and idx.n == len(landmarks):
+            return idx
+    idx = _NameIndex(landmarks)
+    _INDEXES.insert(0, (landmarks, idx))
+    del _INDEXES[8:]
+    return idx
+
+
+def max_span_words(landmarks) -> int:
+    """The most words a run may have and still name one of ``landmarks`` (:data:`SPAN_SLACK`)."""
+    return _index(landmarks).max_words + SPAN_SLACK
+
 
 def match_landmark(query: str, landmarks, *, threshold: float = 75.0, on_ambiguous=None):
     """The landmark that ``query`` names, or None.
 
-    Scores every landmark with :func:`landmark_score`; returns the best when it reaches
+    Scores the landmarks that could match (:class:`_NameIndex`; a run of more words than
+    :func:`max_span_words` matches none) with :func:`landmark_score`; returns the best when it reaches
     ``threshold`` and no other landmark scores within 3 points of it (within :data:`FUZZY_WINDOW`
     when the best matches only part of a name, below 91). When several do, calls
     ``on_ambiguous(message)`` (which should raise) or returns None.
     """
-    scored = sorted(((landmark_score(query, lm), i) for i, lm in enumerate(landmarks)), reverse=True)
+    if not isinstance(landmarks, list):
+        landmarks = list(landmarks)
+    q = _tokens(query)
+    while q and q[0] in ARTICLES:
+        q = q[1:]
+    cands = _index(landmarks).candidates(q)  # every other landmark scores 0 (or the run is too long to be a name)
+    STATS["spans"] += 1
+    STATS["scored"] += len(cands)
+    scored = sorted(((landmark_score(query, landmarks[i]), i) for i in cands), reverse=True)
     if not scored or scored[0][0] < threshold:
         return None
     top, i0 = scored[0]

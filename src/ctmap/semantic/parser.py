@@ -271,15 +271,18 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
 
     def _unroled(self, words: list[str], leftovers: list, role: str | None, to_end: bool = False) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
+        could = self._spans(words)  # runs too long to be a place are skipped, so this is linear in the words
         for i in range(len(words)):
             suffix = words[i:]
             if all(w in FILLER for w in suffix):
                 break
             # a place in a phrase with no role word must be named exactly ("the station", not "tourist")
-            place = self._resolve(suffix, strict=role is None)
+            place = self._resolve(suffix, strict=role is None) if could(i, len(words)) else None
             for n in range(len(suffix) - 1, 0, -1):  # "Stockmann department store", "Kappeli please": the name
                 if place is not None:                   # and its kind, or words that say nothing
                     break
+                if not could(i, i + n):
+                    continue
                 p = self._resolve(suffix[:n], strict=role is None)
                 if p is not None and p.landmark and all(w in FILLER for w in self._strip_kind(p.landmark, suffix[n:])):
                     place = p

@@ -14,9 +14,11 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from .landmarks import ARTICLES, landmark_score, match_landmark, normalize
+from .landmarks import ARTICLES, landmark_score, match_landmark, max_span_words, normalize
 from .meaning import KNOWN_WORDS, PLACE_NOUNS
 from .phrases import FILLER, PLACE_FILLER
+
+_POINT = re.compile(r"<p\d+>")
 
 #: words after a via place that say nothing more ("via Forum first", "via Stockmann on the way")
 VIA_TAILS = {"first", "on the way", "along the way", "en route", "on my way", "on the way there", "too", "as well"}
@@ -89,9 +91,32 @@ class PlaceResolution:
             cache[key] = out
         return out
 
+    def _spans(self, words: list[str]):
+        """``could(i, j)``: whether ``words[i:j]`` can be a place for :meth:`_resolve` (one point placeholder among
+        place filler, or a run no longer than :func:`.landmarks.max_span_words` after its articles), so the searches
+        over runs of words skip the rest in constant time each."""
+        limit = max_span_words(self.twin.landmarks if self.twin is not None else []) + 1  # + a kind modifier ("main")
+        ph, other, lead = [0], [0], [0] * (len(words) + 1)
+        for w in words:
+            p = bool(_POINT.fullmatch(w))
+            ph.append(ph[-1] + p)
+            other.append(other[-1] + (not p and w not in PLACE_FILLER))
+        for i in range(len(words) - 1, -1, -1):
+            lead[i] = lead[i + 1] + 1 if words[i] in ARTICLES else 0
+
+        def could(i: int, j: int) -> bool:
+            points = ph[j] - ph[i]
+            if points:
+                return points == 1 and other[j] == other[i]
+            return j - i - min(lead[i], j - i) <= limit
+        return could
+
     def _resolve_prefix(self, words: list[str]):
         """The longest prefix of ``words`` that is a place, and the remaining words."""
+        could = self._spans(words)
         for n in range(len(words), 0, -1):
+            if not could(0, n):
+                continue
             amb: list[str] = []
             place = self._resolve(words[:n], ambiguous=amb.append)
             if amb:  # a part that could name several places: refused as such only when the rest says nothing
@@ -131,7 +156,7 @@ class PlaceResolution:
             return None
         while words and words[0] in ARTICLES:
             words = words[1:]
-        if not words:
+        if not words or len(words) > max_span_words(self.twin.landmarks if self.twin is not None else []) + 1:
             return None
         if words[0] in KIND_MODIFIERS and len(words) > 1:  # "the main railway station": the name without "main"
             amb: list = []

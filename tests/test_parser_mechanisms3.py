@@ -1,0 +1,83 @@
+"""Mechanisms of the offline reader added on branch reader7 (issue #20), each with a near miss that must still refuse.
+
+Long queries: the place search over runs of words is bounded (a run longer than the landmarks' longest name by
+:data:`ctmap.semantic.landmarks.SPAN_SLACK` names none) and each run scores only the landmarks its words could
+match (:class:`ctmap.semantic.landmarks._NameIndex`), so the work grows linearly with the query's length.
+"""
+
+import random
+
+import pytest
+
+from ctmap.errors import CTMapError
+from ctmap.semantic import landmarks as L
+from ctmap.semantic.parser import parse_query
+from parser_eval import helsinki_reader_twin
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return helsinki_reader_twin()
+
+
+def _scored(twin, query):
+    L.STATS.update(spans=0, scored=0)
+    try:
+        parse_query(query, twin)
+        out = None
+    except CTMapError as e:
+        out = str(e)
+    return dict(L.STATS), out
+
+
+PLACE_LIKE = "uuden kamp blu kiven grand yrjo suora hut oil".split()
+
+
+def test_long_query_work_grows_linearly(twin):
+    counts = []
+    for n in (40, 80, 160, 300):
+        body = " ".join(PLACE_LIKE[i % len(PLACE_LIKE)] for i in range(n))
+        stats, err = _scored(twin, f"Forum to Kappeli, {body}")
+        assert err is not None and "did not understand 'uuden kamp" in err  # refused, naming the clause
+        counts.append(stats)
+    for a, b, k in zip(counts, counts[1:], (2, 2, 300 / 160)):
+        assert b["spans"] <= 1.2 * k * a["spans"] + 50, counts  # a search over all runs would grow k*k times
+        assert b["scored"] <= 1.2 * k * a["scored"] + 500, counts
+    # each run scores a few landmarks, not all 350
+    assert counts[-1]["scored"] <= 10 * counts[-1]["spans"], counts
+
+
+def test_long_query_still_answered(twin):
+    req = parse_query("From Forum to Kappeli " + "please " * 200 + "with the strongest signal", twin)
+    assert req.objective == "inverse-signal"
+    with pytest.raises(CTMapError, match="longer than 2000 characters"):
+        parse_query("From Forum to Kappeli " + "please " * 400, twin)
+
+
+def test_candidates_hold_every_landmark_that_scores(twin):
+    """Independent reference: the full scan. A landmark left out of the candidates must score 0."""
+    lms = twin.landmarks
+    idx = L._index(lms)
+    rng = random.Random(7)
+    queries = ["the station", "kaisa talo", "kaisatalo", "centralstation", "porthaina", "stokman", "hotel torni",
+               "cafe", "museum", "main library", "the park", "esplanade", "xyzzy", "walk up", "building a"]
+    for lm in rng.sample(lms, 60):
+        name = L.normalize(lm.name)
+        queries.append(name)
+        if len(name) > 6:
+            k = rng.randrange(1, len(name) - 1)
+            queries.append(name[:k] + name[k + 1:])  # a letter left out
+            queries.append(name[:k] + name[k + 1] + name[k] + name[k + 2:])  # two swapped
+    for q in queries:
+        toks = L._tokens(q)
+        while toks and toks[0] in L.ARTICLES:
+            toks = toks[1:]
+        cands = idx.candidates(toks)
+        missed = [lm.name for i, lm in enumerate(lms) if i not in cands and L.landmark_score(q, lm) > 0]
+        assert not missed, (q, missed)
+
+
+def test_run_longer_than_any_name_matches_none(twin):
+    limit = L.max_span_words(twin.landmarks)
+    assert L.match_landmark("kappeli " * (limit + 1), twin.landmarks) is None
+    assert L.match_landmark("kappeli", twin.landmarks).name == "Kappeli"
