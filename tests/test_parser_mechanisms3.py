@@ -81,3 +81,51 @@ def test_run_longer_than_any_name_matches_none(twin):
     limit = L.max_span_words(twin.landmarks)
     assert L.match_landmark("kappeli " * (limit + 1), twin.landmarks) is None
     assert L.match_landmark("kappeli", twin.landmarks).name == "Kappeli"
+
+
+def _read(twin, q):
+    try:
+        r = parse_query(q, twin)
+        return r.objective, r.threshold_dbm, [a["name"] if isinstance(a, dict) else a.name for a in r.avoid]
+    except CTMapError as e:
+        return "refused", str(e), None
+
+
+@pytest.mark.parametrize("tail,objective,threshold", [
+    # cells with no signal as somewhere not to walk: the coverage objective at the default floor, no area avoided
+    ("avoid cells with no signal", "coverage", None),
+    ("avoid no-coverage cells as much as possible", "coverage", None),
+    ("without walking through dead zones", "coverage", None),
+    ("I don't want to pass through any cells with no signal", "coverage", None),
+    # the metres there minimised
+    ("the fewest metres in cells with no signal", "coverage", None),
+    ("as little walking outside coverage as possible", "coverage", None),
+    ("minimise the distance where I'd have no coverage", "coverage", None),
+    ("the least amount of walking where the signal is weaker than -105 dBm", "coverage", -105.0),
+    ("keep it at or above -85 dBm the whole way", "coverage", -85.0),
+    # the weakest point said to be decent: widest
+    ("the weakest point of the route should still be decent", "widest", None),
+    ("the worst signal anywhere on the route should still be decent", "widest", None),
+    ("run it the way the reference paper does", "paper", None),
+    ("a good compromise between a short route and a strong signal", "balanced", None),
+    ("weighing walking distance against connectivity", "balanced", None),
+    ("the least amount of walking", "shortest", None),
+])
+def test_reader7_objective_families(twin, tail, objective, threshold):
+    got = _read(twin, f"Forum to Kappeli, {tail}")
+    assert got[:2] == (objective, threshold) and got[2] == [], got
+
+
+@pytest.mark.parametrize("tail,named", [
+    ("avoid cells with no name", "cells with no name"),  # an area that is no place, still refused by name
+    ("the weakest point of the route should be avoided", "weakest"),
+    ("weighing walking distance against Stockmann", "weighing walking distance against"),
+    ("keep it at or above -85 kg the whole way", "-85 kg"),
+    ("the least amount of walking where the signal is weaker than -105 kg", "-105 kg"),
+    # a floor beside a balance of length and signal stays refused by policy (ask for one)
+    ("a compromise between a short route and a strong signal with nothing under -97 dBm", "contradictory"),
+    ("the weakest point should still be decent but short", "at once"),
+])
+def test_reader7_near_misses_refuse(twin, tail, named):
+    got = _read(twin, f"Forum to Kappeli, {tail}")
+    assert got[0] == "refused" and named in got[1], got

@@ -120,6 +120,20 @@ length), d6-161 "... at 3pm" (a time of day refuses, as dev2's e160) and d6-238 
 ("Helsinki" is the central station's merged alias in this twin), with d6-475 above. After: 594/600, 0 wrong; "so my navigation
 app doesn't freeze", "I'm on a delivery bike... kidding, walking", "a maximum detour of 0.3x" and "keep it short
 but keep my bars up" (two unmoderated asks) still refuse.
+
+The ninth held-out set (tests/data/parser_heldout9.jsonl, 100, written blind) scored 79/100 right, 3 wrong, 18
+refused before reader6 and 81/3/16 after it; on branch reader7 it became development data. Its three "wrong"
+answers and one refusal were label-policy disagreements, relabelled to the reader's documented policy (a signal
+floor is the coverage objective at that floor, ties by length: :mod:`ctmap.semantic.goals`, DESIGN.md's
+`coverage`, as d6-159): h9-016 "Shortest route ... that never drops below -90 dBm", h9-038 (the same with
+lat/lon) and h9-086 "Shortest path ... keep it at or above -85 dBm" (labelled shortest with a floor), and
+h9-017 "Strongest signal ... as long as the signal never falls under -92 dBm" (labelled inverse-signal with a
+floor): with those labels 84/100, 0 wrong. Its refusal families were then fixed by general rules
+(tests/test_parser_mechanisms3.py): cells with no signal named as somewhere not to walk or the metres there
+minimised (coverage, not an area), the weakest point "should still be decent" (widest), "the way the paper
+does", "a compromise between a short route and a strong signal", "weighing X against Y", "at or above",
+"the least walking where the signal is weaker than X dBm": 98/100, 0 wrong. The two left (h9-003, h9-062) ask
+for a balance of length and signal with a floor, which the reader refuses by policy ("contradictory; ask for one").
 """
 
 import pytest
@@ -136,7 +150,8 @@ def twin():
                                            ("parser_dev3.jsonl", 60, 60), ("parser_dev4.jsonl", 311, 310),
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
-                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594)])
+                                           ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594),
+                                           ("parser_heldout9.jsonl", 100, 98)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

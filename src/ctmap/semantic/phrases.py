@@ -63,11 +63,12 @@ THRESHOLD_PATTERNS = [
                rf"forbidden|unacceptable|off[- ]limits|(?:a\s+)?no[- ]go|banned|prohibited)"),
     # "minimise the distance spent below -100 dBm": the metres under a floor, minimised (the coverage objective)
     re.compile(rf"(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|fewest|least|less|as little|as few)\s+(?:the\s+)?(?:total\s+)?"
-               rf"(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
+               rf"(?:amount\s+of\s+)?(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
+               rf"(?:(?:where|in which|while|with)\s+(?:the\s+|my\s+)?(?:signal|rss|reception|coverage)\s+(?:is\s+)?)?"
                rf"(?:below|under|beneath|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
-               rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
-               rf"(?:above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
+               rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+|it\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
+               rf"(?:at or above|at or over|above|over|at least|no less than|not less than|not below|never below|never under|not under|nothing below|"
                rf"nothing under|(?:never|not)\s+(?:be|go|get|fall|drop)\s+(?:worse|weaker|lower|less)\s+than|(?:never|not)\s+(?:be|go|get|fall|drop)\s+(?:below|under)|never less than|no lower than|not lower than|never lower than|never weaker than|never worse than|"
                rf"no weaker than|not weaker than|no worse than|not worse than|better than|stronger than|higher than|greater than|>=?)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
@@ -136,7 +137,7 @@ DETOUR_PATTERNS = [
 _LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
 _SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
-_PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+)?{_LEN})"
+_PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+|an?\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+|an?\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 #: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
@@ -146,7 +147,9 @@ _OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|lev
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
          r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
          # "the worst spot should still have decent signal": the weakest point's signal good enough
-         r"(?:still\s+)?(?:have|has|get|gets|with|keep|keeps)\s+(?:a\s+)?(?:decent|good|strong|ok|okay|usable|acceptable|solid)\s+(?:signal|reception|coverage|bars))")
+         r"(?:still\s+)?(?:have|has|get|gets|with|keep|keeps)\s+(?:a\s+)?(?:decent|good|strong|ok|okay|usable|acceptable|solid)\s+(?:signal|reception|coverage|bars)|"
+         # "the weakest point of the route should still be decent"
+         r"(?:(?:should|must|has to|needs to|ought to)\s+)?(?:still\s+)?(?:be|stay|remain)\s+(?:decent|good|ok|okay|usable|acceptable|solid|reasonable|fine|strong))")
 WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
@@ -158,11 +161,28 @@ _WEAK = (r"(?:get|gets|getting|go|goes|going|become|becomes|becoming|turn|turns|
          r"(?:too\s+|very\s+|really\s+|that\s+|super\s+)?(?:weak|bad|poor|low|patchy|spotty|shaky|unusable|terrible|awful|flaky|dodgy)")
 NEVER_WEAK = (rf"(?:(?:don'?t|do not|doesn'?t|does not|won'?t|never|wouldn'?t)\s+(?:want|like|let|allow|need)\s+|without\s+)(?:it\s+for\s+)?{_SIGW}\s+(?:to\s+)?(?:ever\s+)?{_WEAK}"
               rf"|{_SIGW}\s+(?:(?:to|should|must|may|can|will|would|shall)\s+)?(?:never|not ever|shouldn'?t|mustn'?t|won'?t|can'?t|cannot|doesn'?t|does not|should not|must not|will not)\s+(?:ever\s+)?{_WEAK}")
+#: cells with no signal named as somewhere not to walk ("avoid cells with no signal", "without walking through dead
+#: zones", "I don't want to pass through any cells with no signal"), or the metres walked there minimised ("the fewest
+#: metres in cells with no signal", "as little walking outside coverage as possible", "minimise the distance where I'd
+#: have no coverage"): the coverage objective at the default floor, never an area to avoid
+_NOSIG = r"(?:signal|coverage|reception|service|bars|network|connectivity)"
+_CELLS = r"(?:cells?|areas?|zones?|spots?|places?|parts?|stretch(?:es)?|streets?|squares?)"
+_NOSIG_PLACE = (rf"(?:{_CELLS}\s+(?:with\s+no|without|with\s+zero|lacking|with\s+no\s+usable)\s+{_NOSIG}|no[- ]{_NOSIG}\s+{_CELLS}"
+                rf"|{_NOSIG}[- ]less\s+{_CELLS}|dead[- ]?(?:zones?|spots?|areas?|cells?))")
+NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:do\s+not|don'?t|won'?t|never)\s+(?:want\s+to\s+|wanna\s+|like\s+to\s+)?)\s*"
+                   rf"(?:(?:walk(?:ing)?|go(?:ing)?|pass(?:ing)?|cross(?:ing)?|be(?:ing)?|end(?:ing)?\s+up)\s+(?:through|into|in|across)\s+)?"
+                   rf"(?:the\s+|any\s+)?{_NOSIG_PLACE}(?:\s+(?:as much as possible|where possible|if possible|if you can))?"
+                   rf"|(?:fewest|least|minimum|minimal|minimi[sz]e|minimi[sz]ing|reduce|reducing|as little|as few|less)\s+(?:the\s+)?(?:amount\s+of\s+)?"
+                   rf"(?:metres|meters|distance|time|walking|steps)\s+(?:spent\s+|walked\s+)?"
+                   rf"(?:(?:in|through|within|across)\s+(?:the\s+|any\s+)?{_NOSIG_PLACE}|(?:outside|out\s+of|without|with\s+no)\s+(?:the\s+|any\s+)?{_NOSIG}"
+                   rf"|(?:where|in which|during which)\s+(?:i'?d|i\s+would|i'?ll|i\s+will|we'?d|i|we|you'?d|my\s+phone\s+would)\s+(?:have|get|be)\s+(?:no|without|out\s+of)\s+{_NOSIG})"
+                   rf"(?:\s+as\s+possible)?")
 _OBJECTIVE_PATTERNS = [
     ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
               r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
-              r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"),
+              r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"
+              r"|(?:the\s+way|as|like)\s+the\s+(?:reference\s+|original\s+|cited\s+|source\s+|research\s+)?paper\s+(?:does|did|describes|defines)(?:\s+it)?"),
     ("widest", WIDEST_GENERAL + r"|maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
                r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
                r"(?:is|be|being|stays?|remains?|has|gets|with)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|most signal|"
@@ -193,11 +213,12 @@ _OBJECTIVE_PATTERNS = [
                  r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+)?(?:with)?in\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
                  r"|(?:never|not|don'?t|won'?t|without|no)\s+(?:ever\s+)?(?:be(?:ing)?\s+|go(?:ing)?\s+|get(?:ting)?\s+|fall(?:ing)?\s+|drift(?:ing)?\s+|end(?:ing)? up\s+)?"
                  r"(?:out of|outside(?:\s+of)?)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal|reception)"),
+    ("coverage", NO_SIGNAL_AREAS),
     ("balanced", rf"(?:balanced|balance|trade[- ]?off|compromise|good mix|middle ground|happy medium|sweet spot|middle way|golden mean)(?:\s+(?:(?:route|path|way|option)\s+)?"
                  rf"(?:(?:between|of|for|in)\s+)?{_PAIR})?"
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  rf"|(?:equal|even|same|fifty[- ]fifty)\s+(?:weight(?:ing)?|importance|priority|emphasis|attention)\s+(?:(?:on|to|for|between|of)\s+)?{_PAIR}"
-                 rf"|weigh(?:s|ing)?\s+{_PAIR}\s+(?:equally|evenly|the same)"
+                 rf"|weigh(?:s|ing)?\s+{_PAIR}(?:\s+(?:equally|evenly|the same))?"
                  r"|best of both"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|maximal|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
                        r"some|a bit of|a little|at least some|"
