@@ -110,6 +110,15 @@ def _read(twin, q):
     ("a good compromise between a short route and a strong signal", "balanced", None),
     ("weighing walking distance against connectivity", "balanced", None),
     ("the least amount of walking", "shortest", None),
+    # dev7 batch 1
+    ("following the paper's approach", "paper", None),
+    ("I'd rather not walk through areas with bad coverage", "coverage", None),
+    ("staying clear of dead spots", "coverage", None),
+    ("minimising the stretch where my phone would have no bars", "coverage", None),
+    ("the signal at its weakest should be as good as it gets", "widest", None),
+    ("the best balance between short and well covered", "balanced", None),
+    ("keep the route entirely inside coverage", "coverage", None),
+    ("least amount of walking where the RSS drops below -100 dBm", "coverage", -100.0),
 ])
 def test_reader7_objective_families(twin, tail, objective, threshold):
     got = _read(twin, f"Forum to Kappeli, {tail}")
@@ -125,7 +134,14 @@ def test_reader7_objective_families(twin, tail, objective, threshold):
     # a floor beside a balance of length and signal stays refused by policy (ask for one)
     ("a compromise between a short route and a strong signal with nothing under -97 dBm", "contradictory"),
     ("the weakest point should still be decent but short", "at once"),
+    ("following the paper's vibe", "paper's"),  # the paper named in words no table reads: refused, not ignored
+    ("avoiding the unicorn", "unicorn"),  # two letters more than "union" is no typo of 'Western Union'
 ])
 def test_reader7_near_misses_refuse(twin, tail, named):
     got = _read(twin, f"Forum to Kappeli, {tail}")
     assert got[0] == "refused" and named in got[1], got
+
+
+def test_typo_leaving_letters_out_still_matches(twin):
+    assert L.match_landmark("stokman", twin.landmarks).name == "Stockmann"
+    assert L.match_landmark("unicorn", twin.landmarks) is None

@@ -53,8 +53,8 @@ def _token_score(cand: list[str], name: list[str]) -> float:
     for w in cand:
         if len(w) <= 3 or w.isdigit():
             best = 100.0 if w in name else 0.0
-        else:
-            best = max(fuzz.ratio(w, n) for n in name)
+        else:  # a typo leaves letters out more than it adds them: "stokman" is 'Stockmann', "unicorn" is not "union"
+            best = max((fuzz.ratio(w, n) for n in name if -2 <= len(w) - len(n) <= 1), default=0.0)
         if best < 80:
             return 0.0
         total += best
@@ -178,7 +178,7 @@ class _NameIndex:
             if len(w) <= 3 or w.isdigit():
                 got = set(self.by_word.get(w, ()))
             else:
-                got = set().union(*(ids for t, ids in self.by_word.items() if fuzz.ratio(w, t) >= 80))
+                got = set().union(*(ids for t, ids in self.by_word.items() if -2 <= len(w) - len(t) <= 1 and fuzz.ratio(w, t) >= 80))
             self.near[w] = frozenset(got)
         return self.near[w]
 

@@ -301,7 +301,7 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"the unit '{w}'"
         if w in PLACE_NOUNS and w not in WAYS:
             return "unread", None, f"'{w}' looks like a place"
-        if w in METHOD_WORDS and "paper" not in asked and not (asked and w in ("dijkstra", "a*", "astar")):  # "Dijkstra on the inverse-signal cost": the search  # "the paper is great": the paper's method named in a way the tables do not read
+        if (w in METHOD_WORDS or w.removesuffix("'s").removesuffix("'") in METHOD_WORDS) and "paper" not in asked and not (asked and w in ("dijkstra", "a*", "astar")):  # "Dijkstra on the inverse-signal cost": the search  # "the paper is great": the paper's method named in a way the tables do not read
             return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"

@@ -64,7 +64,7 @@ THRESHOLD_PATTERNS = [
     # "minimise the distance spent below -100 dBm": the metres under a floor, minimised (the coverage objective)
     re.compile(rf"(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|fewest|least|less|as little|as few)\s+(?:the\s+)?(?:total\s+)?"
                rf"(?:amount\s+of\s+)?(?:metres|meters|distance|time|length|walking|stretch(?:es)?)\s+(?:as possible\s+)?(?:spent\s+|walked\s+)?"
-               rf"(?:(?:where|in which|while|with)\s+(?:the\s+|my\s+)?(?:signal|rss|reception|coverage)\s+(?:is\s+)?)?"
+               rf"(?:(?:where|in which|while|with)\s+(?:the\s+|my\s+)?(?:signal|rss|rssi|reception|coverage)\s+(?:is\s+|drops\s+|falls\s+|goes\s+|gets\s+|dips\s+|sits\s+)?)?"
                rf"(?:below|under|beneath|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|reception|coverage|power)\s+(?:must|should|has to|needs to|shall|will|to)\s+)?"
                rf"(?:(?:stay|staying|stays|keep|keeping|remain|remaining|be|is|being|with)\s+(?:the\s+|it\s+)?(?:signal\s+|rss\s+|coverage\s+|reception\s+)?)?"
@@ -134,8 +134,8 @@ DETOUR_PATTERNS = [
 ]
 
 # ---------------------------------------------------------------- pass 3: objectives
-_LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance))"
-_SIG = r"(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)"
+_LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|length|speed|time|walking|shortness|(?:a\s+)?short(?:er)?\s+(?:walk|route|path|distance)|short|quick|fast)"
+_SIG = r"(?:(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)|well[- ](?:covered|connected))"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+|an?\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+|an?\s+)?{_LEN})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
@@ -150,7 +150,9 @@ _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least 
          r"(?:still\s+)?(?:have|has|get|gets|with|keep|keeps)\s+(?:a\s+)?(?:decent|good|strong|ok|okay|usable|acceptable|solid)\s+(?:signal|reception|coverage|bars)|"
          # "the weakest point of the route should still be decent"
          r"(?:(?:should|must|has to|needs to|ought to)\s+)?(?:still\s+)?(?:be|stay|remain)\s+(?:decent|good|ok|okay|usable|acceptable|solid|reasonable|fine|strong))")
-WIDEST_GENERAL = (rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
+WIDEST_GENERAL = (rf"(?:the\s+|my\s+)?(?:signal|reception|coverage|connection)\s+at\s+its\s+(?:weakest|worst|lowest)\s+(?:should|must|has to|needs to|to)?\s*(?:still\s+)?(?:be|stay|remain)\s+"
+                  rf"(?:as (?:good|strong|high) as (?:it gets|possible|it can be)|decent|good|ok|okay|usable|acceptable|solid|reasonable|fine|strong)|"
+                  rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
 #: the signal said never to get weak ("I don't want the signal to ever get weak", "so my signal never goes bad",
@@ -167,20 +169,20 @@ NEVER_WEAK = (rf"(?:(?:don'?t|do not|doesn'?t|does not|won'?t|never|wouldn'?t)\s
 #: have no coverage"): the coverage objective at the default floor, never an area to avoid
 _NOSIG = r"(?:signal|coverage|reception|service|bars|network|connectivity)"
 _CELLS = r"(?:cells?|areas?|zones?|spots?|places?|parts?|stretch(?:es)?|streets?|squares?)"
-_NOSIG_PLACE = (rf"(?:{_CELLS}\s+(?:with\s+no|without|with\s+zero|lacking|with\s+no\s+usable)\s+{_NOSIG}|no[- ]{_NOSIG}\s+{_CELLS}"
+_NOSIG_PLACE = (rf"(?:{_CELLS}\s+(?:with\s+no|without|with\s+zero|lacking|with\s+no\s+usable|with\s+(?:bad|poor|weak|low|patchy|spotty))\s+{_NOSIG}|no[- ]{_NOSIG}\s+{_CELLS}"
                 rf"|{_NOSIG}[- ]less\s+{_CELLS}|dead[- ]?(?:zones?|spots?|areas?|cells?))")
-NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:do\s+not|don'?t|won'?t|never)\s+(?:want\s+to\s+|wanna\s+|like\s+to\s+)?)\s*"
+NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:stay(?:ing|s)?|keep(?:ing|s)?(?:\s+me|\s+us)?|steer(?:ing)?)\s+(?:clear\s+of|away\s+from|out\s+of)|(?:do\s+not|don'?t|won'?t|never)\s+(?:want\s+to\s+|wanna\s+|like\s+to\s+)?)\s*"
                    rf"(?:(?:walk(?:ing)?|go(?:ing)?|pass(?:ing)?|cross(?:ing)?|be(?:ing)?|end(?:ing)?\s+up)\s+(?:through|into|in|across)\s+)?"
                    rf"(?:the\s+|any\s+)?{_NOSIG_PLACE}(?:\s+(?:as much as possible|where possible|if possible|if you can))?"
                    rf"|(?:fewest|least|minimum|minimal|minimi[sz]e|minimi[sz]ing|reduce|reducing|as little|as few|less)\s+(?:the\s+)?(?:amount\s+of\s+)?"
-                   rf"(?:metres|meters|distance|time|walking|steps)\s+(?:spent\s+|walked\s+)?"
+                   rf"(?:metres|meters|distance|time|walking|steps|stretch(?:es)?|length|parts?)\s+(?:spent\s+|walked\s+)?"
                    rf"(?:(?:in|through|within|across)\s+(?:the\s+|any\s+)?{_NOSIG_PLACE}|(?:outside|out\s+of|without|with\s+no)\s+(?:the\s+|any\s+)?{_NOSIG}"
                    rf"|(?:where|in which|during which)\s+(?:i'?d|i\s+would|i'?ll|i\s+will|we'?d|i|we|you'?d|my\s+phone\s+would)\s+(?:have|get|be)\s+(?:no|without|out\s+of)\s+{_NOSIG})"
                    rf"(?:\s+as\s+possible)?")
 _OBJECTIVE_PATTERNS = [
     ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
-              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route)|modified dijkstra"
+              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route|approach|technique|procedure|strategy|rule)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"
               r"|(?:the\s+way|as|like)\s+the\s+(?:reference\s+|original\s+|cited\s+|source\s+|research\s+)?paper\s+(?:does|did|describes|defines)(?:\s+it)?"),
     ("widest", WIDEST_GENERAL + r"|maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
@@ -210,7 +212,7 @@ _OBJECTIVE_PATTERNS = [
                  r"|(?:keep|keeping|stay|staying|remain|remaining)\s+(?:me\s+|us\s+)?(?:on(?:\s+the)?\s+(?:network|internet|line)|online|connected)"
                  r"|(?:avoid(?:ing|s)?|without|no|never|not|don'?t|do not|won'?t)\s+(?:ever\s+)?los(?:e|ing|s)\s+(?:the\s+|my\s+|any\s+|our\s+)?"
                  r"(?:signal|connection|connectivity|coverage|reception|network|5g|4g|lte|data|internet)"
-                 r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+)?(?:with)?in\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
+                 r"|(?:keep|keeping|stay|staying|stays|remain|remaining)\s+(?:me\s+|us\s+|it\s+|the\s+(?:route|walk|path)\s+)?(?:(?:entirely|fully|completely|always|wholly)\s+)?(?:(?:with)?in|inside)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal range)"
                  r"|(?:never|not|don'?t|won'?t|without|no)\s+(?:ever\s+)?(?:be(?:ing)?\s+|go(?:ing)?\s+|get(?:ting)?\s+|fall(?:ing)?\s+|drift(?:ing)?\s+|end(?:ing)? up\s+)?"
                  r"(?:out of|outside(?:\s+of)?)\s+(?:the\s+)?(?:network\s+)?(?:coverage|range|signal|reception)"),
     ("coverage", NO_SIGNAL_AREAS),
