@@ -119,6 +119,13 @@ def _read(twin, q):
     ("the best balance between short and well covered", "balanced", None),
     ("keep the route entirely inside coverage", "coverage", None),
     ("least amount of walking where the RSS drops below -100 dBm", "coverage", -100.0),
+    # dev7 batch 2
+    ("with the lowest exposure to dead zones", "coverage", None),
+    ("spend as little time as possible with no reception", "coverage", None),
+    ("the weakest bit of signal along the way should be good", "widest", None),
+    ("minimise how far I walk with no signal", "coverage", None),
+    ("route should never have signal lower than -90 dBm", "coverage", -90.0),
+    ("please don't take me through any dead areas", "coverage", None),
 ])
 def test_reader7_objective_families(twin, tail, objective, threshold):
     got = _read(twin, f"Forum to Kappeli, {tail}")
@@ -136,10 +143,22 @@ def test_reader7_objective_families(twin, tail, objective, threshold):
     ("the weakest point should still be decent but short", "at once"),
     ("following the paper's vibe", "paper's"),  # the paper named in words no table reads: refused, not ignored
     ("avoiding the unicorn", "unicorn"),  # two letters more than "union" is no typo of 'Western Union'
+    ("with the lowest exposure to Stockmann", "lowest"),
+    ("route should never have signal lower than -90 kg", "-90 kg"),
+    ("minimise how far I walk", "minimise how far i walk"),
 ])
 def test_reader7_near_misses_refuse(twin, tail, named):
     got = _read(twin, f"Forum to Kappeli, {tail}")
     assert got[0] == "refused" and named in got[1], got
+
+
+def test_going_to_after_a_comma_is_the_destination(twin):
+    req = parse_query("I'm at Kilpiveistos, going to Café Strindberg, shortest", twin)
+    assert (req.landmarks["start"], req.landmarks["end"], req.objective) == ("Kilpiveistos", "Café Strindberg", "shortest")
+    with pytest.raises(CTMapError, match="destination"):
+        parse_query("I'm at Kilpiveistos, going to need a coffee", twin)
+    # "please don't take me through Stockmann" is still an area to avoid
+    assert _read(twin, "Forum to Kappeli, please don't take me through Stockmann")[2] == ["Stockmann"]
 
 
 def test_typo_leaving_letters_out_still_matches(twin):

@@ -134,6 +134,12 @@ minimised (coverage, not an area), the weakest point "should still be decent" (w
 does", "a compromise between a short route and a strong signal", "weighing X against Y", "at or above",
 "the least walking where the signal is weaker than X dBm": 98/100, 0 wrong. The two left (h9-003, h9-062) ask
 for a balance of length and signal with a floor, which the reader refuses by policy ("contradictory; ask for one").
+
+Development set 7 (tests/data/parser_dev7.jsonl, 80 own phrasings on reader7: the blind sets' everyday mix and
+set 9's families in new words, 10 malformed) in two batches of 40, each scored before any rule for it: 31/40
+right, 1 wrong ("following the paper's approach" ignored as filler, so the default objective), 7 refused, 1
+refusal not naming the problem ("avoiding the unicorn zone": 'unicorn' read as 'Western Union'); then 33/40, 0
+wrong, 7 refused. After: 80/80.
 """
 
 import pytest
@@ -151,7 +157,7 @@ def twin():
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
                                            ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594),
-                                           ("parser_heldout9.jsonl", 100, 98)])
+                                           ("parser_heldout9.jsonl", 100, 98), ("parser_dev7.jsonl", 80, 80)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n

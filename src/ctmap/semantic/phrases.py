@@ -74,6 +74,10 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:never|not|doesn'?t|does not|don'?t|do not|without|no)\s+(?:ever\s+)?(?:let\s+(?:the\s+)?signal\s+)?(?:the\s+signal\s+)?"
                rf"(?:drop|drops|dropping|fall|falls|falling|go|goes|going|get|gets|dip|dips|dipping)\s+(?:below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:signal|rss|reception|coverage)?\s*(?:of\s+)?({NUM}){_DBM}\s*(?:or (?:better|more|above|stronger|higher)|minimum|min\b|at (?:least|minimum)|floor)"),
+    # "the route should never have signal lower than -90 dBm", "never see reception below -95 dBm"
+    re.compile(rf"(?:(?:the\s+)?(?:route|walk|path)\s+)?(?:(?:should|must|shall|may|can|will)\s+)?(?:never|not|doesn'?t|does not|shouldn'?t|mustn'?t)\s+(?:ever\s+)?"
+               rf"(?:have|has|see|hit|get|reach|pass through)\s+(?:a\s+|any\s+)?(?:signal|rss|rssi|reception|coverage|levels?)\s+"
+               rf"(?:lower than|weaker than|worse than|less than|below|under)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+{_STRETCH})?|{_STRETCH})\s+"
                rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:minimum|min|threshold|floor|\bt(?=\s*[=:]))\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
@@ -143,7 +147,7 @@ NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather th
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
 #: signal"); no "and", "but" or "or" between the two halves, so two asks are not read as one
 _MINW = r"(?:weakest|worst|lowest|smallest|minimum|min|poorest|bottleneck|(?<=signal )floor)(?:[- ]case)?"
-_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars|readings?|values?)"
+_OF_SIG = r"(?:signal|rss|rssi|reception|coverage|connection|point|spot|link|level|strength|along|on|of|in|part|stretch|bar|bars|readings?|values?|bits?|sections?|segments?|moments?)"
 _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least (?:bad|weak|poor|terrible)|"
          r"as (?:high|strong|good|large|decent) as (?:possible|it can be|can be|we can|you can|i can)|(?:high|strong|good)(?:\s+as\s+possible)?|"
          # "the worst spot should still have decent signal": the weakest point's signal good enough
@@ -172,13 +176,17 @@ _CELLS = r"(?:cells?|areas?|zones?|spots?|places?|parts?|stretch(?:es)?|streets?
 _NOSIG_PLACE = (rf"(?:{_CELLS}\s+(?:with\s+no|without|with\s+zero|lacking|with\s+no\s+usable|with\s+(?:bad|poor|weak|low|patchy|spotty))\s+{_NOSIG}|no[- ]{_NOSIG}\s+{_CELLS}"
                 rf"|{_NOSIG}[- ]less\s+{_CELLS}|dead[- ]?(?:zones?|spots?|areas?|cells?))")
 NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:stay(?:ing|s)?|keep(?:ing|s)?(?:\s+me|\s+us)?|steer(?:ing)?)\s+(?:clear\s+of|away\s+from|out\s+of)|(?:do\s+not|don'?t|won'?t|never)\s+(?:want\s+to\s+|wanna\s+|like\s+to\s+)?)\s*"
-                   rf"(?:(?:walk(?:ing)?|go(?:ing)?|pass(?:ing)?|cross(?:ing)?|be(?:ing)?|end(?:ing)?\s+up)\s+(?:through|into|in|across)\s+)?"
+                   rf"(?:(?:walk(?:ing)?|go(?:ing)?|pass(?:ing)?|cross(?:ing)?|be(?:ing)?|end(?:ing)?\s+up|(?:take|lead|send|route|bring)\s+(?:me|us))\s+(?:through|into|in|across|via)\s+)?"
                    rf"(?:the\s+|any\s+)?{_NOSIG_PLACE}(?:\s+(?:as much as possible|where possible|if possible|if you can))?"
                    rf"|(?:fewest|least|minimum|minimal|minimi[sz]e|minimi[sz]ing|reduce|reducing|as little|as few|less)\s+(?:the\s+)?(?:amount\s+of\s+)?"
-                   rf"(?:metres|meters|distance|time|walking|steps|stretch(?:es)?|length|parts?)\s+(?:spent\s+|walked\s+)?"
+                   rf"(?:metres|meters|distance|time|walking|steps|stretch(?:es)?|length|parts?)\s+(?:as\s+possible\s+)?(?:spent\s+|walked\s+)?"
                    rf"(?:(?:in|through|within|across)\s+(?:the\s+|any\s+)?{_NOSIG_PLACE}|(?:outside|out\s+of|without|with\s+no)\s+(?:the\s+|any\s+)?{_NOSIG}"
                    rf"|(?:where|in which|during which)\s+(?:i'?d|i\s+would|i'?ll|i\s+will|we'?d|i|we|you'?d|my\s+phone\s+would)\s+(?:have|get|be)\s+(?:no|without|out\s+of)\s+{_NOSIG})"
-                   rf"(?:\s+as\s+possible)?")
+                   rf"(?:\s+as\s+possible)?"
+                   # "the lowest exposure to dead zones", "minimise how far I walk with no signal"
+                   rf"|(?:lowest|least|minimal|minimum|smallest|less|little|reduced?)\s+exposure\s+to\s+(?:the\s+|any\s+)?{_NOSIG_PLACE}"
+                   rf"|(?:minimi[sz]e|minimi[sz]ing|reduce|reducing|cut|limit)\s+how\s+(?:far|much|long)\s+(?:i|we|you)\s+(?:have\s+to\s+|need\s+to\s+)?"
+                   rf"(?:walk|go|am|are|spend)\s+(?:with\s+no|without|outside(?:\s+of)?|out\s+of)\s+(?:the\s+|any\s+)?{_NOSIG}")
 _OBJECTIVE_PATTERNS = [
     ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"

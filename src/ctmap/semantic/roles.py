@@ -125,7 +125,7 @@ REWRITES = [
                 r"(?:see|visit|check out)\b(?!\s+(?:the\s+|a\s+)?(?:route|path|way|map|options?|how|which|what|if|whether)\b)"),
      " to "),
     # "... and going to Kinopalatsi", "I'm walking to X": motion to a place (not "going to need", "going to keep")
-    (re.compile(r"(\band|\bi'm|\bwe're|\bam|\bare|\bnow|^|[.;:!?|])\s*(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
+    (re.compile(r"(\band|\bi'm|\bwe're|\bam|\bare|\bnow|^|[.;:!?|,])\s*(?:going|heading|walking|off)\s+to\b(?!\s+(?:need|be|have|want|walk|take|keep|stay|"
                 r"get|make|try|use|go|do|see|visit|lose|drop|run|miss|arrive|head|start|stream|call|check|meet|find|plan|ask)\b)"), r"\1 to "),
     # "pop over to X", "nip to X": a verb of going, then the destination
     (re.compile(r"\b(?:pop|popping|nip|nipping|hop|hopping|dash|dashing|zip|zipping)\s+(?:over\s+|across\s+|down\s+)?to\b"), " to "),
