@@ -139,7 +139,9 @@ Development set 7 (tests/data/parser_dev7.jsonl, 80 own phrasings on reader7: th
 set 9's families in new words, 10 malformed) in two batches of 40, each scored before any rule for it: 31/40
 right, 1 wrong ("following the paper's approach" ignored as filler, so the default objective), 7 refused, 1
 refusal not naming the problem ("avoiding the unicorn zone": 'unicorn' read as 'Western Union'); then 33/40, 0
-wrong, 7 refused. After: 80/80.
+wrong, 7 refused. After: 80/80. The first development set (tests/data/parser_dev.jsonl) had one "wrong" since
+reader6: d238 "quick but with decent signal", labelled malformed when two asks always refused, is read as the
+balanced trade-off, reader6's documented rule for a moderated ask beside another; relabelled so, 240/240, guarded.
 """
 
 import pytest
@@ -157,7 +159,8 @@ def twin():
                                            ("parser_heldout5.jsonl", 100, 100), ("parser_heldout6.jsonl", 100, 100),
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
                                            ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594),
-                                           ("parser_heldout9.jsonl", 100, 98), ("parser_dev7.jsonl", 80, 80)])
+                                           ("parser_heldout9.jsonl", 100, 98), ("parser_dev7.jsonl", 80, 80),
+                                           ("parser_dev.jsonl", 240, 240)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n
