@@ -315,6 +315,8 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
             parts[0] = parts[0][1:]
         for k, part in enumerate(parts):
             part = _strip_leads(part)  # "stay off A and out of B", "avoid A or through B"
+            if role == "via" and k and len(part) > 1 and part[0] in ("at", "by"):  # "stopping at A and then at B"
+                part = part[1:]
             if k and all(w in FILLER for w in part):  # "avoid Kaivopiha and keep | ": the list ended at the first place
                 continue
             self._no_plural_kind(role, part)

@@ -120,7 +120,7 @@ DETOUR_PATTERNS = [
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
     (re.compile(rf"{_PCT}\s*(?:max(?:imum)?|at most)\s+(?:detour|extra distance|extra walking|longer)"), "pct"),
     (re.compile(rf"(?:(?:not|never|don'?t|do not)\s+(?:go\s+|walk\s+)?more than|{_QUANT})\s*{_PCT}\s*out of (?:the|my|our) way"), "pct"),
-    (re.compile(rf"{_QUANT}\s*{_PCT}{_LONGER}"), "pct"),
+    (re.compile(rf"{_QUANT}\s*(?:an?\s+)?{_PCT}{_LONGER}"), "pct"),  # "no more than a 10% detour over the shortest"
     (re.compile(rf"{_PCT}{_LONGER}\s*(?:at most|max(?:imum)?|tops)"), "pct"),
     (re.compile(rf"(?:\b(?:a|an|accept(?:ing)?|allow(?:ing)?)\s+)?{_PCT}\s*(?:detour|longer|extra (?:distance|length|walking)){_SHORTEST_REF}?"), "pct"),
     (re.compile(rf"(?:{_QUANT}|within)\s*({NUM})\s*(?:x|times)\s*(?:as\s+long\s+as\s+|of\s+)?(?:the\s*)?(?:length\s*of\s*(?:the\s*)?)?"
@@ -156,7 +156,8 @@ _MAXW = (r"(?:highest|strongest|best|largest|maximal|maximum|maximi[sz]ed|least 
          r"(?:(?:should|must|has to|needs to|ought to)\s+)?(?:still\s+)?(?:be|stay|remain)\s+(?:decent|good|ok|okay|usable|acceptable|solid|reasonable|fine|strong))")
 WIDEST_GENERAL = (rf"(?:the\s+|my\s+)?(?:signal|reception|coverage|connection)\s+at\s+its\s+(?:weakest|worst|lowest)\s+(?:should|must|has to|needs to|to)?\s*(?:still\s+)?(?:be|stay|remain)\s+"
                   rf"(?:as (?:good|strong|high) as (?:it gets|possible|it can be)|decent|good|ok|okay|usable|acceptable|solid|reasonable|fine|strong)|"
-                  rf"(?:the\s+)?{_MINW}\s+{_OF_SIG}\b(?:\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s+{_MAXW}"
+                  # "the worst-signal spot ...", "the weakest-signal moment of the walk: make it as good as it can be"
+                  rf"(?:the\s+)?{_MINW}[\s-]+{_OF_SIG}\b(?:\s*:?\s+(?!and\b|but\b|or\b|then\b|avoid)[a-z'-]+){{0,6}}?\s*:?\s+{_MAXW}"
                   rf"|(?:maximi[sz](?:e|es|ed|ing)|optimi[sz](?:e|es|ed|ing)|rais(?:e|es|ed|ing)|boost(?:s|ed|ing)?|improv(?:e|es|ed|ing)|"
                   rf"increas(?:e|es|ed|ing)|lift(?:s|ed|ing)?)\s+(?:the\s+|my\s+|our\s+)?{_MINW}(?:\s+{_OF_SIG})?(?:\s+(?:level|strength))?")
 #: the signal said never to get weak ("I don't want the signal to ever get weak", "so my signal never goes bad",
@@ -294,9 +295,9 @@ AVOID_RE = re.compile(r"\b(?:(?:do not|don'?t|does not|doesn'?t|won'?t|will not|
                       r"|(?:skirt|skirting|skirts)(?:\s+around)?|(?:dodge|dodging|dodges)"
                       r"|(?:avoid|avoiding|avoids|bypass|bypassing|skip|skipping|exclude|excluding|except|circumvent|circumventing)"
                       r"(?:\s+(?:going|passing|walking)\s+(?:through|past|by|near))?)\b")
-VIA_RE = re.compile(r"\b(?:by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
+VIA_RE = re.compile(r"\b(?:(?:(?:go|goes|going|walk|walks|walking|travel|travelling|traveling)\s+)?by way of|(?:passing|passes|passed|pass|going|goes|go|walking|walks|walk|cutting|cuts|cut)\s+"
                     r"(?:by|through|past|via)|"
-                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)"
+                    r"(?:stopping|stop|swinging|swing|popping|pop|calling|call)\s+(?:first\s+|briefly\s+)?(?:off\s+|in\s+)?(?:at|by|in|into|round|over at)"
                     r"(?!\s+(?:the\s+same\s+time|the\s+moment|the\s+time|once|all\b|night|noon|midnight|the\s+end|\d))|"
                     r"(?:dropping|drop)\s+(?:off\s+at|in\s+at|by|in|into)|"
                     r"(?:with|make|making)\s+(?:a\s+|one\s+|two\s+|some\s+|a few\s+|several\s+)?(?:quick\s+|short\s+|brief\s+|little\s+)?(?:stops?|stopovers?|pit stops?|layovers?)\s+(?:at|by|in)|via|through|passing|past|including|pass|"

@@ -133,6 +133,10 @@ REWRITES = [
     (re.compile(r"\b(?:run|put|feed|pass|push)\s+(?:it|this|that|the route)\s+through\b"), " using "),
     # "go around X rather than across it": the avoid says it all
     (re.compile(r"\b(?:rather than|instead of)\s+(?:going\s+|walking\s+|cutting\s+)?(?:across|through|over|into)\s+it\b"), " "),
+    # "I care most about the weakest signal ...", "what I care about most is a strong signal": the words after say the
+    # objective; the preamble only says it is the one that counts (so only before a word about signal or length)
+    (re.compile(r"\b(?:(?:what\s+)?(?:i|we)\s+care\s+(?:about\s+)?(?:most|the most|mostly|above all)(?:\s+about)?(?:\s+is)?)\b"
+                r"(?=[^,.;:!?|]{0,40}?\b(?:signal|reception|coverage|connection|connectivity|bars|distance|length|shortest|short)\b)"), " "),
     # "minus 95 dBm": a negative number
     (re.compile(r"\bminus\s+(?=\d)"), "-"),
 ]
@@ -152,6 +156,11 @@ ASIDES = re.compile(
     r"|(?:(?:i'm\s+|i\s+am\s+)?(?:a|an|just\s+a)\s+)?(?:tourist|visitor|stranger|newcomer)\s+here(?:\s+with)?"
     r"|(?:with\s+)?no\s+idea\s+where\s+(?:anything|everything|things|stuff|i\s+am|i'm)(?:\s+is)?"
     r"|first\s+time\s+(?:in|visiting)\s+(?:town|the\s+city|this\s+city)|new\s+(?:here|in\s+town|to\s+(?:the|this)\s+city)"
+    # "with a cheap phone", "on my old mobile": the device described, nothing asked of the route
+    r"|(?:(?:with|on|using)\s+)?(?:a|an|my|our)\s+(?:(?:cheap|cheapo|old|older|basic|budget|ancient|low[- ]end|prepaid|foreign|dual[- ]sim|"
+    r"second[- ]hand|tiny|small)\s+){1,2}(?:phone|mobile|smartphone|handset|cellphone|cell phone)\b"
+    # "phone almost dead", "my battery is nearly flat": the device's battery, not the signal (a signal word never matches)
+    r"|(?:my\s+)?(?:phone|mobile|battery|phone'?s?\s+battery)(?:'s|\s+is)?\s+(?:almost|nearly|about|practically|basically|close to|all but)?\s*(?:dead|dying|flat|empty)\b"
     r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
     r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
