@@ -142,6 +142,13 @@ refusal not naming the problem ("avoiding the unicorn zone": 'unicorn' read as '
 wrong, 7 refused. After: 80/80. The first development set (tests/data/parser_dev.jsonl) had one "wrong" since
 reader6: d238 "quick but with decent signal", labelled malformed when two asks always refused, is read as the
 balanced trade-off, reader6's documented rule for a moderated ask beside another; relabelled so, 240/240, guarded.
+
+The tenth held-out set (tests/data/parser_heldout10.jsonl, 100) was written blind and scored before reader7 (92/100
+right, 1 wrong, 7 refused) and after it (92/1/7); on branch reader8 it became development data, its failures read and
+their families fixed by general rules (tests/test_parser_mechanisms4.py: the phone's battery and the device described
+as asides, so h10-011's "phone almost dead ... with the best signal" is the strongest signal; "I care most about"
+before signal or length words; "no more than a 10% detour"; "go by way of"; the weakest point written with a hyphen
+or a colon; "stopping first at A and then at B"), no label changed. After: 100/100, 0 wrong, 0 refused, guarded.
 """
 
 import pytest
@@ -160,7 +167,7 @@ def twin():
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
                                            ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594),
                                            ("parser_heldout9.jsonl", 100, 98), ("parser_dev7.jsonl", 80, 80),
-                                           ("parser_dev.jsonl", 240, 240)])
+                                           ("parser_dev.jsonl", 240, 240), ("parser_heldout10.jsonl", 100, 100)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n
