@@ -195,3 +195,18 @@ def test_a_model_with_move_features_routes_on_a_twin_it_never_saw(with_moves, ot
         wp = parse_route_text(p["text"])
         assert tuple(wp[0]) == tuple(rec["meta"]["start"]) and tuple(wp[-1]) == tuple(rec["meta"]["end"])
         assert validate_cells(other_twin.grid(), rasterize_polyline(wp)) is None
+
+
+def test_adapting_a_model_with_move_features_keeps_them(with_moves, other_twin, tmp_path):
+    """Adaptation takes the trained model's architecture, move features and ``previous`` included."""
+    from ctmap.routelm import PRESETS, load_model, train
+    from ctmap.semantic.dataset import build_dataset
+
+    build_dataset(other_twin, pairs=40, seed=3, out=tmp_path / "D")
+    quick = dataclasses.replace(PRESETS["adapt"], epochs=1, threads=1)
+    run = train(other_twin, tmp_path / "D", tmp_path / "A", preset=quick, init_model=with_moves[0],
+                progress=lambda s: None)
+    assert run["preset"]["move_features"] and run["preset"]["previous"] and run["preset"]["sight"]
+    assert run["final_loss"] < run["first_loss"]
+    rm = load_model(tmp_path / "A")
+    assert rm.model.move_features and rm.model.previous

@@ -100,13 +100,17 @@ PRESETS: dict[str, Preset] = {
     "tiny": Preset(n_layer=2, n_head=2, n_embd=64, epochs=8, batch_size=16, lr=3e-3, max_minutes=3.0, markov=True),
     "default": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                       max_minutes=12.0, augment=2, recover=16, markov=True, threads=2),
-    # the default model, map-agnostic and with sight: it reads any twin up to 1024 x 1024 cells, so it
-    # can be trained on several areas (train(also=)) and adapted to a new one (preset adapt)
+    # the default model, map-agnostic, with sight and move features: it reads any twin up to 1024 x 1024
+    # cells, so it can be trained on several areas (train(also=)) and adapted to a new one (preset
+    # adapt); the move features make a step about 2.6x the default's (all 4,989 steps on the default
+    # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine)
     "agnostic": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
-                       max_minutes=12.0, augment=2, recover=16, markov=True, agnostic=True, sight=True, threads=2),
+                       max_minutes=40.0, augment=2, recover=16, markov=True, agnostic=True, sight=True,
+                       move_features=True, previous=True, threads=2),
     # the schedule of adapting a trained map-agnostic model to a new area (train(init_model=M)): the
-    # architecture is the model's; at most 200 pairs in about 5 minutes on this machine
-    "adapt": Preset(n_layer=3, n_head=4, n_embd=96, epochs=2, batch_size=8, lr=1e-3, max_minutes=5.0, augment=2,
+    # architecture is the model's; one epoch over at most 200 pairs, 214-356 s of training with the
+    # agnostic preset's model on this machine (one thread, a second job beside it)
+    "adapt": Preset(n_layer=3, n_head=4, n_embd=96, epochs=1, batch_size=8, lr=1e-3, max_minutes=5.0, augment=2,
                     recover=16, markov=True, agnostic=True, threads=2),
 }
 
