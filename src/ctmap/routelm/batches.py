@@ -67,8 +67,9 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
     group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
     whose next token carries a label; ``came_from``: the move token into each group's waypoint
-    (the last token of the group before it; -1 for an answer's start). A label on a group's first token would be predicted across
-    groups, which Markov attention does not allow: it is refused (the tokenizer's ``X`` is derived).
+    (the last token of the group before it; -1 for an answer's start). A label on a group's first
+    token would be predicted across groups, which Markov attention does not allow: it is refused
+    (the tokenizer's ``X`` is derived).
     """
     import torch  # lazy: pulls torch
 
