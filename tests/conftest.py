@@ -51,21 +51,21 @@ def small_twin(small_twin_dir):
 
 # --------------------------------------------------------------------------- map-agnostic route models
 @pytest.fixture(scope="session")
-def agn_data(tmp_path_factory, synthetic):
+def route_data(tmp_path_factory, synthetic):
+    """The synthetic twin's 120-pair dataset that every route-model test trains on (read-only)."""
     from ctmap.semantic.dataset import build_dataset
 
-    d = tmp_path_factory.mktemp("agn") / "D"
+    d = tmp_path_factory.mktemp("routes") / "D"
     build_dataset(synthetic, pairs=120, seed=0, out=d)
     return d
 
 
 @pytest.fixture(scope="session")
-def agnostic(tmp_path_factory, synthetic, agn_data):
+def agnostic(tmp_path_factory, synthetic, route_data):
     from ctmap.routelm import PRESETS, train
 
-    d = agn_data
     m = tmp_path_factory.mktemp("agn_m") / "M"
-    run = train(synthetic, d, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True),
+    run = train(synthetic, route_data, m, preset=dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True),
                 progress=lambda s: None)
     return m, run
 

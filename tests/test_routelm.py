@@ -11,12 +11,9 @@ from ctmap.errors import InvalidInput, InvalidQuery, NoRoute
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory, synthetic):
-    from ctmap.semantic.dataset import build_dataset
-
-    d = tmp_path_factory.mktemp("routelm") / "D"
-    build_dataset(synthetic, pairs=120, seed=0, out=d)
-    return d
+def data(route_data):
+    """The synthetic twin's dataset (conftest's ``route_data``)."""
+    return route_data
 
 
 @pytest.fixture(scope="module")

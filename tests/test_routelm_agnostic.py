@@ -112,7 +112,7 @@ def test_area_batches_keep_each_batch_in_one_area():
     assert len(batches) == 5 + 2 + 1
 
 
-def test_training_on_two_areas_and_adapting_to_a_third(agnostic, agn_data, synthetic, other_twin, other_data,
+def test_training_on_two_areas_and_adapting_to_a_third(agnostic, route_data, synthetic, other_twin, other_data,
                                                        tmp_path):
     """Two areas train one agnostic model (each read with its own twin); a trained agnostic model
     adapted to an area starts from its weights: its first loss there is far below a fresh model's."""
@@ -120,7 +120,7 @@ def test_training_on_two_areas_and_adapting_to_a_third(agnostic, agn_data, synth
 
     tiny = dataclasses.replace(PRESETS["tiny"], agnostic=True, epochs=2)
     m2, _ = agnostic
-    both = train(synthetic, agn_data, tmp_path / "M2", preset=tiny, also=[(other_twin, other_data)], progress=lambda s: None)
+    both = train(synthetic, route_data, tmp_path / "M2", preset=tiny, also=[(other_twin, other_data)], progress=lambda s: None)
     assert both["also"] and both["also"][0]["n_train"] > 0 and both["final_loss"] < both["first_loss"]
     assert load_model(tmp_path / "M2").tok.nx == load_model(m2).tok.nx
 

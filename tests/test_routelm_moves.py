@@ -65,7 +65,7 @@ def test_move_scalars_are_what_each_move_crosses_and_gains(synthetic):
                     (g[0] * dx + g[1] * dy) / max(d0 * step, 1e-6), step / 10, float(left < 0.5),
                     np.log1p(left) / np.log(1025)]
             if (dx, dy) == (0, 0):
-                want[0] = rows[k][0]  # standing still: in sight when the waypoint itself is walkable
+                want[0] = 1.0  # standing still is in sight: every waypoint here is walkable
             np.testing.assert_allclose(rows[k], want, rtol=1e-5, atol=1e-5, err_msg=str(((ix, iy), (dx, dy))))
 
 
@@ -138,12 +138,12 @@ def test_move_features_see_offsets_and_views_not_positions(synthetic):
 
 
 @pytest.fixture(scope="module")
-def with_moves(tmp_path_factory, synthetic, agn_data):
+def with_moves(tmp_path_factory, synthetic, route_data):
     from ctmap.routelm import PRESETS, train
 
     m = tmp_path_factory.mktemp("mf") / "M"
     p = dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True, move_features=True, previous=True)
-    return m, train(synthetic, agn_data, m, preset=p, progress=lambda s: None)
+    return m, train(synthetic, route_data, m, preset=p, progress=lambda s: None)
 
 
 def _blocked_mass(m, twin, n=40):

@@ -26,6 +26,11 @@ from ..errors import InvalidQuery
 from .tokenizer import RouteTokenizer
 
 
+#: the preset fields that change what an observing model reads (:class:`ctmap.routelm.observe.ObservingLM`);
+#: each is left out of :meth:`Preset.to_dict` when off, so a preset without them hashes as before they existed
+FLAGS = ("agnostic", "sight", "move_features", "previous")
+
+
 @dataclass(frozen=True)
 class Preset:
     """Architecture and training schedule of a route model.
@@ -88,7 +93,7 @@ class Preset:
     def to_dict(self) -> dict:
         d = asdict(self)
         del d["threads"]
-        for k in ("agnostic", "sight", "move_features", "previous"):  # as before these fields: the configuration hash of such a preset is unchanged
+        for k in FLAGS:
             if not d[k]:
                 del d[k]
         return d
@@ -180,7 +185,7 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     model.tie_weights()
     if not p.observe:
         return model
-    from .observe import FLAGS, ObservingLM  # lazy: pulls torch
+    from .observe import ObservingLM  # lazy: pulls torch
 
     wrapped = ObservingLM(model, tok, **{k: getattr(p, k) for k in FLAGS})
     if features is not None:  # the cell features, or (cell features, walkable mask)

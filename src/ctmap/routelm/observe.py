@@ -120,8 +120,6 @@ def offset_features(values: np.ndarray) -> np.ndarray:
 
 N_OFFSET = 3 + 2 * 8
 
-#: the flags of a preset that shape :class:`ObservingLM` (each off when a run's preset leaves it out)
-FLAGS = ("agnostic", "sight", "move_features", "previous")
 MOVE_WIDTH = 32  # width of a move's view (:meth:`ObservingLM.move_scores`)
 N_MOVE_SCALARS = 7
 
@@ -219,12 +217,12 @@ class ObservingLM(torch.nn.Module):
         self.move_features = bool(move_features)
         self.previous = bool(previous) and self.move_features
         if self.sight or self.move_features:
-            self.register_buffer("sight_off", torch.from_numpy(move_sight_offsets(tok.moves)), persistent=False)
+            off = move_sight_offsets(tok.moves)
+            self.register_buffer("sight_off", torch.from_numpy(off), persistent=False)
         self.register_buffer("cost_pad", None, persistent=False)
         if self.move_features:
-            self.n_moves, self.ny_tok, self.nx_tok = len(tok.moves), int(tok.ny), int(tok.nx)
+            self.n_moves = len(tok.moves)
             self.register_buffer("move_xy", torch.from_numpy(np.asarray(tok.moves, np.int64)), persistent=False)
-            off = move_sight_offsets(tok.moves)
             crossed = ~(off == 0).all(axis=2)  # the move's cells but the waypoint (and the padding)
             self.register_buffer("line_w", torch.from_numpy((crossed / np.maximum(1, crossed.sum(1, keepdims=True)))
                                                             .astype(np.float32)), persistent=False)
@@ -329,8 +327,8 @@ class ObservingLM(torch.nn.Module):
         n_sel = torch.arange(len(b))
         ix = pick[3 + k, n_sel] - self.x0
         iy = pick[2 + k, n_sel] - self.y0
-        gx = pick[1 + k, n_sel] - self.dx0 - (self.nx_tok - 1)
-        gy = pick[k, n_sel] - self.dy0 - (self.ny_tok - 1)
+        gx = pick[1 + k, n_sel] - self.dx0 - (self.span[1] - 1)
+        gy = pick[k, n_sel] - self.dy0 - (self.span[0] - 1)
         into = None
         if self.previous:  # the move into the waypoint: in the sequence, else the row's came_from
             into = pick[4 + k, n_sel]
@@ -352,7 +350,7 @@ class ObservingLM(torch.nn.Module):
         arrival at the goal (1/0) and ``log(1 + distance left)`` over ``log(1025)``; with
         ``previous``, last, whether it ends within half the longest move of the previous waypoint
         (``into``: the move token that led to each waypoint; anything else, e.g. -1, for none)."""
-        mvf = mv = self.move_xy.float()
+        mv = self.move_xy.float()
         off, r = self.sight_off, self.reach
         crossed = self.cost_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
         goal = torch.stack([gx, gy], dim=1).float()
@@ -366,7 +364,7 @@ class ObservingLM(torch.nn.Module):
             into = torch.full_like(ix, -1) if into is None else into
             known = (into >= self.m0) & (into < self.m0 + self.n_moves)
             came = self.move_xy[(into - self.m0).clamp(0, self.n_moves - 1)].float()  # [n, 2]
-            gap = (mvf[None] + came[:, None, :]).norm(dim=2)  # from the move's end to the previous waypoint
+            gap = (mv[None] + came[:, None, :]).norm(dim=2)  # from the move's end to the previous waypoint
             cols.append(((gap <= r / 2) & known[:, None]).float())
         return torch.stack(cols, dim=2)
 

@@ -39,7 +39,7 @@ from ..semantic.routetext import (ROUTE_HEADER_RSS, assistant_text, chat_record_
                                   route_text_cells, user_query)
 from ..twin.model import Twin
 from .batches import _batch_loss, _batches, _mean_loss
-from .model import build_model, cosine_lr, get_preset, n_parameters, set_threads
+from .model import FLAGS, build_model, cosine_lr, get_preset, n_parameters, set_threads
 from .pretrained import _hf_encoder, _load_base, _lora
 from .targets import COMPACT_OBJECTIVES, Compactor, recovery_routes, training_routes
 from .tokenizer import AGNOSTIC_SPAN, RouteTokenizer
@@ -83,7 +83,7 @@ def _read_area(twin, dataset_dir):
     return grid, twin_dir, records, train_file
 
 
-ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov", "agnostic", "sight", "move_features", "previous")
+ARCHITECTURE = ("n_layer", "n_head", "n_embd", "observe", "markov") + FLAGS
 
 
 def _init_from(init_model, p):

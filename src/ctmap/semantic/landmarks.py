@@ -199,15 +199,19 @@ class _NameIndex:
         return got
 
 
-_INDEXES: list[tuple[object, _NameIndex]] = []
+_INDEXES: list[tuple[tuple[int, ...], _NameIndex]] = []
 
 
 def _index(landmarks) -> _NameIndex:
-    for lms, idx in _INDEXES:
-        if lms is landmarks and idx.n == len(landmarks):
+    """The name index of ``landmarks``, built once per sequence of landmark objects: keyed by the objects
+    themselves (the index holds them, so no id is reused), a landmark added, removed or replaced, in place or
+    in a copy of the list, gets a new index, and the same landmarks in a new list reuse the old one."""
+    key = tuple(map(id, landmarks))
+    for k, idx in _INDEXES:
+        if k == key:
             return idx
     idx = _NameIndex(landmarks)
-    _INDEXES.insert(0, (landmarks, idx))
+    _INDEXES.insert(0, (key, idx))
     del _INDEXES[8:]
     return idx
 

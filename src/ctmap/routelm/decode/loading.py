@@ -17,7 +17,7 @@ from pathlib import Path
 from types import MappingProxyType
 
 from ...errors import InvalidInput, InvalidQuery
-from ..model import Preset, build_model, set_threads
+from ..model import FLAGS, Preset, build_model, set_threads
 from ..tokenizer import RouteTokenizer
 
 
@@ -147,7 +147,7 @@ def read_task_model(p: Path, run: TrainingRun, tok: RouteTokenizer):
 
     model = GPT2LMHeadModel.from_pretrained(str(p / "model"))
     if run.observe:
-        from ..observe import FLAGS, VERSION, ObservingLM  # lazy: pulls torch
+        from ..observe import VERSION, ObservingLM  # lazy: pulls torch
 
         if run.observe_version != VERSION:
             raise InvalidInput(f"{p} was trained on observations of version {run.observe_version}, "
