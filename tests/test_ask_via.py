@@ -89,7 +89,7 @@ def test_unread_via_avoid_or_clause_is_refused_naming_it(twin, text, names):
 def test_filler_is_ignored_with_a_note(twin):
     r = parse_query("Plan a path from [20, 58] to [22, 39] for my XR headset, I need strong coverage.", twin)
     assert (r.start, r.end, r.objective) == ((20.0, 58.0), (22.0, 39.0), "inverse-signal")
-    assert any("for my xr headset" in a and "ignored" in a for a in r.assumed)
+    assert any("for my xr headset" in a.lower() and "ignored" in a for a in r.assumed)
     assert parse_query("from (5, 5) to (110, 80), thanks!", twin).objective == "inverse-signal"
 
 

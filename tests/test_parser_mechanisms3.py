@@ -149,7 +149,7 @@ def test_reader7_objective_families(twin, tail, objective, threshold):
 ])
 def test_reader7_near_misses_refuse(twin, tail, named):
     got = _read(twin, f"Forum to Kappeli, {tail}")
-    assert got[0] == "refused" and named in got[1], got
+    assert got[0] == "refused" and named in got[1].lower(), got
 
 
 def test_going_to_after_a_comma_is_the_destination(twin):

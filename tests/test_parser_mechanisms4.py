@@ -98,7 +98,7 @@ def test_widest_with_hyphen_or_colon(twin, q):
     ("Forum to Kappeli, I care most about Stockmann", "i care most about"),  # no signal or length word: no preamble
 ])
 def test_widest_and_preamble_near_misses_refuse(twin, q, named):
-    assert named in _read(twin, q).get("refused", ""), _read(twin, q)
+    assert named in _read(twin, q).get("refused", "").lower(), _read(twin, q)
 
 
 def test_preamble_before_an_objective(twin):

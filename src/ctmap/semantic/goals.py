@@ -70,7 +70,9 @@ class ObjectivePasses:
             if m.group(1) not in FILLER and m.group(1) not in ("default", "walking", "walk", "foot", "pedestrian"):
                 self.fail(f"'{m.group(0)}': '{m.group(1)}' is not an objective CTMap knows; say shortest, inverse-signal "
                           "(strongest signal), coverage, widest, balanced or paper")
-        bad = UNSUPPORTED.search(t)
+        # "it stutters at the weakest point": beside the widest objective, the point it raises (not "the weakest route")
+        bad = next((m for m in UNSUPPORTED.finditer(t) if not ("widest" in self.objectives and re.fullmatch(
+            r"(?:weakest|worst|poorest|lowest)(?:\s+(?:signal|coverage|reception))?", m.group(0)))), None)
         if bad:
             self.fail(f"'{bad.group(0)}' is not something CTMap plans for; ask for the strongest signal, the "
                       "shortest route, a signal floor (e.g. 'stay above -90 dBm') or a balance")

@@ -80,6 +80,9 @@ DROPS = set("drop drops dropping dropped cut cuts cutting die dies dying died".s
 NEEDS_OBJECT |= set("risk risky riskiest risks".split())
 #: words that close one part of a clause and open another ("I'm in a hurry so don't go crazy ..."): a
 #: negator negates the cues of its own part only
+#: a clause with one of each, no table having read it, is a detour limit in words the tables do not know
+MULTIPLIERS = set("twice double triple thrice times half".split())
+LENGTH_WORDS = set("long longer far further farther detour distance length".split())
 CLAUSE_SPLIT = set("so but and though although yet because while whereas however".split())
 #: a moderated ask ("reasonably short", "fairly quick", "decent signal"): beside a second objective the
 #: query asks for a trade-off of the two (the balanced objective), not for either alone
@@ -303,6 +306,8 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
             return "unread", None, f"'{w}' looks like a place"
         if (w in METHOD_WORDS or w.removesuffix("'s").removesuffix("'") in METHOD_WORDS) and "paper" not in asked and not (asked and w in ("dijkstra", "a*", "astar")):  # "Dijkstra on the inverse-signal cost": the search  # "the paper is great": the paper's method named in a way the tables do not read
             return "unread", None, f"'{w}': to use the paper's method say 'Algorithm 1 of the paper'"
+        if "widest" in asked and w in ("weakest", "worst", "lowest"):  # "it stutters at the weakest point": why the widest is asked
+            continue
         if w in CONSTRAINTS or w in RANKS or (SUPERLATIVE.fullmatch(w) and w not in NOT_SUPERLATIVE | OPTIMISE and w not in VOTE):
             return "unread", None, f"'{w}' is not something CTMap plans for"  # "the closest route", "the easiest way"
     for w, nxt in zip(words, words[1:]):  # "a flat route", "the green way": a kind of route CTMap does not plan
@@ -329,10 +334,14 @@ def read_clause(words: list[str], filler: set[str], landmark_words: set[str], *,
     short = bool(SHORT_PHRASES.search(" ".join(fixed)))
     if not cues and not short and any(w in ACTIVITY for w in fixed) and (
             CONTINUITY.search(" ".join(fixed)) or CONTINUITY.search(" ".join(words))):
+        if asked & {"inverse-signal", "widest"}:  # "the best connection? I'll be on a call the whole walk": why, not what
+            return "filler", None, "the reason for the signal objective asked"
         return "objective", "coverage", "read as coverage from its words (connected all the way)"  # "stream video the whole way"
     if not cues and not short and any(w in WAYS for w in core) and any(w not in WAYS for w in core):  # "the busy streets"
         return "unread", None, "it describes the streets in a way CTMap does not plan for"
     if not cues and not short:
+        if any(w in MULTIPLIERS for w in fixed) and any(w in LENGTH_WORDS for w in fixed):  # "more than twice as long"
+            return "unread", None, "it looks like a detour limit; say it as e.g. 'at most 20% longer' or 'no more than twice as long'"
         if any(w in OPTIMISE for w in fixed):
             return "unread", None, "it asks to optimise something CTMap does not know"
         if after_place and words[0] not in CONNECTORS:

@@ -32,7 +32,7 @@ import re
 
 from ..errors import NotUnderstood
 from .landmarks import ARTICLES, landmark_area, landmark_areas, landmark_score, match_landmark, normalize  # noqa: F401  (re-export)
-from .meaning import KNOWN_WORDS, PLACE_NOUNS, says_something
+from .meaning import CLAUSE_SPLIT, KNOWN_WORDS, PLACE_NOUNS, says_something
 from .phrases import (  # noqa: F401  (NUM: re-export)
     AVOID_RE,
     END_KW,
@@ -69,6 +69,8 @@ def parse_query(text: str, twin) -> RouteRequest:
     if len(text) > 2000:
         raise NotUnderstood("the query is longer than 2000 characters; ask for one route in a sentence or two")
     state = _State(twin)
+    # how each word was written ("Linnanmäki" for 'linnanmaki'), so that a refusal quotes the user's spelling
+    state.spellings = {n: w for w in re.findall(r"[^\W\d_][\w'\-]*", text) if " " not in (n := normalize(w)) and n != w}
     t, state.chain = arrows(text)  # "A -> B", "A ➡️ B", "A – B" (:mod:`.roles`)
     t, n_gt = re.subn(r"\s+>{1,2}\s+(?![-+]?\d)", " to ", t)  # "A > B" (not "> -90")
     state.chain = state.chain or n_gt >= 2  # "A > B > C"
@@ -99,6 +101,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         self.avoid: list[tuple[str, list]] = []  # (landmark name, polygon)
         self.clauses: list[tuple[list[str], bool]] = []  # (words no phrase table placed, right after a place)
         self.notes: list[str] = []
+        self.spellings: dict[str, str] = {}  # a normalised word -> as the query wrote it (parse_query sets it)
         self.mode: str | None = None  # "network" when the words keep to the streets
         self.negated: list[tuple[str, str]] = []  # (clause, objective it negates)
         self.soft_length: str | None = None  # "not too long": length matters too
@@ -148,6 +151,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
         t = re.sub(r"\bto\s+(me|us|you|him|her|them)\b", r"for \1", t)  # "it matters to me": no destination
         t = re.sub(r"\b(listen(?:ing)?|talk(?:ing)?|speak(?:ing)?|chat(?:ting)?|connected|tethered|paired|hooked up|according|"
                    r"thanks|compared|due|related|prior)\s+to\b", r"\1 with", t)  # "listening to a podcast": no destination
+        # "streaming to my hearing aids", "casting to our headsets": where the data goes, not where the walk does
+        t = re.sub(r"\b(stream(?:s|ing)?|send(?:s|ing)?|upload(?:s|ing)?|cast(?:s|ing)?|broadcast(?:s|ing)?|sync(?:s|ing)?|transmit(?:s|ting)?|"
+                   r"beam(?:s|ing)?|mirror(?:s|ing)?)\s+to\s+(?=(?:my|our|his|her|their|your)\b)", r"\1 with ", t)
         t = re.sub(r"\bto\s+(?=(?:never|not|always|ever|still|also|really)\s+[a-z])", " ", t)  # "the signal to never get weak"
         t = re.sub(r"\bto\s+(?=(?:walk|go|get|head|travel|stroll|wander|come|navigate|move)\s+(?:to|from|towards?)\b)", " ", t)  # "the best way to walk to X"
         t = re.sub(r"\bto\s+(?=(?:keep|stay|remain|be|have|avoid|work|run|play|continue|last|drop|fail|cut|die|break|lag|"
@@ -157,6 +163,9 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 self.fail(f"'{w}': round trips are not supported; ask for one route from a start to a destination "
                           "(via points and areas to avoid are: 'via X', 'avoid Y')")
         t = AVOID_RE.sub(" avoid ", t)
+        # "kaivotalo -> kappeli, no aleksanterinkatu": "no" and a place's whole name, a clause of its own, is an area to avoid
+        t = re.sub(r"(^|[,;.!?|(]\s*)no\s+([a-z][a-z0-9'\- ]*?)\s*(?=[,;.!?|)]|$)",
+                   lambda m: f"{m.group(1)}avoid {m.group(2)} " if self._exact_place(m.group(2).split()) == "place" else m.group(0), t)
         # "without going along A or through B": "or" keeps the avoid going (not a via point)
         t = re.sub(r"\b(avoid\s+[^,.;!?|]*?\s+(?:or|nor))\s+(?:through|past|via|across|along|by|into|near)\b", r"\1 ", t)
         t = _comma_lists(VIA_RE.sub(" via ", t))
@@ -231,7 +240,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
 
     def _show(self, words: list[str]) -> str:
         """Words as the user wrote them (placeholders shown as their points)."""
-        return " ".join(self.points[int(w[2:-1])][2] if re.fullmatch(r"<p\d+>", w) else w for w in words)
+        return " ".join(self.points[int(w[2:-1])][2] if re.fullmatch(r"<p\d+>", w) else self.spellings.get(w, w) for w in words)
 
     def _roled(self, role: str, words: list[str]) -> None:
         place, rest = self._resolve_prefix(words)
@@ -242,6 +251,8 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 self.fail(f"the {what} '{here[0]}' is not a place the reader can locate; name it (a known place or a point)")
             if not words or all(w in FILLER for w in words):
                 self.fail(f"the {what} is missing or not a known place or point")
+            while len(words) > 1 and words[-1] in FILLER:  # "Linnanmäki please": the place asked for, not the politeness
+                words = words[:-1]
             self.fail(f"the {what} '{self._show(words)}' is not a point or a known place "
                       f"({self._landmark_hint()})")
         self._no_other_place(place, rest, what)
@@ -272,6 +283,7 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
     def _unroled(self, words: list[str], leftovers: list, role: str | None, to_end: bool = False) -> None:
         # the longest suffix that is a place; the words before it are a clause (filler, an objective ...)
         could = self._spans(words)  # runs too long to be a place are skipped, so this is linear in the words
+        after: list[str] = []  # a clause after the place, opened by a connector
         for i in range(len(words)):
             suffix = words[i:]
             if all(w in FILLER for w in suffix):
@@ -284,14 +296,21 @@ class _State(QuantityPasses, ObjectivePasses, PlaceResolution):
                 if not could(i, i + n):
                     continue
                 p = self._resolve(suffix[:n], strict=role is None)
-                if p is not None and p.landmark and all(w in FILLER for w in self._strip_kind(p.landmark, suffix[n:])):
-                    place = p
+                if p is not None and p.landmark:
+                    tail = self._strip_kind(p.landmark, suffix[n:])
+                    if all(w in FILLER for w in tail):
+                        place = p
+                    elif tail[0] in CLAUSE_SPLIT:  # "demo at Think Corner and walking over": the place, then a clause
+                        place, after = p, tail
+                    break  # a shorter run inside a name that matched is not the place ("Think" of "Think Corner")
             if place is not None:
                 # "need Porthania", "want Kappeli": the place wanted is the destination (when none is named)
                 place.role = "end" if role is None and to_end and i and words[i - 1] in GOAL_VERBS else role
                 self.places.append(place)
                 if says_something(words[:i], FILLER):
                     leftovers.append((words[:i], False))
+                if after and says_something(after, FILLER):
+                    leftovers.append((after, False))
                 return
         if says_something(words, FILLER):
             leftovers.append((words, False))

@@ -18,6 +18,9 @@ _PCT = rf"({NUM})\s*(?:%|percent\b|per cent\b|pct\b)"
 _SHORTEST_REF = r"(?:\s*(?:than|of|compared to|over)\s*(?:the\s*)?(?:shortest|direct|most direct|straight)(?:\s*(?:route|path|one|way|distance|length|option))?)"
 _LONGER = rf"(?:\s*(?:longer|more distance|more walking|extra(?:\s*(?:distance|length|walking))?|detour|additional distance){_SHORTEST_REF}?)"
 _QUANT = r"(?:no more than|not more than|at most|up to|max(?:imum)?|less than|under|no longer than|not longer than|only)"
+#: a limit said as what not to exceed: "don't make it more than", "won't walk over" (then a factor)
+_QUANT_NEG = (r"(?:(?:won'?t|will not|wouldn'?t|don'?t|do not|can'?t|cannot|shouldn'?t|should not|mustn'?t|must not|not|never)\s+(?:want\s+(?:it\s+)?to\s+)?(?:make\s+(?:it|the\s+(?:route|walk|path|trip))(?:\s+be)?\s+|"
+              r"let\s+(?:it|the\s+(?:route|walk|path|trip))\s+be\s+|be\s+|go\s+|walk\s+|get\s+)?(?:more than|over|beyond|longer than))")
 
 # ---------------------------------------------------------------- pass 1: points
 GEO_PATTERNS = [
@@ -55,7 +58,7 @@ BARE_PAIR = re.compile(rf"(?<![\w.\-+<])({NUM}){_UNIT_M}\s*(?:,\s*|\s+)({NUM}){_
 
 # ---------------------------------------------------------------- pass 2: constraints
 #: parts of a walk ("avoid any stretch weaker than -88 dBm")
-_STRETCH = r"(?:areas?|spots?|places?|parts?|stretch(?:es)?|sections?|segments?|bits?|zones?|patches|patch|legs?)"
+_STRETCH = r"(?:areas?|spots?|places?|parts?|stretch(?:es)?|sections?|segments?|bits?|zones?|patches|patch|legs?|points?|moments?|cells?)"
 THRESHOLD_PATTERNS = [
     # "RSS < -100 dBm never allowed", "anything under -95 dBm is a no-go": a level below which the route may not go
     re.compile(rf"(?:(?:the\s+)?(?:signal|rss|rssi|reception|coverage|power|anything|nothing|levels?)\s+)?(?:under|below|weaker than|lower than|worse than)\s*({NUM}){_DBM}"
@@ -78,6 +81,10 @@ THRESHOLD_PATTERNS = [
     re.compile(rf"(?:(?:the\s+)?(?:route|walk|path)\s+)?(?:(?:should|must|shall|may|can|will)\s+)?(?:never|not|doesn'?t|does not|shouldn'?t|mustn'?t)\s+(?:ever\s+)?"
                rf"(?:have|has|see|hit|get|reach|pass through)\s+(?:a\s+|any\s+)?(?:signal|rss|rssi|reception|coverage|levels?)\s+"
                rf"(?:lower than|weaker than|worse than|less than|below|under)\s*({NUM}){_DBM}"),
+    # "the stream can't take anything less than -88 dBm", "my headset won't cope with signal under -90 dBm"
+    re.compile(rf"(?:can'?t|cannot|won'?t|will not|doesn'?t|does not|don'?t|do not)\s+(?:take|handle|tolerate|accept|cope with|deal with|stand|"
+               rf"work with|manage with|survive|live with)\s+(?:anything|any\s+signal|a\s+signal|signal|reception|levels?)?\s*"
+               rf"(?:less than|lower than|weaker than|worse than|below|under|beneath)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:avoid(?:ing)?|no|without|skip(?:ping)?)\s+(?:anything|anywhere|any(?:\s+{_STRETCH})?|{_STRETCH})\s+"
                rf"(?:below|under|weaker than|lower than|worse than)\s*({NUM}){_DBM}"),
     re.compile(rf"(?:minimum|min|threshold|floor|\bt(?=\s*[=:]))\s*(?:signal|rss|power|level)?\s*(?:strength\s*|level\s*)?(?:(?:should|must|has to|needs to|shall|will|can)\s+)?"
@@ -112,9 +119,11 @@ DETOUR_PATTERNS = [
     (re.compile(rf"(?:detour|route length)\s*(?:of\s*)?(?:{_QUANT}\s*)?({NUM})\s*(?:x|times)(?![\w.])(?:\s*(?:as\s+long\s+as\s+)?(?:the\s*)?"
                 rf"(?:length\s*of\s*(?:the\s*)?)?(?:shortest|direct)(?:\s*(?:route|path|one|way|distance|length))?)?"), "factor"),
     (re.compile(rf"{_QUANT}?\s*({NUM})\s*(?:x|times)\s+(?:the\s+)?(?:detour|route length)(?:\s+(?:at most|max(?:imum)?|tops|limit))?(?![\w.])"), "factor"),
-    (re.compile(rf"{_QUANT}\s*({NUM})\s*(?:x|times)\s+(?:longer|as long|as far|the length)(?:{_SHORTEST_REF}|\s+as\s+(?:the\s+)?"
+    (re.compile(rf"(?:{_QUANT}|{_QUANT_NEG})\s*({NUM})\s*(?:x|times)\s+(?:longer|as long|as far|the length)(?:{_SHORTEST_REF}|\s+as\s+(?:the\s+)?"
                 rf"(?:shortest|direct|most direct)(?:\s*(?:route|path|one|way|distance|length|option))?)?(?![\w.])"), "factor"),
-    (re.compile(rf"(?:{_QUANT}|within)\s*(twice|double)\s+as\s+(?:long|far)\b"), "twice"),
+    # "no more than twice as long (as the shortest route)", "don't make it more than twice as long": the reference consumed
+    (re.compile(rf"(?:{_QUANT}|{_QUANT_NEG}|within)\s*(twice|double)\s+as\s+(?:long|far)\b(?:\s+as\s+(?:the\s+)?(?:shortest|direct|most direct)"
+                rf"(?:\s*(?:route|path|one|way|distance|length|option))?)?"), "twice"),
     (re.compile(rf"(?:(?:a|with)\s+)?(?:detour|extra (?:distance|length)|overhead)\s*[:=]?\s*(?:(?:allowed|permitted|accepted|acceptable|ok|okay)\s+)?(?:(?:may|can|could|should|must|will|is allowed to|might)\s+be\s+|is\s+)?(?:of\s*)?{_QUANT}?\s*{_PCT}"
                 rf"(?:\s*(?:at most|max(?:imum)?|tops|or less))?"), "pct"),
     (re.compile(rf"within\s*{_PCT}{_SHORTEST_REF}"), "within"),
@@ -142,6 +151,10 @@ _LEN = r"(?:(?:walking|travel|route|trip)\s+(?:distance|length|time)|distance|le
 _SIG = r"(?:(?:(?:good|strong|decent|solid|high)\s+)?(?:signal(?:\s+strength)?|coverage|connectivity|reception|connection|bars)|well[- ](?:covered|connected))"
 _AND = r"(?:and|against|with|vs\.?|versus|or)"
 _PAIR = rf"(?:the\s+)?(?:{_LEN}\s+{_AND}\s+(?:the\s+|an?\s+)?{_SIG}|{_SIG}\s+{_AND}\s+(?:the\s+|an?\s+)?{_LEN})"
+#: the two objectives by name or as a route ("shortest and best-signal", "the strongest route and the shortest one")
+_LEN2 = rf"(?:{_LEN}|shortest|quickest|fastest|most direct)(?:\s+(?:route|path|one|way|option))?"
+_SIG2 = rf"(?:{_SIG}|(?:best|strongest|good)[- ]signal|strongest|best[- ]connected|best[- ]covered)(?:\s+(?:route|path|one|way|option))?"
+_PAIR2 = rf"(?:the\s+)?(?:{_LEN2}\s+{_AND}\s+(?:the\s+|an?\s+)?{_SIG2}|{_SIG2}\s+{_AND}\s+(?:the\s+|an?\s+)?{_LEN2})"
 NEG = r"(?:not|no|never|avoid|avoiding|without|hate|dislike|instead of|rather than|other than|except|don't|dont|isn't|doesn't)\s+(?:[\w']+\s+){0,2}"
 #: the widest objective in general words: the weakest point's signal (a word for the minimum, then what it is
 #: of) raised ("the worst signal is least bad", "keeps the minimum signal highest", "optimise the worst-case
@@ -173,7 +186,7 @@ NEVER_WEAK = (rf"(?:(?:don'?t|do not|doesn'?t|does not|won'?t|never|wouldn'?t)\s
 #: metres in cells with no signal", "as little walking outside coverage as possible", "minimise the distance where I'd
 #: have no coverage"): the coverage objective at the default floor, never an area to avoid
 _NOSIG = r"(?:signal|coverage|reception|service|bars|network|connectivity)"
-_CELLS = r"(?:cells?|areas?|zones?|spots?|places?|parts?|stretch(?:es)?|streets?|squares?)"
+_CELLS = r"(?:cells?|areas?|zones?|spots?|places?|parts?|stretch(?:es)?|streets?|squares?|anything|anywhere|everything|somewhere)"
 _NOSIG_PLACE = (rf"(?:{_CELLS}\s+(?:with\s+no|without|with\s+zero|lacking|with\s+no\s+usable|with\s+(?:bad|poor|weak|low|patchy|spotty))\s+{_NOSIG}|no[- ]{_NOSIG}\s+{_CELLS}"
                 rf"|{_NOSIG}[- ]less\s+{_CELLS}|dead[- ]?(?:zones?|spots?|areas?|cells?))")
 NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:stay(?:ing|s)?|keep(?:ing|s)?(?:\s+me|\s+us)?|steer(?:ing)?)\s+(?:clear\s+of|away\s+from|out\s+of)|(?:do\s+not|don'?t|won'?t|never)\s+(?:want\s+to\s+|wanna\s+|like\s+to\s+)?)\s*"
@@ -191,10 +204,10 @@ NO_SIGNAL_AREAS = (rf"(?:avoid(?:ing|s)?|without|skip(?:ping)?|not|never|(?:stay
 _OBJECTIVE_PATTERNS = [
     ("coverage", NEVER_WEAK),
     ("paper", r"algorithm\s*1(?:\s*\)?\s+(?:from|of|in)\s+the\s+(?:[a-z]+\s+)?paper)?|(?:the\s+)?paper'?s?\s+algorithm\s*1|(?:from|of|in|by)\s+the\s+(?:reference\s+|original\s+|"
-              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?paper'?s?\s+(?:algorithm|method|objective|route|approach|technique|procedure|strategy|rule)|modified dijkstra"
+              r"cited\s+|source\s+|research\s+|ctmap\s+|underlying\s+)?paper|(?:the\s+)?(?:(?:reference|original|cited|source|research|underlying)\s+)?paper'?s?\s+(?:algorithm|method|objective|route|approach|technique|procedure|strategy|rule)|modified dijkstra"
               r"|(?:the\s+)?(?:algorithm|method|approach|objective)\s+(?:from|of|in)\s+the\s+paper"
               r"|(?:the\s+way|as|like)\s+the\s+(?:reference\s+|original\s+|cited\s+|source\s+|research\s+)?paper\s+(?:does|did|describes|defines)(?:\s+it)?"),
-    ("widest", WIDEST_GENERAL + r"|maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|point|link|reception))?(?:\s+(?:level|strength))?"
+    ("widest", WIDEST_GENERAL + r"|maximin|max[- ]min|(?:maximi[sz](?:e|es|ed|ing)|best|highest|strongest|largest|max(?:imum)?)\s+(?:the\s+)?(?:weakest|minimum|min|worst(?:[- ]case)?|lowest|bottleneck)(?:\s+(?:signal|rss|rssi|rsrp|dbm|point|link|reception))?(?:\s+(?:level|strength))?"
                r"|(?:the\s+)?(?:weakest|worst(?:[- ]case)?|lowest|minimum)\s+(?:signal|rss|reception|point|link)?\s*(?:level\s+|strength\s+)?"
                r"(?:is|be|being|stays?|remains?|has|gets|with)\s+(?:the\s+)?(?:highest|strongest|best|largest|maximal|maximum|most signal|"
                r"as (?:high|strong|good) as possible)"
@@ -230,7 +243,10 @@ _OBJECTIVE_PATTERNS = [
                  rf"|(?:balancing|balances|trading[- ]off|trades? off|compromising|(?:a\s+)?mix)\s+(?:(?:between|of|for|in)\s+)?{_PAIR}"
                  rf"|(?:equal|even|same|fifty[- ]fifty)\s+(?:weight(?:ing)?|importance|priority|emphasis|attention)\s+(?:(?:on|to|for|between|of)\s+)?{_PAIR}"
                  rf"|weigh(?:s|ing)?\s+{_PAIR}(?:\s+(?:equally|evenly|the same))?"
-                 r"|best of both"),
+                 r"|best of both"
+                 # "a middle ground between shortest and best-signal", "something in between": the two objectives compared
+                 rf"|{_LEN2}\s+(?:vs\.?|versus|against)\s+(?:the\s+)?{_SIG2}|{_SIG2}\s+(?:vs\.?|versus|against)\s+(?:the\s+)?{_LEN2}"  # "distance vs reception"
+                 rf"|between\s+{_PAIR2}|(?:(?:something|somewhere|a\s+route|a\s+path|one)\s+)in[- ]between(?=\s*(?:$|[.,;!?|]))"),
     ("inverse-signal", r"(?:strongest|best|highest|maximum|maximal|max|strong|good|great|excellent|most|decent|okay|ok|acceptable|adequate|solid|reasonable|"
                        r"some|a bit of|a little|at least some|"
                        r"maximi[sz](?:e|ed|ing)(?:\s+the)?)\s*[- ]?(?:possible\s+)?(?:average\s+|mean\s+)?(?:signal|reception|coverage|connectivity|connection|rssi|rsrp|rss|network|5g|4g|lte|mmwave|bars|received power|received signal)(?:\s+strength|\s+quality|[- ]friendly|[- ]rich)?"
@@ -238,7 +254,7 @@ _OBJECTIVE_PATTERNS = [
     ("shortest", r"time is (?:of the essence|tight|limited|money)|every (?:single\s+)?(?:second|minute|moment) (?:counts|matters)|"
                  r"(?:a|my|the|our)\s+(?:train|bus|flight|tram|ferry|plane|boat|connection)\s+to\s+catch|right away|straight away|(?:got to|gotta|have to|need to) run|"
                  r"(?:i|we)\s+(?:have|'ve got|got)\s+no time|there'?s no time|the sooner the better|sooner rather than later|in a pinch|"
-                 r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)\s+(?:possible\s+)?(?:total\s+)?(?:walking\s+|travel\s+)?distance|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
+                 r"on the double|chop chop|(?:it'?s|this is)\s+(?:really\s+|very\s+|super\s+)?urgent|urgent(?:ly)?|(?:an\s+)?emergency|(?:short on|pressed for) time|no time to (?:lose|waste)|shortest|quickest|fastest|(?:as\s+)?quickly(?:\s+as\s+possible)?|as fast as possible|most direct|(?:direct|short)\s+(?:route|path|way)|(?:smallest|lowest|least|minimal|minimum)[\s-]+(?:possible\s+)?(?:total\s+)?(?:walking[\s-]+|travel[\s-]+)?(?:distance|length)|as short as possible|fewest (?:metres|meters|steps)(?!\s+(?:in|below|under|without|with no|out of|of weak|of poor|of bad|of low|of no|with))|least (?:amount of )?walking"),
 ]
 #: an objective named by its own name after a field word ("objective: coverage", "mode = widest")
 NAMED_OBJECTIVE = re.compile(r"\b(?:(?:objective|obj|mode|goal|criterion|metric|optimi[sz]e for|cost)\s*[:=]?\s*"
@@ -268,7 +284,9 @@ SOFT_LENGTH = re.compile(r"\b(?:(?:not|never|nothing|n't|doesn't|does not|isn't|
                          r"not\s+(?:necessarily\s+)?the\s+(?:absolute|very|strict(?:ly)?)\s+shortest|"
                          r"(?:a\s+(?:little|bit)|slightly|somewhat)\s+out\s+of\s+(?:my|the|our)\s+way|"
                          # "don't make me walk forever", "without walking for ages"
-                         r"(?:(?:don'?t|do not|not)\s+(?:make|have)\s+(?:me|us)|without\s+(?:me\s+)?)\s*walk(?:ing)?\s+(?:forever|for ages|for miles|miles|too far|too long))\b")
+                         r"(?:(?:don'?t|do not|not)\s+(?:make|have)\s+(?:me|us)|without\s+(?:me\s+)?)\s*walk(?:ing)?\s+(?:forever|for ages|for miles|miles|too far|too long)|"
+                         # "without walking much further", "not having to go a lot longer"
+                         r"(?:without|not|no)\s+(?:having\s+to\s+)?(?:walk(?:ing)?|go(?:ing)?)\s+(?:much|too much|a lot|way|far|very much)\s+(?:further|farther|longer|more))\b")
 UNSUPPORTED = re.compile(r"\b(?:weakest|worst|poorest|lowest(?!\s+(?:risk|chance|likelihood|probability|odds)\b)|longest|slowest)\b(?:\s+(?:signal|route|path|coverage|reception))?")
 OBJECTIVE_WORDS = {
     "inverse-signal": "the strongest signal", "widest": "the best weakest-point signal", "shortest": "the shortest route",

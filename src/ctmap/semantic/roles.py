@@ -163,6 +163,9 @@ ASIDES = re.compile(
     r"|(?:my\s+)?(?:phone|mobile|battery|phone'?s?\s+battery)(?:'s|\s+is)?\s+(?:almost|nearly|about|practically|basically|close to|all but)?\s*(?:dead|dying|flat|empty)\b"
     r"|(?:my\s+)?(?:phone'?s?\s+)?battery(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)"
     r"|(?:my\s+)?(?:phone|battery)(?:'s|\s+is)?\s+(?:at|on|down to)\s+\d{1,2}\s*(?:%|percent\b)(?:\s+(?:battery|charge))?"
+    # "searching for signal drains it even faster": why the battery matters (the objective is asked elsewhere, or the default)
+    r"|(?:searching|looking|hunting|scanning)\s+for\s+(?:a\s+)?(?:signal|reception|network|coverage|service)\s+(?:drains|kills|eats|burns|empties|uses up)"
+    r"(?:\s+(?:through|up))?\s+(?:it|the\s+battery|my\s+battery|the\s+phone|my\s+phone)(?:\s+(?:even\s+|much\s+|way\s+)?(?:faster|quicker|more|quickly|fast))?"
     r"|(?:(?:a|my|our)\s+)?(?:short\s+|quick\s+|little\s+|long\s+)?break\s+between\s+(?:lectures|classes|meetings|shifts|"
     r"sessions|talks|lessons|exams|trains|flights)"
     r"|between\s+(?:lectures|classes|meetings|shifts|sessions|lessons|exams)"
