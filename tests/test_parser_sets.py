@@ -149,6 +149,17 @@ their families fixed by general rules (tests/test_parser_mechanisms4.py: the pho
 as asides, so h10-011's "phone almost dead ... with the best signal" is the strongest signal; "I care most about"
 before signal or length words; "no more than a 10% detour"; "go by way of"; the weakest point written with a hyphen
 or a colon; "stopping first at A and then at B"), no label changed. After: 100/100, 0 wrong, 0 refused, guarded.
+
+The eleventh held-out set (tests/data/parser_heldout11.jsonl, 100: 90 well-formed, 10 malformed) was written blind on
+2026-12-22 from the labelling conventions alone (the writer read DESIGN.md, the landmark and area lists and a
+conventions note, never the reader) and committed before any change to the reader. Scored once before reader9 (main
+556b4bf): 94/100 right, 0 wrong, 5 refused, 1 refusal not naming the problem; and once after it (counts only, its
+cases not read): 97/100 right (Wilson 95 % CI 91.5-99.0 %), 0 wrong, 3 refused, every malformed query refused naming
+it. reader9 was written on development set 8 only (tests/data/parser_dev8.jsonl, 160 phrasings by a second writer under
+the same conventions, 20 malformed; first reading 141/160 right, 1 wrong: "the best connection? I'll be on a video
+call for the whole walk" read as coverage; 17 refused, 1 refusal quoting 'linnanmaki please' for "Linnanmäki pls"),
+its families fixed by general rules (tests/test_parser_mechanisms5.py). After: dev8 160/160, no label changed. Set 11
+is guarded at its after-score without its failures having been read.
 """
 
 import pytest
@@ -167,7 +178,8 @@ def twin():
                                            ("parser_heldout7.jsonl", 100, 100), ("parser_dev5.jsonl", 453, 453),
                                            ("parser_heldout8.jsonl", 100, 100), ("parser_dev6.jsonl", 600, 594),
                                            ("parser_heldout9.jsonl", 100, 98), ("parser_dev7.jsonl", 80, 80),
-                                           ("parser_dev.jsonl", 240, 240), ("parser_heldout10.jsonl", 100, 100)])
+                                           ("parser_dev.jsonl", 240, 240), ("parser_heldout10.jsonl", 100, 100),
+                                           ("parser_dev8.jsonl", 160, 160), ("parser_heldout11.jsonl", 100, 97)])
 def test_set_scores(twin, name, n, right):
     res = score(twin, read_set(DATA / name))
     assert res["n"] == n
