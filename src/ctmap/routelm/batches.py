@@ -67,13 +67,14 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     ``owner``: the answer of each group; ``group_mask``: the shared part of its owner and the
     group's own tokens; ``group_pos``: positions after the shared part; ``keep``: the group columns
     whose next token carries a label; ``came_from``: the move token into each group's waypoint
-    (the last token of the group before it; -1 for an answer's start). A label on a group's first
+    (the last token of the group before it; -1 for an answer's start); ``visited``: the ``X`` and ``Y``
+    tokens of the answer's waypoints before each group's (``[groups, K, 2]``, padded with -1). A label on a group's first
     token would be predicted across groups, which Markov attention does not allow: it is refused
     (the tokenizer's ``X`` is derived).
     """
     import torch  # lazy: pulls torch
 
-    pre, groups, owner, came_from = [], [], [], []
+    pre, groups, owner, came_from, visited = [], [], [], [], []
     for b, (s, k) in enumerate(seqs):
         ids = np.asarray(s)
         cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
@@ -84,6 +85,7 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
             groups.append(s[a:z])
             owner.append(b)
             came_from.append(s[a - 1] if a > k + 1 else -1)  # the move that ended the group before
+            visited.append([(s[c], s[c + 1]) for c in cut if c < a])  # the X, Y tokens of the waypoints before it
 
     def labelled(rows, first):
         n = max(len(r) for r in rows)
@@ -109,8 +111,19 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
             "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
             "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
-            "came_from": torch.tensor(came_from),
+            "came_from": torch.tensor(came_from), "visited": _padded_cells(visited),
             "keep": torch.nonzero((group_labels[:, 1:] != -100).any(dim=0)).flatten()}
+
+
+def _padded_cells(rows: list[list[tuple[int, int]]]):
+    """``[n, K, 2]`` long tensor of each row's ``(X token, Y token)`` pairs, right-padded with -1."""
+    import torch  # lazy: pulls torch
+
+    out = torch.full((len(rows), max([1] + [len(r) for r in rows]), 2), -1, dtype=torch.long)
+    for i, r in enumerate(rows):
+        if r:
+            out[i, :len(r)] = torch.tensor(r)
+    return out
 
 
 def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None):

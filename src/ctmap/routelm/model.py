@@ -28,7 +28,7 @@ from .tokenizer import RouteTokenizer
 
 #: the preset fields that change what an observing model reads (:class:`ctmap.routelm.observe.ObservingLM`);
 #: each is left out of :meth:`Preset.to_dict` when off, so a preset without them hashes as before they existed
-FLAGS = ("agnostic", "sight", "move_features", "previous")
+FLAGS = ("agnostic", "sight", "move_features", "previous", "visited")
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,9 @@ class Preset:
         :meth:`ctmap.routelm.observe.ObservingLM.move_scores`). Needs ``observe``.
     previous : with ``move_features``, each move also sees whether it leads back to the previous
         waypoint (the walker remembers where it came from; a Markov policy otherwise cannot).
+    visited : with ``move_features`` and ``markov``, each move also sees whether it leads back near any waypoint
+        of the route so far (the walker remembers the whole way it came, not only the last step: a Markov
+        policy otherwise walks in loops when free); an observation, not a constraint.
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -88,6 +91,7 @@ class Preset:
     sight: bool = False
     move_features: bool = False
     previous: bool = False
+    visited: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
@@ -271,6 +275,8 @@ def markov_loss(model, batch: dict):
     cache.reorder_cache(batch["owner"])  # each waypoint reads its own answer's shared part
     keep = batch["keep"]  # group columns whose next token has a label
     extra = {"came_from": batch["came_from"]} if getattr(model, "previous", False) else {}
+    if getattr(model, "visited", False):
+        extra["visited"] = batch["visited"]
     g = model(input_ids=batch["groups"], attention_mask=batch["group_mask"], position_ids=batch["group_pos"],
               cache=cache, use_cache=True, logits_to_keep=keep, **extra)
     pl, gl = batch["prefix_labels"], batch["group_labels"]

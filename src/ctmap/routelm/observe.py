@@ -185,10 +185,16 @@ class ObservingLM(torch.nn.Module):
     where a row starts at its waypoint (training under Markov attention, the decoders' context
     ``step``) it is the ``came_from`` argument of :meth:`forward` (the move token into each row's
     waypoint, -1 for none).
+
+    ``visited`` (with ``move_features``, for a model trained with Markov attention): a move's view also
+    says whether it ends within half the longest move of any waypoint of the route before the current
+    one: the walker remembers the whole way it came, so it can learn not to walk in circles. Each row's
+    earlier waypoints are the ``visited`` argument of :meth:`forward` (``[rows, K, 2]``: their ``X`` and
+    ``Y`` tokens, -1 padding), written by the packer in training and by the decoders' reader.
     """
 
     def __init__(self, lm, tok, agnostic: bool = False, sight: bool = False, move_features: bool = False,
-                 previous: bool = False):
+                 previous: bool = False, visited: bool = False):
         super().__init__()
         self.lm = lm
         self.x0, self.y0, self.r0 = int(tok.x0), int(tok.y0), int(tok.r0)
@@ -216,6 +222,7 @@ class ObservingLM(torch.nn.Module):
             torch.nn.init.normal_(self.sight_proj.weight, std=0.02)
         self.move_features = bool(move_features)
         self.previous = bool(previous) and self.move_features
+        self.visited = bool(visited) and self.move_features
         if self.sight or self.move_features:
             off = move_sight_offsets(tok.moves)
             self.register_buffer("sight_off", torch.from_numpy(off), persistent=False)
@@ -227,7 +234,7 @@ class ObservingLM(torch.nn.Module):
             self.register_buffer("line_w", torch.from_numpy((crossed / np.maximum(1, crossed.sum(1, keepdims=True)))
                                                             .astype(np.float32)), persistent=False)
             self.move_obs = torch.nn.Linear(N_FEATURES, MOVE_WIDTH)
-            self.move_geo = torch.nn.Linear(N_MOVE_SCALARS + self.previous, MOVE_WIDTH, bias=False)
+            self.move_geo = torch.nn.Linear(N_MOVE_SCALARS + self.previous + self.visited, MOVE_WIDTH, bias=False)
             self.move_query = torch.nn.Linear(n, MOVE_WIDTH)
             for lin in (self.move_obs, self.move_geo, self.move_query):
                 torch.nn.init.normal_(lin.weight, std=0.02)
@@ -274,7 +281,7 @@ class ObservingLM(torch.nn.Module):
         cells = self.walk_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
         return cells.amin(dim=2)
 
-    def forward(self, input_ids, came_from=None, **kwargs):
+    def forward(self, input_ids, came_from=None, visited=None, **kwargs):
         if self.feats is None:
             raise RuntimeError("the observing model has no features yet: set_features(cell_features(twin))")
         emb = self.lm.transformer.wte(input_ids)
@@ -294,13 +301,13 @@ class ObservingLM(torch.nn.Module):
             return self.lm(inputs_embeds=emb, **kwargs)
         labels = kwargs.pop("labels", None)  # the loss is taken after the move scores are added
         out = self._add_move_scores(input_ids, self.lm(inputs_embeds=emb, output_hidden_states=True, **kwargs),
-                                    kwargs.get("logits_to_keep", 0), came_from)
+                                    kwargs.get("logits_to_keep", 0), came_from, visited)
         if labels is not None:  # the wrapped model's loss: the next token's cross-entropy, -100 ignored
             out.loss = torch.nn.functional.cross_entropy(out.logits[:, :-1].flatten(0, 1).float(),
                                                          labels[:, 1:].flatten(), ignore_index=-100)
         return out
 
-    def _add_move_scores(self, ids, out, keep, came_from=None):
+    def _add_move_scores(self, ids, out, keep, came_from=None, visited=None):
         """Add :meth:`move_scores` to the move logits of ``out`` wherever a move is chosen next:
         at a waypoint's ``R`` (read after its ``X Y DX DY``), or at its ``DY`` (after ``X Y DX``)
         unless an ``R`` follows it (the waypoint's signal, which the decoders write themselves)."""
@@ -335,13 +342,20 @@ class ObservingLM(torch.nn.Module):
             if came_from is not None:
                 row = torch.as_tensor(came_from, dtype=torch.long).flatten()[b]
                 into = torch.where(kind(into, self.m0, self.m0 + self.n_moves), into, row)
-        scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into)
+        seen = None
+        if self.visited:  # the row's earlier waypoints as cells ([n, K, 2]; -1: none)
+            if visited is None:
+                seen = torch.full((len(b), 1, 2), -1, dtype=torch.long)
+            else:
+                v = torch.as_tensor(visited, dtype=torch.long)[b]
+                seen = torch.where(v[..., :1] >= 0, torch.stack([v[..., 0] - self.x0, v[..., 1] - self.y0], dim=2), -1)
+        scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into, seen)
         add = torch.zeros_like(out.logits)
         add[b, c, self.m0:self.m0 + self.n_moves] = scores.to(add.dtype)
         out.logits = out.logits + add
         return out
 
-    def move_scalars(self, ix, iy, gx, gy, into=None):
+    def move_scalars(self, ix, iy, gx, gy, into=None, seen=None):
         """``[n, n_moves, N_MOVE_SCALARS]``: the scalars of each move from the waypoints ``(ix, iy)``
         with the goal at offset ``(gx, gy)`` cells: in sight (1/0, :meth:`in_sight`), the mean cost
         of the cells it crosses (their own standardised cost, the last feature of
@@ -349,7 +363,9 @@ class ObservingLM(torch.nn.Module):
         longest move, the cosine of its angle to the goal, its length over the longest move,
         arrival at the goal (1/0) and ``log(1 + distance left)`` over ``log(1025)``; with
         ``previous``, last, whether it ends within half the longest move of the previous waypoint
-        (``into``: the move token that led to each waypoint; anything else, e.g. -1, for none)."""
+        (``into``: the move token that led to each waypoint; anything else, e.g. -1, for none); with
+        ``visited``, last, whether it ends within half the longest move of any earlier waypoint (``seen``:
+        ``[n, K, 2]`` cells ``(ix, iy)``, -1 for none)."""
         mv = self.move_xy.float()
         off, r = self.sight_off, self.reach
         crossed = self.cost_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
@@ -366,9 +382,15 @@ class ObservingLM(torch.nn.Module):
             came = self.move_xy[(into - self.m0).clamp(0, self.n_moves - 1)].float()  # [n, 2]
             gap = (mv[None] + came[:, None, :]).norm(dim=2)  # from the move's end to the previous waypoint
             cols.append(((gap <= r / 2) & known[:, None]).float())
+        if self.visited:
+            seen = torch.full((len(ix), 1, 2), -1, dtype=torch.long) if seen is None else seen
+            rel = (seen - torch.stack([ix, iy], dim=1)[:, None, :]).float()  # [n, K, 2]: from the waypoint
+            gap = (mv[None, :, None, :] - rel[:, None, :, :]).norm(dim=3)  # [n, moves, K]
+            near = (gap <= r / 2) & (seen[:, None, :, 0] >= 0)
+            cols.append(near.any(dim=2).float())
         return torch.stack(cols, dim=2)
 
-    def move_scores(self, ix, iy, gx, gy, hidden, into=None):
+    def move_scores(self, ix, iy, gx, gy, hidden, into=None, seen=None):
         """``[n, n_moves]``: the term each move's logit gets at the waypoints ``(ix, iy)`` with the
         goal at offset ``(gx, gy)`` cells, read with the hidden states ``hidden`` (``[n, n_embd]``).
 
@@ -384,7 +406,7 @@ class ObservingLM(torch.nn.Module):
             view = self.move_obs(self.feats)[ty, tx]
         else:
             view = self.move_obs(self.feats[ty, tx])
-        view = torch.relu(view + self.move_geo(self.move_scalars(ix, iy, gx, gy, into)))
+        view = torch.relu(view + self.move_geo(self.move_scalars(ix, iy, gx, gy, into, seen)))
         return (view * self.move_query(hidden)[:, None, :]).sum(2)
 
     def _relative(self, ids, emb):

@@ -138,7 +138,8 @@ def _answered(weight: float | None, reached: bool) -> dict:
 def read_cells(rm: RouteModel, sr: _Search, cells: list, rss_dbm: np.ndarray) -> list[np.ndarray]:
     """The move log-probabilities (one row over ``tok.moves`` per cell) of a Markov model read at
     each of ``cells`` alone, in one batched call: the edge costs ``-log p(move | waypoint)`` of
-    :func:`decode_most_likely`. The reader skips the move into a waypoint, so any first id will do."""
+    :func:`decode_most_likely`. The reader skips the move into a waypoint, so any first id will do; a cell is
+    read with no way before it (a ``visited`` model's memory is empty: A* costs are per cell, not per route)."""
     tok = rm.tok
     items = [(None, [tok.eos_id, *_waypoint_ids(tok, x, y, None, sr.cons.end, rss_dbm, sr.with_rss)], (x, y))
              for x, y in cells]

@@ -92,7 +92,7 @@ def _greedy_backtracking(rm: RouteModel, sr: _Search, rss_dbm, branch: int = 4,
         if (x, y) == cons.end:
             return h.ids + ids + [tok.eos_id], True
         cache = copy.deepcopy(h.cache) if fr[1] else h.cache  # siblings left: keep the parent's cache
-        lp = sr.reader.after(cache, ids, (x, y))
+        lp = sr.reader.after(cache, ids, (x, y), ns.waypoints[:-1])
         h.state = h.state.light()  # parents on the stack keep no grids (rebuilt if we back up to them)
         frames.append([_Hyp(score, h.ids + ids, ns, cache, lp), None, False])
     return best.ids + [tok.eos_id], False

@@ -69,6 +69,7 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
         head += [r] if tok.kind(r) == "r" else []
     out = head
     lp = reader.begin(head)[1]
+    path = [tuple(pos)]  # the waypoints so far (a model with Preset.visited reads them)
     for _ in range(_waypoint_budget(rm, pos, end)):
         t = int(np.argmax(lp))
         if tok.kind(t) != "m":
@@ -79,13 +80,14 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
             break
         ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
         if rss:
-            r = int(np.argmax(reader.after(None, ids, nxt)))
+            r = int(np.argmax(reader.after(None, ids, nxt, path)))
             ids += [r] if tok.kind(r) == "r" else []
         out += ids
         pos = nxt
         if pos == end:
             break
-        lp = reader.after(None, ids, pos)
+        lp = reader.after(None, ids, pos, path)
+        path.append(pos)
     return out + [tok.eos_id]
 
 

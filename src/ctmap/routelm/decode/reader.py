@@ -20,34 +20,46 @@ class _Stepper:
     def __init__(self, model):
         self.model = model
 
-    def start(self, ids: list[int], came_from: int | None = None):
-        """Run the prompt; returns ``(cache, logprobs of the next token)``."""
+    def start(self, ids: list[int], came_from: int | None = None, path=None):
+        """Run the prompt; returns ``(cache, logprobs of the next token)``. ``came_from`` and ``path``:
+        :meth:`into`."""
         import torch  # lazy: torch and transformers only when decoding
         from transformers import DynamicCache
 
         cache = DynamicCache()
         with torch.no_grad():
             out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
-                             **self.into([came_from]))
+                             **self.into([came_from], [path]))
         return cache, _logsoftmax(out.logits[0, -1])
 
-    def feed(self, cache, ids: list[int], came_from: int | None = None):
+    def feed(self, cache, ids: list[int], came_from: int | None = None, path=None):
         """Append ``ids`` to ``cache`` (in place); returns the log-probabilities after the last one."""
         import torch  # lazy: pulls torch
 
         with torch.no_grad():
             out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
-                             **self.into([came_from]))
+                             **self.into([came_from], [path]))
         return _logsoftmax(out.logits[0, -1])
 
-    def into(self, moves: list) -> dict:
+    def into(self, moves: list, paths: list | None = None) -> dict:
         """The ``came_from`` argument (the move token into each row's waypoint) for a model that
-        remembers its previous waypoint (``Preset.previous``); nothing for any other model."""
+        remembers its previous waypoint (``Preset.previous``), and the ``visited`` argument (each row's
+        earlier waypoints, ``paths``: lists of cells ``(x, y)``, None or empty for none, as ``X``/``Y``
+        tokens) for one that remembers the whole way (``Preset.visited``); nothing for any other model."""
         import torch  # lazy: pulls torch
 
-        if not getattr(self.model, "previous", False) or all(m is None for m in moves):
-            return {}
-        return {"came_from": torch.tensor([-1 if m is None else int(m) for m in moves])}
+        m = self.model
+        extra = {}
+        if getattr(m, "previous", False) and not all(c is None for c in moves):
+            extra["came_from"] = torch.tensor([-1 if c is None else int(c) for c in moves])
+        if getattr(m, "visited", False):
+            paths = [list(p or []) for p in (paths or [None] * len(moves))]
+            v = torch.full((len(paths), max([1] + [len(p) for p in paths]), 2), -1, dtype=torch.long)
+            for i, p in enumerate(paths):
+                if p:
+                    v[i, :len(p)] = torch.tensor([[m.x0 + int(x), m.y0 + int(y)] for x, y in p])
+            extra["visited"] = v
+        return extra
 
 
 def _logsoftmax(logits) -> np.ndarray:
@@ -76,7 +88,7 @@ class _Reader:
         self.base = None
 
     def begin(self, head: list[int]):
-        """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start."""
+        """``(cache, logprobs)`` at the start; ``head`` is ``[HDR] X Y DX DY (R)`` of the start (no way before it)."""
         if self.markov:  # the query and the header are read once; a waypoint is X Y DX DY (R)
             if self.base is None or self.hdr != head[0]:
                 self.base = self.st.start(self.prompt + [head[0]])[0]
@@ -86,21 +98,23 @@ class _Reader:
         cache, lp = self.st.start(self.prompt + head)
         return (None if self.stepwise else cache), lp
 
-    def after(self, cache, ids: list[int], pos):
-        """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``."""
+    def after(self, cache, ids: list[int], pos, path=None):
+        """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``;
+        ``path``: the route's waypoints before ``pos`` (from the start; read by a ``visited`` model)."""
         if self.markov:  # the waypoint alone: without the move into it (or the header)
-            lp = self.st.feed(self.base, ids[1:], came_from=ids[0])
+            lp = self.st.feed(self.base, ids[1:], came_from=ids[0], path=path)
             self.base.crop(-(len(ids) - 1))  # back to the query and the header
             return lp
         if not self.stepwise:
             return self.st.feed(cache, ids)
-        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:], came_from=ids[0])[1]
+        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:], came_from=ids[0], path=path)[1]
 
     def after_many(self, items: list[tuple]) -> list[np.ndarray]:
-        """:meth:`after` for several ``(cache, ids, pos)`` (a beam's new waypoints). A Markov reader
+        """:meth:`after` for several ``(cache, ids, pos[, path])`` (a beam's new waypoints). A Markov reader
         reads them in one batched call: every waypoint reads the same query cache."""
-        if not self.markov or len(items) < 2 or len({len(ids) for _, ids, _ in items}) > 1:
-            return [self.after(cache, ids, pos) for cache, ids, pos in items]
+        items = [tuple(it) + (None,) * (4 - len(it)) for it in items]
+        if not self.markov or len(items) < 2 or len({len(it[1]) for it in items}) > 1:
+            return [self.after(cache, ids, pos, path) for cache, ids, pos, path in items]
         import torch  # lazy: torch and transformers only when decoding
         from transformers import DynamicCache
 
@@ -108,6 +122,6 @@ class _Reader:
         cache = DynamicCache(ddp_cache_data=[(la.keys.expand(b, -1, -1, -1), la.values.expand(b, -1, -1, -1))
                                              for la in self.base.layers])
         with torch.no_grad():
-            out = self.st.model(input_ids=torch.tensor([ids[1:] for _, ids, _ in items]), cache=cache, use_cache=True,
-                                logits_to_keep=1, **self.st.into([ids[0] for _, ids, _ in items]))
+            out = self.st.model(input_ids=torch.tensor([it[1][1:] for it in items]), cache=cache, use_cache=True,
+                                logits_to_keep=1, **self.st.into([it[1][0] for it in items], [it[3] for it in items]))
         return [_logsoftmax(out.logits[i, -1]) for i in range(b)]

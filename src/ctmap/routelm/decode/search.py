@@ -105,7 +105,7 @@ def _grow(rm: RouteModel, sr: _Search, cands: list, rss_dbm) -> tuple[list[_Hyp]
             continue
         cache = h.cache if all(c[1] is not h for c in cands[k + 1:]) else copy.deepcopy(h.cache)
         grown.append((score, h.ids + ids, ns, cache, ids))
-    lps = sr.reader.after_many([(cache, ids, ns.pos) for _, _, ns, cache, ids in grown])
+    lps = sr.reader.after_many([(cache, ids, ns.pos, ns.waypoints[:-1]) for _, _, ns, cache, ids in grown])
     return [_Hyp(score, ids, ns, cache, lp) for (score, ids, ns, cache, _), lp in zip(grown, lps)], finished
 
 
