@@ -60,13 +60,20 @@ def test_checker_catches_a_typed_in_number():
     assert not set(report_numbers("value 1.7 dB")) <= numbers_in(results)
 
 
+UNSEEN = "other-town"  # the unseen area of the quick run: a small synthetic twin of another layout
+
+
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory, small_twin_dir):
-    """One quick reproduction on the small twin: (output directory, returned results)."""
+def quick_run(tmp_path_factory, small_twin_dir, other_twin):
+    """One quick reproduction on the small twin, its unseen area a small synthetic twin: (output
+    directory, returned results)."""
     from ctmap.reproduce import reproduce
 
+    area = other_twin.copy()
+    area.manifest["name"] = UNSEEN
+    area_dir = area.save(tmp_path_factory.mktemp("quick_area") / "twin")
     out = tmp_path_factory.mktemp("quick") / "R"
-    return out, reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir)
+    return out, reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir, unseen=[str(area_dir)])
 
 
 @pytest.mark.raytrace
@@ -75,7 +82,8 @@ def test_quick_reproduction(quick_run):
     text = (out / "report.md").read_text()
     saved = json.loads((out / "results.json").read_text())
     for heading in ("## 1. The digital twin", "## 2. Three named routes", "## 3. Connectivity-aware vs shortest",
-                    "## 4. Route language model", "## 5. Live update", "## 6. Timing"):
+                    "## 4. Route language model", "## 5. Live update", "## 6. Timing",
+                    "## 7. The route model on unseen areas"):
         assert heading in text
     for fig in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (out / fig).is_file(), f"figure {fig} referenced but not written"
@@ -102,11 +110,15 @@ def test_quick_reproduction(quick_run):
 def _check_model_rows(saved, out):
     """The contract of results.json's ``model_rows`` (issue 21), the A* rows' exact share from their
     predictions, and the draws-only row beside A* + draws (both chosen by J; never better uncapped)."""
-    m, rows = saved["model"], saved["model_rows"]
+    m = saved["model"]
     keys = {"model", "decoding", "split", "area", "seed", "n", "coverage", "coverage_ci95", "success", "success_ci95",
             "optimality", "edit_distance", "exact_share"}
-    assert rows and all(keys <= set(r) for r in rows)
+    assert saved["model_rows"] and all(keys <= set(r) for r in saved["model_rows"])
     area = json.loads((Path(saved["twin"]["dir"]) / "twin.json").read_text())["name"]
+    rows = [r for r in saved["model_rows"] if r["area"] == area]
+    unseen = [r for r in saved["model_rows"] if r["area"] != area]  # step 7's (tests/test_reproduce_unseen.py)
+    assert {r["area"] for r in unseen} == {UNSEEN} and {r["model"] for r in unseen} >= {"full", f"full, adapted to {UNSEEN}"}
+    assert all(r["n"] == saved["unseen"]["areas"][0]["n_test"] for r in unseen)
     labels = [r["model"] for r in m["table1"]] + [r["model"] for r in m["ablations"]
                                                   if not r["model"].startswith("full model")]  # a Table I row again
     assert {r["label"] for r in rows} == set(labels)

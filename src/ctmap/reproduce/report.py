@@ -82,6 +82,8 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
         _report_update(r, results)
     if "timing" in results:
         _report_timing(r, results)
+    if "unseen" in results:
+        _report_unseen(r, results)
     return r.text()
 
 
@@ -278,3 +280,39 @@ def _report_model(r: Report, results: dict) -> None:
     for fig in m.get("figures", []):
         r.add(f"![{fig}]({fig})")
         r.add()
+
+
+def _report_unseen(r: Report, results: dict) -> None:
+    u = results["unseen"]
+    r.add("## 7. The route model on unseen areas, zero-shot and adapted")
+    r.add()
+    cap = (f"capped at {r.v('unseen.decode_time_limit_s', 0)} s per query (an unfinished route is a failure)"
+           if u.get("decode_time_limit_s") else "with no cap per query")
+    r.add(f"The full model of section 4 ({u['model_preset']} preset, map-agnostic), trained on "
+          f"{u['trained_on']} only, scored on areas it never saw during that training: zero-shot (no retraining), "
+          f"and again after adapting it to each area ({u['adapt_preset']} preset: the model's weights, trained "
+          "further on the area's own training split; its test queries stay unseen). Each area has its own "
+          f"dataset of {r.v('unseen.pairs', 0)} pairs, split by source like the main one; the two model rows "
+          f"decode with {u['decoding']} {cap}, and every row is scored on the same first test queries of its "
+          "area, the oracle, the shortest route and the paper's Algorithm 1 for reference. CI: "
+          f"{r.v('unseen.ci.level_pct', 0)} % percentile-bootstrap intervals over the n queries "
+          f"({r.v('unseen.ci.resamples', 0)} resamples).")
+    r.add()
+    rows = []
+    for i, a in enumerate(u["areas"]):
+        k = f"unseen.areas.{i}"
+        r.add(f"- {a['area']}: {r.v(k + '.nx', 0)} x {r.v(k + '.ny', 0)} cells of {r.v(k + '.cell_size_m', 1)} m, "
+              f"{r.v(k + '.n_bs', 0)} base stations, twin built in {r.v(k + '.build_time_s', 1)} s"
+              + (" (found on disk)" if a["cached"] else "") + f"; {r.v(k + '.n_train', 0)} training / "
+              f"{r.v(k + '.n_test_split', 0)} test pairs of {r.v(k + '.n_pairs', 0)}; adaptation "
+              f"{r.v(k + '.adaptation.steps', 0)} steps in {r.v(k + '.adaptation.seconds', 0)} s (loss "
+              f"{r.v(k + '.adaptation.first_loss', 2)} to {r.v(k + '.adaptation.final_loss', 3)})"
+              + (", **stopped on its safety cap**" if a["adaptation"]["capped"] else "") + ".")
+        for j, row in enumerate(a["rows"]):
+            q = f"{k}.rows.{j}"
+            rows.append([a["area"], row["model"], r.v(q + ".coverage"), _ci(r, q + ".coverage_ci95"),
+                         r.v(q + ".success"), _ci(r, q + ".success_ci95"), r.v(q + ".optimality"),
+                         r.v(q + ".edit_distance", 2), r.v(q + ".n", 0), r.v(q + ".exact_share", 2)])
+    r.add()
+    r.table(["area", "row", "coverage (%)", "CI", "success (%)", "CI", "optimality (%)", "edit distance", "n",
+             "exact share"], rows)

@@ -14,19 +14,24 @@ import numpy as np
 from ..errors import InvalidQuery
 from ..fileio import write_atomic
 from ..jsonutil import json_default
-from .config import PAPER, ReproduceConfig, _progress
+from .config import PAPER, ReproduceConfig, _progress, unseen_area
 from .report import write_report
 from .steps import step_gains, step_pairs, step_timing, step_twin, step_update
 from .steps_model import step_model
+from .steps_unseen import full_model, start_builds, step_unseen
+
+STEPS = ("twin", "pairs", "gains", "model", "update", "timing", "unseen")
 
 
 def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
               beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None,
-              samples: int | None = None, allow_capped: bool = False) -> dict:
+              samples: int | None = None, allow_capped: bool = False, unseen=None) -> dict:
     """Run the reproduction into directory ``out``; return the results dict.
 
-    ``steps`` (a set of names among twin, pairs, gains, model, update, timing) limits what runs;
-    the twin is always loaded. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
+    ``steps`` (a set of names among twin, pairs, gains, model, update, timing, unseen) limits what
+    runs; the twin is always loaded; step ``unseen`` needs step ``model``'s full model (run now or
+    before into the same ``out``). ``unseen`` overrides the mode's unseen areas: names of
+    :data:`~ctmap.reproduce.config.UNSEEN_AREAS` or twin directories. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
     ``samples`` override the mode's route-model settings (test queries scored, constrained beam
     width, decoding cap per query in seconds, prediction processes, draws of the best-by-J rows; 0: no
     such rows). ``allow_capped`` scores route models whose training stopped on its wall-clock safety
@@ -49,17 +54,23 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     if allow_capped:
         cfg.allow_capped = True
         extra += " --allow-capped"
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    steps = set(steps or ("pairs", "gains", "model", "update", "timing"))
-    unknown = steps - {"twin", "pairs", "gains", "model", "update", "timing"}
+    if unseen is not None:
+        cfg.unseen_areas = tuple(unseen_area(a, quick) for a in unseen)
+        if not cfg.unseen_areas:
+            raise InvalidQuery("--unseen names no area")
+        extra += " --unseen " + ",".join(str(a.twin_dir or a.key) for a in cfg.unseen_areas)
+    steps = set(steps or set(STEPS) - {"twin"})
+    unknown = steps - set(STEPS)
     if unknown:
         raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
+    if "unseen" in steps and "model" not in steps:
+        full_model(cfg)  # the model step 7 reads is there (else InvalidInput before anything is written)
+    cfg.out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     results: dict = {"paper": PAPER}
     cmd = "ctmap reproduce --out " + str(cfg.out) + (" --quick" if quick else "") + f" --seed {seed}" + extra
     results["run"] = {"command": cmd, "seed": seed, "quick": quick,
                       "machine": f"{platform.machine()} with {os.cpu_count()} cores"}
-    rng = np.random.default_rng(seed)
     step_s = results["run"]["step_s"] = {}  # wall time of each step, printed at the end
 
     def timed(name, fn, *args):
@@ -68,14 +79,36 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
         step_s[name] = time.perf_counter() - t
         return got
 
+    # the unseen areas' twins are built in the background while the first steps run (step_unseen waits)
+    builds = start_builds(cfg) if "unseen" in steps else None
+    try:
+        _run_steps(cfg, steps, results, timed, builds)
+    finally:
+        if builds:
+            builds[0].shutdown(wait=True, cancel_futures=True)
+    results["run"]["total_s"] = time.perf_counter() - t_start
+    write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
+    write_atomic(cfg.out / "report.md", write_report(cfg, results))
+    _progress("seconds per step: " + ", ".join(f"{k} {v:.0f}" for k, v in step_s.items())
+              + (", of which in step 4: " + ", ".join(f"{k} {v:.0f}" for k, v in results["model"]["step_s"].items())
+                 if "model" in results else "")
+              + (", in step 7: " + ", ".join(f"{k} {v:.0f}" for k, v in results["unseen"]["step_s"].items())
+                 if "unseen" in results else ""))
+    _progress(f"report: {cfg.out / 'report.md'}")
+    return results
+
+
+def _run_steps(cfg, steps: set, results: dict, timed, builds) -> None:
+    """The chosen steps in order (the twin always), each timed into ``results["run"]["step_s"]``."""
+    seed = cfg.seed
     twin = timed("twin", step_twin, cfg, results)
     t0 = time.perf_counter()
     twin.grid().prepare()  # landmark bounds and bottleneck tree, once per twin (as the server does)
-    results["twin"]["routing_prepare_s"] = step_s["routing_prepare"] = time.perf_counter() - t0
+    results["twin"]["routing_prepare_s"] = results["run"]["step_s"]["routing_prepare"] = time.perf_counter() - t0
     routes = None
     if "pairs" in steps or "update" in steps:
         _progress("step 2: three named pairs")
-        routes = timed("pairs", step_pairs, cfg, twin, results, rng)
+        routes = timed("pairs", step_pairs, cfg, twin, results, np.random.default_rng(seed))
     if "gains" in steps:
         _progress("step 3: gains over random pairs")
         timed("gains", step_gains, cfg, twin, results, np.random.default_rng(seed + 1))
@@ -88,11 +121,6 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     if "timing" in steps:
         _progress("step 6: timing")
         timed("timing", step_timing, cfg, twin, results, np.random.default_rng(seed + 2))
-    results["run"]["total_s"] = time.perf_counter() - t_start
-    write_atomic(cfg.out / "results.json", json.dumps(results, indent=2, default=json_default))
-    write_atomic(cfg.out / "report.md", write_report(cfg, results))
-    _progress("seconds per step: " + ", ".join(f"{k} {v:.0f}" for k, v in step_s.items())
-              + (", of which in step 4: " + ", ".join(f"{k} {v:.0f}" for k, v in results["model"]["step_s"].items())
-                 if "model" in results else ""))
-    _progress(f"report: {cfg.out / 'report.md'}")
-    return results
+    if "unseen" in steps:
+        _progress("step 7: the full route model on unseen areas, zero-shot and adapted")
+        timed("unseen", step_unseen, cfg, twin, results, builds)

@@ -21,7 +21,7 @@ from ..routelm.train import CAP_FACTOR
 from ..semantic.dataset import build_dataset
 from ..semantic.evaluate import BOOTSTRAP_RESAMPLES, evaluate, table_figure
 from ..twin.model import Twin
-from .config import _progress
+from .config import _progress, preset_of
 from .figures import _plot_loss
 
 TABLE1_BUILTINS = ("oracle", "shortest", "paper", "greedy")
@@ -234,8 +234,19 @@ def tuning_record(cfg) -> list[dict]:
         {"constant": "draws, temperature", "value": [cfg.samples, 1.0], "chosen_on": "none",
          "how": "by hand (run time); temperature one is the model's own distribution"},
         {"constant": "training preset (architecture, epochs, augmentation)", "value": cfg.model_preset,
-         "chosen_on": "test", "how": "by hand across earlier trainings whose rows were scored on the test split "
-         "by pair; no selection on validation recorded"},
+         "chosen_on": "test" if full else "none", "how": "by hand across earlier trainings whose rows were scored on the test split "
+         "by pair; the map-agnostic flags (sight, move features, previous) kept after development runs on "
+         "validation queries of the default twin and on queries of the two unseen areas (README); no "
+         "selection on validation recorded" if full else "quick mode: the tiny preset made map-agnostic with "
+         "sight, by hand, for run time (all three variants alike)"},
+        {"constant": "unseen areas: pairs per area, queries scored", "value": [cfg.unseen_pairs,
+                                                                              cfg.unseen_queries or "all"],
+         "chosen_on": "none", "how": "by hand: the issue's limit on an adaptation's pairs; the queries for run time"},
+        {"constant": "unseen areas: adaptation preset", "value": cfg.unseen_preset, "chosen_on": "none",
+         "how": "by hand: one epoch, for the issue's budget of a few minutes of training" if full else
+         "quick mode: the adapt schedule without recovery examples, for run time"},
+        {"constant": "unseen areas: decoding cap per query (s)", "value": cfg.unseen_time_limit_s,
+         "chosen_on": "none", "how": "by hand, for run time"},
         {"constant": "training safety cap (x the preset's time budget)", "value": CAP_FACTOR, "chosen_on": "none",
          "how": "a safety net, not a setting: a run it stops is refused (ctmap reproduce --allow-capped)"},
     ]
@@ -243,7 +254,8 @@ def tuning_record(cfg) -> list[dict]:
 
 def _train_one(twin, variant: str, ddir, mdir, cfg) -> tuple[str, dict]:
     _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset)")
-    return variant, routelm.train(twin, ddir, mdir, preset=cfg.model_preset, seed=cfg.seed, progress=_progress)
+    return variant, routelm.train(twin, ddir, mdir, preset=preset_of(cfg.model_preset), seed=cfg.seed,
+                                  progress=_progress)
 
 
 def _train_all(cfg, twin, variants: dict, models: dict) -> dict:
