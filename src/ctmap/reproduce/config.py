@@ -38,10 +38,11 @@ QUICK_RAYS_PER_BS = 2_000_000  # --quick: two fifths of the default 5e6 rays per
 STRONG = "inverse-signal"
 
 #: the reproduction's own route-model presets besides :data:`ctmap.routelm.model.PRESETS`: quick mode's
-#: models are the tiny preset made map-agnostic with sight (so the full one reads the unseen areas), and
-#: its adaptation is the adapt preset's schedule without recovery examples, on one thread
+#: models are the tiny preset made map-agnostic with sight (so the full one reads the unseen areas), in
+#: half its epochs (a step of it costs about twice the tiny preset's, measured here), and its adaptation
+#: is the adapt preset's schedule without recovery examples, on one thread
 QUICK_PRESETS: dict[str, Preset] = {
-    "tiny-agnostic": dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True),
+    "tiny-agnostic": dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True, epochs=4),
     "adapt-quick": dataclasses.replace(PRESETS["adapt"], recover=0, threads=1),
 }
 
