@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @guard
     def reproduce_cmd(
         out: Path = typer.Option(..., "--out", help="Output directory for report.md, results.json and the PNG figures."),
-        quick: bool = typer.Option(False, "--quick", help="The same pipeline, smaller: fewer rays and pairs, three tiny models trained side by side, 3 scored queries: about 4.5 minutes on 2 cores."),
+        quick: bool = typer.Option(False, "--quick", help="The same pipeline, smaller: fewer rays and pairs, three tiny agnostic models trained side by side, 3 scored queries, one small unseen area: under 5 minutes on 2 cores."),
         seed: int = typer.Option(0, "--seed", help="Seed of every random choice (pairs, dataset split, model init)."),
         twin: Optional[Path] = typer.Option(None, "--twin", help="Use this twin directory instead of building/caching OUT/twin."),
         steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated subset of: pairs,gains,model,update,timing,unseen (unseen needs the full model of step model, run now or before into the same --out)."),
