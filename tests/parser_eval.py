@@ -59,6 +59,21 @@ def helsinki_reader_twin(merge: bool = True, areas: bool = True):
                 manifest={"name": "helsinki-landmarks", "crs": dict(HELSINKI_CRS)})
 
 
+def read_request(twin, q: str) -> dict:
+    """What the offline reader makes of ``q``, as a dict the mechanism tests compare: ``refused`` (the
+    message) or the objective, threshold, detour, landmarks, via points, avoid names (one per area), start, end."""
+    from ctmap.errors import CTMapError
+    from ctmap.semantic.parser import parse_query
+
+    try:
+        r = parse_query(q, twin)
+    except CTMapError as e:
+        return {"refused": e.message}
+    return {"objective": r.objective, "threshold": r.threshold_dbm, "detour": r.max_detour,
+            "landmarks": dict(r.landmarks), "via": [tuple(v) for v in r.via],
+            "avoid": list(dict.fromkeys(a["name"] for a in r.avoid)), "start": tuple(r.start), "end": tuple(r.end)}
+
+
 def read_set(path) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text(encoding="utf-8").splitlines() if line.strip()]
 

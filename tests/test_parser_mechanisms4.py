@@ -13,24 +13,13 @@ each with a near miss that must still refuse (or keep the reading the existing p
 
 import pytest
 
-from ctmap.errors import CTMapError
-from ctmap.semantic.parser import parse_query
 from parser_eval import helsinki_reader_twin
+from parser_eval import read_request as _read
 
 
 @pytest.fixture(scope="module")
 def twin():
     return helsinki_reader_twin()
-
-
-def _read(twin, q):
-    try:
-        r = parse_query(q, twin)
-    except CTMapError as e:
-        return {"refused": str(e)}
-    return {"objective": r.objective, "threshold": r.threshold_dbm, "detour": r.max_detour,
-            "landmarks": dict(r.landmarks), "via": [tuple(v) if not hasattr(v, "name") else v.name for v in r.via],
-            "avoid": [a["name"] if isinstance(a, dict) else a.name for a in r.avoid]}
 
 
 PTS = "route from (150, 60) to (500, 520)"

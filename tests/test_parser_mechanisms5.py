@@ -19,24 +19,13 @@ each with a near miss that must still refuse (or keep the reading the existing p
 
 import pytest
 
-from ctmap.errors import CTMapError
-from ctmap.semantic.parser import parse_query
 from parser_eval import helsinki_reader_twin
+from parser_eval import read_request as _read
 
 
 @pytest.fixture(scope="module")
 def twin():
     return helsinki_reader_twin()
-
-
-def _read(twin, q):
-    try:
-        r = parse_query(q, twin)
-    except CTMapError as e:
-        return {"refused": e.message}
-    return {"objective": r.objective, "threshold": r.threshold_dbm, "detour": r.max_detour,
-            "landmarks": dict(r.landmarks), "via": [tuple(v) for v in r.via],
-            "avoid": list(dict.fromkeys(a["name"] for a in r.avoid)), "start": tuple(r.start), "end": tuple(r.end)}
 
 
 A = "best connection from Postitalo to Hotel Kämp"

@@ -118,3 +118,13 @@ def test_constrained_decoding_with_the_memory_routes(with_visited, route_data, s
         wp = parse_route_text(p["text"])
         assert tuple(wp[-1]) == tuple(rec["meta"]["end"])
         assert validate_cells(synthetic.grid(), rasterize_polyline(wp)) is None
+
+
+def test_visited_without_its_prerequisites_is_refused():
+    from ctmap.errors import InvalidQuery
+    from ctmap.routelm import PRESETS, RouteTokenizer, build_model
+
+    tok = RouteTokenizer(64, 64, ["route"], max_step=4)
+    for bad in (dict(move_features=False), dict(move_features=True, markov=False)):
+        with pytest.raises(InvalidQuery, match="visited=True needs"):
+            build_model(tok, dataclasses.replace(PRESETS["tiny"], agnostic=True, visited=True, **bad), n_positions=64)

@@ -178,6 +178,9 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     p = get_preset(preset)
     if p.n_embd % p.n_head:
         raise InvalidQuery(f"n_embd {p.n_embd} is not a multiple of n_head {p.n_head}")
+    if p.visited and not (p.observe and p.move_features and p.markov):
+        raise InvalidQuery("a preset with visited=True needs observe, move_features and markov (the memory is a move "
+                           "feature, written per waypoint row under Markov attention)")
     cfg = GPT2Config(vocab_size=tok.vocab_size, n_positions=int(n_positions), n_embd=p.n_embd,
                      n_layer=p.n_layer, n_head=p.n_head, resid_pdrop=p.dropout, embd_pdrop=p.dropout,
                      attn_pdrop=p.dropout, bos_token_id=tok.bos_id, eos_token_id=tok.eos_id,
