@@ -379,8 +379,19 @@ def test_page_follows_updates_from_other_clients(server, browser, small_twin):
     page.close()
 
 
-def test_obstacle_drop_shows_progress_and_page_stays_usable(server, browser, small_twin):
-    """Last: it re-traces the twin (every BS) and changes the walkable mask."""
+def test_obstacle_drop_shows_progress_and_page_stays_usable(server, browser, small_twin, monkeypatch):
+    """Last: it re-traces the twin (every BS) and changes the walkable mask. The re-tracing waits on a
+    gate that the test opens once the page has planned during the update, so that the check does not
+    depend on how fast this machine traces (the server runs in this process)."""
+    from ctmap.twin import live
+
+    gate, real_retrace = threading.Event(), live.retrace_bs
+
+    def gated_retrace(*args, **kwargs):
+        gate.wait(120)
+        return real_retrace(*args, **kwargs)
+
+    monkeypatch.setattr(live, "retrace_bs", gated_retrace)
     t = small_twin
     page, errors = open_page(browser, server, 1400, 900)
     page.evaluate("""() => { window.__seen = []; setInterval(() => { const j = window.ctmap.job;
@@ -401,15 +412,15 @@ def test_obstacle_drop_shows_progress_and_page_stays_usable(server, browser, sma
     # meanwhile the page answers: compare mode plans on the served version
     page.click("#mode-compare")
     page.wait_for_selector("#stats-table th[data-objective=shortest]", timeout=60_000)
-    # planned during the update: the job still runs, or the answer was computed on the version the
-    # update had not yet replaced (an update publishes its version only when it ends)
+    # planned during the update (held at the gate): on the version the update has not yet replaced
     still_running, planned_on = page.evaluate(
         "() => [!window.ctmap.job.done, window.ctmap.routes[0].feature.properties.twin_version]")
+    gate.set()
     page.wait_for_selector("#event-log div", timeout=180_000)
     seen = page.evaluate("() => window.__seen")
     tracing = [s for s in seen if s[0] == "tracing"]
     assert tracing and all(0 < s[1] < 1 for s in tracing) and "re-tracing" in tracing[0][3] and " s" in tracing[0][3]
-    assert still_running or planned_on == v0, planned_on  # the route was planned while the update ran
+    assert still_running and planned_on == v0, (still_running, planned_on)  # planned while the update ran
     assert page.evaluate("() => window.ctmap.info.version") == v0 + 1
     assert "obstacle-1 dropped" in page.locator("#event-log div").first.inner_text()
     assert page.evaluate("() => window.ctmap.routes.every(r => r.feature.properties.twin_version === %d)" % (v0 + 1))
