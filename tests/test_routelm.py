@@ -842,3 +842,83 @@ def test_decode_options_are_checked_when_made_and_frozen():
     run = TrainingRun.from_dict({"preset": {"markov": True}, "max_segment": 7.5, "n_params": 10})
     assert run.preset["markov"] and run.max_segment == 7.5 and run.detour == 4.0 and run.answer_rss
     assert run.raw["n_params"] == 10 and not run.observe and run.max_tokens is None
+
+
+@pytest.mark.parametrize("context", ["step", "route"])
+def test_free_decoding_stops_on_a_repeated_waypoint_with_the_same_verdict(model, synthetic, data, context, monkeypatch):
+    """Free decoding ends an answer at the first waypoint it revisits: the answer is the prefix of the
+    one that runs on to its budget, and the harness's verdict (valid or not, J) is the same."""
+    from ctmap.fileio import read_jsonl
+    from ctmap.routelm import predict
+    from ctmap.routelm.decode import free as free_mod
+    from ctmap.semantic.evaluate import evaluate
+    from ctmap.semantic.routetext import parse_route_text
+
+    m, _ = model
+    recs = read_jsonl(data / "test.jsonl")[:12]
+    stopped = predict(recs, m, "free", twin=synthetic, context=context)
+    orig = free_mod.decode_free
+    monkeypatch.setattr(free_mod, "decode_free", lambda *a, **k: orig(*a, **{**k, "stop_on_repeat": False}))
+    full = predict(recs, m, "free", twin=synthetic, context=context)
+    cut = 0
+    for a, b in zip(stopped, full):
+        wa, wb = [tuple(w) for w in parse_route_text(a["text"])], [tuple(w) for w in parse_route_text(b["text"])]
+        assert wa == wb[:len(wa)]
+        if len(wa) < len(wb):
+            cut += 1
+            assert wa[-1] in wa[:-1]  # it stopped on a waypoint it had been on
+        else:
+            assert len(set(wa)) == len(wa)
+    rows = [evaluate(synthetic, recs, p)["rows"][0] for p in (stopped, full)]
+    for key in ("success", "coverage", "optimality", "edit_distance"):
+        assert rows[0][key] == rows[1][key], key
+    per = [{q["id"]: q["valid"] for q in evaluate(synthetic, recs, p, details=True)["queries"]} for p in (stopped, full)]
+    assert per[0] == per[1]
+
+
+def test_free_decoding_stops_a_walker_going_round_in_a_square(model, synthetic, data, monkeypatch):
+    """A scripted walker (east, south, west, north, again) in place of the model's reader: the answer
+    ends on its first revisit, where running on fills the budget; both are invalid, for the same reason."""
+    from ctmap.fileio import read_jsonl
+    from ctmap.routelm import load_model, predict
+    from ctmap.routelm.decode import free as free_mod
+    from ctmap.semantic.evaluate import evaluate
+    from ctmap.semantic.routetext import parse_route_text
+
+    m, _ = model
+    tok = load_model(m).tok
+    square = [tok.m_id(1, 0), tok.m_id(0, 1), tok.m_id(-1, 0), tok.m_id(0, -1)]
+
+    class Walker:
+        def __init__(self, *a):
+            self.k, self.rss = 0, False
+
+        def _next(self, ids):
+            lp = np.full(tok.vocab_size, -50.0)
+            if self.rss and tok.kind(ids[-1]) != "r":
+                lp[tok.r_id(-80.0)] = 0.0  # the R of the waypoint just reached
+            else:
+                lp[square[self.k % 4]] = 0.0
+                self.k += 1
+            return lp
+
+        def begin(self, head):
+            self.rss = head[0] == tok.hdr_rss_id
+            return None, self._next(head)
+
+        def after(self, cache, ids, pos, path=None):
+            return self._next(ids)
+
+    monkeypatch.setattr(free_mod, "_Reader", Walker)
+    recs = read_jsonl(data / "test.jsonl")[:3]
+    stopped = predict(recs, m, "free", twin=synthetic, context="step")
+    orig = free_mod.decode_free
+    monkeypatch.setattr(free_mod, "decode_free", lambda *a, **k: orig(*a, **{**k, "stop_on_repeat": False}))
+    full = predict(recs, m, "free", twin=synthetic, context="step")
+    for rec, a, b in zip(recs, stopped, full):
+        wa, wb = parse_route_text(a["text"]).tolist(), parse_route_text(b["text"]).tolist()
+        x, y = rec["meta"]["start"]
+        assert wa == [[x, y], [x + 1, y], [x + 1, y + 1], [x, y + 1], [x, y]]
+        assert len(wb) > 20 and wb[:5] == wa
+    got = [[(q["valid"], q["reason"]) for q in evaluate(synthetic, recs, p, details=True)["queries"]] for p in (stopped, full)]
+    assert got[0] == got[1] == [(False, "wrong_endpoints")] * 3

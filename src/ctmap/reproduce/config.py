@@ -104,10 +104,11 @@ def unseen_area(spec, quick: bool = False) -> UnseenArea:
 class ReproduceConfig:
     """Sizes of one reproduction run. The route models are map-agnostic (preset ``agnostic``, all three
     variants alike), so that the full one can be scored on unseen areas. ``quick`` is the same pipeline,
-    smaller (160 dataset pairs, three tiny agnostic models trained side by side on the 2 cores, 3 scored
-    queries, rows predicted on 2 workers, a 5 s decoding cap; one unseen area, a small window of the town,
-    with 60 pairs and 3 queries), meant to finish within 5 minutes on this 2-core machine from a fresh
-    twin build (docs/RESULTS.md has the measurement)."""
+    smaller (a twin with fewer rays and no convergence check, 120 dataset pairs, three tiny agnostic
+    models trained at once in three one-thread processes on the 2 cores, 3 scored queries, rows
+    predicted on 2 workers, a 3 s decoding cap; one unseen area, a small window of the town, with 60
+    pairs and 3 queries), meant to finish within 5 minutes on this 2-core machine from a fresh twin
+    build (docs/RESULTS.md has the measurement)."""
 
     out: Path
     quick: bool = False
@@ -149,11 +150,11 @@ class ReproduceConfig:
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:
             return cls(Path(out), True, seed, Path(twin_dir) if twin_dir else None, random_pairs=200,
-                       dataset_pairs=160, latency_queries=30, model_queries=3,
+                       dataset_pairs=120, latency_queries=30, model_queries=3,
                        ablation_constrained=False, beam=1, samples=4, untuned_constrained=False,
-                       decode_time_limit_s=5.0, workers=2, train_workers=2, model_preset="tiny-agnostic",
+                       decode_time_limit_s=3.0, workers=2, train_workers=3, model_preset="tiny-agnostic",
                        unseen_areas=(QUICK_UNSEEN,), unseen_pairs=60, unseen_queries=3, unseen_preset="adapt-quick",
-                       unseen_time_limit_s=5.0)
+                       unseen_time_limit_s=3.0)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 

@@ -64,8 +64,10 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
     r.add(f"Area: {r.v('twin.nx', 0)} x {r.v('twin.ny', 0)} cells of {r.v('twin.cell_size_m', 1)} m, "
           f"{r.v('twin.n_buildings', 0)} buildings, {r.v('twin.n_bs', 0)} base stations at {r.v('twin.frequency_ghz', 2)} GHz. Walkable: "
           f"{r.v('twin.walkable_pct', 1)} % of cells; a ray reached {r.v('twin.coverage_raw_pct', 1)} % of walkable "
-          f"cells ({r.v('twin.coverage_pct', 1)} % after the documented local averaging); mean noise against a "
-          f"denser run {r.v('twin.noise_db', 2)} dB; built in "
+          f"cells ({r.v('twin.coverage_pct', 1)} % after the documented local averaging); "
+          + (f"mean noise against a denser run {r.v('twin.noise_db', 2)} dB" if lookup(results, "twin.noise_db") is not None
+             else "no convergence check (a denser run) in this build")
+          + "; built in "
           f"{r.v('twin.build_time_s', 1)} s.")
     r.add()
     r.add("![study area](study_area.png)")

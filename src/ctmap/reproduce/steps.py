@@ -29,7 +29,8 @@ def step_twin(cfg: ReproduceConfig, results: dict):
         cached = True
     else:
         _progress(f"building the default twin into {twin_dir}")
-        settings = RTSettings(samples_per_tx=QUICK_RAYS_PER_BS) if cfg.quick else RTSettings()
+        # quick: fewer rays and no convergence check (a denser re-trace of one BS, a third of the build)
+        settings = RTSettings(samples_per_tx=QUICK_RAYS_PER_BS, convergence_bs=-1) if cfg.quick else RTSettings()
         build_twin(out=twin_dir, settings=settings, progress=_progress)
         twin = Twin.load(twin_dir)
         cached = False

@@ -16,7 +16,7 @@ from .search import _answer_budget, _waypoint_budget
 
 
 def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None,
-                prompt_at=None) -> list[int]:
+                prompt_at=None, stop_on_repeat: bool = True) -> list[int]:
     """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
 
     The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
@@ -26,6 +26,15 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     (context ``step``, :class:`_Reader`) the model is asked afresh from each waypoint; the answer
     ends when a move reaches ``end`` or the model writes something other than a move, within the
     waypoint budget of :func:`_waypoint_budget`.
+
+    With ``stop_on_repeat`` (the default) a move back onto a waypoint already on the route ends the
+    answer there, that waypoint written (with its ``R``): a valid route repeats no cell
+    (``DESIGN.md``), so the answer is invalid whatever would follow. Success, coverage, optimality
+    and edit distance are what they were when it ran on to its budget; only the failure reason can
+    change (``wrong_endpoints`` for a route that used to loop back to its destination, ``loop``).
+    Such a walker mostly goes round until its budget, so this saves the time of every looping answer.
+    Waypoint decoding reads the whole walk (``stop_on_repeat=False``: what comes after a loop matters
+    there).
     """
     tok = rm.tok
     nx, ny = rm.bounds
@@ -35,14 +44,17 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
     pos = (int(start[0]), int(start[1]))
     if prompt_at is not None:
-        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end)
+        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end, stop_on_repeat)
     budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
     feed = out + tok.waypoint_ids(pos[0], pos[1], end)
     out = feed[:]
+    seen, repeated = {pos}, False
     while len(out) < budget:
         lp = st.feed(cache, feed)
         t = int(np.argmax(lp))
         feed = [t]
+        if repeated:  # the repeated waypoint's R, if the model writes one, then the end
+            return out + [t] if tok.kind(t) == "r" else out
         if tok.kind(t) == "m":
             dx, dy = tok.move(t)
             nxt = (pos[0] + dx, pos[1] + dy)
@@ -50,15 +62,18 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
                 break
             pos = nxt
             feed = tok.waypoint_ids(pos[0], pos[1], end, prev=(pos[0] - dx, pos[1] - dy))
+            repeated = stop_on_repeat and (dx, dy) != (0, 0) and pos in seen
+            seen.add(pos)
         out += feed
         if t == tok.eos_id or len(prompt) + len(out) >= rm.n_positions:
             break
     return out
 
 
-def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[int]:
+def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end, stop_on_repeat: bool = True) -> list[int]:
     """Free generation in context ``step``: at each waypoint, the model's argmax move, then (when it
-    writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there."""
+    writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there (until a
+    waypoint repeats, with ``stop_on_repeat``: :func:`decode_free`)."""
     tok = rm.tok
     nx, ny = rm.bounds
     end = (int(end[0]), int(end[1]))
@@ -84,7 +99,7 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end) -> list[
             ids += [r] if tok.kind(r) == "r" else []
         out += ids
         pos = nxt
-        if pos == end:
+        if pos == end or (stop_on_repeat and pos in path):
             break
         lp = reader.after(None, ids, pos, path)
         path.append(pos)
@@ -103,11 +118,13 @@ def _hf_generate(rm: RouteModel, messages: list[dict], system: bool) -> str:
     return rm.hf_tok.decode(out[0, enc["input_ids"].shape[1]:], skip_special_tokens=True)
 
 
-def free_text(rm: RouteModel, q: Query, opts: DecodeOptions) -> str:
-    """The model's free answer to ``q`` as a route text (also what waypoint decoding starts from)."""
+def free_text(rm: RouteModel, q: Query, opts: DecodeOptions, stop_on_repeat: bool = True) -> str:
+    """The model's free answer to ``q`` as a route text (also what waypoint decoding starts from);
+    ``stop_on_repeat``: :func:`decode_free`."""
     if rm.tok is None:  # pretrained + LoRA: text in, text out
         return _hf_generate(rm, q.messages, opts.system)
-    return rm.tok.decode_route(decode_free(rm, q.prompt, q.start, q.end, prompt_at=q.prompt_at))
+    return rm.tok.decode_route(decode_free(rm, q.prompt, q.start, q.end, prompt_at=q.prompt_at,
+                                           stop_on_repeat=stop_on_repeat))
 
 
 def free_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:

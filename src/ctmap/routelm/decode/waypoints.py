@@ -71,7 +71,7 @@ def waypoint_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
     """The strategy of ``decoding="waypoints"``: the free answer's waypoints joined by the planner
     under the record's objective (:func:`join_waypoints`), written with the twin's RSS when the
     model's answers carry it."""
-    text = free_text(rm, q, opts)
+    text = free_text(rm, q, opts, stop_on_repeat=False)  # the whole walk: loops are removed below
     _need_twin(q.twin, rm)
     cells = join_waypoints(q.twin.grid(), q.start, q.end, parse_route_text(text), q.objective)
     return [format_route_text(cells, q.twin.rss_dbm[cells[:, 1], cells[:, 0]] if rm.run.answer_rss else None)]
