@@ -133,6 +133,12 @@ def test_each_broken_route_kind_is_invalid_with_its_reason(synthetic):
         row, fails = res["rows"][0], res["failures"]["model"]
         assert row["success"] == 0.0 and row["coverage"] == 0.0, reason
         assert fails[reason] == 1 and sum(fails.values()) == 1, (reason, fails)
+        assert row["revisits"] == (reason == "loop"), reason
+    # a walk that goes round and stops short fails its end first; the row still counts the revisit
+    circling = format_route_text(np.concatenate([plain_cells[:k + 1], plain_cells[k - 1:k + 1]]))
+    res = evaluate(synthetic, [records[3]], {"plain": circling})
+    assert res["failures"]["model"]["wrong_endpoints"] == 1 and res["rows"][0]["revisits"] == 1
+    assert "1 revisit a waypoint" in markdown_table(res)
     res = evaluate(synthetic, records, {})
     assert res["failures"]["model"]["missing"] == 4
     assert set(res["failures"]["model"]) == set(FAILURE_REASONS)

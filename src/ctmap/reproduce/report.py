@@ -226,6 +226,11 @@ def _report_model(r: Report, results: dict) -> None:
               f"the same draws alone: what the draws add, and what the {first} route adds to them. The model writes "
               "every candidate and no planner enters, but J is the metric the harness scores, so these rows are an "
               "oracle choice among the model's routes, not the model's own answer.")
+    if m.get("revisits"):
+        r.add()
+        r.add("Invalid answers that come back to one of their own waypoints (a walk in a loop; counted whatever their "
+              "first failing check, usually wrong_endpoints, since the walk never arrives): "
+              + "; ".join(f"{label} {k} of {r.v('model.n_test', 0)}" for label, k in m["revisits"].items()) + ".")
     if m.get("unfamiliar_limit_s"):
         r.add()
         r.add(f"Rows that read a model off its training (the untuned model; the system prompt dropped at "

@@ -199,6 +199,8 @@ def step_model(cfg, twin, results):
         "table1": table1,
         "ablations": ablations,
         "failures": ev["failures"],
+        # per row, the invalid answers that revisit one of their own waypoints (a walk in a loop)
+        "revisits": {names.get(row["model"], row["model"]): row["revisits"] for row in ev["rows"] if row.get("revisits")},
         "figures": ["table1.png", "training_loss.png"],
     }
     rename = {b: names[b] for b in TABLE1_BUILTINS}

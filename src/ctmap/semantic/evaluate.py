@@ -34,7 +34,7 @@ import numpy as np
 from rapidfuzz.distance import Levenshtein
 
 from ..errors import InvalidInput
-from .routetext import assistant_text, check_route_text, cost_options, format_route_text, record_cost
+from .routetext import assistant_text, check_route_text, cost_options, format_route_text, parse_route_text, record_cost
 
 FAILURE_REASONS = ("missing", "unparseable", "wrong_endpoints", "out_of_bounds", "through_building", "jump",
                    "corner_cut", "loop")
@@ -127,14 +127,18 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
     """Score one model's texts (``{id: text}``) against the oracle routes ``stars``.
 
     Returns ``(row, failures)``: the table row ``{model, success, coverage, optimality,
-    edit_distance, frechet_m, n, valid}`` (percentages 0..100; distances None when nothing is valid)
-    with a 95 % bootstrap interval per metric (:func:`bootstrap_ci95`: ``coverage_ci95``, ...)
-    and the failure counts ``{reason: count}`` over :data:`FAILURE_REASONS`.
+    edit_distance, frechet_m, n, valid, revisits}`` (percentages 0..100; distances None when nothing
+    is valid) with a 95 % bootstrap interval per metric (:func:`bootstrap_ci95`: ``coverage_ci95``, ...)
+    and the failure counts ``{reason: count}`` over :data:`FAILURE_REASONS`. ``revisits`` counts the
+    invalid answers whose waypoints come back to one of their own (a walk in a loop), whatever their
+    first failing check: the reasons name one check each, and a free answer that went round in
+    circles fails ``wrong_endpoints`` first.
     """
     grid = twin.grid()
     failures = {r: 0 for r in FAILURE_REASONS}
     ratios, optimal, edits, frechets = [], 0, [], []
     valid_flags, optimal_flags = [], []  # per query / per valid route, for the bootstrap intervals
+    revisits = 0
     c = grid.cell_size
     for rec, star in zip(records, stars):
         rid = rec.get("id")
@@ -149,6 +153,7 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
         if cells is None:
             failures[reason] += 1
             ratios.append(0.0)
+            revisits += reason not in ("missing", "unparseable") and _revisits(texts[rid])
         else:
             j_star, j = record_cost(grid, star, rec), record_cost(grid, cells, rec)
             ratio = 1.0 if j <= j_star else j_star / j
@@ -171,9 +176,16 @@ def score(twin, records: list[dict], texts: dict, stars: list[np.ndarray], *, mo
         "frechet_m": float(np.mean(frechets)) if valid else None,
         "n": n,
         "valid": valid,
+        "revisits": revisits,
         **bootstrap_ci95(ratios, valid_flags, optimal_flags, edits),
     }
     return row, failures
+
+
+def _revisits(text: str) -> bool:
+    """Whether a route text's waypoints come back to one of their own."""
+    wp = [tuple(w) for w in parse_route_text(text).tolist()]
+    return len(set(wp)) < len(wp)
 
 
 BOOTSTRAP_RESAMPLES = 2000
@@ -377,6 +389,8 @@ def markdown_table(result: dict) -> str:
     for row in result["rows"]:
         fails = result["failures"].get(row["model"], {})
         ftxt = ", ".join(f"{k} {v}" for k, v in fails.items() if v) or "none"
+        if row.get("revisits"):
+            ftxt += f"; {row['revisits']} revisit a waypoint"
         if row.get("astar_answers"):  # an A* row: which pass answered
             ftxt += "; A* answered by " + ", ".join(f"{k} {v}" for k, v in row["astar_answers"].items() if v)
         lines.append(f"| {row['model']} | {f(row['success'])} | {f(row['coverage'])} | {f(row['optimality'])} | "
