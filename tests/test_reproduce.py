@@ -73,7 +73,8 @@ def quick_run(tmp_path_factory, small_twin_dir, other_twin):
     area.manifest["name"] = UNSEEN
     area_dir = area.save(tmp_path_factory.mktemp("quick_area") / "twin")
     out = tmp_path_factory.mktemp("quick") / "R"
-    return out, reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir, unseen=[str(area_dir)])
+    return out, reproduce(out, quick=True, seed=0, twin_dir=small_twin_dir, unseen=[str(area_dir)], seeds=2,
+                          region=True)
 
 
 @pytest.mark.raytrace
@@ -115,7 +116,7 @@ def _check_model_rows(saved, out):
             "optimality", "edit_distance", "exact_share"}
     assert saved["model_rows"] and all(keys <= set(r) for r in saved["model_rows"])
     area = json.loads((Path(saved["twin"]["dir"]) / "twin.json").read_text())["name"]
-    rows = [r for r in saved["model_rows"] if r["area"] == area]
+    rows = [r for r in saved["model_rows"] if r["area"] == area and r["seed"] == 0 and r["split"] != "region"]
     unseen = [r for r in saved["model_rows"] if r["area"] != area]  # step 7's (tests/test_reproduce_unseen.py)
     assert {r["area"] for r in unseen} == {UNSEEN} and {r["model"] for r in unseen} >= {"full", f"full, adapted to {UNSEEN}"}
     assert all(r["n"] == saved["unseen"]["areas"][0]["n_test"] for r in unseen)
@@ -141,6 +142,41 @@ def _check_model_rows(saved, out):
     capped = [k for k, p in preds.items() if "draws" in k and any(x.get("capped") for x in p)]
     if not capped:  # the same draws in both rows: the one that also holds the A* route never covers less
         assert alone["coverage"] <= both["coverage"] + 1e-9
+
+
+@pytest.mark.raytrace
+def test_step_general_seeds_and_region_split(quick_run):
+    """Step 8 (asked for with seeds=2, region=True): the main rows of a second training seed, their mean
+    and sd over both seeds against numpy, and the rows of a model trained on the region split, scored on
+    test pairs whose both ends lie in the held-out box."""
+    from ctmap.fileio import read_jsonl
+
+    out, _ = quick_run
+    saved = json.loads((out / "results.json").read_text())
+    g, m = saved["general"], saved["model"]
+    assert "## 8. The route model over training seeds and on the region split" in (out / "report.md").read_text()
+    main = [r["model"] for r in m["table1"] if r["model"] in {
+        "route model, free decoding", "route model, constrained decoding",
+        "route model, constrained, A* (most likely route)", "route model, waypoints + planner"}]
+    assert len(main) == 4 and list(g["seeds"]) == main
+    rows = saved["model_rows"]
+    for label in main:
+        first = next(r for r in rows if r["label"] == label and r["seed"] == 0 and r["split"] == m["split"]["rule"])
+        second = next(r for r in rows if r["label"] == f"{label} [seed 1]")
+        assert second["seed"] == 1 and second["model"] == "full" and second["n"] == m["n_test"]
+        s = g["seeds"][label]
+        assert s["seeds"] == [0, 1] and s["coverage"] == [first["coverage"], second["coverage"]]
+        assert np.isclose(s["coverage_mean"], np.mean(s["coverage"]))
+        assert np.isclose(s["coverage_sd"], np.std(s["coverage"], ddof=1))
+    assert json.loads((out / "models" / "full-seed1" / "run.json").read_text())["seed"] == 1
+    region = [r for r in rows if r["split"] == "region"]
+    assert {r["label"] for r in region} >= {f"{label} [region split]" for label in main} | {"shortest route"}
+    assert all(r["n"] == g["region"]["n_test"] for r in region)
+    x0, y0, x1, y1 = g["region"]["split"]["region_box_m"]
+    cell = saved["twin"]["cell_size_m"]
+    for rec in read_jsonl(out / "dataset-region" / "test.jsonl"):
+        for x, y in (rec["meta"]["start"], rec["meta"]["end"]):
+            assert x0 <= (x + 0.5) * cell <= x1 and y0 <= (y + 0.5) * cell <= y1
 
 
 @pytest.mark.slow
@@ -180,3 +216,15 @@ def test_quick_reproduction_reruns_the_same_in_one_process(quick_run, tmp_path, 
             compared += 1
     assert compared >= len(m0["table1"]) + len(m0["ablations"]) - 4  # at most the four constrained rows skipped
     assert "--workers 1" in again["run"]["command"]
+
+
+def test_step_general_options_are_checked_before_anything_runs(tmp_path):
+    """Step general without step model, or a seed count below one: a clear error, nothing written."""
+    from ctmap.errors import InvalidQuery
+    from ctmap.reproduce import reproduce
+
+    with pytest.raises(InvalidQuery, match="needs step model in the same run"):
+        reproduce(tmp_path / "R", steps=["general"])
+    with pytest.raises(InvalidQuery, match="--seeds must be 1 or more"):
+        reproduce(tmp_path / "R", quick=True, seeds=0)
+    assert not (tmp_path / "R").exists()

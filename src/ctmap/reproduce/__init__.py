@@ -10,13 +10,15 @@ Steps (each writes its numbers into ``results.json`` and its text into ``report.
 5. a live-update scenario (one BS off, an obstacle dropped) with the three routes re-planned;
 6. timing: per-query latency per objective and the twin's build time;
 7. the full route model of step 4 on areas it never trained on (a window of another town, a Sionna
-   scene), zero-shot and after a short adaptation to each.
+   scene), zero-shot and after a short adaptation to each;
+8. the full model over more training seeds (mean and sd of Table I's main rows) and trained on a
+   region split (a held-out quadrant), full mode only by default.
 
 Every number in ``report.md`` is formatted from ``results.json`` through :class:`Report`, so the two
 cannot disagree; the test suite checks it.
 
 The package: :mod:`.config` (settings, presets, the paper's numbers), :mod:`.steps` (steps 1-3, 5, 6),
-:mod:`.steps_model` (step 4: Table I and the ablations), :mod:`.steps_unseen` (step 7: unseen areas),
+:mod:`.steps_model` (step 4: Table I and the ablations), :mod:`.steps_unseen` (step 7: unseen areas), :mod:`.steps_general` (step 8: seeds, region split),
 :mod:`.figures` (every plot),
 :mod:`.report` (``report.md``) and :mod:`.run` (the driver :func:`reproduce`).
 """

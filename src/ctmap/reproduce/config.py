@@ -145,6 +145,10 @@ class ReproduceConfig:
     unseen_queries: int | None = None
     unseen_preset: str = "adapt"
     unseen_time_limit_s: float = 20.0
+    # step 8: the full variant trained again with these seeds and scored with Table I's main rows; and
+    # trained on a dataset split by region (the north-east quadrant held out), scored likewise
+    extra_seeds: tuple = (1, 2)
+    region_split: bool = True
 
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
@@ -154,7 +158,7 @@ class ReproduceConfig:
                        ablation_constrained=False, beam=1, samples=4, untuned_constrained=False,
                        decode_time_limit_s=3.0, workers=2, train_workers=3, model_preset="tiny-agnostic",
                        unseen_areas=(QUICK_UNSEEN,), unseen_pairs=60, unseen_queries=3, unseen_preset="adapt-quick",
-                       unseen_time_limit_s=3.0)
+                       unseen_time_limit_s=3.0, extra_seeds=(), region_split=False)
         return cls(Path(out), False, seed, Path(twin_dir) if twin_dir else None)
 
 

@@ -86,6 +86,14 @@ def write_report(cfg: ReproduceConfig, results: dict) -> str:
         _report_timing(r, results)
     if "unseen" in results:
         _report_unseen(r, results)
+    if "general" in results:
+        _report_general(r, results)
+    elif "model" in results:
+        r.add("## 8. The route model over training seeds and on the region split")
+        r.add()
+        r.add("Not run: this run trained one seed and no region split (quick mode's default; `--seeds N` and "
+              "`--region` add them).")
+        r.add()
     return r.text()
 
 
@@ -323,3 +331,37 @@ def _report_unseen(r: Report, results: dict) -> None:
     r.add()
     r.table(["area", "row", "coverage (%)", "CI", "success (%)", "CI", "optimality (%)", "edit distance", "n",
              "exact share"], rows)
+
+
+def _report_general(r: Report, results: dict) -> None:
+    g = results["general"]
+    r.add("## 8. The route model over training seeds and on the region split")
+    r.add()
+    if g.get("seeds"):
+        seeds = next(iter(g["seeds"].values()))["seeds"]
+        r.add(f"The full model trained {len(seeds)} times, seeds " + ", ".join(str(s) for s in seeds)
+              + f" (the same dataset and preset; the seed sets initialisation, batching and the held-out records), "
+              f"each scored on the same {r.v('model.n_test', 0)} test queries of step 4. Mean and sample standard "
+              "deviation over the seeds:")
+        r.add()
+        rows = []
+        for label in g["seeds"]:
+            p = f"general.seeds.{label}"
+            per = lambda key, nd: " / ".join(r.v(f"{p}.{key}.{i}", nd) for i in range(len(seeds)))
+            rows.append([label, per("coverage", 1), f"{r.v(p + '.coverage_mean', 1)} ± {r.v(p + '.coverage_sd', 1)}",
+                         per("success", 1), f"{r.v(p + '.success_mean', 1)} ± {r.v(p + '.success_sd', 1)}"])
+        r.table(["Row", "Coverage (%) per seed", "mean ± sd", "Success (%) per seed", "mean ± sd"], rows)
+    if g.get("region"):
+        box = g["region"]["split"].get("region_box_m")
+        r.add("Split by region: a held-out box" + (" (x " + r.v("general.region.split.region_box_m.0", 0) + "-"
+              + r.v("general.region.split.region_box_m.2", 0) + " m, y " + r.v("general.region.split.region_box_m.1", 0)
+              + "-" + r.v("general.region.split.region_box_m.3", 0) + " m)" if box else "")
+              + " holds both ends of every test pair and no training endpoint; the full model trained on this "
+              f"split's training side, scored on {r.v('general.region.n_test', 0)} of its test queries:")
+        r.add()
+        rows = []
+        for i, row in enumerate(g["region"]["rows"]):
+            p = f"general.region.rows.{i}"
+            rows.append([row["model"], r.v(p + ".coverage", 1), _ci(r, p + ".coverage_ci95"), r.v(p + ".success", 1),
+                         _ci(r, p + ".success_ci95"), r.v(p + ".n", 0), r.v(p + ".exact_share", 2)])
+        r.table(["Row", "Coverage (%)", "95 % CI", "Success (%)", "95 % CI", "n", "exact share"], rows)

@@ -17,20 +17,25 @@ from ..jsonutil import json_default
 from .config import PAPER, ReproduceConfig, _progress, unseen_area
 from .report import write_report
 from .steps import step_gains, step_pairs, step_timing, step_twin, step_update
+from .steps_general import step_general
 from .steps_model import step_model
 from .steps_unseen import full_model, start_builds, step_unseen
 
-STEPS = ("twin", "pairs", "gains", "model", "update", "timing", "unseen")
+STEPS = ("twin", "pairs", "gains", "model", "update", "timing", "unseen", "general")
 
 
 def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None, *, model_queries: int | None = None,
               beam: int | None = None, decode_limit_s: float | None = None, workers: int | None = None,
-              samples: int | None = None, allow_capped: bool = False, unseen=None) -> dict:
+              samples: int | None = None, allow_capped: bool = False, unseen=None, seeds: int | None = None,
+              region: bool | None = None) -> dict:
     """Run the reproduction into directory ``out``; return the results dict.
 
-    ``steps`` (a set of names among twin, pairs, gains, model, update, timing, unseen) limits what
-    runs; the twin is always loaded; step ``unseen`` needs step ``model``'s full model (run now or
-    before into the same ``out``). ``unseen`` overrides the mode's unseen areas: names of
+    ``steps`` (a set of names among twin, pairs, gains, model, update, timing, unseen, general) limits
+    what runs; the twin is always loaded; step ``unseen`` needs step ``model``'s full model (run now or
+    before into the same ``out``), step ``general`` step ``model`` in the same run. ``seeds``: training
+    seeds of the full variant for step general's rows (the run's seed and the next ones; default 3 in
+    full mode, 1 with quick: none added); ``region``: whether step general trains and scores on the
+    region split (default: full mode only). ``unseen`` overrides the mode's unseen areas: names of
     :data:`~ctmap.reproduce.config.UNSEEN_AREAS` or twin directories. ``model_queries``, ``beam``, ``decode_limit_s``, ``workers`` and
     ``samples`` override the mode's route-model settings (test queries scored, constrained beam
     width, decoding cap per query in seconds, prediction processes, draws of the best-by-J rows; 0: no
@@ -54,6 +59,14 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     if allow_capped:
         cfg.allow_capped = True
         extra += " --allow-capped"
+    if seeds is not None:
+        if seeds < 1:
+            raise InvalidQuery(f"--seeds must be 1 or more, got {seeds}")
+        cfg.extra_seeds = tuple(range(seed + 1, seed + int(seeds)))
+        extra += f" --seeds {seeds}"
+    if region is not None:
+        cfg.region_split = bool(region)
+        extra += " --region" if region else " --no-region"
     if unseen is not None:
         cfg.unseen_areas = tuple(unseen_area(a, quick) for a in unseen)
         if not cfg.unseen_areas:
@@ -63,6 +76,9 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     unknown = steps - set(STEPS)
     if unknown:
         raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
+    if "general" in steps and "model" not in steps and (cfg.extra_seeds or cfg.region_split):
+        raise InvalidQuery("step general needs step model in the same run (its dataset and its rows of the first "
+                           "seed): add model to --steps")
     if "unseen" in steps and "model" not in steps:
         full_model(cfg)  # the model step 7 reads is there (else InvalidInput before anything is written)
     cfg.out.mkdir(parents=True, exist_ok=True)
@@ -93,7 +109,9 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
               + (", of which in step 4: " + ", ".join(f"{k} {v:.0f}" for k, v in results["model"]["step_s"].items())
                  if "model" in results else "")
               + (", in step 7: " + ", ".join(f"{k} {v:.0f}" for k, v in results["unseen"]["step_s"].items())
-                 if "unseen" in results else ""))
+                 if "unseen" in results else "")
+              + (", in step 8: " + ", ".join(f"{k} {v:.0f}" for k, v in results["general"]["step_s"].items())
+                 if "general" in results else ""))
     _progress(f"report: {cfg.out / 'report.md'}")
     return results
 
@@ -124,3 +142,6 @@ def _run_steps(cfg, steps: set, results: dict, timed, builds) -> None:
     if "unseen" in steps:
         _progress("step 7: the full route model on unseen areas, zero-shot and adapted")
         timed("unseen", step_unseen, cfg, twin, results, builds)
+    if "general" in steps and (cfg.extra_seeds or cfg.region_split):
+        _progress("step 8: the full model over more training seeds and on the region split")
+        timed("general", step_general, cfg, twin, results)

@@ -25,6 +25,8 @@ from .config import _progress, preset_of
 from .figures import _plot_loss
 
 TABLE1_BUILTINS = ("oracle", "shortest", "paper", "greedy")
+BUILTIN_NAMES = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
+                 "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}  # their rows' labels
 
 
 ROW_KEYS = ("coverage", "optimality", "success", "edit_distance", "frechet_m", "n", "coverage_ci95", "success_ci95",
@@ -69,17 +71,19 @@ def _decoding(kw: dict, beam: int) -> str:
     return text + (", no system prompt" if kw.get("system") is False else "")
 
 
-def model_rows(cfg, twin, labels: list[tuple[str, dict]], by_name: dict, split: str) -> list[dict]:
+def model_rows(cfg, twin, labels: list[tuple[str, dict]], by_name: dict, split: str, seed: int | None = None) -> list[dict]:
     """The ``model_rows`` of results.json (one per scored row, the issue's contract): ``{model,
     decoding, split, area, seed, n, coverage, coverage_ci95, success, success_ci95, optimality,
     edit_distance, exact_share}`` plus ``label`` (the row's name in Table I / the ablations). ``model``:
     the trained variant (full, no_system, shortest_targets), ``untuned``, or a built-in row's name
-    (decoding ``builtin``); ``area``: the twin's name; ``exact_share``: A* rows only, else None."""
+    (decoding ``builtin``); ``area``: the twin's name; ``seed``: the training seed (default the run's);
+    ``exact_share``: A* rows only, else None."""
     out = []
     for label, kw in labels:
         row = by_name[label]
         out.append({"model": kw.get("model", "builtin"), "decoding": _decoding(kw, cfg.beam) if "decoding" in kw
-                    else "builtin", "split": split, "area": twin.manifest.get("name", "twin"), "seed": cfg.seed,
+                    else "builtin", "split": split, "area": twin.manifest.get("name", "twin"),
+                    "seed": cfg.seed if seed is None else seed,
                     "n": row["n"], "coverage": row["coverage"], "coverage_ci95": row.get("coverage_ci95"),
                     "success": row["success"], "success_ci95": row.get("success_ci95"),
                     "optimality": row["optimality"], "edit_distance": row["edit_distance"],
@@ -115,26 +119,7 @@ def step_model(cfg, twin, results):
     full = models["full"]
     # (row label, predict options); Table I rows first, then the ablation variants
     decodings = ("free", "constrained") if cfg.ablation_constrained else ("free",)
-    runs_to_score = [
-        ("route model, free decoding", dict(model_dir=full, decoding="free")),
-        ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
-    ]
-    if cfg.astar:
-        runs_to_score.append(("route model, constrained, A* (most likely route)",
-                              dict(model_dir=full, decoding="constrained", search="astar")))
-    if cfg.samples:  # the draws join the best route of the search the run uses; beside it, the draws alone
-        first, search = ("A*", "astar") if cfg.astar else ("beam", "beam")
-        runs_to_score.append((f"route model, constrained, {first} + {cfg.samples} draws, best by J",
-                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search=search)))
-        runs_to_score.append((f"route model, constrained, {cfg.samples} draws only, best by J",
-                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search="draws")))
-    runs_to_score += [
-        ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
-        ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
-    ]
-    if cfg.untuned_constrained:
-        runs_to_score.append(("untuned model, constrained decoding",
-                              dict(model_dir=full, decoding="constrained", untuned=True, unfamiliar=True)))
+    runs_to_score = table1_runs(cfg, full)
     n_table1 = len(runs_to_score)
     studies = []  # (study, reference label, variant label, variant options)
     for dec in decodings:
@@ -158,8 +143,7 @@ def step_model(cfg, twin, results):
     ev = evaluate(twin, test, preds, builtin=TABLE1_BUILTINS)
     t_eval = time.perf_counter() - t_eval
     by_name = {row["model"]: row for row in ev["rows"]}
-    names = {"oracle": "oracle (exact inverse-signal search)", "shortest": "shortest route",
-             "paper": "paper's Algorithm 1", "greedy": "greedy signal-following"}
+    names = BUILTIN_NAMES
     table1 = [_row(by_name[b], names[b]) for b in TABLE1_BUILTINS]
     table1 += [_row(by_name[label], label) for label, _ in runs_to_score[:n_table1]]
     ablations = []
@@ -208,6 +192,36 @@ def step_model(cfg, twin, results):
                                        {rename.get(r["model"], r["model"]): r for r in ev["rows"]}, split.get("rule"))
 
 
+#: the rows of Table I that step 8 scores again for every training seed and on the region split
+MAIN_ROWS = ("route model, free decoding", "route model, constrained decoding",
+             "route model, constrained, A* (most likely route)", "route model, waypoints + planner")
+
+
+def table1_runs(cfg, full) -> list[tuple[str, dict]]:
+    """Table I's route-model rows for the model directory ``full``: ``(label, predict options)``."""
+    runs_to_score = [
+        ("route model, free decoding", dict(model_dir=full, decoding="free")),
+        ("route model, constrained decoding", dict(model_dir=full, decoding="constrained")),
+    ]
+    if cfg.astar:
+        runs_to_score.append(("route model, constrained, A* (most likely route)",
+                              dict(model_dir=full, decoding="constrained", search="astar")))
+    if cfg.samples:  # the draws join the best route of the search the run uses; beside it, the draws alone
+        first, search = ("A*", "astar") if cfg.astar else ("beam", "beam")
+        runs_to_score.append((f"route model, constrained, {first} + {cfg.samples} draws, best by J",
+                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search=search)))
+        runs_to_score.append((f"route model, constrained, {cfg.samples} draws only, best by J",
+                              dict(model_dir=full, decoding="constrained", samples=cfg.samples, search="draws")))
+    runs_to_score += [
+        ("route model, waypoints + planner", dict(model_dir=full, decoding="waypoints")),
+        ("untuned model, free decoding", dict(model_dir=full, decoding="free", untuned=True, unfamiliar=True)),
+    ]
+    if cfg.untuned_constrained:
+        runs_to_score.append(("untuned model, constrained decoding",
+                              dict(model_dir=full, decoding="constrained", untuned=True, unfamiliar=True)))
+    return runs_to_score
+
+
 def tuning_record(cfg) -> list[dict]:
     """What each decoding constant, cap and preset of the route-model rows was chosen on (results.json
     ``model.tuning``, the report's table), as recorded in the project's history: ``constant``,
@@ -254,21 +268,24 @@ def tuning_record(cfg) -> list[dict]:
     ]
 
 
-def _train_one(twin, variant: str, ddir, mdir, cfg) -> tuple[str, dict]:
-    _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset)")
-    return variant, routelm.train(twin, ddir, mdir, preset=preset_of(cfg.model_preset), seed=cfg.seed,
+def _train_one(twin, variant: str, ddir, mdir, cfg, seed: int | None = None) -> tuple[str, dict]:
+    seed = cfg.seed if seed is None else seed
+    _progress(f"training the route model on the '{variant}' dataset ({cfg.model_preset} preset, seed {seed})")
+    return variant, routelm.train(twin, ddir, mdir, preset=preset_of(cfg.model_preset), seed=seed,
                                   progress=_progress)
 
 
-def _train_all(cfg, twin, variants: dict, models: dict) -> dict:
-    """The run records of the variants' trainings, in ``cfg.train_workers`` processes (each trains one
-    model at a time with its preset's threads; the same models as in this process, since training
-    follows its steps alone) when the twin is on disk, else one after the other here."""
-    jobs = [(variant, variants[variant], models[variant]) for variant in variants]
+def _train_all(cfg, twin, variants: dict, models: dict, seeds: dict | None = None) -> dict:
+    """The run records of the variants' trainings (``seeds``: a training seed per variant, default the
+    run's), in ``cfg.train_workers`` processes (each trains one model at a time with its preset's
+    threads; the same models as in this process, since training follows its steps alone) when the twin
+    is on disk, else one after the other here."""
+    seeds = seeds or {}
+    jobs = [(variant, variants[variant], models[variant], seeds.get(variant)) for variant in variants]
     if cfg.train_workers <= 1 or twin.path is None:
-        return dict(_train_one(twin, v, d, m, cfg) for v, d, m in jobs)
+        return dict(_train_one(twin, v, d, m, cfg, s) for v, d, m, s in jobs)
     with ProcessPoolExecutor(cfg.train_workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_train_one, str(twin.path), v, d, m, cfg) for v, d, m in jobs]
+        futures = [pool.submit(_train_one, str(twin.path), v, d, m, cfg, s) for v, d, m, s in jobs]
         return dict(f.result() for f in futures)
 
 
