@@ -263,6 +263,9 @@ def tuning_record(cfg) -> list[dict]:
          "quick mode: the adapt schedule without recovery examples, for run time"},
         {"constant": "unseen areas: decoding cap per query (s)", "value": cfg.unseen_time_limit_s,
          "chosen_on": "none", "how": "by hand, for run time"},
+        {"constant": "step 8: extra training seeds; region split", "value": [list(cfg.extra_seeds) or "none",
+                                                                         "north-east quadrant" if cfg.region_split else "none"],
+         "chosen_on": "none", "how": "by hand: the seeds after the run's own, and ctmap dataset's documented default box"},
         {"constant": "training safety cap (x the preset's time budget)", "value": CAP_FACTOR, "chosen_on": "none",
          "how": "a safety net, not a setting: a run it stops is refused (ctmap reproduce --allow-capped)"},
     ]

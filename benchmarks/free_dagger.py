@@ -1,0 +1,130 @@
+"""What kills free decoding, and does imitation on the model's own mistakes (DAgger) fix it?
+
+Free decoding (the model's argmax, nothing checked) is scored on the first ``--val`` validation
+records of ``D/val.jsonl``: valid routes (success, with its 95 % bootstrap interval), answers that
+reach their goal, and answers that come back to one of their own waypoints (the harness's
+``revisits``). Then ``--rounds`` rounds of DAgger, each:
+
+1. roll the current model out freely on ``--rollouts`` training queries (``D/train.jsonl``);
+2. label up to ``--states`` of each walk's waypoints that are off the expert's route (walkable, not
+   the goal) with the exact planner's route from there to the goal, under the record's objective
+   (``ctmap.semantic.dataset.route_record``: one training record each);
+3. fine-tune the current model on those records and ``--original`` of the original ones
+   (``train(init_model=)``, the ``agnostic`` preset's architecture with ``--epochs`` epochs, lr 1e-3,
+   one sub-route and four recovery examples per record, one thread);
+4. score it on the same validation records.
+
+Never reads ``test.jsonl``. Writes every round's dataset and model under ``--out`` and prints one JSON
+line per model. The model must be map-agnostic (``--preset agnostic``). Not part of the tests.
+
+Usage::
+
+    .venv/bin/python benchmarks/free_dagger.py --twin DIR --data D --model M --out W [--rounds 2] [--rollouts 40,80]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from ctmap.errors import NoRoute  # noqa: E402
+from ctmap.fileio import read_jsonl  # noqa: E402
+from ctmap.routelm import PRESETS, predict, train  # noqa: E402
+from ctmap.routelm.model import set_threads  # noqa: E402
+from ctmap.routing import rasterize_polyline  # noqa: E402
+from ctmap.semantic.dataset import route_record  # noqa: E402
+from ctmap.semantic.evaluate import evaluate  # noqa: E402
+from ctmap.semantic.routetext import assistant_text, parse_route_text  # noqa: E402
+from ctmap.twin.model import Twin  # noqa: E402
+
+
+def waypoints(text: str) -> list[tuple[int, int]]:
+    return [tuple(int(v) for v in w) for w in parse_route_text(text)]
+
+
+def score(twin, recs, model) -> dict:
+    """Free decoding of ``model`` on ``recs``: success (CI), reached, revisits, seconds."""
+    t = time.perf_counter()
+    preds = predict(recs, model, "free", twin=twin)
+    row = evaluate(twin, recs, preds)["rows"][0]
+    reached = sum(bool(w) and w[-1] == tuple(r["meta"]["end"]) for r, w in
+                  ((r, waypoints(p["text"])) for r, p in zip(recs, preds)))
+    return {"n": row["n"], "success": row["success"], "success_ci95": row["success_ci95"],
+            "coverage": row["coverage"], "reached": reached, "revisits": row["revisits"],
+            "seconds": round(time.perf_counter() - t, 1)}
+
+
+def expert_records(twin, recs, preds, k: int, rng, tag: str) -> tuple[list[dict], int]:
+    """Expert records from up to ``k`` off-route waypoints of each free walk; and how many walks arrived."""
+    grid, out, arrived = twin.grid(), [], 0
+    for rec, p in zip(recs, preds):
+        goal, walk = tuple(rec["meta"]["end"]), waypoints(p["text"])
+        if not walk:
+            continue
+        arrived += walk[-1] == goal
+        star = set(map(tuple, rasterize_polyline(parse_route_text(assistant_text(rec))).tolist()))
+        off = [w for w in dict.fromkeys(walk[1:]) if w not in star and w != goal and 0 <= w[0] < grid.nx
+               and 0 <= w[1] < grid.ny and grid.walkable[w[1], w[0]]]
+        for j in rng.choice(len(off), min(k, len(off)), replace=False) if off else []:
+            try:
+                cells = np.asarray(grid.route_cells(off[int(j)], goal, rec["meta"]["objective"]).cells)
+            except NoRoute:
+                continue
+            if len(cells) >= 3:
+                out.append(route_record(f"dagger{tag}_{len(out):05d}", grid, cells, objective=rec["meta"]["objective"]))
+    return out, arrived
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--twin", required=True)
+    ap.add_argument("--data", required=True, type=Path)
+    ap.add_argument("--model", required=True, type=Path)
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rollouts", default="40,80", help="training queries rolled out per round (comma-separated)")
+    ap.add_argument("--states", type=int, default=4)
+    ap.add_argument("--original", type=int, default=100)
+    ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--val", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    set_threads(1)
+    rng = np.random.default_rng(a.seed)
+    twin = Twin.load(a.twin)
+    train_recs, val = read_jsonl(a.data / "train.jsonl"), read_jsonl(a.data / "val.jsonl")[: a.val]
+    rollouts = [int(v) for v in a.rollouts.split(",")]
+    model = a.model
+    print(json.dumps({"model": str(model), "round": 0, **score(twin, val, model)}), flush=True)
+    for r in range(1, a.rounds + 1):
+        n = rollouts[min(r - 1, len(rollouts) - 1)]
+        roll = [train_recs[i] for i in rng.choice(len(train_recs), n, replace=False)]
+        new, arrived = expert_records(twin, roll, predict(roll, model, "free", twin=twin), a.states, rng, str(r))
+        ds = a.out / f"data_r{r}"
+        shutil.rmtree(ds, ignore_errors=True)
+        ds.mkdir(parents=True)
+        orig = [train_recs[i] for i in rng.choice(len(train_recs), a.original, replace=False)]
+        (ds / "train.jsonl").write_text("".join(json.dumps(x) + "\n" for x in new + orig))
+        for name in ("val.jsonl", "metadata.json"):
+            shutil.copy(a.data / name, ds / name)
+        preset = dataclasses.replace(PRESETS["agnostic"], epochs=a.epochs, lr=1e-3, threads=1, augment=1, recover=4)
+        t = time.perf_counter()
+        run = train(twin, ds, a.out / f"model_r{r}", preset=preset, init_model=model, seed=a.seed, threads=1,
+                    progress=lambda s: None)
+        model = a.out / f"model_r{r}"
+        print(json.dumps({"model": str(model), "round": r, "rollouts": n, "arrived": arrived, "records": len(new),
+                          "train_s": round(time.perf_counter() - t), "steps": run["steps"],
+                          **score(twin, val, model)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
