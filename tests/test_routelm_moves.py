@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -210,3 +211,39 @@ def test_adapting_a_model_with_move_features_keeps_them(with_moves, other_twin, 
     assert run["final_loss"] < run["first_loss"]
     rm = load_model(tmp_path / "A")
     assert rm.model.move_features and rm.model.previous
+
+
+@pytest.mark.parametrize("context", ["step", "route"])
+def test_free_decoding_writes_the_twins_rss_and_reads_each_move_after_it(with_moves, synthetic, route_data, context,
+                                                                          monkeypatch):
+    """A model with move features chooses a move after a waypoint's R (or after its DY when none follows):
+    free decoding writes every waypoint's R from the twin, as the constrained decoders and the training
+    answers do, so every move is read at the slot it was trained at, never at the DY before an R."""
+    from ctmap.fileio import read_jsonl
+    from ctmap.routelm import load_model, predict
+    from ctmap.routelm.decode import reader as reader_mod
+    from ctmap.semantic.routetext import parse_route_text
+
+    m, _ = with_moves
+    tok = load_model(m).tok
+    asked = []
+    for name in ("after", "begin") if context == "step" else ():
+        orig = getattr(reader_mod._Reader, name)
+
+        def spy(self, *args, _orig=orig, _name=name):
+            ids = args[1] if _name == "after" else args[0]
+            asked.append(tok.kind(ids[-1]))
+            return _orig(self, *args)
+
+        monkeypatch.setattr(reader_mod._Reader, name, spy)
+    recs = read_jsonl(route_data / "test.jsonl")[:4]
+    for rec, p in zip(recs, predict(recs, m, "free", twin=synthetic, context=context)):
+        assert p["text"].startswith("Route (x, y, RSS dBm)")
+        groups = re.findall(r"\(([-\d., ]+)\)", p["text"].split(":", 1)[1])
+        assert groups and all(len(g.split(",")) == 3 for g in groups)
+        wp = parse_route_text(p["text"])
+        rss = [float(g.split(",")[2]) for g in groups]
+        want = [tok.value(tok.r_id(synthetic.rss_dbm[y, x])) for x, y in wp]
+        assert rss == want
+    if context == "step":
+        assert asked and set(asked) == {"r"}, set(asked)  # every read ends with the waypoint's R

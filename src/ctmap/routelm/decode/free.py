@@ -16,7 +16,7 @@ from .search import _answer_budget, _waypoint_budget
 
 
 def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None,
-                prompt_at=None, stop_on_repeat: bool = True) -> list[int]:
+                prompt_at=None, stop_on_repeat: bool = True, rss_dbm=None) -> list[int]:
     """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
 
     The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
@@ -26,6 +26,14 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     (context ``step``, :class:`_Reader`) the model is asked afresh from each waypoint; the answer
     ends when a move reaches ``end`` or the model writes something other than a move, within the
     waypoint budget of :func:`_waypoint_budget`.
+
+    ``rss_dbm`` (the twin's RSS map, given for a model that observes the twin): in an answer with
+    RSS the decoder writes each waypoint's ``R`` from the twin, as the constrained decoders do and as
+    the training answers hold it, and the model chooses each move after it. Such a model adds its
+    move features where a move is chosen next, after a waypoint's ``R`` or after its ``DY`` when no
+    ``R`` follows; asked to write the ``R`` itself, it was read at the ``DY`` as if a move came next
+    and mostly wrote a move there, from a slot where it was trained to expect the ``R`` (measured:
+    95 % of the waypoints of free answers had no ``R``).
 
     With ``stop_on_repeat`` (the default) a move back onto a waypoint already on the route ends the
     answer there, that waypoint written (with its ``R``): a valid route repeats no cell
@@ -43,10 +51,15 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     t = int(np.argmax(lp))
     out = [t] if t in (tok.hdr_rss_id, tok.hdr_xy_id) else [tok.hdr_rss_id]
     pos = (int(start[0]), int(start[1]))
+    rss = rss_dbm if out[0] == tok.hdr_rss_id else None  # the decoder writes the R (see above)
+
+    def waypoint(p, prev=None):
+        return tok.waypoint_ids(p[0], p[1], end, None if rss is None else rss[p[1], p[0]], prev=prev)
+
     if prompt_at is not None:
-        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end, stop_on_repeat)
+        return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end, stop_on_repeat, waypoint)
     budget = min(max_new or _answer_budget(rm), rm.n_positions - len(prompt))
-    feed = out + tok.waypoint_ids(pos[0], pos[1], end)
+    feed = out + waypoint(pos)
     out = feed[:]
     seen, repeated = {pos}, False
     while len(out) < budget:
@@ -61,7 +74,7 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
             if not (0 <= nxt[0] < nx and 0 <= nxt[1] < ny):
                 break
             pos = nxt
-            feed = tok.waypoint_ids(pos[0], pos[1], end, prev=(pos[0] - dx, pos[1] - dy))
+            feed = waypoint(pos, prev=(pos[0] - dx, pos[1] - dy))
             repeated = stop_on_repeat and (dx, dy) != (0, 0) and pos in seen
             seen.add(pos)
         out += feed
@@ -70,15 +83,16 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     return out
 
 
-def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end, stop_on_repeat: bool = True) -> list[int]:
+def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end, stop_on_repeat: bool, waypoint) -> list[int]:
     """Free generation in context ``step``: at each waypoint, the model's argmax move, then (when it
-    writes RSS) its argmax ``R`` read at the waypoint reached, then the next move from there (until a
-    waypoint repeats, with ``stop_on_repeat``: :func:`decode_free`)."""
+    writes RSS itself) its argmax ``R`` read at the waypoint reached, then the next move from there
+    (until a waypoint repeats, with ``stop_on_repeat``); ``waypoint(cell, prev)``: the waypoint's
+    tokens as the decoder writes them (with the twin's ``R`` when it writes it: :func:`decode_free`)."""
     tok = rm.tok
     nx, ny = rm.bounds
     end = (int(end[0]), int(end[1]))
-    rss = hdr == tok.hdr_rss_id
-    head = [hdr] + tok.waypoint_ids(pos[0], pos[1], end)
+    head = [hdr] + waypoint(pos)
+    rss = hdr == tok.hdr_rss_id and tok.kind(head[-1]) != "r"  # the model writes the R
     if rss:  # the start's R
         r = int(np.argmax(reader.begin(head)[1]))
         head += [r] if tok.kind(r) == "r" else []
@@ -93,7 +107,7 @@ def _free_stepwise(rm: RouteModel, reader: _Reader, hdr: int, pos, end, stop_on_
         nxt = (pos[0] + dx, pos[1] + dy)
         if not (0 <= nxt[0] < nx and 0 <= nxt[1] < ny) or (dx, dy) == (0, 0):
             break
-        ids = tok.waypoint_ids(nxt[0], nxt[1], end, prev=pos)
+        ids = waypoint(nxt, prev=pos)
         if rss:
             r = int(np.argmax(reader.after(None, ids, nxt, path)))
             ids += [r] if tok.kind(r) == "r" else []
@@ -123,8 +137,9 @@ def free_text(rm: RouteModel, q: Query, opts: DecodeOptions, stop_on_repeat: boo
     ``stop_on_repeat``: :func:`decode_free`."""
     if rm.tok is None:  # pretrained + LoRA: text in, text out
         return _hf_generate(rm, q.messages, opts.system)
+    rss = q.twin.rss_dbm if rm.observes and q.twin is not None else None
     return rm.tok.decode_route(decode_free(rm, q.prompt, q.start, q.end, prompt_at=q.prompt_at,
-                                           stop_on_repeat=stop_on_repeat))
+                                           stop_on_repeat=stop_on_repeat, rss_dbm=rss))
 
 
 def free_texts(rm: RouteModel, q: Query, opts: DecodeOptions) -> list[str]:
