@@ -179,7 +179,10 @@ def test_a_malformed_pairs_file_is_refused_with_its_line(twin_dir, tmp_path, bod
     assert "Traceback" not in res.output and not out.exists()
 
 
-def test_an_unreachable_scheduler_is_one_line_naming_it_and_writes_nothing(twin_dir, pairs_csv, tmp_path):
+def test_an_unreachable_scheduler_is_one_line_naming_it_and_writes_nothing(twin_dir, pairs_csv, tmp_path, monkeypatch):
+    from ctmap import cluster
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 2)  # the same refusal, sooner
     out = tmp_path / "out.parquet"
     res = run("route-batch", twin_dir, "--pairs", pairs_csv, "--out", out, "--scheduler", "tcp://127.0.0.1:9")
     assert res.exit_code == 2 and "ClusterUnavailable" in res.output and "tcp://127.0.0.1:9" in res.output

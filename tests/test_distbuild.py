@@ -115,8 +115,11 @@ def test_a_killed_client_is_resumed_with_the_finished_tasks(small_twin_dir, tmp_
     assert np.array_equal(Twin.load(out).path_gain, Twin.load(small_twin_dir).path_gain)
 
 
-def test_an_unreachable_scheduler_leaves_nothing_behind(tmp_path):
+def test_an_unreachable_scheduler_leaves_nothing_behind(tmp_path, monkeypatch):
+    from ctmap import cluster
     from ctmap.errors import ClusterUnavailable
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 2)  # the same refusal, sooner
 
     out = tmp_path / "twin"
     with pytest.raises(ClusterUnavailable, match="tcp://127.0.0.1:9"):
