@@ -3,7 +3,9 @@
 Free decoding (the model's argmax, nothing checked) is scored on the first ``--val`` validation
 records of ``D/val.jsonl``: valid routes (success, with its 95 % bootstrap interval), answers that
 reach their goal, and answers that come back to one of their own waypoints (the harness's
-``revisits``). Then ``--rounds`` rounds of DAgger, each:
+``revisits``); beside it, as the peer measured in the same run, the harness's greedy
+signal-following walk on the same queries (a walker with no model), and the ratio of the model's
+coverage to the walk's. Then ``--rounds`` rounds of DAgger, each:
 
 1. roll the current model out freely on ``--rollouts`` training queries (``D/train.jsonl``);
 2. label up to ``--states`` of each walk's waypoints that are off the expert's route (walkable, not
@@ -36,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from ctmap.errors import NoRoute  # noqa: E402
+from ctmap.errors import CTMapError, NoRoute  # noqa: E402
 from ctmap.fileio import read_jsonl  # noqa: E402
 from ctmap.routelm import PRESETS, predict, train  # noqa: E402
 from ctmap.routelm.model import set_threads  # noqa: E402
@@ -52,15 +54,19 @@ def waypoints(text: str) -> list[tuple[int, int]]:
 
 
 def score(twin, recs, model) -> dict:
-    """Free decoding of ``model`` on ``recs``: success (CI), reached, revisits, seconds."""
+    """Free decoding of ``model`` on ``recs``: success (CI), reached, revisits, seconds; and the greedy
+    walk's coverage and success on the same queries, with the model's coverage over the walk's."""
     t = time.perf_counter()
     preds = predict(recs, model, "free", twin=twin)
-    row = evaluate(twin, recs, preds)["rows"][0]
+    seconds = round(time.perf_counter() - t, 1)
+    rows = {r["model"]: r for r in evaluate(twin, recs, {"model": preds}, builtin=("greedy",))["rows"]}
+    row, peer = rows["model"], rows["greedy"]
     reached = sum(bool(w) and w[-1] == tuple(r["meta"]["end"]) for r, w in
                   ((r, waypoints(p["text"])) for r, p in zip(recs, preds)))
     return {"n": row["n"], "success": row["success"], "success_ci95": row["success_ci95"],
-            "coverage": row["coverage"], "reached": reached, "revisits": row["revisits"],
-            "seconds": round(time.perf_counter() - t, 1)}
+            "coverage": row["coverage"], "reached": reached, "revisits": row["revisits"], "seconds": seconds,
+            "greedy_coverage": peer["coverage"], "greedy_success": peer["success"],
+            "coverage_vs_greedy": row["coverage"] / peer["coverage"] if peer["coverage"] else None}
 
 
 def expert_records(twin, recs, preds, k: int, rng, tag: str) -> tuple[list[dict], int]:
@@ -98,6 +104,9 @@ def main() -> None:
     ap.add_argument("--val", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
+    for need in (a.data / "train.jsonl", a.data / "val.jsonl", a.data / "metadata.json", a.model / "run.json"):
+        if not need.is_file():
+            sys.exit(f"free_dagger: {need} is missing (--data: a ctmap dataset directory; --model: a trained model)")
     set_threads(1)
     rng = np.random.default_rng(a.seed)
     twin = Twin.load(a.twin)
@@ -127,4 +136,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except CTMapError as e:  # bad input (a model of another kind, an --out holding another run): one line
+        sys.exit(f"free_dagger: {e}")

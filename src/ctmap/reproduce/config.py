@@ -150,6 +150,11 @@ class ReproduceConfig:
     extra_seeds: tuple = (1, 2)
     region_split: bool = True
 
+    @property
+    def general(self) -> bool:
+        """Whether step 8 has anything to do (extra seeds or the region split)."""
+        return bool(self.extra_seeds or self.region_split)
+
     @classmethod
     def make(cls, out, quick=False, seed=0, twin_dir=None) -> "ReproduceConfig":
         if quick:

@@ -76,7 +76,7 @@ def reproduce(out, quick: bool = False, seed: int = 0, twin_dir=None, steps=None
     unknown = steps - set(STEPS)
     if unknown:
         raise InvalidQuery(f"unknown reproduce steps {sorted(unknown)}")
-    if "general" in steps and "model" not in steps and (cfg.extra_seeds or cfg.region_split):
+    if "general" in steps and "model" not in steps and cfg.general:
         raise InvalidQuery("step general needs step model in the same run (its dataset and its rows of the first "
                            "seed): add model to --steps")
     if "unseen" in steps and "model" not in steps:
@@ -142,6 +142,6 @@ def _run_steps(cfg, steps: set, results: dict, timed, builds) -> None:
     if "unseen" in steps:
         _progress("step 7: the full route model on unseen areas, zero-shot and adapted")
         timed("unseen", step_unseen, cfg, twin, results, builds)
-    if "general" in steps and (cfg.extra_seeds or cfg.region_split):
+    if "general" in steps and cfg.general:
         _progress("step 8: the full model over more training seeds and on the region split")
         timed("general", step_general, cfg, twin, results)

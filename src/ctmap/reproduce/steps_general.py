@@ -22,7 +22,6 @@ import time
 
 import numpy as np
 
-from ..errors import InvalidQuery
 from ..fileio import read_jsonl
 from ..semantic.dataset import build_dataset
 from ..semantic.evaluate import evaluate
@@ -54,10 +53,8 @@ def seed_summary(rows_by_seed: dict[int, dict]) -> dict:
 
 
 def step_general(cfg, twin, results) -> None:
-    """Extra training seeds of the full variant and the region split (module docstring)."""
-    if "model" not in results:
-        raise InvalidQuery("step general needs step model in the same run (its dataset and its rows of seed "
-                           f"{cfg.seed}); run --steps model,general")
+    """Extra training seeds of the full variant and the region split (module docstring); :func:`reproduce`
+    runs it after step model, in the same run."""
     t0 = time.perf_counter()
     data = cfg.out / "dataset"
     variants, models, seeds = {}, {}, {}

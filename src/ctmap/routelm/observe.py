@@ -342,13 +342,10 @@ class ObservingLM(torch.nn.Module):
             if came_from is not None:
                 row = torch.as_tensor(came_from, dtype=torch.long).flatten()[b]
                 into = torch.where(kind(into, self.m0, self.m0 + self.n_moves), into, row)
-        seen = None
-        if self.visited:  # the row's earlier waypoints as cells ([n, K, 2]; -1: none)
-            if visited is None:
-                seen = torch.full((len(b), 1, 2), -1, dtype=torch.long)
-            else:
-                v = torch.as_tensor(visited, dtype=torch.long)[b]
-                seen = torch.where(v[..., :1] >= 0, torch.stack([v[..., 0] - self.x0, v[..., 1] - self.y0], dim=2), -1)
+        seen = None  # the row's earlier waypoints as cells ([n, K, 2]; -1: none); none given: move_scalars' empty memory
+        if self.visited and visited is not None:
+            v = torch.as_tensor(visited, dtype=torch.long)[b]
+            seen = torch.where(v[..., :1] >= 0, torch.stack([v[..., 0] - self.x0, v[..., 1] - self.y0], dim=2), -1)
         scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into, seen)
         add = torch.zeros_like(out.logits)
         add[b, c, self.m0:self.m0 + self.n_moves] = scores.to(add.dtype)

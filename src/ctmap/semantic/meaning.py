@@ -80,10 +80,10 @@ DROPS = set("drop drops dropping dropped cut cuts cutting die dies dying died".s
 NEEDS_OBJECT |= set("risk risky riskiest risks".split())
 #: words that close one part of a clause and open another ("I'm in a hurry so don't go crazy ..."): a
 #: negator negates the cues of its own part only
+CLAUSE_SPLIT = set("so but and though although yet because while whereas however".split())
 #: a clause with one of each, no table having read it, is a detour limit in words the tables do not know
 MULTIPLIERS = set("twice double triple thrice times half".split())
 LENGTH_WORDS = set("long longer far further farther detour distance length".split())
-CLAUSE_SPLIT = set("so but and though although yet because while whereas however".split())
 #: a moderated ask ("reasonably short", "fairly quick", "decent signal"): beside a second objective the
 #: query asks for a trade-off of the two (the balanced objective), not for either alone
 HEDGE = re.compile(r"\b(?:(?:reasonably|fairly|pretty|quite|relatively|somewhat|moderately|decently|acceptably|kind of|sort of|kinda|"

@@ -12,14 +12,14 @@ from ..pretrained import chat_prompt_text
 from .loading import RouteModel
 from .options import DecodeOptions, Query
 from .reader import _Reader, _Stepper
-from .search import _answer_budget, _waypoint_budget
+from .search import _answer_budget, _waypoint_budget, _waypoint_ids
 
 
 def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | None = None,
                 prompt_at=None, stop_on_repeat: bool = True, rss_dbm=None) -> list[int]:
     """Greedy generation over the whole vocabulary until ``[EOS]`` or the context is full.
 
-    The model writes the moves (and the ``R`` values); the decoder writes the derived tokens, as in
+    The model writes the moves (and the ``R`` values, unless ``rss_dbm``); the decoder writes the derived tokens, as in
     training: the start's ``X Y DX DY`` after the header, and after every move the ``X Y`` it leads
     to and the ``DX DY`` offset to ``end`` (the query's destination). A move that leaves the grid
     ends the answer there (the harness then judges the unfinished route). With ``prompt_at``
@@ -53,8 +53,8 @@ def decode_free(rm: RouteModel, prompt: list[int], start, end, max_new: int | No
     pos = (int(start[0]), int(start[1]))
     rss = rss_dbm if out[0] == tok.hdr_rss_id else None  # the decoder writes the R (see above)
 
-    def waypoint(p, prev=None):
-        return tok.waypoint_ids(p[0], p[1], end, None if rss is None else rss[p[1], p[0]], prev=prev)
+    def waypoint(p, prev=None):  # as the constrained decoders write it
+        return _waypoint_ids(tok, p[0], p[1], prev, end, rss, rss is not None)
 
     if prompt_at is not None:
         return _free_stepwise(rm, _Reader(rm, prompt, prompt_at), out[0], pos, end, stop_on_repeat, waypoint)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..batches import _padded_cells
 from .loading import RouteModel
 
 
@@ -52,13 +53,9 @@ class _Stepper:
         extra = {}
         if getattr(m, "previous", False) and not all(c is None for c in moves):
             extra["came_from"] = torch.tensor([-1 if c is None else int(c) for c in moves])
-        if getattr(m, "visited", False):
-            paths = [list(p or []) for p in (paths or [None] * len(moves))]
-            v = torch.full((len(paths), max([1] + [len(p) for p in paths]), 2), -1, dtype=torch.long)
-            for i, p in enumerate(paths):
-                if p:
-                    v[i, :len(p)] = torch.tensor([[m.x0 + int(x), m.y0 + int(y)] for x, y in p])
-            extra["visited"] = v
+        if getattr(m, "visited", False):  # as the packer writes them in training: X, Y tokens, -1 padding
+            extra["visited"] = _padded_cells([[(m.x0 + int(x), m.y0 + int(y)) for x, y in p or []]
+                                              for p in (paths or [None] * len(moves))])
         return extra
 
 
