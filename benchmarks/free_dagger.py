@@ -8,12 +8,14 @@ signal-following walk on the same queries (a walker with no model), and the rati
 coverage to the walk's. Then ``--rounds`` rounds of DAgger, each:
 
 1. roll the current model out freely on ``--rollouts`` training queries (``D/train.jsonl``);
-2. label up to ``--states`` of each walk's waypoints that are off the expert's route (walkable, not
-   the goal) with the exact planner's route from there to the goal, under the record's objective
-   (``ctmap.semantic.dataset.route_record``: one training record each);
+2. label up to ``--states`` states of each walk (its last one that can go on, and others off the
+   expert's route) with rollout records (``ctmap.routelm.rollouts``): the walk up to that state as
+   the waypoints' memory, unlearned, and the exact planner's way on from there that keeps off the
+   walk, learned. (Before this, each state was labelled with a fresh record starting there, without
+   the walk: the numbers of the README's "DAgger" lines up to commit 498cf63.)
 3. fine-tune the current model on those records and ``--original`` of the original ones
-   (``train(init_model=)``, the ``agnostic`` preset's architecture with ``--epochs`` epochs, lr 1e-3,
-   one sub-route and four recovery examples per record, one thread);
+   (``train(init_model=)``, the model's architecture with ``--epochs`` epochs, lr 1e-3, one
+   sub-route and four recovery examples per original record, ``--threads`` threads);
 4. score it on the same validation records.
 
 Never reads ``test.jsonl``. Writes every round's dataset and model under ``--out`` and prints one JSON
@@ -38,14 +40,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from ctmap.errors import CTMapError, NoRoute  # noqa: E402
+from ctmap.errors import CTMapError  # noqa: E402
 from ctmap.fileio import read_jsonl  # noqa: E402
 from ctmap.routelm import PRESETS, predict, train  # noqa: E402
 from ctmap.routelm.model import set_threads  # noqa: E402
-from ctmap.routing import rasterize_polyline  # noqa: E402
-from ctmap.semantic.dataset import route_record  # noqa: E402
+from ctmap.routelm.rollouts import rollout_records  # noqa: E402
 from ctmap.semantic.evaluate import evaluate  # noqa: E402
-from ctmap.semantic.routetext import assistant_text, parse_route_text  # noqa: E402
+from ctmap.semantic.routetext import parse_route_text  # noqa: E402
 from ctmap.twin.model import Twin  # noqa: E402
 
 
@@ -69,24 +70,14 @@ def score(twin, recs, model) -> dict:
             "coverage_vs_greedy": row["coverage"] / peer["coverage"] if peer["coverage"] else None}
 
 
-def expert_records(twin, recs, preds, k: int, rng, tag: str) -> tuple[list[dict], int]:
-    """Expert records from up to ``k`` off-route waypoints of each free walk; and how many walks arrived."""
+def rollout_data(twin, recs, preds, k: int, rng, tag: str) -> tuple[list[dict], int]:
+    """Rollout records from up to ``k`` states of each free walk (:mod:`ctmap.routelm.rollouts`:
+    the walk so far as memory, the exact way on that keeps off it as the label); and how many walks arrived."""
     grid, out, arrived = twin.grid(), [], 0
-    for rec, p in zip(recs, preds):
-        goal, walk = tuple(rec["meta"]["end"]), waypoints(p["text"])
-        if not walk:
-            continue
-        arrived += walk[-1] == goal
-        star = set(map(tuple, rasterize_polyline(parse_route_text(assistant_text(rec))).tolist()))
-        off = [w for w in dict.fromkeys(walk[1:]) if w not in star and w != goal and 0 <= w[0] < grid.nx
-               and 0 <= w[1] < grid.ny and grid.walkable[w[1], w[0]]]
-        for j in rng.choice(len(off), min(k, len(off)), replace=False) if off else []:
-            try:
-                cells = np.asarray(grid.route_cells(off[int(j)], goal, rec["meta"]["objective"]).cells)
-            except NoRoute:
-                continue
-            if len(cells) >= 3:
-                out.append(route_record(f"dagger{tag}_{len(out):05d}", grid, cells, objective=rec["meta"]["objective"]))
+    for i, (rec, p) in enumerate(zip(recs, preds)):
+        walk = waypoints(p["text"])
+        arrived += bool(walk) and walk[-1] == tuple(rec["meta"]["end"])
+        out += rollout_records(grid, rec, p["text"], k, rng, f"rollout{tag}_{i:04d}")
     return out, arrived
 
 
@@ -103,11 +94,12 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=1)
     ap.add_argument("--val", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="PyTorch threads of the fine-tuning")
     a = ap.parse_args()
     for need in (a.data / "train.jsonl", a.data / "val.jsonl", a.data / "metadata.json", a.model / "run.json"):
         if not need.is_file():
             sys.exit(f"free_dagger: {need} is missing (--data: a ctmap dataset directory; --model: a trained model)")
-    set_threads(1)
+    set_threads(a.threads)
     rng = np.random.default_rng(a.seed)
     twin = Twin.load(a.twin)
     train_recs, val = read_jsonl(a.data / "train.jsonl"), read_jsonl(a.data / "val.jsonl")[: a.val]
@@ -117,7 +109,7 @@ def main() -> None:
     for r in range(1, a.rounds + 1):
         n = rollouts[min(r - 1, len(rollouts) - 1)]
         roll = [train_recs[i] for i in rng.choice(len(train_recs), n, replace=False)]
-        new, arrived = expert_records(twin, roll, predict(roll, model, "free", twin=twin), a.states, rng, str(r))
+        new, arrived = rollout_data(twin, roll, predict(roll, model, "free", twin=twin), a.states, rng, str(r))
         ds = a.out / f"data_r{r}"
         shutil.rmtree(ds, ignore_errors=True)
         ds.mkdir(parents=True)
@@ -125,9 +117,10 @@ def main() -> None:
         (ds / "train.jsonl").write_text("".join(json.dumps(x) + "\n" for x in new + orig))
         for name in ("val.jsonl", "metadata.json"):
             shutil.copy(a.data / name, ds / name)
-        preset = dataclasses.replace(PRESETS["agnostic"], epochs=a.epochs, lr=1e-3, threads=1, augment=1, recover=4)
+        preset = dataclasses.replace(PRESETS["agnostic"], epochs=a.epochs, lr=1e-3, threads=a.threads, augment=1,
+                                     recover=4)
         t = time.perf_counter()
-        run = train(twin, ds, a.out / f"model_r{r}", preset=preset, init_model=model, seed=a.seed, threads=1,
+        run = train(twin, ds, a.out / f"model_r{r}", preset=preset, init_model=model, seed=a.seed, threads=a.threads,
                     progress=lambda s: None)
         model = a.out / f"model_r{r}"
         print(json.dumps({"model": str(model), "round": r, "rollouts": n, "arrived": arrived, "records": len(new),

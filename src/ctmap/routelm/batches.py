@@ -57,7 +57,7 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple
 
 
 def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None,
-                waypoint_start) -> dict:
+                waypoint_start, taught_from: list[int] | None = None) -> dict:
     """``(ids, n_prompt)`` pairs as the packed batch of :func:`ctmap.routelm.model.markov_loss`.
 
     Each answer splits into its shared part (the prompt and the route header) and its waypoint
@@ -71,18 +71,26 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     tokens of the answer's waypoints before each group's (``[groups, K, 2]``, padded with -1). A label on a group's first
     token would be predicted across groups, which Markov attention does not allow: it is refused
     (the tokenizer's ``X`` is derived).
+
+    ``taught_from`` (one per answer, default 0): the index of the first waypoint whose group carries
+    labels; the groups before it are read as the way so far (each later group's ``visited`` and
+    ``came_from``) but not learned. A walk of the model's own followed by the expert's way on from
+    its last waypoint (:mod:`ctmap.routelm.rollouts`) teaches the move out of the model's own state,
+    not the moves that led it there.
     """
     import torch  # lazy: pulls torch
 
-    pre, groups, owner, came_from, visited = [], [], [], [], []
+    pre, groups, owner, came_from, visited, label_at = [], [], [], [], [], []
     for b, (s, k) in enumerate(seqs):
         ids = np.asarray(s)
         cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
         if len(cut) == 0 or cut[0] != k + 1:
             raise ValueError("an answer must start with a waypoint right after its route header")
         pre.append((s[:k + 1], k))
-        for a, z in zip(cut, list(cut[1:]) + [len(s)]):
+        skip = taught_from[b] if taught_from is not None else 0
+        for g, (a, z) in enumerate(zip(cut, list(cut[1:]) + [len(s)])):
             groups.append(s[a:z])
+            label_at.append(0 if g >= skip else z - a)  # no label before the first taught waypoint
             owner.append(b)
             came_from.append(s[a - 1] if a > k + 1 else -1)  # the move that ended the group before
             visited.append([(s[c], s[c + 1]) for c in cut if c < a])  # the X, Y tokens of the waypoints before it
@@ -99,7 +107,7 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
         return ids, lab
 
     prefix, prefix_labels = labelled([r for r, _ in pre], [k for _, k in pre])
-    grp, group_labels = labelled(groups, [0] * len(groups))
+    grp, group_labels = labelled(groups, label_at)
     if bool((group_labels[:, 0] != -100).any()):
         raise ValueError("a waypoint's first token carries a label: it cannot be learned under Markov attention")
     n_pre = torch.tensor([len(r) for r, _ in pre])
@@ -126,15 +134,17 @@ def _padded_cells(rows: list[list[tuple[int, int]]]):
     return out
 
 
-def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None):
-    """The training loss of ``seqs``: packed Markov attention with ``waypoint_start``, else causal."""
+def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None, taught_from=None):
+    """The training loss of ``seqs``: packed Markov attention with ``waypoint_start`` (``taught_from``:
+    :func:`pack_markov`), else causal."""
     if waypoint_start is not None:
-        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start))
+        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start, taught_from))
     return model(**_collate(seqs, pad_id, no_loss)).loss
 
 
-def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None) -> float:
-    """Token-weighted mean answer loss of ``seqs`` (no gradient)."""
+def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint_start=None,
+               taught_from=None) -> float:
+    """Token-weighted mean answer loss of ``seqs`` (no gradient; ``taught_from``: :func:`pack_markov`)."""
     import torch  # lazy: pulls torch
 
     tot, n = 0.0, 0
@@ -142,8 +152,15 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint
     with torch.no_grad():
         for i in range(0, len(seqs), batch_size):
             part = seqs[i:i + batch_size]
-            k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
-            tot += float(_batch_loss(model, part, pad_id, no_loss, waypoint_start)) * k
+            if waypoint_start is not None:
+                batch = pack_markov(part, pad_id, no_loss, waypoint_start,
+                                    taught_from[i:i + batch_size] if taught_from else None)
+                k = int((batch["prefix_labels"][:, 1:] != -100).sum() + (batch["group_labels"][:, 1:] != -100).sum())
+                loss = markov_loss(model, batch)
+            else:
+                k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
+                loss = model(**_collate(part, pad_id, no_loss)).loss
+            tot += float(loss) * k
             n += k
     model.train()
     return tot / max(1, n)

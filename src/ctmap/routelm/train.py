@@ -34,9 +34,9 @@ import numpy as np
 
 from ..errors import InvalidInput, InvalidQuery
 from ..fileio import read_jsonl
-from ..routing.geometry import validate_cells
+from ..routing.geometry import rasterize_polyline, validate_cells
 from ..semantic.routetext import (ROUTE_HEADER_RSS, assistant_text, chat_record_problem, format_route_text,
-                                  route_text_cells, user_query)
+                                  parse_route_text, route_text_cells, user_query)
 from ..twin.model import Twin
 from .batches import _batch_loss, _batches, _mean_loss
 from .model import FLAGS, build_model, cosine_lr, get_preset, n_parameters, set_threads
@@ -132,6 +132,9 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
             text = assistant_text(rec)
         except StopIteration:
             raise InvalidInput(f"record {rec.get('id')!r} has no assistant message to train on") from None
+        if meta.get("teach_from") is not None:  # a walk of the model's own, then the expert's way on
+            out.append(_walk_example(rec, grid, text, preset))
+            continue
         cells = route_text_cells(text)
         if len(cells) < 2 or validate_cells(grid, cells) is not None:
             raise InvalidInput(f"record {rec.get('id')!r}: its route is not a valid route of this twin "
@@ -150,6 +153,32 @@ def _task_examples(records: list[dict], grid, preset, rng: np.random.Generator, 
                                               {"role": "assistant", "content": format_route_text(wp, rss)}],
                         "open": not complete, "route": wp if complete else None})
     return out
+
+
+def _walk_example(rec: dict, grid, text: str, preset) -> dict:
+    """The example of a rollout record (:mod:`ctmap.routelm.rollouts`): its waypoints as they are
+    (the walk's are the model's own, not compacted), ``teach_from`` the first waypoint whose move is
+    learned (:func:`~ctmap.routelm.batches.pack_markov`); the way on from there must be a valid route."""
+    rid, j = rec.get("id"), rec["meta"]["teach_from"]
+    if not preset.markov:
+        raise InvalidInput(f"record {rid!r} is a rollout record (meta.teach_from), which only a Markov preset "
+                           "(markov=True) learns from; use the default or agnostic preset")
+    wp = parse_route_text(text)
+    if not (isinstance(j, int) and 0 <= j < len(wp) - 1):
+        raise InvalidInput(f"record {rid!r}: teach_from must be a waypoint index below the last "
+                           f"({len(wp) - 1}), got {j!r}")
+    if validate_cells(grid, rasterize_polyline(wp[j:])) is not None:
+        raise InvalidInput(f"record {rid!r}: its way on from waypoint {j} is not a valid route of this twin "
+                           "(was the record made on another twin?)")
+    with_rss = text.strip().startswith(ROUTE_HEADER_RSS) and grid.rss_dbm is not None
+    inside = (wp[:, 0] >= 0) & (wp[:, 0] < grid.nx) & (wp[:, 1] >= 0) & (wp[:, 1] < grid.ny)
+    if with_rss and not inside.all():
+        raise InvalidInput(f"record {rid!r}: a waypoint of its walk lies off the twin")
+    rss = grid.rss_dbm[wp[:, 1], wp[:, 0]] if with_rss else None
+    system = [m for m in rec["messages"] if m.get("role") == "system"]
+    return {"messages": system + [{"role": "user", "content": user_query(wp[0], wp[-1])},
+                                  {"role": "assistant", "content": format_route_text(wp, rss)}],
+            "open": False, "route": None, "teach_from": j}
 
 
 def _encode_example(tok: RouteTokenizer, example: dict) -> tuple[list[int], int]:
@@ -275,8 +304,11 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
     order = rng.permutation(len(records))
     n_val = len(records) // 20 if len(records) >= 40 else 0
     val_recs, tr_recs = [records[i] for i in order[:n_val]], [records[i] for i in order[n_val:]]
-    max_segment = detour = None
+    max_segment = detour = val_from = tr_from = None
     if base_model:
+        if any(r.get("meta", {}).get("teach_from") is not None for r in records):
+            raise InvalidInput("rollout records (meta.teach_from) train the task model's Markov presets, "
+                               "not a pretrained base model")
         model, hf_tok = _load_base(base_model)
         model = _lora(model)
         val, tr = _hf_encoder(hf_tok, val_recs), _hf_encoder(hf_tok, tr_recs)
@@ -301,6 +333,7 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
             area_of += [a] * len(ex)
         enc = [_encode_example(tok, ex) for ex in ex_val + ex_tr]
         val, tr = enc[:len(ex_val)], enc[len(ex_val):]
+        val_from, tr_from = ([ex.get("teach_from", 0) for ex in e] for e in (ex_val, ex_tr))
         pad_id, model = tok.pad_id, None
         max_segment, detour = _segment_stats([ex["route"] for ex in ex_val + ex_tr if ex["route"] is not None])
     seqs = val + tr
@@ -359,7 +392,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
                 g["lr"] = p.lr * cosine_lr(state["step"], total, p.warmup)  # by steps alone: no clock
             if more:  # one area per batch, read with its own observations
                 model.set_features(*feats[area_of[b[0]]])
-            loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start)
+            loss = _batch_loss(model, [tr[i] for i in b], pad_id, no_loss, waypoint_start,
+                               [tr_from[i] for i in b] if tr_from else None)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -386,7 +420,8 @@ def train(twin, dataset_dir, out_dir, preset: str = "default", *, base_model=Non
             if more:
                 model.set_features(*feats[0])
             if val:
-                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss, waypoint_start))
+                state["val_loss"].append(_mean_loss(model, val, pad_id, p.batch_size, no_loss, waypoint_start,
+                                                            val_from))
             save_ckpt()
             last_ckpt = time.time()
     train_seconds = time.time() - t0
