@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .model import markov_attention, markov_loss
+from .trail import trail_patches
 
 
 def _batches(lengths: list[int], batch_size: int, rng: np.random.Generator) -> list[list[int]]:
@@ -57,7 +58,7 @@ def _collate(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple
 
 
 def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tuple[int, int]] | None,
-                waypoint_start, taught_from: list[int] | None = None) -> dict:
+                waypoint_start, taught_from: list[int] | None = None, trail_of: tuple | None = None) -> dict:
     """``(ids, n_prompt)`` pairs as the packed batch of :func:`ctmap.routelm.model.markov_loss`.
 
     Each answer splits into its shared part (the prompt and the route header) and its waypoint
@@ -77,10 +78,14 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     ``came_from``) but not learned. A walk of the model's own followed by the expert's way on from
     its last waypoint (:mod:`ctmap.routelm.rollouts`) teaches the move out of the model's own state,
     not the moves that led it there.
+
+    ``trail_of`` (``(x0, y0, reach)``: the tokenizer's first ``X`` and ``Y`` ids and its longest move,
+    for a model with ``Preset.trail``): also ``trail``, each group's patch of the route so far
+    (``[groups, 2 reach + 1, 2 reach + 1]`` bool, :func:`ctmap.routelm.trail.trail_patches`).
     """
     import torch  # lazy: pulls torch
 
-    pre, groups, owner, came_from, visited, label_at = [], [], [], [], [], []
+    pre, groups, owner, came_from, visited, label_at, patches = [], [], [], [], [], [], []
     for b, (s, k) in enumerate(seqs):
         ids = np.asarray(s)
         cut = k + 1 + np.flatnonzero(np.asarray(waypoint_start(ids[k + 1:]), bool))
@@ -94,6 +99,9 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
             owner.append(b)
             came_from.append(s[a - 1] if a > k + 1 else -1)  # the move that ended the group before
             visited.append([(s[c], s[c + 1]) for c in cut if c < a])  # the X, Y tokens of the waypoints before it
+        if trail_of is not None:
+            x0, y0, reach = trail_of
+            patches.append(trail_patches([(s[c] - x0, s[c + 1] - y0) for c in cut], reach))
 
     def labelled(rows, first):
         n = max(len(r) for r in rows)
@@ -116,7 +124,8 @@ def pack_markov(seqs: list[tuple[list[int], int]], pad_id: int, no_loss: list[tu
     cols = torch.arange(grp.shape[1])
     group_mask = torch.cat([torch.arange(prefix.shape[1])[None, :] < n_pre[own][:, None],
                             cols[None, :] < g_len[:, None]], dim=1).long()
-    return {"prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
+    extra = {"trail": torch.from_numpy(np.concatenate(patches))} if trail_of is not None else {}
+    return {**extra, "prefix": prefix, "prefix_mask": (torch.arange(prefix.shape[1])[None, :] < n_pre[:, None]).long(),
             "prefix_labels": prefix_labels, "groups": grp, "group_labels": group_labels, "owner": own,
             "group_mask": group_mask, "group_pos": n_pre[own][:, None] + cols[None, :],
             "came_from": torch.tensor(came_from), "visited": _padded_cells(visited),
@@ -134,11 +143,16 @@ def _padded_cells(rows: list[list[tuple[int, int]]]):
     return out
 
 
+def _trail_of(model) -> tuple | None:
+    """:func:`pack_markov`'s ``trail_of`` for ``model`` (None unless it reads the trail)."""
+    return (model.x0, model.y0, model.reach) if getattr(model, "trail", False) else None
+
+
 def _batch_loss(model, seqs, pad_id: int, no_loss=None, waypoint_start=None, taught_from=None):
     """The training loss of ``seqs``: packed Markov attention with ``waypoint_start`` (``taught_from``:
     :func:`pack_markov`), else causal."""
     if waypoint_start is not None:
-        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start, taught_from))
+        return markov_loss(model, pack_markov(seqs, pad_id, no_loss, waypoint_start, taught_from, _trail_of(model)))
     return model(**_collate(seqs, pad_id, no_loss)).loss
 
 
@@ -154,7 +168,7 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint
             part = seqs[i:i + batch_size]
             if waypoint_start is not None:
                 batch = pack_markov(part, pad_id, no_loss, waypoint_start,
-                                    taught_from[i:i + batch_size] if taught_from else None)
+                                    taught_from[i:i + batch_size] if taught_from else None, _trail_of(model))
                 k = int((batch["prefix_labels"][:, 1:] != -100).sum() + (batch["group_labels"][:, 1:] != -100).sum())
                 loss = markov_loss(model, batch)
             else:

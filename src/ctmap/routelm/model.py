@@ -28,7 +28,7 @@ from .tokenizer import RouteTokenizer
 
 #: the preset fields that change what an observing model reads (:class:`ctmap.routelm.observe.ObservingLM`);
 #: each is left out of :meth:`Preset.to_dict` when off, so a preset without them hashes as before they existed
-FLAGS = ("agnostic", "sight", "move_features", "previous", "visited")
+FLAGS = ("agnostic", "sight", "move_features", "previous", "visited", "trail")
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,9 @@ class Preset:
     visited : with ``move_features`` and ``markov``, each move also sees whether it leads back near any waypoint
         of the route so far (the walker remembers the whole way it came, not only the last step: a Markov
         policy otherwise walks in loops when free); an observation, not a constraint.
+    trail : with ``move_features`` and ``markov``, each move also sees whether its cells cross the
+        route so far (the rasterised polyline of the waypoints before it) and whether it ends on it
+        (:mod:`ctmap.routelm.trail`): the exact memory of the way, where ``visited`` is a coarse one.
     threads : PyTorch CPU threads of its training (an execution setting: left out of
         :meth:`to_dict`, so of the run's configuration hash). ``default`` trains with 2: alone on
         this 2-core machine all 3 epochs (5,700 steps) took 620 s, against 3,792 steps in the 720 s
@@ -92,6 +95,7 @@ class Preset:
     move_features: bool = False
     previous: bool = False
     visited: bool = False
+    trail: bool = False
     threads: int = 1
 
     def to_dict(self) -> dict:
@@ -178,9 +182,10 @@ def build_model(tok: RouteTokenizer, preset: str | Preset, n_positions: int, see
     p = get_preset(preset)
     if p.n_embd % p.n_head:
         raise InvalidQuery(f"n_embd {p.n_embd} is not a multiple of n_head {p.n_head}")
-    if p.visited and not (p.observe and p.move_features and p.markov):
-        raise InvalidQuery("a preset with visited=True needs observe, move_features and markov (the memory is a move "
-                           "feature, written per waypoint row under Markov attention)")
+    for flag in ("visited", "trail"):
+        if getattr(p, flag) and not (p.observe and p.move_features and p.markov):
+            raise InvalidQuery(f"a preset with {flag}=True needs observe, move_features and markov (the memory is a "
+                               "move feature, written per waypoint row under Markov attention)")
     cfg = GPT2Config(vocab_size=tok.vocab_size, n_positions=int(n_positions), n_embd=p.n_embd,
                      n_layer=p.n_layer, n_head=p.n_head, resid_pdrop=p.dropout, embd_pdrop=p.dropout,
                      attn_pdrop=p.dropout, bos_token_id=tok.bos_id, eos_token_id=tok.eos_id,
@@ -280,6 +285,8 @@ def markov_loss(model, batch: dict):
     extra = {"came_from": batch["came_from"]} if getattr(model, "previous", False) else {}
     if getattr(model, "visited", False):
         extra["visited"] = batch["visited"]
+    if getattr(model, "trail", False):
+        extra["trail"] = batch["trail"]
     g = model(input_ids=batch["groups"], attention_mask=batch["group_mask"], position_ids=batch["group_pos"],
               cache=cache, use_cache=True, logits_to_keep=keep, **extra)
     pl, gl = batch["prefix_labels"], batch["group_labels"]

@@ -191,10 +191,14 @@ class ObservingLM(torch.nn.Module):
     one: the walker remembers the whole way it came, so it can learn not to walk in circles. Each row's
     earlier waypoints are the ``visited`` argument of :meth:`forward` (``[rows, K, 2]``: their ``X`` and
     ``Y`` tokens, -1 padding), written by the packer in training and by the decoders' reader.
+
+    ``trail`` (likewise): a move's view also says whether its cells cross the route so far and whether
+    it ends on it, read from the ``trail`` argument of :meth:`forward` (``[rows, 2 reach + 1, 2 reach + 1]``
+    bool patches of :mod:`ctmap.routelm.trail`; none given: an empty trail).
     """
 
     def __init__(self, lm, tok, agnostic: bool = False, sight: bool = False, move_features: bool = False,
-                 previous: bool = False, visited: bool = False):
+                 previous: bool = False, visited: bool = False, trail: bool = False):
         super().__init__()
         self.lm = lm
         self.x0, self.y0, self.r0 = int(tok.x0), int(tok.y0), int(tok.r0)
@@ -223,6 +227,7 @@ class ObservingLM(torch.nn.Module):
         self.move_features = bool(move_features)
         self.previous = bool(previous) and self.move_features
         self.visited = bool(visited) and self.move_features
+        self.trail = bool(trail) and self.move_features
         if self.sight or self.move_features:
             off = move_sight_offsets(tok.moves)
             self.register_buffer("sight_off", torch.from_numpy(off), persistent=False)
@@ -234,12 +239,23 @@ class ObservingLM(torch.nn.Module):
             self.register_buffer("line_w", torch.from_numpy((crossed / np.maximum(1, crossed.sum(1, keepdims=True)))
                                                             .astype(np.float32)), persistent=False)
             self.move_obs = torch.nn.Linear(N_FEATURES, MOVE_WIDTH)
-            self.move_geo = torch.nn.Linear(N_MOVE_SCALARS + self.previous + self.visited, MOVE_WIDTH, bias=False)
+            self.move_geo = torch.nn.Linear(N_MOVE_SCALARS + self.previous + self.visited + 2 * self.trail,
+                                             MOVE_WIDTH, bias=False)
             self.move_query = torch.nn.Linear(n, MOVE_WIDTH)
             for lin in (self.move_obs, self.move_geo, self.move_query):
                 torch.nn.init.normal_(lin.weight, std=0.02)
             torch.nn.init.zeros_(self.move_query.weight)  # starts as the model without it
             torch.nn.init.normal_(self.move_query.bias, std=0.1)
+        if self.trail:  # each move's own cells after the waypoint (its Bresenham line), padded and masked
+            from ..routing.geometry import bresenham
+
+            lines = [bresenham(0, 0, int(dx), int(dy))[1:] for dx, dy in tok.moves]
+            line_off = np.zeros((len(lines), max(1, *map(len, lines)), 2), np.int64)
+            line_on = np.zeros(line_off.shape[:2], bool)
+            for k, cells in enumerate(lines):
+                line_off[k, :len(cells)], line_on[k, :len(cells)] = cells, True
+            self.register_buffer("line_off", torch.from_numpy(line_off), persistent=False)
+            self.register_buffer("line_on", torch.from_numpy(line_on), persistent=False)
         self.register_buffer("walk_pad", None, persistent=False)
         self.register_buffer("feats", None, persistent=False)
 
@@ -281,7 +297,7 @@ class ObservingLM(torch.nn.Module):
         cells = self.walk_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
         return cells.amin(dim=2)
 
-    def forward(self, input_ids, came_from=None, visited=None, **kwargs):
+    def forward(self, input_ids, came_from=None, visited=None, trail=None, **kwargs):
         if self.feats is None:
             raise RuntimeError("the observing model has no features yet: set_features(cell_features(twin))")
         emb = self.lm.transformer.wte(input_ids)
@@ -301,13 +317,13 @@ class ObservingLM(torch.nn.Module):
             return self.lm(inputs_embeds=emb, **kwargs)
         labels = kwargs.pop("labels", None)  # the loss is taken after the move scores are added
         out = self._add_move_scores(input_ids, self.lm(inputs_embeds=emb, output_hidden_states=True, **kwargs),
-                                    kwargs.get("logits_to_keep", 0), came_from, visited)
+                                    kwargs.get("logits_to_keep", 0), came_from, visited, trail)
         if labels is not None:  # the wrapped model's loss: the next token's cross-entropy, -100 ignored
             out.loss = torch.nn.functional.cross_entropy(out.logits[:, :-1].flatten(0, 1).float(),
                                                          labels[:, 1:].flatten(), ignore_index=-100)
         return out
 
-    def _add_move_scores(self, ids, out, keep, came_from=None, visited=None):
+    def _add_move_scores(self, ids, out, keep, came_from=None, visited=None, trail=None):
         """Add :meth:`move_scores` to the move logits of ``out`` wherever a move is chosen next:
         at a waypoint's ``R`` (read after its ``X Y DX DY``), or at its ``DY`` (after ``X Y DX``)
         unless an ``R`` follows it (the waypoint's signal, which the decoders write themselves)."""
@@ -346,13 +362,14 @@ class ObservingLM(torch.nn.Module):
         if self.visited and visited is not None:
             v = torch.as_tensor(visited, dtype=torch.long)[b]
             seen = torch.where(v[..., :1] >= 0, torch.stack([v[..., 0] - self.x0, v[..., 1] - self.y0], dim=2), -1)
-        scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into, seen)
+        patch = torch.as_tensor(trail, dtype=torch.bool)[b] if self.trail and trail is not None else None
+        scores = self.move_scores(ix, iy, gx, gy, hidden[b, cols[c]], into, seen, patch)
         add = torch.zeros_like(out.logits)
         add[b, c, self.m0:self.m0 + self.n_moves] = scores.to(add.dtype)
         out.logits = out.logits + add
         return out
 
-    def move_scalars(self, ix, iy, gx, gy, into=None, seen=None):
+    def move_scalars(self, ix, iy, gx, gy, into=None, seen=None, trail=None):
         """``[n, n_moves, N_MOVE_SCALARS]``: the scalars of each move from the waypoints ``(ix, iy)``
         with the goal at offset ``(gx, gy)`` cells: in sight (1/0, :meth:`in_sight`), the mean cost
         of the cells it crosses (their own standardised cost, the last feature of
@@ -362,7 +379,9 @@ class ObservingLM(torch.nn.Module):
         ``previous``, last, whether it ends within half the longest move of the previous waypoint
         (``into``: the move token that led to each waypoint; anything else, e.g. -1, for none); with
         ``visited``, last, whether it ends within half the longest move of any earlier waypoint (``seen``:
-        ``[n, K, 2]`` cells ``(ix, iy)``, -1 for none)."""
+        ``[n, K, 2]`` cells ``(ix, iy)``, -1 for none); with ``trail``, last, whether the move's cells
+        cross the trail and whether it ends on it (``trail``: ``[n, 2 reach + 1, 2 reach + 1]`` bool
+        patches, :mod:`ctmap.routelm.trail`; None: empty)."""
         mv = self.move_xy.float()
         off, r = self.sight_off, self.reach
         crossed = self.cost_pad[iy[:, None, None] + r + off[None, :, :, 1], ix[:, None, None] + r + off[None, :, :, 0]]
@@ -385,9 +404,16 @@ class ObservingLM(torch.nn.Module):
             gap = (mv[None, :, None, :] - rel[:, None, :, :]).norm(dim=3)  # [n, moves, K]
             near = (gap <= r / 2) & (seen[:, None, :, 0] >= 0)
             cols.append(near.any(dim=2).float())
+        if self.trail:
+            side = 2 * r + 1
+            patch = torch.zeros((len(ix), side, side), dtype=torch.bool) if trail is None else trail
+            rows = torch.arange(len(ix))[:, None, None]
+            lo = self.line_off
+            on = patch[rows, r + lo[None, :, :, 1], r + lo[None, :, :, 0]] & self.line_on[None]  # [n, moves, L]
+            cols += [on.any(dim=2).float(), patch[rows[:, :, 0], r + self.move_xy[None, :, 1], r + self.move_xy[None, :, 0]].float()]
         return torch.stack(cols, dim=2)
 
-    def move_scores(self, ix, iy, gx, gy, hidden, into=None, seen=None):
+    def move_scores(self, ix, iy, gx, gy, hidden, into=None, seen=None, trail=None):
         """``[n, n_moves]``: the term each move's logit gets at the waypoints ``(ix, iy)`` with the
         goal at offset ``(gx, gy)`` cells, read with the hidden states ``hidden`` (``[n, n_embd]``).
 
@@ -403,7 +429,7 @@ class ObservingLM(torch.nn.Module):
             view = self.move_obs(self.feats)[ty, tx]
         else:
             view = self.move_obs(self.feats[ty, tx])
-        view = torch.relu(view + self.move_geo(self.move_scalars(ix, iy, gx, gy, into, seen)))
+        view = torch.relu(view + self.move_geo(self.move_scalars(ix, iy, gx, gy, into, seen, trail)))
         return (view * self.move_query(hidden)[:, None, :]).sum(2)
 
     def _relative(self, ids, emb):

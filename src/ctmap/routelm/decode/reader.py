@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..batches import _padded_cells
+from ..trail import trail_patch
 from .loading import RouteModel
 
 
@@ -21,32 +22,34 @@ class _Stepper:
     def __init__(self, model):
         self.model = model
 
-    def start(self, ids: list[int], came_from: int | None = None, path=None):
-        """Run the prompt; returns ``(cache, logprobs of the next token)``. ``came_from`` and ``path``:
-        :meth:`into`."""
+    def start(self, ids: list[int], came_from: int | None = None, path=None, here=None):
+        """Run the prompt; returns ``(cache, logprobs of the next token)``. ``came_from``, ``path`` and
+        ``here``: :meth:`into`."""
         import torch  # lazy: torch and transformers only when decoding
         from transformers import DynamicCache
 
         cache = DynamicCache()
         with torch.no_grad():
             out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
-                             **self.into([came_from], [path]))
+                             **self.into([came_from], [path], [here]))
         return cache, _logsoftmax(out.logits[0, -1])
 
-    def feed(self, cache, ids: list[int], came_from: int | None = None, path=None):
+    def feed(self, cache, ids: list[int], came_from: int | None = None, path=None, here=None):
         """Append ``ids`` to ``cache`` (in place); returns the log-probabilities after the last one."""
         import torch  # lazy: pulls torch
 
         with torch.no_grad():
             out = self.model(input_ids=torch.tensor([ids]), cache=cache, use_cache=True, logits_to_keep=1,
-                             **self.into([came_from], [path]))
+                             **self.into([came_from], [path], [here]))
         return _logsoftmax(out.logits[0, -1])
 
-    def into(self, moves: list, paths: list | None = None) -> dict:
+    def into(self, moves: list, paths: list | None = None, heres: list | None = None) -> dict:
         """The ``came_from`` argument (the move token into each row's waypoint) for a model that
         remembers its previous waypoint (``Preset.previous``), and the ``visited`` argument (each row's
         earlier waypoints, ``paths``: lists of cells ``(x, y)``, None or empty for none, as ``X``/``Y``
-        tokens) for one that remembers the whole way (``Preset.visited``); nothing for any other model."""
+        tokens) for one that remembers the whole way (``Preset.visited``), and the ``trail`` argument (the
+        patch of :func:`ctmap.routelm.trail.trail_patch` at each row's waypoint ``heres`` after its
+        ``paths``) for one that reads the route's cells (``Preset.trail``); nothing for any other model."""
         import torch  # lazy: pulls torch
 
         m = self.model
@@ -56,6 +59,11 @@ class _Stepper:
         if getattr(m, "visited", False):  # as the packer writes them in training: X, Y tokens, -1 padding
             extra["visited"] = _padded_cells([[(m.x0 + int(x), m.y0 + int(y)) for x, y in p or []]
                                               for p in (paths or [None] * len(moves))])
+        if getattr(m, "trail", False):
+            side = 2 * m.reach + 1
+            extra["trail"] = torch.from_numpy(np.stack([
+                trail_patch(p, h, m.reach) if p and h is not None else np.zeros((side, side), bool)
+                for p, h in zip(paths or [None] * len(moves), heres or [None] * len(moves))]))
         return extra
 
 
@@ -99,12 +107,12 @@ class _Reader:
         """Log-probabilities of the next token after writing ``ids`` (``M X Y DX DY (R)``) to ``pos``;
         ``path``: the route's waypoints before ``pos`` (from the start; read by a ``visited`` model)."""
         if self.markov:  # the waypoint alone: without the move into it (or the header)
-            lp = self.st.feed(self.base, ids[1:], came_from=ids[0], path=path)
+            lp = self.st.feed(self.base, ids[1:], came_from=ids[0], path=path, here=pos)
             self.base.crop(-(len(ids) - 1))  # back to the query and the header
             return lp
         if not self.stepwise:
             return self.st.feed(cache, ids)
-        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:], came_from=ids[0], path=path)[1]
+        return self.st.start(self.prompt_at(pos) + [self.hdr] + ids[1:], came_from=ids[0], path=path, here=pos)[1]
 
     def after_many(self, items: list[tuple]) -> list[np.ndarray]:
         """:meth:`after` for several ``(cache, ids, pos[, path])`` (a beam's new waypoints). A Markov reader
@@ -120,5 +128,6 @@ class _Reader:
                                              for la in self.base.layers])
         with torch.no_grad():
             out = self.st.model(input_ids=torch.tensor([it[1][1:] for it in items]), cache=cache, use_cache=True,
-                                logits_to_keep=1, **self.st.into([it[1][0] for it in items], [it[3] for it in items]))
+                                logits_to_keep=1, **self.st.into([it[1][0] for it in items], [it[3] for it in items],
+                                                                 [it[2] for it in items]))
         return [_logsoftmax(out.logits[i, -1]) for i in range(b)]
