@@ -9,6 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from test_routelm_visited import _model, trained_with
+
 from ctmap.routing import rasterize_polyline
 
 
@@ -39,22 +41,6 @@ def test_trail_patches_are_the_polylines_cells_around_each_waypoint():
     assert back[10, 15] and not back[10, 10]  # the way it came is on the trail, its own cell is not
 
 
-def _model(synthetic):
-    import torch
-
-    from ctmap.routelm import PRESETS, RouteTokenizer, build_model
-    from ctmap.routelm.observe import cell_features
-
-    tok = RouteTokenizer(1024, 1024, ["route"], max_step=10)
-    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, move_features=True, previous=True, trail=True)
-    model = build_model(tok, p, n_positions=128)
-    model.set_features(cell_features(synthetic.walkable, synthetic.rss_dbm), synthetic.walkable)
-    with torch.no_grad():
-        model.move_query.weight.normal_(0.0, 0.5)
-    model.eval()
-    return tok, model
-
-
 def test_trail_scalars_say_which_moves_cross_or_end_on_the_trail(synthetic):
     """The last two scalars of every move against brute force: 1 when a cell of the move's own
     polyline (its start left out) is on the trail, and 1 when its end is."""
@@ -62,7 +48,7 @@ def test_trail_scalars_say_which_moves_cross_or_end_on_the_trail(synthetic):
 
     from ctmap.routelm.trail import trail_patch
 
-    tok, model = _model(synthetic)
+    tok, model = _model(synthetic, trail=True)
     rng = np.random.default_rng(2)
     free = np.argwhere(synthetic.walkable)
     here = free[rng.choice(len(free), 4, replace=False)][:, ::-1]  # (ix, iy)
@@ -108,11 +94,7 @@ def test_a_trail_preset_needs_markov_and_move_features():
 
 @pytest.fixture(scope="module")
 def with_trail(tmp_path_factory, synthetic, route_data):
-    from ctmap.routelm import PRESETS, train
-
-    m = tmp_path_factory.mktemp("trail") / "M"
-    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True, move_features=True, previous=True, trail=True)
-    return m, train(synthetic, route_data, m, preset=p, progress=lambda s: None)
+    return trained_with(tmp_path_factory, synthetic, route_data, trail=True)
 
 
 def test_free_decoding_reads_the_trail_of_its_own_route(with_trail, route_data, synthetic, monkeypatch):

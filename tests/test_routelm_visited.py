@@ -9,14 +9,17 @@ import numpy as np
 import pytest
 
 
-def _model(synthetic):
+def _model(synthetic, **memory):
+    """A tiny untrained agnostic model with move features and ``memory`` (default: ``visited=True``),
+    its move scores made non-trivial."""
     import torch
 
     from ctmap.routelm import PRESETS, RouteTokenizer, build_model
     from ctmap.routelm.observe import cell_features
 
     tok = RouteTokenizer(1024, 1024, ["route", "from", "to"], max_step=10)
-    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, move_features=True, previous=True, visited=True)
+    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, move_features=True, previous=True,
+                            **(memory or {"visited": True}))
     model = build_model(tok, p, n_positions=128)
     model.set_features(cell_features(synthetic.walkable, synthetic.rss_dbm), synthetic.walkable)
     with torch.no_grad():
@@ -66,13 +69,18 @@ def test_packer_writes_each_groups_earlier_waypoints():
     assert v[2] == [[101, 201], [102, 202]]
 
 
-@pytest.fixture(scope="module")
-def with_visited(tmp_path_factory, synthetic, route_data):
+def trained_with(tmp_path_factory, synthetic, route_data, **memory):
+    """``(model dir, run)`` of the tiny preset, map-agnostic with sight, move features and ``memory``."""
     from ctmap.routelm import PRESETS, train
 
-    m = tmp_path_factory.mktemp("vis") / "M"
-    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True, move_features=True, previous=True, visited=True)
+    m = tmp_path_factory.mktemp("memory") / "M"
+    p = dataclasses.replace(PRESETS["tiny"], agnostic=True, sight=True, move_features=True, previous=True, **memory)
     return m, train(synthetic, route_data, m, preset=p, progress=lambda s: None)
+
+
+@pytest.fixture(scope="module")
+def with_visited(tmp_path_factory, synthetic, route_data):
+    return trained_with(tmp_path_factory, synthetic, route_data, visited=True)
 
 
 def test_free_decoding_reads_the_way_so_far(with_visited, route_data, synthetic, monkeypatch):

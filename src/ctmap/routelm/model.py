@@ -116,10 +116,13 @@ PRESETS: dict[str, Preset] = {
     # the default model, map-agnostic, with sight and move features: it reads any twin up to 1024 x 1024
     # cells, so it can be trained on several areas (train(also=)) and adapted to a new one (preset
     # adapt); the move features make a step about 2.6x the default's (all 4,989 steps on the default
-    # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine)
+    # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine); with the trail (the exact memory
+    # of the route so far, ctmap.routelm.trail): one epoch of it gave free decoding 49 % success on the
+    # default twin's 100 validation queries against 23 % without it (constrained A* 70.1 against 67.5 %
+    # on 20 of them), in 898 s on two threads
     "agnostic": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                        max_minutes=40.0, augment=2, recover=16, markov=True, agnostic=True, sight=True,
-                       move_features=True, previous=True, threads=2),
+                       move_features=True, previous=True, trail=True, threads=2),
     # the schedule of adapting a trained map-agnostic model to a new area (train(init_model=M)): the
     # architecture is the model's; one epoch over at most 200 pairs, 214-356 s of training with the
     # agnostic preset's model on this machine (one thread, a second job beside it)
