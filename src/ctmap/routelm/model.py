@@ -119,7 +119,7 @@ PRESETS: dict[str, Preset] = {
     # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine); with the trail (the exact memory
     # of the route so far, ctmap.routelm.trail): one epoch of it gave free decoding 49 % success on the
     # default twin's 100 validation queries against 23 % without it (constrained A* 70.1 against 67.5 %
-    # on 20 of them), in 898 s on two threads
+    # on 20 of them), in 898 s on two threads; all three epochs with it: 64 % (54-73), in 3,696 s
     "agnostic": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                        max_minutes=40.0, augment=2, recover=16, markov=True, agnostic=True, sight=True,
                        move_features=True, previous=True, trail=True, threads=2),
