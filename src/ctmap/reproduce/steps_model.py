@@ -252,9 +252,8 @@ def tuning_record(cfg) -> list[dict]:
         {"constant": "training preset (architecture, epochs, augmentation)", "value": cfg.model_preset,
          "chosen_on": "test" if full else "none", "how": "by hand across earlier trainings whose rows were scored on the test split "
          "by pair; the map-agnostic flags (sight, move features, previous) kept after development runs on "
-         "validation queries of the default twin and on queries of the two unseen areas (README); the trail "
-         "added after one-epoch models were compared on the default twin's 100 validation queries (free "
-         "decoding 49 against 23 % success; constrained A* on 20 of them 70.1 against 67.5 % coverage)" if full else "quick mode: the tiny preset made map-agnostic with "
+         "validation queries of the default twin and on queries of the two unseen areas (README); no "
+         "selection on validation recorded" if full else "quick mode: the tiny preset made map-agnostic with "
          "sight, by hand, for run time (all three variants alike)"},
         {"constant": "unseen areas: pairs per area, queries scored", "value": [cfg.unseen_pairs,
                                                                               cfg.unseen_queries or "all"],

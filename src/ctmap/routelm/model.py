@@ -116,13 +116,18 @@ PRESETS: dict[str, Preset] = {
     # the default model, map-agnostic, with sight and move features: it reads any twin up to 1024 x 1024
     # cells, so it can be trained on several areas (train(also=)) and adapted to a new one (preset
     # adapt); the move features make a step about 2.6x the default's (all 4,989 steps on the default
-    # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine); with the trail (the exact memory
-    # of the route so far, ctmap.routelm.trail): one epoch of it gave free decoding 49 % success on the
-    # default twin's 100 validation queries against 23 % without it (constrained A* 70.1 against 67.5 %
-    # on 20 of them), in 898 s on two threads; all three epochs with it: 64 % (54-73), in 3,696 s
+    # twin's 1,000 pairs: about 40 minutes alone on this 2-core machine)
     "agnostic": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
                        max_minutes=40.0, augment=2, recover=16, markov=True, agnostic=True, sight=True,
-                       move_features=True, previous=True, trail=True, threads=2),
+                       move_features=True, previous=True, threads=2),
+    # the same with the trail (the exact memory of the route so far, ctmap.routelm.trail): free decoding
+    # 64 % success (54-73) on the default twin's 100 validation queries after its three epochs (3,696 s on
+    # two threads), against 23 % for one epoch without it; its constrained A* (which reads every cell with
+    # an empty trail) 67.4 % [54.2, 80.5] with 2 of 20 queries unfinished at the 20 s cap, not yet compared
+    # with the agnostic preset's three epochs on the same queries, so ctmap reproduce keeps that one
+    "agnostic-trail": Preset(n_layer=3, n_head=4, n_embd=96, epochs=3, batch_size=8, lr=3e-3, dropout=0.0,
+                             max_minutes=40.0, augment=2, recover=16, markov=True, agnostic=True, sight=True,
+                             move_features=True, previous=True, trail=True, threads=2),
     # the schedule of adapting a trained map-agnostic model to a new area (train(init_model=M)): the
     # architecture is the model's; one epoch over at most 200 pairs, 214-356 s of training with the
     # agnostic preset's model on this machine (one thread, a second job beside it)
@@ -132,7 +137,8 @@ PRESETS: dict[str, Preset] = {
 
 
 def get_preset(name: str | Preset) -> Preset:
-    """Look a preset up by name (``tiny``, ``default``, ``agnostic`` or ``adapt``), or pass a :class:`Preset` through."""
+    """Look a preset up by name (``tiny``, ``default``, ``agnostic``, ``agnostic-trail`` or ``adapt``), or pass a
+    :class:`Preset` through."""
     if isinstance(name, Preset):
         return name
     if name not in PRESETS:

@@ -17,7 +17,8 @@ def train_cmd(
     dataset: Path = typer.Argument(..., help="dataset directory D (with train.jsonl)"),
     out: Path = typer.Option(..., "--out", help="model directory M to write (resumed if it holds a checkpoint)"),
     preset: str = typer.Option("default", "--preset", help="tiny (tests, < 1 min), default (the benchmark model), agnostic (the same, map-agnostic "
-                                       "with sight: reads any twin, trains with --also) or adapt (--init-model: a few minutes)"),
+                                       "with sight: reads any twin, trains with --also), agnostic-trail (agnostic with the "
+                                       "trail, the exact memory of the route so far) or adapt (--init-model: a few minutes)"),
     base_model: Path = typer.Option(None, "--base-model", help="local pretrained checkpoint to fine-tune with "
                                     "LoRA instead of training a small model from scratch (nothing is downloaded)"),
     seed: int = typer.Option(0, "--seed"),
