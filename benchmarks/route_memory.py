@@ -3,7 +3,8 @@
 For each model of ``--models``, in one run, one after another: free decoding on the first ``--val``
 records of ``D/val.jsonl``, with the greedy signal walk as its peer (``free_dagger.score``); then
 constrained A* on the first ``--astar`` of them, capped at ``--cap`` seconds per query, with its
-coverage interval and which pass answered. This is how the memories of the way were compared (no
+coverage interval, which pass answered, and its coverage over the paper's Algorithm 1 on the
+same queries (the peer). This is how the memories of the way were compared (no
 memory, ``visited``, ``trail``: README, "Free decoding"). Never reads ``test.jsonl``. One JSON line per
 model. Not part of the tests.
 
@@ -36,10 +37,12 @@ from ctmap.twin.model import Twin  # noqa: E402
 def astar_row(twin, recs, model, cap: float) -> dict:
     t = time.perf_counter()
     preds = predict(recs, model, "constrained", twin=twin, search="astar", time_limit_s=cap)
-    row = evaluate(twin, recs, {"model": preds})["rows"][0]
+    rows = {r["model"]: r for r in evaluate(twin, recs, {"model": preds}, builtin=("paper",))["rows"]}
+    row, peer = rows["model"], rows["paper"]
     return {"astar_n": row["n"], "astar_coverage": row["coverage"], "astar_coverage_ci95": row["coverage_ci95"],
             "astar_success": row["success"], "astar_passes": dict(collections.Counter(p.get("astar_pass") for p in preds)),
-            "astar_seconds": round(time.perf_counter() - t)}
+            "astar_seconds": round(time.perf_counter() - t), "paper_coverage": peer["coverage"],
+            "astar_vs_paper": row["coverage"] / peer["coverage"] if peer["coverage"] else None}
 
 
 def main() -> None:

@@ -172,8 +172,9 @@ def _mean_loss(model, seqs, pad_id: int, batch_size: int, no_loss=None, waypoint
                 k = int((batch["prefix_labels"][:, 1:] != -100).sum() + (batch["group_labels"][:, 1:] != -100).sum())
                 loss = markov_loss(model, batch)
             else:
-                k = int((_collate(part, pad_id, no_loss)["labels"][:, 1:] != -100).sum())
-                loss = model(**_collate(part, pad_id, no_loss)).loss
+                batch = _collate(part, pad_id, no_loss)
+                k = int((batch["labels"][:, 1:] != -100).sum())
+                loss = model(**batch).loss
             tot += float(loss) * k
             n += k
     model.train()
